@@ -1,0 +1,134 @@
+"""The paper's scalar Kalman filter, one per axis (DESIGN §3 step 2).
+
+Random-walk model per channel::
+
+    p += q;  k = p/(p + r);  x += k*(z - x);  p *= (1 - k)
+
+The gain sequence k_n depends on q, r and p0 only, not on the data, and converges to its
+steady state in a few dozen samples. The filter therefore runs the recurrence sample by sample
+while the gain still changes and hands the steady part to :func:`scipy.signal.lfilter` (the
+same first-order recursion, carried across blocks by its state), which keeps it fast on an
+hour of 500 Hz data and gives the same numbers for any split into blocks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from .validation import check_nonnegative, check_positive
+
+#: The paper's parameters: measurement noise r on both axes, process noise q per axis.
+PAPER_Q_T = 0.617
+PAPER_Q_N = 0.238
+PAPER_R = 0.022
+
+
+def scalar_kalman(z: np.ndarray, q: float, r: float, x0: float | None = None,
+                  p0: float | None = None) -> np.ndarray:
+    """Reference implementation: the scalar random-walk Kalman filter over ``z``, sample by sample.
+
+    Parameters
+    ----------
+    z : ndarray
+        Measurements.
+    q, r : float
+        Process and measurement noise variances.
+    x0, p0 : float, optional
+        Initial state and its variance; default the first measurement and ``r``.
+
+    Returns
+    -------
+    ndarray
+        The filtered estimates, one per measurement.
+    """
+    z = np.asarray(z, dtype=float)
+    out = np.empty_like(z)
+    if len(z) == 0:
+        return out
+    x = float(z[0]) if x0 is None else float(x0)
+    p = float(r) if p0 is None else float(p0)
+    for i, zi in enumerate(z):
+        p += q
+        k = p / (p + r)
+        x += k * (zi - x)
+        p *= 1.0 - k
+        out[i] = x
+    return out
+
+
+class _Channel:
+    """One axis: the recurrence while the gain converges, then a steady first-order IIR."""
+
+    def __init__(self, q: float, r: float, p0: float | None) -> None:
+        self.q, self.r = q, r
+        self.p = r if p0 is None else p0
+        self.x: float | None = None
+        self.steady_gain: float | None = None
+        self.zi: np.ndarray | None = None
+        self.n_recursive = 0
+
+    def process(self, z: np.ndarray) -> np.ndarray:
+        out = np.empty_like(z)
+        i = 0
+        if self.x is None and len(z):
+            self.x = float(z[0])
+        while self.steady_gain is None and i < len(z):
+            p = self.p + self.q
+            k = p / (p + self.r)
+            p_next = p * (1.0 - k)
+            self.x += k * (z[i] - self.x)
+            out[i] = self.x
+            i += 1
+            self.n_recursive += 1
+            # the gain no longer changes (or has converged to rounding): steady state
+            if p_next == self.p or self.n_recursive >= 10_000:
+                self.steady_gain = k
+                # lfilter state: y[n] = k*z[n] + (1-k)*y[n-1]
+                self.zi = np.array([(1.0 - k) * self.x])
+            self.p = p_next
+        if i < len(z):
+            k = self.steady_gain
+            out[i:], self.zi = lfilter([k], [1.0, -(1.0 - k)], z[i:], zi=self.zi)
+            self.x = float(out[-1])
+        return out
+
+
+@dataclass
+class KalmanConfig:
+    """Parameters of the two-channel filter (the paper's by default)."""
+
+    q_t: float = PAPER_Q_T
+    q_n: float = PAPER_Q_N
+    r_t: float = PAPER_R
+    r_n: float = PAPER_R
+    p0: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("q_t", "q_n"):
+            check_nonnegative(name, getattr(self, name))
+        for name in ("r_t", "r_n"):
+            check_positive(name, getattr(self, name))
+
+
+class KalmanFilter:
+    """Stage: the paper's scalar Kalman filter on a_t and a_n, fed blocks.
+
+    Examples
+    --------
+    >>> kf = KalmanFilter()
+    >>> xt, xn = kf.process(a_t_block, a_n_block)   # doctest: +SKIP
+    """
+
+    def __init__(self, config: KalmanConfig | None = None) -> None:
+        self.config = config or KalmanConfig()
+        c = self.config
+        self._t = _Channel(c.q_t, c.r_t, c.p0)
+        self._n = _Channel(c.q_n, c.r_n, c.p0)
+
+    def process(self, a_t: np.ndarray, a_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Filter one block of both channels; the state carries over to the next block."""
+        return (self._t.process(np.asarray(a_t, dtype=float)),
+                self._n.process(np.asarray(a_n, dtype=float)))

@@ -1,0 +1,288 @@
+"""One core for batch and live: the processing stages wired together, fed sample blocks.
+
+    samples -> clean -> kalman -> decimate -> events -> identify -> predict -> course rows
+
+:class:`Analyzer` takes blocks of any size; :func:`analyze` (the batch driver) feeds a whole
+recording as one block. Both give the same result for the same samples.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import physics
+from .clean import Cleaner, CleanConfig
+from .decimate import Decimator
+from .errors import NoSwingError
+from .events import ExtremumDetector, Release, ReleaseDetector, Stop, StopDetector
+from .identify import Identifier, TurningPoint
+from .kalman import KalmanConfig, KalmanFilter
+from .predict import MODE0, MODE1, REST, STOPPED, Predictor
+from .recording import Recording
+from .result import BottomPassage, Course, Result
+from .validation import check_int, check_option, check_positive
+
+METHODS = ("paper",)
+
+
+@dataclass
+class AnalysisConfig:
+    """Everything the analysis depends on.
+
+    Parameters
+    ----------
+    sample_rate : float
+        Nominal sample rate of the input (Hz).
+    radius : float or None
+        Distance of the sensor from the pivot (m). Needed for the angular velocity at the
+        bottom (eq. 2) and to derive the a_t polarity from the period.
+    method : {"paper"}
+        The identification method.
+    tangential_sign : {None, 1, -1}
+        Override of the a_t polarity: the side of a turning point is the sign of
+        ``tangential_sign * a_t``. None derives it (DESIGN §2).
+    mode1_threshold_deg : float
+        Amplitudes at least this large are predicted in mode 1, smaller ones in mode 2.
+    decimation : int
+        Every ``decimation``-th filtered sample enters the event detection.
+    decimation_mode : {"pick", "mean"}
+        "mean" (default): the mean of each run of ``decimation`` samples, which averages the
+        noise down by sqrt(decimation); "pick": every ``decimation``-th sample as it is,
+        literally the paper. With the paper's Kalman gains (about 0.92) the filter hardly
+        smooths, and a picked noisy minimum biases small amplitudes by up to a degree.
+    """
+
+    sample_rate: float
+    radius: float | None = None
+    method: str = "paper"
+    g: float = physics.STANDARD_GRAVITY
+    tangential_sign: int | None = None
+    mode1_threshold_deg: float = 10.0
+    decimation: int = 10
+    decimation_mode: str = "mean"
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    spike_threshold: float = 2.0
+    range_g: float = physics.ADIS_RANGE_G
+    hysteresis_min: float = 0.05
+    rest_tolerance: float = 0.3
+    stop_factor: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_positive("sample_rate", self.sample_rate)
+        if self.radius is not None:
+            check_positive("radius", self.radius)
+        check_option("method", self.method, METHODS)
+        check_option("tangential_sign", self.tangential_sign, (None, 1, -1))
+        check_positive("mode1_threshold_deg", self.mode1_threshold_deg)
+        check_int("decimation", self.decimation)
+        check_option("decimation_mode", self.decimation_mode, ("pick", "mean"))
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+        return asdict(self)
+
+
+class Analyzer:
+    """Stage chain with explicit state: ``feed`` blocks, then ``finish`` for the result.
+
+    Examples
+    --------
+    >>> an = Analyzer(AnalysisConfig(sample_rate=500.0, radius=0.42))   # doctest: +SKIP
+    >>> for t, a_t, a_n in blocks:                                      # doctest: +SKIP
+    ...     rows = an.feed(t, a_t, a_n)     # the angle course of this block
+    >>> result = an.finish()                                            # doctest: +SKIP
+    """
+
+    def __init__(self, config: AnalysisConfig, source: str = "") -> None:
+        self.config = c = config
+        self.source = source
+        self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
+        self.kalman = KalmanFilter(c.kalman)
+        self.decimator = Decimator(c.decimation, c.decimation_mode)
+        self.extrema = ExtremumDetector(h_min=c.hysteresis_min)
+        self.release_detector = ReleaseDetector(tolerance=c.rest_tolerance)
+        self.stop_detector = StopDetector(factor=c.stop_factor)
+        self.identifier = Identifier(damping="paper")
+        self.predictor = Predictor(threshold=math.radians(c.mode1_threshold_deg))
+        self.course = Course()
+        self.release: Release | None = None
+        self.stop: Stop | None = None
+        self.bottom_passages: list[BottomPassage] = []
+        self.sign: int | None = c.tangential_sign
+        self.sign_source = "user" if c.tangential_sign is not None else None
+        self.skipped_same_side = 0
+        self.warnings: list[str] = []
+        self._state = "waiting"             # waiting (for release) | swinging | stopped
+        self._minima: list = []             # minima waiting for the a_t polarity
+        self._t_first: float | None = None
+        self._t_last: float | None = None
+        self._finished = False
+
+    # -- feeding --------------------------------------------------------------------------
+    def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
+        """Process one block of samples; returns the angle course rows it produced."""
+        return self._process(*self.cleaner.process(t, a_t, a_n))
+
+    def finish(self) -> Result:
+        """End of the stream: flush the stages and return the result."""
+        if not self._finished:
+            self._finished = True
+            self._process(*self.cleaner.finish())
+        return self.result()
+
+    def _process(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
+        if len(t) == 0:
+            return Course()
+        if self._t_first is None:
+            self._t_first = float(t[0])
+        self._t_last = float(t[-1])
+        xt, xn = self.kalman.process(a_t, a_n)
+        dt, dxt, dxn = self.decimator.process(t, xt, xn)
+        rows = Course.empty(len(dt))
+        for j, (ti, ati, ani) in enumerate(zip(dt.tolist(), dxt.tolist(), dxn.tolist())):
+            rows.set(j, ti, *self._sample(ti, ati, ani))
+        self.course.extend(rows)
+        return rows
+
+    # -- one decimated sample --------------------------------------------------------------
+    def _sample(self, t: float, at: float, an: float) -> tuple[float, float, float, int]:
+        if self._state == "waiting":
+            rel = self.release_detector.update(t, at, an)
+            if rel is not None:
+                self.release = rel
+                self._state = "swinging"
+                self.extrema.reset(t, an, at, +1)       # a_n rises from the release point
+            elif self.release_detector.gave_up:
+                self._state = "swinging"
+                self.extrema.reset(t, an, at, 0)
+            else:
+                return float(physics.static_angle(at, an)), 0.0, 0.0, REST       # eq. 1
+        if self._state == "swinging":
+            ext = self.extrema.update(t, an, at)
+            if ext is not None:
+                if ext.kind == "min":
+                    self._minimum(ext)
+                else:
+                    self._maximum(ext)
+            if len(self.identifier.turning_points) >= 2:
+                params = self.identifier.moving_average()
+                stop = self.stop_detector.update(t, at, an, params.period if params else None)
+                if stop is not None:
+                    self.stop = stop
+                    self._state = "stopped"
+            else:
+                self.stop_detector.update(t, at, an, None)
+        if self._state == "stopped":
+            return self.stop.angle, 0.0, 0.0, STOPPED
+        phi, om, eps = self.predictor.course(t)
+        return phi, om, eps, self.predictor.mode
+
+    def _minimum(self, ext) -> None:
+        if self.sign is None:
+            self._minima.append(ext)
+            self._derive_sign()
+            if self.sign is None:
+                return
+            pending, self._minima = self._minima, []
+            for e in pending:
+                self._turning_point(e)
+        else:
+            self._turning_point(ext)
+
+    def _derive_sign(self) -> None:
+        """The a_t polarity: from the period and the radius (physics), else from the release."""
+        c = self.config
+        m = self._minima
+        if len(m) < 2:
+            return
+        weak = True
+        if c.radius is not None:
+            half = m[1].t - m[0].t
+            amp = float(physics.turning_point_amplitude(m[0].a_n, c.g))
+            t0 = 2.0 * half / float(physics.period_amplitude_factor(amp))
+            length = float(physics.equivalent_length(2.0 * math.pi / t0, c.g))
+            self.sign = physics.tangential_sign(c.radius, length)
+            self.sign_source = "physics"
+            weak = abs(1.0 - c.radius / length) < 0.05
+        if weak and self.release is not None and m[0].a_t != 0.0:
+            side0 = -1.0 if self.release.static_angle > 0 else 1.0
+            self.sign = int(side0 * math.copysign(1.0, m[0].a_t))
+            self.sign_source = "release"
+        elif self.sign is None:
+            self.sign = -1
+            self.sign_source = "paper rule"
+            self.warnings.append("a_t polarity not derivable (no radius, no release): "
+                                 "using the paper's rule, negative a_t = positive angle")
+        elif weak:
+            self.warnings.append("sensor close to the centre of oscillation: a_t carries "
+                                 "little signal and the side of each amplitude is uncertain")
+
+    def _turning_point(self, ext) -> None:
+        side = 1.0 if self.sign * ext.a_t >= 0 else -1.0
+        tps = self.identifier.turning_points
+        if tps and (tps[-1].angle > 0) == (side > 0):
+            self.skipped_same_side += 1     # the paper's rule: opposite side after an extreme
+            return
+        amp = side * float(physics.turning_point_amplitude(ext.a_n, self.config.g))  # eq. 3
+        tp = TurningPoint(ext.t, amp)
+        self.identifier.add(tp)
+        self.predictor.turning_point(tp, self.identifier.moving_average())
+
+    def _maximum(self, ext) -> None:
+        tps = self.identifier.turning_points
+        omega = None
+        if self.config.radius is not None and tps:
+            direction = -1.0 if tps[-1].angle > 0 else 1.0
+            omega = direction * float(physics.bottom_angular_velocity(
+                ext.a_n, self.config.radius, self.config.g))                         # eq. 2
+        self.bottom_passages.append(BottomPassage(ext.t, omega, ext.a_n))
+
+    # -- result ------------------------------------------------------------------------------
+    def result(self) -> Result:
+        """The result so far (complete after :meth:`finish`)."""
+        n = len(self.identifier.turning_points)
+        if n < 3:
+            raise NoSwingError(f"only {n} turning point{'s' if n != 1 else ''} found "
+                               "(3 are needed for a period)")
+        return Result(
+            method=self.config.method,
+            config=self.config,
+            source=self.source,
+            t_start=self._t_first, t_end=self._t_last,
+            release=self.release, stop=self.stop,
+            turning_points=list(self.identifier.turning_points),
+            bottom_passages=list(self.bottom_passages),
+            periods=list(self.identifier.periods),
+            table2=self.identifier.table2(math.radians(self.config.mode1_threshold_deg)),
+            table1=self.predictor.table1,
+            final_params=self.identifier.moving_average(),
+            predictions=list(self.predictor.predictions),
+            course=self.course,
+            cleaning=self.cleaner.report,
+            tangential_sign=self.sign, tangential_sign_source=self.sign_source,
+            skipped_same_side=self.skipped_same_side,
+            warnings=list(self.warnings),
+        )
+
+
+def analyze(recording: Recording, config: AnalysisConfig | None = None, **options) -> Result:
+    """Batch driver: analyse a whole recording in one block.
+
+    Parameters
+    ----------
+    recording : Recording
+    config : AnalysisConfig, optional
+        Defaults to one built from ``recording.sample_rate`` and ``options``.
+    **options
+        Fields of :class:`AnalysisConfig` when ``config`` is not given (e.g. ``radius``).
+    """
+    if config is None:
+        config = AnalysisConfig(sample_rate=recording.sample_rate, **options)
+    elif options:
+        raise TypeError("give either config or options, not both")
+    an = Analyzer(config, source=str(recording.meta.get("source", "")))
+    an.feed(recording.t, recording.a_t, recording.a_n)
+    return an.finish()
