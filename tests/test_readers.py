@@ -1,0 +1,414 @@
+"""Tests of pendulum_id.readers: formats, delimiters, columns, counts, calibration, errors."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pendulum_id.errors import InputError, ParameterError
+from pendulum_id.physics import STANDARD_GRAVITY as G
+from pendulum_id.readers import FORMATS, default_calibration, load_calibration, read_recording
+
+T = [0.0, 0.002, 0.004, 0.006]
+AT = [0.5, -1.25, 2.0, 3.5]
+AN = [9.8, 9.9, 10.0, 9.75]
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path, monkeypatch):
+    """Run in tmp_path so files are named as a user would type them ('rec.csv')."""
+    monkeypatch.chdir(tmp_path)
+
+
+def write(text: str | bytes, name: str = "rec.csv") -> str:
+    p = Path(name)
+    if isinstance(text, bytes):
+        p.write_bytes(text)
+    else:
+        p.write_text(text, encoding="utf-8")
+    return name
+
+
+def table(header: str, sep: str = ",", rows=None) -> str:
+    rows = rows if rows is not None else zip(T, AT, AN)
+    return header + "\n" + "".join(sep.join(str(v) for v in r) + "\n" for r in rows)
+
+
+def assert_default(rec, *, delimiter=","):
+    np.testing.assert_array_equal(rec.t, T)
+    np.testing.assert_array_equal(rec.a_t, AT)
+    np.testing.assert_array_equal(rec.a_n, AN)
+    assert rec.sample_rate == pytest.approx(500.0)
+    assert rec.meta["format"] == "text"
+    assert rec.meta["delimiter"] == delimiter
+    assert rec.meta["source"] == "rec.csv"
+    assert rec.meta["calibration"] is None
+
+
+def raises(match: str):
+    """pytest.raises(InputError) on a message matched from its start."""
+    return pytest.raises(InputError, match="^" + match)
+
+
+# ----------------------------------------------------------------------------- delimiters
+
+@pytest.mark.parametrize("sep, delimiter", [(",", ","), (";", ";"), ("\t", "\t"),
+                                            (" ", " "), ("   ", " "), (", ", ",")])
+def test_delimiters(sep, delimiter):
+    header = sep.join(["t", "a_t", "a_n"])
+    rec = read_recording(write(table(header, sep)))
+    assert_default(rec, delimiter=delimiter)
+
+
+def test_semicolon_with_decimal_comma():
+    text = "t;a_t;a_n\n" + "".join(f"{t};{a};{n}\n".replace(".", ",") for t, a, n in zip(T, AT, AN))
+    assert_default(read_recording(write(text)), delimiter=";")
+
+
+def test_crlf_bom_comments_and_blank_lines():
+    text = table("t,a_t,a_n").replace("\n", "\r\n")
+    lines = text.split("\r\n")
+    text = "\r\n".join(["# logged by sensor 1", "", lines[0], "# calibrated", lines[1], "",
+                        "   ", lines[2], "#x", lines[3], lines[4], "", ""])
+    rec = read_recording(write("\ufeff" + text))
+    assert_default(rec)
+
+
+def test_comment_lines_keep_line_numbers():
+    text = "# a\n# b\nt,a_t,a_n\n0,1,9.8\n# c\n\n0.002,zz,9.8\n"
+    with raises(r"rec\.csv:7: field 'a_t': could not convert 'zz' to a number$"):
+        read_recording(write(text))
+
+
+# ----------------------------------------------------------------------------- columns
+
+@pytest.mark.parametrize("header", [
+    "time,at,an",
+    "T (s),A_T [m/s^2],A_N [m/s^2]",
+    '"t","a_t","a_n"',
+    "'t (s)', 'a_t (m/s^2)', 'a_n (m/s^2)'",
+    "t,ax,ay",
+    "Time [s];x [m/s2];y [m/s2]",
+    "t (s)  a_t (m / s^2)  a_n [m / s^2]",
+])
+def test_column_aliases_and_units(header):
+    sep = ";" if ";" in header else "," if "," in header else " "
+    rec = read_recording(write(table(header, sep)))
+    np.testing.assert_array_equal(rec.a_t, AT)
+    np.testing.assert_array_equal(rec.a_n, AN)
+    np.testing.assert_array_equal(rec.t, T)
+    assert rec.meta["format"] == "text"
+
+
+def test_column_order_and_extra_columns_ignored():
+    rows = [(n, "ok", a, t, 21.5) for t, a, n in zip(T, AT, AN)]
+    rec = read_recording(write(table("a_n,status,a_t,t,temp", rows=rows)))
+    assert_default(rec)
+    assert rec.meta["columns"] == {"t": "t", "a_t": "a_t", "a_n": "a_n"}
+
+
+def test_columns_override_string():
+    rows = [(t, 1.0, a, n) for t, a, n in zip(T, AT, AN)]
+    rec = read_recording(write(table("TIME (s),x,Acc_X [g],ACC_Y", rows=rows)),
+                         columns="time,acc_x,acc_y")
+    assert_default(rec)
+    assert rec.meta["columns"] == {"t": "TIME (s)", "a_t": "Acc_X [g]", "a_n": "ACC_Y"}
+
+
+def test_columns_override_sequence_of_three():
+    rows = [(n, a, t) for t, a, n in zip(T, AT, AN)]
+    rec = read_recording(write(table("c,b,a", rows=rows)), columns=["A", "b", "C"])
+    assert_default(rec)
+
+
+def test_columns_override_two_names_means_no_time_column():
+    rows = [(99.0, a, n) for a, n in zip(AT, AN)]
+    rec = read_recording(write(table("t,p,q", rows=rows)), columns=("p", "q"), rate=250.0)
+    np.testing.assert_allclose(rec.t, np.arange(4) / 250.0)
+    np.testing.assert_array_equal(rec.a_t, AT)
+    assert rec.meta["columns"] == {"t": None, "a_t": "p", "a_n": "q"}
+    with raises(r"rec\.csv has no time column: give --rate HZ$"):
+        read_recording("rec.csv", columns="p,q")
+
+
+def test_columns_override_errors():
+    name = write(table("t,a_t,a_n"))
+    with raises(r"rec\.csv: no column 'acc_y' for normal; columns are: t, a_t, a_n$"):
+        read_recording(name, columns="t,a_t,acc_y")
+    with raises(r"rec\.csv: --columns needs 2 names"):
+        read_recording(name, columns="a_t")
+    with raises(r"rec\.csv: --columns needs 2 names"):
+        read_recording(name, columns=["t", "a_t", "a_n", "x"])
+
+
+def test_no_time_column_with_rate():
+    rows = list(zip(AT, AN))
+    rec = read_recording(write(table("a_t,a_n", rows=rows)), rate=501.476)
+    np.testing.assert_allclose(rec.t, np.arange(4) / 501.476)
+    assert rec.sample_rate == 501.476
+    assert rec.meta["columns"]["t"] is None
+
+
+def test_no_time_column_without_rate():
+    with raises(r"rec\.csv has no time column: give --rate HZ$"):
+        read_recording(write(table("a_t,a_n", rows=zip(AT, AN))))
+
+
+def test_rate_from_median_step_and_override():
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.0018, 0.0022, 200))
+    rows = [(repr(float(x)), 0.0, 9.8) for x in t]
+    name = write(table("t,a_t,a_n", rows=rows))
+    rec = read_recording(name)
+    np.testing.assert_array_equal(rec.t, t)
+    assert rec.sample_rate == pytest.approx(1.0 / np.median(np.diff(t)))
+    assert read_recording(name, rate=500.0).sample_rate == 500.0
+
+
+@pytest.mark.parametrize("rate", [0.0, -5.0, float("nan"), "fast"])
+def test_bad_rate(rate):
+    with pytest.raises(ParameterError, match="rate"):
+        read_recording(write(table("t,a_t,a_n")), rate=rate)
+
+
+# ----------------------------------------------------------------------------- fast and slow paths
+
+def test_fast_and_slow_paths_agree():
+    rng = np.random.default_rng(7)
+    n = 3000
+    t, a, b = np.arange(n) / 500.0, rng.normal(0, 3, n), rng.normal(9.8, 1, n)
+    cols = [[repr(float(v)) for v in col] for col in (t, a, b)]
+    plain = table("t,a_t,a_n", rows=zip(*cols))
+    quoted = table("t,a_t,a_n", rows=[(f'"{x}"', f'"{y}"', z) for x, y, z in zip(*cols)])
+    fast = read_recording(write(plain))
+    slow = read_recording(write(quoted, "quoted.csv"))  # quotes defeat the fast pass
+    for rec in (fast, slow):
+        np.testing.assert_array_equal(rec.t, t)
+        np.testing.assert_array_equal(rec.a_t, a)
+        np.testing.assert_array_equal(rec.a_n, b)
+
+
+def test_late_error_in_long_file_reports_its_line():
+    rows = [[f"{i / 500:.3f}", "0.1", "9.8"] for i in range(5000)]
+    rows[4318][2] = "9.8x"
+    with raises(r"rec\.csv:4320: field 'a_n': could not convert '9\.8x' to a number$"):
+        read_recording(write(table("t,a_t,a_n", rows=rows)))
+
+
+def test_two_numbers_in_a_field_do_not_shift_the_columns():
+    # '1 2' gains a token and the empty field loses one: the totals still match.
+    text = "t,a_t,a_n\n0,1 2,9.8\n0.002,,9.8\n"
+    with raises(r"rec\.csv:2: field 'a_t': could not convert '1 2' to a number$"):
+        read_recording(write(text))
+
+
+# ----------------------------------------------------------------------------- counts
+
+COUNT_ROWS = [(0.0, 2048, 2304), (0.002, 2304, 2048), (0.004, 1792, 2560), (0.006, 0, 4095)]
+
+
+def test_counts_detected_and_converted_with_default_calibration():
+    rec = read_recording(write(table("t,x,y", rows=COUNT_ROWS)))
+    assert rec.meta["format"] == "counts"
+    assert rec.meta["calibration"] == default_calibration()
+    np.testing.assert_allclose(rec.a_t, [0.0, G, -G, -8 * G], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rec.a_n, [G, 0.0, 2 * G, 2047 / 256 * G], rtol=0, atol=1e-12)
+    assert rec.a_t[1] == 9.80665
+
+
+def test_counts_detection_needs_x_y_names_and_integer_counts():
+    assert read_recording(write(table("t,a_t,a_n", rows=COUNT_ROWS))).meta["format"] == "text"
+    floats = [(t, x + 0.5, y) for t, x, y in COUNT_ROWS]
+    assert read_recording(write(table("t,x,y", rows=floats))).meta["format"] == "text"
+    big = [(t, x, 5000) for t, x, _ in COUNT_ROWS]
+    assert read_recording(write(table("t,x,y", rows=big))).meta["format"] == "text"
+    rec = read_recording(write(table("t,a_t,a_n", rows=COUNT_ROWS)), fmt="counts")
+    assert rec.meta["format"] == "counts"
+    assert rec.a_t[1] == pytest.approx(G)
+    rec = read_recording(write(table("t,x,y", rows=COUNT_ROWS)), fmt="text")
+    np.testing.assert_array_equal(rec.a_t, [2048, 2304, 1792, 0])
+
+
+def test_counts_without_time_column():
+    rows = [(x, y) for _, x, y in COUNT_ROWS]
+    rec = read_recording(write(table("x y", " ", rows=rows)), rate=500.0)
+    assert rec.meta["format"] == "counts"
+    np.testing.assert_allclose(rec.a_n[:2], [G, 0.0], atol=1e-12)
+
+
+def test_bad_count_after_the_detection_rows():
+    rows = [(i / 500, 2048, 2304) for i in range(60)]
+    rows[57] = (57 / 500, 2048.5, 2304)
+    with raises(r"rec\.csv:59: field 'x': 2048\.5 is not a 12-bit count"):
+        read_recording(write(table("t,x,y", rows=rows)))
+    with raises(r"rec\.csv:3: field 'a_n': 4096 is not a 12-bit count"):
+        read_recording(write(table("t,a_t,a_n", rows=[(0, 1, 1), (1, 2, 4096)])), fmt="counts")
+
+
+CAL_TOML = """\
+g = 9.81
+[t]
+offset = 2050.0
+counts_per_g = 255.0
+[n]
+offset = 2047
+counts_per_g = 256.5
+"""
+
+
+def expected_calibrated():
+    return ([(2048 - 2050) / 255 * 9.81, (2305 - 2050) / 255 * 9.81],
+            [(2304 - 2047) / 256.5 * 9.81, (2047 - 2047) / 256.5 * 9.81])
+
+
+@pytest.mark.parametrize("cal_name, cal_text", [
+    ("cal.toml", CAL_TOML),
+    ("cal.json", json.dumps({"x": {"offset": 2050.0, "counts_per_g": 255.0},
+                             "y": {"offset": 2047, "counts_per_g": 256.5}, "g": 9.81})),
+    ("cal.txt", CAL_TOML),
+    ("cal.cfg", '{"t": {"offset": 2050, "counts_per_g": 255}, '
+                '"n": {"offset": 2047, "counts_per_g": 256.5}, "g": 9.81}'),
+])
+def test_calibration_file_overrides(cal_name, cal_text):
+    rows = [(0.0, 2048, 2304), (0.002, 2305, 2047)]
+    name = write(table("t,a_t,a_n", rows=rows))  # a calibration means counts, whatever the names
+    rec = read_recording(name, calibration=write(cal_text, cal_name))
+    at, an = expected_calibrated()
+    np.testing.assert_allclose(rec.a_t, at, rtol=1e-15)
+    np.testing.assert_allclose(rec.a_n, an, rtol=1e-15)
+    assert rec.meta["format"] == "counts"
+    assert rec.meta["calibration"] == {"t": {"offset": 2050.0, "counts_per_g": 255.0},
+                                       "n": {"offset": 2047.0, "counts_per_g": 256.5}, "g": 9.81}
+
+
+def test_calibration_dict_partial_keeps_defaults():
+    cal = load_calibration({"y": {"counts_per_g": 250}})
+    assert cal == {"t": {"offset": 2048.0, "counts_per_g": 256.0},
+                   "n": {"offset": 2048.0, "counts_per_g": 250.0}, "g": G}
+    rec = read_recording(write(table("t,x,y", rows=COUNT_ROWS)),
+                         calibration={"y": {"offset": 2304}})
+    np.testing.assert_allclose(rec.a_n[:2], [0.0, -G], atol=1e-12)
+
+
+@pytest.mark.parametrize("cal_text, match", [
+    ("[t]\noffset = 1\n[z]\noffset = 2\n",
+     r"cal\.toml: unknown key 'z' \(allowed: t, n, x, y, g\)$"),
+    ("[t]\nscale = 1.0\n",
+     r"cal\.toml: unknown key 't\.scale' \(allowed: offset, counts_per_g\)$"),
+    ("[n]\ncounts_per_g = 0\n", r"cal\.toml: n\.counts_per_g must be a positive number, got 0$"),
+    ("[x]\ncounts_per_g = -256\n", r"cal\.toml: x\.counts_per_g must be a positive number"),
+    ("g = -9.81\n", r"cal\.toml: g must be a positive number"),
+    ("[t]\noffset = 'a lot'\n", r"cal\.toml: t\.offset must be a finite number, got 'a lot'$"),
+    ("[t]\noffset = true\n", r"cal\.toml: t\.offset must be a finite number, got True$"),
+    ("[t]\noffset = 1\n[x]\noffset = 2\n", r"cal\.toml: both 't' and 'x' given for axis t$"),
+    ("t = 3\n", r"cal\.toml: t must be a table with offset and counts_per_g$"),
+    ("[t\noffset = 1\n", r"cal\.toml: invalid TOML: .*line 1"),
+])
+def test_calibration_errors(cal_text, match):
+    cal = write(cal_text, "cal.toml")
+    with raises(match):
+        read_recording(write(table("t,x,y", rows=COUNT_ROWS)), calibration=cal)
+
+
+def test_calibration_file_errors():
+    name = write(table("t,x,y", rows=COUNT_ROWS))
+    with raises(r"cal\.json:3: invalid JSON: "):
+        read_recording(name, calibration=write('{"t":\n {"offset": 1,\n }}', "cal.json"))
+    with raises(r"cal\.json: expected a table"):
+        read_recording(name, calibration=write("[1, 2]", "cal.json"))
+    with raises(r"nocal\.toml: no such file$"):
+        read_recording(name, calibration="nocal.toml")
+    with raises(r"calibration: unknown key 'offset'"):
+        read_recording(name, calibration={"offset": 2048})
+    with raises(r"rec\.csv: a calibration applies to raw counts, not to fmt='text'$"):
+        read_recording(name, calibration={}, fmt="text")
+
+
+# ----------------------------------------------------------------------------- errors
+
+def test_missing_file_and_directory():
+    with raises(r"rec\.csv: no such file$"):
+        read_recording("rec.csv")
+    Path("recs").mkdir()
+    with raises(r"recs: is a directory, not a file$"):
+        read_recording("recs")
+
+
+def test_unreadable_file(monkeypatch):
+    name = write(table("t,a_t,a_n"))
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "read_bytes", denied)  # chmod 000 does not stop root
+    with raises(r"rec\.csv: permission denied$"):
+        read_recording(name)
+
+
+def test_binary_and_not_utf8():
+    with raises(r"rec\.csv:2: not a text file \(binary data\)$"):
+        read_recording(write(b"t,a_t,a_n\n\x00\x01\x02\x03\n"))
+    with raises(r"rec\.csv:3: not UTF-8 text \(byte 0xb0\)$"):
+        read_recording(write("t,a_t,a_n\n0,1,2\n0.1,2\u00b0,3\n".encode("latin-1")))
+
+
+@pytest.mark.parametrize("text, match", [
+    ("", r"rec\.csv: file is empty$"),
+    ("\n  \n\t\n", r"rec\.csv: file is empty$"),
+    ("# only\n# comments\n", r"rec\.csv: no header line \(only comments\)$"),
+    ("t,a_t,a_n\n", r"rec\.csv: no data rows$"),
+    ("# c\nt,a_t,a_n\n\n# c\n", r"rec\.csv: no data rows$"),
+    ("0.0,0.1,9.8\n0.002,0.1,9.8\n", r"rec\.csv:1: no header line: the first line holds numbers"),
+    ("t,a_t,a_n\n0,0.1,9.8\n0.002,0.1\n", r"rec\.csv:3: 2 fields, expected 3 \(t, a_t, a_n\)$"),
+    ("t a_t a_n\n0 0.1 9.8 1\n", r"rec\.csv:2: 4 fields, expected 3 \(t, a_t, a_n\)$"),
+    ("t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,abc\n",
+     r"rec\.csv:3: field 'a_n': could not convert 'abc' to a number$"),
+    ("t;a_t [m/s^2];a_n\n0;1e;9.8\n", r"rec\.csv:2: field 'a_t \[m/s\^2\]': could not convert"),
+    ("t,a_t,a_n\n0,0.1,9.8\n0.002, ,9.8\n", r"rec\.csv:3: field 'a_t': missing value$"),
+    ("t,a_t,a_n\n0,0.1,9.8\n0.002,nan,9.8\n", r"rec\.csv:3: field 'a_t': not a finite number"),
+    ("t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,-inf\n", r"rec\.csv:3: field 'a_n': not a finite number"),
+    ("t,a_t,a_n\ninf,0.1,9.8\n", r"rec\.csv:2: field 't': not a finite number"),
+    ("t,a_n,temp\n0,9.8,20\n",
+     r"rec\.csv: no tangential column \(looked for a_t, at, x, ax\); columns are: t, a_n, temp$"),
+    ("time,at\n0,9.8\n",
+     r"rec\.csv: no normal column \(looked for a_n, an, y, ay\); columns are: time, at$"),
+    ("t,a_t,a_n\n0,0.1,9.8\n", r"rec\.csv: only one data row: give --rate HZ$"),
+])
+def test_file_errors(text, match):
+    with raises(match) as info:
+        read_recording(write(text))
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("times, line, msg", [
+    ([0.0, 0.002, 0.004, 0.004, 0.006], 5, r"0\.004 after 0\.004"),
+    ([4.0, 4.002, 4.004, 4.002, 4.006, 4.0], 5, r"4\.002 after 4\.004"),
+])
+def test_time_must_increase(times, line, msg):
+    rows = [(t, 0.1, 9.8) for t in times]
+    with raises(rf"rec\.csv:{line}: time does not increase \({msg}\)$"):
+        read_recording(write(table("t,a_t,a_n", rows=rows)))
+
+
+def test_time_error_line_counts_comments():
+    text = "t,a_t,a_n\n0,0,9.8\n# pause\n\n0.002,0,9.8\n0.001,0,9.8\n"
+    with raises(r"rec\.csv:6: time does not increase \(0\.001 after 0\.002\)$"):
+        read_recording(write(text))
+
+
+def test_unknown_format():
+    with raises(r"rec\.csv: unknown format 'mseed' \(known: counts, text\)$"):
+        read_recording(write(table("t,a_t,a_n")), fmt="mseed")
+    assert set(FORMATS) == {"text", "counts"}
+
+
+def test_error_names_the_path_as_given(tmp_path):
+    path = tmp_path / "sub" / "rec.csv"
+    path.parent.mkdir()
+    path.write_text("t,a_t,a_n\n0,x,1\n")
+    with pytest.raises(InputError, match=re.escape(f"{path}:2: field 'a_t'")):
+        read_recording(path)
