@@ -150,7 +150,7 @@ class Cleaner:
         bad = np.flatnonzero(~(dt > 0))
         if len(bad):
             i = bad[0]
-            raise PendulumIdError(f"time does not increase: {tt[i + 1]!r} after {tt[i]!r}")
+            raise PendulumIdError(f"time does not increase: {float(tt[i + 1])!r} after {float(tt[i])!r}")
         period = 1.0 / self.config.sample_rate
         for i in np.flatnonzero(dt > self.config.gap_factor * period):
             rep = self.report

@@ -26,6 +26,8 @@ from .result import BottomPassage, Course, Result
 from .validation import check_int, check_option, check_positive
 
 METHODS = ("paper",)
+#: Minima of a_n (two periods) over which the period is measured to derive the a_t polarity.
+SIGN_MINIMA = 5
 
 
 @dataclass
@@ -131,6 +133,11 @@ class Analyzer:
         if not self._finished:
             self._finished = True
             self._process(*self.cleaner.finish())
+            if self.sign is None and len(self._minima) >= 2:
+                self._derive_sign(final=True)
+                pending, self._minima = self._minima, []
+                for e in pending:
+                    self._turning_point(e)
         return self.result()
 
     def _process(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
@@ -192,15 +199,20 @@ class Analyzer:
         else:
             self._turning_point(ext)
 
-    def _derive_sign(self) -> None:
-        """The a_t polarity: from the period and the radius (physics), else from the release."""
+    def _derive_sign(self, final: bool = False) -> None:
+        """The a_t polarity: from the period and the radius (physics), else from the release.
+
+        The period is measured over the first two periods (five minima of a_n), or over what
+        there is at the end of the stream (``final``).
+        """
         c = self.config
         m = self._minima
-        if len(m) < 2:
+        if len(m) < 2 or (len(m) < SIGN_MINIMA and not final):
             return
         weak = True
         if c.radius is not None:
-            half = m[1].t - m[0].t
+            span = len(m) - 1 if len(m) < SIGN_MINIMA else SIGN_MINIMA - 1
+            half = (m[span].t - m[0].t) / span
             amp = float(physics.turning_point_amplitude(m[0].a_n, c.g))
             t0 = 2.0 * half / float(physics.period_amplitude_factor(amp))
             length = float(physics.equivalent_length(2.0 * math.pi / t0, c.g))

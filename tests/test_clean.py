@@ -1,0 +1,94 @@
+"""Cleaning: gaps, spikes, out-of-range and saturated samples, time order, blocks."""
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from pendulum_id.clean import Cleaner, CleanConfig, isolated_spikes
+from pendulum_id.errors import ParameterError, PendulumIdError
+from pendulum_id.physics import STANDARD_GRAVITY as G
+
+
+def _signal(n=2000, rate=500.0, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate
+    a_t = 0.5 * np.sin(2 * np.pi * 0.8 * t) + rng.normal(0, 0.03, n)
+    a_n = G + 2 * np.sin(2 * np.pi * 1.6 * t) + rng.normal(0, 0.03, n)
+    return t, a_t, a_n
+
+
+def _run(cleaner, t, a_t, a_n, cuts=()):
+    parts = [cleaner.process(t[a:b], a_t[a:b], a_n[a:b])
+             for a, b in zip((0, *cuts), (*cuts, len(t)))]
+    parts.append(cleaner.finish())
+    return [np.concatenate([p[k] for p in parts]) for k in range(3)]
+
+
+def test_clean_signal_passes_untouched():
+    t, a_t, a_n = _signal()
+    c = Cleaner(CleanConfig(500.0))
+    out = _run(c, t, a_t, a_n)
+    assert_array_equal(out[0], t)
+    assert_array_equal(out[1], a_t)
+    assert c.report.samples_in == c.report.samples_out == 2000
+    assert c.report.rejected == 0 and c.report.gap_count == 0
+
+
+def test_spikes_rejected_and_counted():
+    t, a_t, a_n = _signal()
+    a_t[[100, 700]] += [8.0, -6.0]
+    a_n[1500] += 5.0
+    c = Cleaner(CleanConfig(500.0))
+    out = _run(c, t, a_t, a_n, cuts=(700, 701, 1501))      # spikes on block edges too
+    assert c.report.spikes == 3
+    assert len(out[0]) == 1997
+    assert not np.isin([t[100], t[700], t[1500]], out[0]).any()
+
+
+def test_isolated_spikes_needs_agreeing_neighbours():
+    x = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 5.0, 5.0, 0.0])
+    assert_array_equal(isolated_spikes(x, 2.0), [0, 0, 1, 0, 0, 0, 0, 0])   # a step pair is kept
+
+
+def test_gaps_reported_not_filled():
+    t, a_t, a_n = _signal()
+    keep = np.ones(len(t), bool)
+    keep[300:320] = False            # 20 samples lost
+    keep[1000:1005] = False          # 5 samples lost
+    c = Cleaner(CleanConfig(500.0))
+    out = _run(c, t[keep], a_t[keep], a_n[keep], cuts=(300, 900))
+    rep = c.report
+    assert rep.gap_count == 2
+    assert rep.lost_samples == 25
+    assert rep.gap_duration == pytest.approx(25 / 500.0, rel=1e-9)
+    assert rep.gaps[0][0] == pytest.approx(t[299])
+    assert len(out[0]) == keep.sum()                   # nothing invented
+
+
+def test_out_of_range_not_finite_and_saturation():
+    t, a_t, a_n = _signal()
+    a_n[50] = 9 * G              # beyond the +-5 g range: cannot come from the sensor
+    a_t[60] = np.nan
+    a_t[400:404] = 5 * G         # saturated: kept, flagged
+    c = Cleaner(CleanConfig(500.0))
+    out = _run(c, t, a_t, a_n)
+    rep = c.report
+    assert rep.out_of_range == 1 and rep.not_finite == 1
+    assert rep.saturated == 4
+    assert rep.saturated_t[0] == pytest.approx(t[400])
+    assert len(out[0]) == 1998
+    d = rep.to_dict()
+    assert d["rejected"] == {"spikes": 0, "out_of_range": 1, "not_finite": 1}
+
+
+def test_time_must_increase_even_across_blocks():
+    t, a_t, a_n = _signal(100)
+    c = Cleaner(CleanConfig(500.0))
+    c.process(t[:50], a_t[:50], a_n[:50])
+    with pytest.raises(PendulumIdError, match="time does not increase: 0.096 after 0.098"):
+        c.process(t[48:], a_t[48:], a_n[48:])
+
+
+def test_clean_config_validation():
+    with pytest.raises(ParameterError, match="sample_rate must be a positive number, got -5"):
+        CleanConfig(-5)

@@ -1,0 +1,89 @@
+"""The Kalman stage against the scalar recurrence, and decimation."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from pendulum_id.decimate import Decimator
+from pendulum_id.errors import ParameterError
+from pendulum_id.kalman import PAPER_Q_N, PAPER_Q_T, PAPER_R, KalmanConfig, KalmanFilter, scalar_kalman
+
+
+def _recurrence(z, q, r):
+    """The paper's recurrence, literally: p += q; k = p/(p+r); x += k(z-x); p *= 1-k."""
+    x, p, out = z[0], r, []
+    for zi in z:
+        p += q
+        k = p / (p + r)
+        x += k * (zi - x)
+        p *= 1 - k
+        out.append(x)
+    return np.array(out)
+
+
+def test_scalar_kalman_is_the_recurrence():
+    z = np.random.default_rng(1).normal(size=500)
+    assert_array_equal(scalar_kalman(z, 0.617, 0.022), _recurrence(z, 0.617, 0.022))
+
+
+def test_stage_matches_recurrence_on_both_axes():
+    rng = np.random.default_rng(2)
+    zt, zn = rng.normal(0, 1, 20000), rng.normal(9.8, 1, 20000)
+    xt, xn = KalmanFilter().process(zt, zn)
+    assert_allclose(xt, _recurrence(zt, PAPER_Q_T, PAPER_R), rtol=1e-12, atol=1e-12)
+    assert_allclose(xn, _recurrence(zn, PAPER_Q_N, PAPER_R), rtol=1e-12, atol=1e-12)
+
+
+def test_stage_gives_identical_output_for_any_blocks():
+    rng = np.random.default_rng(3)
+    zt, zn = rng.normal(size=5000), rng.normal(size=5000)
+    whole = KalmanFilter().process(zt, zn)
+    kf = KalmanFilter()
+    cuts = np.sort(rng.choice(np.arange(1, 5000), 40, replace=False))
+    parts = [kf.process(a, b) for a, b in zip(np.split(zt, cuts), np.split(zn, cuts))]
+    assert_array_equal(np.concatenate([p[0] for p in parts]), whole[0])
+    assert_array_equal(np.concatenate([p[1] for p in parts]), whole[1])
+
+
+def test_steady_gain_is_the_riccati_solution():
+    q, r = PAPER_Q_N, PAPER_R
+    p_prior = (q + math.sqrt(q * q + 4 * q * r)) / 2           # P^2 - qP - qr = 0
+    k_ss = p_prior / (p_prior + r)
+    kf = KalmanFilter()
+    kf.process(np.zeros(200), np.zeros(200))
+    assert kf._n.steady_gain == pytest.approx(k_ss, rel=1e-12)
+    assert k_ss == pytest.approx(0.921, abs=1e-3)       # the paper's filter hardly smooths
+
+
+def test_kalman_config_validation():
+    with pytest.raises(ParameterError, match="r_t must be a positive number, got 0"):
+        KalmanConfig(r_t=0)
+    with pytest.raises(ParameterError, match="q_n must be a number >= 0"):
+        KalmanConfig(q_n=-1)
+
+
+@pytest.mark.parametrize("mode", ["pick", "mean"])
+def test_decimator_across_blocks(mode):
+    t = np.arange(1003.0)
+    x = np.random.default_rng(4).normal(size=1003)
+    whole = Decimator(10, mode).process(t, x, 2 * x)
+    dec = Decimator(10, mode)
+    parts = [dec.process(t[a:b], x[a:b], 2 * x[a:b]) for a, b in
+             [(0, 3), (3, 17), (17, 500), (500, 501), (501, 1003)]]
+    for k in range(3):
+        assert_array_equal(np.concatenate([p[k] for p in parts]), whole[k])
+    if mode == "pick":
+        assert_array_equal(whole[0], np.arange(0, 1003, 10))
+    else:
+        assert len(whole[0]) == 100
+        assert_allclose(whole[0], np.arange(100) * 10 + 4.5)
+        assert_allclose(whole[1][3], x[30:40].mean(), rtol=1e-14)
+
+
+def test_decimator_rejects_bad_options():
+    with pytest.raises(ParameterError, match="decimation must be an integer >= 1, got 0"):
+        Decimator(0)
+    with pytest.raises(ParameterError, match="decimation mode must be one of 'pick', 'mean'"):
+        Decimator(10, "median")

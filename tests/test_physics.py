@@ -1,0 +1,93 @@
+"""Equations 1-6 and the sensor model against hand-computed values."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from pendulum_id import physics as ph
+
+G = ph.STANDARD_GRAVITY
+
+
+def test_eq1_static_angle():
+    assert ph.static_angle(G * math.sin(math.radians(30)), G * math.cos(math.radians(30))) \
+        == pytest.approx(math.radians(30), abs=1e-15)
+    assert ph.static_angle(-1.0, 1.0) == pytest.approx(-math.pi / 4, abs=1e-15)
+
+
+def test_eq2_bottom_angular_velocity():
+    # a_n = g + r*phi'^2 with r = 0.5, phi' = 2 -> a_n = g + 2
+    assert ph.bottom_angular_velocity(G + 2.0, 0.5) == pytest.approx(2.0, rel=1e-14)
+    assert ph.bottom_angular_velocity(G - 0.1, 0.5) == 0.0      # noise below g reads 0
+
+
+def test_eq3_turning_point_amplitude():
+    assert ph.turning_point_amplitude(G / 2) == pytest.approx(math.pi / 3, rel=1e-14)
+    assert ph.turning_point_amplitude(G) == 0.0
+    assert ph.turning_point_amplitude(1.2 * G) == 0.0           # clipped, not NaN
+
+
+def test_eq4_angular_frequency():
+    assert ph.angular_frequency(2.0) == pytest.approx(math.pi, rel=1e-15)
+    # the paper's Table 2 period T = 1.2507 s gives 2*pi/T = 5.023735 rad/s by eq. 4 (the
+    # paper prints 5.0273, which is not 2*pi/1.2507; we follow the equation)
+    assert ph.angular_frequency(1.2507) == pytest.approx(5.023735, abs=1e-6)
+
+
+def test_eq5_damping_paper_and_exact():
+    # ln(1 - (10 - 8)/8)/2 = ln(0.75)/2
+    assert ph.damping_paper(10.0, 8.0, 2.0) == pytest.approx(-0.14384103622589045, rel=1e-14)
+    assert ph.damping_exact(10.0, 8.0, 2.0) == pytest.approx(math.log(0.8) / 2, rel=1e-14)
+    # signs of the amplitudes do not matter, only their magnitudes
+    assert ph.damping_paper(-10.0, -8.0, 2.0) == ph.damping_paper(10.0, 8.0, 2.0)
+    # eq. 5 agrees with the exact decrement to first order
+    d_exact = -0.019
+    phi1, T = 0.5, 1.25
+    phi2 = phi1 * math.exp(d_exact * T)
+    assert ph.damping_paper(phi1, phi2, T) == pytest.approx(d_exact, rel=0.03)
+
+
+def test_eq6_prediction_error():
+    assert ph.prediction_error(5.0, 4.5) == pytest.approx(0.5)
+    assert ph.predicted_next_amplitude(0.5, 1.25, -0.02) == pytest.approx(
+        -0.5 * math.exp(-0.02 * 0.625), rel=1e-15)
+
+
+def test_damped_course_and_derivatives():
+    amp, w, d = 0.6, 5.0, -0.02
+    phi, om, eps = ph.damped_course(0.0, amp, w, d)
+    assert phi == pytest.approx(amp)
+    assert om == pytest.approx(d * amp)
+    assert eps == pytest.approx((d * d - w * w) * amp)
+    tau = np.linspace(0, 2, 2001)
+    phi, om, eps = ph.damped_course(tau, amp, w, d)
+    h = tau[1] - tau[0]
+    assert_allclose(np.gradient(phi, h)[5:-5], om[5:-5], atol=1e-4)
+    assert_allclose(np.gradient(om, h)[5:-5], eps[5:-5], atol=1e-3)
+
+
+def test_specific_force_measurement_equations():
+    a_t, a_n = ph.specific_force(0.0, 2.0, 0.0, 0.5)
+    assert a_t == pytest.approx(0.0) and a_n == pytest.approx(G + 2.0)
+    a_t, a_n = ph.specific_force(math.radians(90), 0.0, 1.0, 0.5)
+    assert a_t == pytest.approx(0.5 + G) and a_n == pytest.approx(0.0, abs=1e-12)
+
+
+def test_tangential_sign_and_equivalent_length():
+    assert ph.tangential_sign(0.42, 0.388) == -1        # the paper's pendulum
+    assert ph.tangential_sign(0.30, 0.388) == 1
+    assert ph.equivalent_length(math.sqrt(G / 0.388)) == pytest.approx(0.388, rel=1e-14)
+
+
+def test_period_amplitude_factor():
+    assert ph.period_amplitude_factor(0.0) == 1.0
+    assert ph.period_amplitude_factor(0.5) == pytest.approx(1 + 0.25 / 16 + 11 * 0.0625 / 3072)
+    # about +3 % at 40 degrees (DESIGN §2)
+    assert ph.period_amplitude_factor(math.radians(40)) == pytest.approx(1.0313, abs=5e-4)
+
+
+def test_counts_conversion():
+    assert_allclose(ph.counts_to_acceleration([2048, 2304, 1792]), [0.0, G, -G], rtol=1e-15)
+    assert_allclose(ph.acceleration_to_counts([0.0, G, -G, 100 * G]), [2048, 2304, 1792, 4095])
