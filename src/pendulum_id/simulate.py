@@ -20,10 +20,9 @@ from __future__ import annotations
 import json
 import math
 import os
-import uuid
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -33,6 +32,7 @@ from . import physics
 from .errors import InputError, ParameterError
 from .physics import ADIS_COUNTS_PER_G, ADIS_RANGE_G, STANDARD_GRAVITY
 from .recording import Recording
+from .sinks import atomic_write
 from .validation import check_int, check_nonnegative, check_positive
 
 #: Integration tolerances (DOP853): the angle is good to ~1e-9 rad.
@@ -562,20 +562,6 @@ def simulate(config: SimulationConfig | None = None) -> tuple[Recording, Truth]:
     return rec, truth
 
 
-def _atomic_write(path: str | os.PathLike, write: Callable[[Any], None]) -> None:
-    """Write ``path`` through ``write(fileobj)`` into a temp file in its directory, then
-    os.replace it: readers never see a partial file; on error nothing is left behind."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "x", encoding="utf-8", newline="\n") as f:   # umask permissions
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def write_csv(recording: Recording, path: str | os.PathLike, counts: bool = False) -> None:
     """Write a recording as CSV, atomically.
 
@@ -596,13 +582,13 @@ def write_csv(recording: Recording, path: str | os.PathLike, counts: bool = Fals
         cols = [recording.a_t, recording.a_n]
         header, fmt = "t,a_t,a_n", "%.7f,%.6f,%.6f"
     data = np.column_stack([recording.t, *cols])
-    _atomic_write(path, lambda f: np.savetxt(f, data, fmt=fmt, header=header, comments=""))
+    atomic_write(path, lambda f: np.savetxt(f, data, fmt=fmt, header=header, comments=""))
 
 
 def save_truth(truth: Truth, path: str | os.PathLike, samples: bool = True) -> None:
     """Write :meth:`Truth.to_json_dict` as JSON, atomically (temp file + os.replace)."""
     d = truth.to_json_dict(samples=samples)
-    _atomic_write(path, lambda f: json.dump(d, f))
+    atomic_write(path, lambda f: json.dump(d, f))
 
 
 def load_truth(path: str | os.PathLike) -> Truth:
