@@ -1,0 +1,54 @@
+"""Event detectors on synthetic 50 Hz streams with known extremes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from pendulum_id.events import ExtremumDetector, ReleaseDetector, StopDetector, robust_noise
+from pendulum_id.physics import STANDARD_GRAVITY as G
+
+
+def test_extrema_of_a_noisy_cosine_at_the_right_times():
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 10, 0.02)
+    a_n = G - 2.0 * np.cos(2 * np.pi * t) + rng.normal(0, 0.03, len(t))   # minima at 0, 1, 2...
+    det = ExtremumDetector()
+    det.reset(t[0], a_n[0], 0.0, 0)
+    found = [e for e in (det.update(ti, v, 0.0) for ti, v in zip(t[1:], a_n[1:])) if e]
+    mins = [e.t for e in found if e.kind == "min"]
+    maxs = [e.t for e in found if e.kind == "max"]
+    assert np.allclose(mins, np.arange(1, 10), atol=0.05)        # each minimum once
+    assert np.allclose(maxs, np.arange(0.5, 9.6, 1.0), atol=0.05)
+    assert all(a.kind != b.kind for a, b in zip(found, found[1:]))  # they alternate
+
+
+def test_release_after_rest_with_static_angle():
+    rng = np.random.default_rng(1)
+    t = np.arange(0, 4, 0.02)
+    phi0 = math.radians(-30)
+    a_t = np.where(t < 2.0, G * math.sin(phi0), 0.4) + rng.normal(0, 0.03, len(t))
+    a_n = np.full(len(t), G * math.cos(phi0)) + rng.normal(0, 0.03, len(t))
+    det = ReleaseDetector()
+    rel = next(r for r in (det.update(*x) for x in zip(t, a_t, a_n)) if r)
+    assert rel.t == pytest.approx(2.0, abs=0.021)
+    assert math.degrees(rel.static_angle) == pytest.approx(-30.0, abs=0.05)   # eq. 1
+
+
+def test_release_gives_up_when_moving_from_the_start():
+    t = np.arange(0, 3, 0.02)
+    det = ReleaseDetector()
+    assert not any(det.update(ti, math.sin(5 * ti), G) for ti in t)
+    assert det.gave_up
+
+
+def test_stop_when_only_noise_is_left():
+    rng = np.random.default_rng(2)
+    t = np.arange(0, 20, 0.02)
+    amp = np.where(t < 10.0, 0.5, 0.0)
+    a_t = amp * np.sin(5 * t) + rng.normal(0, 0.03, len(t))
+    a_n = G + rng.normal(0, 0.03, len(t))
+    det = StopDetector()
+    stop = next(s for s in (det.update(*x, 1.25) for x in zip(t, a_t, a_n)) if s)
+    assert 10.0 <= stop.t <= 10.3
+    assert robust_noise(rng.normal(0, 0.03, 5000)) == pytest.approx(0.03, rel=0.05)
