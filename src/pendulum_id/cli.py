@@ -16,7 +16,7 @@ from .errors import NoSwingError, PendulumIdError
 from .kalman import KalmanConfig, PAPER_Q_N, PAPER_Q_T, PAPER_R
 from .pipeline import METHODS, AnalysisConfig, analyze
 from .readers import read_recording
-from .sinks import format_tables, write_angle_csv, write_json
+from .sinks import StagedOutputs, angle_writer, format_tables, json_writer
 
 EXIT_BAD_INPUT = 2
 
@@ -69,10 +69,11 @@ def _run_analysis(recording, args: argparse.Namespace, name: str):
         result = analyze(recording, config)
     except NoSwingError as exc:
         raise NoSwingError(f"no swing found in {name}: {exc}") from None
-    if args.json:
-        write_json(result.to_dict(), args.json)
-    if args.angle_out:
-        write_angle_csv(result.course, args.angle_out)
+    with StagedOutputs() as out:              # all the outputs, or none of them
+        if args.json:
+            out.add(args.json, json_writer(result.to_dict()))
+        if args.angle_out:
+            out.add(args.angle_out, angle_writer(result.course))
     if not args.quiet:
         print(format_tables(result))
     return result
@@ -86,12 +87,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .simulate import SimulationConfig, save_truth, simulate, write_csv
+    from .simulate import SimulationConfig, csv_writer, simulate, truth_writer
     fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(SimulationConfig)}
     rec, truth = simulate(SimulationConfig(**fields))
-    write_csv(rec, args.output, counts=args.counts)
-    if args.truth:
-        save_truth(truth, args.truth)
+    with StagedOutputs() as out:              # the recording and its truth, or neither
+        out.add(args.output, csv_writer(rec, counts=args.counts))
+        if args.truth:
+            out.add(args.truth, truth_writer(truth))
     if not args.quiet:
         print(f"{args.output}: {len(rec)} samples, {rec.duration:.2f} s at "
               f"{rec.sample_rate:.3f} Hz, {len(truth.turning_points)} turning points"

@@ -72,13 +72,15 @@ class Identifier:
     turning_points: list[TurningPoint] = field(default_factory=list)
     periods: list[Period] = field(default_factory=list)
     _chain_start: int = 0
+    _sums: dict = field(default_factory=lambda: {"left": [0, 0.0, 0.0], "right": [0, 0.0, 0.0]})
+    _params: Parameters | None = None
 
     def add(self, tp: TurningPoint) -> Period | None:
         """Add the next turning point; returns the period it completes, if any."""
         tps = self.turning_points
         if len(tps) - self._chain_start >= 2:
-            halves = np.diff([p.t for p in tps[self._chain_start:]])
-            if tp.t - tps[-1].t > 1.5 * float(np.median(halves)):
+            recent = [p.t for p in tps[max(self._chain_start, len(tps) - 9):]]
+            if tp.t - tps[-1].t > 1.5 * float(np.median(np.diff(recent))):
                 self._chain_start = len(tps)            # a turning point was missed
         tps.append(tp)
         k = len(tps) - 1
@@ -92,15 +94,19 @@ class Identifier:
             delta = float(physics.damping_exact(first.angle, tp.angle, period))
         p = Period(first.t, tp.side, period, delta, first.angle, tp.angle)
         self.periods.append(p)
+        s = self._sums[p.side]
+        s[0] += 1
+        s[1] += period
+        s[2] += delta
+        means = [(s[1] / s[0], s[2] / s[0]) for s in self._sums.values() if s[0]]
+        T = sum(m[0] for m in means) / len(means)
+        self._params = Parameters(T, 2.0 * math.pi / T,                           # eq. 4
+                                  sum(m[1] for m in means) / len(means))
         return p
 
     def moving_average(self) -> Parameters | None:
         """The parameters averaged over every period so far (left and right weighted equally)."""
-        if not self.periods:
-            return None
-        T = side_means(self.periods, "period")["average"]
-        d = side_means(self.periods, "delta")["average"]
-        return Parameters(T, 2.0 * math.pi / T, d)                                # eq. 4
+        return self._params
 
     def table2(self, min_amplitude: float = 0.0) -> dict[str, dict[str, float | None]]:
         """T, omega1, delta as {left, right, average} over the periods whose two amplitudes

@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from .validation import check_nonnegative, check_positive
 
@@ -90,6 +89,7 @@ class _Channel:
                 self.zi = np.array([(1.0 - k) * self.x])
             self.p = p_next
         if i < len(z):
+            from scipy.signal import lfilter     # imported here: scipy.signal is slow to import
             k = self.steady_gain
             out[i:], self.zi = lfilter([k], [1.0, -(1.0 - k)], z[i:], zi=self.zi)
             self.x = float(out[-1])

@@ -21,7 +21,8 @@ import json
 import math
 import os
 from dataclasses import asdict, dataclass, field
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import IO, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -561,13 +562,12 @@ def simulate(config: SimulationConfig | None = None) -> tuple[Recording, Truth]:
     return rec, truth
 
 
-def write_csv(recording: Recording, path: str | os.PathLike, counts: bool = False) -> None:
-    """Write a recording as CSV, atomically.
+def csv_writer(recording: Recording, counts: bool = False) -> Callable[[IO[str]], None]:
+    """A writer of ``recording`` as CSV, for :func:`write_csv` or ``sinks.StagedOutputs``.
 
     Parameters
     ----------
     recording : Recording
-    path : path-like
     counts : bool
         False: header ``t,a_t,a_n`` (s, m/s^2; t with 7 decimals, accelerations %.6f).
         True: header ``t,x,y`` with ADIS16006 counts (integers) of a_t and a_n from
@@ -581,13 +581,23 @@ def write_csv(recording: Recording, path: str | os.PathLike, counts: bool = Fals
         cols = [recording.a_t, recording.a_n]
         header, fmt = "t,a_t,a_n", "%.7f,%.6f,%.6f"
     data = np.column_stack([recording.t, *cols])
-    atomic_write(path, lambda f: np.savetxt(f, data, fmt=fmt, header=header, comments=""))
+    return lambda f: np.savetxt(f, data, fmt=fmt, header=header, comments="")
+
+
+def write_csv(recording: Recording, path: str | os.PathLike, counts: bool = False) -> None:
+    """Write a recording as CSV (see :func:`csv_writer`), atomically."""
+    atomic_write(path, csv_writer(recording, counts))
+
+
+def truth_writer(truth: Truth, samples: bool = True) -> Callable[[IO[str]], None]:
+    """A writer of :meth:`Truth.to_json_dict` as JSON."""
+    d = truth.to_json_dict(samples=samples)
+    return lambda f: json.dump(d, f)
 
 
 def save_truth(truth: Truth, path: str | os.PathLike, samples: bool = True) -> None:
     """Write :meth:`Truth.to_json_dict` as JSON, atomically (temp file + os.replace)."""
-    d = truth.to_json_dict(samples=samples)
-    atomic_write(path, lambda f: json.dump(d, f))
+    atomic_write(path, truth_writer(truth, samples))
 
 
 def load_truth(path: str | os.PathLike) -> Truth:

@@ -22,32 +22,92 @@ from .result import Course, Result
 ANGLE_HEADER = "t,phi_deg,omega_rad_s,epsilon_rad_s2,mode"
 
 
+class StagedOutputs:
+    """Several output files that appear together or not at all.
+
+    Each :meth:`add` writes to a temporary file in the target folder; :meth:`commit` renames
+    them all into place. Used as a context manager, an error discards every temporary file and
+    leaves the folders as they were.
+
+    Examples
+    --------
+    >>> with StagedOutputs() as out:                       # doctest: +SKIP
+    ...     out.add("a.json", lambda fh: fh.write("{}"))
+    ...     out.add("b.csv", lambda fh: fh.write("t\\n"))
+    """
+
+    def __init__(self) -> None:
+        self._staged: list[tuple[str, Path]] = []
+
+    def add(self, path: str | os.PathLike, write: Callable[[IO[str]], None]) -> None:
+        """Write one file through ``write(fh)`` to its temporary file.
+
+        Raises
+        ------
+        InputError
+            The folder does not exist or is not writable (the message names the path).
+        """
+        path = Path(path)
+        folder = path.parent if str(path.parent) else Path(".")
+        if path.is_dir():
+            raise InputError(f"{path}: cannot write: is a directory")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        self._staged.append((tmp, path))
+        try:
+            os.fchmod(fd, 0o666 & ~_umask())      # the permissions a plain open() would give
+            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+                write(fh)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+    def commit(self) -> None:
+        """Rename every staged file into place."""
+        try:
+            for tmp, path in self._staged:
+                os.replace(tmp, path)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        finally:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove the temporary files not yet renamed."""
+        for tmp, _ in self._staged:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        self._staged = []
+
+    def __enter__(self) -> "StagedOutputs":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[str]], None]) -> None:
-    """Write a text file through ``write(fh)`` to a temporary file, then rename it to ``path``.
+    """Write one text file through ``write(fh)`` to a temporary file, then rename it to ``path``.
 
     Raises
     ------
     InputError
         The folder does not exist or is not writable (the message names the path).
     """
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-        raise
+    with StagedOutputs() as out:
+        out.add(path, write)
 
 
 def _jsonable(x):
@@ -63,10 +123,15 @@ def _jsonable(x):
     return x
 
 
+def json_writer(data: dict) -> Callable[[IO[str]], None]:
+    """A writer of ``data`` as indented JSON (NaN written as null)."""
+    text = json.dumps(_jsonable(data), indent=1, allow_nan=False)
+    return lambda fh: fh.write(text + "\n")
+
+
 def write_json(data: dict, path: str | os.PathLike) -> None:
     """Write a dict as indented JSON, atomically."""
-    text = json.dumps(_jsonable(data), indent=1, allow_nan=False)
-    atomic_write(path, lambda fh: fh.write(text + "\n"))
+    atomic_write(path, json_writer(data))
 
 
 def format_angle_rows(rows: np.ndarray) -> str:
@@ -76,14 +141,14 @@ def format_angle_rows(rows: np.ndarray) -> str:
     out = np.empty((len(rows), 5))
     out[:, 0] = rows[:, 0]
     out[:, 1] = np.degrees(rows[:, 1])
-    out[:, 2:4] = rows[:, 2:4]
+    out[:, 2:] = rows[:, 2:]
     lines = [f"{t:.6f},{p:.5f},{w:.6f},{e:.5f},{int(m)}"
              for t, p, w, e, m in out.tolist()]
     return "\n".join(lines) + "\n"
 
 
-def write_angle_csv(course: Course, path: str | os.PathLike) -> None:
-    """Write the angle course ``t,phi_deg,omega_rad_s,epsilon_rad_s2,mode``, atomically.
+def angle_writer(course: Course) -> Callable[[IO[str]], None]:
+    """A writer of the angle course ``t,phi_deg,omega_rad_s,epsilon_rad_s2,mode``.
 
     Undefined values (mode 0, before the first identification) are written as ``nan``.
     """
@@ -92,7 +157,12 @@ def write_angle_csv(course: Course, path: str | os.PathLike) -> None:
         rows = course.rows
         for start in range(0, len(rows), 100_000):
             fh.write(format_angle_rows(rows[start:start + 100_000]))
-    atomic_write(path, write)
+    return write
+
+
+def write_angle_csv(course: Course, path: str | os.PathLike) -> None:
+    """Write the angle course (see :func:`angle_writer`), atomically."""
+    atomic_write(path, angle_writer(course))
 
 
 def _f(x: float | None, fmt: str) -> str:
