@@ -53,6 +53,7 @@ def side_means(periods: list[Period], value: str) -> dict[str, float | None]:
     out: dict[str, float | None] = {}
     for side in ("left", "right"):
         vals = [getattr(p, value) for p in periods if p.side == side]
+        vals = [v for v in vals if math.isfinite(v)]
         out[side] = float(np.mean(vals)) if vals else None
     both = [v for v in (out["left"], out["right"]) if v is not None]
     out["average"] = float(np.mean(both)) if both else None
@@ -95,10 +96,13 @@ class Identifier:
         p = Period(first.t, tp.side, period, delta, first.angle, tp.angle)
         self.periods.append(p)
         s = self._sums[p.side]
-        s[0] += 1
-        s[1] += period
-        s[2] += delta
+        if math.isfinite(delta):        # eq. 5 has no value when noise makes phi2 < phi1/2
+            s[0] += 1
+            s[1] += period
+            s[2] += delta
         means = [(s[1] / s[0], s[2] / s[0]) for s in self._sums.values() if s[0]]
+        if not means:
+            return p
         T = sum(m[0] for m in means) / len(means)
         self._params = Parameters(T, 2.0 * math.pi / T,                           # eq. 4
                                   sum(m[1] for m in means) / len(means))
