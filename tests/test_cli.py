@@ -104,10 +104,10 @@ def sim(tmp_path_factory) -> SimpleNamespace:
 
 @pytest.fixture(scope="module")
 def analyzed(sim, tmp_path_factory) -> SimpleNamespace:
-    """``analyze`` of the simulation with --radius, --json and --angle-out."""
+    """``analyze --method paper`` of the simulation with --radius, --json and --angle-out."""
     d = tmp_path_factory.mktemp("analyzed")
     js, csv = d / "OUT.json", d / "OUT.csv"
-    rc, out, err = run_main(["analyze", sim.rec, "--radius", RADIUS,
+    rc, out, err = run_main(["analyze", sim.rec, "--radius", RADIUS, "--method", "paper",
                              "--json", js, "--angle-out", csv])
     assert rc == 0, err
     return SimpleNamespace(dir=d, json_path=js, csv_path=csv, rc=rc, stdout=out, stderr=err,

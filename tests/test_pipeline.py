@@ -103,10 +103,10 @@ def test_block_size_invariance():
     cfg = dataclasses.replace(paper_demo_config(), duration=40.0, seed=5, spikes=0.001,
                               loss=0.005)
     rec, _ = simulate(cfg)
-    whole = analyze(rec, radius=0.42)
+    whole = analyze(rec, radius=0.42, method="paper")
     rng = np.random.default_rng(42)
     for trial in range(3):
-        an = Analyzer(AnalysisConfig(sample_rate=rec.sample_rate, radius=0.42),
+        an = Analyzer(AnalysisConfig(sample_rate=rec.sample_rate, radius=0.42, method="paper"),
                       source=rec.meta["source"])
         i, rows = 0, []
         while i < len(rec):
@@ -122,7 +122,7 @@ def test_block_size_invariance():
 def test_sensor_inside_centre_of_oscillation_flips_polarity():
     cfg = SimulationConfig(radius=0.2, noise=0.03, duration=30.0, seed=8)
     rec, truth = simulate(cfg)
-    res = analyze(rec, radius=0.2)
+    res = analyze(rec, radius=0.2, method="paper")
     assert res.tangential_sign == 1
     pairs = _match(res, truth)
     assert len(pairs) == len(res.turning_points)
@@ -131,7 +131,7 @@ def test_sensor_inside_centre_of_oscillation_flips_polarity():
 
 def test_tangential_sign_override_is_used():
     rec, truth = simulate(SimulationConfig(noise=0.03, duration=20.0, seed=9))
-    res = analyze(rec, radius=0.42, tangential_sign=1)        # the wrong polarity, on purpose
+    res = analyze(rec, radius=0.42, method="paper", tangential_sign=1)        # the wrong polarity, on purpose
     assert res.tangential_sign_source == "user"
     assert all(np.sign(tp.angle) == -np.sign(truth.turning_points[i, 1])
                for tp, i in _match(res, truth))
@@ -139,7 +139,7 @@ def test_tangential_sign_override_is_used():
 
 def test_swinging_from_the_start_has_no_release():
     rec, truth = simulate(SimulationConfig(hold=0.0, noise=0.03, duration=20.0, seed=10))
-    res = analyze(rec, radius=0.42)
+    res = analyze(rec, radius=0.42, method="paper")
     assert res.release is None
     assert res.to_dict()["release_t"] is None
     assert res.to_dict()["period_s"]["average"] == pytest.approx(1.265, rel=0.01)
@@ -150,7 +150,7 @@ def test_dry_friction_stops():
                            seed=4)
     rec, truth = simulate(cfg)
     assert truth.stop_t is not None and truth.stop_t < 65
-    res = analyze(rec, radius=0.42)
+    res = analyze(rec, radius=0.42, method="paper")
     assert res.stop is not None
     assert res.stop.t == pytest.approx(truth.stop_t, abs=2.0)
     assert math.degrees(res.stop.angle) == pytest.approx(math.degrees(truth.stop_angle), abs=0.5)
@@ -161,11 +161,11 @@ def test_dry_friction_stops():
 def test_held_still_is_no_swing():
     rec, _ = simulate(SimulationConfig(hold=10.0, duration=8.0, noise=0.03, seed=1))
     with pytest.raises(NoSwingError, match="only 0 turning points found"):
-        analyze(rec, radius=0.42)
+        analyze(rec, radius=0.42, method="paper")
 
 
 def test_config_validation():
-    with pytest.raises(ParameterError, match="method must be one of 'paper', got 'magic'"):
+    with pytest.raises(ParameterError, match="method must be one of 'improved', 'paper', got 'magic'"):
         AnalysisConfig(sample_rate=500.0, method="magic")
     with pytest.raises(ParameterError, match="radius must be a positive number, got -1"):
         AnalysisConfig(sample_rate=500.0, radius=-1)

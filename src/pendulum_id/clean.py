@@ -62,6 +62,7 @@ class CleaningReport:
     not_finite: int = 0
     saturated: int = 0
     saturated_t: list[float] = field(default_factory=list)
+    spike_t: list[float] = field(default_factory=list)
     gap_count: int = 0
     gap_duration: float = 0.0
     lost_samples: int = 0
@@ -77,6 +78,7 @@ class CleaningReport:
             "rejected": {"spikes": self.spikes, "out_of_range": self.out_of_range,
                          "not_finite": self.not_finite},
             "saturated": self.saturated, "saturated_t": self.saturated_t,
+            "spike_t": self.spike_t,
             "gaps": {"count": self.gap_count, "total_s": self.gap_duration,
                      "lost_samples": self.lost_samples,
                      "list": [{"t": t, "duration_s": d, "lost_samples": n}
@@ -180,6 +182,9 @@ class Cleaner:
         rep.not_finite += int((~finite).sum())
         rep.out_of_range += int((finite & ~in_range).sum())
         rep.spikes += int(spike.sum())
+        if spike.any() and len(rep.spike_t) < MAX_LISTED:
+            rep.spike_t.extend(float(x) for x in
+                               full[0, sel][spike][:MAX_LISTED - len(rep.spike_t)])
         sat = keep & (np.abs(acc) >= self._limit * 0.999).any(axis=0)
         if sat.any():
             rep.saturated += int(sat.sum())

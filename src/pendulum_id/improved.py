@@ -220,3 +220,246 @@ def repair_chain(state: FitState, rep: FitReport) -> tuple[FitState, int]:
     new = Windows(t0, amp, win.start, win.stop, win.hold_back)
     return FitState(new, state.w02, state.sensor, state.law, state.radius, state.g,
                     state.rests, state.sigma), n_bad
+
+
+# ----------------------------------------------------------------------------- the result
+
+def coarse_config(config) -> "AnalysisConfig":
+    """The paper's method as the coarse pass: the same settings, but smoothed harder so a noisy
+    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz)."""
+    from .kalman import KalmanConfig
+    from .pipeline import AnalysisConfig
+    r = 0.022
+    q = r * (2.0 * math.pi * 8.0 / config.sample_rate) ** 2
+    return AnalysisConfig(sample_rate=config.sample_rate, radius=config.radius, method="paper",
+                          g=config.g, tangential_sign=config.tangential_sign,
+                          mode1_threshold_deg=config.mode1_threshold_deg,
+                          kalman=KalmanConfig(q_t=q, q_n=q, r_t=r, r_n=r),
+                          spike_threshold=config.spike_threshold, range_g=config.range_g)
+
+
+def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
+    """The last window with a swing in it, and the stop (time, angle) if the swing stopped.
+
+    With dry friction the law is followed from the last measured amplitude until it sticks;
+    without, the swing never stops (it may only fall below what the noise lets one see).
+    """
+    state = F.state
+    K = len(state.windows)
+    idx = np.flatnonzero(sig)
+    if not len(idx):
+        return -1, None, None
+    last = int(idx[-1])
+    for k in idx:                            # before the first run of 3 windows without signal
+        if k + 3 < K and not sig[k + 1:k + 4].any():
+            last = int(k)
+            break
+    # a swing that fades below the noise for good: trailing windows without signal
+    if state.law.dry <= 0.0:
+        return last, None, None
+    t, a = state.windows.t0[last:last + 1].copy(), state.windows.amp[last:last + 1].copy()
+    for _ in range(200):
+        tn, an = predict_next(state, t, a)
+        if not np.isfinite(tn[0]) or tn[0] > F.t_last:
+            return last, None, None
+        stuck = state.law.dry >= state.w02 * abs(math.sin(an[0]))
+        if stuck or tn[0] == t[0]:
+            return last, float(tn[0]), float(an[0])
+        t, a = tn, an
+    return last, None, None
+
+
+def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
+             se: np.ndarray) -> tuple[float | None, float | None]:
+    """Mean of per-period values and its standard error by linear propagation.
+
+    ``grads`` gives, per value, the window indices it depends on and the derivatives.
+    """
+    if not len(values):
+        return None, None
+    n = len(values)
+    g = np.zeros(len(se))
+    for (ix, d) in grads:
+        np.add.at(g, ix, d / n)
+    return float(np.mean(values)), float(math.sqrt(float(((g * se) ** 2).sum())))
+
+
+def analyze_improved(recording, config):
+    """Batch driver of the improved method: a :class:`Result` like the paper's, and more."""
+    from .identify import Parameters, Period, TurningPoint
+    from .events import Release, Stop
+    from .pipeline import Analyzer
+    from .predict import MODE0, MODE1, MODE2, REST, STOPPED, Prediction, Table1
+    from .result import Course, Result
+    from .damping import delta_at
+
+    if config.radius is None:
+        raise NoSwingError("the improved method needs the sensor radius (--radius)")
+    source = str(recording.meta.get("source", ""))
+    coarse_an = Analyzer(coarse_config(config), source=source)
+    coarse_an.feed(recording.t, recording.a_t, recording.a_n)
+    coarse = coarse_an.finish()
+    cleaner = Cleaner(CleanConfig(config.sample_rate, config.range_g, config.spike_threshold,
+                                  g=config.g))
+    parts = [cleaner.process(recording.t, recording.a_t, recording.a_n), cleaner.finish()]
+    t, a_t, a_n = (np.concatenate([p[i] for p in parts]) for i in range(3))
+    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g)
+    state, rep = F.state, F.report
+    win = state.windows
+    w0 = math.sqrt(state.w02)
+    sig = significant(state, rep)
+    # ends: windows cut by the end of the data are not measurements of a turning point
+    half = 0.5 * period_at_amplitude(np.abs(win.amp), w0)
+    inside = (win.t0 - 0.6 * half >= F.t_first) & (win.t0 + 0.6 * half <= F.t_last)
+    last, stop_t, stop_angle = find_stop(F, sig & inside)
+    use = np.zeros(len(win), bool)
+    use[:last + 1] = True
+    use &= inside & sig
+    k_idx = np.flatnonzero(use)
+    t0, amp = win.t0[k_idx], win.amp[k_idx]
+    se_a, se_t = rep.se_local[k_idx, 0], rep.se_local[k_idx, 1]
+    tps = [TurningPoint(float(a), float(b)) for a, b in zip(t0, amp)]
+
+    # release: where the first swing leaves the held arm (the model's own turning point)
+    release = None
+    rest_angle = state.rests[0].angle if state.rests else None
+    if F.release_t is not None and len(win) and win.hold_back[0]:
+        from .fit import _grid
+        h, n = _grid(state, win.amp[:1], state.w02)
+        bwd = integrate_half_swings(win.amp[:1], -1, state.w02, state.law, h, n, hold=[True])
+        t_rel = float(win.t0[0] - bwd.tau_turn[0]) if np.isfinite(bwd.tau_turn[0]) \
+            else F.release_t
+        release = Release(t_rel, rest_angle if rest_angle is not None
+                          else float(bwd.phi_turn[0]), coarse.release.rest_start)
+    stop = None
+    if stop_t is not None:
+        after = t > stop_t + 0.3
+        if after.sum() >= 50:           # the resting angle from the data, through the sensor model
+            ft, fn = state.sensor.invert(a_t[after].mean(), a_n[after].mean(), t[after].mean())
+            stop_angle = float(math.atan2(ft, fn))                                 # eq. 1
+        stop = Stop(stop_t, stop_angle)
+
+    # periods: every same-side pair of consecutive turning points (both measured)
+    periods, grads_T, grads_d = [], [], []
+    for j in range(len(k_idx) - 2):
+        if k_idx[j + 2] - k_idx[j] != 2:
+            continue                        # a window between them was not measured
+        T = float(t0[j + 2] - t0[j])
+        d = float(math.log(abs(amp[j + 2]) / abs(amp[j])) / T)
+        periods.append(Period(float(t0[j]), "left" if amp[j] > 0 else "right", T, d,
+                              float(amp[j]), float(amp[j + 2])))
+        grads_T.append((np.array([j, j + 2]), np.array([-1.0, 1.0])))
+        grads_d.append((np.array([j, j + 2]), np.array([-1.0 / (amp[j] * T),
+                                                        1.0 / (amp[j + 2] * T)])))
+    min_amp = math.radians(5.0)
+    table2 = {"period_s": {}, "omega1_rad_s": {}, "delta_per_s": {}, "count": {},
+              "se": {"period_s": {}, "omega1_rad_s": {}, "delta_per_s": {}}}
+    for side in ("left", "right", "average"):
+        sel = [i for i, p in enumerate(periods)
+               if (side == "average" or p.side == side)
+               and min(abs(p.amplitude1), abs(p.amplitude2)) >= min_amp]
+        if not sel:
+            sel = [i for i, p in enumerate(periods) if side == "average" or p.side == side]
+        Tm, Tse = _mean_se(np.array([periods[i].period for i in sel]),
+                           [grads_T[i] for i in sel], se_t)
+        dm, dse = _mean_se(np.array([periods[i].delta for i in sel]),
+                           [grads_d[i] for i in sel], se_a)
+        table2["period_s"][side], table2["se"]["period_s"][side] = Tm, Tse
+        table2["delta_per_s"][side], table2["se"]["delta_per_s"][side] = dm, dse
+        table2["omega1_rad_s"][side] = 2 * math.pi / Tm if Tm else None
+        table2["se"]["omega1_rad_s"][side] = 2 * math.pi / Tm ** 2 * Tse if Tm else None
+        table2["count"][side] = len(sel)
+
+    # predictions: the next amplitude from the fitted motion through each one (eq. 6)
+    thr = math.radians(config.mode1_threshold_deg)
+    t_next, a_next = predict_next(state, t0, amp)
+    predictions = []
+    for j in range(len(k_idx) - 1):
+        if k_idx[j + 1] - k_idx[j] == 1 and np.isfinite(a_next[j]):
+            predictions.append(Prediction(float(t0[j + 1]), float(a_next[j]), float(amp[j + 1]),
+                                          MODE1 if abs(amp[j]) >= thr else MODE2))
+    table1 = None
+    params_at = lambda a: Parameters(float(period_at_amplitude(abs(a), w0)),  # noqa: E731
+                                     2 * math.pi / float(period_at_amplitude(abs(a), w0)),
+                                     float(delta_at(np.array([a]), state.w02, state.law)[0]))
+    below = np.flatnonzero(np.abs(amp) < thr)
+    if len(below):
+        j = int(below[0])
+        table1 = Table1(float(t0[j]), float(amp[j]), params_at(amp[j]))
+    final = params_at(amp[-1]) if len(amp) else None
+
+    # the angle at every sample
+    from .estimate import angle_course
+    phi, om, eps = angle_course(state, t, release.t if release else None, rest_angle,
+                                stop.t if stop else None, stop.angle if stop else None)
+    kk = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, max(len(t0) - 1, 0))
+    env = np.abs(amp[kk]) if len(amp) else np.zeros(len(t))
+    mode = np.where(env >= thr, MODE1, MODE2)
+    t_release = release.t if release else F.t_first
+    period0 = 2 * math.pi / w0
+    mode = np.where(t < t_release + 2 * period0, MODE0, mode)
+    if release:
+        mode = np.where(t < release.t, REST, mode)
+    if stop:
+        mode = np.where(t >= stop.t, STOPPED, mode)
+    course = Course.empty(len(t))
+    course._cache[:] = np.column_stack([t, phi, om, eps, mode])
+
+    # what else the improved method knows
+    se_g = dict(zip(("w02",) + tuple(f"sensor_{i}" for i in range(8)), rep.se_global))
+    L = state.g / state.w02
+    se_w02 = float(rep.se_global[0])
+    amps_grid = np.radians([2.0, 5.0, 10.0, 20.0, 30.0, 40.0, 60.0])
+    amps_grid = amps_grid[amps_grid <= max(np.abs(amp).max() if len(amp) else 0, 0.0) * 1.05]
+    details = {
+        "period_model": {
+            "T0_s": period0, "T0_se_s": period0 * 0.5 * se_w02 / state.w02,
+            "omega0_rad_s": w0, "omega0_se_rad_s": 0.5 * se_w02 / w0,
+            "L_eq_m": L, "L_eq_se_m": state.g / state.w02 ** 2 * se_w02,
+            "tangential_sign": 1 if config.radius < L else -1,
+            "period_at_amplitude": [{"amplitude_deg": math.degrees(a),
+                                     "period_s": float(period_at_amplitude(a, w0))}
+                                    for a in amps_grid],
+        },
+        "damping": (F.damping.to_dict() if F.damping else None),
+        "delta_at_amplitude": [{"amplitude_deg": math.degrees(a),
+                                "delta_per_s": float(delta_at(np.array([a]), state.w02,
+                                                              state.law)[0])}
+                               for a in amps_grid],
+        "sensor": {
+            "gain_t": float(state.sensor.m[0, 0]), "gain_n": float(state.sensor.m[1, 1]),
+            "cross_t_from_n": float(state.sensor.m[0, 1]),
+            "cross_n_from_t": float(state.sensor.m[1, 0]),
+            "misalignment_deg": math.degrees(0.5 * (state.sensor.m[0, 1] - state.sensor.m[1, 0])),
+            "bias_t_m_s2": float(state.sensor.b[0]), "bias_n_m_s2": float(state.sensor.b[1]),
+            "bias_drift_t_m_s2": float(2 * state.sensor.d[0]),
+            "bias_drift_n_m_s2": float(2 * state.sensor.d[1]),
+            "noise_t_m_s2": float(state.sigma[0]), "noise_n_m_s2": float(state.sigma[1]),
+            "se": {k: float(v) for k, v in se_g.items()},
+        },
+        "uncertainties": {
+            "amplitudes_se_deg": [math.degrees(x) for x in se_a],
+            "turning_times_se_s": [float(x) for x in se_t],
+            "periods_se_s": [float(math.hypot(se_t[i], se_t[i + 2]))
+                             for i in range(len(k_idx) - 2) if k_idx[i + 2] - k_idx[i] == 2],
+            "table2": table2["se"],
+        },
+        "fit": {"windows": int(len(win)), "used": int(use.sum()), "iterations": rep.iterations,
+                "converged": bool(rep.converged)},
+    }
+    events = []
+    for ts in cleaner.report.spike_t:
+        events.append({"t": ts, "kind": "spike"})
+    med = np.median(rep.rms_window, axis=0)
+    for k in np.flatnonzero((rep.rms_window > 2.0 * med).any(axis=1)):
+        events.append({"t": float(win.t0[k]), "kind": "disturbance",
+                       "rms_m_s2": [float(x) for x in rep.rms_window[k]]})
+    return Result(
+        method="improved", config=config, source=source,
+        t_start=float(recording.t[0]), t_end=float(recording.t[-1]),
+        release=release, stop=stop, turning_points=tps, bottom_passages=[],
+        periods=periods, table2=table2, table1=table1, final_params=final,
+        predictions=predictions, course=course, cleaning=cleaner.report,
+        tangential_sign=details["period_model"]["tangential_sign"],
+        tangential_sign_source="physics", skipped_same_side=0,
+        warnings=list(coarse.warnings), details=details, extra_events=events)

@@ -25,7 +25,7 @@ from .recording import Recording
 from .result import BottomPassage, Course, Result
 from .validation import check_int, check_option, check_positive
 
-METHODS = ("paper",)
+METHODS = ("improved", "paper")
 #: Minima of a_n (two periods) over which the period is measured to derive the a_t polarity.
 SIGN_MINIMA = 5
 
@@ -41,8 +41,9 @@ class AnalysisConfig:
     radius : float or None
         Distance of the sensor from the pivot (m). Needed for the angular velocity at the
         bottom (eq. 2) and to derive the a_t polarity from the period.
-    method : {"paper"}
-        The identification method.
+    method : {"improved", "paper"}
+        "improved" (default): the equation of motion fitted around every turning point
+        (:mod:`improved`); "paper": the reference method of the MMSJ 2016 paper.
     tangential_sign : {None, 1, -1}
         Override of the a_t polarity: the side of a turning point is the sign of
         ``tangential_sign * a_t``. None derives it (DESIGN §2).
@@ -59,7 +60,7 @@ class AnalysisConfig:
 
     sample_rate: float
     radius: float | None = None
-    method: str = "paper"
+    method: str = "improved"
     g: float = physics.STANDARD_GRAVITY
     tangential_sign: int | None = None
     mode1_threshold_deg: float = 10.0
@@ -99,8 +100,16 @@ class Analyzer:
     """
 
     def __init__(self, config: AnalysisConfig, source: str = "") -> None:
-        self.config = c = config
+        self.config = config
         self.source = source
+        # the improved method fits the whole recording at the end; while it streams, the
+        # paper's method (smoothed) gives the provisional course
+        self._raw: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+        if config.method == "improved":
+            from .improved import coarse_config
+            self._raw = []
+            config = coarse_config(config)
+        self._stream_config = c = config
         self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
         self.kalman = KalmanFilter(c.kalman)
         self.decimator = Decimator(c.decimation, c.decimation_mode)
@@ -126,10 +135,25 @@ class Analyzer:
     # -- feeding --------------------------------------------------------------------------
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
         """Process one block of samples; returns the angle course rows it produced."""
+        if self._raw is not None:
+            self._raw.append((np.array(t, dtype=float), np.array(a_t, dtype=float),
+                              np.array(a_n, dtype=float)))
         return self._process(*self.cleaner.process(t, a_t, a_n))
 
     def finish(self) -> Result:
         """End of the stream: flush the stages and return the result."""
+        if self._raw is not None and not self._finished:
+            self._finished = True
+            from .improved import analyze_improved
+            t, a_t, a_n = (np.concatenate([b[i] for b in self._raw]) if self._raw
+                           else np.empty(0) for i in range(3))
+            if len(t) == 0:
+                raise NoSwingError("no samples")
+            self._final = analyze_improved(
+                Recording(t, a_t, a_n, self.config.sample_rate, {"source": self.source}),
+                self.config)
+        if self._raw is not None:
+            return self._final
         if not self._finished:
             self._finished = True
             self._process(*self.cleaner.finish())

@@ -97,6 +97,8 @@ class Result:
     tangential_sign_source: str | None
     skipped_same_side: int = 0
     warnings: list[str] = field(default_factory=list)
+    details: dict = field(default_factory=dict)       # what a method knows beyond DESIGN §5
+    extra_events: list[dict] = field(default_factory=list)
 
     @property
     def amplitudes_deg(self) -> np.ndarray:
@@ -126,6 +128,7 @@ class Result:
                            "angle_deg": math.degrees(rel.static_angle)})
         if stop is not None:
             events.append({"t": stop.t, "kind": "stop", "angle_deg": math.degrees(stop.angle)})
+        events = sorted(events + self.extra_events, key=lambda e: e["t"])
         t2 = self.table2
         return {
             "source": self.source,
@@ -158,4 +161,5 @@ class Result:
             "skipped_same_side": self.skipped_same_side,
             "warnings": self.warnings,
             "settings": cfg.to_dict(),
+            **self.details,
         }

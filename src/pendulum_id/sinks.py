@@ -205,6 +205,26 @@ def format_tables(result: Result) -> str:
         lines += ["", f"prediction error (mode 1, eq. 6): {len(e)} amplitudes, mean "
                   f"{e.mean():+.3f} deg, RMS {np.sqrt(np.mean(e**2)):.3f} deg, "
                   f"range {e.min():+.3f} .. {e.max():+.3f} deg"]
+    pm, dm, sm = d.get("period_model"), d.get("damping"), d.get("sensor")
+    if pm:
+        lines += ["", f"small-amplitude period T0 = {pm['T0_s']:.5f} +- {pm['T0_se_s']:.5f} s, "
+                  f"L_eq = {pm['L_eq_m']:.5f} +- {pm['L_eq_se_m']:.5f} m, a_t polarity "
+                  f"{pm['tangential_sign']:+d} (sensor {'inside' if pm['tangential_sign'] > 0 else 'beyond'}"
+                  " the centre of oscillation)"]
+        lines.append("  period at amplitude: " + ", ".join(
+            f"{x['amplitude_deg']:.0f} deg {x['period_s']:.5f} s" for x in pm["period_at_amplitude"]))
+    if dm:
+        terms = [f"{k} {dm[v]:.5g}" + (f" +- {dm['se'][k]:.2g}" if k in dm["se"] else "")
+                 for k, v in (("viscous", "viscous_per_s"), ("quadratic", "quadratic_per_rad"),
+                              ("dry", "dry_rad_s2")) if dm[v]]
+        lines.append(f"damping law: {dm['law']} ({', '.join(terms) or 'none'}; viscous in 1/s, "
+                     "quadratic in 1/rad, dry in rad/s^2)")
+    if sm:
+        lines.append(f"sensor: gains {sm['gain_t']:.4f} (t), {sm['gain_n']:.4f} (n); "
+                     f"misalignment {sm['misalignment_deg']:+.2f} deg; bias {sm['bias_t_m_s2']:+.4f}"
+                     f" (t), {sm['bias_n_m_s2']:+.4f} (n) m/s^2; drift {sm['bias_drift_t_m_s2']:+.4f}, "
+                     f"{sm['bias_drift_n_m_s2']:+.4f} m/s^2; noise {sm['noise_t_m_s2']:.4f}, "
+                     f"{sm['noise_n_m_s2']:.4f} m/s^2")
     lines += ["", "cleaning: " + result.cleaning.summary()]
     lines += [f"warning: {w}" for w in d["warnings"]]
     return "\n".join(lines)
