@@ -34,8 +34,8 @@ GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n")
 N_GLOBAL = len(GLOBALS)
 #: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
 #: wide enough for any real mount, but they keep degenerate directions finite.
-PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
-            "b_t": 0.5, "b_n": 0.5, "d_t": 0.2, "d_n": 0.2}
+PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
+            "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
 CHUNK = 400                   # windows per block of the accumulation (bounds the memory)
 
 
@@ -172,19 +172,32 @@ def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarr
     ``t0``, ``amp``, ``hold_back`` describe the windows (indexed by ``rows``). Returns the four
     arrays and the half swings (reusable for other times with the same windows).
     """
-    law = state.law
-    if swings is None:
-        h, n = _grid(state, amp, w02)
-        fwd = integrate_half_swings(amp, 1, w02, law, h, n)
-        bwd = integrate_half_swings(amp, -1, w02, law, h, n, hold=hold_back)
-        swings = (fwd, bwd)
-    fwd, bwd = swings
-    tau = t - t0[rows]
-    pf = evaluate(fwd, tau, w02, law, rows)
-    pb = evaluate(bwd, tau, w02, law, rows)
-    ahead = tau >= 0
-    out = tuple(np.where(ahead, a, b) for a, b in zip(pf, pb))
+    (out,), swings = window_course_variants(state, t, rows, t0, [(amp, w02)], hold_back, swings)
     return out, swings
+
+
+def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
+                           variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None):
+    """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
+    integrated together: both halves of every window of every variant in one call."""
+    law = state.law
+    K = len(t0)
+    V = len(variants)
+    if swings is None:
+        amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
+        w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
+        direction = np.repeat([1.0, -1.0], V * K)
+        hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
+        h, n = _grid(state, amps, float(np.max(w02s)))
+        swings = integrate_half_swings(amps, direction, w02s, law, h, n, hold=hold)
+    tau = t - t0[rows]
+    ahead = tau >= 0
+    outs = []
+    for v in range(V):
+        pf = evaluate(swings, tau, law, rows + v * K)
+        pb = evaluate(swings, tau, law, rows + (V + v) * K)
+        outs.append(tuple(np.where(ahead, a, b) for a, b in zip(pf, pb)))
+    return outs, swings
 
 
 def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
@@ -197,12 +210,16 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
     return idx, mask
 
 
-def _predict(state: FitState, samples: Samples, idx, rows_local, t0, amp, hold, w02, sensor):
+def _predict(state: FitState, samples: Samples, idx, rows_local, t0, variants, hold, sensor):
+    """Model readings at the samples ``idx`` for each (amplitudes, omega0^2) variant."""
     t = samples.t[idx]
-    (phi, om, acc, jerk), _ = window_course(state, t, rows_local, t0, amp, hold, w02)
-    f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
-    y_t, y_n = sensor.apply(f_t, f_n, t)
-    return y_t, y_n, f_t, f_n, df_t, df_n
+    outs, _ = window_course_variants(state, t, rows_local, t0, variants, hold)
+    res = []
+    for phi, om, acc, jerk in outs:
+        f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        y_t, y_n = sensor.apply(f_t, f_n, t)
+        res.append((y_t, y_n, f_t, f_n, df_t, df_n))
+    return res
 
 
 # --------------------------------------------------------------------------- normal equations
@@ -229,8 +246,11 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to(np.arange(len(sel))[:, None], idx.shape)
         t0, amp, hold = win.t0[sel], win.amp[sel], win.hold_back[sel]
-        y_t, y_n, f_t, f_n, df_t, df_n = _predict(state, samples, idx, rows, t0, amp, hold,
-                                                   w02, sensor)
+        variants = [(amp, w02)]
+        if want_jac:
+            variants += [(amp + eps_a, w02), (amp, w02 + eps_w)]
+        preds = _predict(state, samples, idx, rows, t0, variants, hold, sensor)
+        y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
         rr = (w * r * r)
@@ -241,8 +261,8 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         if not want_jac:
             continue
         # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0)
-        ya_t, ya_n, *_ = _predict(state, samples, idx, rows, t0, amp + eps_a, hold, w02, sensor)
-        yw_t, yw_n, *_ = _predict(state, samples, idx, rows, t0, amp, hold, w02 + eps_w, sensor)
+        ya_t, ya_n = preds[1][:2]
+        yw_t, yw_n = preds[2][:2]
         s = sensor.s(samples.t[idx])
         Jl = np.empty(idx.shape + (2, 2))
         Jl[..., 0, 0] = (ya_t - y_t) / eps_a

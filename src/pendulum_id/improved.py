@@ -99,6 +99,19 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
     return np.array(ts), np.array(amps)
 
 
+def extend_back(t0: np.ndarray, amp: np.ndarray, omega0: float, delta: float,
+                t_start: float) -> tuple[np.ndarray, np.ndarray]:
+    """Prepend the turning points the coarse pass missed between ``t_start`` and the first."""
+    ts, amps = list(t0), list(amp)
+    while True:
+        half = 0.5 * float(period_at_amplitude(abs(amps[0]), omega0))
+        if ts[0] - half < t_start + 0.5 * half:
+            break
+        ts.insert(0, ts[0] - half)
+        amps.insert(0, -amps[0] * math.exp(-delta * half))
+    return np.array(ts), np.array(amps)
+
+
 def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: float,
                   release_t: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sample index ranges of the windows: from the turning point before to the one after."""
@@ -122,13 +135,19 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
     release_t = coarse.release.t if coarse.release else None
-    # coarse turning points from the first one after the release
+    # coarse turning points from the first one after the release (the first comes half a
+    # period after it: anything much earlier is the release itself seen through the filter)
+    quarter = 0.25 * 2.0 * math.pi / omega0
     tps = [tp for tp in coarse.turning_points
-           if release_t is None or tp.t > release_t + 0.1]
+           if release_t is None or tp.t > release_t + quarter]
+    if not tps:
+        raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
     width = max(BIN_WIDTH, 1.0 / sample_rate)
     samples = bin_samples(t, a_t, a_n, width)
     t0, amp = build_chain(tps, omega0, delta, float(t[-1]))
+    t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
+                          else float(t[0]))
     start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
     keep = (stop - start) >= 8
     wins = Windows(t0[keep], amp[keep], start[keep], stop[keep], hold[keep])
@@ -171,7 +190,9 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
 
 def significant(state: FitState, rep: FitReport) -> np.ndarray:
     """Windows whose amplitude stands out of its uncertainty (a swing is still there)."""
-    return np.abs(state.windows.amp) > np.maximum(4.0 * rep.se_local[:, 0], math.radians(0.05))
+    amp = np.abs(state.windows.amp)
+    moving = state.w02 * np.sin(amp) > state.law.dry      # not held by dry friction
+    return moving & (amp > np.maximum(4.0 * rep.se_local[:, 0], math.radians(0.05)))
 
 
 def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t) -> Windows:
@@ -257,16 +278,62 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
     # a swing that fades below the noise for good: trailing windows without signal
     if state.law.dry <= 0.0:
         return last, None, None
+    return (last, *locate_stop(F, last))
+
+
+def locate_stop(F: ImprovedFit, last: int, max_half_swings: int = 12):
+    """Where a swing under dry friction sticks, from the data after the last clear window.
+
+    The law predicts the half swings that follow the last window's turning point; the swing
+    may stick at any of them (the last ones are too small to fit on their own). Each choice
+    gives a course for the rest of the data, held after the sticking point; the one that fits
+    the readings best wins. Returns (stop time, angle), or (None, None) if it swings on.
+    """
+    state = F.state
     t, a = state.windows.t0[last:last + 1].copy(), state.windows.amp[last:last + 1].copy()
-    for _ in range(200):
+    chain = [(float(t[0]), float(a[0]))]
+    natural = False
+    for _ in range(max_half_swings):
         tn, an = predict_next(state, t, a)
-        if not np.isfinite(tn[0]) or tn[0] > F.t_last:
-            return last, None, None
-        stuck = state.law.dry >= state.w02 * abs(math.sin(an[0]))
-        if stuck or tn[0] == t[0]:
-            return last, float(tn[0]), float(an[0])
+        if not np.isfinite(tn[0]) or tn[0] > F.t_last or tn[0] == t[0]:
+            natural = bool(np.isfinite(tn[0]) and tn[0] == t[0])
+            break
+        chain.append((float(tn[0]), float(an[0])))
+        if state.law.dry >= state.w02 * abs(math.sin(an[0])):
+            natural = True
+            break
         t, a = tn, an
-    return last, None, None
+    ct = np.array([c[0] for c in chain])
+    ca = np.array([c[1] for c in chain])
+    S = F.samples
+    sel = (S.t >= ct[0]) & (S.t <= min(F.t_last, ct[-1] + 3.0))
+    ts = S.t[sel]
+    if len(ts) < 10:
+        return None, None
+    h, n = _grid(state, ca, state.w02)
+    fwd = integrate_half_swings(ca, 1, state.w02, state.law, h, n)
+    k = np.clip(np.searchsorted(ct, ts, side="right") - 1, 0, len(ct) - 1)
+    from .motion import evaluate, specific_force_and_rate
+    swing = evaluate(fwd, ts - ct[k], state.law, k)
+    best = None
+    candidates = list(range(len(ct))) + ([] if natural else [None])
+    for c in candidates:
+        if c is None:
+            phi, om, acc, jerk = swing
+        else:
+            held = ts >= ct[c]
+            phi, om, acc, jerk = (np.where(held, v, x) for v, x in
+                                  zip((ca[c], 0.0, 0.0, 0.0), swing))
+        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+        cost = float((S.count[sel] * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
+                                      + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
+        if best is None or cost < best[0]:
+            best = (cost, c)
+    c = best[1]
+    if c is None:
+        return None, None
+    return float(ct[c]), float(ca[c])
 
 
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],

@@ -32,10 +32,16 @@ class DampingLaw:
     quadratic: float = 0.0
     dry: float = 0.0
 
-    def acceleration(self, phi, omega, w02: float, s):
+    def acceleration(self, phi, omega, w02, s):
         """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction)."""
-        return (-w02 * np.sin(phi) - 2.0 * self.viscous * omega
-                - self.quadratic * omega * np.abs(omega) - self.dry * s)
+        a = -w02 * np.sin(phi)
+        if self.viscous:
+            a = a - (2.0 * self.viscous) * omega
+        if self.quadratic:
+            a = a - self.quadratic * omega * np.abs(omega)
+        if self.dry:
+            a = a - self.dry * s
+        return a
 
 
 def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
@@ -51,14 +57,15 @@ class HalfSwings:
     phi: np.ndarray          # (K, n+1)
     omega: np.ndarray        # (K, n+1)
     h: float
-    direction: int
+    direction: np.ndarray    # (K,) +1 forward, -1 backward in time
+    w02: np.ndarray          # (K,) omega0^2 of each half swing
     s0: np.ndarray           # (K,) sign of phi' on the half swing
     tau_turn: np.ndarray     # (K,) |tau| of the next turning point (inf if not reached)
     phi_turn: np.ndarray     # (K,) angle at that turning point
     held: np.ndarray         # (K,) held there (dry friction or before release)
 
 
-def integrate_half_swings(amplitude: np.ndarray, direction: int, w02: float, law: DampingLaw,
+def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
                           h: float, n: int, hold: np.ndarray | None = None) -> HalfSwings:
     """Integrate K half swings from (A_k, 0) for ``n`` steps of ``h`` in time ``direction``.
 
@@ -66,14 +73,19 @@ def integrate_half_swings(amplitude: np.ndarray, direction: int, w02: float, law
     ----------
     amplitude : ndarray (K,)
         The angle at the turning point, tau = 0 (rad).
-    direction : {1, -1}
-        Forward or backward in time.
+    direction : {1, -1} or ndarray (K,) of them
+        Forward or backward in time (per half swing).
+    w02 : float or ndarray (K,)
+        omega0^2 (per half swing). Integrating many variants in one call costs little more
+        than one: the work is per step, not per element.
     hold : ndarray of bool (K,), optional
         Hold each half swing at its next turning point whatever the friction (the arm held
         before release).
     """
     A = np.asarray(amplitude, dtype=float)
     K = len(A)
+    direction = np.broadcast_to(np.asarray(direction, dtype=float), (K,)).copy()
+    w02 = np.broadcast_to(np.asarray(w02, dtype=float), (K,)).copy()
     hold = np.zeros(K, bool) if hold is None else np.asarray(hold, bool)
     # phi' moves away from A: forward in time towards the other side, backward it came from it
     s = np.where(A >= 0, -1.0, 1.0) * direction
@@ -110,7 +122,7 @@ def integrate_half_swings(amplitude: np.ndarray, direction: int, w02: float, law
             pt = p[crossed] + frac * (pn[crossed] - p[crossed])
             tau_turn[crossed] = (j - 1 + frac) * h
             phi_turn[crossed] = pt
-            stick = hold[crossed] | (w02 * np.abs(np.sin(pt)) <= law.dry)
+            stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= law.dry)
             idx = np.flatnonzero(crossed)
             sidx = idx[stick]
             held[sidx] = True
@@ -121,10 +133,10 @@ def integrate_half_swings(amplitude: np.ndarray, direction: int, w02: float, law
         wn[~active] = 0.0
         p, w = pn, wn
         phi[:, j], om[:, j] = p, w
-    return HalfSwings(phi, om, h, direction, s0, tau_turn, phi_turn, held)
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held)
 
 
-def evaluate(hs: HalfSwings, tau: np.ndarray, w02: float, law: DampingLaw,
+def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
              rows: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
@@ -141,7 +153,8 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, w02: float, law: DampingLaw,
         rows = np.arange(hs.phi.shape[0])[:, None]
     p0, p1 = hs.phi[rows, j], hs.phi[rows, j + 1]
     w0, w1 = hs.omega[rows, j], hs.omega[rows, j + 1]
-    dt = hs.direction * h
+    dt = hs.direction[rows] * h
+    w02 = hs.w02[rows]
     beyond = np.abs(tau) >= hs.tau_turn[rows]
     s0 = hs.s0[rows]
     sign = np.where(beyond, -s0, s0)
