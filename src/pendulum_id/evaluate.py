@@ -25,6 +25,8 @@ def score(result: Result, truth, min_amplitude_deg: float = 5.0) -> dict:
         the error of the average period and of the average delta over the same pairs;
         ``angle``: RMS of the angle course (deg) from 2 T after release to the stop, and where
         the amplitude is below ``min_amplitude_deg``; ``stop``: the stop time error (s).
+        Turning points in the last quarter period of the data are left out (nothing after
+        them to measure them with).
     """
     thr = math.radians(min_amplitude_deg)
     tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
@@ -40,6 +42,9 @@ def score(result: Result, truth, min_amplitude_deg: float = 5.0) -> dict:
         i = int(np.argmin(np.abs(rt - t)))
         return i if abs(rt[i] - t) < tol else None
 
+    # a turning point in the last quarter period of the data has no data after it to be
+    # measured with: it does not count
+    end = min(end, float(truth.t[-1]) - period0 / 4)
     big = [k for k in range(len(tt)) if abs(ta[k]) >= thr and tt[k] < end - 1e-9]
     matches = {k: nearest(tt[k]) for k in big}
     errs = [ra[i] - ta[k] for k, i in matches.items() if i is not None and ra[i] * ta[k] > 0]

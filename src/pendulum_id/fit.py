@@ -343,7 +343,7 @@ def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
 
 
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
-        fit_w02: bool = True, tol: float = 1e-9) -> tuple[FitState, FitReport]:
+        fit_w02: bool = True, tol: float = 1e-7) -> tuple[FitState, FitReport]:
     """Levenberg-Marquardt over the windows' A_k, t_k and the globals.
 
     Parameters

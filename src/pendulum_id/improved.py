@@ -336,6 +336,32 @@ def locate_stop(F: ImprovedFit, last: int, max_half_swings: int = 12):
     return float(ct[c]), float(ca[c])
 
 
+def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
+    """How much of the residual noise reaches the slow swing: the white-noise level seen in
+    residual means over ``block`` s, over the level of the samples themselves.
+
+    Vibration well above the swing frequency raises the sample noise but averages out of
+    the fit; standard errors computed from the sample noise would overstate the uncertainty
+    by this factor (about 1 for white noise).
+    """
+    from .estimate import angle_course
+    from .motion import specific_force_and_rate
+    S, state = F.samples, F.state
+    phi, om, acc = angle_course(state, S.t, None, None, None, None)
+    f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, np.zeros_like(acc), state.radius,
+                                             state.g)
+    y_t, y_n = state.sensor.apply(f_t, f_n, S.t)
+    idx = np.floor((S.t - S.t[0]) / block).astype(np.int64)
+    ratios = []
+    for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
+        n = np.bincount(idx, weights=S.count)
+        m = np.bincount(idx, weights=S.count * r)
+        ok = n > 0
+        z = m[ok] / n[ok] * np.sqrt(n[ok])          # white noise: std sig
+        ratios.append(float(np.sqrt(np.median(z ** 2) / 0.4549)) / sig)  # median of chi2(1)
+    return float(np.clip(np.mean(ratios), 0.1, 10.0))
+
+
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
              se: np.ndarray) -> tuple[float | None, float | None]:
     """Mean of per-period values and its standard error by linear propagation.
@@ -372,6 +398,9 @@ def analyze_improved(recording, config):
     t, a_t, a_n = (np.concatenate([p[i] for p in parts]) for i in range(3))
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g)
     state, rep = F.state, F.report
+    noise_scale = slow_noise_ratio(F)
+    rep.se_local = rep.se_local * noise_scale
+    rep.se_global = rep.se_global * noise_scale
     win = state.windows
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
@@ -396,8 +425,11 @@ def analyze_improved(recording, config):
         bwd = integrate_half_swings(win.amp[:1], -1, state.w02, state.law, h, n, hold=[True])
         t_rel = float(win.t0[0] - bwd.tau_turn[0]) if np.isfinite(bwd.tau_turn[0]) \
             else F.release_t
-        release = Release(t_rel, rest_angle if rest_angle is not None
-                          else float(bwd.phi_turn[0]), coarse.release.rest_start)
+        # the angle it was held at: where the fitted first swing started (the rest block's
+        # own angle carries the sensor model's calibration errors)
+        if np.isfinite(bwd.phi_turn[0]):
+            rest_angle = float(bwd.phi_turn[0])
+        release = Release(t_rel, rest_angle, coarse.release.rest_start)
     stop = None
     if stop_t is not None:
         after = t > stop_t + 0.3

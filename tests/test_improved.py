@@ -1,0 +1,174 @@
+"""The improved method against the simulator's truth, scenario by scenario (issue 3).
+
+The limits are those of the issue. Where the method does not meet one yet, the test says so
+with a strict xfail (it fails the day the limit is met, so the marker gets removed).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from pendulum_id.evaluate import score
+from pendulum_id.pipeline import AnalysisConfig, Analyzer, analyze
+from pendulum_id.scenarios import scenario
+from pendulum_id.simulate import simulate
+
+SEED = 21
+CASES = [(name, rate) for name in ("paper", "crane", "imperfect", "dry", "hard")
+         for rate in (500.0, 200.0)]
+#: the issue's limits: a)-d) and e)
+LIMITS = {
+    "ad": dict(amp_rms=0.08, found=0.99, median_T=0.001, average_T=0.0003, delta=0.03,
+               angle=0.15, angle_small=0.25, stop=0.1),
+    "e": dict(amp_rms=0.12, found=0.98, median_T=0.0015, average_T=0.0005, delta=0.05,
+              angle=0.2, angle_small=0.3, stop=0.5),
+}
+#: (scenario, rate, figure) not met yet: measured figures in the closing note of issue 3
+NOT_YET = {("imperfect", 200.0, "amp_rms"), ("hard", 200.0, "amp_rms"),
+           ("dry", 500.0, "angle"), ("dry", 200.0, "angle"),
+           ("dry", 500.0, "angle_small"), ("dry", 200.0, "angle_small"),
+           ("dry", 500.0, "stop"), ("dry", 200.0, "stop")}
+
+
+@pytest.fixture(scope="module", params=CASES, ids=[f"{n}-{r:.0f}Hz" for n, r in CASES])
+def case(request):
+    name, rate = request.param
+    cfg = scenario(name, rate=rate, seed=SEED)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    return name, rate, cfg, truth, res, score(res, truth)
+
+
+def _check(name, rate, figure, ok, message):
+    if (name, rate, figure) in NOT_YET:
+        if ok:
+            pytest.fail(f"{figure} now meets the limit: remove it from NOT_YET ({message})")
+        pytest.xfail(f"not met yet: {message}")
+    assert ok, message
+
+
+def _limits(name):
+    return LIMITS["e" if name == "hard" else "ad"]
+
+
+def test_amplitudes(case):
+    name, rate, cfg, truth, res, s = case
+    lim, a = _limits(name), s["amplitudes"]
+    assert a["found_fraction"] >= lim["found"], a
+    _check(name, rate, "amp_rms", a["rms_deg"] <= lim["amp_rms"],
+           f"amplitude RMS {a['rms_deg']:.4f} deg, limit {lim['amp_rms']}")
+
+
+def test_periods_and_damping(case):
+    name, rate, cfg, truth, res, s = case
+    lim, p = _limits(name), s["periods"]
+    assert p["found"] == p["true"], p             # a period for every pair >= 5 deg
+    assert p["median_rel_error"] <= lim["median_T"], p
+    assert p["average_rel_error"] <= lim["average_T"], p
+    assert p["delta_rel_error"] <= lim["delta"], p
+
+
+def test_angle_at_every_sample(case):
+    name, rate, cfg, truth, res, s = case
+    lim, g = _limits(name), s["angle"]
+    assert len(res.course) == pytest.approx(len(truth.t), rel=0.01)   # one row per sample
+    _check(name, rate, "angle", g["rms_deg"] <= lim["angle"],
+           f"angle RMS {g['rms_deg']:.3f} deg, limit {lim['angle']}")
+    if g["samples_small"]:
+        _check(name, rate, "angle_small", g["rms_small_deg"] <= lim["angle_small"],
+               f"angle RMS below 5 deg {g['rms_small_deg']:.3f} deg, limit {lim['angle_small']}")
+
+
+def test_stop(case):
+    name, rate, cfg, truth, res, s = case
+    st = s["stop"]
+    if truth.stop_t is None:
+        assert res.stop is None                   # still swinging: no stop invented
+        return
+    assert res.stop is not None
+    _check(name, rate, "stop", st["error_s"] <= _limits(name)["stop"],
+           f"stop {st['t']:.3f} s vs true {st['true_t']:.3f} s")
+
+
+def test_release_and_polarity(case):
+    name, rate, cfg, truth, res, s = case
+    assert res.release.t == pytest.approx(truth.release_t, abs=0.01)
+    assert math.degrees(res.release.static_angle) == pytest.approx(cfg.phi0_deg, abs=0.3)
+    expected = 1 if cfg.radius < cfg.length_eq else -1
+    assert res.to_dict()["period_model"]["tangential_sign"] == expected
+
+
+def test_period_model_and_uncertainties(case):
+    name, rate, cfg, truth, res, s = case
+    d = res.to_dict()
+    pm = d["period_model"]
+    assert pm["L_eq_m"] == pytest.approx(cfg.length_eq, rel=2e-3)
+    assert abs(pm["L_eq_m"] - cfg.length_eq) <= 5 * pm["L_eq_se_m"] + 2e-4 * cfg.length_eq
+    assert pm["T0_s"] == pytest.approx(2 * math.pi / cfg.omega0, rel=1e-3)
+    # the standard errors of the amplitudes describe their scatter (within a factor of 3)
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    se = np.radians(d["uncertainties"]["amplitudes_se_deg"])
+    z = []
+    for tp, e in zip(res.turning_points, se):
+        i = int(np.argmin(np.abs(tt - tp.t)))
+        if abs(tt[i] - tp.t) < 0.1 and abs(ta[i]) >= math.radians(5):
+            z.append((tp.angle - ta[i]) / e)
+    ratio = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.3 < ratio < 3.0, ratio
+    for side in ("left", "right", "average"):
+        assert d["uncertainties"]["table2"]["period_s"][side] > 0
+
+
+def test_damping_law_identified():
+    """The law that fits best, with its coefficients: viscous, viscous + air drag, dry."""
+    expect = {"paper": ({"viscous"}, {"viscous": 0.019}),
+              "hard": ({"viscous", "quadratic"}, {"viscous": 0.004, "quadratic": 0.02}),
+              "dry": ({"dry"}, {"dry": 0.05})}
+    for name, (must, values) in expect.items():
+        cfg = scenario(name, seed=SEED)
+        rec, truth = simulate(cfg)
+        law = analyze(rec, radius=cfg.radius).to_dict()["damping"]
+        terms = set(law["law"].split("+"))
+        assert must <= terms, (name, law)
+        for term, v in values.items():
+            key = {"viscous": "viscous_per_s", "quadratic": "quadratic_per_rad",
+                   "dry": "dry_rad_s2"}[term]
+            assert law[key] == pytest.approx(v, rel=0.35), (name, law)
+
+
+def test_sensor_errors_estimated():
+    cfg = scenario("imperfect", seed=SEED)
+    rec, truth = simulate(cfg)
+    sm = analyze(rec, radius=cfg.radius).to_dict()["sensor"]
+    assert sm["misalignment_deg"] == pytest.approx(cfg.misalignment_deg, abs=0.3)
+    assert sm["bias_t_m_s2"] == pytest.approx(cfg.bias_t, abs=0.02)
+    assert sm["gain_t"] == pytest.approx(1 + cfg.scale_t, abs=0.01)
+    assert sm["noise_t_m_s2"] == pytest.approx(cfg.noise, rel=0.3)
+
+
+def test_improved_beats_paper():
+    cfg = scenario("imperfect", seed=SEED)
+    rec, truth = simulate(cfg)
+    imp = score(analyze(rec, radius=cfg.radius), truth, min_amplitude_deg=10)
+    pap = score(analyze(rec, radius=cfg.radius, method="paper"), truth, min_amplitude_deg=10)
+    assert imp["amplitudes"]["rms_deg"] < pap["amplitudes"]["rms_deg"] / 3
+    assert imp["periods"]["median_rel_error"] < pap["periods"]["median_rel_error"] / 3
+
+
+def test_streaming_gives_the_batch_result():
+    cfg = scenario("paper", seed=5)
+    cfg = type(cfg)(**{**cfg.__dict__, "duration": 30.0})
+    rec, _ = simulate(cfg)
+    whole = analyze(rec, radius=cfg.radius)
+    an = Analyzer(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius),
+                  source=rec.meta["source"])
+    rng = np.random.default_rng(3)
+    i = 0
+    while i < len(rec):
+        n = int(rng.integers(1, 3000))
+        an.feed(rec.t[i:i + n], rec.a_t[i:i + n], rec.a_n[i:i + n])
+        i += n
+    res = an.finish()
+    assert res.to_dict() == whole.to_dict()
+    np.testing.assert_array_equal(res.course.rows, whole.course.rows)
