@@ -14,7 +14,7 @@ What it does:
    of the python running this script) and caches them in OUT (default ``benchmarks/out/``,
    git-ignored). A recording is regenerated only if it is missing or was made with other
    options; its generation time and peak memory are kept in a sidecar ``.gen.json``.
-2. Runs ``pendulum-id analyze FILE --radius 0.42 --method paper --json ... --angle-out ...``
+2. Runs ``pendulum-id analyze FILE --radius 0.42 --method METHOD (improved by default, or paper) --json ... --angle-out ...``
    as a subprocess: wall time (``time.perf_counter`` around the run) and the peak resident
    set size of that very child (``ru_maxrss`` from ``os.wait4`` on its pid, which is what
    ``/usr/bin/time -v`` reports too, without a process in between). 3 runs of the 130 s
@@ -49,8 +49,12 @@ CLI = BIN / ("pendulum-id.exe" if os.name == "nt" else "pendulum-id")
 #: The paper's laboratory pendulum, as in the demo but with seed 1.
 PENDULUM = ["--phi0-deg", "-40", "--length-eq", "0.388", "--radius", "0.42",
             "--viscous", "0.019", "--noise", "0.03", "--seed", "1"]
-ANALYZE = ["--radius", "0.42", "--method", "paper"]
 RADIUS = 0.42
+METHOD = "improved"          # set by --method
+
+
+def analyze_args() -> list[str]:
+    return ["--radius", str(RADIUS), "--method", METHOD]
 
 
 @dataclass
@@ -157,8 +161,8 @@ def make_recording(spec: Spec, out: Path, force: bool) -> tuple[Path, dict]:
 def bench_cli(res: FileResult, out: Path, repeats: int) -> None:
     js = out / f"{res.spec.name}.result.json"
     angle = out / f"{res.spec.name}.angle.csv"
-    cmd = [str(CLI), "analyze", str(res.path)] + ANALYZE + ["--json", str(js),
-                                                            "--angle-out", str(angle)]
+    cmd = [str(CLI), "analyze", str(res.path)] + analyze_args() + ["--json", str(js),
+                                                                   "--angle-out", str(angle)]
     log = out / f"{res.spec.name}.analyze.log"
     for k in range(repeats):
         run = run_child(cmd, log)
@@ -187,8 +191,8 @@ def breakdown(path: Path, out: Path, profile: bool) -> tuple[dict, str | None]:
     rec = read_recording(str(path))
     times["read_recording"] = time.perf_counter() - t0
 
-    # The same configuration as `pendulum-id analyze --radius 0.42 --method paper`.
-    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method="paper")
+    # The same configuration as `pendulum-id analyze --radius 0.42 --method METHOD`.
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method=METHOD)
     t0 = time.perf_counter()
     result = analyze(rec, config)
     times["analyze()"] = time.perf_counter() - t0
@@ -267,7 +271,7 @@ def fmt_runs(runs: list[Run]) -> str:
 def report(results: list[FileResult], bd: tuple[str, dict] | None,
            prof: str | None) -> str:
     L = ["# pendulum-id analyze benchmark", "", environment(), ""]
-    L += ["`pendulum-id analyze FILE --radius 0.42 --method paper --json J --angle-out A`, "
+    L += [f"`pendulum-id analyze FILE --radius 0.42 --method {METHOD} --json J --angle-out A`, "
           "one subprocess per run; wall = `time.perf_counter()` around the run, peak RSS = "
           "the child's `ru_maxrss` (`os.wait4`). Median of the runs, (min–max).", ""]
     L += ["| recording | samples | file MB | runs | analyze wall s | peak RSS MB | "
@@ -333,7 +337,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="regenerate the recordings even if cached")
     p.add_argument("--repeats", type=int, default=None, metavar="N",
                    help="runs of the 130 s recording (default: 3, 1 with --quick)")
+    p.add_argument("--method", choices=("improved", "paper"), default="improved",
+                   help="the analysis method to time (default: %(default)s)")
     args = p.parse_args(argv)
+    global METHOD
+    METHOD = args.method
 
     if not CLI.exists():
         sys.exit(f"bench: {CLI} not found: run with the venv's python, e.g. "

@@ -16,10 +16,18 @@ import numpy as np
 from .fit import FitState, window_course
 
 
+CHUNK = 100_000            # samples per block (bounds the memory of the temporaries)
+
+
 def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
                  rest_angle: float | None, stop_t: float | None,
                  stop_angle: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """phi, phi', phi'' (rad, rad/s, rad/s^2) at times ``t`` from the fitted windows."""
+    t = np.asarray(t, dtype=float)
+    if len(t) > CHUNK:
+        parts = [angle_course(state, t[i:i + CHUNK], release_t, rest_angle, stop_t, stop_angle)
+                 for i in range(0, len(t), CHUNK)]
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(3))
     win = state.windows
     K = len(win)
     t = np.asarray(t, dtype=float)

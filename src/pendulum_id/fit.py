@@ -36,7 +36,7 @@ N_GLOBAL = len(GLOBALS)
 #: wide enough for any real mount, but they keep degenerate directions finite.
 PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
             "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
-CHUNK = 400                   # windows per block of the accumulation (bounds the memory)
+CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
 
 
 @dataclass

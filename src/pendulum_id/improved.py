@@ -120,7 +120,7 @@ def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: flo
     hold = np.zeros(len(t0), bool)
     if release_t is not None and len(t0):
         hold[0] = True                      # the first swing starts from the held arm
-        lo[0] = max(t0[0] - half[0] - 0.3, float(samples.t[0]))
+        lo[0] = float(samples.t[0])       # the whole rest: it ties the sensor to the angle
     hi = t0 + half
     start = np.searchsorted(samples.t, lo)
     stop = np.searchsorted(samples.t, hi)
@@ -151,13 +151,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
     keep = (stop - start) >= 8
     wins = Windows(t0[keep], amp[keep], start[keep], stop[keep], hold[keep])
-    rests = []
-    if release_t is not None:
-        sel = t < release_t - 0.05
-        if sel.sum() >= 20:
-            yt, yn = float(a_t[sel].mean()), float(a_n[sel].mean())
-            rests.append(RestBlock(float(t[sel].mean()), yt, yn, float(sel.sum()),
-                                   math.atan2(yt, yn)))
+    rests = []          # the rest before release is in the first window (held there)
     sigma = np.array([robust_noise(a_t), robust_noise(a_n)])
     sigma = np.maximum(sigma, 1e-3)
     t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
@@ -174,6 +168,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             break
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
         state, rep = fit(state, samples, max_iter=6, fit_sensor=False)
+    state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30)
     state.sigma = residual_sigma(rep, samples, state)
     if law_given is None:                   # the damping law from the amplitudes, then refit
@@ -186,6 +181,31 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         damping = None
     return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t,
                        (t, a_t, a_n), damping)
+
+
+def last_swinging(sig: np.ndarray) -> int:
+    """Index of the last window with a swing before the first run of three without one."""
+    idx = np.flatnonzero(sig)
+    if not len(idx):
+        return -1
+    K = len(sig)
+    for k in idx:
+        if k + 3 < K and not sig[k + 1:k + 4].any():
+            return int(k)
+    return int(idx[-1])
+
+
+def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
+    """Drop the windows after the swing has faded into the noise (or stuck), but ``keep``."""
+    last = last_swinging(significant(state, rep))
+    n = min(len(state.windows), max(last + 1 + keep, 3))
+    if n == len(state.windows):
+        return state
+    w = state.windows
+    win = Windows(w.t0[:n], w.amp[:n], w.start[:n], w.stop[:n], w.hold_back[:n])
+    rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
+    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma)
 
 
 def significant(state: FitState, rep: FitReport) -> np.ndarray:
@@ -267,16 +287,16 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
     """
     state = F.state
     K = len(state.windows)
-    idx = np.flatnonzero(sig)
-    if not len(idx):
+    last = last_swinging(sig)
+    if last < 0:
         return -1, None, None
-    last = int(idx[-1])
-    for k in idx:                            # before the first run of 3 windows without signal
-        if k + 3 < K and not sig[k + 1:k + 4].any():
-            last = int(k)
-            break
-    # a swing that fades below the noise for good: trailing windows without signal
     if state.law.dry <= 0.0:
+        # without dry friction the swing never sticks; but once it has faded into the noise
+        # for good (more than two periods of data without it), it is over for the user
+        w = state.windows
+        half = 0.5 * float(period_at_amplitude(abs(w.amp[last]), math.sqrt(state.w02)))
+        if F.t_last > w.t0[last] + 5 * half and last < K - 1:
+            return last, float(w.t0[last] + half), None
         return last, None, None
     return (last, *locate_stop(F, last))
 
@@ -436,7 +456,7 @@ def analyze_improved(recording, config):
         if after.sum() >= 50:           # the resting angle from the data, through the sensor model
             ft, fn = state.sensor.invert(a_t[after].mean(), a_n[after].mean(), t[after].mean())
             stop_angle = float(math.atan2(ft, fn))                                 # eq. 1
-        stop = Stop(stop_t, stop_angle)
+        stop = Stop(stop_t, stop_angle if stop_angle is not None else 0.0)
 
     # periods: every same-side pair of consecutive turning points (both measured)
     periods, grads_T, grads_d = [], [], []
