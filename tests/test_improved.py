@@ -30,13 +30,22 @@ NOT_YET = {("hard", 200.0, "amp_rms"),
            ("dry", 500.0, "stop"), ("dry", 200.0, "stop")}
 
 
-@pytest.fixture(scope="module", params=CASES, ids=[f"{n}-{r:.0f}Hz" for n, r in CASES])
+_RUNS: dict = {}
+
+
+def run(name: str, rate: float = 500.0):
+    """The scenario simulated and analysed once per test session (shared by the tests)."""
+    if (name, rate) not in _RUNS:
+        cfg = scenario(name, rate=rate, seed=SEED)
+        rec, truth = simulate(cfg)
+        res = analyze(rec, radius=cfg.radius)
+        _RUNS[name, rate] = (name, rate, cfg, truth, res, score(res, truth), rec)
+    return _RUNS[name, rate]
+
+
+@pytest.fixture(params=CASES, ids=[f"{n}-{r:.0f}Hz" for n, r in CASES])
 def case(request):
-    name, rate = request.param
-    cfg = scenario(name, rate=rate, seed=SEED)
-    rec, truth = simulate(cfg)
-    res = analyze(rec, radius=cfg.radius)
-    return name, rate, cfg, truth, res, score(res, truth)
+    return run(*request.param)[:6]
 
 
 def _check(name, rate, figure, ok, message):
@@ -129,9 +138,7 @@ def test_damping_law_identified():
               "hard": ({"quadratic"}, {"quadratic": 0.02}),
               "dry": ({"dry"}, {"dry": 0.05})}
     for name, (must, values) in expect.items():
-        cfg = scenario(name, seed=SEED)
-        rec, truth = simulate(cfg)
-        law = analyze(rec, radius=cfg.radius).to_dict()["damping"]
+        law = run(name)[4].to_dict()["damping"]
         terms = set(law["law"].split("+"))
         assert must <= terms, (name, law)
         for term, v in values.items():
@@ -141,9 +148,8 @@ def test_damping_law_identified():
 
 
 def test_sensor_errors_estimated():
-    cfg = scenario("imperfect", seed=SEED)
-    rec, truth = simulate(cfg)
-    sm = analyze(rec, radius=cfg.radius).to_dict()["sensor"]
+    _, _, cfg, _, res, _, _ = run("imperfect")
+    sm = res.to_dict()["sensor"]
     assert sm["misalignment_deg"] == pytest.approx(cfg.misalignment_deg, abs=0.3)
     assert sm["bias_t_m_s2"] == pytest.approx(cfg.bias_t, abs=0.02)
     assert sm["gain_t"] == pytest.approx(1 + cfg.scale_t, abs=0.01)
@@ -151,9 +157,8 @@ def test_sensor_errors_estimated():
 
 
 def test_improved_beats_paper():
-    cfg = scenario("imperfect", seed=SEED)
-    rec, truth = simulate(cfg)
-    imp = score(analyze(rec, radius=cfg.radius), truth, min_amplitude_deg=10)
+    _, _, cfg, truth, res, _, rec = run("imperfect")
+    imp = score(res, truth, min_amplitude_deg=10)
     pap = score(analyze(rec, radius=cfg.radius, method="paper"), truth, min_amplitude_deg=10)
     assert imp["amplitudes"]["rms_deg"] < pap["amplitudes"]["rms_deg"] / 3
     assert imp["periods"]["median_rel_error"] < pap["periods"]["median_rel_error"] / 3
@@ -175,3 +180,28 @@ def test_streaming_gives_the_batch_result():
     res = an.finish()
     assert res.to_dict() == whole.to_dict()
     np.testing.assert_array_equal(res.course.rows, whole.course.rows)
+
+
+def test_cli_compare_side_by_side(tmp_path, capsys):
+    from pendulum_id.cli import main
+    rec, truth = tmp_path / "rec.csv", tmp_path / "truth.json"
+    assert main(["simulate", str(rec), "--truth", str(truth), "--duration", "40",
+                 "--noise", "0.04", "--bias-n", "0.05", "--seed", "4", "-q"]) == 0
+    capsys.readouterr()
+    assert main(["compare", str(rec), "--radius", "0.42", "--truth", str(truth)]) == 0
+    out = capsys.readouterr().out
+    row = next(ln for ln in out.splitlines() if ln.startswith("amplitude RMS error"))
+    paper, improved = (float(x) for x in row.split()[-2:])
+    assert improved < 0.08 and improved < paper
+    assert "paper" in out.splitlines()[0] and "improved" in out.splitlines()[0]
+
+
+def test_cli_improved_needs_the_radius(tmp_path, capsys):
+    from pendulum_id.cli import main
+    rec = tmp_path / "rec.csv"
+    assert main(["simulate", str(rec), "--duration", "10", "--seed", "4", "-q"]) == 0
+    assert main(["analyze", str(rec), "--json", str(tmp_path / "o.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["pendulum-id: error: the improved method needs the sensor's distance from "
+                   "the pivot: give --radius M (or use --method paper)"]
+    assert not (tmp_path / "o.json").exists()

@@ -407,7 +407,9 @@ def analyze_improved(recording, config):
     from .damping import delta_at
 
     if config.radius is None:
-        raise NoSwingError("the improved method needs the sensor radius (--radius)")
+        from .errors import ParameterError
+        raise ParameterError("the improved method needs the sensor's distance from the pivot: "
+                             "give --radius M (or use --method paper)")
     source = str(recording.meta.get("source", ""))
     coarse_an = Analyzer(coarse_config(config), source=source)
     coarse_an.feed(recording.t, recording.a_t, recording.a_n)
