@@ -202,6 +202,6 @@ def test_cli_improved_needs_the_radius(tmp_path, capsys):
     assert main(["simulate", str(rec), "--duration", "10", "--seed", "4", "-q"]) == 0
     assert main(["analyze", str(rec), "--json", str(tmp_path / "o.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["pendulum-id: error: the improved method needs the sensor's distance from "
-                   "the pivot: give --radius M (or use --method paper)"]
+    assert err == [f"pendulum-id: error: {rec}: the improved method needs the sensor's "
+                   "distance from the pivot: give --radius M (or use --method paper)"]
     assert not (tmp_path / "o.json").exists()

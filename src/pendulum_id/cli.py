@@ -8,14 +8,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .errors import NoSwingError, PendulumIdError
+from .errors import NoSwingError, ParameterError, PendulumIdError
 from .kalman import KalmanConfig, PAPER_Q_N, PAPER_Q_T, PAPER_R
+from .live import add_live_parsers
 from .pipeline import METHODS, AnalysisConfig, analyze
 from .readers import read_recording
+from .report import add_view_parsers
 from .sinks import StagedOutputs, angle_writer, format_tables, json_writer
 
 EXIT_BAD_INPUT = 2
@@ -26,7 +29,7 @@ def _add_analysis_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--radius", type=float, metavar="M",
                    help="distance of the sensor from the pivot (m); needed for the angular "
                         "velocity at the bottom (eq. 2) and to derive the a_t polarity")
-    g.add_argument("--method", choices=METHODS, default="paper",
+    g.add_argument("--method", choices=METHODS, default="improved",
                    help="identification method (default: %(default)s)")
     g.add_argument("--tangential-sign", type=int, choices=(1, -1), metavar="{1,-1}",
                    help="override the a_t polarity: the side of a turning point is the sign of "
@@ -52,6 +55,7 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--json", metavar="OUT.json", help="write the JSON summary")
     g.add_argument("--angle-out", metavar="OUT.csv",
                    help="write the angle course t,phi_deg,omega_rad_s,epsilon_rad_s2,mode")
+    g.add_argument("--plots", metavar="DIR", help="write the figures (PNG) into DIR")
     g.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
 
@@ -63,7 +67,14 @@ def _analysis_config(args: argparse.Namespace, sample_rate: float) -> AnalysisCo
         kalman=KalmanConfig(q_t=args.q_t, q_n=args.q_n, r_t=args.r, r_n=args.r))
 
 
+def _check_radius(args: argparse.Namespace, name: str) -> None:
+    if args.method == "improved" and args.radius is None:
+        raise ParameterError(f"{name}: the improved method needs the sensor's distance from "
+                             "the pivot: give --radius M (or use --method paper)")
+
+
 def _run_analysis(recording, args: argparse.Namespace, name: str):
+    _check_radius(args, name)
     config = _analysis_config(args, recording.sample_rate)
     try:
         result = analyze(recording, config)
@@ -74,6 +85,9 @@ def _run_analysis(recording, args: argparse.Namespace, name: str):
             out.add(args.json, json_writer(result.to_dict()))
         if args.angle_out:
             out.add(args.angle_out, angle_writer(result.course))
+        if getattr(args, "plots", None):
+            from .plots import stage_plots
+            stage_plots(out, result, args.plots, getattr(args, "truth", None), recording)
     if not args.quiet:
         print(format_tables(result))
     return result
@@ -101,6 +115,76 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    rec = read_recording(args.recording, rate=args.rate, columns=args.columns,
+                         calibration=args.calibration, fmt=args.format)
+    args.method = "improved"
+    _check_radius(args, args.recording)
+    truth = None
+    if args.truth:
+        from .simulate import load_truth
+        truth = load_truth(args.truth)
+    results = {}
+    for method in ("paper", "improved"):
+        args.method = method
+        config = _analysis_config(args, rec.sample_rate)
+        try:
+            results[method] = analyze(rec, config)
+        except NoSwingError as exc:
+            raise NoSwingError(f"no swing found in {args.recording}: {exc}") from None
+    print(format_comparison(results["paper"], results["improved"], truth))
+    return 0
+
+
+def format_comparison(paper, improved, truth=None) -> str:
+    """Paper vs improved side by side (and the truth, when known)."""
+    from .evaluate import score
+    rows = []
+    dp, di = paper.to_dict(), improved.to_dict()
+
+    def f(x, fmt):
+        return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) \
+            else format(x, fmt)
+    head = f"{'':34} {'paper':>12} {'improved':>12}" + (f" {'truth':>12}" if truth else "")
+    rows.append(head)
+    sp = score(paper, truth) if truth else None
+    si = score(improved, truth) if truth else None
+    tv = lambda key: (si["periods"][key] if truth else None)       # noqa: E731
+    lines = [
+        ("T average [s]", dp["period_s"]["average"], di["period_s"]["average"], ".5f", None),
+        ("delta average [1/s]", dp["delta_per_s"]["average"], di["delta_per_s"]["average"],
+         ".6f", None),
+        ("amplitudes found", len(dp["amplitudes"]), len(di["amplitudes"]), "d",
+         sp["amplitudes"]["true"] if truth else None),
+        ("periods identified", len(dp["periods"]), len(di["periods"]), "d",
+         sp["periods"]["true"] if truth else None),
+        ("release [s]", dp["release_t"], di["release_t"], ".3f",
+         truth.release_t if truth else None),
+        ("stop [s]", dp["stop_t"], di["stop_t"], ".3f", truth.stop_t if truth else None),
+    ]
+    for label, a, b, fmt, t in lines:
+        rows.append(f"{label:34} {f(a, fmt):>12} {f(b, fmt):>12}"
+                    + (f" {f(t, fmt):>12}" if truth else ""))
+    if truth:
+        for label, key, sub, fmt in (
+                ("amplitude RMS error (>=5 deg) [deg]", "amplitudes", "rms_deg", ".4f"),
+                ("amplitudes found (>=5 deg)", "amplitudes", "found_fraction", ".3f"),
+                ("median period error [%]", "periods", "median_rel_error", ".4f"),
+                ("average period error [%]", "periods", "average_rel_error", ".4f"),
+                ("average delta error [%]", "periods", "delta_rel_error", ".3f"),
+                ("angle RMS error [deg]", "angle", "rms_deg", ".3f"),
+                ("angle RMS error below 5 deg [deg]", "angle", "rms_small_deg", ".3f"),
+                ("stop time error [s]", "stop", "error_s", ".3f")):
+            a, b = sp[key][sub], si[key][sub]
+            if "[%]" in label:
+                a, b = 100 * a, 100 * b
+            rows.append(f"{label:34} {f(a, fmt):>12} {f(b, fmt):>12}")
+        label = "true average period [s]"
+        rows.append(f"{label:34} {'':>12} {f(tv('average_s'), '.5f'):>12} "
+                    f"{f(tv('true_average_s'), '.5f'):>12}")
+    return "\n".join(rows)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from .simulate import paper_demo_config, simulate
     cfg = paper_demo_config()
@@ -111,6 +195,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
               f"{cfg.duration:g} s, seed {cfg.seed})\n")
     rec, truth = simulate(cfg)
     args.radius = cfg.radius
+    args.truth = truth                        # drawn in the angle figure with --plots
     result = _run_analysis(rec, args, "the demo recording")
     if not args.quiet:
         print("\n" + compare_with_truth(result, truth))
@@ -118,36 +203,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def compare_with_truth(result, truth) -> str:
-    """A few lines: the result against the simulator's truth."""
-    import math
-
-    import numpy as np
-    tp_t = np.array([t for t, _ in truth.turning_points])
-    tp_a = np.degrees([a for _, a in truth.turning_points])
-    errs = []
-    for tp in result.turning_points:
-        i = int(np.argmin(np.abs(tp_t - tp.t)))
-        if abs(tp_t[i] - tp.t) < 0.1 and abs(tp_a[i]) >= result.config.mode1_threshold_deg:
-            errs.append(math.degrees(tp.angle) - tp_a[i])
-    thr = math.radians(result.config.mode1_threshold_deg)
-    amps = [abs(a) for _, a in truth.turning_points]
-    same = [k for k in range(len(amps) - 2) if min(amps[k], amps[k + 2]) >= thr]
-    periods = [tp_t[k + 2] - tp_t[k] for k in same]
-    deltas = [math.log(amps[k + 2] / amps[k]) / (tp_t[k + 2] - tp_t[k]) for k in same]
-    out = ["against the simulator's truth:"]
-    if errs:
-        e = np.array(errs)
-        out.append(f"  amplitude error (>= {result.config.mode1_threshold_deg:g} deg): "
-                   f"RMS {np.sqrt(np.mean(e**2)):.3f} deg, max {np.abs(e).max():.3f} deg "
-                   f"over {len(e)} amplitudes")
-    d = result.to_dict()
-    if periods and d["period_s"]["average"]:
-        out.append(f"  period: {d['period_s']['average']:.5f} s identified, "
-                   f"{np.mean(periods):.5f} s true mean over the same amplitudes")
-    if deltas and d["delta_per_s"]["average"]:
-        out.append(f"  delta: {d['delta_per_s']['average']:.5f} 1/s identified, "
-                   f"{np.mean(deltas):.5f} 1/s true mean over the same amplitudes")
-    return "\n".join(out)
+    """A few lines: the result against the simulator's truth (see :func:`evaluate.score`)."""
+    from .evaluate import score
+    s = score(result, truth)
+    a, p, g = s["amplitudes"], s["periods"], s["angle"]
+    return "\n".join([
+        "against the simulator's truth (turning points of 5 deg and more):",
+        f"  amplitudes: {a['found']} of {a['true']} found, RMS error {a['rms_deg']:.3f} deg, "
+        f"max {a['max_deg']:.3f} deg",
+        f"  period: {p['average_s']:.5f} s identified, {p['true_average_s']:.5f} s true "
+        f"(median error per period {100 * p['median_rel_error']:.3f} %)",
+        f"  delta: {p['delta_per_s']:.5f} 1/s identified, {p['true_delta_per_s']:.5f} 1/s true",
+        f"  angle course: RMS error {g['rms_deg']:.3f} deg from 2 T after release",
+    ])
 
 
 def _add_simulation_options(p: argparse.ArgumentParser) -> None:
@@ -183,6 +251,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="TOML or JSON calibration of raw counts (per-axis offset, counts_per_g)")
     p.add_argument("--format", choices=("text", "counts"),
                    help="force the file format (default: detected)")
+    p.add_argument("--truth", metavar="FILE",
+                   help="the simulator's truth (from `simulate --truth`), drawn in --plots")
     _add_analysis_options(p)
     _add_output_options(p)
     p.set_defaults(func=cmd_analyze)
@@ -197,12 +267,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulation_options(p)
     p.set_defaults(func=cmd_simulate)
 
+    p = sub.add_parser("compare", help="paper vs improved method side by side",
+                       description="Analyse a recording with both methods and print them side "
+                                   "by side; with --truth, against the simulator's truth too.")
+    p.add_argument("recording", metavar="REC", help="the recording file")
+    p.add_argument("--truth", metavar="FILE", help="the simulator's truth (simulate --truth)")
+    p.add_argument("--rate", type=float, metavar="HZ",
+                   help="sample rate; required when the file has no time column")
+    p.add_argument("--columns", metavar="T,AT,AN", help="column names to use")
+    p.add_argument("--calibration", metavar="FILE", help="calibration of raw counts")
+    p.add_argument("--format", choices=("text", "counts"), help="force the file format")
+    _add_analysis_options(p)
+    p.set_defaults(func=cmd_compare)
+
     p = sub.add_parser("demo", help="analyse the built-in example (the paper's pendulum)",
                        description="Simulate the paper's laboratory pendulum with a fixed "
                                    "seed and analyse it.")
     _add_analysis_options(p)
     _add_output_options(p)
     p.set_defaults(func=cmd_demo)
+    add_view_parsers(sub)
+    add_live_parsers(sub)
     return parser
 
 

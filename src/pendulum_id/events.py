@@ -126,7 +126,7 @@ class ReleaseDetector:
         self._buf.append((t, a_t, a_n))
         while self._buf[0][0] < t - self.window:
             self._buf.popleft()
-        if t - self._buf[0][0] >= self.window * 0.96:
+        if len(self._buf) >= 5 and t - self._buf[0][0] >= 0.8 * self.window:
             arr = np.array(self._buf)
             mean = arr[:, 1:].mean(axis=0)
             if (np.abs(arr[:, 1:] - mean).max(axis=0) <= self.tolerance).all():

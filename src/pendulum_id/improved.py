@@ -437,6 +437,9 @@ def analyze_improved(recording, config):
     t0, amp = win.t0[k_idx], win.amp[k_idx]
     se_a, se_t = rep.se_local[k_idx, 0], rep.se_local[k_idx, 1]
     tps = [TurningPoint(float(a), float(b)) for a, b in zip(t0, amp)]
+    if len(tps) < 3:
+        raise NoSwingError(f"only {len(tps)} turning point{'s' if len(tps) != 1 else ''} "
+                           "measured (3 are needed for a period)")
 
     # release: where the first swing leaves the held arm (the model's own turning point)
     release = None

@@ -1,0 +1,420 @@
+#!/usr/bin/env python3
+"""Real-time figures of ``pendulum-id live`` (issue 5), run by hand::
+
+    .venv/bin/python benchmarks/bench_live.py            # everything (~3-4 min)
+    .venv/bin/python benchmarks/bench_live.py --quick    # shorter runs (~1 min)
+
+What it measures (the paper's method; the improved one where it says so):
+
+1. **Latency at 500 Hz, one sensor, real time.** A sender process plays a simulated 500 Hz
+   recording as XBee frames (20 samples, one every 40 ms) over TCP on 127.0.0.1 at speed 1,
+   logging the ``time.perf_counter()`` of every write (CLOCK_MONOTONIC, the same clock in
+   both processes). This process runs the live driver (``Link`` on ``socket://``,
+   ``LiveSession`` writing the angle file, flushed after every batch, i.e. the CLI's
+   default) and records, for each frame,
+
+   - *arrival -> written*: from the moment ``Link.read`` returned the frame's bytes to the
+     moment its angle rows were written and flushed (the update hook runs right after the
+     flush) -- the issue's "latency from a frame's arrival to its angle being written";
+   - *sent -> written*: from the sender's write, so loopback TCP and the wake-up are in;
+   - *sample age*: from the instant the newest sample of the rows was taken to its row being
+     written (includes the frame's own 40 ms, the decimation and the one sample the
+     spike check holds back: the algorithmic delay, not a processing cost).
+
+   The CPU share of one core is this process's CPU time (user + system) over the run.
+2. **How many 500 Hz sensors one core can follow** (offline, as fast as it goes): N sensors
+   (the emulator's ``--sensors N``: same recording, own addresses) interleaved on one link;
+   the byte stream is cut into the reads a real-time link gives every 10 ms and fed to one
+   ``LiveSession`` writing N angle files; capacity = N x recording seconds / CPU seconds.
+   With ``--batch`` 0 (every read analysed at once: one 20-sample frame per sensor and
+   call, lowest latency) and with 0.2 s and 1 s batches (fewer, larger Analyzer calls).
+   The recording (paper pendulum, released at -40 deg after 0.5 s, light damping
+   0.005 1/s so it swings all along) keeps the analysis on its costly swinging path.
+3. **Follow in real time**: N sensors sent at speed 1 over TCP by the sender process,
+   analysed live by this process for the run's duration: CPU share, latency, and whether the
+   analysis keeps up (the newest sample's age stays bounded).
+
+Results: a Markdown table, printed and written to ``benchmarks/out/live_results.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "out"
+RATE = 500.0
+RADIUS = 0.42
+FRAME = 20
+
+
+def _recording(duration: float, seed: int = 1):
+    from pendulum_id.simulate import SimulationConfig, simulate
+    rec, _ = simulate(SimulationConfig(rate=RATE, duration=duration, noise=0.03, seed=seed,
+                                       phi0_deg=-40.0, viscous=0.005, hold=0.5))
+    return rec
+
+
+def _configure(method: str):
+    from pendulum_id.pipeline import AnalysisConfig
+
+    def make(rate):
+        return AnalysisConfig(sample_rate=rate, radius=RADIUS, method=method)
+    return make
+
+
+_config = _configure("paper")
+
+
+def _pct(x, q):
+    return float(np.percentile(np.asarray(x), q)) if len(x) else float("nan")
+
+
+# ----------------------------------------------------------------------------- sender process
+
+def sender_main(port_file: str, log_file: str, sensors: int, duration: float) -> None:
+    """Child process: serve one client the stream of ``sensors`` sensors in real time, log
+    (perf_counter, bytes) per write and the playback's start."""
+    from pendulum_id.emulate import EmulatorOptions, Playback, play
+    rec = _recording(duration)
+    pb = Playback(rec, EmulatorOptions(speed=1.0, sensors=sensors, frame_samples=FRAME))
+    srv = socket.create_server(("127.0.0.1", 0))
+    Path(port_file).write_text(str(srv.getsockname()[1]))
+    conn, _ = srv.accept()
+    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    time.sleep(0.2)                     # pyserial discards the input while it opens
+    log = []
+
+    def write(data: bytes) -> None:
+        log.append((time.perf_counter(), len(data)))
+        conn.sendall(data)
+    start = time.perf_counter()
+    play(pb, write, 1.0)
+    conn.close()
+    srv.close()
+    Path(log_file).write_text(json.dumps({"start": start, "t0": float(rec.t[0]),
+                                          "writes": log}))
+
+
+def _start_sender(tmp: Path, sensors: int, duration: float):
+    port_file, log_file = tmp / f"port{sensors}", tmp / f"log{sensors}.json"
+    for f in (port_file, log_file):
+        if f.exists():
+            f.unlink()
+    p = subprocess.Popen([sys.executable, __file__, "--_sender", str(port_file), str(log_file),
+                          str(sensors), str(duration)])
+    deadline = time.monotonic() + 60
+    while not port_file.exists() or not port_file.read_text():
+        if time.monotonic() > deadline or p.poll() is not None:
+            p.kill()
+            raise RuntimeError("sender did not start")
+        time.sleep(0.02)
+    return p, int(port_file.read_text()), log_file
+
+
+# ----------------------------------------------------------------------------- real-time runs
+
+def realtime(tmp: Path, sensors: int, duration: float, method: str = "paper") -> dict:
+    """Live analysis of ``sensors`` real-time sensors over TCP; latency, CPU share, lag."""
+    from pendulum_id.link import Link
+    from pendulum_id.live import LiveSession, run_session
+    p, port, log_file = _start_sender(tmp, sensors, duration)
+    try:
+        folder = tmp / f"rt{sensors}{method}"
+        folder.mkdir(exist_ok=True)
+        session = LiveSession(_configure(method), angle_out=str(folder / "angle.csv"))
+        link = Link(f"socket://127.0.0.1:{port}", reconnect_timeout=5.0)
+        link.open()
+        arrival = {"t": None}
+        lat_arrival, lat_frames, ages, cb_seq = [], [], [], []
+        raw_read = link.read
+        dec = session.decoder
+
+        def read(timeout):
+            data = raw_read(timeout)
+            if data:
+                arrival["t"] = time.perf_counter()
+            return data
+        link.read = read
+        newest = {}
+
+        def hook(source, rows, status):
+            now = time.perf_counter()
+            if arrival["t"] is not None:
+                lat_arrival.append(now - arrival["t"])
+            ages.append((now, float(rows[-1, 0])))
+            if sensors == 1:
+                cb_seq.append((now, dec.sources[source].last_seq))
+            newest[source] = float(rows[-1, 0])
+        session.on_update.append(hook)
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        reason = run_session(session, link, duration=duration + 30)
+        cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+        link.close()
+        c1 = time.process_time()
+        doc = session.finish(reason)
+        cpu_finish = time.process_time() - c1
+    finally:
+        p.wait(30)
+    log = json.loads(log_file.read_text())
+    start, t0 = log["start"], log["t0"]
+    # sample age: written minus the instant the row's newest sample was taken
+    age = [now - (start + (t_row - t0)) for now, t_row in ages]
+    e2e = []
+    if sensors == 1:
+        sends = [w[0] for w in log["writes"]]          # one write per frame at 1 sensor
+        for now, seq in cb_seq:
+            if seq is not None and seq < len(sends):
+                e2e.append(now - sends[seq])
+    n = len(age)
+    q2 = float(np.mean(age[n // 4:n // 2])) if n >= 8 else float("nan")
+    q4 = float(np.mean(age[3 * n // 4:])) if n >= 8 else float("nan")
+    return {"sensors": sensors, "duration": duration, "reason": reason, "cpu_s": cpu,
+            "method": method, "cpu_finish_s": cpu_finish, "age_q2": q2, "age_q4": q4,
+            "wall_s": wall, "cpu_share": cpu / wall,
+            "lat_p50": _pct(lat_arrival, 50), "lat_p99": _pct(lat_arrival, 99),
+            "lat_max": max(lat_arrival) if lat_arrival else float("nan"),
+            "e2e_p50": _pct(e2e, 50), "e2e_p99": _pct(e2e, 99),
+            "age_p50": _pct(age, 50), "age_p99": _pct(age, 99),
+            "age_last": age[-1] if age else float("nan"), "batches": len(lat_arrival),
+            "frames": doc["link"]["frames"], "samples": doc["link"]["samples"],
+            "lost": doc["link"]["lost_frames"], "bad": doc["link"]["bad_checksum"],
+            "amplitudes": len(doc.get("amplitudes", []))}
+
+
+# ----------------------------------------------------------------------------- offline capacity
+
+def _chunks(items, read_interval):
+    """The (time, bytes) reads a real-time link would deliver every ``read_interval`` s."""
+    out, cur, edge = [], [], read_interval
+    for due, data in items:
+        while due >= edge:
+            if cur:
+                out.append((edge, b"".join(cur)))
+                cur = []
+            edge += read_interval
+        cur.append(data)
+    if cur:
+        out.append((edge, b"".join(cur)))
+    return out
+
+
+def capacity(tmp: Path, sensors: int, duration: float, batch: float,
+             read_interval: float = 0.01, files: bool = True, method: str = "paper") -> dict:
+    from pendulum_id.emulate import EmulatorOptions, Playback
+    from pendulum_id.live import LiveSession
+    rec = _recording(duration)
+    items = list(Playback(rec, EmulatorOptions(speed=0, sensors=sensors, frame_samples=FRAME)))
+    reads = _chunks(items, read_interval)
+    del items
+    folder = tmp / f"cap{sensors}_{batch:g}_{method}"
+    folder.mkdir(exist_ok=True)
+    now = [0.0]
+    session = LiveSession(_configure(method),
+                          angle_out=str(folder / "angle.csv") if files else None,
+                          batch=batch, clock=lambda: now[0])
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for t, data in reads:
+        now[0] = t
+        session.feed_bytes(data, now=t)
+    now[0] += 2.0
+    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
+    c1 = time.process_time()
+    doc = session.finish()
+    cpu_finish = time.process_time() - c1
+    n_amp = [len(s["result"]["amplitudes"]) for s in doc["sources"][1:] if s.get("result")]
+    return {"sensors": sensors, "batch": batch, "duration": duration, "cpu_s": cpu,
+            "method": method, "cpu_finish_s": cpu_finish,
+            "finish_per_sensor_s": cpu_finish / sensors,
+            "wall_s": wall, "sensors_per_core": sensors * rec.duration / cpu,
+            "us_per_sample": cpu / doc["link"]["samples"] * 1e6,
+            "reads": len(reads), "samples": doc["link"]["samples"],
+            "amplitudes_first": len(doc.get("amplitudes", [])),
+            "amplitudes_others_min": min(n_amp) if n_amp else None}
+
+
+def breakdown(duration: float, sensors: int = 100) -> dict:
+    """CPU per sample of the decoder alone and of the Analyzer alone, 20-sample frames."""
+    from pendulum_id import physics
+    from pendulum_id.emulate import EmulatorOptions, Playback
+    from pendulum_id.pipeline import Analyzer
+    from pendulum_id.protocol import Decoder
+    rec = _recording(duration)
+    data = b"".join(d for _, d in Playback(rec, EmulatorOptions(speed=0, sensors=sensors)))
+    reads = [data[i:i + 8192] for i in range(0, len(data), 8192)]
+    dec = Decoder()
+    c0 = time.process_time()
+    n = 0
+    for r in reads:
+        n += sum(len(b) for b in dec.feed(r))
+    t_dec = time.process_time() - c0
+    a_t = physics.counts_to_acceleration(physics.acceleration_to_counts(rec.a_t))
+    a_n = physics.counts_to_acceleration(physics.acceleration_to_counts(rec.a_n))
+    an = Analyzer(_config(RATE))
+    c0 = time.process_time()
+    for i in range(0, len(rec), FRAME):
+        an.feed(rec.t[i:i + FRAME], a_t[i:i + FRAME], a_n[i:i + FRAME])
+    an.finish()                         # swings all along: hold 0.5 s, light damping
+    t_an = time.process_time() - c0
+    return {"decoder_us_per_sample": t_dec / n * 1e6,
+            "analyzer_us_per_sample": t_an / len(rec) * 1e6,
+            "analyzer_us_per_frame": t_an / (len(rec) / FRAME) * 1e6}
+
+
+# ----------------------------------------------------------------------------- report
+
+def _env() -> str:
+    import numpy
+    import scipy
+    try:
+        commit = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"],
+                                capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = "?"
+    cpu = platform.processor() or "?"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{time.strftime('%Y-%m-%d %H:%M')}, commit {commit}, Python "
+            f"{platform.python_version()}, numpy {numpy.__version__}, scipy {scipy.__version__}, "
+            f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs ({cpu})")
+
+
+def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | None) -> str:
+    lines = ["# pendulum-id live: real-time figures", "", _env(), "",
+             "20 samples per frame (one frame every 40 ms per sensor), 500 Hz, angle file "
+             "flushed after every batch (the CLI default). `paper`: the paper's method, its "
+             "course final as it is written. `improved`: streams the provisional course (the "
+             "paper's method, smoothed) and fits the whole run at the end; its end-of-run "
+             "fit is shown apart (CPU s per sensor).", ""]
+    if lats:
+        lines += _latency_lines(lats)
+    if caps:
+        lines += _capacity_lines(caps, br)
+    return "\n".join(lines + _follow_lines(follows))
+
+
+def _latency_lines(lats: list[dict]) -> list[str]:
+    ms = 1e3
+    lines = ["## Latency and CPU, one 500 Hz sensor in real time over TCP", "",
+             "| method | run | frames | arrival -> written p50 / p99 / max ms | sent -> "
+             "written p50 / p99 ms | sample age p50 / p99 ms | CPU share of one core | "
+             "end-of-run fit CPU s |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for lat in lats:
+        lines.append(
+            f"| {lat['method']} | {lat['duration']:g} s, {lat['reason']} | {lat['frames']} | "
+            f"{lat['lat_p50'] * ms:.2f} / {lat['lat_p99'] * ms:.2f} / {lat['lat_max'] * ms:.2f} | "
+            f"{lat['e2e_p50'] * ms:.2f} / {lat['e2e_p99'] * ms:.2f} | "
+            f"{lat['age_p50'] * ms:.1f} / {lat['age_p99'] * ms:.1f} | "
+            f"{lat['cpu_share'] * 100:.2f} % | {lat['cpu_finish_s']:.2f} |")
+    return lines + [""]
+
+
+def _capacity_lines(caps: list[dict], br: dict) -> list[str]:
+    lines = ["## How many 500 Hz sensors one core can follow (offline, as fast as it goes)", "",
+             "| method | sensors | batch | recording s | CPU s (streaming) | µs per sample | "
+             "sensors per core | end-of-run fit CPU s per sensor |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in caps:
+        batch = "every read" if c["batch"] == 0 else f"{c['batch']:g} s"
+        fit = f"{c['finish_per_sensor_s']:.3f}" if c["method"] == "improved" else "-"
+        lines.append(f"| {c['method']} | {c['sensors']} | {batch} "
+                     f"| {c['duration']:g} | {c['cpu_s']:.2f} | {c['us_per_sample']:.2f} | "
+                     f"**{c['sensors_per_core']:.0f}** | {fit} |")
+    lines += ["", f"Breakdown (100 sensors, 20-sample frames): decoder "
+              f"{br['decoder_us_per_sample']:.3f} µs/sample, Analyzer alone "
+              f"{br['analyzer_us_per_sample']:.2f} µs/sample "
+              f"({br['analyzer_us_per_frame']:.0f} µs per 20-sample feed); the rest is the "
+              "session (grouping, counts -> m/s^2, formatting and writing the angle rows).", ""]
+    return lines
+
+
+def _follow_lines(follows: list[dict]) -> list[str]:
+    ms = 1e3
+    lines = []
+    if follows:
+        lines += ["## Following N sensors in real time over TCP (sender in another process)", "",
+                  "| sensors | s | CPU share | arrival -> written p50 / p99 ms | sample age p50 "
+                  "/ p99 / at end ms | mean age 2nd / 4th quarter ms | kept up |",
+                  "|---:|---:|---:|---:|---:|---:|---|"]
+        for f in follows:
+            # kept up: the newest sample's age does not grow (last quarter of the run vs
+            # the second) and stays well under a second
+            ok = f["age_last"] < 0.5 and f["age_q4"] < 1.5 * f["age_q2"]
+            lines.append(f"| {f['sensors']} | {f['duration']:g} | {f['cpu_share'] * 100:.1f} % | "
+                         f"{f['lat_p50'] * ms:.2f} / {f['lat_p99'] * ms:.2f} | "
+                         f"{f['age_p50'] * ms:.0f} / {f['age_p99'] * ms:.0f} / "
+                         f"{f['age_last'] * ms:.0f} | {f['age_q2'] * ms:.0f} / "
+                         f"{f['age_q4'] * ms:.0f} | {'yes' if ok else 'no'} |")
+        lines.append("")
+    return lines
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--follow", default=None, metavar="N,N",
+                    help="sensor counts for the real-time follow runs (default 50,200)")
+    ap.add_argument("--parts", default="latency,capacity,follow",
+                    help="which parts to run (default: %(default)s)")
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--_sender", nargs=4, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args._sender:
+        sender_main(args._sender[0], args._sender[1], int(args._sender[2]),
+                    float(args._sender[3]))
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    lat_s = 10.0 if args.quick else 30.0
+    cap_s = 4.0 if args.quick else 10.0
+    follow = [int(x) for x in (args.follow or ("50" if args.quick else "50,200")).split(",")]
+    with tempfile.TemporaryDirectory(dir=args.out) as tmpd:
+        tmp = Path(tmpd)
+        parts = set(args.parts.split(","))
+        caps, br, follows = [], None, []
+        lats = []
+        if "latency" in parts:
+            for method in ("paper", "improved"):
+                print(f"latency: one sensor, {method}, {lat_s:g} s real time ...", flush=True)
+                lats.append(realtime(tmp, 1, lat_s, method))
+        for n, batch, method in ((1, 0.0, "paper"), (10, 0.0, "paper"), (100, 0.0, "paper"),
+                                 (1000, 0.0, "paper"), (100, 0.2, "paper"),
+                                 (1000, 0.2, "paper"), (1000, 1.0, "paper"),
+                                 (10, 0.0, "improved"), (100, 0.0, "improved")):
+            if "capacity" not in parts or (args.quick and n == 1000 and batch == 0.2):
+                continue
+            if args.quick and method == "improved" and n == 100:
+                continue
+            print(f"capacity: {n} sensors, batch {batch:g} s, {method} ...", flush=True)
+            caps.append(capacity(tmp, n, cap_s, batch, method=method))
+        if "capacity" in parts:
+            br = breakdown(cap_s)
+        for n in follow if "follow" in parts else ():
+            print(f"follow: {n} sensors, {cap_s:g} s real time ...", flush=True)
+            follows.append(realtime(tmp, n, cap_s))
+    text = report(lats, caps, follows, br)
+    print()
+    print(text)
+    (args.out / "live_results.md").write_text(text + "\n")
+    (args.out / "live_results.json").write_text(json.dumps(
+        {"latency": lats, "capacity": caps, "follow": follows, "breakdown": br}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

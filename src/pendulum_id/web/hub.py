@@ -1,0 +1,277 @@
+"""The hub between a driver (replay, live link) and the browsers: messages in, fan-out.
+
+Pure Python (no web framework), so drivers and tests can use it without Starlette.
+
+A data message is one row of the angle course with the parameters known at that moment::
+
+    {"t": s, "phi_deg": deg, "omega_rad_s": rad/s, "mode": int, "amplitude_deg": deg,
+     "period_s": s, "delta_per_s": 1/s, "amplitude_t": s, "omega1_rad_s": rad/s}
+
+(undefined values are null). Control messages carry an ``"event"`` key: ``hello`` (what is
+shown), ``history`` (the recent course for a page that connects late), ``note`` (a line for the
+status, e.g. while the improved method fits the recording after the stream) and ``done`` (the
+final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
+loop's thread; :meth:`Hub.publish_threadsafe` from any other thread (a serial-link reader, say).
+
+With the improved method the data messages are the provisional course (the smoothed paper
+pass the Analyzer streams, about one row per 10 samples) and its parameters; ``done`` carries
+the improved method's final parameters and their standard errors.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+#: Seconds of course kept for pages that connect late.
+HISTORY_SECONDS = 20.0
+#: A client that falls this many messages behind gets the latest one with the rest as a trail.
+MAX_BURST = 8
+#: Pending messages kept per client before the oldest are dropped.
+MAX_PENDING = 5000
+
+
+def _num(x: Any, digits: int = 5) -> float | None:
+    """A JSON-safe rounded number (None for None, NaN, inf)."""
+    if x is None:
+        return None
+    x = float(x)
+    return round(x, digits) if math.isfinite(x) else None
+
+
+def analyzer_state(analyzer: Any) -> dict:
+    """The parameters an :class:`~pendulum_id.pipeline.Analyzer` knows so far.
+
+    Returns the last measured amplitude (and its time) and the moving averages of T, omega1 and
+    delta; fields the analyzer does not have are None, so other methods' analyzers work too.
+    """
+    state: dict[str, Any] = {"amplitude_deg": None, "amplitude_t": None, "period_s": None,
+                             "omega1_rad_s": None, "delta_per_s": None}
+    ident = getattr(analyzer, "identifier", None)
+    tps = getattr(ident, "turning_points", None) or []
+    if tps:
+        state["amplitude_deg"] = _num(math.degrees(tps[-1].angle), 4)
+        state["amplitude_t"] = _num(tps[-1].t, 4)
+    params = None
+    moving = getattr(ident, "moving_average", None)
+    if callable(moving):
+        params = moving()
+    if params is not None:
+        state["period_s"] = _num(getattr(params, "period", None), 6)
+        state["omega1_rad_s"] = _num(getattr(params, "omega1", None), 6)
+        state["delta_per_s"] = _num(getattr(params, "delta", None), 6)
+    return state
+
+
+def course_messages(rows: Any, state: Mapping[str, Any]) -> list[dict]:
+    """Data messages from course rows (t, phi rad, omega, epsilon, mode) and the state."""
+    rows = np.asarray(getattr(rows, "rows", rows), dtype=float)
+    if rows.ndim != 2 or len(rows) == 0:
+        return []
+    out = []
+    for t, phi, om, _eps, mode in rows[:, :5].tolist():
+        m = {"t": _num(t, 4), "phi_deg": _num(math.degrees(phi), 3),
+             "omega_rad_s": _num(om, 4), "mode": int(mode)}
+        m.update(state)
+        out.append(m)
+    return out
+
+
+def _finite(x: Any) -> float | None:
+    """A JSON-safe number, not rounded (None for None, NaN, inf and non-numbers)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return None
+    return float(x) if math.isfinite(x) else None
+
+
+def result_summary(result: Any) -> dict:
+    """The final figures of a :class:`~pendulum_id.result.Result` for the ``done`` event.
+
+    Always: ``period_s``, ``omega1_rad_s``, ``delta_per_s`` (Table 2 averages),
+    ``amplitude_deg`` (the last), ``amplitudes``, ``release_t``, ``stop_t``, ``method``. With
+    the improved method also their standard errors (``period_se_s``, ``omega1_se_rad_s``,
+    ``delta_se_per_s``), the period model (``T0_s``, ``T0_se_s``, ``L_eq_m``, ``L_eq_se_m``)
+    and the damping law (``damping_law``); None where unknown.
+    """
+    d = result.to_dict()
+    amps = d.get("amplitudes") or []
+    out = {"period_s": _finite((d.get("period_s") or {}).get("average")),
+           "omega1_rad_s": _finite((d.get("omega1_rad_s") or {}).get("average")),
+           "delta_per_s": _finite((d.get("delta_per_s") or {}).get("average")),
+           "amplitude_deg": _finite(amps[-1]["angle_deg"]) if amps else None,
+           "amplitudes": len(amps), "release_t": _finite(d.get("release_t")),
+           "stop_t": _finite(d.get("stop_t")), "method": d.get("method")}
+    se = (d.get("uncertainties") or {}).get("table2")
+    if isinstance(se, Mapping):
+        for key, name in (("period_s", "period_se_s"), ("omega1_rad_s", "omega1_se_rad_s"),
+                          ("delta_per_s", "delta_se_per_s")):
+            out[name] = _finite((se.get(key) or {}).get("average"))
+    pm = d.get("period_model")
+    if isinstance(pm, Mapping):
+        for key in ("T0_s", "T0_se_s", "L_eq_m", "L_eq_se_m"):
+            out[key] = _finite(pm.get(key))
+    if "damping" in d:
+        out["damping_law"] = (d.get("damping") or {}).get("law")
+    return out
+
+
+def dumps(message: Mapping) -> str:
+    return json.dumps(message, separators=(",", ":"), allow_nan=False)
+
+
+class Subscriber:
+    """One connected page: its queue of pending messages and a wake-up event."""
+
+    def __init__(self) -> None:
+        self.pending: deque[tuple[dict, str]] = deque(maxlen=MAX_PENDING)
+        self.event = asyncio.Event()
+        self.closed = False
+
+    def push(self, message: dict, text: str) -> None:
+        self.pending.append((message, text))
+        self.event.set()
+
+    def frames(self) -> list[str]:
+        """The frames to send now: each pending message, or, when the page has fallen more
+        than MAX_BURST behind, the latest data message with the others as its ``trail``."""
+        batch = list(self.pending)
+        self.pending.clear()
+        self.event.clear()
+        if len(batch) <= MAX_BURST:
+            return [text for _, text in batch]
+        out: list[str] = []
+        run: list[dict] = []
+
+        def flush() -> None:
+            if run:
+                last = dict(run[-1])
+                if len(run) > 1:
+                    last["trail"] = [[m["t"], m["phi_deg"], m["mode"]] for m in run[:-1]]
+                out.append(dumps(last))
+                run.clear()
+        for message, text in batch:
+            if "event" in message:
+                flush()
+                out.append(text)
+            else:
+                run.append(message)
+        flush()
+        return out
+
+
+class Hub:
+    """Fan-out of messages to every connected page, with the recent history and the info."""
+
+    def __init__(self, history_seconds: float = HISTORY_SECONDS) -> None:
+        self.history_seconds = history_seconds
+        self.history: deque[list] = deque()
+        self.info: dict[str, Any] = {}
+        self.last: dict | None = None
+        self.final: dict | None = None
+        self.note_message: dict | None = None
+        self.published = 0
+        self._subscribers: set[Subscriber] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._first_client: asyncio.Event | None = None
+
+    # -- the event loop ---------------------------------------------------------------------
+    def bind(self, loop: asyncio.AbstractEventLoop) -> None:
+        """Attach to the server's event loop (done by the app at startup)."""
+        self._loop = loop
+        self._first_client = asyncio.Event()
+
+    async def wait_for_client(self) -> None:
+        """Return once a page has connected."""
+        if self._first_client is not None:
+            await self._first_client.wait()
+
+    # -- drivers ------------------------------------------------------------------------------
+    def start(self, **info: Any) -> None:
+        """A new session (replay or live): forget the old course, tell the pages."""
+        self.info = {k: v for k, v in info.items()}
+        self.history.clear()
+        self.last = None
+        self.final = None
+        self.note_message = None
+        self._broadcast({"event": "hello", **self.info})
+
+    def publish(self, messages: Iterable[dict]) -> None:
+        """Send data messages to every page (call in the event loop's thread)."""
+        for m in messages:
+            self.published += 1
+            self.last = m
+            self.history.append([m["t"], m["phi_deg"], m["mode"]])
+            self._broadcast(m)
+        if self.last is not None and self.last["t"] is not None:
+            horizon = self.last["t"] - self.history_seconds
+            while self.history and self.history[0][0] is not None \
+                    and self.history[0][0] < horizon:
+                self.history.popleft()
+
+    def note(self, text: str) -> None:
+        """A line for the pages' status (kept for pages that connect later, until done)."""
+        self.note_message = {"event": "note", "text": str(text)}
+        self._broadcast(self.note_message)
+
+    def finish(self, summary: Mapping[str, Any]) -> None:
+        """The session is over: the final result (or why there is none)."""
+        self.final = {"event": "done", **summary}
+        self.note_message = None
+        self._broadcast(self.final)
+
+    def publish_threadsafe(self, messages: Iterable[dict]) -> None:
+        """:meth:`publish` from another thread; dropped if the server is not running."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self.publish, list(messages))
+
+    def call_threadsafe(self, name: str, /, *args: Any, **kwargs: Any) -> None:
+        """Run ``start`` / ``note`` / ``finish`` / ``publish`` from another thread."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(lambda: getattr(self, name)(*args, **kwargs))
+
+    # -- pages --------------------------------------------------------------------------------
+    def subscribe(self) -> tuple[Subscriber, list[str]]:
+        """A new page: its subscriber and the frames that bring it up to date."""
+        sub = Subscriber()
+        self._subscribers.add(sub)
+        if self._first_client is not None:
+            self._first_client.set()
+        frames = [dumps({"event": "hello", **self.info})]
+        if self.history:
+            frames.append(dumps({"event": "history", "points": list(self.history)}))
+        if self.last is not None:
+            frames.append(dumps(self.last))
+        if self.note_message is not None:
+            frames.append(dumps(self.note_message))
+        if self.final is not None:
+            frames.append(dumps(self.final))
+        return sub, frames
+
+    def unsubscribe(self, sub: Subscriber) -> None:
+        sub.closed = True
+        sub.event.set()
+        self._subscribers.discard(sub)
+
+    def close(self) -> None:
+        """Release every page (server shutdown)."""
+        for sub in list(self._subscribers):
+            self.unsubscribe(sub)
+
+    @property
+    def clients(self) -> int:
+        return len(self._subscribers)
+
+    def _broadcast(self, message: dict) -> None:
+        if not self._subscribers:
+            return
+        text = dumps(message)
+        for sub in self._subscribers:
+            sub.push(message, text)

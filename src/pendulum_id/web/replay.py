@@ -1,0 +1,166 @@
+"""The replay driver: a recording fed to an :class:`~pendulum_id.pipeline.Analyzer` block by
+block at its real pace (times ``speed``), every course row published to the view.
+
+Both methods stream the rows :meth:`Analyzer.feed` returns: the paper's method its course,
+the improved method the provisional course of its smoothed paper pass (about one row per 10
+samples). At the end of the recording :meth:`Analyzer.finish` gives the final result (with the
+improved method the fit of the whole recording, which takes seconds); it runs in a worker
+thread, so the pages stay served meanwhile, and its parameters go out in the ``done`` event.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import sys
+import threading
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..errors import NoSwingError, ParameterError
+from ..pipeline import AnalysisConfig, Analyzer
+from ..recording import Recording
+from .hub import Hub, analyzer_state, course_messages, result_summary
+
+#: Seconds between two blocks fed (wall time): ~10 samples at 500 Hz and speed 1.
+TICK = 0.02
+
+
+async def in_thread(fn: Callable[[], Any]) -> Any:
+    """``fn()`` in a daemon thread, awaited: the event loop goes on serving meanwhile, and a
+    server shutting down does not wait for it (unlike the loop's default executor)."""
+    loop = asyncio.get_running_loop()
+    future = loop.create_future()
+
+    def settle(ok: bool, value: Any) -> None:
+        if not future.done():
+            if ok:
+                future.set_result(value)
+            else:
+                future.set_exception(value)
+
+    def run() -> None:
+        try:
+            value, ok = fn(), True
+        except BaseException as exc:            # noqa: BLE001 - handed to the awaiting task
+            value, ok = exc, False
+        if not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(settle, ok, value)
+            except RuntimeError:                # the loop closed in between
+                pass
+    threading.Thread(target=run, name="pendulum-id-finish", daemon=True).start()
+    return await future
+
+
+class Replay:
+    """Feeds ``recording`` to a fresh Analyzer at ``speed`` x real time and publishes to ``hub``.
+
+    Parameters
+    ----------
+    recording : Recording
+    config : AnalysisConfig
+    hub : Hub
+    speed : float
+        1 = real time.
+    wait_for_client : bool
+        Start when the first page connects (so it sees the release), else at once.
+    tick : float
+        Wall seconds between blocks.
+    """
+
+    def __init__(self, recording: Recording, config: AnalysisConfig, hub: Hub,
+                 speed: float = 1.0, wait_for_client: bool = True, tick: float = TICK,
+                 source: str = "") -> None:
+        if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
+            raise ParameterError(f"speed must be a positive number, got {speed!r}")
+        self.recording = recording
+        self.config = config
+        self.hub = hub
+        self.speed = float(speed)
+        self.wait_for_client = wait_for_client
+        self.tick = tick
+        self.source = source or str(recording.meta.get("source", ""))
+        self.analyzer: Analyzer | None = None
+        self.rows_published = 0                 # course rows sent to the pages
+        self.result = None
+        self.done = asyncio.Event()
+
+    async def __call__(self) -> None:
+        await self.run()
+
+    async def run(self) -> None:
+        rec, hub = self.recording, self.hub
+        if self.wait_for_client:
+            await hub.wait_for_client()
+        t = np.asarray(rec.t, dtype=float)
+        a_t = np.asarray(rec.a_t, dtype=float)
+        a_n = np.asarray(rec.a_n, dtype=float)
+        n = len(t)
+        duration = float(t[-1] - t[0]) if n else 0.0
+        hub.start(source=self.source, kind="replay", speed=self.speed,
+                  duration_s=duration, t_start=float(t[0]) if n else 0.0,
+                  radius_m=self.config.radius, method=self.config.method,
+                  sample_rate_hz=self.config.sample_rate)
+        an = self.analyzer = Analyzer(self.config, source=self.source)
+        loop = asyncio.get_running_loop()
+        start = loop.time()
+        i = 0
+        while i < n:
+            target = t[0] + (loop.time() - start) * self.speed
+            j = int(np.searchsorted(t, target, side="right"))
+            if j > i:
+                rows = an.feed(t[i:j], a_t[i:j], a_n[i:j])
+                i = j
+                if len(rows):
+                    self.rows_published += len(rows)
+                    hub.publish(course_messages(rows.rows, analyzer_state(an)))
+            await asyncio.sleep(self.tick)
+        if self.config.method == "improved":
+            hub.note("end of the recording: fitting the improved model to the whole of it…")
+        try:
+            self.result = await in_thread(an.finish)
+            summary: dict[str, Any] = result_summary(self.result)
+        except NoSwingError as exc:
+            summary = {"error": f"no swing found: {exc}"}
+        except Exception as exc:                # noqa: BLE001 - the pages must hear of it
+            traceback.print_exc(file=sys.stderr)
+            summary = {"error": f"the analysis failed: {exc}"}
+        rest = an.course.rows[self.rows_published:]    # rows the end of the stream flushed
+        if len(rest):
+            self.rows_published += len(rest)
+            hub.publish(course_messages(rest, analyzer_state(an)))
+        hub.finish(summary)
+        self.done.set()
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``pendulum-id replay REC --radius M [--speed X] [--web HOST:PORT]``."""
+    from ..report import read_and_configure
+    from .app import bind_socket, create_app, parse_address, serve, url_of
+    if not (math.isfinite(args.speed) and args.speed > 0):
+        raise ParameterError(f"--speed must be a positive number, got {args.speed:g}")
+    host, port = parse_address(args.web)
+    rec, config = read_and_configure(args)
+    hub = Hub()
+    replay = Replay(rec, config, hub, speed=args.speed, wait_for_client=not args.no_wait,
+                    source=args.recording)
+    app = create_app(hub, replay)
+    sock = bind_socket(host, port)
+    try:
+        if args.quiet:
+            print(url_of(sock), flush=True)
+        else:
+            when = "now" if args.no_wait else "when the page connects"
+            print(f"pendulum-id: serving the live view of {args.recording} at {url_of(sock)} "
+                  f"(speed {args.speed:g}, starts {when}; Ctrl-C to stop)", flush=True)
+        serve(app, sock)
+    except KeyboardInterrupt:                   # Ctrl-C is how the view is stopped
+        pass
+    finally:
+        sock.close()
+    return 0

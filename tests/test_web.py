@@ -1,0 +1,511 @@
+"""Tests of the live web view (``pendulum_id.web``): the messages, the app over HTTP and
+WebSocket, the ``replay`` command, and the page in a real browser.
+
+The browser tests drive Debian's Chromium (/usr/bin/chromium) with Playwright, headless; they
+are skipped only when no browser can be had. Every server binds 127.0.0.1 on an ephemeral port
+and is shut down at the end of its test. Every simulation is seeded.
+
+Both methods are streamed: the paper's sends its course, the improved method (the default) the
+provisional course of its smoothed paper pass while the recording plays (about one row per 10
+samples, far fewer than the final course's one per sample) and its final parameters, with
+standard errors, in the ``done`` event. Tests about the page rather than the method use the
+paper's method where that saves time.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("starlette")
+pytest.importorskip("uvicorn")
+
+from pendulum_id.cli import main  # noqa: E402
+from pendulum_id.errors import ParameterError, PendulumIdError  # noqa: E402
+from pendulum_id.pipeline import AnalysisConfig, analyze  # noqa: E402
+from pendulum_id.simulate import (SimulationConfig, paper_demo_config, simulate,  # noqa: E402
+                                  write_csv)
+from pendulum_id.web.app import bind_socket, create_app, parse_address, running  # noqa: E402
+from pendulum_id.web.hub import MAX_BURST, Hub, Subscriber, course_messages, dumps  # noqa: E402
+from pendulum_id.web.replay import Replay  # noqa: E402
+
+RADIUS = 0.42
+KEYS = {"t", "phi_deg", "omega_rad_s", "mode", "amplitude_deg", "period_s", "delta_per_s"}
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+METHODS = ("paper", "improved")
+
+
+@pytest.fixture(scope="module")
+def swing():
+    """A short simulated swing: released at -25 deg after 1 s, 10 s long."""
+    rec, _ = simulate(SimulationConfig(phi0_deg=-25.0, hold=1.0, duration=10.0, noise=0.03,
+                                       seed=5))
+    return rec
+
+
+@pytest.fixture(scope="module")
+def analysed(swing):
+    """``analysed(method)``: the configuration and the batch analysis of ``swing`` (cached)."""
+    cache: dict = {}
+
+    def get(method: str):
+        if method not in cache:
+            config = AnalysisConfig(sample_rate=swing.sample_rate, radius=RADIUS, method=method)
+            cache[method] = config, analyze(swing, config)
+        return cache[method]
+    return get
+
+
+def streamed_rows(rec, config, block: int = 250) -> np.ndarray:
+    """The course rows an Analyzer returns while it is fed ``rec`` block by block."""
+    from pendulum_id.pipeline import Analyzer
+    an = Analyzer(config)
+    parts = [an.feed(rec.t[k:k + block], rec.a_t[k:k + block], rec.a_n[k:k + block]).rows
+             for k in range(0, len(rec.t), block)]
+    return np.vstack(parts)
+
+
+# ----------------------------------------------------------------------------- messages
+
+STATE = {"amplitude_deg": -24.9, "amplitude_t": 1.1, "period_s": 1.26, "omega1_rad_s": 4.98,
+         "delta_per_s": -0.019}
+
+
+def check_messages(rows: np.ndarray, nan_in_mode0: bool) -> list[dict]:
+    msgs = course_messages(rows, STATE)
+    assert len(msgs) == len(rows)
+    assert all(KEYS <= set(m) for m in msgs)
+    assert all(m["period_s"] == 1.26 for m in msgs)  # the state goes with every row
+    modes = {m["mode"] for m in msgs}
+    assert {-1, 0} <= modes                      # held still, then the first periods
+    mode0 = [m for m in msgs if m["mode"] == 0]
+    if nan_in_mode0:
+        assert all(m["phi_deg"] is None for m in mode0)   # NaN in mode 0 -> null
+    else:
+        assert all(m["phi_deg"] is not None for m in msgs)
+    for m in msgs[:: max(1, len(msgs) // 40)]:
+        back = json.loads(dumps(m))               # allow_nan=False: would raise on NaN
+        assert back["t"] == pytest.approx(m["t"])
+    held = [m for m in msgs if m["mode"] == -1]
+    assert held[0]["phi_deg"] == pytest.approx(-25.0, abs=0.5)
+    return msgs
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_course_messages_have_the_fields_and_are_strict_json(swing, analysed, method):
+    """The rows a replay streams make messages: the paper's course (mode 0 has no angle yet);
+    with the improved method the provisional rows (the same kind, one per ~10 samples) and,
+    as well, the final course (an angle at every sample, mode 0 included)."""
+    config, result = analysed(method)
+    if method == "paper":
+        check_messages(result.course.rows[:400], nan_in_mode0=True)
+        return
+    rows = streamed_rows(swing, config)
+    assert len(result.course) > 5 * len(rows)     # provisional: ~1 row per 10 samples
+    msgs = check_messages(rows[:400], nan_in_mode0=True)
+    assert np.all(np.diff([m["t"] for m in msgs]) > 0)
+    final = check_messages(result.course.rows[:2000], nan_in_mode0=False)
+    assert np.median(np.diff([m["t"] for m in final])) == pytest.approx(1 / swing.sample_rate,
+                                                                         rel=0.01)
+
+
+def test_a_slow_client_gets_the_latest_message_with_a_trail():
+    sub = Subscriber()
+    msgs = [{"t": k * 0.02, "phi_deg": float(k), "mode": 1} for k in range(3 * MAX_BURST)]
+    for m in msgs[:MAX_BURST]:
+        sub.push(m, dumps(m))
+    assert len(sub.frames()) == MAX_BURST        # a small backlog: every message
+    for m in msgs:
+        sub.push(m, dumps(m))
+    done = {"event": "done", "period_s": 1.25}
+    sub.push(done, dumps(done))
+    frames = [json.loads(f) for f in sub.frames()]
+    assert len(frames) == 2
+    assert frames[0]["t"] == msgs[-1]["t"] and len(frames[0]["trail"]) == len(msgs) - 1
+    assert frames[1] == done
+
+
+def test_hub_history_keeps_the_recent_course():
+    hub = Hub(history_seconds=2.0)
+    hub.start(source="x")
+    hub.publish([{"t": k * 0.1, "phi_deg": 0.0, "mode": 1} for k in range(100)])
+    assert hub.published == 100
+    assert hub.history[0][0] >= 9.9 - 2.0 - 1e-9 and hub.history[-1][0] == pytest.approx(9.9)
+    sub, frames = hub.subscribe()
+    kinds = [json.loads(f).get("event") for f in frames]
+    assert kinds == ["hello", "history", None]   # info, the recent course, the latest state
+    hub.unsubscribe(sub)
+    assert hub.clients == 0
+
+
+# ----------------------------------------------------------------------------- addresses
+
+@pytest.mark.parametrize("text, expected", [("127.0.0.1:8000", ("127.0.0.1", 8000)),
+                                            (":0", ("127.0.0.1", 0)),
+                                            ("9000", ("127.0.0.1", 9000)),
+                                            ("[::1]:8080", ("::1", 8080)),
+                                            ("0.0.0.0:80", ("0.0.0.0", 80))])
+def test_parse_address(text, expected):
+    assert parse_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["host:port", "127.0.0.1:70000", "127.0.0.1:"])
+def test_parse_address_rejects(text):
+    with pytest.raises(ParameterError):
+        parse_address(text)
+
+
+def test_a_busy_port_is_a_clear_error():
+    sock = bind_socket("127.0.0.1", 0)
+    try:
+        port = sock.getsockname()[1]
+        with pytest.raises(PendulumIdError, match=f"cannot listen on 127.0.0.1:{port}"):
+            bind_socket("127.0.0.1", port).close()
+    finally:
+        sock.close()
+
+
+@pytest.mark.parametrize("extra, message",
+                         [(["--speed", "0"], "--speed must be a positive number"),
+                          (["--web", "nowhere:x"], "--web: expected HOST:PORT")])
+def test_replay_bad_options_exit_2(tmp_path, capsys, swing, extra, message):
+    path = tmp_path / "rec.csv"
+    write_csv(swing, path)
+    code = main(["replay", str(path), "--radius", "0.42", *extra])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("pendulum-id: error: ") and err.count("\n") == 1
+    assert message in err
+
+
+def test_replay_missing_file_exit_2(tmp_path, capsys):
+    code = main(["replay", str(tmp_path / "none.csv"), "--web", "127.0.0.1:0"])
+    assert code == 2
+    assert "none.csv: no such file" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- app, no browser
+
+def _ws_url(url: str) -> str:
+    return url.replace("http://", "ws://") + "ws"
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_app_serves_page_assets_and_streams(swing, analysed, method):
+    """The page, its assets and /ws: every row the replay streamed reaches the page, then the
+    final result (the improved method's with its standard errors and model, after a note)."""
+    import httpx
+    from websockets.sync.client import connect
+    rec = swing
+    config, result = analysed(method)
+    hub = Hub()
+    replay = Replay(rec, config, hub, speed=50.0)
+    with running(create_app(hub, replay)) as url:
+        page = httpx.get(url, timeout=5)
+        assert page.status_code == 200 and "text/html" in page.headers["content-type"]
+        assert "default-src 'self'" in page.headers["content-security-policy"]
+        for asset in ("static/app.js", "static/style.css"):
+            assert httpx.get(url + asset, timeout=5).status_code == 200
+        assert "http://" not in page.text and "https://" not in page.text
+        with connect(_ws_url(url), open_timeout=5) as ws:
+            hello = json.loads(ws.recv(timeout=5))
+            assert hello["event"] == "hello"
+            data, notes, done = [], [], None
+            while done is None:
+                m = json.loads(ws.recv(timeout=10))
+                if m.get("event") == "done":
+                    done = m
+                elif m.get("event") == "note":
+                    notes.append(m)
+                elif "event" not in m:
+                    data.append(m)
+        assert all(KEYS <= set(m) for m in data)
+        rows = sum(1 + len(m.get("trail", [])) for m in data)
+        streamed = replay.rows_published
+        assert rows == streamed == len(replay.analyzer.course)   # every row reached the page
+        state = httpx.get(url + "api/state", timeout=5).json()
+        assert state["published"] == streamed
+        assert state["final"]["period_s"] == done["period_s"]
+    d = result.to_dict()
+    assert replay.result is not None and replay.result.method == method
+    assert done["method"] == method
+    assert done["period_s"] == pytest.approx(d["period_s"]["average"], rel=1e-9)
+    assert done["delta_per_s"] == pytest.approx(d["delta_per_s"]["average"], rel=1e-9)
+    assert done["amplitudes"] == len(d["amplitudes"])
+    if method == "paper":
+        assert rows == len(result.course) and not notes
+        assert "period_se_s" not in done
+    else:
+        assert 5 * rows < len(result.course)      # provisional rows, not the final course
+        assert len(notes) == 1 and "fitting" in notes[0]["text"]
+        se = d["uncertainties"]["table2"]
+        assert done["period_se_s"] == pytest.approx(se["period_s"]["average"], rel=1e-9)
+        assert 0 < done["period_se_s"] < 1e-3
+        assert done["delta_se_per_s"] == pytest.approx(se["delta_per_s"]["average"], rel=1e-9)
+        assert done["T0_s"] == pytest.approx(d["period_model"]["T0_s"], rel=1e-12)
+        assert done["T0_s"] < done["period_s"]   # a finite amplitude swings slower
+        assert done["damping_law"] == d["damping"]["law"]
+
+
+def test_cross_site_websocket_is_refused():
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+    with running(create_app(Hub())) as url:
+        with pytest.raises(InvalidStatus):
+            with connect(_ws_url(url), origin="http://evil.example", open_timeout=5) as ws:
+                ws.recv(timeout=5)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_live_session_feeds_the_view(swing, analysed, method):
+    """``live --web``: the LiveSession's on_update hook drives the view; the pages get every
+    row the session streamed and, at the end, the session's result."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+    from pendulum_id.live import LiveSession
+    from pendulum_id.web.live import LiveView
+    rec = swing
+    _, result = analysed(method)
+    session = LiveSession(lambda rate: AnalysisConfig(sample_rate=rate, radius=RADIUS,
+                                                      method=method),
+                          protocol="text", rate=rec.sample_rate)
+    view = LiveView("127.0.0.1:0", label="socket://test")
+    url = view.attach(session, announce=False)
+    streamed: list[int] = []
+    session.on_update.append(lambda source, rows, status: streamed.append(len(rows)))
+    messages = []
+    try:
+        with connect(_ws_url(url), open_timeout=5) as ws:
+            first = json.loads(ws.recv(timeout=5))
+            assert first["event"] == "hello" and first["method"] == method
+            lines = [f"{t!r} {a!r} {n!r}\n" for t, a, n in
+                     zip(rec.t.tolist(), rec.a_t.tolist(), rec.a_n.tolist())]
+            for k in range(0, len(lines), 250):
+                session.feed_bytes("".join(lines[k:k + 250]).encode())
+            session.finish()
+            view.close(session)
+            try:
+                while True:
+                    messages.append(json.loads(ws.recv(timeout=5)))
+            except ConnectionClosed:
+                pass
+    finally:
+        view.close()
+    data = [m for m in messages if "event" not in m]
+    done = [m for m in messages if m.get("event") == "done"]
+    assert all(KEYS <= set(m) for m in data)
+    rows = sum(1 + len(m.get("trail", [])) for m in data)
+    assert rows == sum(streamed) > 0               # every row the session streamed
+    if method == "paper":
+        assert rows == len(result.course)
+    else:
+        assert 5 * rows < len(result.course)      # provisional rows, not the final course
+    assert any(m["mode"] == 1 and m["period_s"] for m in data)
+    assert len(done) == 1
+    assert done[0]["method"] == method
+    assert done[0]["period_s"] == pytest.approx(result.to_dict()["period_s"]["average"],
+                                                rel=1e-6)
+    assert (done[0].get("period_se_s") is not None) == (method == "improved")
+
+
+def test_live_has_the_web_option():
+    from pendulum_id.cli import build_parser
+    args = build_parser().parse_args(["live", "--port", "loop://", "--web", "127.0.0.1:0"])
+    assert args.web == "127.0.0.1:0"
+
+
+def test_replay_command_serves_and_stops(tmp_path, swing):
+    """The real command in a subprocess: serves on an ephemeral port, stops on Ctrl-C."""
+    import httpx
+    path = tmp_path / "rec.csv"
+    write_csv(swing, path)
+    exe = Path(sys.executable).parent / "pendulum-id"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "pendulum_id.cli"]
+    proc = subprocess.Popen(cmd + ["replay", str(path), "--radius", "0.42", "--speed", "4",
+                                   "--web", "127.0.0.1:0", "--no-wait", "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = proc.stdout.readline().strip()
+        assert url.startswith("http://127.0.0.1:")
+        assert "pendulum-id" in httpx.get(url, timeout=5).text
+        deadline = time.monotonic() + 10
+        while httpx.get(url + "api/state", timeout=5).json()["published"] == 0:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            raise
+    assert "Traceback" not in err
+    assert proc.returncode == 0                    # Ctrl-C is the normal way to stop it
+
+
+# ----------------------------------------------------------------------------- in a browser
+
+@pytest.fixture(scope="module")
+def browser():
+    sync_api = pytest.importorskip("playwright.sync_api")
+    pw = sync_api.sync_playwright().start()
+    b = None
+    errors = []
+    for kwargs in ({"executable_path": CHROMIUM} if os.path.exists(CHROMIUM) else None, {}):
+        if kwargs is None:
+            continue
+        try:
+            b = pw.chromium.launch(headless=True, args=CHROMIUM_ARGS, **kwargs)
+            break
+        except Exception as exc:              # noqa: BLE001 - any failure: try the next
+            errors.append(str(exc).splitlines()[0])
+    if b is None:
+        pw.stop()
+        pytest.skip(f"no browser can be had: {'; '.join(errors)}")
+    yield b
+    b.close()
+    pw.stop()
+
+
+def _png_region(png: bytes, box: tuple[int, int, int, int]) -> np.ndarray:
+    from PIL import Image
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB").crop(box), dtype=int)
+
+
+def _open(browser, url):
+    page = browser.new_page(viewport={"width": 1120, "height": 860})
+    problems, foreign = [], []
+    page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+    page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+    origin = url.rstrip("/")
+    page.on("request", lambda r: None if r.url.startswith(origin) or r.url.startswith("data:")
+            else foreign.append(r.url))
+    page.on("websocket", lambda ws: None if ws.url.startswith(origin.replace("http", "ws"))
+            else foreign.append(ws.url))
+    page.goto(url)
+    return page, problems, foreign
+
+
+def _wait(page, expression: str, timeout: float = 10.0) -> None:
+    """Poll ``expression`` in the page until true (wait_for_function evaluates strings, which
+    the page's Content-Security-Policy forbids)."""
+    deadline = time.monotonic() + timeout
+    while not page.evaluate(expression):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {expression}")
+        time.sleep(0.05)
+
+
+def _blue_columns(page, canvas: str = "chart") -> int:
+    """Columns of the canvas holding a pixel of the angle line's blue (#1f5fa8)."""
+    return page.evaluate("""(id) => {
+        const c = document.getElementById(id);
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        const cols = new Set();
+        for (let i = 0; i < d.length; i += 4)
+            if (Math.abs(d[i] - 0x1f) < 40 && Math.abs(d[i+1] - 0x5f) < 40
+                && Math.abs(d[i+2] - 0xa8) < 40) cols.add((i / 4) % c.width);
+        return cols.size; }""", canvas)
+
+
+def test_page_in_the_browser(browser, swing, analysed):
+    """At speed 1, the default (improved) method: the page loads, the arm moves, the chart
+    fills, >= 25 updates a second, the panel's period is within 1 % of the batch analysis's
+    while running (the provisional one) and the analysis's at the end, with its standard error
+    and the period model."""
+    rec = swing
+    config, result = analysed("improved")
+    d = result.to_dict()
+    period = d["period_s"]["average"]
+    hub = Hub()
+    app = create_app(hub, Replay(rec, config, hub, speed=1.0))
+    with running(app) as url:
+        page, problems, foreign = _open(browser, url)
+        try:
+            assert page.title().startswith("pendulum-id")
+            _wait(page, "window.pendulumView && pendulumView.connected", 5)
+            _wait(page, "pendulumView.last && pendulumView.last.mode === 1", 10)
+            canvas = page.locator("#pendulum")
+            box = canvas.bounding_box()
+            # the arm's region: below the pivot, above the text line at the bottom
+            region = (0, 40, int(box["width"]), int(box["height"]) - 40)
+            # near the bottom, then well out to a side: never the same place (a fixed delay
+            # could straddle a turning point and find the arm where it was)
+            _wait(page, "Math.abs(pendulumView.last.phi_deg) < 8", 5)
+            shot1 = canvas.screenshot()
+            _wait(page, "Math.abs(pendulumView.last.phi_deg) > 16", 5)
+            shot2 = canvas.screenshot()
+            a, b = _png_region(shot1, region), _png_region(shot2, region)
+            changed = int((np.abs(a - b).max(axis=2) > 60).sum())
+            assert changed > 1500, f"the arm did not move ({changed} pixels changed)"
+
+            _wait(page, "pendulumView.last.t >= 6", 10)
+            rate = page.evaluate("pendulumView.rate")
+            assert rate >= 25, f"{rate} updates a second"
+            points = page.evaluate("pendulumView.points.length")
+            assert points >= 250                   # 5.5 s of course at ~50 rows/s
+            filled = _blue_columns(page)
+            assert filled > 150                    # ~3 s of a 12 s wide chart, at least
+            shown = float(page.locator("#p-period").inner_text())
+            assert shown == pytest.approx(period, rel=0.01)
+            assert page.locator("#p-mode").inner_text().startswith("1")
+
+            _wait(page, "pendulumView.final !== null", 10)
+            page.wait_for_timeout(100)
+            final = float(page.locator("#p-period").inner_text())
+            assert final == pytest.approx(period, rel=1e-4)
+            se = d["uncertainties"]["table2"]["period_s"]["average"]
+            unit = page.locator("#u-period").inner_text()
+            assert unit.startswith("± ") and unit.endswith(" s")
+            assert float(unit.split()[1]) == pytest.approx(se, rel=0.05)
+            assert page.locator("#p-T0").is_visible()
+            assert float(page.locator("#p-T0").inner_text()) == pytest.approx(
+                d["period_model"]["T0_s"], abs=1e-5)
+            assert page.locator("#p-law").inner_text() == d["damping"]["law"]
+            assert "improved" in page.locator("#p-note").inner_text()
+            assert _blue_columns(page) > filled + 100  # the chart went on filling
+            assert "finished" in page.locator("#status").inner_text()
+            assert not problems, problems
+            assert not foreign, f"requests to elsewhere: {foreign}"
+        finally:
+            page.close()
+
+
+def test_page_on_the_demo_recording_fast(browser):
+    """The demo recording at speed 80 (messages coalesced with trails): the chart still fills
+    and the final period is the analysis's. (The paper's method: this is about the page.)"""
+    rec, _ = simulate(paper_demo_config())
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method="paper")
+    period = analyze(rec, config).to_dict()["period_s"]["average"]
+    hub = Hub()
+    with running(create_app(hub, Replay(rec, config, hub, speed=80.0))) as url:
+        page, problems, foreign = _open(browser, url)
+        try:
+            _wait(page, "pendulumView.final !== null", 20)
+            page.wait_for_timeout(100)
+            assert float(page.locator("#p-period").inner_text()) == pytest.approx(period,
+                                                                                  rel=1e-4)
+            assert page.locator("#u-period").inner_text() == "s"   # no standard error
+            assert not page.locator("#p-T0").is_visible()
+            pts = page.evaluate("pendulumView.points")
+            t = np.array([p[0] for p in pts])
+            assert t[-1] - t[0] >= 10.0 and np.all(np.diff(t) > 0)
+            assert np.median(np.diff(t)) < 0.03   # the trails filled in every row
+            assert _blue_columns(page) > 400       # 10 s of swing in a 12 s wide chart
+            assert not problems, problems
+            assert not foreign, foreign
+        finally:
+            page.close()
