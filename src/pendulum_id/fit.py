@@ -267,8 +267,17 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         Jl = np.empty(idx.shape + (2, 2))
         Jl[..., 0, 0] = (ya_t - y_t) / eps_a
         Jl[..., 1, 0] = (ya_n - y_n) / eps_a
-        Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
-        Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
+        if state.law.dry > 0:
+            # dry friction steps a_t at each turning point: the analytic derivative misses
+            # the step moving with t0, so difference over a few milliseconds instead
+            eps_t = 0.003
+            yt_t, yt_n = _predict(state, samples, idx, rows, t0 + eps_t, [(amp, w02)], hold,
+                                  sensor)[0][:2]
+            Jl[..., 0, 1] = (yt_t - y_t) / eps_t
+            Jl[..., 1, 1] = (yt_n - y_n) / eps_t
+        else:
+            Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
+            Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
         Jg = np.zeros(idx.shape + (2, N_GLOBAL))
         Jg[..., 0, 0] = (yw_t - y_t) / eps_w
         Jg[..., 1, 0] = (yw_n - y_n) / eps_w
