@@ -50,6 +50,19 @@ def _add_analysis_options(p: argparse.ArgumentParser) -> None:
                    help="Kalman measurement noise, both axes (default: the paper's %(default)s)")
 
 
+def _add_reading_options(p: argparse.ArgumentParser) -> None:
+    """REC and how to read it (shared by analyze, compare, report, replay)."""
+    p.add_argument("recording", metavar="REC", help="the recording file")
+    p.add_argument("--rate", type=float, metavar="HZ",
+                   help="sample rate; required when the file has no time column")
+    p.add_argument("--columns", metavar="T,AT,AN",
+                   help="column names to use (two names: no time column)")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="TOML or JSON calibration of raw counts (per-axis offset, counts_per_g)")
+    p.add_argument("--format", choices=("text", "counts"),
+                   help="force the file format (default: detected)")
+
+
 def _add_output_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("output")
     g.add_argument("--json", metavar="OUT.json", help="write the JSON summary")
@@ -242,15 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="analyse a recorded file",
                        description="Analyse a recording: CSV/whitespace text with a header "
                                    "(t, a_t, a_n in s and m/s^2) or raw ADIS16006 counts.")
-    p.add_argument("recording", metavar="REC", help="the recording file")
-    p.add_argument("--rate", type=float, metavar="HZ",
-                   help="sample rate; required when the file has no time column")
-    p.add_argument("--columns", metavar="T,AT,AN",
-                   help="column names to use (two names: no time column)")
-    p.add_argument("--calibration", metavar="FILE",
-                   help="TOML or JSON calibration of raw counts (per-axis offset, counts_per_g)")
-    p.add_argument("--format", choices=("text", "counts"),
-                   help="force the file format (default: detected)")
+    _add_reading_options(p)
     p.add_argument("--truth", metavar="FILE",
                    help="the simulator's truth (from `simulate --truth`), drawn in --plots")
     _add_analysis_options(p)
@@ -270,13 +275,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="paper vs improved method side by side",
                        description="Analyse a recording with both methods and print them side "
                                    "by side; with --truth, against the simulator's truth too.")
-    p.add_argument("recording", metavar="REC", help="the recording file")
+    _add_reading_options(p)
     p.add_argument("--truth", metavar="FILE", help="the simulator's truth (simulate --truth)")
-    p.add_argument("--rate", type=float, metavar="HZ",
-                   help="sample rate; required when the file has no time column")
-    p.add_argument("--columns", metavar="T,AT,AN", help="column names to use")
-    p.add_argument("--calibration", metavar="FILE", help="calibration of raw counts")
-    p.add_argument("--format", choices=("text", "counts"), help="force the file format")
     _add_analysis_options(p)
     p.set_defaults(func=cmd_compare)
 

@@ -617,18 +617,6 @@ def write_report(result, path: str | os.PathLike, recording=None, truth=None,
 
 # ----------------------------------------------------------------------------- commands
 
-def _add_reading_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("recording", metavar="REC", help="the recording file")
-    p.add_argument("--rate", type=float, metavar="HZ",
-                   help="sample rate; required when the file has no time column")
-    p.add_argument("--columns", metavar="T,AT,AN",
-                   help="column names to use (two names: no time column)")
-    p.add_argument("--calibration", metavar="FILE",
-                   help="TOML or JSON calibration of raw counts (per-axis offset, counts_per_g)")
-    p.add_argument("--format", choices=("text", "counts"),
-                   help="force the file format (default: detected)")
-
-
 def read_and_configure(args: argparse.Namespace):
     """The recording of ``args.recording`` and the analysis configuration of ``args``."""
     from .cli import _analysis_config
@@ -664,7 +652,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def add_view_parsers(sub) -> None:
     """Add the ``report`` and ``replay`` subcommands to the CLI's subparsers."""
-    from .cli import _add_analysis_options
+    from .cli import _add_analysis_options, _add_reading_options
 
     p = sub.add_parser("report", help="write a self-contained HTML report of a recording",
                        description="Analyse a recording and write one HTML file with the "
