@@ -200,6 +200,20 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     return outs, swings
 
 
+def _chunks(win: Windows) -> list[np.ndarray]:
+    """Blocks of windows for the accumulation. A window much longer than the others (the first,
+    with the whole rest before release) gets a block of its own: the block is padded to its
+    longest window."""
+    K = len(win)
+    lengths = win.stop - win.start
+    typical = float(np.median(lengths)) if K else 0.0
+    long_ = [k for k in range(min(K, 2)) if lengths[k] > 1.5 * typical]
+    first = max(long_) + 1 if long_ else 0
+    blocks = [np.array([k]) for k in range(first)]
+    blocks += [np.arange(lo, min(lo + CHUNK, K)) for lo in range(first, K, CHUNK)]
+    return blocks
+
+
 def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
     """Padded sample indices (k, m) of the windows ``sel`` and their mask."""
     lengths = win.stop[sel] - win.start[sel]
@@ -241,8 +255,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
     eps_a = 1e-6
     eps_w = 1e-7 * w02
     m = sensor.m
-    for lo in range(0, K, CHUNK):
-        sel = np.arange(lo, min(lo + CHUNK, K))
+    for sel in _chunks(win):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to(np.arange(len(sel))[:, None], idx.shape)
         t0, amp, hold = win.t0[sel], win.amp[sel], win.hold_back[sel]

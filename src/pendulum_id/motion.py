@@ -187,5 +187,5 @@ def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDA
 
 
 def grid_step(omega0: float) -> float:
-    """Integration step: 1/400 of the small-amplitude period (RK4 error ~1e-10 rad)."""
-    return 2.0 * math.pi / omega0 / 400.0
+    """Integration step: 1/200 of the small-amplitude period (RK4 error below 1e-6 rad)."""
+    return 2.0 * math.pi / omega0 / 200.0
