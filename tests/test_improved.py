@@ -27,8 +27,7 @@ LIMITS = {
 #: (scenario, rate, figure) not met yet: measured figures in the closing note of issue 3
 NOT_YET = {("hard", 200.0, "amp_rms"),
            ("dry", 500.0, "angle"), ("dry", 500.0, "angle_small"),
-           ("dry", 200.0, "angle"), ("dry", 200.0, "angle_small"),
-           ("dry", 500.0, "stop"), ("dry", 200.0, "stop")}
+           ("dry", 200.0, "angle"), ("dry", 200.0, "angle_small")}
 
 
 _RUNS: dict = {}

@@ -279,7 +279,8 @@ def coarse_config(config) -> "AnalysisConfig":
                           spike_threshold=config.spike_threshold, range_g=config.range_g)
 
 
-def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
+def find_stop(F: ImprovedFit, sig: np.ndarray,
+              seen_stop: float | None = None) -> tuple[int, float | None, float | None]:
     """The last window with a swing in it, and the stop (time, angle) if the swing stopped.
 
     With dry friction the law is followed from the last measured amplitude until it sticks;
@@ -298,16 +299,20 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
         if F.t_last > w.t0[last] + 5 * half and last < K - 1:
             return last, float(w.t0[last] + half), None
         return last, None, None
-    return (last, *locate_stop(F, last))
+    return (last, *locate_stop(F, last, seen_stop))
 
 
-def locate_stop(F: ImprovedFit, last: int, max_half_swings: int = 12):
+def locate_stop(F: ImprovedFit, last: int, seen_stop: float | None = None,
+                max_half_swings: int = 12):
     """Where a swing under dry friction sticks, from the data after the last clear window.
 
     The law predicts the half swings that follow the last window's turning point; the swing
     may stick at any of them (the last ones are too small to fit on their own). Each choice
     gives a course for the rest of the data, held after the sticking point; the one that fits
     the readings best wins. Returns (stop time, angle), or (None, None) if it swings on.
+
+    ``seen_stop`` is where the coarse pass saw the readings fall still: a sudden stop under
+    dry friction is plain in the data, so the predicted turning point nearest to it wins.
     """
     state = F.state
     t, a = state.windows.t0[last:last + 1].copy(), state.windows.amp[last:last + 1].copy()
@@ -351,6 +356,14 @@ def locate_stop(F: ImprovedFit, last: int, max_half_swings: int = 12):
         if best is None or cost < best[0]:
             best = (cost, c)
     c = best[1]
+    if seen_stop is not None and natural:
+        # the law sticks the swing within the data, and the readings fell still there: that is the stop; the angle is that of the nearest
+        # turning point (replaced by the resting angle of the data when there are enough)
+        w = state.windows
+        tps = np.concatenate([w.t0[:last + 1], ct])
+        aps = np.concatenate([w.amp[:last + 1], ca])
+        k = int(np.argmin(np.abs(tps - seen_stop)))
+        return float(seen_stop), float(aps[k])
     if c is None:
         return None, None
     return float(ct[c]), float(ca[c])
@@ -429,7 +442,19 @@ def analyze_improved(recording, config):
     # ends: windows cut by the end of the data are not measurements of a turning point
     half = 0.5 * period_at_amplitude(np.abs(win.amp), w0)
     inside = (win.t0 - 0.6 * half >= F.t_first) & (win.t0 + 0.6 * half <= F.t_last)
-    last, stop_t, stop_angle = find_stop(F, sig & inside)
+    seen_stop = None
+    if state.law.dry > 0:
+        # a swing stuck by dry friction falls still at once: the paper's stop detector, on
+        # the unsmoothed readings, sees the moment best
+        from dataclasses import replace
+        plain = Analyzer(replace(config, method="paper"), source=source)
+        plain.feed(recording.t, recording.a_t, recording.a_n)
+        try:
+            seen_stop = plain.finish().stop
+        except NoSwingError:
+            seen_stop = None
+        seen_stop = seen_stop.t if seen_stop else None
+    last, stop_t, stop_angle = find_stop(F, sig & inside, seen_stop)
     use = np.zeros(len(win), bool)
     use[:last + 1] = True
     use &= inside & sig
