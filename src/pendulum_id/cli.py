@@ -59,8 +59,15 @@ def _add_reading_options(p: argparse.ArgumentParser) -> None:
                    help="column names to use (two names: no time column)")
     p.add_argument("--calibration", metavar="FILE",
                    help="TOML or JSON calibration of raw counts (per-axis offset, counts_per_g)")
-    p.add_argument("--format", choices=("text", "counts"),
+    p.add_argument("--format", choices=("text", "counts", "phyphox", "mbient"),
                    help="force the file format (default: detected)")
+    p.add_argument("--kind", choices=("specific_force", "linear_acceleration", "angular_rate"),
+                   help="what the file holds (default: detected from the header)")
+    p.add_argument("--gravity", choices=("included", "removed"),
+                   help="accelerations with gravity included or removed (default: detected)")
+    p.add_argument("--axes", metavar="T[,N]",
+                   help="axes of a three-axis file: tangential (or rotation) and radial, "
+                        "e.g. x or -x,y (default: principal components)")
 
 
 def _add_output_options(p: argparse.ArgumentParser) -> None:
@@ -86,7 +93,47 @@ def _check_radius(args: argparse.Namespace, name: str) -> None:
                              "the pivot: give --radius M (or use --method paper)")
 
 
+def _apply_kind(recording, args: argparse.Namespace):
+    """The --kind / --gravity / --axes overrides (kinds.apply_kind)."""
+    if any(getattr(args, k, None) for k in ("kind", "gravity", "axes")):
+        from .kinds import apply_kind
+        recording = apply_kind(recording, getattr(args, "kind", None),
+                               getattr(args, "axes", None), getattr(args, "gravity", None))
+    return recording
+
+
+def _run_freeswing(recording, args: argparse.Namespace, name: str):
+    """Gravity-free or gyroscope data: the free-swing analysis (freeswing.py)."""
+    from .freeswing import analyze_freeswing
+    from .sinks import json_writer as _jw
+    kind = recording.meta.get("kind")
+    for opt in ("angle_out", "plots"):
+        if getattr(args, opt, None):
+            raise ParameterError(f"{name}: --{opt.replace('_', '-')} is not available yet for "
+                                 f"{kind} recordings (only --json)")
+    config = AnalysisConfig(sample_rate=recording.sample_rate, radius=args.radius)
+    try:
+        result = analyze_freeswing(recording, config=config)
+    except NoSwingError as exc:
+        raise NoSwingError(f"no swing found in {name}: {exc}") from None
+    with StagedOutputs() as out:
+        if args.json:
+            out.add(args.json, _jw(result.to_dict()))
+    if not args.quiet:
+        from .freeswing import format_summary
+        print(format_summary(result))
+    return result
+
+
 def _run_analysis(recording, args: argparse.Namespace, name: str):
+    recording = _apply_kind(recording, args)
+    if recording.meta.get("kind", "specific_force") != "specific_force":
+        return _run_freeswing(recording, args, name)
+    if "axes" in recording.meta and not args.quiet:
+        ax = recording.meta["axes"]
+        print(f"detected: format {recording.meta.get('format')}, kind specific_force "
+              f"({recording.meta.get('kind_source')}), tangential {ax['tangential_label']}, "
+              f"radial {ax.get('radial_label', '-')} ({ax['source']})")
     _check_radius(args, name)
     config = _analysis_config(args, recording.sample_rate)
     try:

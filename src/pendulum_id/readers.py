@@ -410,6 +410,13 @@ FORMATS: dict[str, _Format] = {
 }
 
 
+#: Three-axis phone / IMU formats, detected on the header before :data:`FORMATS` (see
+#: :mod:`kinds`): phyphox CSV exports ("Time (s)", "Linear Acceleration x (m/s^2)",
+#: "Acceleration x (m/s^2)", "Gyroscope x (rad/s)") and MetaMotion / mbient CSV
+#: ("elapsed (s)", "x-axis (g)", ...). They set ``meta["kind"]``, ``meta["xyz"]``.
+XYZ_FORMATS = ("phyphox", "mbient")
+
+
 # ----------------------------------------------------------------------------- entry point
 
 def read_recording(path: str | Path, *, rate: float | None = None,
@@ -451,7 +458,7 @@ def read_recording(path: str | Path, *, rate: float | None = None,
         ``rate`` is not a positive number.
     """
     name = str(path)
-    if fmt is not None and fmt not in FORMATS:
+    if fmt is not None and fmt not in FORMATS and fmt not in XYZ_FORMATS:
         raise InputError(f"{name}: unknown format {fmt!r} (known: {', '.join(FORMATS)})")
     if rate is not None:
         rate = check_positive("rate", rate)
@@ -461,7 +468,20 @@ def read_recording(path: str | Path, *, rate: float | None = None,
             raise InputError(f"{name}: a calibration applies to raw counts, not to fmt='text'")
         cal, fmt = load_calibration(calibration), "counts"
 
-    table = _open_table(_read_text(Path(path), name), name, columns)
+    text = _read_text(Path(path), name)
+    if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
+        from .kinds import read_xyz, sniff_format       # phone / IMU three-axis formats
+        head = next((ln for ln in text.split("\n")
+                     if ln.strip() and not ln.lstrip().startswith("#")), "")
+        info = sniff_format(head)
+        if info is not None and fmt in (None, info["format"]):
+            rec = read_xyz(text, name, info, Path(path))
+            if rate is not None:
+                rec.sample_rate = rate
+            return rec
+        if fmt is not None:
+            raise InputError(f"{name}: not a {fmt} file (header: {head.strip()[:80]})")
+    table = _open_table(text, name, columns)
     if table.cols["t"] is None and rate is None:
         raise InputError(f"{name} has no time column: give --rate HZ")
     if fmt is None:
