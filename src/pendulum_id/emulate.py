@@ -43,6 +43,7 @@ from . import protocol as P
 from .errors import InputError, ParameterError
 from .physics import ADIS_COUNTS_PER_G, ADIS_MAX_COUNT, ADIS_ZERO_COUNT, STANDARD_GRAVITY
 from .recording import Recording
+from .validation import parse_host_port
 
 #: Frames written in one go at most when several are due at once.
 MAX_BURST = 64
@@ -317,17 +318,7 @@ def play(playback: Playback, write: Callable[[bytes], None], speed: float,
 
 def parse_hostport(text: str) -> tuple[str, int]:
     """``HOST:PORT`` (``[::1]:5000``, ``:5000`` = 127.0.0.1); port 0 picks a free one."""
-    host, sep, port = text.rpartition(":")
-    if not sep:
-        raise ParameterError(f"--serve needs HOST:PORT, got {text!r}")
-    host = host.strip("[]") or "127.0.0.1"
-    try:
-        p = int(port)
-    except ValueError:
-        raise ParameterError(f"--serve: port must be a number, got {port!r}") from None
-    if not 0 <= p <= 65535:
-        raise ParameterError(f"--serve: port must be in 0..65535, got {p}")
-    return host, p
+    return parse_host_port(text, "--serve", port_alone=False)
 
 
 class Emulator:

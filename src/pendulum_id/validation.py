@@ -44,3 +44,23 @@ def check_option(name: str, value: object, allowed: Iterable[object]) -> object:
         choices = ", ".join(repr(a) for a in allowed)
         raise ParameterError(f"{name} must be one of {choices}, got {value!r}")
     return value
+
+
+def parse_host_port(text: str, option: str, default_host: str = "127.0.0.1",
+                    port_alone: bool = True) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6]:PORT``, ``:PORT``, or ``PORT`` alone if ``port_alone``) for the
+    option ``option``; an empty host is ``default_host``; port 0 picks a free one."""
+    text = text.strip()
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        if not port_alone:
+            raise ParameterError(f"{option} needs HOST:PORT, got {text!r}")
+        host, port = "", text
+    host = host.strip("[]") or default_host
+    try:
+        number = int(port)
+    except ValueError:
+        raise ParameterError(f"{option}: expected HOST:PORT, got {text!r}") from None
+    if not 0 <= number <= 65535:
+        raise ParameterError(f"{option}: port must be in 0..65535, got {number}")
+    return host, number

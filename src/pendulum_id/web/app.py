@@ -17,7 +17,8 @@ from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from ..errors import ParameterError, PendulumIdError
+from ..errors import PendulumIdError
+from ..validation import parse_host_port
 from .hub import Hub
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -117,18 +118,7 @@ def create_app(hub: Hub, driver: Callable[[], Awaitable[None]] | None = None):
 
 def parse_address(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
     """``HOST:PORT``, ``:PORT`` or ``PORT`` (host 127.0.0.1); ``[v6]:PORT`` for IPv6."""
-    text = text.strip()
-    host, sep, port = text.rpartition(":")
-    if not sep:
-        host, port = "", text
-    host = host.strip("[]") or default_host
-    try:
-        number = int(port)
-    except ValueError:
-        raise ParameterError(f"--web: expected HOST:PORT, got {text!r}") from None
-    if not 0 <= number <= 65535:
-        raise ParameterError(f"--web: port must be 0..65535, got {number}")
-    return host, number
+    return parse_host_port(text, "--web", default_host)
 
 
 def bind_socket(host: str, port: int) -> socket.socket:
