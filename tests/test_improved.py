@@ -25,9 +25,7 @@ LIMITS = {
               angle=0.2, angle_small=0.3, stop=0.5),
 }
 #: (scenario, rate, figure) not met yet: measured figures in the closing note of issue 3
-NOT_YET = {("hard", 200.0, "amp_rms"),
-           ("dry", 500.0, "angle"), ("dry", 500.0, "angle_small"),
-           ("dry", 200.0, "angle"), ("dry", 200.0, "angle_small")}
+NOT_YET = {("dry", 500.0, "amp_rms")}
 
 
 _RUNS: dict = {}

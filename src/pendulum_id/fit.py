@@ -160,7 +160,7 @@ def _grid(state: FitState, amp: np.ndarray, w02: float) -> tuple[float, int]:
     w0 = math.sqrt(w02)
     h = grid_step(w0)
     big = float(np.max(np.abs(amp))) if len(amp) else 0.0
-    n = int(math.ceil(0.62 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
+    n = int(math.ceil(0.87 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
     return h, n
 
 

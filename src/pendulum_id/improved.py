@@ -29,6 +29,8 @@ from .motion import DampingLaw, integrate_half_swings, period_at_amplitude
 
 #: Width of the time bins the fit works on (s); at most this, at least one sample interval.
 BIN_WIDTH = 0.01
+#: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
+WINDOW = 0.75
 
 
 @dataclass
@@ -113,10 +115,14 @@ def extend_back(t0: np.ndarray, amp: np.ndarray, omega0: float, delta: float,
 
 
 def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: float,
-                  release_t: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sample index ranges of the windows: from the turning point before to the one after."""
-    half = 0.5 * period_at_amplitude(np.abs(amp), omega0)
+                  release_t: float | None, window: float = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample index ranges of the windows: WINDOW periods either side of each turning point
+    (but not before the release, where the arm was held)."""
+    half = (window or WINDOW) * period_at_amplitude(np.abs(amp), omega0)
     lo = t0 - half
+    if release_t is not None:
+        lo = np.maximum(lo, release_t)
     hold = np.zeros(len(t0), bool)
     if release_t is not None and len(t0):
         hold[0] = True                      # the first swing starts from the held arm
@@ -175,7 +181,12 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         sig = significant(state, rep)
         damping = fit_damping(state.windows.amp[sig], state.w02, rep.se_local[sig, 0])
         state.law = damping.law
-        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
+        # under dry friction the longer windows reach over steps of a_t that the fit handles
+        # less well: the turning point's own swing only (when dry friction takes more than
+        # 0.05 deg a half swing)
+        window = 0.5 if 2 * state.law.dry / state.w02 > math.radians(0.05) else None
+        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
+                                    window)
         state, rep = fit(state, samples, max_iter=15)
     else:
         damping = None
@@ -215,8 +226,9 @@ def significant(state: FitState, rep: FitReport) -> np.ndarray:
     return moving & (amp > np.maximum(4.0 * rep.se_local[:, 0], math.radians(0.05)))
 
 
-def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t) -> Windows:
-    start, stop, hold = window_ranges(samples, win.t0, win.amp, omega0, release_t)
+def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t,
+                window: float | None = None) -> Windows:
+    start, stop, hold = window_ranges(samples, win.t0, win.amp, omega0, release_t, window)
     return Windows(win.t0, win.amp, start, stop, hold)
 
 
@@ -395,6 +407,30 @@ def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
     return float(np.clip(np.mean(ratios), 0.1, 10.0))
 
 
+def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n) -> ImprovedFit:
+    """The swing stopped at ``stop_t``: drop the windows after it, let the rest that follows
+    calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit.
+    """
+    state = F.state
+    w = state.windows
+    keep = w.t0 <= stop_t + 1e-9
+    if keep.sum() < 3:
+        return F
+    after = t > stop_t + 0.3
+    rests = list(state.rests)
+    if after.sum() >= 50:
+        yt, yn = float(a_t[after].mean()), float(a_n[after].mean())
+        rests.append(RestBlock(float(t[after].mean()), yt, yn, float(after.sum()),
+                               math.atan2(yt, yn)))
+    win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
+    new = FitState(win, state.w02, state.sensor, state.law, state.radius, state.g, rests,
+                   state.sigma)
+    new, rep = fit(new, F.samples, max_iter=15)
+    rep.se_local = rep.se_local * slow_noise_ratio(F)
+    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.cleaned,
+                       F.damping)
+
+
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
              se: np.ndarray) -> tuple[float | None, float | None]:
     """Mean of per-period values and its standard error by linear propagation.
@@ -455,9 +491,19 @@ def analyze_improved(recording, config):
             seen_stop = None
         seen_stop = seen_stop.t if seen_stop else None
     last, stop_t, stop_angle = find_stop(F, sig & inside, seen_stop)
+    if stop_t is not None:
+        F = refit_after_stop(F, stop_t, t, a_t, a_n)
+        state, rep = F.state, F.report
+        win = state.windows
+        sig = significant(state, rep)
+        half = 0.5 * period_at_amplitude(np.abs(win.amp), math.sqrt(state.w02))
+        inside = (win.t0 - 0.6 * half >= F.t_first) & (win.t0 + 0.6 * half <= F.t_last)
+        last = len(win) - 1
     use = np.zeros(len(win), bool)
     use[:last + 1] = True
     use &= inside & sig
+    if stop_t is not None:
+        use &= win.t0 <= stop_t + 1e-9      # after the stop there is no swing to measure
     k_idx = np.flatnonzero(use)
     t0, amp = win.t0[k_idx], win.amp[k_idx]
     se_a, se_t = rep.se_local[k_idx, 0], rep.se_local[k_idx, 1]
