@@ -167,7 +167,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                      g, rests, sigma)
     state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
     state.sigma = residual_sigma(rep, samples, state)
-    state, rep = fit(state, samples, max_iter=6, fit_sensor=False)
+    state, rep = fit(state, samples, max_iter=3, fit_sensor=False)
     for _ in range(4):                      # mend the chain where a window went astray
         state, n_bad = repair_chain(state, rep)
         if not n_bad:
