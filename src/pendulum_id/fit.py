@@ -377,14 +377,16 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
     free[1:] = fit_sensor
-    cost = _total_cost(state, samples)
+    cost = None                 # the first accumulation gives it
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
         c0, U, C, gl, V, gg, _ = _accumulate(state, samples)
         c_rest, rest = _rest_terms(state)
         theta = state.global_vector()
-        P, pull, _ = _prior(state, theta)
+        P, pull, c_prior = _prior(state, theta)
+        if cost is None:
+            cost = c0 + c_rest + c_prior
         V = V + np.diag(P)
         gg = gg + pull
         for (u, c, gr, v, g2) in rest:
