@@ -41,6 +41,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common import cpu_model   # benchmarks/common.py (run from this folder's scripts)
+
 HERE = Path(__file__).resolve().parent
 DEFAULT_OUT = HERE / "out"
 BIN = Path(sys.executable).parent          # the venv's bin dir (do not resolve the symlink)
@@ -246,14 +248,7 @@ def environment() -> str:
         pid = version("pendulum-id")
     except Exception:   # noqa: BLE001
         pid = "?"
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     return (f"{time.strftime('%Y-%m-%d %H:%M')}, pendulum-id {pid} @ {commit}, "
             f"Python {platform.python_version()}, numpy {numpy.__version__}, "
             f"scipy {scipy.__version__}, {platform.system()} {platform.machine()}, "

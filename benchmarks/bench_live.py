@@ -52,6 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
+from common import cpu_model   # benchmarks/common.py (run from this folder's scripts)
+
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "out"
 RATE = 500.0
@@ -282,14 +284,7 @@ def _env() -> str:
                                 capture_output=True, text=True, timeout=5).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = "?"
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     return (f"{time.strftime('%Y-%m-%d %H:%M')}, commit {commit}, Python "
             f"{platform.python_version()}, numpy {numpy.__version__}, scipy {scipy.__version__}, "
             f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs ({cpu})")

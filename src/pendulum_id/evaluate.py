@@ -55,7 +55,6 @@ def score(result: Result, truth, min_amplitude_deg: float = 5.0) -> dict:
         "max_deg": math.degrees(np.max(np.abs(errs))) if errs else math.nan}}
 
     # periods over the true same-side pairs whose amplitudes are both large enough
-    res_periods = {(round(p.t, 6)): p for p in result.periods}
     rp_t = np.array([p.t for p in result.periods])
     pairs = [k for k in range(len(tt) - 2)
              if min(abs(ta[k]), abs(ta[k + 2])) >= thr and tt[k + 2] <= end + 1e-9]
@@ -75,7 +74,6 @@ def score(result: Result, truth, min_amplitude_deg: float = 5.0) -> dict:
         d_true.append(dk)
         if p.delta is not None and math.isfinite(p.delta):
             d_res.append(p.delta)
-    del res_periods
     out["periods"] = {
         "true": len(pairs), "found": len(rel),
         "found_fraction": len(rel) / len(pairs) if pairs else math.nan,

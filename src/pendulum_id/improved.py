@@ -43,7 +43,6 @@ class ImprovedFit:
     t_first: float
     t_last: float
     release_t: float | None
-    cleaned: tuple[np.ndarray, np.ndarray, np.ndarray]
     damping: DampingFit | None = None
 
 
@@ -190,8 +189,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state, rep = fit(state, samples, max_iter=15)
     else:
         damping = None
-    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t,
-                       (t, a_t, a_n), damping)
+    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
 
 
 def last_swinging(sig: np.ndarray) -> int:
@@ -217,6 +215,14 @@ def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
     rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
     return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
                     state.rests, state.sigma)
+
+
+def within_data(F: ImprovedFit) -> np.ndarray:
+    """Windows whose turning point has data on both sides: one cut by the start or the end of
+    the recording is no measurement of it."""
+    w = F.state.windows
+    half = 0.5 * period_at_amplitude(np.abs(w.amp), math.sqrt(F.state.w02))
+    return (w.t0 - 0.6 * half >= F.t_first) & (w.t0 + 0.6 * half <= F.t_last)
 
 
 def significant(state: FitState, rep: FitReport) -> np.ndarray:
@@ -347,6 +353,15 @@ def locate_stop(F: ImprovedFit, last: int, seen_stop: float | None = None,
     ts = S.t[sel]
     if len(ts) < 10:
         return None, None
+    if seen_stop is not None and natural:
+        # the law sticks the swing within the data, and the readings fell still there: that
+        # is the stop; the angle is that of the nearest turning point (replaced by the
+        # resting angle of the data when there are enough)
+        w = state.windows
+        tps = np.concatenate([w.t0[:last + 1], ct])
+        aps = np.concatenate([w.amp[:last + 1], ca])
+        k = int(np.argmin(np.abs(tps - seen_stop)))
+        return float(seen_stop), float(aps[k])
     h, n = _grid(state, ca, state.w02)
     fwd = integrate_half_swings(ca, 1, state.w02, state.law, h, n)
     k = np.clip(np.searchsorted(ct, ts, side="right") - 1, 0, len(ct) - 1)
@@ -368,14 +383,6 @@ def locate_stop(F: ImprovedFit, last: int, seen_stop: float | None = None,
         if best is None or cost < best[0]:
             best = (cost, c)
     c = best[1]
-    if seen_stop is not None and natural:
-        # the law sticks the swing within the data, and the readings fell still there: that is the stop; the angle is that of the nearest
-        # turning point (replaced by the resting angle of the data when there are enough)
-        w = state.windows
-        tps = np.concatenate([w.t0[:last + 1], ct])
-        aps = np.concatenate([w.amp[:last + 1], ca])
-        k = int(np.argmin(np.abs(tps - seen_stop)))
-        return float(seen_stop), float(aps[k])
     if c is None:
         return None, None
     return float(ct[c]), float(ca[c])
@@ -407,7 +414,8 @@ def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
     return float(np.clip(np.mean(ratios), 0.1, 10.0))
 
 
-def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n) -> ImprovedFit:
+def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
+                     noise_scale: float) -> ImprovedFit:
     """The swing stopped at ``stop_t``: drop the windows after it, let the rest that follows
     calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit.
     """
@@ -426,9 +434,8 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n) -> ImprovedFit:
     new = FitState(win, state.w02, state.sensor, state.law, state.radius, state.g, rests,
                    state.sigma)
     new, rep = fit(new, F.samples, max_iter=15)
-    rep.se_local = rep.se_local * slow_noise_ratio(F)
-    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.cleaned,
-                       F.damping)
+    rep.se_local = rep.se_local * noise_scale
+    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping)
 
 
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
@@ -475,9 +482,7 @@ def analyze_improved(recording, config):
     win = state.windows
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
-    # ends: windows cut by the end of the data are not measurements of a turning point
-    half = 0.5 * period_at_amplitude(np.abs(win.amp), w0)
-    inside = (win.t0 - 0.6 * half >= F.t_first) & (win.t0 + 0.6 * half <= F.t_last)
+    inside = within_data(F)
     seen_stop = None
     if state.law.dry > 0:
         # a swing stuck by dry friction falls still at once: the paper's stop detector, on
@@ -492,12 +497,11 @@ def analyze_improved(recording, config):
         seen_stop = seen_stop.t if seen_stop else None
     last, stop_t, stop_angle = find_stop(F, sig & inside, seen_stop)
     if stop_t is not None:
-        F = refit_after_stop(F, stop_t, t, a_t, a_n)
+        F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale)
         state, rep = F.state, F.report
         win = state.windows
         sig = significant(state, rep)
-        half = 0.5 * period_at_amplitude(np.abs(win.amp), math.sqrt(state.w02))
-        inside = (win.t0 - 0.6 * half >= F.t_first) & (win.t0 + 0.6 * half <= F.t_last)
+        inside = within_data(F)
         last = len(win) - 1
     use = np.zeros(len(win), bool)
     use[:last + 1] = True

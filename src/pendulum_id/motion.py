@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ellipk
 
-from .physics import STANDARD_GRAVITY
+from .physics import STANDARD_GRAVITY, specific_force
 
 
 @dataclass(frozen=True)
@@ -177,10 +177,10 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
 
 
 def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY):
-    """a_t, a_n (DESIGN §2) and their time derivatives, from phi and its derivatives."""
+    """a_t, a_n (the measurement equations, :func:`physics.specific_force`) and their time
+    derivatives, from phi and its derivatives."""
+    f_t, f_n = specific_force(phi, om, acc, radius, g)
     sp, cp = np.sin(phi), np.cos(phi)
-    f_t = radius * acc + g * sp
-    f_n = radius * om * om + g * cp
     df_t = radius * jerk + g * cp * om
     df_n = 2.0 * radius * om * acc - g * sp * om
     return f_t, f_n, df_t, df_n
