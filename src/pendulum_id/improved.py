@@ -435,6 +435,7 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
                    state.sigma)
     new, rep = fit(new, F.samples, max_iter=15)
     rep.se_local = rep.se_local * noise_scale
+    rep.se_global = rep.se_global * noise_scale
     return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping)
 
 
