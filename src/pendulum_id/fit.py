@@ -37,6 +37,7 @@ N_GLOBAL = len(GLOBALS)
 PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
             "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
+GROUP = 1000                  # windows integrated together (bounds the grids' memory)
 
 
 @dataclass
@@ -176,6 +177,19 @@ def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarr
     return out, swings
 
 
+def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray) -> HalfSwings:
+    """Both half swings of K windows for each (amplitudes, omega0^2) variant, in one call:
+    rows v*K + k forward and (V + v)*K + k backward in time."""
+    K = len(hold_back)
+    V = len(variants)
+    amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
+    w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
+    direction = np.repeat([1.0, -1.0], V * K)
+    hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
+    h, n = _grid(state, amps, float(np.max(w02s)))
+    return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
+
+
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
                            variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None):
     """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
@@ -184,19 +198,12 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     K = len(t0)
     V = len(variants)
     if swings is None:
-        amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
-        w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
-        direction = np.repeat([1.0, -1.0], V * K)
-        hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
-        h, n = _grid(state, amps, float(np.max(w02s)))
-        swings = integrate_half_swings(amps, direction, w02s, law, h, n, hold=hold)
+        swings = integrate_variants(state, variants, hold_back)
     tau = t - t0[rows]
     ahead = tau >= 0
-    outs = []
-    for v in range(V):
-        pf = evaluate(swings, tau, law, rows + v * K)
-        pb = evaluate(swings, tau, law, rows + (V + v) * K)
-        outs.append(tuple(np.where(ahead, a, b) for a, b in zip(pf, pb)))
+    # each sample from the half swing it lies on: forward after the turning point, else back
+    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K))
+            for v in range(V)]
     return outs, swings
 
 
@@ -214,6 +221,20 @@ def _chunks(win: Windows) -> list[np.ndarray]:
     return blocks
 
 
+def _groups(win: Windows) -> list[tuple[int, int, list[np.ndarray]]]:
+    """Consecutive blocks of :func:`_chunks` gathered into groups of about ``GROUP`` windows:
+    the half swings of a group are integrated in one call (the cost is per step, not per
+    window), then evaluated block by block. Returns (first window, one past the last, blocks)."""
+    groups: list[tuple[int, int, list[np.ndarray]]] = []
+    for sel in _chunks(win):
+        if groups and groups[-1][1] - groups[-1][0] + len(sel) <= GROUP:
+            lo, _, blocks = groups[-1]
+            groups[-1] = (lo, int(sel[-1]) + 1, blocks + [sel])
+        else:
+            groups.append((int(sel[0]), int(sel[-1]) + 1, [sel]))
+    return groups
+
+
 def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
     """Padded sample indices (k, m) of the windows ``sel`` and their mask."""
     lengths = win.stop[sel] - win.start[sel]
@@ -224,22 +245,38 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
     return idx, mask
 
 
-def _predict(state: FitState, samples: Samples, idx, rows_local, t0, variants, hold, sensor):
-    """Model readings at the samples ``idx`` for each (amplitudes, omega0^2) variant."""
+def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, sensor,
+             swings: HalfSwings | None = None):
+    """Model readings at the samples ``idx`` of windows ``rows`` for each (amplitudes,
+    omega0^2) variant; ``swings`` (integrated for those variants) is reused when given.
+    Returns the readings and the half swings."""
     t = samples.t[idx]
-    outs, _ = window_course_variants(state, t, rows_local, t0, variants, hold)
+    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings)
     res = []
     for phi, om, acc, jerk in outs:
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
         y_t, y_n = sensor.apply(f_t, f_n, t)
         res.append((y_t, y_n, f_t, f_n, df_t, df_n))
-    return res
+    return res, swings
+
+
+def _blocks(state: FitState, eps_a: float, eps_w: float):
+    """The accumulation's blocks with the half swings of their group: yields (first window
+    of the group, one past its last, the block's windows, the group's half swings for the
+    variants base, A + eps_a, omega0^2 + eps_w)."""
+    win = state.windows
+    for lo, hi, blocks in _groups(win):
+        amp = win.amp[lo:hi]
+        variants = [(amp, state.w02), (amp + eps_a, state.w02), (amp, state.w02 + eps_w)]
+        swings = integrate_variants(state, variants, win.hold_back[lo:hi])
+        for sel in blocks:
+            yield lo, hi, sel, swings
 
 
 # --------------------------------------------------------------------------- normal equations
 
-def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
-    """Cost and, with ``want_jac``, the blocks of the normal equations over all windows."""
+def _accumulate(state: FitState, samples: Samples):
+    """Cost and the blocks of the normal equations over all windows."""
     win = state.windows
     K = len(win)
     sensor = state.sensor
@@ -255,14 +292,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
     eps_a = 1e-6
     eps_w = 1e-7 * w02
     m = sensor.m
-    for sel in _chunks(win):
+    for lo, hi, sel, swings in _blocks(state, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
-        rows = np.broadcast_to(np.arange(len(sel))[:, None], idx.shape)
-        t0, amp, hold = win.t0[sel], win.amp[sel], win.hold_back[sel]
-        variants = [(amp, w02)]
-        if want_jac:
-            variants += [(amp + eps_a, w02), (amp, w02 + eps_w)]
-        preds = _predict(state, samples, idx, rows, t0, variants, hold, sensor)
+        rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
+        t0, amp, hold = win.t0[lo:hi], win.amp[lo:hi], win.hold_back[lo:hi]
+        variants = [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
+        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
         y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
@@ -271,8 +306,6 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         cnt = np.maximum((mask * samples.count[idx]).sum(axis=1), 1.0)
         rms[sel] = np.sqrt((mask[..., None] * samples.count[idx][..., None] * r * r).sum(axis=1)
                            / cnt[:, None])
-        if not want_jac:
-            continue
         # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0)
         ya_t, ya_n = preds[1][:2]
         yw_t, yw_n = preds[2][:2]
@@ -284,8 +317,9 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
             # dry friction steps a_t at each turning point: the analytic derivative misses
             # the step moving with t0, so difference over a few milliseconds instead
             eps_t = 0.003
+            # the half swings do not depend on t0: those of the first variant serve
             yt_t, yt_n = _predict(state, samples, idx, rows, t0 + eps_t, [(amp, w02)], hold,
-                                  sensor)[0][:2]
+                                  sensor)[0][0][:2]
             Jl[..., 0, 1] = (yt_t - y_t) / eps_t
             Jl[..., 1, 1] = (yt_n - y_n) / eps_t
         else:
@@ -300,13 +334,17 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         Jg[..., 1, 6] = 1.0
         Jg[..., 0, 7] = s
         Jg[..., 1, 8] = s
-        wJl = Jl * w[..., None]
-        U[sel] = np.einsum("kmci,kmcj->kij", wJl, Jl)
-        C[sel] = np.einsum("kmci,kmcj->kij", wJl, Jg)
-        gl[sel] = np.einsum("kmci,kmc->ki", wJl, r)
-        wJg = Jg * w[..., None]
-        V += np.einsum("kmci,kmcj->ij", wJg, Jg)
-        gg += np.einsum("kmci,kmc->i", wJg, r)
+        # the sums over samples and channels as matrix products: (k, m*2, .) per window
+        k_ = len(sel)
+        wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
+        Jl2, Jg2 = Jl.reshape(k_, -1, 2), Jg.reshape(k_, -1, N_GLOBAL)
+        r2 = r.reshape(k_, -1, 1)
+        U[sel] = wJl @ Jl2
+        C[sel] = wJl @ Jg2
+        gl[sel] = (wJl @ r2)[..., 0]
+        wJg = (Jg * w[..., None]).reshape(-1, N_GLOBAL).T                     # (G, k*m*2)
+        V += wJg @ Jg.reshape(-1, N_GLOBAL)
+        gg += wJg @ r.reshape(-1)
     return cost, U, C, gl, V, gg, rms
 
 
@@ -346,11 +384,10 @@ def _prior(state: FitState, theta: np.ndarray):
     return P, -P * (theta - ideal), float((P * (theta - ideal) ** 2).sum())
 
 
-def _total_cost(state: FitState, samples: Samples) -> float:
-    c = _accumulate(state, samples, want_jac=False)[0]
-    c += _rest_terms(state)[0]
-    c += _prior(state, state.global_vector())[2]
-    return c
+def _cost_of(state: FitState, accumulated: tuple) -> float:
+    """The whole cost at ``state``: the windows' (from its accumulation), rests' and prior's."""
+    return (accumulated[0] + _rest_terms(state)[0]
+            + _prior(state, state.global_vector())[2])
 
 
 def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
@@ -377,16 +414,16 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
     free[1:] = fit_sensor
-    cost = None                 # the first accumulation gives it
+    # every accumulation brings its normal equations: an accepted trial's serve the next step
+    acc = _accumulate(state, samples)
+    cost = _cost_of(state, acc)
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
-        c0, U, C, gl, V, gg, _ = _accumulate(state, samples)
+        c0, U, C, gl, V, gg, _ = acc
         c_rest, rest = _rest_terms(state)
         theta = state.global_vector()
         P, pull, c_prior = _prior(state, theta)
-        if cost is None:
-            cost = c0 + c_rest + c_prior
         V = V + np.diag(P)
         gg = gg + pull
         for (u, c, gr, v, g2) in rest:
@@ -412,10 +449,11 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             if trial.w02 <= 0:
                 lam *= 10
                 continue
-            c_new = _total_cost(trial, samples)
+            acc_new = _accumulate(trial, samples)
+            c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
-                state, cost = trial, c_new
+                state, cost, acc = trial, c_new, acc_new
                 lam = max(lam / 3.0, 1e-9)
                 improved = True
                 break
@@ -424,7 +462,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             converged = True
             break
     # uncertainties at the solution (no damping)
-    c0, U, C, gl, V, gg, rms = _accumulate(state, samples)
+    c0, U, C, gl, V, gg, rms = acc
     _, rest = _rest_terms(state)
     P, _, _ = _prior(state, state.global_vector())
     V = V + np.diag(P)
