@@ -58,31 +58,57 @@ class ExtremumDetector:
 
     def update(self, t: float, a_n: float, a_t: float) -> Extremum | None:
         """Feed one sample; returns an extreme when one is confirmed by this sample."""
-        if self._ext is None:
-            self.reset(t, a_n, a_t, 0)
-            return None
-        h = self.hysteresis
-        et, ev, ea = self._ext
-        if self._dir == 0:                  # direction not known yet: wait for a clear move
-            ft, fv, fa = self._first
-            if a_n > fv + h:
-                self._dir, self._ext = 1, (t, a_n, a_t)
-            elif a_n < fv - h:
-                self._dir, self._ext = -1, (t, a_n, a_t)
-            return None
-        if self._dir < 0:
-            if a_n < ev:
-                self._ext = (t, a_n, a_t)
-            elif a_n > ev + h:
-                self._dir, self._ext, self._last_min = 1, (t, a_n, a_t), ev
-                return Extremum("min", et, ev, ea)
-        else:
-            if a_n > ev:
-                self._ext = (t, a_n, a_t)
-            elif a_n < ev - h:
-                self._dir, self._ext, self._last_max = -1, (t, a_n, a_t), ev
-                return Extremum("max", et, ev, ea)
-        return None
+        return self.scan(np.array([t]), np.array([a_n]), np.array([a_t]))[1]
+
+    def scan(self, t: np.ndarray, a_n: np.ndarray, a_t: np.ndarray,
+             start: int = 0) -> tuple[int, Extremum | None]:
+        """Feed samples ``start:`` until one confirms an extreme.
+
+        Returns (index of that sample, the extreme), the state updated through that sample;
+        or (len(t), None) when none does. The same as :meth:`update` sample by sample.
+        """
+        n, i = len(t), start
+        while i < n:
+            if self._ext is None:
+                self.reset(float(t[i]), float(a_n[i]), float(a_t[i]), 0)
+                i += 1
+                continue
+            h = self.hysteresis
+            seg = a_n[i:]
+            if self._dir == 0:              # direction not known yet: wait for a clear move
+                fv = self._first[1]
+                hit = np.flatnonzero((seg > fv + h) | (seg < fv - h))
+                if not len(hit):
+                    return n, None
+                k = i + int(hit[0])
+                self._dir = 1 if a_n[k] > fv + h else -1
+                self._ext = (float(t[k]), float(a_n[k]), float(a_t[k]))
+                i = k + 1
+                continue
+            ev = self._ext[1]
+            # the extreme so far before each sample, and the first sample beyond it by h
+            if self._dir < 0:
+                before = np.minimum.accumulate(np.concatenate(([ev], seg[:-1])))
+                beyond = np.flatnonzero(seg > before + h)
+            else:
+                before = np.maximum.accumulate(np.concatenate(([ev], seg[:-1])))
+                beyond = np.flatnonzero(seg < before - h)
+            k = int(beyond[0]) if len(beyond) else len(seg)
+            if k:                           # a new extreme among the samples before it
+                j = int(np.argmin(seg[:k]) if self._dir < 0 else np.argmax(seg[:k]))
+                if (seg[j] < ev) if self._dir < 0 else (seg[j] > ev):
+                    self._ext = (float(t[i + j]), float(seg[j]), float(a_t[i + j]))
+            if k == len(seg):
+                return n, None
+            et, ev, ea = self._ext
+            kk = i + k
+            nxt = (float(t[kk]), float(a_n[kk]), float(a_t[kk]))
+            if self._dir < 0:
+                self._dir, self._ext, self._last_min = 1, nxt, ev
+                return kk, Extremum("min", et, ev, ea)
+            self._dir, self._ext, self._last_max = -1, nxt, ev
+            return kk, Extremum("max", et, ev, ea)
+        return n, None
 
 
 @dataclass(frozen=True)
@@ -114,15 +140,50 @@ class ReleaseDetector:
 
     def update(self, t: float, a_t: float, a_n: float) -> Release | None:
         """Feed one sample; returns the release when this sample is the first one after it."""
-        if self._t0 is None:
-            self._t0 = t
-        if self._rest_sum is not None:
-            n, st, sn, t_rest = self._rest_sum
-            mt, mn = st / n, sn / n
-            if abs(a_t - mt) > self.tolerance or abs(a_n - mn) > self.tolerance:
-                return Release(t, float(physics.static_angle(mt, mn)), t_rest)  # eq. 1
-            self._rest_sum = (n + 1, st + a_t, sn + a_n, t_rest)
-            return None
+        return self.scan(np.array([t]), np.array([a_t]), np.array([a_n]))[1]
+
+    def scan(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+             start: int = 0) -> tuple[int, Release | None]:
+        """Feed samples ``start:`` until the release, or until the detector gives up.
+
+        Returns (index of the sample it happened at, the release or None when it gave up
+        there), or (len(t), None). The same as :meth:`update` sample by sample.
+        """
+        n, i = len(t), start
+        while i < n:
+            if self._rest_sum is not None:
+                k, rel = self._scan_rest(t, a_t, a_n, i)
+                return k, rel
+            if self._t0 is None:
+                self._t0 = float(t[i])
+            if self._search(float(t[i]), float(a_t[i]), float(a_n[i])):
+                i += 1                      # a rest begins: the next samples test for its end
+                continue
+            if self.gave_up:
+                return i, None
+            i += 1
+        return n, None
+
+    def _scan_rest(self, t, a_t, a_n, i: int) -> tuple[int, Release | None]:
+        """At rest: the first sample off the running mean of the rest by more than
+        ``tolerance`` is the release."""
+        n, st, sn, t_rest = self._rest_sum
+        # running sums in the order one sample at a time adds them (cumsum is sequential)
+        ct = np.cumsum(np.concatenate(([st], a_t[i:])))
+        cn = np.cumsum(np.concatenate(([sn], a_n[i:])))
+        count = n + np.arange(len(ct) - 1)
+        mt, mn = ct[:-1] / count, cn[:-1] / count
+        off = np.flatnonzero((np.abs(a_t[i:] - mt) > self.tolerance)
+                             | (np.abs(a_n[i:] - mn) > self.tolerance))
+        if len(off):
+            k = int(off[0])
+            return i + k, Release(float(t[i + k]),
+                                  float(physics.static_angle(mt[k], mn[k])), t_rest)  # eq. 1
+        self._rest_sum = (n + len(ct) - 1, float(ct[-1]), float(cn[-1]), t_rest)
+        return len(t), None
+
+    def _search(self, t: float, a_t: float, a_n: float) -> bool:
+        """No rest yet: keep ``window`` seconds of samples; True when they are a rest."""
         self._buf.append((t, a_t, a_n))
         while self._buf[0][0] < t - self.window:
             self._buf.popleft()
@@ -133,10 +194,10 @@ class ReleaseDetector:
                 self._rest_sum = (len(arr), float(arr[:, 1].sum()), float(arr[:, 2].sum()),
                                   float(arr[0, 0]))
                 self._buf.clear()
-                return None
+                return True
         if t - self._t0 > self.patience:
             self.gave_up = True
-        return None
+        return False
 
 
 def robust_noise(x: np.ndarray) -> float:
@@ -172,22 +233,57 @@ class StopDetector:
         self.noise_floor = noise_floor
         self.factor = factor
         self.every = every
-        self._buf: deque[tuple[float, float, float]] = deque()
+        self._buf = np.empty((3, 0))        # the samples of the current window (t, a_t, a_n)
         self._count = 0
 
     def update(self, t: float, a_t: float, a_n: float, period: float | None) -> Stop | None:
         """Feed one sample (and the current period estimate, if any)."""
+        return self.scan(np.array([t]), np.array([a_t]), np.array([a_n]), period)[1]
+
+    def scan(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, period: float | None,
+             start: int = 0, stop: int | None = None,
+             detect: bool = True) -> tuple[int, Stop | None]:
+        """Feed samples ``start:stop`` with one period estimate; returns (index, the stop) at
+        the first sample that shows it, else (stop, None). The same as :meth:`update` sample
+        by sample. With ``detect`` False the samples only fill the window."""
+        stop = len(t) if stop is None else stop
+        if stop <= start:
+            return stop, None
         window = max(self.min_window, period or 0.0)
-        self._buf.append((t, a_t, a_n))
-        while self._buf[0][0] < t - window:
-            self._buf.popleft()
-        self._count += 1
-        if self._count % self.every or t - self._buf[0][0] < window * 0.96:
-            return None
-        arr = np.array(self._buf)
-        for col in (1, 2):
-            x = arr[:, col]
-            if np.std(x) > self.factor * max(robust_noise(x), self.noise_floor):
-                return None
-        return Stop(float(arr[0, 0]),
-                    float(physics.static_angle(arr[:, 1].mean(), arr[:, 2].mean())))  # eq. 1
+        nb = self._buf.shape[1]
+        data = np.concatenate([self._buf, np.vstack([t[start:stop], a_t[start:stop],
+                                                     a_n[start:stop]])], axis=1)
+        T = data[0]
+        pos = np.arange(nb, data.shape[1])
+        # each sample's window: from the first sample not older than ``window``, checked
+        # every ``every``-th sample once it spans (nearly) the whole window
+        left = np.searchsorted(T, T[pos] - window, side="left")
+        count = self._count + np.arange(1, len(pos) + 1)
+        check = np.flatnonzero((count % self.every == 0)
+                               & (T[pos] - T[left] >= window * 0.96)) if detect else ()
+        found = None
+        for length in np.unique(pos[check] - left[check] + 1) if len(check) else ():
+            sel = check[pos[check] - left[check] + 1 == length]
+            idx = left[sel][:, None] + np.arange(length)[None, :]
+            quiet = self._quiet(data[1][idx]) & self._quiet(data[2][idx])
+            if quiet.any():
+                q = int(sel[np.argmax(quiet)])
+                found = q if found is None else min(found, q)
+        last = len(pos) - 1 if found is None else found
+        self._count += last + 1
+        self._buf = data[:, left[last]:pos[last] + 1]
+        if found is not None:
+            lo, hi = left[found], pos[found] + 1
+            return start + found, Stop(float(T[lo]), float(physics.static_angle(
+                data[1, lo:hi].mean(), data[2, lo:hi].mean())))                     # eq. 1
+        return stop, None
+
+    def _quiet(self, x: np.ndarray) -> np.ndarray:
+        """Per row of ``x`` (one window each): varies no more than ``factor`` times its
+        white-noise level (:func:`robust_noise`, at least ``noise_floor``)."""
+        if x.shape[1] < 5:
+            noise = np.full(len(x), math.inf)
+        else:
+            noise = (np.median(np.abs(np.diff(x, 2, axis=1)), axis=1)
+                     / 0.6744897501960817 / math.sqrt(6.0))
+        return ~(np.std(x, axis=1) > self.factor * np.maximum(noise, self.noise_floor))

@@ -179,10 +179,9 @@ def analyze_segment(rec: Recording, seg: Segment, *, radius: float | None, confi
                         "average": len(periods)}}
     course = Course()
     if kind == "angular_rate":
-        c = Course.empty(seg.stop - seg.start)
-        for n, i in enumerate(range(seg.start, seg.stop)):
-            c.set(n, t[i], math.nan, s[i], math.nan, 0)
-        course = c
+        sl = slice(seg.start, seg.stop)
+        nan = np.full(seg.stop - seg.start, math.nan)
+        course = Course.from_rows(np.column_stack([t[sl], nan, s[sl], nan, np.zeros_like(nan)]))
     a_T, b_T, se_T = line_fit((z[2:] + z[:-2])[np.isfinite(per_T)] / 2,
                               per_T[np.isfinite(per_T)]) if len(per_T) > 2 else (math.nan,) * 3
     law = None

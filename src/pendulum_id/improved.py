@@ -602,8 +602,7 @@ def analyze_improved(recording, config):
         mode = np.where(t < release.t, REST, mode)
     if stop:
         mode = np.where(t >= stop.t, STOPPED, mode)
-    course = Course.empty(len(t))
-    course._cache[:] = np.column_stack([t, phi, om, eps, mode])
+    course = Course.from_rows(np.column_stack([t, phi, om, eps, mode]))
 
     # what else the improved method knows
     se_g = dict(zip(("w02",) + tuple(f"sensor_{i}" for i in range(8)), rep.se_global))

@@ -172,44 +172,74 @@ class Analyzer:
         self._t_last = float(t[-1])
         xt, xn = self.kalman.process(a_t, a_n)
         dt, dxt, dxn = self.decimator.process(t, xt, xn)
-        rows = Course.empty(len(dt))
-        for j, (ti, ati, ani) in enumerate(zip(dt.tolist(), dxt.tolist(), dxn.tolist())):
-            rows.set(j, ti, *self._sample(ti, ati, ani))
-        self.course.extend(rows)
-        return rows
+        rows = np.empty((len(dt), 5))
+        rows[:, 0] = dt
+        i = 0
+        while i < len(dt):              # the stream's segments between events, each at once
+            if self._state == "waiting":
+                i = self._waiting(dt, dxt, dxn, i, rows)
+            elif self._state == "swinging":
+                i = self._swinging(dt, dxt, dxn, i, rows)
+            else:
+                rows[i:, 1:] = (self.stop.angle, 0.0, 0.0, STOPPED)
+                i = len(dt)
+        out = Course.from_rows(rows)
+        self.course.extend(out)
+        return out
 
-    # -- one decimated sample --------------------------------------------------------------
-    def _sample(self, t: float, at: float, an: float) -> tuple[float, float, float, int]:
-        if self._state == "waiting":
-            rel = self.release_detector.update(t, at, an)
+    # -- the decimated stream, from sample i on; each returns where it got to ------------------
+    def _waiting(self, t, at, an, i: int, rows: np.ndarray) -> int:
+        """Held still before the release: the static angle (eq. 1) until it is let go."""
+        k, rel = self.release_detector.scan(t, at, an, i)
+        rows[i:k, 1] = physics.static_angle(at[i:k], an[i:k])                       # eq. 1
+        rows[i:k, 2:4] = 0.0
+        rows[i:k, 4] = REST
+        if k < len(t):                  # released, or no rest seen: swinging from sample k
+            self._state = "swinging"
             if rel is not None:
                 self.release = rel
-                self._state = "swinging"
-                self.extrema.reset(t, an, at, +1)       # a_n rises from the release point
-            elif self.release_detector.gave_up:
-                self._state = "swinging"
-                self.extrema.reset(t, an, at, 0)
+                self.extrema.reset(float(t[k]), float(an[k]), float(at[k]), +1)  # a_n rises
             else:
-                return float(physics.static_angle(at, an)), 0.0, 0.0, REST       # eq. 1
-        if self._state == "swinging":
-            ext = self.extrema.update(t, an, at)
-            if ext is not None:
-                if ext.kind == "min":
-                    self._minimum(ext)
-                else:
-                    self._maximum(ext)
-            if len(self.identifier.turning_points) >= 2:
-                params = self.identifier.moving_average()
-                stop = self.stop_detector.update(t, at, an, params.period if params else None)
-                if stop is not None:
-                    self.stop = stop
-                    self._state = "stopped"
-            else:
-                self.stop_detector.update(t, at, an, None)
-        if self._state == "stopped":
-            return self.stop.angle, 0.0, 0.0, STOPPED
-        phi, om, eps = self.predictor.course(t)
-        return phi, om, eps, self.predictor.mode
+                self.extrema.reset(float(t[k]), float(an[k]), float(at[k]), 0)
+        return k
+
+    def _swinging(self, t, at, an, i: int, rows: np.ndarray) -> int:
+        """Swinging: samples up to the next extreme of a_n share the course model and the
+        period the stop detector uses; the extreme's own sample comes after its event."""
+        j, ext = self.extrema.scan(t, an, at, i)
+        if self._stop_scan(t, at, an, i, j, rows):
+            return len(t)
+        self._course_rows(t, i, j, rows)
+        if ext is None:
+            return j
+        if ext.kind == "min":
+            self._minimum(ext)
+        else:
+            self._maximum(ext)
+        if self._stop_scan(t, at, an, j, j + 1, rows):
+            return len(t)
+        self._course_rows(t, j, j + 1, rows)
+        return j + 1
+
+    def _stop_scan(self, t, at, an, i: int, j: int, rows: np.ndarray) -> bool:
+        """The stop detector over samples i:j; True (rows filled from the stop on) if it saw
+        the stop there. It looks for one once two turning points give a period."""
+        params = (self.identifier.moving_average()
+                  if len(self.identifier.turning_points) >= 2 else None)
+        k, stop = self.stop_detector.scan(t, at, an, params.period if params else None, i, j,
+                                          detect=params is not None)
+        if stop is None:
+            return False
+        self.stop = stop
+        self._state = "stopped"
+        self._course_rows(t, i, k, rows)
+        rows[k:, 1:] = (stop.angle, 0.0, 0.0, STOPPED)
+        return True
+
+    def _course_rows(self, t, i: int, j: int, rows: np.ndarray) -> None:
+        if j > i:
+            rows[i:j, 1], rows[i:j, 2], rows[i:j, 3] = self.predictor.course(t[i:j])
+            rows[i:j, 4] = self.predictor.mode
 
     def _minimum(self, ext) -> None:
         if self.sign is None:

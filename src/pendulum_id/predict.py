@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from . import physics
 from .identify import Parameters, TurningPoint
 
@@ -78,11 +80,11 @@ class Predictor:
         self.anchor, self.params = tp, params
         self._pending = physics.predicted_next_amplitude(tp.angle, params.period, params.delta)
 
-    def course(self, t: float) -> tuple[float, float, float]:
-        """Predicted phi, phi', phi'' at time ``t`` (NaN in mode 0)."""
+    def course(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Predicted phi, phi', phi'' at times ``t`` (NaN in mode 0)."""
+        t = np.asarray(t, dtype=float)
         if self.anchor is None or self.mode == MODE0:
-            return math.nan, math.nan, math.nan
+            nan = np.full(t.shape, math.nan)
+            return nan, nan.copy(), nan.copy()
         p = self.params
-        phi, om, eps = physics.damped_course(t - self.anchor.t, self.anchor.angle,
-                                             p.omega1, p.delta)
-        return float(phi), float(om), float(eps)
+        return physics.damped_course(t - self.anchor.t, self.anchor.angle, p.omega1, p.delta)

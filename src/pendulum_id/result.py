@@ -31,13 +31,11 @@ class Course:
         self._cache: np.ndarray | None = np.empty((0, 5))
 
     @classmethod
-    def empty(cls, n: int) -> "Course":
+    def from_rows(cls, rows: np.ndarray) -> "Course":
+        """A course holding ``rows`` (n, 5): t, phi, omega, epsilon, mode."""
         c = cls()
-        c._cache = np.empty((n, 5))
+        c._cache = rows
         return c
-
-    def set(self, i: int, t: float, phi: float, omega: float, epsilon: float, mode: int) -> None:
-        self._cache[i] = (t, phi, omega, epsilon, mode)
 
     def extend(self, other: "Course") -> None:
         if self._cache is not None and len(self._cache):
