@@ -95,20 +95,21 @@ class CleaningReport:
 
 
 def isolated_spikes(x: np.ndarray, threshold: float) -> np.ndarray:
-    """Mask of the inner samples of ``x`` that stand alone beyond ``threshold``.
+    """Mask of the inner samples of ``x`` (along its last axis) that stand alone beyond
+    ``threshold``.
 
     Sample i is a spike when it differs from both neighbours by more than ``threshold`` in
     the same direction while the neighbours differ from each other by less than half of it.
     The first and last samples are never marked (they lack a neighbour).
     """
-    mask = np.zeros(len(x), dtype=bool)
-    if len(x) < 3:
+    mask = np.zeros(x.shape, dtype=bool)
+    if x.shape[-1] < 3:
         return mask
-    d_left = x[1:-1] - x[:-2]
-    d_right = x[1:-1] - x[2:]
-    mask[1:-1] = ((np.abs(d_left) > threshold) & (np.abs(d_right) > threshold)
-                  & (np.sign(d_left) == np.sign(d_right))
-                  & (np.abs(x[2:] - x[:-2]) < threshold / 2))
+    d_left = x[..., 1:-1] - x[..., :-2]
+    d_right = x[..., 1:-1] - x[..., 2:]
+    mask[..., 1:-1] = ((np.abs(d_left) > threshold) & (np.abs(d_right) > threshold)
+                       & (np.sign(d_left) == np.sign(d_right))
+                       & (np.abs(x[..., 2:] - x[..., :-2]) < threshold / 2))
     return mask
 
 
@@ -169,27 +170,27 @@ class Cleaner:
         sel = slice(start, stop)
         acc = full[1:, sel]
         finite = np.isfinite(acc).all(axis=0)
-        in_range = (np.abs(np.where(np.isfinite(acc), acc, 0.0)) <= self._limit * 1.001).all(axis=0)
+        size = np.abs(acc)                  # NaN compares False: counted as not finite only
+        in_range = ~(size > self._limit * 1.001).any(axis=0)
         ok_values = finite & in_range
-        spike = np.zeros(stop - start, dtype=bool)
         lo, hi = max(start - 1, 0), min(stop + 1, full.shape[1])
-        for row in (1, 2):
-            m = isolated_spikes(full[row, lo:hi], self.config.spike_threshold)
-            spike |= m[start - lo:start - lo + (stop - start)]
-        spike &= ok_values
+        spike = isolated_spikes(full[1:, lo:hi], self.config.spike_threshold).any(axis=0)
+        spike = spike[start - lo:start - lo + (stop - start)] & ok_values
         keep = ok_values & ~spike
+        sat = keep & (size >= self._limit * 0.999).any(axis=0)
         rep = self.report
-        rep.not_finite += int((~finite).sum())
-        rep.out_of_range += int((finite & ~in_range).sum())
-        rep.spikes += int(spike.sum())
-        if spike.any() and len(rep.spike_t) < MAX_LISTED:
-            rep.spike_t.extend(float(x) for x in
-                               full[0, sel][spike][:MAX_LISTED - len(rep.spike_t)])
-        sat = keep & (np.abs(acc) >= self._limit * 0.999).any(axis=0)
+        n_keep = int(np.count_nonzero(keep))
+        rep.samples_out += n_keep
+        if n_keep < stop - start:
+            rep.not_finite += int((~finite).sum())
+            rep.out_of_range += int((finite & ~in_range).sum())
+            rep.spikes += int(spike.sum())
+            if spike.any() and len(rep.spike_t) < MAX_LISTED:
+                rep.spike_t.extend(float(x) for x in
+                                   full[0, sel][spike][:MAX_LISTED - len(rep.spike_t)])
         if sat.any():
             rep.saturated += int(sat.sum())
             room = MAX_LISTED - len(rep.saturated_t)
             rep.saturated_t.extend(float(x) for x in full[0, sel][sat][:max(room, 0)])
-        rep.samples_out += int(keep.sum())
-        out = full[:, sel][:, keep]
+        out = full[:, sel] if n_keep == stop - start else full[:, sel][:, keep]
         return out[0], out[1], out[2]

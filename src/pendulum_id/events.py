@@ -233,7 +233,7 @@ class StopDetector:
         self.noise_floor = noise_floor
         self.factor = factor
         self.every = every
-        self._buf = np.empty((3, 0))        # the samples of the current window (t, a_t, a_n)
+        self._buf = (np.empty(0),) * 3      # the samples of the current window: t, a_t, a_n
         self._count = 0
 
     def update(self, t: float, a_t: float, a_n: float, period: float | None) -> Stop | None:
@@ -250,40 +250,61 @@ class StopDetector:
         if stop <= start:
             return stop, None
         window = max(self.min_window, period or 0.0)
-        nb = self._buf.shape[1]
-        data = np.concatenate([self._buf, np.vstack([t[start:stop], a_t[start:stop],
-                                                     a_n[start:stop]])], axis=1)
-        T = data[0]
-        pos = np.arange(nb, data.shape[1])
-        # each sample's window: from the first sample not older than ``window``, checked
-        # every ``every``-th sample once it spans (nearly) the whole window
-        left = np.searchsorted(T, T[pos] - window, side="left")
-        count = self._count + np.arange(1, len(pos) + 1)
-        check = np.flatnonzero((count % self.every == 0)
-                               & (T[pos] - T[left] >= window * 0.96)) if detect else ()
+        nb = len(self._buf[0])
+        T, X_t, X_n = (np.concatenate((self._buf[c], x[start:stop]))
+                       for c, x in enumerate((t, a_t, a_n)))
         found = None
-        for length in np.unique(pos[check] - left[check] + 1) if len(check) else ():
-            sel = check[pos[check] - left[check] + 1 == length]
-            idx = left[sel][:, None] + np.arange(length)[None, :]
-            quiet = self._quiet(data[1][idx]) & self._quiet(data[2][idx])
-            if quiet.any():
-                q = int(sel[np.argmax(quiet)])
-                found = q if found is None else min(found, q)
-        last = len(pos) - 1 if found is None else found
-        self._count += last + 1
-        self._buf = data[:, left[last]:pos[last] + 1]
+        # checked every ``every``-th sample, once its window (from the first sample not older
+        # than ``window``) spans nearly the whole window
+        first = (-(self._count + 1)) % self.every
+        if detect and first < stop - start:
+            pos = nb + np.arange(first, stop - start, self.every)
+            left = np.searchsorted(T, T[pos] - window, side="left")
+            ok = np.flatnonzero(T[pos] - T[left] >= window * 0.96)
+            if len(ok):
+                q = self._first_quiet(X_t, X_n, left[ok], pos[ok] + 1)
+                if q is not None:
+                    found = int(pos[ok[q]]) - nb
+        last = nb + (stop - start - 1 if found is None else found)
+        lo = int(np.searchsorted(T, T[last] - window, side="left"))
+        self._count += last - nb + 1
+        self._buf = (T[lo:last + 1], X_t[lo:last + 1], X_n[lo:last + 1])
         if found is not None:
-            lo, hi = left[found], pos[found] + 1
             return start + found, Stop(float(T[lo]), float(physics.static_angle(
-                data[1, lo:hi].mean(), data[2, lo:hi].mean())))                     # eq. 1
+                X_t[lo:last + 1].mean(), X_n[lo:last + 1].mean())))                   # eq. 1
         return stop, None
 
+    def _first_quiet(self, x_t, x_n, lo: np.ndarray, hi: np.ndarray) -> int | None:
+        """The first of the windows ``lo[i]:hi[i]`` in which both channels are quiet."""
+        lengths = hi - lo
+        first = None
+        for length in np.unique(lengths):
+            sel = np.flatnonzero(lengths == length)
+            idx = lo[sel][:, None] + np.arange(length)[None, :]
+            quiet = self._quiet(x_t[idx])
+            if quiet.any():                 # a_n only where a_t is quiet
+                sel = sel[quiet]
+                quiet = self._quiet(x_n[idx[quiet]])
+                if quiet.any():
+                    q = int(sel[np.argmax(quiet)])
+                    first = q if first is None else min(first, q)
+        return first
+
     def _quiet(self, x: np.ndarray) -> np.ndarray:
-        """Per row of ``x`` (one window each): varies no more than ``factor`` times its
-        white-noise level (:func:`robust_noise`, at least ``noise_floor``)."""
-        if x.shape[1] < 5:
-            noise = np.full(len(x), math.inf)
+        """Per row of ``x`` (one window each): its standard deviation is no more than
+        ``factor`` times its white-noise level (:func:`robust_noise`, at least
+        ``noise_floor``). The same arithmetic as numpy's std and median, row by row."""
+        n = x.shape[1]
+        d = x - np.add.reduce(x, axis=1, keepdims=True) / n
+        std = np.sqrt(np.add.reduce(d * d, axis=1) / n)
+        if n < 5:
+            return np.ones(len(x), bool)       # no noise level from so few: quiet
+        d2 = np.abs(np.diff(x, 2, axis=1))
+        h = (n - 2) // 2
+        if (n - 2) % 2:
+            med = np.partition(d2, h, axis=1)[:, h]
         else:
-            noise = (np.median(np.abs(np.diff(x, 2, axis=1)), axis=1)
-                     / 0.6744897501960817 / math.sqrt(6.0))
-        return ~(np.std(x, axis=1) > self.factor * np.maximum(noise, self.noise_floor))
+            part = np.partition(d2, (h - 1, h), axis=1)
+            med = (part[:, h - 1] + part[:, h]) / 2.0
+        noise = med / 0.6744897501960817 / math.sqrt(6.0)
+        return ~(std > self.factor * np.maximum(noise, self.noise_floor))

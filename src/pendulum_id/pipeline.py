@@ -127,6 +127,7 @@ class Analyzer:
         self.skipped_same_side = 0
         self.warnings: list[str] = []
         self._state = "waiting"             # waiting (for release) | swinging | stopped
+        self._event_done = 0                # 1: the extreme at the next sample is handled
         self._minima: list = []             # minima waiting for the a_t polarity
         self._t_first: float | None = None
         self._t_last: float | None = None
@@ -204,22 +205,21 @@ class Analyzer:
         return k
 
     def _swinging(self, t, at, an, i: int, rows: np.ndarray) -> int:
-        """Swinging: samples up to the next extreme of a_n share the course model and the
-        period the stop detector uses; the extreme's own sample comes after its event."""
-        j, ext = self.extrema.scan(t, an, at, i)
+        """Swinging: the samples from i up to the next extreme of a_n share the course model
+        and the period the stop detector uses. The extreme's event comes first at its own
+        sample, which then opens the next segment (``_event_done``)."""
+        j, ext = self.extrema.scan(t, an, at, i + self._event_done)
+        self._event_done = 0
         if self._stop_scan(t, at, an, i, j, rows):
             return len(t)
         self._course_rows(t, i, j, rows)
-        if ext is None:
-            return j
-        if ext.kind == "min":
-            self._minimum(ext)
-        else:
-            self._maximum(ext)
-        if self._stop_scan(t, at, an, j, j + 1, rows):
-            return len(t)
-        self._course_rows(t, j, j + 1, rows)
-        return j + 1
+        if ext is not None:
+            if ext.kind == "min":
+                self._minimum(ext)
+            else:
+                self._maximum(ext)
+            self._event_done = 1
+        return j
 
     def _stop_scan(self, t, at, an, i: int, j: int, rows: np.ndarray) -> bool:
         """The stop detector over samples i:j; True (rows filled from the stop on) if it saw

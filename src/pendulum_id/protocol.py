@@ -417,11 +417,10 @@ def parse_rx(frame_data: bytes) -> Packet:
         return Packet(source, seq, ts, _EMPTY, _EMPTY, rssi, eos=True)
     if count > MAX_SAMPLES or len(payload) != PAYLOAD_HEADER.size + 4 * count:
         raise ProtocolError(f"{len(payload)} bytes of payload for {count} samples")
-    xy = np.frombuffer(payload, dtype=">u2", offset=PAYLOAD_HEADER.size).reshape(-1, 2)
+    xy = np.frombuffer(payload, dtype=">u2", offset=PAYLOAD_HEADER.size).astype(np.uint16)
     if count and int(xy.max()) > ADIS_MAX_COUNT:
         raise ProtocolError("a sample is not a 12-bit count")
-    return Packet(source, seq, ts, xy[:, 0].astype(np.uint16), xy[:, 1].astype(np.uint16),
-                  rssi)
+    return Packet(source, seq, ts, xy[0::2], xy[1::2], rssi)
 
 
 # ----------------------------------------------------------------------------- sample decoder
@@ -556,16 +555,17 @@ class _Source:
             return []
         dt = self.dt_us if self.dt_us is not None else self.nominal_dt_us
         t_us = ext + np.arange(n) * dt
-        keep = t_us > self.last_t
-        kept = int(np.count_nonzero(keep))
         st = self.stats
-        st.duplicate_samples += n - kept
-        if kept == 0:
-            return []
-        if kept < n:
-            t_us, x, y = t_us[keep], p.x[keep], p.y[keep]
+        x, y = p.x, p.y
+        if t_us[0] <= self.last_t:          # overlaps what was accepted: keep what is newer
+            keep = t_us > self.last_t
+            kept = int(np.count_nonzero(keep))
+            st.duplicate_samples += n - kept
+            if kept == 0:
+                return []
+            t_us, x, y = t_us[keep], x[keep], y[keep]
         else:
-            x, y = p.x, p.y
+            kept = n
         self.last_t = float(t_us[-1])
         t = t_us / 1e6
         st.samples += kept
