@@ -253,6 +253,40 @@ def test_two_sensors_two_pipelines_two_files(q500, tmp_path):
     assert doc["link"]["samples"] == 2 * len(q500["rec"])
 
 
+def test_automatic_batch_grows_with_the_sensors_and_changes_no_result(q500, tmp_path):
+    """batch="auto": 1 ms of sensor time per source (one sensor: frame by frame), at most
+    1 s; the rows and the identification are those of frame-by-frame analysis."""
+    from pendulum_id.live import AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE
+    now = [0.0]
+    s = LiveSession(config, batch="auto", angle_out=str(tmp_path / "a.csv"),
+                    clock=lambda: now[0])
+    assert s.batch_s == AUTO_BATCH_PER_SOURCE == 0.001
+    frames = [d for _, d in Playback(q500["rec"], EmulatorOptions(sensors=3))]
+    analysed = []
+    s.on_update.append(lambda src, rows, st: analysed.append(len(rows)))
+    for f in frames:
+        now[0] += 0.04 / 3
+        s.feed_bytes(f)
+    doc = s.finish()
+    assert s.batch_s == pytest.approx(0.003) and doc["live"]["batch"] == "auto"
+    # a 20-sample frame spans 38 ms > 3 ms: every frame of a source is analysed at once
+    # (but a source's first, held until the second gives the sample interval, and the
+    # end-of-stream frames)
+    assert len(analysed) == len(frames) - 2 * 3
+    for k, src in enumerate(doc["sources"]):
+        path = tmp_path / ("a.csv" if k == 0 else f"a.{src['address']}.csv")
+        assert path.read_text() == q500["angle"]
+    assert_same_identification(doc["sources"][2]["result"], q500["json"], tol=0.0)
+    many = LiveSession(config, batch="auto")
+    many.tracks = {f"{k:04X}": None for k in range(5000)}
+    assert many.batch_s == AUTO_BATCH_MAX == 1.0
+    with pytest.raises(ValueError, match="batch must be a number >= 0 or 'auto', got 'soon'"):
+        LiveSession(config, batch="soon")
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["live", "--port", "loop://", "--radius", "0.4",
+                                   "--batch", "-1"])
+
+
 def test_times_at_the_papers_rate_come_from_the_timestamps():
     """501.476 Hz: timestamps are rounded to 1 us and the interval is measured; the live
     times stay within 2 us of the recording's and the identification agrees closely."""

@@ -79,6 +79,12 @@ from .sinks import ANGLE_HEADER, format_angle_rows
 #: Default nominal sample rate (Hz): places a source's samples only until its frames give
 #: the measured interval, and is the Analyzer's nominal rate when it is not measured.
 NOMINAL_RATE = 500.0
+#: ``batch="auto"``: this much sensor time (s) per source followed, at most AUTO_BATCH_MAX.
+#: One sensor is analysed frame by frame; a thousand are analysed once a second, which is
+#: what lets one core follow them (the Analyzer's cost per call, not per sample, dominates
+#: small batches).
+AUTO_BATCH_PER_SOURCE = 0.001
+AUTO_BATCH_MAX = 1.0
 #: The run loop waits at most this long (s) for bytes before it looks at the clock again.
 POLL = 0.05
 #: The status line is redrawn at most this often (s).
@@ -153,9 +159,11 @@ class LiveSession:
         The angle file and the raw file; the first source writes to them, each further
         source to ``stem.SOURCE.suffix``. Created at once (a bad path fails before the link
         is opened).
-    batch : float
+    batch : float or "auto"
         Sensor time (s) a source's samples are collected before they are analysed together;
-        0 analyses whatever each read delivered (lowest latency).
+        0 analyses whatever each read delivered (lowest latency). "auto":
+        :data:`AUTO_BATCH_PER_SOURCE` per source followed, at most :data:`AUTO_BATCH_MAX`
+        (the latency grows with the number of sensors, so one core keeps up with them).
     flush_interval : float
         Files are flushed when this much time (s) has passed since the last flush (0: after
         every batch). At most 1 s.
@@ -166,14 +174,16 @@ class LiveSession:
     def __init__(self, make_config: Callable[[float], AnalysisConfig], *,
                  protocol: str = "api", escaped: bool = False, rate: float | None = None,
                  calibration: dict | None = None, angle_out: str | None = None,
-                 raw_out: str | None = None, batch: float = 0.0, flush_interval: float = 0.0,
+                 raw_out: str | None = None, batch: float | str = 0.0,
+                 flush_interval: float = 0.0,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if protocol not in ("api", "text"):
             raise ParameterError(f"protocol must be 'api' or 'text', got {protocol!r}")
         if not 0.0 <= flush_interval <= 1.0:
             raise ParameterError(f"flush interval must be in [0, 1] s, got {flush_interval!r}")
-        if not (batch >= 0.0 and math.isfinite(batch)):
-            raise ParameterError(f"batch must be a number >= 0, got {batch!r}")
+        if batch != "auto" and not (isinstance(batch, (int, float)) and batch >= 0.0
+                                    and math.isfinite(batch)):
+            raise ParameterError(f"batch must be a number >= 0 or 'auto', got {batch!r}")
         self.make_config = make_config
         self.protocol = protocol
         self.rate = rate
@@ -244,10 +254,18 @@ class LiveSession:
         return sum(len(r) for _, r in produced)
 
     def _due(self, tr: _Track, now: float) -> bool:
-        if self.batch <= 0.0 or self.decoder.ended(tr.source):
+        batch = self.batch_s
+        if batch <= 0.0 or self.decoder.ended(tr.source):
             return True
         span = tr.pending[-1].t[-1] - tr.pending[0].t[0]
-        return span >= self.batch or now - tr.pending_since >= self.batch
+        return span >= batch or now - tr.pending_since >= batch
+
+    @property
+    def batch_s(self) -> float:
+        """The batch in use (s): the fixed one, or the automatic one for the sources seen."""
+        if self.batch == "auto":
+            return min(AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE * max(len(self.tracks), 1))
+        return float(self.batch)
 
     def _track(self, source: str) -> _Track:
         tr = self.tracks.get(source)
@@ -462,7 +480,7 @@ class LiveSession:
         doc["source_address"] = first.source if first is not None else None
         doc["link"] = self.link_stats()
         doc["live"] = {"ended": reason, "wall_s": now - self.started,
-                       "protocol": self.protocol, "batch_s": self.batch,
+                       "protocol": self.protocol, "batch": self.batch, "batch_s": self.batch_s,
                        "callback_errors": self.callback_errors}
         doc["sources"] = sources
         return doc
@@ -519,6 +537,19 @@ def _warm_up(config: AnalysisConfig) -> None:
     t = np.arange(n) / config.sample_rate
     Analyzer(config).feed(t, np.zeros(n), np.full(n, config.g))
     _WARM.add(config.method)
+
+
+def _batch_arg(text: str) -> float | str:
+    """``--batch``: "auto" or a number of seconds >= 0."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value >= 0.0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'auto', got {text!r}")
+    return value
 
 
 def _fmt(x, spec: str) -> str:
@@ -666,9 +697,12 @@ def add_live_parsers(sub) -> None:
     p.add_argument("--reconnect-timeout", type=float, default=30.0, metavar="S",
                    help="keep reopening a dropped (or not yet available) link for S seconds "
                         "(default: %(default)s)")
-    p.add_argument("--batch", type=float, default=0.0, metavar="S",
-                   help="collect S seconds of samples per source before analysing them "
-                        "(default: analyse every read at once)")
+    p.add_argument("--batch", type=_batch_arg, default="auto", metavar="S|auto",
+                   help="collect S seconds of samples per source before analysing them; 0: "
+                        "analyse every read at once (lowest latency); auto (default): "
+                        f"{AUTO_BATCH_PER_SOURCE * 1000:g} ms per sensor followed, at most "
+                        f"{AUTO_BATCH_MAX:g} s, so one sensor is analysed frame by frame "
+                        "and a thousand still keep up")
     p.add_argument("--flush-interval", type=float, default=0.0, metavar="S",
                    help="flush the files at most every S seconds, S <= 1 (default: after "
                         "every batch)")
