@@ -127,15 +127,18 @@ def _start_sender(tmp: Path, sensors: int, duration: float):
 
 # ----------------------------------------------------------------------------- real-time runs
 
-def realtime(tmp: Path, sensors: int, duration: float, method: str = "paper") -> dict:
-    """Live analysis of ``sensors`` real-time sensors over TCP; latency, CPU share, lag."""
+def realtime(tmp: Path, sensors: int, duration: float, method: str = "paper",
+             batch: float | str = "auto") -> dict:
+    """Live analysis of ``sensors`` real-time sensors over TCP (the CLI's default batch,
+    "auto": one sensor frame by frame); latency, CPU share, lag."""
     from pendulum_id.link import Link
     from pendulum_id.live import LiveSession, run_session
     p, port, log_file = _start_sender(tmp, sensors, duration)
     try:
         folder = tmp / f"rt{sensors}{method}"
         folder.mkdir(exist_ok=True)
-        session = LiveSession(_configure(method), angle_out=str(folder / "angle.csv"))
+        session = LiveSession(_configure(method), angle_out=str(folder / "angle.csv"),
+                              batch=batch)
         link = Link(f"socket://127.0.0.1:{port}", reconnect_timeout=5.0)
         link.open()
         arrival = {"t": None}
@@ -183,6 +186,7 @@ def realtime(tmp: Path, sensors: int, duration: float, method: str = "paper") ->
     q2 = float(np.mean(age[n // 4:n // 2])) if n >= 8 else float("nan")
     q4 = float(np.mean(age[3 * n // 4:])) if n >= 8 else float("nan")
     return {"sensors": sensors, "duration": duration, "reason": reason, "cpu_s": cpu,
+            "batch": batch, "batch_s": session.batch_s,
             "method": method, "cpu_finish_s": cpu_finish, "age_q2": q2, "age_q4": q4,
             "wall_s": wall, "cpu_share": cpu / wall,
             "lat_p50": _pct(lat_arrival, 50), "lat_p99": _pct(lat_arrival, 99),
@@ -212,7 +216,7 @@ def _chunks(items, read_interval):
     return out
 
 
-def capacity(tmp: Path, sensors: int, duration: float, batch: float,
+def capacity(tmp: Path, sensors: int, duration: float, batch: float | str,
              read_interval: float = 0.01, files: bool = True, method: str = "paper") -> dict:
     from pendulum_id.emulate import EmulatorOptions, Playback
     from pendulum_id.live import LiveSession
@@ -220,7 +224,7 @@ def capacity(tmp: Path, sensors: int, duration: float, batch: float,
     items = list(Playback(rec, EmulatorOptions(speed=0, sensors=sensors, frame_samples=FRAME)))
     reads = _chunks(items, read_interval)
     del items
-    folder = tmp / f"cap{sensors}_{batch:g}_{method}"
+    folder = tmp / f"cap{sensors}_{batch}_{method}"
     folder.mkdir(exist_ok=True)
     now = [0.0]
     session = LiveSession(_configure(method),
@@ -236,7 +240,8 @@ def capacity(tmp: Path, sensors: int, duration: float, batch: float,
     doc = session.finish()
     cpu_finish = time.process_time() - c1
     n_amp = [len(s["result"]["amplitudes"]) for s in doc["sources"][1:] if s.get("result")]
-    return {"sensors": sensors, "batch": batch, "duration": duration, "cpu_s": cpu,
+    return {"sensors": sensors, "batch": batch, "batch_s": session.batch_s,
+            "duration": duration, "cpu_s": cpu,
             "method": method, "cpu_finish_s": cpu_finish,
             "finish_per_sensor_s": cpu_finish / sensors,
             "wall_s": wall, "sensors_per_core": sensors * rec.duration / cpu,
@@ -326,7 +331,8 @@ def _capacity_lines(caps: list[dict], br: dict) -> list[str]:
              "sensors per core | end-of-run fit CPU s per sensor |",
              "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for c in caps:
-        batch = "every read" if c["batch"] == 0 else f"{c['batch']:g} s"
+        batch = ("every read" if c["batch"] == 0 else f"auto ({c['batch_s']:g} s)"
+                 if c["batch"] == "auto" else f"{c['batch']:g} s")
         fit = f"{c['finish_per_sensor_s']:.3f}" if c["method"] == "improved" else "-"
         lines.append(f"| {c['method']} | {c['sensors']} | {batch} "
                      f"| {c['duration']:g} | {c['cpu_s']:.2f} | {c['us_per_sample']:.2f} | "
@@ -344,14 +350,18 @@ def _follow_lines(follows: list[dict]) -> list[str]:
     lines = []
     if follows:
         lines += ["## Following N sensors in real time over TCP (sender in another process)", "",
-                  "| sensors | s | CPU share | arrival -> written p50 / p99 ms | sample age p50 "
-                  "/ p99 / at end ms | mean age 2nd / 4th quarter ms | kept up |",
-                  "|---:|---:|---:|---:|---:|---:|---|"]
+                  "| sensors | batch | s | CPU share | arrival -> written p50 / p99 ms | sample "
+                  "age p50 / p99 / at end ms | mean age 2nd / 4th quarter ms | kept up |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---|"]
         for f in follows:
             # kept up: the newest sample's age does not grow (last quarter of the run vs
-            # the second) and stays well under a second
-            ok = f["age_last"] < 0.5 and f["age_q4"] < 1.5 * f["age_q2"]
-            lines.append(f"| {f['sensors']} | {f['duration']:g} | {f['cpu_share'] * 100:.1f} % | "
+            # the second) and stays bounded: 0.5 s beyond the batch (twice: it may wait a
+            # batch for the first sample of the next)
+            bound = 0.5 + 2 * f["batch_s"]
+            ok = f["age_last"] < bound and f["age_q4"] < 1.5 * f["age_q2"] + f["batch_s"]
+            batch = f"auto ({f['batch_s']:g} s)" if f["batch"] == "auto" else f"{f['batch']:g} s"
+            lines.append(f"| {f['sensors']} | {batch} | {f['duration']:g} | "
+                         f"{f['cpu_share'] * 100:.1f} % | "
                          f"{f['lat_p50'] * ms:.2f} / {f['lat_p99'] * ms:.2f} | "
                          f"{f['age_p50'] * ms:.0f} / {f['age_p99'] * ms:.0f} / "
                          f"{f['age_last'] * ms:.0f} | {f['age_q2'] * ms:.0f} / "
@@ -364,7 +374,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--follow", default=None, metavar="N,N",
-                    help="sensor counts for the real-time follow runs (default 50,200)")
+                    help="sensor counts for the real-time follow runs (default 50,200,1000)")
     ap.add_argument("--parts", default="latency,capacity,follow",
                     help="which parts to run (default: %(default)s)")
     ap.add_argument("--out", type=Path, default=OUT)
@@ -377,7 +387,8 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     lat_s = 10.0 if args.quick else 30.0
     cap_s = 4.0 if args.quick else 10.0
-    follow = [int(x) for x in (args.follow or ("50" if args.quick else "50,200")).split(",")]
+    follow = [int(x) for x in
+              (args.follow or ("50" if args.quick else "50,200,1000")).split(",")]
     with tempfile.TemporaryDirectory(dir=args.out) as tmpd:
         tmp = Path(tmpd)
         parts = set(args.parts.split(","))
@@ -389,13 +400,16 @@ def main() -> int:
                 lats.append(realtime(tmp, 1, lat_s, method))
         for n, batch, method in ((1, 0.0, "paper"), (10, 0.0, "paper"), (100, 0.0, "paper"),
                                  (1000, 0.0, "paper"), (100, 0.2, "paper"),
-                                 (1000, 0.2, "paper"), (1000, 1.0, "paper"),
-                                 (10, 0.0, "improved"), (100, 0.0, "improved")):
-            if "capacity" not in parts or (args.quick and n == 1000 and batch == 0.2):
+                                 (1000, 0.2, "paper"), (1000, 0.5, "paper"),
+                                 (1000, 1.0, "paper"), (100, "auto", "paper"),
+                                 (1000, "auto", "paper"), (10, 0.0, "improved"),
+                                 (100, 0.0, "improved"), (100, "auto", "improved"),
+                                 (1000, "auto", "improved")):
+            if "capacity" not in parts or (args.quick and n == 1000 and batch in (0.2, 0.5)):
                 continue
-            if args.quick and method == "improved" and n == 100:
+            if args.quick and method == "improved" and n >= 100:
                 continue
-            print(f"capacity: {n} sensors, batch {batch:g} s, {method} ...", flush=True)
+            print(f"capacity: {n} sensors, batch {batch} s, {method} ...", flush=True)
             caps.append(capacity(tmp, n, cap_s, batch, method=method))
         if "capacity" in parts:
             br = breakdown(cap_s)

@@ -152,6 +152,12 @@ def test_sensor_errors_estimated():
     assert sm["bias_t_m_s2"] == pytest.approx(cfg.bias_t, abs=0.02)
     assert sm["gain_t"] == pytest.approx(1 + cfg.scale_t, abs=0.01)
     assert sm["noise_t_m_s2"] == pytest.approx(cfg.noise, rel=0.3)
+    # a standard error for every fitted sensor value, under the value's name; the truth is
+    # within 4 of them
+    fitted = {"gain_t", "gain_n", "cross_t_from_n", "cross_n_from_t", "bias_t_m_s2",
+              "bias_n_m_s2", "bias_drift_t_m_s2", "bias_drift_n_m_s2"}
+    assert set(sm["se"]) == fitted and all(sm["se"][k] > 0 for k in fitted)
+    assert abs(sm["bias_t_m_s2"] - cfg.bias_t) < 4 * sm["se"]["bias_t_m_s2"] + 0.005
 
 
 def test_improved_beats_paper():

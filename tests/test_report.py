@@ -200,6 +200,8 @@ def test_report_command_on_a_simulated_recording(sim, results, capsys, method):
     assert len(refs.tables["delta-at-amplitude"]) == len(d["delta_at_amplitude"]) + 1
     sens = kv(refs, "sensor")
     assert number(sens["gain, tangential"][0])[0] == pytest.approx(sensor["gain_t"], abs=1e-5)
+    assert number(sens["bias drift over the recording, normal"][0])[1] == pytest.approx(
+        sensor["se"]["bias_drift_n_m_s2"], rel=0.05)              # the SE, to 2 digits
     assert number(sens["noise per sample, normal"][0])[0] == pytest.approx(
         sensor["noise_n_m_s2"], abs=1e-4)
     assert sensor["noise_n_m_s2"] == pytest.approx(0.03, rel=0.2)       # the simulator's

@@ -23,8 +23,8 @@ from .clean import Cleaner, CleanConfig
 from .damping import DampingFit, fit_damping
 from .errors import NoSwingError
 from .events import robust_noise
-from .fit import (FitReport, FitState, RestBlock, Samples, SensorModel, Windows, _grid,
-                  bin_samples, fit)
+from .fit import (GLOBALS, FitReport, FitState, RestBlock, Samples, SensorModel, Windows,
+                  _grid, bin_samples, fit)
 from .motion import DampingLaw, integrate_half_swings, period_at_amplitude
 
 #: Width of the time bins the fit works on (s); at most this, at least one sample interval.
@@ -605,7 +605,7 @@ def analyze_improved(recording, config):
     course = Course.from_rows(np.column_stack([t, phi, om, eps, mode]))
 
     # what else the improved method knows
-    se_g = dict(zip(("w02",) + tuple(f"sensor_{i}" for i in range(8)), rep.se_global))
+    se_g = dict(zip(GLOBALS, rep.se_global))
     L = state.g / state.w02
     se_w02 = float(rep.se_global[0])
     amps_grid = np.radians([2.0, 5.0, 10.0, 20.0, 30.0, 40.0, 60.0])
@@ -634,7 +634,13 @@ def analyze_improved(recording, config):
             "bias_drift_t_m_s2": float(2 * state.sensor.d[0]),
             "bias_drift_n_m_s2": float(2 * state.sensor.d[1]),
             "noise_t_m_s2": float(state.sigma[0]), "noise_n_m_s2": float(state.sigma[1]),
-            "se": {k: float(v) for k, v in se_g.items()},
+            # standard errors under the names of the values they belong to
+            "se": {"gain_t": float(se_g["m_tt"]), "gain_n": float(se_g["m_nn"]),
+                   "cross_t_from_n": float(se_g["m_tn"]),
+                   "cross_n_from_t": float(se_g["m_nt"]),
+                   "bias_t_m_s2": float(se_g["b_t"]), "bias_n_m_s2": float(se_g["b_n"]),
+                   "bias_drift_t_m_s2": float(2 * se_g["d_t"]),
+                   "bias_drift_n_m_s2": float(2 * se_g["d_n"])},
         },
         "uncertainties": {
             "amplitudes_se_deg": [math.degrees(x) for x in se_a],

@@ -399,19 +399,17 @@ def _damping(d: dict) -> str:
     return out
 
 
-SENSOR_ROWS = (("gain_t", "gain, tangential", "", "sensor_0", ".5f"),
-               ("gain_n", "gain, normal", "", "sensor_3", ".5f"),
-               ("cross_t_from_n", "cross-axis t from n", "", "sensor_1", ".5f"),
-               ("cross_n_from_t", "cross-axis n from t", "", "sensor_2", ".5f"),
-               ("misalignment_deg", "misalignment", "deg", None, ".4f"),
-               ("bias_t_m_s2", "bias, tangential", "m/s²", "sensor_4", ".5f"),
-               ("bias_n_m_s2", "bias, normal", "m/s²", "sensor_5", ".5f"),
-               ("bias_drift_t_m_s2", "bias drift over the recording, tangential", "m/s²",
-                "sensor_6", ".5f"),
-               ("bias_drift_n_m_s2", "bias drift over the recording, normal", "m/s²",
-                "sensor_7", ".5f"),
-               ("noise_t_m_s2", "noise per sample, tangential", "m/s²", None, ".4f"),
-               ("noise_n_m_s2", "noise per sample, normal", "m/s²", None, ".4f"))
+SENSOR_ROWS = (("gain_t", "gain, tangential", "", ".5f"),
+               ("gain_n", "gain, normal", "", ".5f"),
+               ("cross_t_from_n", "cross-axis t from n", "", ".5f"),
+               ("cross_n_from_t", "cross-axis n from t", "", ".5f"),
+               ("misalignment_deg", "misalignment", "deg", ".4f"),
+               ("bias_t_m_s2", "bias, tangential", "m/s²", ".5f"),
+               ("bias_n_m_s2", "bias, normal", "m/s²", ".5f"),
+               ("bias_drift_t_m_s2", "bias drift over the recording, tangential", "m/s²", ".5f"),
+               ("bias_drift_n_m_s2", "bias drift over the recording, normal", "m/s²", ".5f"),
+               ("noise_t_m_s2", "noise per sample, tangential", "m/s²", ".4f"),
+               ("noise_n_m_s2", "noise per sample, normal", "m/s²", ".4f"))
 
 
 def _sensor(d: dict) -> str:
@@ -420,13 +418,9 @@ def _sensor(d: dict) -> str:
         return "<p>No sensor model.</p>"
     se = s.get("se") or {}
     rows = []
-    for key, label, unit, se_key, spec in SENSOR_ROWS:
-        if key not in s:
-            continue
-        err = se.get(se_key) if se_key else None
-        if err is not None and key.startswith("bias_drift"):
-            err = 2.0 * err                     # the drift reported is over the whole span
-        rows.append((label, _pm(s.get(key), err, spec), unit))
+    for key, label, unit, spec in SENSOR_ROWS:
+        if key in s:
+            rows.append((label, _pm(s.get(key), se.get(key), spec), unit))
     known = {k for k, *_ in SENSOR_ROWS} | {"se"}
     rows += [(k, _cell(v), "") for k, v in s.items() if k not in known]
     return ('<p class="meta">readings = M · (specific force) + bias + drift · (t - t_mid) / '
