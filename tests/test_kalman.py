@@ -8,7 +8,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from pendulum_id.decimate import Decimator
 from pendulum_id.errors import ParameterError
-from pendulum_id.kalman import PAPER_Q_N, PAPER_Q_T, PAPER_R, KalmanConfig, KalmanFilter, scalar_kalman
+from pendulum_id.kalman import (PAPER_Q_N, PAPER_Q_T, PAPER_R, KalmanConfig, KalmanFilter,
+                                first_order_recursion, scalar_kalman)
 
 
 def _recurrence(z, q, r):
@@ -45,6 +46,17 @@ def test_stage_gives_identical_output_for_any_blocks():
     parts = [kf.process(a, b) for a, b in zip(np.split(zt, cuts), np.split(zn, cuts))]
     assert_array_equal(np.concatenate([p[0] for p in parts]), whole[0])
     assert_array_equal(np.concatenate([p[1] for p in parts]), whole[1])
+
+
+def test_steady_recursion_is_lfilter_to_the_bit():
+    """x_n = k z_n + (1-k) x_{n-1}, from a start value: scipy.signal.lfilter's numbers."""
+    from scipy.signal import lfilter
+    z = np.random.default_rng(4).normal(9.8, 2.0, 3000)
+    for k in (0.921, 0.3, 0.012):
+        want = lfilter([k], [1.0, -(1.0 - k)], z, zi=[(1.0 - k) * 9.5])[0]
+        assert_array_equal(first_order_recursion(z, k, 9.5), want)
+    assert first_order_recursion(np.array([2.0, 4.0]), 0.5, 0.0).tolist() == [1.0, 2.5]
+    assert len(first_order_recursion(np.empty(0), 0.5, 1.0)) == 0
 
 
 def test_steady_gain_is_the_riccati_solution():

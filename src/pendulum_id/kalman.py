@@ -5,15 +5,18 @@ Random-walk model per channel::
     p += q;  k = p/(p + r);  x += k*(z - x);  p *= (1 - k)
 
 The gain sequence k_n depends on q, r and p0 only, not on the data, and converges to its
-steady state in a few dozen samples. The filter therefore runs the recurrence sample by sample
-while the gain still changes and hands the steady part to :func:`scipy.signal.lfilter` (the
-same first-order recursion, carried across blocks by its state), which keeps it fast on an
-hour of 500 Hz data and gives the same numbers for any split into blocks.
+steady state in a few dozen samples. The filter therefore runs the recurrence with its gain
+while the gain still changes, then the steady first-order recursion ``x = k z + (1 - k) x``
+(what ``scipy.signal.lfilter([k], [1, k - 1], z)`` computes, to the bit) through
+:func:`itertools.accumulate`: the same numbers for any split into blocks, about 0.1 us a
+sample, and no import of :mod:`scipy.signal`, which costs more (0.6 s) than filtering an
+hour of 500 Hz data.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 
@@ -58,6 +61,14 @@ def scalar_kalman(z: np.ndarray, q: float, r: float, x0: float | None = None,
     return out
 
 
+def first_order_recursion(z: np.ndarray, k: float, x: float) -> np.ndarray:
+    """x_n = k z_n + (1 - k) x_{n-1} from x_{-1} = ``x``: the steady Kalman update."""
+    c = 1.0 - k
+    out = np.fromiter(accumulate(z.tolist(), lambda xp, zi: k * zi + c * xp, initial=x),
+                      dtype=float, count=len(z) + 1)
+    return out[1:]
+
+
 class _Channel:
     """One axis: the recurrence while the gain converges, then a steady first-order IIR."""
 
@@ -66,7 +77,6 @@ class _Channel:
         self.p = r if p0 is None else p0
         self.x: float | None = None
         self.steady_gain: float | None = None
-        self.zi: np.ndarray | None = None
         self.n_recursive = 0
 
     def process(self, z: np.ndarray) -> np.ndarray:
@@ -85,13 +95,9 @@ class _Channel:
             # the gain no longer changes (or has converged to rounding): steady state
             if p_next == self.p or self.n_recursive >= 10_000:
                 self.steady_gain = k
-                # lfilter state: y[n] = k*z[n] + (1-k)*y[n-1]
-                self.zi = np.array([(1.0 - k) * self.x])
             self.p = p_next
         if i < len(z):
-            from scipy.signal import lfilter     # imported here: scipy.signal is slow to import
-            k = self.steady_gain
-            out[i:], self.zi = lfilter([k], [1.0, -(1.0 - k)], z[i:], zi=self.zi)
+            out[i:] = first_order_recursion(z[i:], self.steady_gain, self.x)
             self.x = float(out[-1])
         return out
 

@@ -529,8 +529,8 @@ _WARM: set[str] = set()
 
 def _warm_up(config: AnalysisConfig) -> None:
     """Run a throwaway Analyzer over a few samples once per process and method: the first
-    call pays for lazy imports (scipy.signal, ~1 s), which must not land on the first
-    frames."""
+    call pays for lazy imports (the improved method's modules), which must not land on the
+    first frames."""
     if config.method in _WARM:
         return
     n = 4 * max(config.decimation, 1)
