@@ -25,7 +25,7 @@ LIMITS = {
               angle=0.2, angle_small=0.3, stop=0.5),
 }
 #: (scenario, rate, figure) not met yet: measured figures in the closing note of issue 3
-NOT_YET = {("dry", 500.0, "amp_rms")}
+NOT_YET: set[tuple[str, float, str]] = set()
 
 
 _RUNS: dict = {}

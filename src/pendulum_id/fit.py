@@ -12,7 +12,10 @@ model shared by the whole recording::
 Unknowns: A_k and t_k of every window (local) and omega0^2, M, b, d (global). A Gauss-Newton
 (Levenberg-Marquardt) step solves the normal equations by the Schur complement over the local
 blocks, so a recording of thousands of windows costs little more than its samples. The damping
-law is held fixed here; :mod:`damping` identifies it from the amplitudes.
+law is held fixed here; :mod:`damping` identifies it from the amplitudes. Under strong dry
+friction a_t is modelled as the mean over each bin (its steps at the turning points would
+otherwise make the cost jump with t_k), and a window whose own cost a step raises keeps its
+A_k, t_k (:func:`_keep_better_windows`).
 
 Rest segments (held before release, at rest after a stop) enter as extra blocks with one local
 unknown, the resting angle: they tie M and b to the known norm of gravity.
@@ -21,12 +24,12 @@ unknown, the resting angle: they tie M and b to the known norm of gravity.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .motion import (DampingLaw, HalfSwings, evaluate, grid_step, integrate_half_swings,
-                     period_at_amplitude, specific_force_and_rate)
+                     period_at_amplitude, specific_force_and_rate, strong_dry)
 from .physics import STANDARD_GRAVITY
 
 #: Global parameters, in this order.
@@ -42,27 +45,31 @@ GROUP = 1000                  # windows integrated together (bounds the grids' m
 
 @dataclass
 class Samples:
-    """Samples for the fit (usually binned means): t, y_t, y_n, and how many raw samples each
-    holds (its weight)."""
+    """Samples for the fit (usually binned means): t, y_t, y_n, how many raw samples each
+    holds (its weight) and, for bins, the time their samples cover (count times the sample
+    interval; None for single samples)."""
 
     t: np.ndarray
     y_t: np.ndarray
     y_n: np.ndarray
     count: np.ndarray
+    span: np.ndarray | None = None
 
 
 def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float) -> Samples:
     """Means over consecutive time bins of ``width`` s (empty bins dropped).
 
     Averaging k samples lowers the noise by sqrt(k) and loses nothing the slow swing carries;
-    the bin time is the mean time of its samples, so lost samples do not shift it.
+    the bin time is the mean time of its samples, so lost samples do not shift it. A bin of k
+    samples spans k sample intervals (the median interval) around its time.
     """
     idx = np.floor((t - t[0]) / width).astype(np.int64)
     n = np.bincount(idx)
     keep = n > 0
     cnt = n[keep].astype(float)
     mean = [np.bincount(idx, weights=x)[keep] / cnt for x in (t, a_t, a_n)]
-    return Samples(mean[0], mean[1], mean[2], cnt)
+    interval = float(np.median(np.diff(t))) if len(t) > 1 else width
+    return Samples(mean[0], mean[1], mean[2], cnt, cnt * interval)
 
 
 @dataclass
@@ -245,29 +252,67 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
     return idx, mask
 
 
+def binned_tangential(phi, om, course_lo, course_hi, span, radius: float,
+                      g: float = STANDARD_GRAVITY):
+    """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
+
+    Dry friction steps phi'' by 2 mu at every turning point (and a stick sets it to 0): the
+    value at the bin time is then no mean of the bin, and a step passing a bin time makes the
+    fit's cost jump with t_k. phi' is continuous, and the mean of phi'' over a bin is the
+    change of phi' across it (s: the bin's span)::
+
+        <a_t> = r (phi'(t + s/2) - phi'(t - s/2)) / s + g sin(phi)
+        d<a_t>/dt = r (phi''(t + s/2) - phi''(t - s/2)) / s + g cos(phi) phi'
+
+    ``course_lo`` and ``course_hi`` are the courses (phi, phi', phi'', jerk) at t - s/2 and
+    t + s/2.
+    """
+    s = np.maximum(span, 1e-9)
+    f_t = radius * (course_hi[1] - course_lo[1]) / s + g * np.sin(phi)
+    df_t = radius * (course_hi[2] - course_lo[2]) / s + g * np.cos(phi) * om
+    return f_t, df_t
+
+
 def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, sensor,
              swings: HalfSwings | None = None):
     """Model readings at the samples ``idx`` of windows ``rows`` for each (amplitudes,
     omega0^2) variant; ``swings`` (integrated for those variants) is reused when given.
-    Returns the readings and the half swings."""
+    Returns the readings and the half swings.
+
+    Under strong dry friction (:func:`motion.strong_dry`) a_t is the mean over each bin
+    (:func:`binned_tangential`).
+    """
     t = samples.t[idx]
     outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings)
+    binned = samples.span is not None and strong_dry(state.law, state.w02)
+    if binned:
+        span = samples.span[idx]
+        lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings)
+        hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
     res = []
-    for phi, om, acc, jerk in outs:
+    for v, (phi, om, acc, jerk) in enumerate(outs):
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        if binned:
+            f_t, df_t = binned_tangential(phi, om, lo[v], hi[v], span, state.radius, state.g)
         y_t, y_n = sensor.apply(f_t, f_n, t)
         res.append((y_t, y_n, f_t, f_n, df_t, df_n))
     return res, swings
 
 
-def _blocks(state: FitState, eps_a: float, eps_w: float):
+def _variants(amp: np.ndarray, w02: float, want_jac: bool, eps_a: float, eps_w: float):
+    """(amplitudes, omega0^2) of the model and, with ``want_jac``, of its two differences."""
+    if not want_jac:
+        return [(amp, w02)]
+    return [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
+
+
+def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float):
     """The accumulation's blocks with the half swings of their group: yields (first window
     of the group, one past its last, the block's windows, the group's half swings for the
-    variants base, A + eps_a, omega0^2 + eps_w)."""
+    :func:`_variants`)."""
     win = state.windows
     for lo, hi, blocks in _groups(win):
-        amp = win.amp[lo:hi]
-        variants = [(amp, state.w02), (amp + eps_a, state.w02), (amp, state.w02 + eps_w)]
+        variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
         swings = integrate_variants(state, variants, win.hold_back[lo:hi])
         for sel in blocks:
             yield lo, hi, sel, swings
@@ -275,8 +320,9 @@ def _blocks(state: FitState, eps_a: float, eps_w: float):
 
 # --------------------------------------------------------------------------- normal equations
 
-def _accumulate(state: FitState, samples: Samples):
-    """Cost and the blocks of the normal equations over all windows."""
+def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
+    """Cost and, with ``want_jac``, the blocks of the normal equations over all windows; and
+    each window's residual RMS per channel and own cost."""
     win = state.windows
     K = len(win)
     sensor = state.sensor
@@ -289,42 +335,37 @@ def _accumulate(state: FitState, samples: Samples):
     gg = np.zeros(N_GLOBAL)
     cost = 0.0
     rms = np.zeros((K, 2))
+    wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
     m = sensor.m
-    for lo, hi, sel, swings in _blocks(state, eps_a, eps_w):
+    for lo, hi, sel, swings in _blocks(state, want_jac, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, amp, hold = win.t0[lo:hi], win.amp[lo:hi], win.hold_back[lo:hi]
-        variants = [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
+        variants = _variants(amp, w02, want_jac, eps_a, eps_w)
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
         y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
         rr = (w * r * r)
         cost += float(rr.sum())
+        wcost[sel] = rr.sum(axis=(1, 2))
         cnt = np.maximum((mask * samples.count[idx]).sum(axis=1), 1.0)
         rms[sel] = np.sqrt((mask[..., None] * samples.count[idx][..., None] * r * r).sum(axis=1)
                            / cnt[:, None])
-        # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0)
+        if not want_jac:
+            continue
+        # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0; under
+        # dry friction the bin means keep it smooth across the steps of a_t)
         ya_t, ya_n = preds[1][:2]
         yw_t, yw_n = preds[2][:2]
         s = sensor.s(samples.t[idx])
         Jl = np.empty(idx.shape + (2, 2))
         Jl[..., 0, 0] = (ya_t - y_t) / eps_a
         Jl[..., 1, 0] = (ya_n - y_n) / eps_a
-        if state.law.dry > 0:
-            # dry friction steps a_t at each turning point: the analytic derivative misses
-            # the step moving with t0, so difference over a few milliseconds instead
-            eps_t = 0.003
-            # the half swings do not depend on t0: those of the first variant serve
-            yt_t, yt_n = _predict(state, samples, idx, rows, t0 + eps_t, [(amp, w02)], hold,
-                                  sensor)[0][0][:2]
-            Jl[..., 0, 1] = (yt_t - y_t) / eps_t
-            Jl[..., 1, 1] = (yt_n - y_n) / eps_t
-        else:
-            Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
-            Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
+        Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
+        Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
         Jg = np.zeros(idx.shape + (2, N_GLOBAL))
         Jg[..., 0, 0] = (yw_t - y_t) / eps_w
         Jg[..., 1, 0] = (yw_n - y_n) / eps_w
@@ -345,7 +386,7 @@ def _accumulate(state: FitState, samples: Samples):
         wJg = (Jg * w[..., None]).reshape(-1, N_GLOBAL).T                     # (G, k*m*2)
         V += wJg @ Jg.reshape(-1, N_GLOBAL)
         gg += wJg @ r.reshape(-1)
-    return cost, U, C, gl, V, gg, rms
+    return cost, U, C, gl, V, gg, rms, wcost
 
 
 def _rest_terms(state: FitState):
@@ -384,6 +425,31 @@ def _prior(state: FitState, theta: np.ndarray):
     return P, -P * (theta - ideal), float((P * (theta - ideal) ** 2).sum())
 
 
+def _keep_better_windows(state: FitState, trial: FitState, samples: Samples,
+                         wcost: np.ndarray, wcost_trial: np.ndarray) -> FitState:
+    """``trial``, a step from ``state`` (window costs ``wcost``, and ``wcost_trial`` there),
+    where every window whose own cost rose keeps its old A_k, t_k if these do better with the
+    trial's globals.
+
+    Given the globals the windows are independent, so this never raises the cost; it keeps a
+    window that the step throws across a jump of its model (under dry friction: A_k through
+    zero, or a stick appearing at a turning point) from blocking the step of all the others.
+    """
+    worse = np.flatnonzero(wcost_trial > wcost)
+    if not len(worse):
+        return trial
+    old, new = state.windows, trial.windows
+    probe = replace(trial, windows=Windows(old.t0[worse], old.amp[worse], old.start[worse],
+                                           old.stop[worse], old.hold_back[worse]))
+    back = _accumulate(probe, samples, want_jac=False)[-1] < wcost_trial[worse]
+    if not back.any():
+        return trial
+    k = worse[back]
+    t0, amp = new.t0.copy(), new.amp.copy()
+    t0[k], amp[k] = old.t0[k], old.amp[k]
+    return replace(trial, windows=Windows(t0, amp, new.start, new.stop, new.hold_back))
+
+
 def _cost_of(state: FitState, accumulated: tuple) -> float:
     """The whole cost at ``state``: the windows' (from its accumulation), rests' and prior's."""
     return (accumulated[0] + _rest_terms(state)[0]
@@ -420,7 +486,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     converged = False
     it = 0
     for it in range(1, max_iter + 1):
-        c0, U, C, gl, V, gg, _ = acc
+        c0, U, C, gl, V, gg, _, wcost = acc
         c_rest, rest = _rest_terms(state)
         theta = state.global_vector()
         P, pull, c_prior = _prior(state, theta)
@@ -450,6 +516,9 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 lam *= 10
                 continue
             acc_new = _accumulate(trial, samples)
+            better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
+            if better is not trial:
+                trial, acc_new = better, _accumulate(better, samples)
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
@@ -462,7 +531,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             converged = True
             break
     # uncertainties at the solution (no damping)
-    c0, U, C, gl, V, gg, rms = acc
+    c0, U, C, gl, V, gg, rms, _ = acc
     _, rest = _rest_terms(state)
     P, _, _ = _prior(state, state.global_vector())
     V = V + np.diag(P)

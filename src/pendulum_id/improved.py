@@ -7,7 +7,8 @@ Steps (each in the module named):
 2. the chain of windows: one per turning point from the release to the end, where the coarse
    pass missed one (small amplitudes) its time and amplitude are predicted from the last;
 3. the joint fit (:mod:`fit`): A_k, t_k, omega0, the sensor model;
-4. the damping law from the amplitudes (:mod:`damping`), and the fit again with it;
+4. the damping law from the amplitudes (:mod:`damping`), and the fit again with it (under
+   strong dry friction from a chain restarted by the law below 5 deg, :func:`reseed_tail`);
 5. the angle at every sample from the window models (:mod:`estimate`).
 """
 
@@ -25,7 +26,7 @@ from .errors import NoSwingError
 from .events import robust_noise
 from .fit import (GLOBALS, FitReport, FitState, RestBlock, Samples, SensorModel, Windows,
                   _grid, bin_samples, fit)
-from .motion import DampingLaw, integrate_half_swings, period_at_amplitude
+from .motion import DampingLaw, integrate_half_swings, period_at_amplitude, strong_dry
 
 #: Width of the time bins the fit works on (s); at most this, at least one sample interval.
 BIN_WIDTH = 0.01
@@ -180,10 +181,11 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         sig = significant(state, rep)
         damping = fit_damping(state.windows.amp[sig], state.w02, rep.se_local[sig, 0])
         state.law = damping.law
+        state = reseed_tail(state, float(t[-1]))
         # under dry friction the longer windows reach over steps of a_t that the fit handles
         # less well: the turning point's own swing only (when dry friction takes more than
         # 0.05 deg a half swing)
-        window = 0.5 if 2 * state.law.dry / state.w02 > math.radians(0.05) else None
+        window = 0.5 if strong_dry(state.law, state.w02) else None
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
         state, rep = fit(state, samples, max_iter=15)
@@ -213,6 +215,46 @@ def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
     w = state.windows
     win = Windows(w.t0[:n], w.amp[:n], w.start[:n], w.stop[:n], w.hold_back[:n])
     rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
+    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma)
+
+
+def reseed_tail(state: FitState, t_end: float,
+                min_amplitude: float = math.radians(5.0)) -> FitState:
+    """Under strong dry friction, restart the windows below ``min_amplitude`` from the motion
+    the identified law predicts.
+
+    The fits before the law is known follow the coarse decay, an exponential fitted to the
+    amplitudes of at least ``min_amplitude`` (:func:`coarse_decay`). Below them that is an
+    extrapolation, and under dry friction a poor one: the swing loses a fixed angle every
+    half swing and stops. The windows there settle where that law put them (too large, out
+    of step), and being the weakest in the chain they stay there and bend the sensor model.
+    From the last window above ``min_amplitude`` each turning point follows from the one
+    before by the equation of motion (:func:`predict_next`), until the swing sticks or the
+    data end; the windows after the stick are no swing and go.
+    """
+    w = state.windows
+    if not strong_dry(state.law, state.w02):
+        return state
+    big = np.flatnonzero(np.abs(w.amp) >= min_amplitude)
+    if not len(big) or big[-1] >= len(w) - 1:
+        return state
+    k = int(big[-1])
+    ts, amps = list(w.t0[:k + 1]), list(w.amp[:k + 1])
+    for _ in range(len(w)):                         # at most as many as there were
+        if state.w02 * abs(math.sin(amps[-1])) <= state.law.dry:
+            break                                   # stuck at the last turning point
+        tn, an = predict_next(state, np.array(ts[-1:]), np.array(amps[-1:]))
+        half = float(tn[0]) - ts[-1]
+        if not (np.isfinite(tn[0]) and np.isfinite(an[0])) or tn[0] + 0.5 * half > t_end:
+            break
+        ts.append(float(tn[0]))
+        amps.append(float(an[0]))
+    n = len(ts)
+    hold = np.zeros(n, bool)
+    hold[:k + 1] = w.hold_back[:k + 1]
+    pad = np.zeros(n, np.int64)
+    win = Windows(np.array(ts), np.array(amps), pad, pad, hold)   # ranges set by the caller
     return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
                     state.rests, state.sigma)
 

@@ -6,7 +6,9 @@
 modelled by the swing through one turning point: phi(t_k) = A_k, phi'(t_k) = 0, integrated
 forward and backward in time. A fixed-step RK4 over all windows at once (numpy arrays of one
 entry per window) is fast enough for an hour of data; the course at the sample times comes
-from cubic Hermite interpolation of (phi, phi') on that grid.
+from cubic Hermite interpolation of (phi, phi') on that grid. Under dry friction phi'' steps at
+each turning point: the integration step that reaches one goes on from the turn with the new
+sign, and the interpolation in that step runs from the turn itself on either side.
 
 When a half swing reaches the next turning point it either goes on, or is held there: by dry
 friction (omega0^2 |sin phi| <= mu) or because the arm was held before release (the backward
@@ -44,6 +46,12 @@ class DampingLaw:
         return a
 
 
+def strong_dry(law: DampingLaw, w02: float) -> bool:
+    """Whether dry friction takes more than 0.05 deg a half swing (2 mu / omega0^2): enough for
+    its steps of phi'' at the turning points to need care in the fit."""
+    return 2.0 * law.dry / w02 > math.radians(0.05)
+
+
 def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
     """Undamped period of the pendulum at amplitude ``amplitude`` (rad): 4 K(sin^2(A/2))/omega0."""
     m = np.sin(np.asarray(amplitude, dtype=float) / 2.0) ** 2
@@ -63,6 +71,20 @@ class HalfSwings:
     tau_turn: np.ndarray     # (K,) |tau| of the next turning point (inf if not reached)
     phi_turn: np.ndarray     # (K,) angle at that turning point
     held: np.ndarray         # (K,) held there (dry friction or before release)
+
+
+def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
+    """One classical Runge-Kutta step of (phi, phi') over ``dt`` with the sign ``s`` of phi'."""
+    acc = law.acceleration
+    k1p, k1w = w, acc(p, w, w02, s)
+    p2, w2 = p + 0.5 * dt * k1p, w + 0.5 * dt * k1w
+    k2p, k2w = w2, acc(p2, w2, w02, s)
+    p3, w3 = p + 0.5 * dt * k2p, w + 0.5 * dt * k2w
+    k3p, k3w = w3, acc(p3, w3, w02, s)
+    p4, w4 = p + dt * k3p, w + dt * k3w
+    k4p, k4w = w4, acc(p4, w4, w02, s)
+    return (p + dt / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p),
+            w + dt / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w))
 
 
 def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
@@ -104,17 +126,8 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     held |= stuck0
     tau_turn[stuck0] = 0.0
     phi_turn[stuck0] = A[stuck0]
-    acc = law.acceleration
     for j in range(1, n + 1):
-        k1p, k1w = w, acc(p, w, w02, s)
-        p2, w2 = p + 0.5 * dt * k1p, w + 0.5 * dt * k1w
-        k2p, k2w = w2, acc(p2, w2, w02, s)
-        p3, w3 = p + 0.5 * dt * k2p, w + 0.5 * dt * k2w
-        k3p, k3w = w3, acc(p3, w3, w02, s)
-        p4, w4 = p + dt * k3p, w + dt * k3w
-        k4p, k4w = w4, acc(p4, w4, w02, s)
-        pn = p + dt / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
-        wn = w + dt / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+        pn, wn = _rk4_step(p, w, dt, w02, s, law)
         # phi' changing sign is the next turning point
         crossed = active & (s * wn < 0) & ~np.isfinite(tau_turn)
         if crossed.any():
@@ -128,7 +141,14 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             held[sidx] = True
             active[sidx] = False
             pn[sidx], wn[sidx] = pt[stick], 0.0
-            s[idx[~stick]] *= -1.0
+            go = idx[~stick]
+            s[go] *= -1.0
+            if law.dry:
+                # dry friction steps phi'' at the turn: the rest of the step from the turning
+                # point (pt, 0) with the new sign, not on with the old one
+                rest = (1.0 - frac[~stick]) * dt[go]
+                pn[go], wn[go] = _rk4_step(pt[~stick], np.zeros(len(go)), rest, w02[go],
+                                           s[go], law)
         pn[~active] = phi_turn[~active]        # held where it turned
         wn[~active] = 0.0
         p, w = pn, wn
@@ -160,6 +180,24 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     sign = np.where(beyond, -s0, s0)
     a0 = law.acceleration(p0, w0, w02, sign)
     a1 = law.acceleration(p1, w1, w02, sign)
+    if law.dry:
+        # the step holding the next turning point: phi'' steps there, so interpolate between
+        # the grid point and the turn itself (phi_turn, phi' = 0) on either side of it
+        tt = hs.tau_turn[rows]
+        cell = np.floor(tt / h) == j
+        if cell.any():
+            pt = hs.phi_turn[rows]
+            at = law.acceleration(pt, 0.0, w02, sign)
+            lo, hi = j * h, (j + 1) * h
+            before = u * h < tt
+            start = np.where(cell & ~before, tt, lo)
+            span = np.where(cell, np.where(before, tt - lo, hi - tt), h)
+            s = np.where(cell, (u * h - start) / np.maximum(span, 1e-12), s)
+            p0, w0, a0 = (np.where(cell & ~before, pt, p0), np.where(cell & ~before, 0.0, w0),
+                          np.where(cell & ~before, at, a0))
+            p1, w1, a1 = (np.where(cell & before, pt, p1), np.where(cell & before, 0.0, w1),
+                          np.where(cell & before, at, a1))
+            dt = dt * span / h
     s2, s3 = s * s, s * s * s
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
