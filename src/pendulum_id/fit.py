@@ -15,7 +15,8 @@ blocks, so a recording of thousands of windows costs little more than its sample
 law is held fixed here; :mod:`damping` identifies it from the amplitudes. Under strong dry
 friction a_t is modelled as the mean over each bin (its steps at the turning points would
 otherwise make the cost jump with t_k), and a window whose own cost a step raises keeps its
-A_k, t_k (:func:`_keep_better_windows`).
+A_k, t_k (:func:`_keep_better_windows`: a window thrown across a stick would otherwise block
+every step).
 
 Rest segments (held before release, at rest after a stop) enter as extra blocks with one local
 unknown, the resting angle: they tie M and b to the known norm of gravity.
@@ -516,9 +517,10 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 lam *= 10
                 continue
             acc_new = _accumulate(trial, samples)
-            better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
-            if better is not trial:
-                trial, acc_new = better, _accumulate(better, samples)
+            if strong_dry(state.law, state.w02):
+                better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
+                if better is not trial:
+                    trial, acc_new = better, _accumulate(better, samples)
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
