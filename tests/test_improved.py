@@ -97,6 +97,21 @@ def test_stop(case):
            f"stop {st['t']:.3f} s vs true {st['true_t']:.3f} s")
 
 
+def test_hard_conditions_down_below_five_degrees():
+    """e) decaying below 5 deg: the hard scenario with more viscous damping and 200 s, so 60 %
+    of the samples lie below 5 deg (the scenario itself stays above). At 500 Hz."""
+    import dataclasses
+    cfg = dataclasses.replace(scenario("hard", rate=500.0, seed=SEED), viscous=0.02,
+                              duration=200.0)
+    rec, truth = simulate(cfg)
+    s = score(analyze(rec, radius=cfg.radius), truth)
+    lim, a, g, p = LIMITS["e"], s["amplitudes"], s["angle"], s["periods"]
+    assert a["found_fraction"] >= lim["found"] and a["rms_deg"] <= lim["amp_rms"], a
+    assert p["median_rel_error"] <= lim["median_T"] and p["delta_rel_error"] <= lim["delta"], p
+    assert g["samples_small"] > 0.5 * g["samples"]
+    assert g["rms_deg"] <= lim["angle"] and g["rms_small_deg"] <= lim["angle_small"], g
+
+
 def test_release_and_polarity(case):
     name, rate, cfg, truth, res, s = case
     assert res.release.t == pytest.approx(truth.release_t, abs=0.01)

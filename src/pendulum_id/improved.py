@@ -189,8 +189,17 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
         state, rep = fit(state, samples, max_iter=15)
+        window_len = window
     else:
-        damping = None
+        damping, window_len = None, None
+    for _ in range(2):                      # a window that went astray in the last fits
+        repaired, n_bad = repair_chain(state, rep)
+        if not n_bad:
+            break
+        state = repaired
+        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
+                                    window_len)
+        state, rep = fit(state, samples, max_iter=10)
     return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
 
 
@@ -285,6 +294,34 @@ def residual_sigma(rep: FitReport, samples: Samples, state: FitState) -> np.ndar
     med = np.median(rep.rms_window, axis=0)
     mean_count = float(np.median(samples.count))
     return np.maximum(med * math.sqrt(mean_count), 1e-4)
+
+
+def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState:
+    """The windows, followed by the motion the model predicts from the last one to ``t_end``.
+
+    Past the last window the data held no swing the fit could see (it faded into the noise);
+    the course there is the identified motion carried on, not the last window's course frozen
+    at the end of its grid.
+    """
+    w = state.windows
+    if not len(w):
+        return state
+    ts, amps = [float(w.t0[-1])], [float(w.amp[-1])]
+    reach = 0.87 * float(period_at_amplitude(min(abs(amps[0]), 3.0), math.sqrt(state.w02)))
+    while ts[-1] + reach < t_end and len(ts) <= max_windows:
+        tn, an = predict_next(state, np.array(ts[-1:]), np.array(amps[-1:]))
+        if not (np.isfinite(tn[0]) and np.isfinite(an[0])) or tn[0] <= ts[-1]:
+            break                           # stuck (dry friction): it rests there
+        ts.append(float(tn[0]))
+        amps.append(float(an[0]))
+    if len(ts) == 1:
+        return state
+    n = len(ts) - 1
+    pad = np.zeros(n, np.int64)
+    win = Windows(np.r_[w.t0, ts[1:]], np.r_[w.amp, amps[1:]], np.r_[w.start, pad],
+                  np.r_[w.stop, pad], np.r_[w.hold_back, np.zeros(n, bool)])
+    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma)
 
 
 def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
@@ -395,6 +432,8 @@ def locate_stop(F: ImprovedFit, last: int, seen_stop: float | None = None,
     ts = S.t[sel]
     if len(ts) < 10:
         return None, None
+    if seen_stop is not None and seen_stop < ct[0]:
+        seen_stop = None                # stillness before a swing the fit measured: noise
     if seen_stop is not None and natural:
         # the law sticks the swing within the data, and the readings fell still there: that
         # is the stop; the angle is that of the nearest turning point (replaced by the
@@ -632,7 +671,8 @@ def analyze_improved(recording, config):
 
     # the angle at every sample
     from .estimate import angle_course
-    phi, om, eps = angle_course(state, t, release.t if release else None, rest_angle,
+    phi, om, eps = angle_course(state if stop else propagate(state, float(t[-1])), t,
+                                release.t if release else None, rest_angle,
                                 stop.t if stop else None, stop.angle if stop else None)
     kk = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, max(len(t0) - 1, 0))
     env = np.abs(amp[kk]) if len(amp) else np.zeros(len(t))
