@@ -52,3 +52,15 @@ def test_stop_when_only_noise_is_left():
     stop = next(s for s in (det.update(*x, 1.25) for x in zip(t, a_t, a_n)) if s)
     assert 10.0 <= stop.t <= 10.3
     assert robust_noise(rng.normal(0, 0.03, 5000)) == pytest.approx(0.03, rel=0.05)
+
+
+def test_robust_noise_of_rows_is_that_of_each_row():
+    rng = np.random.default_rng(3)
+    for n in (5, 6, 63, 64):
+        x = rng.normal(0, 0.05, (4, n))
+        want = [np.median(np.abs(np.diff(r, 2))) / 0.6744897501960817 / math.sqrt(6.0)
+                for r in x]
+        assert robust_noise(x).tolist() == want                 # numpy's median, to the bit
+        assert robust_noise(x[0]) == want[0]
+    assert robust_noise(np.ones(4)) == math.inf
+    assert robust_noise(np.ones((2, 4))).tolist() == [math.inf, math.inf]

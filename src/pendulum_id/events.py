@@ -200,16 +200,28 @@ class ReleaseDetector:
         return False
 
 
-def robust_noise(x: np.ndarray) -> float:
-    """White-noise standard deviation from the median absolute second difference.
+def robust_noise(x: np.ndarray):
+    """White-noise standard deviation from the median absolute second difference (of each
+    row, for a 2-D ``x``).
 
     For white noise of std s, the second difference has std s*sqrt(6); a slow signal barely
-    contributes to it.
+    contributes to it. Fewer than 5 samples give inf.
     """
-    if len(x) < 5:
-        return math.inf
-    d2 = np.diff(x, 2)
-    return float(np.median(np.abs(d2)) / 0.6744897501960817 / math.sqrt(6.0))
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    if n < 5:
+        return math.inf if x.ndim == 1 else np.full(x.shape[:-1], math.inf)
+    d2 = np.abs(np.diff(x, 2, axis=-1))
+    # the median along the last axis: numpy's (the middle one, or the mean of the two
+    # middle ones), without its overhead
+    h = (n - 2) // 2
+    if (n - 2) % 2:
+        med = np.partition(d2, h, axis=-1)[..., h]
+    else:
+        part = np.partition(d2, (h - 1, h), axis=-1)
+        med = (part[..., h - 1] + part[..., h]) / 2.0
+    noise = med / 0.6744897501960817 / math.sqrt(6.0)
+    return float(noise) if x.ndim == 1 else noise
 
 
 @dataclass(frozen=True)
@@ -293,18 +305,8 @@ class StopDetector:
     def _quiet(self, x: np.ndarray) -> np.ndarray:
         """Per row of ``x`` (one window each): its standard deviation is no more than
         ``factor`` times its white-noise level (:func:`robust_noise`, at least
-        ``noise_floor``). The same arithmetic as numpy's std and median, row by row."""
+        ``noise_floor``). The standard deviation as numpy's, row by row."""
         n = x.shape[1]
         d = x - np.add.reduce(x, axis=1, keepdims=True) / n
         std = np.sqrt(np.add.reduce(d * d, axis=1) / n)
-        if n < 5:
-            return np.ones(len(x), bool)       # no noise level from so few: quiet
-        d2 = np.abs(np.diff(x, 2, axis=1))
-        h = (n - 2) // 2
-        if (n - 2) % 2:
-            med = np.partition(d2, h, axis=1)[:, h]
-        else:
-            part = np.partition(d2, (h - 1, h), axis=1)
-            med = (part[:, h - 1] + part[:, h]) / 2.0
-        noise = med / 0.6744897501960817 / math.sqrt(6.0)
-        return ~(std > self.factor * np.maximum(noise, self.noise_floor))
+        return ~(std > self.factor * np.maximum(robust_noise(x), self.noise_floor))
