@@ -75,6 +75,7 @@ from .pipeline import AnalysisConfig, Analyzer
 from .protocol import Block, Decoder, TextDecoder
 from .readers import default_calibration
 from .sinks import ANGLE_HEADER, format_angle_rows
+from .validation import check_nonnegative
 
 #: Default nominal sample rate (Hz): places a source's samples only until its frames give
 #: the measured interval, and is the Analyzer's nominal rate when it is not measured.
@@ -181,9 +182,12 @@ class LiveSession:
             raise ParameterError(f"protocol must be 'api' or 'text', got {protocol!r}")
         if not 0.0 <= flush_interval <= 1.0:
             raise ParameterError(f"flush interval must be in [0, 1] s, got {flush_interval!r}")
-        if batch != "auto" and not (isinstance(batch, (int, float)) and batch >= 0.0
-                                    and math.isfinite(batch)):
-            raise ParameterError(f"batch must be a number >= 0 or 'auto', got {batch!r}")
+        if batch != "auto":
+            try:
+                batch = check_nonnegative("batch", batch)
+            except ParameterError:
+                raise ParameterError(f"batch must be a number >= 0 or 'auto', "
+                                     f"got {batch!r}") from None
         self.make_config = make_config
         self.protocol = protocol
         self.rate = rate
@@ -544,12 +548,10 @@ def _batch_arg(text: str) -> float | str:
     if text == "auto":
         return text
     try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (value >= 0.0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'auto', got {text!r}")
-    return value
+        return check_nonnegative("--batch", text)
+    except ParameterError:
+        raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'auto', got {text!r}") \
+            from None
 
 
 def _fmt(x, spec: str) -> str:
