@@ -221,21 +221,29 @@ def _recv_all(sock, timeout=10.0):
         chunks.append(b)
 
 
-def test_tcp_server_gives_each_client_the_stream_from_the_start(rec):
-    emu = Emulator(rec, EmulatorOptions(speed=0), out=io.StringIO(), clients=2)
+@contextlib.contextmanager
+def serving(emu):
+    """``emu`` serving TCP on a free port in a thread: yields (port, thread); at the end waits
+    for it to finish its clients, and stops it if it has not."""
     ready = threading.Event()
     th = threading.Thread(target=emu.serve_tcp, args=("127.0.0.1", 0), kwargs={"ready": ready.set})
     th.start()
     try:
         assert ready.wait(5)
-        port = emu.address[1]
+        yield emu.address[1], th
+    finally:
+        th.join(10)
+        emu.stop.set()
+        th.join(5)
+
+
+def test_tcp_server_gives_each_client_the_stream_from_the_start(rec):
+    emu = Emulator(rec, EmulatorOptions(speed=0), out=io.StringIO(), clients=2)
+    with serving(emu) as (port, th):
         with socket.create_connection(("127.0.0.1", port)) as a:
             first = _recv_all(a)
         with socket.create_connection(("127.0.0.1", port)) as b:
             second = _recv_all(b)
-    finally:
-        th.join(10)
-        emu.stop.set()
     assert not th.is_alive()
     assert first == second == _bytes(Playback(rec, EmulatorOptions()))
     assert [s.eos_sent for s in emu.results] == [True, True]
@@ -245,12 +253,7 @@ def test_tcp_server_gives_each_client_the_stream_from_the_start(rec):
 
 def test_tcp_client_going_away_is_survived(rec):
     emu = Emulator(rec, EmulatorOptions(speed=1.0), out=io.StringIO(), clients=2)
-    ready = threading.Event()
-    th = threading.Thread(target=emu.serve_tcp, args=("127.0.0.1", 0), kwargs={"ready": ready.set})
-    th.start()
-    try:
-        assert ready.wait(5)
-        port = emu.address[1]
+    with serving(emu) as (port, th):
         a = socket.create_connection(("127.0.0.1", port))
         a.settimeout(5)
         assert a.recv(100)                           # the first frames arrive
@@ -263,9 +266,6 @@ def test_tcp_client_going_away_is_survived(rec):
         emu.options.speed = 0                        # the next client: as fast as it goes
         with socket.create_connection(("127.0.0.1", port)) as b:
             data = _recv_all(b)
-    finally:
-        emu.stop.set() if th.is_alive() and len(emu.results) < 2 else None
-        th.join(10)
     dec, t, _, _ = _decode(data)
     assert len(t) == len(rec) and dec.all_ended
 
