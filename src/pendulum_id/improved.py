@@ -250,15 +250,12 @@ def reseed_tail(state: FitState, t_end: float,
         return state
     k = int(big[-1])
     ts, amps = list(w.t0[:k + 1]), list(w.amp[:k + 1])
-    for _ in range(len(w)):                         # at most as many as there were
-        if state.w02 * abs(math.sin(amps[-1])) <= state.law.dry:
-            break                                   # stuck at the last turning point
-        tn, an = predict_next(state, np.array(ts[-1:]), np.array(amps[-1:]))
-        half = float(tn[0]) - ts[-1]
-        if not (np.isfinite(tn[0]) and np.isfinite(an[0])) or tn[0] + 0.5 * half > t_end:
+    # the law's turning points from there on, at most as many as there were
+    for tn, an in follow_motion(state, ts[-1], amps[-1], len(w)):
+        if tn + 0.5 * (tn - ts[-1]) > t_end:
             break
-        ts.append(float(tn[0]))
-        amps.append(float(an[0]))
+        ts.append(tn)
+        amps.append(an)
     n = len(ts)
     hold = np.zeros(n, bool)
     hold[:k + 1] = w.hold_back[:k + 1]
@@ -308,12 +305,12 @@ def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState
         return state
     ts, amps = [float(w.t0[-1])], [float(w.amp[-1])]
     reach = 0.87 * float(period_at_amplitude(min(abs(amps[0]), 3.0), math.sqrt(state.w02)))
-    while ts[-1] + reach < t_end and len(ts) <= max_windows:
-        tn, an = predict_next(state, np.array(ts[-1:]), np.array(amps[-1:]))
-        if not (np.isfinite(tn[0]) and np.isfinite(an[0])) or tn[0] <= ts[-1]:
-            break                           # stuck (dry friction): it rests there
-        ts.append(float(tn[0]))
-        amps.append(float(an[0]))
+    if ts[-1] + reach < t_end:
+        for tn, an in follow_motion(state, ts[-1], amps[-1], max_windows):
+            ts.append(tn)
+            amps.append(an)
+            if tn + reach >= t_end:
+                break
     if len(ts) == 1:
         return state
     n = len(ts) - 1
@@ -322,6 +319,17 @@ def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState
                   np.r_[w.stop, pad], np.r_[w.hold_back, np.zeros(n, bool)])
     return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
                     state.rests, state.sigma)
+
+
+def follow_motion(state: FitState, t: float, amp: float, limit: int):
+    """The turning points (time, angle) that follow (``t``, ``amp``) one after the other by the
+    equation of motion, at most ``limit``; they end where the swing sticks (dry friction)."""
+    for _ in range(limit):
+        tn, an = predict_next(state, np.array([t]), np.array([amp]))
+        if not (np.isfinite(tn[0]) and np.isfinite(an[0])) or tn[0] <= t:
+            return                          # stuck: it rests at (t, amp)
+        t, amp = float(tn[0]), float(an[0])
+        yield t, amp
 
 
 def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
