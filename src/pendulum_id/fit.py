@@ -309,14 +309,14 @@ def _variants(amp: np.ndarray, w02: float, want_jac: bool, eps_a: float, eps_w: 
 
 def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float):
     """The accumulation's blocks with the half swings of their group: yields (first window
-    of the group, one past its last, the block's windows, the group's half swings for the
-    :func:`_variants`)."""
+    of the group, one past its last, the block's windows, the group's :func:`_variants` and
+    their half swings)."""
     win = state.windows
     for lo, hi, blocks in _groups(win):
         variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
         swings = integrate_variants(state, variants, win.hold_back[lo:hi])
         for sel in blocks:
-            yield lo, hi, sel, swings
+            yield lo, hi, sel, variants, swings
 
 
 # --------------------------------------------------------------------------- normal equations
@@ -340,11 +340,10 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
     eps_a = 1e-6
     eps_w = 1e-7 * w02
     m = sensor.m
-    for lo, hi, sel, swings in _blocks(state, want_jac, eps_a, eps_w):
+    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
-        t0, amp, hold = win.t0[lo:hi], win.amp[lo:hi], win.hold_back[lo:hi]
-        variants = _variants(amp, w02, want_jac, eps_a, eps_w)
+        t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
         y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
