@@ -97,6 +97,18 @@ def test_stop(case):
            f"stop {st['t']:.3f} s vs true {st['true_t']:.3f} s")
 
 
+@pytest.mark.parametrize("rate,seed", [(200.0, 7), (500.0, 5)])
+def test_stop_under_dry_friction_other_noise(rate, seed):
+    """d) with other noise: the stop is found from the data after the last clear window
+    (its amplitude alone is 0.3 deg off here, two half swings' worth); with seed 5 the law
+    leaves the arm just beyond the sticking angle, a creep the data cannot show."""
+    cfg = scenario("dry", rate=rate, seed=seed)
+    rec, truth = simulate(cfg)
+    s = score(analyze(rec, radius=cfg.radius), truth)
+    assert s["stop"]["error_s"] <= LIMITS["ad"]["stop"], s["stop"]
+    assert s["amplitudes"]["rms_deg"] <= LIMITS["ad"]["amp_rms"], s["amplitudes"]
+
+
 def test_hard_conditions_down_below_five_degrees():
     """e) decaying below 5 deg: the hard scenario with more viscous damping and 200 s, so 60 %
     of the samples lie below 5 deg (the scenario itself stays above). At 500 Hz."""

@@ -384,8 +384,7 @@ def coarse_config(config) -> "AnalysisConfig":
                           spike_threshold=config.spike_threshold, range_g=config.range_g)
 
 
-def find_stop(F: ImprovedFit, sig: np.ndarray,
-              seen_stop: float | None = None) -> tuple[int, float | None, float | None]:
+def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
     """The last window with a swing in it, and the stop (time, angle) if the swing stopped.
 
     With dry friction the law is followed from the last measured amplitude until it sticks;
@@ -404,77 +403,119 @@ def find_stop(F: ImprovedFit, sig: np.ndarray,
         if F.t_last > w.t0[last] + 5 * half and last < K - 1:
             return last, float(w.t0[last] + half), None
         return last, None, None
-    return (last, *locate_stop(F, last, seen_stop))
+    return (last, *locate_stop(F, last))
 
 
-def locate_stop(F: ImprovedFit, last: int, seen_stop: float | None = None,
-                max_half_swings: int = 12):
+def locate_stop(F: ImprovedFit, last: int,
+                max_half_swings: int = 16, step: float = math.radians(0.005)):
     """Where a swing under dry friction sticks, from the data after the last clear window.
 
-    The law predicts the half swings that follow the last window's turning point; the swing
-    may stick at any of them (the last ones are too small to fit on their own). Each choice
-    gives a course for the rest of the data, held after the sticking point; the one that fits
-    the readings best wins. Returns (stop time, angle), or (None, None) if it swings on.
+    The half swings after the last clear window are too small to fit one by one, but the
+    data over them still tell where the swing stuck: until then dry friction steps a_t by
+    2 r mu at every turn, after it the readings are constant. From the last window's turning
+    point the law is followed for amplitudes around the fitted one (that one is uncertain
+    there: about 0.2 deg at 1 deg), and for each such chain the swing may stick at any of its
+    turning points (the law's own sticking point among them). Each choice gives a course
+    for the rest of the data, held after the sticking point at the chain's angle there; the
+    one that fits the readings best wins. Returns (stop time, angle), or (None, None) if it
+    swings on past the data.
 
-    ``seen_stop`` is where the coarse pass saw the readings fall still: a sudden stop under
-    dry friction is plain in the data, so the predicted turning point nearest to it wins.
+    An arm left just beyond the sticking angle mu/omega0^2 creeps on to the same side by less
+    than that angle before it sticks; its readings are those of an arm at rest there (a_t is
+    g mu/omega0^2 either way), so the data cannot tell the two apart. The swing stops at the
+    last turning point it reached through the bottom.
     """
     state = F.state
-    t, a = state.windows.t0[last:last + 1].copy(), state.windows.amp[last:last + 1].copy()
-    chain = [(float(t[0]), float(a[0]))]
-    natural = False
-    for _ in range(max_half_swings):
-        tn, an = predict_next(state, t, a)
-        if not np.isfinite(tn[0]) or tn[0] > F.t_last or tn[0] == t[0]:
-            natural = bool(np.isfinite(tn[0]) and tn[0] == t[0])
+    w, S = state.windows, F.samples
+    t_k, a_k = float(w.t0[last]), float(w.amp[last])
+    sgn = 1.0 if a_k >= 0 else -1.0
+    spread = max(4.0 * float(F.report.se_local[last, 0]), math.radians(0.3))
+    amps = sgn * (abs(a_k) + np.arange(-spread, spread + 0.5 * step, step))
+    amps = amps[sgn * amps > 0]
+    m = len(amps)
+    # the chains: turning points T[i, j], A[i, j] of chain i, L[i] of them
+    T = np.full((m, max_half_swings + 1), np.nan)
+    A = np.full((m, max_half_swings + 1), np.nan)
+    T[:, 0], A[:, 0] = t_k, amps
+    L = np.ones(m, np.int64)
+    alive = np.ones(m, bool)
+    natural = np.zeros(m, bool)
+    for j in range(max_half_swings):
+        i = np.flatnonzero(alive)
+        if not len(i):
             break
-        chain.append((float(tn[0]), float(an[0])))
-        if state.law.dry >= state.w02 * abs(math.sin(an[0])):
-            natural = True
+        stuck = state.law.dry >= state.w02 * np.abs(np.sin(A[i, j]))
+        natural[i[stuck]] = True
+        alive[i[stuck]] = False
+        i = i[~stuck]
+        if not len(i):
             break
-        t, a = tn, an
-    ct = np.array([c[0] for c in chain])
-    ca = np.array([c[1] for c in chain])
-    S = F.samples
-    sel = (S.t >= ct[0]) & (S.t <= min(F.t_last, ct[-1] + 3.0))
-    ts = S.t[sel]
-    if len(ts) < 10:
+        tn, an = predict_next(state, T[i, j], A[i, j])
+        ok = np.isfinite(tn) & np.isfinite(an) & (tn > T[i, j]) & (tn <= F.t_last)
+        alive[i[~ok]] = False
+        i = i[ok]
+        T[i, j + 1], A[i, j + 1] = tn[ok], an[ok]
+        L[i] += 1
+    t_end = min(F.t_last, float(np.nanmax(T)) + 3.0)
+    sel = (S.t >= t_k) & (S.t <= t_end)
+    if sel.sum() < 10:
         return None, None
-    if seen_stop is not None and seen_stop < ct[0]:
-        seen_stop = None                # stillness before a swing the fit measured: noise
-    if seen_stop is not None and natural:
-        # the law sticks the swing within the data, and the readings fell still there: that
-        # is the stop; the angle is that of the nearest turning point (replaced by the
-        # resting angle of the data when there are enough)
-        w = state.windows
-        tps = np.concatenate([w.t0[:last + 1], ct])
-        aps = np.concatenate([w.amp[:last + 1], ca])
-        k = int(np.argmin(np.abs(tps - seen_stop)))
-        return float(seen_stop), float(aps[k])
-    h, n = _grid(state, ca, state.w02)
-    fwd = integrate_half_swings(ca, 1, state.w02, state.law, h, n)
-    k = np.clip(np.searchsorted(ct, ts, side="right") - 1, 0, len(ct) - 1)
+    ts, cnt = S.t[sel], S.count[sel]
+    # the course of every chain at the samples (a_t as the bin mean under strong dry friction)
+    nodes = np.flatnonzero(np.isfinite(T.ravel()))
+    h, n = _grid(state, A.ravel()[nodes], state.w02)
+    fwd = integrate_half_swings(A.ravel()[nodes], 1, state.w02, state.law, h, n)
+    first = np.concatenate([[0], np.cumsum(L)[:-1]])          # row of chain i's node 0
+
+    def course(tq):
+        k = np.empty((m, len(tq)), np.int64)
+        for i in range(m):
+            k[i] = np.clip(np.searchsorted(T[i, :L[i]], tq, side="right") - 1, 0, L[i] - 1)
+        rows = first[:, None] + k
+        return evaluate(fwd, tq[None, :] - T[np.arange(m)[:, None], k], state.law, rows)
+
+    from .fit import binned_tangential
     from .motion import evaluate, specific_force_and_rate
-    swing = evaluate(fwd, ts - ct[k], state.law, k)
-    best = None
-    candidates = list(range(len(ct))) + ([] if natural else [None])
-    for c in candidates:
-        if c is None:
-            phi, om, acc, jerk = swing
-        else:
-            held = ts >= ct[c]
-            phi, om, acc, jerk = (np.where(held, v, x) for v, x in
-                                  zip((ca[c], 0.0, 0.0, 0.0), swing))
-        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
-        y_t, y_n = state.sensor.apply(f_t, f_n, ts)
-        cost = float((S.count[sel] * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
-                                      + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
-        if best is None or cost < best[0]:
-            best = (cost, c)
-    c = best[1]
-    if c is None:
-        return None, None
-    return float(ct[c]), float(ca[c])
+    phi, om, acc, jerk = course(ts)
+    f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+    if strong_dry(state.law, state.w02) and S.span is not None:
+        half = 0.5 * S.span[sel]
+        f_t, _ = binned_tangential(phi, om, course(ts - half), course(ts + half),
+                                   S.span[sel], state.radius, state.g)
+    y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+    r2 = cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
+                + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)
+    swing_cost = np.concatenate([np.zeros((m, 1)), np.cumsum(r2, axis=1)], axis=1)
+    # held from sample s on at the chain's angle there, through the sensor model:
+    # y - y(at rest at 0 deg) = M (g sin A, g (cos A - 1)), a constant pair per candidate
+    z_t, z_n = (y - m0 for y, m0 in zip((S.y_t[sel], S.y_n[sel]),
+                                         state.sensor.apply(0.0, state.g, ts)))
+
+    def tail_sum(x):
+        return np.concatenate([np.cumsum(x[::-1])[::-1], [0.0]])
+
+    W, Zt, Zt2, Zn, Zn2 = (tail_sum(x) for x in (cnt, cnt * z_t, cnt * z_t ** 2, cnt * z_n,
+                                                 cnt * z_n ** 2))
+    M = state.sensor.m
+    best = (math.inf, None, None)
+    for i in range(m):
+        s_c = np.searchsorted(ts, T[i, :L[i]], side="left")
+        a = A[i, :L[i]]
+        df_t, df_n = state.g * np.sin(a), state.g * (np.cos(a) - 1.0)
+        c_t, c_n = M[0, 0] * df_t + M[0, 1] * df_n, M[1, 0] * df_t + M[1, 1] * df_n
+        rest = ((Zt2[s_c] - 2 * c_t * Zt[s_c] + c_t ** 2 * W[s_c]) / state.sigma[0] ** 2
+                + (Zn2[s_c] - 2 * c_n * Zn[s_c] + c_n ** 2 * W[s_c]) / state.sigma[1] ** 2)
+        cost = swing_cost[i, s_c] + rest
+        c = int(np.argmin(cost))
+        if cost[c] < best[0]:
+            # a creep to the same side is no swing: it stopped where the creep began
+            e = c
+            while e > 0 and A[i, e] * A[i, e - 1] > 0:
+                e -= 1
+            best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
+        if not natural[i] and swing_cost[i, -1] < best[0]:
+            best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
+    return best[1], best[2]
 
 
 def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
@@ -573,19 +614,7 @@ def analyze_improved(recording, config):
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
     inside = within_data(F)
-    seen_stop = None
-    if state.law.dry > 0:
-        # a swing stuck by dry friction falls still at once: the paper's stop detector, on
-        # the unsmoothed readings, sees the moment best
-        from dataclasses import replace
-        plain = Analyzer(replace(config, method="paper"), source=source)
-        plain.feed(recording.t, recording.a_t, recording.a_n)
-        try:
-            seen_stop = plain.finish().stop
-        except NoSwingError:
-            seen_stop = None
-        seen_stop = seen_stop.t if seen_stop else None
-    last, stop_t, stop_angle = find_stop(F, sig & inside, seen_stop)
+    last, stop_t, stop_angle = find_stop(F, sig & inside)
     if stop_t is not None:
         F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale)
         state, rep = F.state, F.report
