@@ -47,8 +47,8 @@ GROUP = 1000                  # windows integrated together (bounds the grids' m
 @dataclass
 class Samples:
     """Samples for the fit (usually binned means): t, y_t, y_n, how many raw samples each
-    holds (its weight) and, for bins, the time their samples cover (count times the sample
-    interval; None for single samples)."""
+    holds (its weight) and the time their samples cover (count times the sample interval; 0
+    for a sample kept on its own, None when there are no bins)."""
 
     t: np.ndarray
     y_t: np.ndarray
@@ -57,20 +57,29 @@ class Samples:
     span: np.ndarray | None = None
 
 
-def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float) -> Samples:
+def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
+                raw: tuple[float, float] | None = None) -> Samples:
     """Means over consecutive time bins of ``width`` s (empty bins dropped).
 
     Averaging k samples lowers the noise by sqrt(k) and loses nothing the slow swing carries;
     the bin time is the mean time of its samples, so lost samples do not shift it. A bin of k
-    samples spans k sample intervals (the median interval) around its time.
+    samples spans k sample intervals (the median interval) around its time. Samples in
+    ``raw`` = (start, end) stay one by one (count 1, span 0): a step of phi'' there (the
+    release) falls between samples, which no smooth model of a bin matches.
     """
     idx = np.floor((t - t[0]) / width).astype(np.int64)
+    single = np.zeros(len(t), bool) if raw is None else (t >= raw[0]) & (t < raw[1])
+    if single.any():
+        idx[single] = idx.max() + 1 + np.arange(int(single.sum()))    # bins of their own
     n = np.bincount(idx)
     keep = n > 0
     cnt = n[keep].astype(float)
     mean = [np.bincount(idx, weights=x)[keep] / cnt for x in (t, a_t, a_n)]
     interval = float(np.median(np.diff(t))) if len(t) > 1 else width
-    return Samples(mean[0], mean[1], mean[2], cnt, cnt * interval)
+    span = np.where(np.bincount(idx, weights=single)[keep] > 0, 0.0, cnt * interval)
+    order = np.argsort(mean[0], kind="stable")
+    mean, cnt, span = [m[order] for m in mean], cnt[order], span[order]
+    return Samples(mean[0], mean[1], mean[2], cnt, span)
 
 
 @dataclass
@@ -253,7 +262,7 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
     return idx, mask
 
 
-def binned_tangential(phi, om, course_lo, course_hi, span, radius: float,
+def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: float,
                       g: float = STANDARD_GRAVITY):
     """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
 
@@ -265,12 +274,15 @@ def binned_tangential(phi, om, course_lo, course_hi, span, radius: float,
         <a_t> = r (phi'(t + s/2) - phi'(t - s/2)) / s + g sin(phi)
         d<a_t>/dt = r (phi''(t + s/2) - phi''(t - s/2)) / s + g cos(phi) phi'
 
-    ``course_lo`` and ``course_hi`` are the courses (phi, phi', phi'', jerk) at t - s/2 and
-    t + s/2.
+    ``phi``, ``om``, ``acc``, ``jerk`` are the course at the bin times, ``course_lo`` and
+    ``course_hi`` at t - s/2 and t + s/2. A single sample (span 0) has its value at its time.
     """
-    s = np.maximum(span, 1e-9)
-    f_t = radius * (course_hi[1] - course_lo[1]) / s + g * np.sin(phi)
-    df_t = radius * (course_hi[2] - course_lo[2]) / s + g * np.cos(phi) * om
+    single = span <= 0.0
+    s = np.where(single, 1.0, span)
+    f_t = np.where(single, radius * acc, radius * (course_hi[1] - course_lo[1]) / s) \
+        + g * np.sin(phi)
+    df_t = np.where(single, radius * jerk, radius * (course_hi[2] - course_lo[2]) / s) \
+        + g * np.cos(phi) * om
     return f_t, df_t
 
 
@@ -294,7 +306,8 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     for v, (phi, om, acc, jerk) in enumerate(outs):
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
         if binned:
-            f_t, df_t = binned_tangential(phi, om, lo[v], hi[v], span, state.radius, state.g)
+            f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
+                                          state.g)
         y_t, y_n = sensor.apply(f_t, f_n, t)
         res.append((y_t, y_n, f_t, f_n, df_t, df_n))
     return res, swings

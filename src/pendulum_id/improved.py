@@ -21,7 +21,7 @@ import numpy as np
 
 from . import physics
 from .clean import Cleaner, CleanConfig
-from .damping import DampingFit, fit_damping
+from .damping import DampingFit, fit_damping, half_swing_loss
 from .errors import NoSwingError
 from .events import robust_noise
 from .fit import (GLOBALS, FitReport, FitState, RestBlock, Samples, SensorModel, Windows,
@@ -30,6 +30,12 @@ from .motion import DampingLaw, integrate_half_swings, period_at_amplitude, stro
 
 #: Width of the time bins the fit works on (s); at most this, at least one sample interval.
 BIN_WIDTH = 0.01
+#: Samples this close to the coarse release (s) are fitted one by one, not in bins (the
+#: coarse release is within about 25 ms).
+RAW_AROUND_RELEASE = 0.05
+#: A damping law identified again that changes the loss per half swing by less than this
+#: (rad) stands: no fit again with it.
+LAW_TOLERANCE = math.radians(0.005)
 #: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
 WINDOW = 0.75
 
@@ -150,7 +156,11 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
     width = max(BIN_WIDTH, 1.0 / sample_rate)
-    samples = bin_samples(t, a_t, a_n, width)
+    # the samples around the release one by one: phi'' steps there (by 6.6 m/s^2 in a_t at
+    # 60 deg), and a bin holding the step matches no smooth model of the bin
+    raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
+        if release_t is not None else None
+    samples = bin_samples(t, a_t, a_n, width, raw)
     t0, amp = build_chain(tps, omega0, delta, float(t[-1]))
     t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
                           else float(t[0]))
@@ -177,18 +187,30 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30)
     state.sigma = residual_sigma(rep, samples, state)
-    if law_given is None:                   # the damping law from the amplitudes, then refit
+    if law_given is None:
+        # the damping law from the amplitudes, then the fit again with it; twice: the first
+        # law comes from windows below 5 deg that still follow the coarse exponential decay
+        # (under dry friction that law has mu 10-30 % low, and the gains bend to it)
         sig = significant(state, rep)
-        damping = fit_damping(state.windows.amp[sig], state.w02, rep.se_local[sig, 0])
-        state.law = damping.law
-        state = reseed_tail(state, float(t[-1]))
-        # under dry friction the longer windows reach over steps of a_t that the fit handles
-        # less well: the turning point's own swing only (when dry friction takes more than
-        # 0.05 deg a half swing)
-        window = 0.5 if strong_dry(state.law, state.w02) else None
-        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
-                                    window)
-        state, rep = fit(state, samples, max_iter=15)
+        damping = None
+        for _ in range(2):
+            new = fit_damping(state.windows.amp[sig], state.w02, rep.se_local[sig, 0])
+            if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
+                                                  state.w02) < LAW_TOLERANCE:
+                break                       # the law stands: no need to fit again
+            damping = new
+            state.law = damping.law
+            state = reseed_tail(state, float(t[-1]))
+            # under dry friction the longer windows reach over steps of a_t that the fit
+            # handles less well: the turning point's own swing only (when dry friction takes
+            # more than 0.05 deg a half swing)
+            window = 0.5 if strong_dry(state.law, state.w02) else None
+            state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02),
+                                        release_t, window)
+            state, rep = fit(state, samples, max_iter=15)
+            sig = np.zeros(len(state.windows), bool)    # the swing's windows, up to its end
+            sig[:last_swinging(significant(state, rep)
+                               & within_data(state, float(t[0]), float(t[-1]))) + 1] = True
         window_len = window
     else:
         damping, window_len = None, None
@@ -201,6 +223,27 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                                     window_len)
         state, rep = fit(state, samples, max_iter=10)
     return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
+
+
+def law_change(old: DampingLaw, new: DampingLaw, amplitudes: np.ndarray, w02: float) -> float:
+    """The largest change of the loss per half swing (rad) between two damping laws at
+    ``amplitudes``."""
+    a = np.abs(amplitudes)
+    return float(np.max(np.abs(half_swing_loss(a, w02, new) - half_swing_loss(a, w02, old)),
+                        initial=0.0))
+
+
+def model_release(state: FitState) -> tuple[float | None, float | None]:
+    """(time, angle) where the first window's swing leaves the held arm, by the model; None
+    where the first window holds no release or the swing does not reach it."""
+    w = state.windows
+    if not len(w) or not w.hold_back[0]:
+        return None, None
+    h, n = _grid(state, w.amp[:1], state.w02)
+    bwd = integrate_half_swings(w.amp[:1], -1, state.w02, state.law, h, n, hold=[True])
+    if not (np.isfinite(bwd.tau_turn[0]) and np.isfinite(bwd.phi_turn[0])):
+        return None, None
+    return float(w.t0[0] - bwd.tau_turn[0]), float(bwd.phi_turn[0])
 
 
 def last_swinging(sig: np.ndarray) -> int:
@@ -265,12 +308,12 @@ def reseed_tail(state: FitState, t_end: float,
                     state.rests, state.sigma)
 
 
-def within_data(F: ImprovedFit) -> np.ndarray:
+def within_data(state: FitState, t_first: float, t_last: float) -> np.ndarray:
     """Windows whose turning point has data on both sides: one cut by the start or the end of
     the recording is no measurement of it."""
-    w = F.state.windows
-    half = 0.5 * period_at_amplitude(np.abs(w.amp), math.sqrt(F.state.w02))
-    return (w.t0 - 0.6 * half >= F.t_first) & (w.t0 + 0.6 * half <= F.t_last)
+    w = state.windows
+    half = 0.5 * period_at_amplitude(np.abs(w.amp), math.sqrt(state.w02))
+    return (w.t0 - 0.6 * half >= t_first) & (w.t0 + 0.6 * half <= t_last)
 
 
 def significant(state: FitState, rep: FitReport) -> np.ndarray:
@@ -480,7 +523,7 @@ def locate_stop(F: ImprovedFit, last: int,
     f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
     if strong_dry(state.law, state.w02) and S.span is not None:
         half = 0.5 * S.span[sel]
-        f_t, _ = binned_tangential(phi, om, course(ts - half), course(ts + half),
+        f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half), course(ts + half),
                                    S.span[sel], state.radius, state.g)
     y_t, y_n = state.sensor.apply(f_t, f_n, ts)
     r2 = cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
@@ -613,14 +656,14 @@ def analyze_improved(recording, config):
     win = state.windows
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
-    inside = within_data(F)
+    inside = within_data(F.state, F.t_first, F.t_last)
     last, stop_t, stop_angle = find_stop(F, sig & inside)
     if stop_t is not None:
         F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale)
         state, rep = F.state, F.report
         win = state.windows
         sig = significant(state, rep)
-        inside = within_data(F)
+        inside = within_data(F.state, F.t_first, F.t_last)
         last = len(win) - 1
     use = np.zeros(len(win), bool)
     use[:last + 1] = True
@@ -639,16 +682,13 @@ def analyze_improved(recording, config):
     release = None
     rest_angle = state.rests[0].angle if state.rests else None
     if F.release_t is not None and len(win) and win.hold_back[0]:
-        from .fit import _grid
-        h, n = _grid(state, win.amp[:1], state.w02)
-        bwd = integrate_half_swings(win.amp[:1], -1, state.w02, state.law, h, n, hold=[True])
-        t_rel = float(win.t0[0] - bwd.tau_turn[0]) if np.isfinite(bwd.tau_turn[0]) \
-            else F.release_t
+        t_rel, phi_rel = model_release(state)
         # the angle it was held at: where the fitted first swing started (the rest block's
         # own angle carries the sensor model's calibration errors)
-        if np.isfinite(bwd.phi_turn[0]):
-            rest_angle = float(bwd.phi_turn[0])
-        release = Release(t_rel, rest_angle, coarse.release.rest_start)
+        if phi_rel is not None:
+            rest_angle = phi_rel
+        release = Release(t_rel if t_rel is not None else F.release_t, rest_angle,
+                          coarse.release.rest_start)
     stop = None
     if stop_t is not None:
         after = t > stop_t + 0.3
