@@ -463,10 +463,12 @@ def locate_stop(F: ImprovedFit, last: int,
     one that fits the readings best wins. Returns (stop time, angle), or (None, None) if it
     swings on past the data.
 
-    An arm left just beyond the sticking angle mu/omega0^2 creeps on to the same side by less
-    than that angle before it sticks; its readings are those of an arm at rest there (a_t is
-    g mu/omega0^2 either way), so the data cannot tell the two apart. The swing stops at the
-    last turning point it reached through the bottom.
+    An arm that turns at less than twice the sticking angle theta_s = mu/omega0^2 (but beyond
+    it) does not swing through the bottom again: it creeps to 2 theta_s - |A| on the same side
+    and sticks there. During that creep its readings are nearly those of an arm at rest (a_t
+    about g theta_s either way), so the data can hardly tell the two apart. Here the swing
+    stops at the last turning point it reached through the bottom (the simulator's truth
+    counts such a creep in).
     """
     state = F.state
     w, S = state.windows, F.samples
@@ -551,8 +553,7 @@ def locate_stop(F: ImprovedFit, last: int,
         cost = swing_cost[i, s_c] + rest
         c = int(np.argmin(cost))
         if cost[c] < best[0]:
-            # a creep to the same side is no swing: it stopped where the creep began
-            e = c
+            e = c                           # a creep to the same side is no swing
             while e > 0 and A[i, e] * A[i, e - 1] > 0:
                 e -= 1
             best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
