@@ -70,8 +70,8 @@ def loss_basis(amplitude: np.ndarray, w02: float) -> np.ndarray:
     return np.column_stack(cols)
 
 
-def fit_damping(amplitudes: np.ndarray, w02: float,
-                se: np.ndarray | None = None) -> DampingFit:
+def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None,
+                use: np.ndarray | None = None) -> DampingFit:
     """Identify the damping law from successive amplitudes (signed, alternating, rad).
 
     Parameters
@@ -80,16 +80,21 @@ def fit_damping(amplitudes: np.ndarray, w02: float,
         Consecutive turning-point angles, one half swing apart.
     se : ndarray, optional
         Their standard errors (weights the losses); equal weights if omitted.
+    use : ndarray of bool, optional
+        Which amplitudes are measured; a loss counts where both of its half swing's ends are.
+        All if omitted.
     """
     a = np.abs(np.asarray(amplitudes, dtype=float))
-    if len(a) < 4:
+    pair = np.ones(max(len(a) - 1, 0), bool) if use is None else \
+        np.asarray(use[:-1], bool) & np.asarray(use[1:], bool)
+    if pair.sum() < 3:
         return DampingFit(DampingLaw(), (), {}, {}, math.nan)
-    loss = a[:-1] - a[1:]
-    G = loss_basis(a[:-1], w02)
+    loss = (a[:-1] - a[1:])[pair]
+    G = loss_basis(a[:-1][pair], w02)
     if se is None:
         w = np.ones(len(loss))
     else:
-        s2 = np.asarray(se[:-1]) ** 2 + np.asarray(se[1:]) ** 2
+        s2 = (np.asarray(se[:-1]) ** 2 + np.asarray(se[1:]) ** 2)[pair]
         w = 1.0 / np.maximum(s2, np.median(s2) * 1e-2)
     sw = np.sqrt(w)
     n = len(loss)

@@ -187,14 +187,15 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30)
     state.sigma = residual_sigma(rep, samples, state)
+    inside = (float(t[0]), float(t[-1]))
+    damping = None
     if law_given is None:
         # the damping law from the amplitudes, then the fit again with it; twice: the first
         # law comes from windows below 5 deg that still follow the coarse exponential decay
         # (under dry friction that law has mu 10-30 % low, and the gains bend to it)
-        sig = significant(state, rep)
-        damping = None
         for _ in range(2):
-            new = fit_damping(state.windows.amp[sig], state.w02, rep.se_local[sig, 0])
+            sig = significant(state, rep) & within_data(state, *inside)
+            new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
                                                   state.w02) < LAW_TOLERANCE:
                 break                       # the law stands: no need to fit again
@@ -208,21 +209,25 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02),
                                         release_t, window)
             state, rep = fit(state, samples, max_iter=15)
-            sig = np.zeros(len(state.windows), bool)    # the swing's windows, up to its end
-            sig[:last_swinging(significant(state, rep)
-                               & within_data(state, float(t[0]), float(t[-1]))) + 1] = True
-        window_len = window
+            state, rep = mend_chain(state, rep, samples, release_t, window)
     else:
-        damping, window_len = None, None
-    for _ in range(2):                      # a window that went astray in the last fits
+        state, rep = mend_chain(state, rep, samples, release_t, None)
+    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
+
+
+def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
+               window: float | None, rounds: int = 2) -> tuple[FitState, FitReport]:
+    """Windows that went astray in the last fit (:func:`repair_chain`) restarted where the
+    window before predicts them, and the fit again."""
+    for _ in range(rounds):
         repaired, n_bad = repair_chain(state, rep)
         if not n_bad:
             break
         state = repaired
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
-                                    window_len)
+                                    window)
         state, rep = fit(state, samples, max_iter=10)
-    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
+    return state, rep
 
 
 def law_change(old: DampingLaw, new: DampingLaw, amplitudes: np.ndarray, w02: float) -> float:
