@@ -124,6 +124,20 @@ def test_hard_conditions_down_below_five_degrees():
     assert g["rms_deg"] <= lim["angle"] and g["rms_small_deg"] <= lim["angle_small"], g
 
 
+def test_swing_faded_into_the_noise_is_not_stopped():
+    """e) with strong viscous damping at 200 Hz: the swing falls below what the windows can
+    measure (about 2 deg here) but goes on; the course carries it on, no stop is invented."""
+    import dataclasses
+    cfg = dataclasses.replace(scenario("hard", rate=200.0, seed=SEED), viscous=0.03,
+                              duration=130.0)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    s = score(res, truth)
+    assert truth.stop_t is None and res.stop is None
+    lim, g = LIMITS["e"], s["angle"]
+    assert g["rms_deg"] <= lim["angle"] and g["rms_small_deg"] <= lim["angle_small"], g
+
+
 def test_release_and_polarity(case):
     name, rate, cfg, truth, res, s = case
     assert res.release.t == pytest.approx(truth.release_t, abs=0.01)

@@ -445,13 +445,39 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
         return -1, None, None
     if state.law.dry <= 0.0:
         # without dry friction the swing never sticks; but once it has faded into the noise
-        # for good (more than two periods of data without it), it is over for the user
+        # for good (more than two periods of data without it) and the data there are those
+        # of an arm at rest, not of the swing carried on, it is over for the user
         w = state.windows
         half = 0.5 * float(period_at_amplitude(abs(w.amp[last]), math.sqrt(state.w02)))
-        if F.t_last > w.t0[last] + 5 * half and last < K - 1:
-            return last, float(w.t0[last] + half), None
+        end = float(w.t0[last] + half)
+        if F.t_last > w.t0[last] + 5 * half and last < K - 1 and at_rest_after(F, end):
+            return last, end, None
         return last, None, None
     return (last, *locate_stop(F, last))
+
+
+def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
+    """Whether the readings from ``t_from`` on are those of an arm at rest (a_t constant,
+    a_n that of the arm hanging still) rather than of the identified swing carried on: the
+    rest must fit them better by ``margin`` (chi^2)."""
+    from .estimate import angle_course
+    from .motion import specific_force_and_rate
+    S, state = F.samples, F.state
+    sel = S.t >= t_from
+    if sel.sum() < 10:
+        return False
+    ts, cnt = S.t[sel], S.count[sel]
+    phi, om, acc = angle_course(propagate(state, F.t_last), ts, None, None, None, None)
+    f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, np.zeros_like(acc), state.radius,
+                                             state.g)
+    y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+    swing = float((cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
+                          + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
+    r_t, r_n = state.sensor.apply(0.0, state.g, ts)
+    z_t, z_n = S.y_t[sel] - r_t, S.y_n[sel] - r_n
+    z_t = z_t - np.average(z_t, weights=cnt)             # the resting angle: free
+    rest = float((cnt * ((z_t / state.sigma[0]) ** 2 + (z_n / state.sigma[1]) ** 2)).sum())
+    return rest + margin < swing
 
 
 def locate_stop(F: ImprovedFit, last: int,
