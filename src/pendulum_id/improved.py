@@ -480,8 +480,8 @@ def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
     return rest + margin < swing
 
 
-def locate_stop(F: ImprovedFit, last: int,
-                max_half_swings: int = 16, step: float = math.radians(0.005)):
+def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
+                max_chains: int = 400, max_half_swings: int = 200):
     """Where a swing under dry friction sticks, from the data after the last clear window.
 
     The half swings after the last clear window are too small to fit one by one, but the
@@ -506,17 +506,21 @@ def locate_stop(F: ImprovedFit, last: int,
     t_k, a_k = float(w.t0[last]), float(w.amp[last])
     sgn = 1.0 if a_k >= 0 else -1.0
     spread = max(4.0 * float(F.report.se_local[last, 0]), math.radians(0.3))
+    step = max(step, 2.0 * spread / max_chains)
     amps = sgn * (abs(a_k) + np.arange(-spread, spread + 0.5 * step, step))
     amps = amps[sgn * amps > 0]
     m = len(amps)
-    # the chains: turning points T[i, j], A[i, j] of chain i, L[i] of them
-    T = np.full((m, max_half_swings + 1), np.nan)
-    A = np.full((m, max_half_swings + 1), np.nan)
+    # the chains: turning points T[i, j], A[i, j] of chain i, L[i] of them; dry friction
+    # takes at least 2 mu/omega0^2 a half swing, so they stick within n half swings
+    n = min(int(math.ceil((abs(a_k) + spread) * state.w02 / (2.0 * state.law.dry))) + 2,
+            max_half_swings)
+    T = np.full((m, n + 1), np.nan)
+    A = np.full((m, n + 1), np.nan)
     T[:, 0], A[:, 0] = t_k, amps
     L = np.ones(m, np.int64)
     alive = np.ones(m, bool)
     natural = np.zeros(m, bool)
-    for j in range(max_half_swings):
+    for j in range(n):
         i = np.flatnonzero(alive)
         if not len(i):
             break
@@ -537,31 +541,39 @@ def locate_stop(F: ImprovedFit, last: int,
     if sel.sum() < 10:
         return None, None
     ts, cnt = S.t[sel], S.count[sel]
-    # the course of every chain at the samples (a_t as the bin mean under strong dry friction)
-    nodes = np.flatnonzero(np.isfinite(T.ravel()))
-    h, n = _grid(state, A.ravel()[nodes], state.w02)
-    fwd = integrate_half_swings(A.ravel()[nodes], 1, state.w02, state.law, h, n)
-    first = np.concatenate([[0], np.cumsum(L)[:-1]])          # row of chain i's node 0
-
-    def course(tq):
-        k = np.empty((m, len(tq)), np.int64)
-        for i in range(m):
-            k[i] = np.clip(np.searchsorted(T[i, :L[i]], tq, side="right") - 1, 0, L[i] - 1)
-        rows = first[:, None] + k
-        return evaluate(fwd, tq[None, :] - T[np.arange(m)[:, None], k], state.law, rows)
-
+    # the course of every chain at the samples (a_t as the bin mean under strong dry
+    # friction), and its cost up to each sample; chains in blocks (bounds the memory)
     from .fit import binned_tangential
     from .motion import evaluate, specific_force_and_rate
-    phi, om, acc, jerk = course(ts)
-    f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
-    if strong_dry(state.law, state.w02) and S.span is not None:
-        half = 0.5 * S.span[sel]
-        f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half), course(ts + half),
-                                   S.span[sel], state.radius, state.g)
-    y_t, y_n = state.sensor.apply(f_t, f_n, ts)
-    r2 = cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
-                + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)
-    swing_cost = np.concatenate([np.zeros((m, 1)), np.cumsum(r2, axis=1)], axis=1)
+    nodes = np.flatnonzero(np.isfinite(T.ravel()))
+    h, n_grid = _grid(state, A.ravel()[nodes], state.w02)
+    fwd = integrate_half_swings(A.ravel()[nodes], 1, state.w02, state.law, h, n_grid)
+    first = np.concatenate([[0], np.cumsum(L)[:-1]])          # row of chain i's node 0
+    binned = strong_dry(state.law, state.w02) and S.span is not None
+    y_data = (S.y_t[sel], S.y_n[sel])
+    swing_cost = np.zeros((m, len(ts) + 1))
+    block = max(1, 200_000 // len(ts))
+    for c0 in range(0, m, block):
+        ci = np.arange(c0, min(c0 + block, m))
+
+        def course(tq):
+            k = np.empty((len(ci), len(tq)), np.int64)
+            for j, i in enumerate(ci):
+                k[j] = np.clip(np.searchsorted(T[i, :L[i]], tq, side="right") - 1, 0,
+                               L[i] - 1)
+            return evaluate(fwd, tq[None, :] - T[ci[:, None], k], state.law,
+                            first[ci, None] + k)
+
+        phi, om, acc, jerk = course(ts)
+        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        if binned:
+            half = 0.5 * S.span[sel]
+            f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half),
+                                       course(ts + half), S.span[sel], state.radius, state.g)
+        y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+        r2 = cnt * (((y_data[0] - y_t) / state.sigma[0]) ** 2
+                    + ((y_data[1] - y_n) / state.sigma[1]) ** 2)
+        swing_cost[ci, 1:] = np.cumsum(r2, axis=1)
     # held from sample s on at the chain's angle there, through the sensor model:
     # y - y(at rest at 0 deg) = M (g sin A, g (cos A - 1)), a constant pair per candidate
     z_t, z_n = (y - m0 for y, m0 in zip((S.y_t[sel], S.y_n[sel]),
