@@ -824,10 +824,9 @@ def analyze_improved(recording, config):
                                     for a in amps_grid],
         },
         "damping": (F.damping.to_dict() if F.damping else None),
-        "delta_at_amplitude": [{"amplitude_deg": math.degrees(a),
-                                "delta_per_s": float(delta_at(np.array([a]), state.w02,
-                                                              state.law)[0])}
-                               for a in amps_grid],
+        "delta_at_amplitude": [{"amplitude_deg": math.degrees(a), "delta_per_s": float(d)}
+                               for a, d in zip(amps_grid,
+                                               delta_at(amps_grid, state.w02, state.law))],
         "sensor": {
             "gain_t": float(state.sensor.m[0, 0]), "gain_n": float(state.sensor.m[1, 1]),
             "cross_t_from_n": float(state.sensor.m[0, 1]),
