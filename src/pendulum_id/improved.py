@@ -480,6 +480,76 @@ def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
     return rest + margin < swing
 
 
+def follow_chains(state: FitState, t0: float, amps: np.ndarray, n: int, t_last: float):
+    """The turning points that follow (``t0``, ``amps[i]``) by the equation of motion, for
+    every i at once: T, A (m, n + 1), NaN past each chain's end; L, how many each has; and
+    whether each stuck (dry friction) rather than reaching ``t_last`` or ``n``."""
+    m = len(amps)
+    T = np.full((m, n + 1), np.nan)
+    A = np.full((m, n + 1), np.nan)
+    T[:, 0], A[:, 0] = t0, amps
+    L = np.ones(m, np.int64)
+    alive = np.ones(m, bool)
+    natural = np.zeros(m, bool)
+    for j in range(n):
+        i = np.flatnonzero(alive)
+        if not len(i):
+            break
+        stuck = state.law.dry >= state.w02 * np.abs(np.sin(A[i, j]))
+        natural[i[stuck]] = True
+        alive[i[stuck]] = False
+        i = i[~stuck]
+        if not len(i):
+            break
+        tn, an = predict_next(state, T[i, j], A[i, j])
+        ok = np.isfinite(tn) & np.isfinite(an) & (tn > T[i, j]) & (tn <= t_last)
+        alive[i[~ok]] = False
+        i = i[ok]
+        T[i, j + 1], A[i, j + 1] = tn[ok], an[ok]
+        L[i] += 1
+    return T, A, L, natural
+
+
+def chain_costs(state: FitState, S: Samples, sel: np.ndarray, T: np.ndarray, A: np.ndarray,
+                L: np.ndarray) -> np.ndarray:
+    """(m, n + 1): chi^2 of each chain's course (:func:`follow_chains`) against the samples
+    ``sel``, summed up to each of them (column s: the first s); chains in blocks (bounds the
+    memory). a_t is the bin mean under strong dry friction, as in the fit."""
+    from .fit import binned_tangential
+    from .motion import evaluate, specific_force_and_rate
+    ts, cnt = S.t[sel], S.count[sel]
+    m = len(T)
+    nodes = np.flatnonzero(np.isfinite(T.ravel()))
+    h, n_grid = _grid(state, A.ravel()[nodes], state.w02)
+    fwd = integrate_half_swings(A.ravel()[nodes], 1, state.w02, state.law, h, n_grid)
+    first = np.concatenate([[0], np.cumsum(L)[:-1]])          # row of chain i's node 0
+    binned = strong_dry(state.law, state.w02) and S.span is not None
+    cost = np.zeros((m, len(ts) + 1))
+    block = max(1, 200_000 // len(ts))
+    for c0 in range(0, m, block):
+        ci = np.arange(c0, min(c0 + block, m))
+
+        def course(tq):
+            k = np.empty((len(ci), len(tq)), np.int64)
+            for j, i in enumerate(ci):
+                k[j] = np.clip(np.searchsorted(T[i, :L[i]], tq, side="right") - 1, 0,
+                               L[i] - 1)
+            return evaluate(fwd, tq[None, :] - T[ci[:, None], k], state.law,
+                            first[ci, None] + k)
+
+        phi, om, acc, jerk = course(ts)
+        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        if binned:
+            half = 0.5 * S.span[sel]
+            f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half),
+                                       course(ts + half), S.span[sel], state.radius, state.g)
+        y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+        r2 = cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
+                    + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)
+        cost[ci, 1:] = np.cumsum(r2, axis=1)
+    return cost
+
+
 def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
                 max_chains: int = 400, max_half_swings: int = 200):
     """Where a swing under dry friction sticks, from the data after the last clear window.
@@ -510,70 +580,16 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     amps = sgn * (abs(a_k) + np.arange(-spread, spread + 0.5 * step, step))
     amps = amps[sgn * amps > 0]
     m = len(amps)
-    # the chains: turning points T[i, j], A[i, j] of chain i, L[i] of them; dry friction
-    # takes at least 2 mu/omega0^2 a half swing, so they stick within n half swings
+    # dry friction takes at least 2 mu/omega0^2 a half swing: they stick within n of them
     n = min(int(math.ceil((abs(a_k) + spread) * state.w02 / (2.0 * state.law.dry))) + 2,
             max_half_swings)
-    T = np.full((m, n + 1), np.nan)
-    A = np.full((m, n + 1), np.nan)
-    T[:, 0], A[:, 0] = t_k, amps
-    L = np.ones(m, np.int64)
-    alive = np.ones(m, bool)
-    natural = np.zeros(m, bool)
-    for j in range(n):
-        i = np.flatnonzero(alive)
-        if not len(i):
-            break
-        stuck = state.law.dry >= state.w02 * np.abs(np.sin(A[i, j]))
-        natural[i[stuck]] = True
-        alive[i[stuck]] = False
-        i = i[~stuck]
-        if not len(i):
-            break
-        tn, an = predict_next(state, T[i, j], A[i, j])
-        ok = np.isfinite(tn) & np.isfinite(an) & (tn > T[i, j]) & (tn <= F.t_last)
-        alive[i[~ok]] = False
-        i = i[ok]
-        T[i, j + 1], A[i, j + 1] = tn[ok], an[ok]
-        L[i] += 1
+    T, A, L, natural = follow_chains(state, t_k, amps, n, F.t_last)
     t_end = min(F.t_last, float(np.nanmax(T)) + 3.0)
     sel = (S.t >= t_k) & (S.t <= t_end)
     if sel.sum() < 10:
         return None, None
     ts, cnt = S.t[sel], S.count[sel]
-    # the course of every chain at the samples (a_t as the bin mean under strong dry
-    # friction), and its cost up to each sample; chains in blocks (bounds the memory)
-    from .fit import binned_tangential
-    from .motion import evaluate, specific_force_and_rate
-    nodes = np.flatnonzero(np.isfinite(T.ravel()))
-    h, n_grid = _grid(state, A.ravel()[nodes], state.w02)
-    fwd = integrate_half_swings(A.ravel()[nodes], 1, state.w02, state.law, h, n_grid)
-    first = np.concatenate([[0], np.cumsum(L)[:-1]])          # row of chain i's node 0
-    binned = strong_dry(state.law, state.w02) and S.span is not None
-    y_data = (S.y_t[sel], S.y_n[sel])
-    swing_cost = np.zeros((m, len(ts) + 1))
-    block = max(1, 200_000 // len(ts))
-    for c0 in range(0, m, block):
-        ci = np.arange(c0, min(c0 + block, m))
-
-        def course(tq):
-            k = np.empty((len(ci), len(tq)), np.int64)
-            for j, i in enumerate(ci):
-                k[j] = np.clip(np.searchsorted(T[i, :L[i]], tq, side="right") - 1, 0,
-                               L[i] - 1)
-            return evaluate(fwd, tq[None, :] - T[ci[:, None], k], state.law,
-                            first[ci, None] + k)
-
-        phi, om, acc, jerk = course(ts)
-        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
-        if binned:
-            half = 0.5 * S.span[sel]
-            f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half),
-                                       course(ts + half), S.span[sel], state.radius, state.g)
-        y_t, y_n = state.sensor.apply(f_t, f_n, ts)
-        r2 = cnt * (((y_data[0] - y_t) / state.sigma[0]) ** 2
-                    + ((y_data[1] - y_n) / state.sigma[1]) ** 2)
-        swing_cost[ci, 1:] = np.cumsum(r2, axis=1)
+    swing_cost = chain_costs(state, S, sel, T, A, L)
     # held from sample s on at the chain's angle there, through the sensor model:
     # y - y(at rest at 0 deg) = M (g sin A, g (cos A - 1)), a constant pair per candidate
     z_t, z_n = (y - m0 for y, m0 in zip((S.y_t[sel], S.y_n[sel]),
