@@ -109,6 +109,22 @@ def test_stop_under_dry_friction_other_noise(rate, seed):
     assert s["amplitudes"]["rms_deg"] <= LIMITS["ad"]["amp_rms"], s["amplitudes"]
 
 
+def test_imperfect_sensor_with_dry_friction():
+    """c) and d) at once, released at 20 deg at 200 Hz: the misaligned mount's a_t offset is
+    as large as a_t at a turning point, so the coarse pass tells the sides from a_t less its
+    offset (the paper's sign of a_t finds one turning point here)."""
+    import dataclasses
+    cfg = dataclasses.replace(scenario("imperfect", rate=200.0, seed=SEED), phi0_deg=-20.0,
+                              viscous=0.005, dry=0.05, duration=90.0)
+    rec, truth = simulate(cfg)
+    s = score(analyze(rec, radius=cfg.radius), truth)
+    lim = LIMITS["ad"]
+    assert s["amplitudes"]["found_fraction"] >= lim["found"], s["amplitudes"]
+    assert s["amplitudes"]["rms_deg"] <= lim["amp_rms"], s["amplitudes"]
+    assert s["stop"]["error_s"] <= lim["stop"], s["stop"]
+    assert s["angle"]["rms_deg"] <= lim["angle"], s["angle"]
+
+
 def test_hard_conditions_down_below_five_degrees():
     """e) decaying below 5 deg: the hard scenario with more viscous damping and 200 s, so 60 %
     of the samples lie below 5 deg (the scenario itself stays above). At 500 Hz."""

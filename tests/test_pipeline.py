@@ -171,3 +171,29 @@ def test_config_validation():
         AnalysisConfig(sample_rate=500.0, radius=-1)
     with pytest.raises(ParameterError, match="tangential_sign must be one of"):
         AnalysisConfig(sample_rate=500.0, tangential_sign=2)
+    with pytest.raises(ParameterError, match="side_rule must be one of 'sign', 'offset', got 'x'"):
+        AnalysisConfig(sample_rate=500.0, side_rule="x")
+
+
+def test_side_from_a_t_less_its_offset():
+    """Sensor just beyond the centre of oscillation (a_t at a 20 deg turning point is
+    0.27 m/s^2) with a 1.5 deg misaligned mount (a_t offset g sin(1.5 deg) = 0.26 m/s^2): the
+    sign of a_t puts every turning point on one side, a_t less its offset does not."""
+    from pendulum_id.scenarios import scenario
+    cfg = dataclasses.replace(scenario("imperfect", rate=200.0, seed=21), phi0_deg=-20.0,
+                              viscous=0.005, dry=0.05, duration=90.0)
+    rec, truth = simulate(cfg)
+    config = AnalysisConfig(sample_rate=cfg.rate, radius=cfg.radius, method="paper")
+    with pytest.raises(NoSwingError, match="only 1 turning point found"):
+        analyze(rec, config=config)
+    an = Analyzer(dataclasses.replace(config, side_rule="offset"))
+    an.feed(rec.t, rec.a_t, rec.a_n)
+    res = an.finish()
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    tps = [tp for tp in res.turning_points if tp.t > truth.release_t + 0.3]
+    assert len(tps) >= 40
+    for tp in tps:
+        k = int(np.argmin(np.abs(tt - tp.t)))
+        assert abs(tt[k] - tp.t) < 0.1, (tp, tt[k])
+        if tp.angle != 0.0:         # eq. 3 reads 0 where noise lifts a_n above g
+            assert tp.angle * ta[k] > 0, (tp, tt[k], ta[k])

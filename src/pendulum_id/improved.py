@@ -420,7 +420,8 @@ def repair_chain(state: FitState, rep: FitReport) -> tuple[FitState, int]:
 
 def coarse_config(config) -> "AnalysisConfig":
     """The paper's method as the coarse pass: the same settings, but smoothed harder so a noisy
-    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz)."""
+    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz), and the side
+    of each turning point told from a_t less its offset (``side_rule="offset"``)."""
     from .kalman import KalmanConfig
     from .pipeline import AnalysisConfig
     r = 0.022
@@ -429,7 +430,8 @@ def coarse_config(config) -> "AnalysisConfig":
                           g=config.g, tangential_sign=config.tangential_sign,
                           mode1_threshold_deg=config.mode1_threshold_deg,
                           kalman=KalmanConfig(q_t=q, q_n=q, r_t=r, r_n=r),
-                          spike_threshold=config.spike_threshold, range_g=config.range_g)
+                          spike_threshold=config.spike_threshold, range_g=config.range_g,
+                          side_rule="offset")
 
 
 def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:

@@ -126,6 +126,11 @@ def equivalent_length(omega0: ArrayLike, g: float = STANDARD_GRAVITY) -> np.ndar
     return g / np.asarray(omega0, dtype=float) ** 2
 
 
+def tangential_at_turn(phi, radius: float, length_eq: float, g: float = STANDARD_GRAVITY):
+    """a_t at a turning point at angle ``phi``: g sin(phi) (1 - r/L_eq) (DESIGN §2)."""
+    return g * np.sin(phi) * (1.0 - radius / length_eq)
+
+
 def tangential_sign(radius: float, length_eq: float) -> int:
     """Sign linking a_t at a turning point to the side: sign(1 - r/L_eq) (DESIGN §2).
 

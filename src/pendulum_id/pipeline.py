@@ -56,6 +56,13 @@ class AnalysisConfig:
         noise down by sqrt(decimation); "pick": every ``decimation``-th sample as it is,
         literally the paper. With the paper's Kalman gains (about 0.92) the filter hardly
         smooths, and a picked noisy minimum biases small amplitudes by up to a degree.
+    side_rule : {"sign", "offset"}
+        How the side of a turning point is told. "sign" (default): the sign of a_t there,
+        the paper's rule. "offset": the first is opposite the release (the static angle); the
+        others are the sign of a_t less the offset of a_t seen so far (the median over the
+        turning points before of a_t less g sin(phi) (1 - r/L_eq)). An offset of a_t (a bias,
+        a misaligned mount reading g cos(phi)) can flip the sign of a_t itself when the sensor
+        sits near the centre of oscillation. The improved method's coarse pass uses it.
     """
 
     sample_rate: float
@@ -72,6 +79,7 @@ class AnalysisConfig:
     hysteresis_min: float = 0.05
     rest_tolerance: float = 0.3
     stop_factor: float = 1.5
+    side_rule: str = "sign"
 
     def __post_init__(self) -> None:
         check_positive("sample_rate", self.sample_rate)
@@ -82,6 +90,7 @@ class AnalysisConfig:
         check_positive("mode1_threshold_deg", self.mode1_threshold_deg)
         check_int("decimation", self.decimation)
         check_option("decimation_mode", self.decimation_mode, ("pick", "mean"))
+        check_option("side_rule", self.side_rule, ("sign", "offset"))
 
     def to_dict(self) -> dict:
         from dataclasses import asdict
@@ -125,6 +134,8 @@ class Analyzer:
         self.sign: int | None = c.tangential_sign
         self.sign_source = "user" if c.tangential_sign is not None else None
         self.skipped_same_side = 0
+        self._length_eq: float | None = None     # from the first periods (_derive_sign)
+        self._offsets: list[float] = []          # a_t offsets seen (side_rule "offset")
         self.warnings: list[str] = []
         self._state = "waiting"             # waiting (for release) | swinging | stopped
         self._event_done = 0                # 1: the extreme at the next sample is handled
@@ -270,6 +281,7 @@ class Analyzer:
             amp = float(physics.turning_point_amplitude(m[0].a_n, c.g))
             t0 = 2.0 * half / float(physics.period_amplitude_factor(amp))
             length = float(physics.equivalent_length(2.0 * math.pi / t0, c.g))
+            self._length_eq = length
             self.sign = physics.tangential_sign(c.radius, length)
             self.sign_source = "physics"
             weak = abs(1.0 - c.radius / length) < 0.05
@@ -287,13 +299,28 @@ class Analyzer:
                                  "little signal and the side of each amplitude is uncertain")
 
     def _turning_point(self, ext) -> None:
-        side = 1.0 if self.sign * ext.a_t >= 0 else -1.0
         tps = self.identifier.turning_points
+        c = self.config
+        offset = c.side_rule == "offset" and self._length_eq is not None
+        held = offset and self.release is not None and ext.t - self.release.t < 0.25 * (
+            2.0 * math.pi * math.sqrt(self._length_eq / c.g))   # the release itself
+        if held:
+            side = 1.0 if self.release.static_angle > 0 else -1.0
+            offset = False          # a_t of the held arm is g sin(phi0): no offset there
+        elif offset and not tps and self.release is not None:
+            side = -1.0 if self.release.static_angle > 0 else 1.0   # away from the held arm
+        elif offset and self._offsets:
+            side = 1.0 if self.sign * (ext.a_t - float(np.median(self._offsets))) >= 0 else -1.0
+        else:
+            side = 1.0 if self.sign * ext.a_t >= 0 else -1.0
         if tps and (tps[-1].angle > 0) == (side > 0):
             self.skipped_same_side += 1     # the paper's rule: opposite side after an extreme
             return
         amp = side * float(physics.turning_point_amplitude(ext.a_n, self.config.g))  # eq. 3
         tp = TurningPoint(ext.t, amp)
+        if offset:                  # a_t there less what the swing gives: the offset
+            self._offsets.append(float(ext.a_t) - float(physics.tangential_at_turn(
+                amp, c.radius, self._length_eq, c.g)))
         self.identifier.add(tp)
         self.predictor.turning_point(tp, self.identifier.moving_average())
 
