@@ -9,6 +9,7 @@ recording as one block. Both give the same result for the same samples.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +29,8 @@ from .validation import check_int, check_option, check_positive
 METHODS = ("improved", "paper")
 #: Minima of a_n (two periods) over which the period is measured to derive the a_t polarity.
 SIGN_MINIMA = 5
+#: Turning points whose a_t offsets tell the side of the next (side_rule "offset").
+OFFSET_TURNS = 20
 
 
 @dataclass
@@ -60,7 +63,7 @@ class AnalysisConfig:
         How the side of a turning point is told. "sign" (default): the sign of a_t there,
         the paper's rule. "offset": the first is opposite the release (the static angle); the
         others are the sign of a_t less the offset of a_t seen so far (the median over the
-        turning points before of a_t less g sin(phi) (1 - r/L_eq)). An offset of a_t (a bias,
+        last 20 turning points of a_t less g sin(phi) (1 - r/L_eq)). An offset of a_t (a bias,
         a misaligned mount reading g cos(phi)) can flip the sign of a_t itself when the sensor
         sits near the centre of oscillation. The improved method's coarse pass uses it.
     """
@@ -135,7 +138,8 @@ class Analyzer:
         self.sign_source = "user" if c.tangential_sign is not None else None
         self.skipped_same_side = 0
         self._length_eq: float | None = None     # from the first periods (_derive_sign)
-        self._offsets: list[float] = []          # a_t offsets seen (side_rule "offset")
+        # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
+        self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
         self.warnings: list[str] = []
         self._state = "waiting"             # waiting (for release) | swinging | stopped
         self._event_done = 0                # 1: the extreme at the next sample is handled
