@@ -36,6 +36,8 @@ RAW_AROUND_RELEASE = 0.05
 #: A damping law identified again that changes the loss per half swing by less than this
 #: (rad) stands: no fit again with it.
 LAW_TOLERANCE = math.radians(0.005)
+#: At most this many rounds of identifying the damping law and fitting with it.
+LAW_ROUNDS = 4
 #: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
 WINDOW = 0.75
 
@@ -190,10 +192,15 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     inside = (float(t[0]), float(t[-1]))
     damping = None
     if law_given is None:
-        # the damping law from the amplitudes, then the fit again with it; twice: the first
-        # law comes from windows below 5 deg that still follow the coarse exponential decay
-        # (under dry friction that law has mu 10-30 % low, and the gains bend to it)
-        for _ in range(2):
+        # the damping law from the amplitudes, then the fit again with it, until the law
+        # stands: the first law comes from windows below 5 deg that still follow the coarse
+        # exponential decay (under dry friction that law has mu 10-70 % low). Each round
+        # starts from the windows and the sensor model fitted before the first: the scale of
+        # the amplitudes is weakly held by the data (with a small release near the centre of
+        # oscillation, only by the pendulum's nonlinearity), and a wrong law bends the gains
+        # and amplitudes along it by several percent, which later rounds undo only slowly.
+        sensor0, windows0 = state.sensor, state.windows
+        for _ in range(LAW_ROUNDS):
             sig = significant(state, rep) & within_data(state, *inside)
             new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
@@ -201,6 +208,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                 break                       # the law stands: no need to fit again
             damping = new
             state.law = damping.law
+            state.sensor, state.windows = sensor0, windows0
             state = reseed_tail(state, float(t[-1]))
             # under dry friction the longer windows reach over steps of a_t that the fit
             # handles less well: the turning point's own swing only (when dry friction takes
