@@ -125,6 +125,22 @@ def test_imperfect_sensor_with_dry_friction():
     assert s["angle"]["rms_deg"] <= lim["angle"], s["angle"]
 
 
+def test_crane_with_dry_friction():
+    """b) and d) at once at 500 Hz: a 15 deg release with the sensor near the centre of
+    oscillation holds the scale of the amplitudes only by the nonlinearity; a first, wrong
+    damping law must not bend the gains for good (they went to 1.05 and the amplitudes to
+    0.26 deg RMS before each law round started from the same fit)."""
+    import dataclasses
+    cfg = dataclasses.replace(scenario("crane", rate=500.0, seed=SEED), viscous=0.004, dry=0.01)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    s = score(res, truth)
+    lim = LIMITS["ad"]
+    assert s["amplitudes"]["rms_deg"] <= lim["amp_rms"], s["amplitudes"]
+    assert s["stop"]["error_s"] <= lim["stop"], s["stop"]
+    assert res.to_dict()["sensor"]["gain_n"] == pytest.approx(1.0, abs=0.01)
+
+
 def test_hard_conditions_down_below_five_degrees():
     """e) decaying below 5 deg: the hard scenario with more viscous damping and 200 s, so 60 %
     of the samples lie below 5 deg (the scenario itself stays above). At 500 Hz."""
