@@ -466,21 +466,25 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
     return (last, *locate_stop(F, last))
 
 
+def model_readings(state: FitState, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The readings (a_t, a_n) the fitted windows predict at times ``t``: their angle course
+    (:func:`estimate.angle_course`) through the measurement equations and the sensor model."""
+    from .estimate import angle_course
+    phi, om, acc = angle_course(state, t, None, None, None, None)
+    f_t, f_n = physics.specific_force(phi, om, acc, state.radius, state.g)
+    return state.sensor.apply(f_t, f_n, t)
+
+
 def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
     """Whether the readings from ``t_from`` on are those of an arm at rest (a_t constant,
     a_n that of the arm hanging still) rather than of the identified swing carried on: the
     rest must fit them better by ``margin`` (chi^2)."""
-    from .estimate import angle_course
-    from .motion import specific_force_and_rate
     S, state = F.samples, F.state
     sel = S.t >= t_from
     if sel.sum() < 10:
         return False
     ts, cnt = S.t[sel], S.count[sel]
-    phi, om, acc = angle_course(propagate(state, F.t_last), ts, None, None, None, None)
-    f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, np.zeros_like(acc), state.radius,
-                                             state.g)
-    y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+    y_t, y_n = model_readings(propagate(state, F.t_last), ts)
     swing = float((cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
                           + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
     r_t, r_n = state.sensor.apply(0.0, state.g, ts)
@@ -639,13 +643,8 @@ def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
     the fit; standard errors computed from the sample noise would overstate the uncertainty
     by this factor (about 1 for white noise).
     """
-    from .estimate import angle_course
-    from .motion import specific_force_and_rate
     S, state = F.samples, F.state
-    phi, om, acc = angle_course(state, S.t, None, None, None, None)
-    f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, np.zeros_like(acc), state.radius,
-                                             state.g)
-    y_t, y_n = state.sensor.apply(f_t, f_n, S.t)
+    y_t, y_n = model_readings(state, S.t)
     idx = np.floor((S.t - S.t[0]) / block).astype(np.int64)
     ratios = []
     for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
