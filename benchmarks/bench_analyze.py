@@ -184,9 +184,9 @@ def breakdown(path: Path, out: Path, profile: bool) -> tuple[dict, str | None]:
     """In-process: import, read_recording, analyze(), writing the outputs, timed apart."""
     t0 = time.perf_counter()
     import pendulum_id  # noqa: F401
-    from pendulum_id.pipeline import AnalysisConfig, analyze
-    from pendulum_id.readers import read_recording
-    from pendulum_id.sinks import format_tables, write_angle_csv, write_json
+    from pendulum_id import AnalysisConfig, analyze
+    from pendulum_id.io.readers import read_recording
+    from pendulum_id.io.sinks import format_tables, write_angle_csv, write_json
     times = {"import": time.perf_counter() - t0}
 
     t0 = time.perf_counter()
@@ -196,7 +196,7 @@ def breakdown(path: Path, out: Path, profile: bool) -> tuple[dict, str | None]:
     # The same configuration as `pendulum-id analyze --radius 0.42 --method METHOD`.
     config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method=METHOD)
     t0 = time.perf_counter()
-    result = analyze(rec, config)
+    result = analyze(rec, config=config)
     times["analyze()"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -216,7 +216,7 @@ def breakdown(path: Path, out: Path, profile: bool) -> tuple[dict, str | None]:
         print("  profiling analyze() ...", flush=True)
         prof = cProfile.Profile()
         prof.enable()
-        analyze(rec, config)
+        analyze(rec, config=config)
         prof.disable()
         prof.dump_stats(out / f"analyze_{path.stem}.prof")
         buf = io.StringIO()

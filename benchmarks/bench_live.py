@@ -62,14 +62,14 @@ FRAME = 20
 
 
 def _recording(duration: float, seed: int = 1):
-    from pendulum_id.simulate import SimulationConfig, simulate
+    from pendulum_id.sim.simulate import SimulationConfig, simulate
     rec, _ = simulate(SimulationConfig(rate=RATE, duration=duration, noise=0.03, seed=seed,
                                        phi0_deg=-40.0, viscous=0.005, hold=0.5))
     return rec
 
 
 def _configure(method: str):
-    from pendulum_id.pipeline import AnalysisConfig
+    from pendulum_id import AnalysisConfig
 
     def make(rate):
         return AnalysisConfig(sample_rate=rate, radius=RADIUS, method=method)
@@ -88,7 +88,7 @@ def _pct(x, q):
 def sender_main(port_file: str, log_file: str, sensors: int, duration: float) -> None:
     """Child process: serve one client the stream of ``sensors`` sensors in real time, log
     (perf_counter, bytes) per write and the playback's start."""
-    from pendulum_id.emulate import EmulatorOptions, Playback, play
+    from pendulum_id.live.emulate import EmulatorOptions, Playback, play
     rec = _recording(duration)
     pb = Playback(rec, EmulatorOptions(speed=1.0, sensors=sensors, frame_samples=FRAME))
     srv = socket.create_server(("127.0.0.1", 0))
@@ -131,8 +131,8 @@ def realtime(tmp: Path, sensors: int, duration: float, method: str = "paper",
              batch: float | str = "auto") -> dict:
     """Live analysis of ``sensors`` real-time sensors over TCP (the CLI's default batch,
     "auto": one sensor frame by frame); latency, CPU share, lag."""
-    from pendulum_id.link import Link
-    from pendulum_id.live import LiveSession, run_session
+    from pendulum_id.live.link import Link
+    from pendulum_id.live.session import LiveSession, run_session
     p, port, log_file = _start_sender(tmp, sensors, duration)
     try:
         folder = tmp / f"rt{sensors}{method}"
@@ -218,8 +218,8 @@ def _chunks(items, read_interval):
 
 def capacity(tmp: Path, sensors: int, duration: float, batch: float | str,
              read_interval: float = 0.01, files: bool = True, method: str = "paper") -> dict:
-    from pendulum_id.emulate import EmulatorOptions, Playback
-    from pendulum_id.live import LiveSession
+    from pendulum_id.live.emulate import EmulatorOptions, Playback
+    from pendulum_id.live.session import LiveSession
     rec = _recording(duration)
     items = list(Playback(rec, EmulatorOptions(speed=0, sensors=sensors, frame_samples=FRAME)))
     reads = _chunks(items, read_interval)
@@ -253,10 +253,10 @@ def capacity(tmp: Path, sensors: int, duration: float, batch: float | str,
 
 def breakdown(duration: float, sensors: int = 100) -> dict:
     """CPU per sample of the decoder alone and of the Analyzer alone, 20-sample frames."""
-    from pendulum_id import physics
-    from pendulum_id.emulate import EmulatorOptions, Playback
-    from pendulum_id.pipeline import Analyzer
-    from pendulum_id.protocol import Decoder
+    from pendulum_id.core import physics
+    from pendulum_id.live.emulate import EmulatorOptions, Playback
+    from pendulum_id.methods import make_method
+    from pendulum_id.live.protocol import Decoder
     rec = _recording(duration)
     data = b"".join(d for _, d in Playback(rec, EmulatorOptions(speed=0, sensors=sensors)))
     reads = [data[i:i + 8192] for i in range(0, len(data), 8192)]
@@ -268,7 +268,7 @@ def breakdown(duration: float, sensors: int = 100) -> dict:
     t_dec = time.process_time() - c0
     a_t = physics.counts_to_acceleration(physics.acceleration_to_counts(rec.a_t))
     a_n = physics.counts_to_acceleration(physics.acceleration_to_counts(rec.a_n))
-    an = Analyzer(_config(RATE))
+    an = make_method(_config(RATE))
     c0 = time.process_time()
     for i in range(0, len(rec), FRAME):
         an.feed(rec.t[i:i + FRAME], a_t[i:i + FRAME], a_n[i:i + FRAME])

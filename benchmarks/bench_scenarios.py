@@ -15,7 +15,7 @@ Prints a Markdown table (and writes it with --out): per scenario, rate and metho
 amplitude RMS error and found fraction over the turning points of at least 5 deg, the median
 per-period T error, the error of the average T and of the average delta, the angle RMS from
 2 T after release to the stop (all, and where the amplitude is below 5 deg), the stop time
-error and the analysis wall time. Scoring is :func:`pendulum_id.evaluate.score`, the same as
+error and the analysis wall time. Scoring is :func:`pendulum_id.sim.evaluate.score`, the same as
 the tests use.
 """
 
@@ -26,10 +26,10 @@ import math
 import sys
 import time
 
-from pendulum_id.evaluate import score
-from pendulum_id.pipeline import analyze
-from pendulum_id.scenarios import SCENARIOS, scenario
-from pendulum_id.simulate import simulate
+from pendulum_id.sim.evaluate import score
+from pendulum_id import analyze
+from pendulum_id.sim.scenarios import SCENARIOS, scenario
+from pendulum_id.sim.simulate import simulate
 
 
 def _f(x, fmt):

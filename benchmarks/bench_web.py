@@ -61,7 +61,7 @@ def rss_mb(pid: int) -> float:
 def demo_recording(out: Path) -> Path:
     path = out / "web_demo.csv"
     if not path.exists():
-        from pendulum_id.simulate import paper_demo_config, simulate, write_csv
+        from pendulum_id.sim.simulate import paper_demo_config, simulate, write_csv
         rec, _ = simulate(paper_demo_config())
         write_csv(rec, path)
     return path

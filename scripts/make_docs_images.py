@@ -23,10 +23,11 @@ import sys
 import time
 from pathlib import Path
 
-from pendulum_id.pipeline import METHODS, AnalysisConfig, analyze
-from pendulum_id.plots import bytes_writer, render_figures
-from pendulum_id.simulate import paper_demo_config, simulate
-from pendulum_id.sinks import StagedOutputs
+from pendulum_id import AnalysisConfig, analyze
+from pendulum_id.core.config import METHODS
+from pendulum_id.io.plots import bytes_writer, render_figures
+from pendulum_id.sim.simulate import paper_demo_config, simulate
+from pendulum_id.io.sinks import StagedOutputs
 from pendulum_id.web.app import create_app, running
 from pendulum_id.web.hub import Hub
 from pendulum_id.web.replay import Replay
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
     rec, truth = simulate(paper_demo_config())
     config = AnalysisConfig(sample_rate=rec.sample_rate, radius=paper_demo_config().radius,
                             method=args.method)
-    result = analyze(rec, config)
+    result = analyze(rec, config=config)
     figures = render_figures(result, truth=truth, recording=rec)
     shot = screenshot(rec, config)
     with StagedOutputs() as out:                   # all three images, or none

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from pendulum_id.simulate import SimulationConfig, simulate
+from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 RADIUS = 0.45
 LENGTH = 0.5

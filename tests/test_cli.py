@@ -1,5 +1,5 @@
 """Tests of the command line (``pendulum_id.cli``) end to end: ``analyze``, ``simulate``,
-``demo``, ``--help``, and every bad-input case of DESIGN §5 (exit status 2, one line on
+``demo``, ``--help``, and every bad-input case of docs/design.md §5 (exit status 2, one line on
 stderr, no traceback, no output file left behind).
 
 Most tests call :func:`pendulum_id.cli.main` in-process (fast); a few run the real command in
@@ -9,9 +9,6 @@ Every simulation is seeded.
 
 from __future__ import annotations
 
-import contextlib
-import io
-import json
 import math
 import os
 import pathlib
@@ -24,6 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from conftest import run_main, strict_json
 from pendulum_id.cli import main
 
 RADIUS = "0.42"
@@ -34,19 +32,8 @@ ERROR_PREFIX = "pendulum-id: error: "
 
 # ----------------------------------------------------------------------------- helpers
 
-def run_main(argv: list[str]) -> tuple[int, str, str]:
-    """``main(argv)`` with its stdout and stderr captured (usable outside capsys)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
 
 
-def strict_json(path: Path) -> dict:
-    """Parse JSON, refusing NaN/Infinity (not valid JSON)."""
-    def refuse(token):
-        raise AssertionError(f"{path}: non-standard JSON constant {token}")
-    return json.loads(path.read_text(encoding="utf-8"), parse_constant=refuse)
 
 
 def assert_one_line_error(rc: int, out: str, err: str, *expected: str) -> str:

@@ -1,4 +1,4 @@
-"""The emulator (``pendulum_id.emulate``): the frames it makes from a recording, pacing,
+"""The emulator (``pendulum_id.live.emulate``): the frames it makes from a recording, pacing,
 --drop/--corrupt/--seed/--loop, the TCP server (each client from the start) and the pty,
 in-process on real sockets and a real pty; its command line."""
 
@@ -17,14 +17,15 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pendulum_id import physics
-from pendulum_id import protocol as P
+from pendulum_id.core import physics
+from pendulum_id.live import protocol as P
+from conftest import run_main
 from pendulum_id.cli import main
-from pendulum_id.emulate import Emulator, EmulatorOptions, Playback, parse_hostport, play
-from pendulum_id.errors import ParameterError
-from pendulum_id.readers import read_recording
-from pendulum_id.recording import Recording
-from pendulum_id.simulate import SimulationConfig, simulate, write_csv
+from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback, parse_hostport, play
+from pendulum_id.core.errors import ParameterError
+from pendulum_id.io.readers import read_recording
+from pendulum_id.core.recording import Recording
+from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +48,6 @@ def _decode(data, escaped=False):
     return dec, t, x, y
 
 
-def run_main(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
 
 
 # ----------------------------------------------------------------------------- frames

@@ -9,10 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_id.evaluate import score
-from pendulum_id.pipeline import AnalysisConfig, Analyzer, analyze
-from pendulum_id.scenarios import scenario
-from pendulum_id.simulate import simulate
+from pendulum_id.sim.evaluate import score
+from pendulum_id import AnalysisConfig, analyze
+from pendulum_id.methods import make_method
+from pendulum_id.sim.scenarios import scenario
+from pendulum_id.sim.simulate import simulate
 
 SEED = 21
 CASES = [(name, rate) for name in ("paper", "crane", "imperfect", "dry", "hard")
@@ -246,7 +247,7 @@ def test_streaming_gives_the_batch_result():
     cfg = type(cfg)(**{**cfg.__dict__, "duration": 30.0})
     rec, _ = simulate(cfg)
     whole = analyze(rec, radius=cfg.radius)
-    an = Analyzer(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius),
+    an = make_method(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius),
                   source=rec.meta["source"])
     rng = np.random.default_rng(3)
     i = 0

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from pendulum_id.cli import main
-from pendulum_id.freeswing import analyze_freeswing
-from pendulum_id.kinds import apply_kind, parse_axes, principal_axes, sniff_format
-from pendulum_id.errors import InputError
-from pendulum_id.readers import read_recording
+from pendulum_id.methods.freeswing.analysis import analyze_freeswing
+from pendulum_id.io.kinds import apply_kind, parse_axes, principal_axes, sniff_format
+from pendulum_id.core.errors import InputError
+from pendulum_id.io.readers import read_recording
 
 from synth_phone import (RADIUS, gravity_free, gyro, motion, rotation, true_amplitudes,
                          true_period, write_phyphox)
@@ -156,7 +156,7 @@ def test_cli_gravity_free_and_gyro(tmp_path, truth, capsys):
 
 
 def test_specific_force_phyphox_goes_to_the_paper_pipeline(tmp_path):
-    from pendulum_id.simulate import SimulationConfig, simulate
+    from pendulum_id.sim.simulate import SimulationConfig, simulate
     rec, truth = simulate(SimulationConfig(phi0_deg=-30.0, duration=30.0, rate=100.0,
                                            noise=0.01, seed=3))
     p = tmp_path / "acc.csv"
@@ -205,7 +205,7 @@ def test_plain_csv_with_gravity_removed_option(tmp_path, truth):
 
 
 def test_non_uniform_timestamps(tmp_path):
-    from pendulum_id.simulate import SimulationConfig, simulate
+    from pendulum_id.sim.simulate import SimulationConfig, simulate
     _, tr = simulate(SimulationConfig(phi0_deg=20.0, length_eq=0.5, radius=RADIUS,
                                       viscous=0.02, hold=1.0, duration=30.0, rate=100.0,
                                       jitter=0.003, seed=4))

@@ -1,4 +1,4 @@
-"""Live analysis (``pendulum_id.live``, ``pendulum_id.link``): the session against the batch
+"""Live analysis (``pendulum_id.live.session``, ``pendulum_id.live.link``): the session against the batch
 ``analyze``, the outputs as they are written, the update hook, the link with reconnection
 and backoff; and the acceptance runs of issue 5 as real processes (``pendulum-id emulate``
 over TCP and on a pty, ``pendulum-id live``): equality with ``analyze`` on the same quantised
@@ -10,7 +10,6 @@ at the end of each test.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import re
@@ -25,16 +24,19 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pendulum_id import physics
-from pendulum_id.cli import _analysis_config, build_parser, main
-from pendulum_id.emulate import Emulator, EmulatorOptions, Playback
-from pendulum_id.link import Link, LinkError, LinkLost
-from pendulum_id.live import LINK_KEYS, LiveSession, run_session
-from pendulum_id.pipeline import METHODS, AnalysisConfig, analyze
-from pendulum_id.readers import read_recording
-from pendulum_id.recording import Recording
-from pendulum_id.simulate import SimulationConfig, simulate, write_csv
-from pendulum_id.sinks import ANGLE_HEADER
+from pendulum_id.core import physics
+from conftest import run_main
+from pendulum_id.cli import build_parser
+from pendulum_id.cli.options import analysis_config as _analysis_config
+from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback
+from pendulum_id.live.link import Link, LinkError, LinkLost
+from pendulum_id.live.session import LINK_KEYS, LiveSession, run_session
+from pendulum_id import AnalysisConfig, analyze
+METHODS = ("improved", "paper")   # the methods for specific force (a live XBee link)
+from pendulum_id.io.readers import read_recording
+from pendulum_id.core.recording import Recording
+from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
+from pendulum_id.io.sinks import ANGLE_HEADER
 
 RADIUS = 0.42
 CLI = [sys.executable, "-m", "pendulum_id.cli"]
@@ -48,11 +50,6 @@ def config(rate: float) -> AnalysisConfig:
     return AnalysisConfig(sample_rate=rate, radius=RADIUS, method="paper")
 
 
-def run_main(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        rc = main([str(a) for a in argv])
-    return rc, out.getvalue(), err.getvalue()
 
 
 def quantised_recording(rate=500.0, duration=30.0, seed=21, **kw):
@@ -235,7 +232,7 @@ def test_text_protocol_equals_analyze(q500):
     s = LiveSession(config, protocol="text")
     feed_in_chunks(s, data, 4)
     doc = s.finish()
-    batch = analyze(rec, config(rec.sample_rate)).to_dict()
+    batch = analyze(rec, config=config(rec.sample_rate)).to_dict()
     assert_same_identification(doc, batch, tol=0.0)
 
 
@@ -256,7 +253,7 @@ def test_two_sensors_two_pipelines_two_files(q500, tmp_path):
 def test_automatic_batch_grows_with_the_sensors_and_changes_no_result(q500, tmp_path):
     """batch="auto": 1 ms of sensor time per source (one sensor: frame by frame), at most
     1 s; the rows and the identification are those of frame-by-frame analysis."""
-    from pendulum_id.live import AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE
+    from pendulum_id.live.session import AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE
     now = [0.0]
     s = LiveSession(config, batch="auto", angle_out=str(tmp_path / "a.csv"),
                     clock=lambda: now[0])
@@ -298,7 +295,7 @@ def test_times_at_the_papers_rate_come_from_the_timestamps():
     feed_in_chunks(s, data, 6)
     doc = s.finish()
     assert doc["sample_rate_hz"] == pytest.approx(501.476, rel=1e-5)
-    batch = analyze(rec, config(rec.sample_rate)).to_dict()
+    batch = analyze(rec, config=config(rec.sample_rate)).to_dict()
     # the same sample values at times < 2 us apart: the same amplitudes, times within 5 us
     a, b = doc["amplitudes"], batch["amplitudes"]
     assert len(a) == len(b) > 20
@@ -544,11 +541,11 @@ def test_an_analysis_that_raises_at_the_end_still_writes_the_json(tmp_path, monk
     written, the error and its traceback go to stderr, the exit status is 1."""
     rec, _ = quantised_recording(duration=8.0, seed=14)
     emu, th = _serve_in_thread(rec, EmulatorOptions(speed=20.0), clients=1)
-    from pendulum_id import pipeline
+    from pendulum_id.methods.paper import stream as pipeline
 
     def broken(self):
         raise RuntimeError("method bug")
-    monkeypatch.setattr(pipeline.Analyzer, "finish", broken)
+    monkeypatch.setattr(pipeline.PaperMethod, "finish", broken)
     try:
         rc, out, err = run_main(["live", "--port", f"socket://127.0.0.1:{emu.address[1]}",
                                  "--radius", RADIUS, "--method", "paper", "--json",

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from pendulum_id import physics as ph
+from pendulum_id.core import physics as ph
 
 G = ph.STANDARD_GRAVITY
 
@@ -84,7 +84,7 @@ def test_tangential_sign_and_equivalent_length():
 def test_period_amplitude_factor():
     assert ph.period_amplitude_factor(0.0) == 1.0
     assert ph.period_amplitude_factor(0.5) == pytest.approx(1 + 0.25 / 16 + 11 * 0.0625 / 3072)
-    # about +3 % at 40 degrees (DESIGN §2)
+    # about +3 % at 40 degrees (docs/design.md §2)
     assert ph.period_amplitude_factor(math.radians(40)) == pytest.approx(1.0313, abs=5e-4)
 
 

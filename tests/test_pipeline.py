@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pendulum_id.errors import NoSwingError, ParameterError
-from pendulum_id.pipeline import AnalysisConfig, Analyzer, analyze
-from pendulum_id.simulate import SimulationConfig, paper_demo_config, simulate
+from pendulum_id.core.errors import NoSwingError, ParameterError
+from pendulum_id import AnalysisConfig, analyze
+from pendulum_id.methods import make_method
+from pendulum_id.sim.simulate import SimulationConfig, paper_demo_config, simulate
 
 PAPER_SEEDS = (11, 12)
 
@@ -106,7 +107,7 @@ def test_block_size_invariance():
     whole = analyze(rec, radius=0.42, method="paper")
     rng = np.random.default_rng(42)
     for trial in range(3):
-        an = Analyzer(AnalysisConfig(sample_rate=rec.sample_rate, radius=0.42, method="paper"),
+        an = make_method(AnalysisConfig(sample_rate=rec.sample_rate, radius=0.42, method="paper"),
                       source=rec.meta["source"])
         i, rows = 0, []
         while i < len(rec):
@@ -165,7 +166,7 @@ def test_held_still_is_no_swing():
 
 
 def test_config_validation():
-    with pytest.raises(ParameterError, match="method must be one of 'improved', 'paper', got 'magic'"):
+    with pytest.raises(ParameterError, match="method must be one of 'improved', 'paper', 'freeswing', got 'magic'"):
         AnalysisConfig(sample_rate=500.0, method="magic")
     with pytest.raises(ParameterError, match="radius must be a positive number, got -1"):
         AnalysisConfig(sample_rate=500.0, radius=-1)
@@ -179,14 +180,14 @@ def test_side_from_a_t_less_its_offset():
     """Sensor just beyond the centre of oscillation (a_t at a 20 deg turning point is
     0.27 m/s^2) with a 1.5 deg misaligned mount (a_t offset g sin(1.5 deg) = 0.26 m/s^2): the
     sign of a_t puts every turning point on one side, a_t less its offset does not."""
-    from pendulum_id.scenarios import scenario
+    from pendulum_id.sim.scenarios import scenario
     cfg = dataclasses.replace(scenario("imperfect", rate=200.0, seed=21), phi0_deg=-20.0,
                               viscous=0.005, dry=0.05, duration=90.0)
     rec, truth = simulate(cfg)
     config = AnalysisConfig(sample_rate=cfg.rate, radius=cfg.radius, method="paper")
     with pytest.raises(NoSwingError, match="only 1 turning point found"):
         analyze(rec, config=config)
-    an = Analyzer(dataclasses.replace(config, side_rule="offset"))
+    an = make_method(dataclasses.replace(config, side_rule="offset"))
     an.feed(rec.t, rec.a_t, rec.a_n)
     res = an.finish()
     tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]

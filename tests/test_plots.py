@@ -1,4 +1,4 @@
-"""Tests of the figures (``pendulum_id.plots`` and ``--plots``): every figure is written as a
+"""Tests of the figures (``pendulum_id.io.plots`` and ``--plots``): every figure is written as a
 valid PNG of a sensible size, readable on its own (title, axis labels with units, a legend), on
 the demo recording and on a simulated one, with both methods; the improved method's figures
 show its fitted model and standard errors; no output is left half-written; the core imports
@@ -20,12 +20,12 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from pendulum_id.cli import main  # noqa: E402
-from pendulum_id.pipeline import analyze  # noqa: E402
-from pendulum_id.plots import (FIGURES, _png, fig_accelerations, fig_amplitudes,  # noqa: E402
+from pendulum_id import analyze  # noqa: E402
+from pendulum_id.io.plots import (FIGURES, _png, fig_accelerations, fig_amplitudes,  # noqa: E402
                                fig_angle, fig_parameters, fig_prediction_error,
                                fig_relative_error, model_accelerations, model_curves,
                                period_uncertainties, plot_result)
-from pendulum_id.simulate import SimulationConfig, save_truth, simulate, write_csv  # noqa: E402
+from pendulum_id.sim.simulate import SimulationConfig, save_truth, simulate, write_csv  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 METHODS = ("paper", "improved")
@@ -216,13 +216,13 @@ def test_the_core_needs_no_matplotlib(tmp_path):
     code = r"""
 import sys
 sys.modules["matplotlib"] = None        # import matplotlib -> ImportError
-import pendulum_id, pendulum_id.cli, pendulum_id.plots, pendulum_id.report
-from pendulum_id.simulate import SimulationConfig, simulate
-from pendulum_id.errors import PendulumIdError
+import pendulum_id, pendulum_id.cli, pendulum_id.io.plots, pendulum_id.io.report
+from pendulum_id.sim.simulate import SimulationConfig, simulate
+from pendulum_id.core.errors import PendulumIdError
 rec, _ = simulate(SimulationConfig(duration=8.0, seed=1))
 result = pendulum_id.analyze(rec, radius=0.42, method="paper")
 try:
-    pendulum_id.plots.plot_result(result, "unused")
+    pendulum_id.io.plots.plot_result(result, "unused")
 except PendulumIdError as exc:
     print("error:", exc)
 """

@@ -1,4 +1,4 @@
-"""The wire format and its decoders (``pendulum_id.protocol``): XBee API frames, escaping,
+"""The wire format and its decoders (``pendulum_id.live.protocol``): XBee API frames, escaping,
 the sensor payload, resynchronisation, checksums, lost frames, timestamps, duplicates,
 several sources, the text line mode; property tests with hypothesis."""
 
@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_array_equal
 
-from pendulum_id import protocol as P
+from pendulum_id.live import protocol as P
 
 A1 = bytes([0x00, 0x01])
 A2 = bytes([0x12, 0x34])

@@ -1,4 +1,4 @@
-"""Tests of pendulum_id.readers: formats, delimiters, columns, counts, calibration, errors."""
+"""Tests of pendulum_id.io.readers: formats, delimiters, columns, counts, calibration, errors."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pendulum_id.errors import InputError, ParameterError
-from pendulum_id.physics import STANDARD_GRAVITY as G
-from pendulum_id.readers import FORMATS, default_calibration, load_calibration, read_recording
+from pendulum_id.core.errors import InputError, ParameterError
+from pendulum_id.core.physics import STANDARD_GRAVITY as G
+from pendulum_id.io.readers import FORMATS, default_calibration, load_calibration, read_recording
 
 T = [0.0, 0.002, 0.004, 0.006]
 AT = [0.5, -1.25, 2.0, 3.5]

@@ -12,10 +12,12 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from conftest import REAL_FILES, run_main
 from pendulum_id.cli import main
-from pendulum_id.freeswing import mean_period
+from pendulum_id.methods.freeswing.analysis import mean_period
 
 REAL = Path(os.environ.get("PENDULUM_ID_REAL_DATA")
             or Path(__file__).resolve().parents[2] / "shared" / "data" / "real")
@@ -96,20 +98,91 @@ def test_racquet_gyro(axis, tmp_path_factory):
 
 
 def test_real_file_formats_detected():
-    from pendulum_id.readers import read_recording
+    from pendulum_id.io.readers import read_recording
     rec = read_recording(REAL / GYRO["x"][0])
     assert rec.meta["kind"] == "angular_rate" and len(rec.meta["pauses"]) >= 16
     assert math.isclose(rec.sample_rate, 99.8, rel_tol=0.01)
 
 
-def test_angle_file_not_offered_for_gravity_free_data_yet(tmp_path, capsys):
-    """A gravity-free recording with --angle-out: a clear error, exit 2, nothing written."""
-    from pendulum_id.cli import main
-    path = REAL / "kit_p1_phone_rod" / "data_raw.csv"
-    if not path.exists():
-        pytest.skip("real data folder absent")
-    out = tmp_path / "a.csv"
-    assert main(["analyze", str(path), "--radius", "0.6285", "--angle-out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--angle-out is not available yet for linear_acceleration" in err[0]
-    assert not out.exists()
+# -- every command on every real file (the routing by kind) --------------------------------------
+
+IDS = [rel.split("/")[0] + ":" + rel.split("/")[-1].split("_")[0].replace(".csv", "")
+       for rel, _ in REAL_FILES]
+
+
+def _radius_args(radius):
+    return ["--radius", str(radius)] if radius is not None else []
+
+
+@pytest.mark.parametrize("rel,radius", REAL_FILES, ids=IDS)
+def test_api_and_cli_give_the_same_json(rel, radius, tmp_path_factory):
+    import pendulum_id
+    d = run(rel, radius, tmp_path_factory)
+    res = pendulum_id.analyze(REAL / rel, radius=radius)
+    assert json.loads(res.to_json()) == d
+    # no amplitude of a gravity-free or gyroscope recording near +-90 deg
+    amps = [abs(a["angle_deg"]) for a in d["amplitudes"] if a["angle_deg"] is not None]
+    assert amps and max(amps) < 75.0
+    assert res.method == "freeswing"
+
+
+@pytest.mark.parametrize("rel,radius", REAL_FILES, ids=IDS)
+def test_the_paper_method_refuses_gravity_free_data(rel, radius):
+    import pendulum_id
+    with pytest.raises(pendulum_id.ParameterError, match="method 'paper' cannot analyse"):
+        pendulum_id.analyze(REAL / rel, radius=radius, method="paper")
+
+
+@pytest.mark.parametrize("rel,radius", REAL_FILES, ids=IDS)
+def test_plots_angle_file_report_and_compare_work(rel, radius, tmp_path):
+    pytest.importorskip("matplotlib")
+    path = str(REAL / rel)
+    ang, plots, html = tmp_path / "a.csv", tmp_path / "plots", tmp_path / "r.html"
+    rc, _, err = run_main(["analyze", path, *_radius_args(radius), "--angle-out", ang,
+                           "--plots", plots, "-q"])
+    assert rc == 0, err
+    assert sorted(p.name for p in plots.iterdir()) == sorted(
+        f"{n}.png" for n in ("fig6_accelerations", "fig7_angle", "fig8_amplitudes",
+                             "fig9_prediction_error", "fig10_relative_error", "parameters"))
+    lines = ang.read_text().splitlines()
+    assert lines[0] == "t,phi_deg,omega_rad_s,epsilon_rad_s2,mode" and len(lines) > 500
+    phi = np.array([float(x.split(",")[1]) for x in lines[1:]])
+    assert np.isfinite(phi).mean() > 0.99 and np.nanmax(np.abs(phi)) < 75.0
+    rc, out, err = run_main(["report", path, *_radius_args(radius), "-o", html, "-q"])
+    assert rc == 0, err
+    text = html.read_text()
+    assert "<img" in text and "freeswing" in text
+    rc, out, err = run_main(["compare", path, *_radius_args(radius)])
+    assert rc == 0, err
+    assert "freeswing" in out.splitlines()[0] and "T average [s]" in out
+
+
+@pytest.mark.parametrize("rel,radius", REAL_FILES, ids=IDS)
+def test_replay_streams_the_course_of_every_real_file(rel, radius):
+    pytest.importorskip("starlette")
+    from websockets.sync.client import connect
+
+    import pendulum_id
+    from pendulum_id.web.app import create_app, running
+    from pendulum_id.web.hub import Hub
+    from pendulum_id.web.replay import Replay
+    rec = pendulum_id.load(REAL / rel)
+    config = pendulum_id.AnalysisConfig(sample_rate=rec.sample_rate, radius=radius)
+    hub = Hub()
+    replay = Replay(rec, config, hub, speed=2000.0)
+    with running(create_app(hub, replay)) as url:
+        with connect(url.replace("http://", "ws://") + "ws", open_timeout=5) as ws:
+            assert json.loads(ws.recv(timeout=5))["event"] == "hello"
+            data, done = [], None
+            while done is None:
+                m = json.loads(ws.recv(timeout=30))
+                if m.get("event") == "done":
+                    done = m
+                elif "event" not in m:
+                    data.append(m)
+    assert "error" not in done, done
+    assert done["method"] == "freeswing" and done["amplitudes"] > 5
+    rows = sum(1 + len(m.get("trail", [])) for m in data)
+    assert rows == replay.rows_published == len(replay.result.course) > 500
+    phi = [m["phi_deg"] for m in data if m["phi_deg"] is not None]
+    assert phi and max(abs(p) for p in phi) < 75.0

@@ -1,4 +1,4 @@
-"""Tests of the HTML report (``pendulum_id.report`` and ``pendulum-id report``): one
+"""Tests of the HTML report (``pendulum_id.io.report`` and ``pendulum-id report``): one
 self-contained file with the figures embedded, the tables' values, the events, the cleaning and
 the settings, nothing referenced from the network; on the demo recording and on a simulated
 one, with both methods (the improved one's period model, damping law, sensor model and
@@ -18,10 +18,10 @@ import pytest
 pytest.importorskip("matplotlib")
 
 from pendulum_id.cli import main  # noqa: E402
-from pendulum_id.pipeline import analyze  # noqa: E402
-from pendulum_id.plots import FIGURES  # noqa: E402
-from pendulum_id.report import render_report, write_report  # noqa: E402
-from pendulum_id.simulate import (SimulationConfig, paper_demo_config, save_truth,  # noqa: E402
+from pendulum_id import analyze  # noqa: E402
+from pendulum_id.io.plots import FIGURES  # noqa: E402
+from pendulum_id.io.report import render_report, write_report  # noqa: E402
+from pendulum_id.sim.simulate import (SimulationConfig, paper_demo_config, save_truth,  # noqa: E402
                                   simulate, write_csv)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

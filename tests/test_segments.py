@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from pendulum_id.cli import main
-from pendulum_id.freeswing import analyze_freeswing
-from pendulum_id.readers import read_recording
-from pendulum_id.segments import dominant_period, find_extrema, find_segments, smooth
+from pendulum_id.methods.freeswing.analysis import analyze_freeswing
+from pendulum_id.io.readers import read_recording
+from pendulum_id.methods.freeswing.segments import dominant_period, find_extrema, find_segments, smooth
 
 from synth_phone import RADIUS, gravity_free, gyro, motion, true_period, write_phyphox
 

@@ -1,4 +1,4 @@
-"""Tests of the pendulum and sensor simulator (pendulum_id.simulate)."""
+"""Tests of the pendulum and sensor simulator (pendulum_id.sim.simulate)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from scipy.special import ellipk
 
-from pendulum_id import physics
-from pendulum_id.errors import InputError, ParameterError
-from pendulum_id.simulate import (SimulationConfig, Truth, load_truth, paper_demo_config,
+from pendulum_id.core import physics
+from pendulum_id.core.errors import InputError, ParameterError
+from pendulum_id.sim.simulate import (SimulationConfig, Truth, load_truth, paper_demo_config,
                                   save_truth, simulate, solve_motion, write_csv)
 
 G = physics.STANDARD_GRAVITY

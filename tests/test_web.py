@@ -30,9 +30,9 @@ pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
 
 from pendulum_id.cli import main  # noqa: E402
-from pendulum_id.errors import ParameterError, PendulumIdError  # noqa: E402
-from pendulum_id.pipeline import AnalysisConfig, analyze  # noqa: E402
-from pendulum_id.simulate import (SimulationConfig, paper_demo_config, simulate,  # noqa: E402
+from pendulum_id.core.errors import ParameterError, PendulumIdError  # noqa: E402
+from pendulum_id import AnalysisConfig, analyze  # noqa: E402
+from pendulum_id.sim.simulate import (SimulationConfig, paper_demo_config, simulate,  # noqa: E402
                                   write_csv)
 from pendulum_id.web.app import bind_socket, create_app, parse_address, running  # noqa: E402
 from pendulum_id.web.hub import MAX_BURST, Hub, Subscriber, course_messages, dumps  # noqa: E402
@@ -64,15 +64,15 @@ def analysed(swing):
     def get(method: str):
         if method not in cache:
             config = AnalysisConfig(sample_rate=swing.sample_rate, radius=RADIUS, method=method)
-            cache[method] = config, analyze(swing, config)
+            cache[method] = config, analyze(swing, config=config)
         return cache[method]
     return get
 
 
 def streamed_rows(rec, config, block: int = 250) -> np.ndarray:
     """The course rows an Analyzer returns while it is fed ``rec`` block by block."""
-    from pendulum_id.pipeline import Analyzer
-    an = Analyzer(config)
+    from pendulum_id.methods import make_method
+    an = make_method(config)
     parts = [an.feed(rec.t[k:k + block], rec.a_t[k:k + block], rec.a_n[k:k + block]).rows
              for k in range(0, len(rec.t), block)]
     return np.vstack(parts)
@@ -275,7 +275,7 @@ def test_live_session_feeds_the_view(swing, analysed, method):
     row the session streamed and, at the end, the session's result."""
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
-    from pendulum_id.live import LiveSession
+    from pendulum_id.live.session import LiveSession
     from pendulum_id.web.live import LiveView
     rec = swing
     _, result = analysed(method)
@@ -489,7 +489,7 @@ def test_page_on_the_demo_recording_fast(browser):
     and the final period is the analysis's. (The paper's method: this is about the page.)"""
     rec, _ = simulate(paper_demo_config())
     config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method="paper")
-    period = analyze(rec, config).to_dict()["period_s"]["average"]
+    period = analyze(rec, config=config).to_dict()["period_s"]["average"]
     hub = Hub()
     with running(create_app(hub, Replay(rec, config, hub, speed=80.0))) as url:
         page, problems, foreign = _open(browser, url)

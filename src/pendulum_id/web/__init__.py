@@ -9,6 +9,6 @@ fed over a WebSocket by a driver (``replay`` of a recording, or the live link).
 Starlette and uvicorn (the ``[web]`` extra) are imported only when the app is created.
 """
 
-from .hub import Hub, analyzer_state, course_messages
+from pendulum_id.web.hub import Hub, analyzer_state, course_messages
 
 __all__ = ["Hub", "analyzer_state", "course_messages"]

@@ -17,9 +17,9 @@ from collections.abc import Awaitable, Callable, Iterator
 from pathlib import Path
 from urllib.parse import urlsplit
 
-from ..errors import PendulumIdError
-from ..validation import parse_host_port
-from .hub import Hub
+from pendulum_id.core.errors import PendulumIdError
+from pendulum_id.core.validation import parse_host_port
+from pendulum_id.web.hub import Hub
 
 STATIC = Path(__file__).resolve().parent / "static"
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "

@@ -45,28 +45,13 @@ def _num(x: Any, digits: int = 5) -> float | None:
     return round(x, digits) if math.isfinite(x) else None
 
 
-def analyzer_state(analyzer: Any) -> dict:
-    """The parameters an :class:`~pendulum_id.pipeline.Analyzer` knows so far.
-
-    Returns the last measured amplitude (and its time) and the moving averages of T, omega1 and
-    delta; fields the analyzer does not have are None, so other methods' analyzers work too.
-    """
-    state: dict[str, Any] = {"amplitude_deg": None, "amplitude_t": None, "period_s": None,
-                             "omega1_rad_s": None, "delta_per_s": None}
-    ident = getattr(analyzer, "identifier", None)
-    tps = getattr(ident, "turning_points", None) or []
-    if tps:
-        state["amplitude_deg"] = _num(math.degrees(tps[-1].angle), 4)
-        state["amplitude_t"] = _num(tps[-1].t, 4)
-    params = None
-    moving = getattr(ident, "moving_average", None)
-    if callable(moving):
-        params = moving()
-    if params is not None:
-        state["period_s"] = _num(getattr(params, "period", None), 6)
-        state["omega1_rad_s"] = _num(getattr(params, "omega1", None), 6)
-        state["delta_per_s"] = _num(getattr(params, "delta", None), 6)
-    return state
+def analyzer_state(method: Any) -> dict:
+    """The parameters a method knows so far (:meth:`Method.status`), rounded for the page:
+    the last measured amplitude (and its time) and the moving averages of T, omega1, delta."""
+    st = method.status()
+    return {"amplitude_deg": _num(st.amplitude_deg, 4), "amplitude_t": _num(st.amplitude_t, 4),
+            "period_s": _num(st.period_s, 6), "omega1_rad_s": _num(st.omega1_rad_s, 6),
+            "delta_per_s": _num(st.delta_per_s, 6)}
 
 
 def course_messages(rows: Any, state: Mapping[str, Any]) -> list[dict]:
@@ -91,7 +76,7 @@ def _finite(x: Any) -> float | None:
 
 
 def result_summary(result: Any) -> dict:
-    """The final figures of a :class:`~pendulum_id.result.Result` for the ``done`` event.
+    """The final figures of a :class:`~pendulum_id.core.result.Result` for the ``done`` event.
 
     Always: ``period_s``, ``omega1_rad_s``, ``delta_per_s`` (Table 2 averages),
     ``amplitude_deg`` (the last), ``amplitudes``, ``release_t``, ``stop_t``, ``method``. With

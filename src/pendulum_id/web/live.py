@@ -1,7 +1,7 @@
 """The web view of a live link: ``pendulum-id live ... --web HOST:PORT``.
 
 :class:`LiveView` serves the page in a background thread and is fed by the
-:class:`~pendulum_id.live.LiveSession`'s ``on_update`` hook, which calls it in the session's
+:class:`~pendulum_id.live.session.LiveSession`'s ``on_update`` hook, which calls it in the session's
 thread with ``(source, rows, status)``; the messages are handed to the server's event loop
 thread-safely. The first source seen is shown. With the improved method the rows are the
 provisional course the session streams, and the final result (with its standard errors) comes
@@ -14,8 +14,8 @@ import sys
 import time
 from typing import Any
 
-from .app import BackgroundServer, bind_socket, create_app, parse_address
-from .hub import Hub, _num, course_messages, result_summary
+from pendulum_id.web.app import BackgroundServer, bind_socket, create_app, parse_address
+from pendulum_id.web.hub import Hub, _num, course_messages, result_summary
 
 #: The parameters taken from the session's status into every message.
 STATE_KEYS = ("amplitude_deg", "amplitude_t", "period_s", "omega1_rad_s", "delta_per_s")

@@ -1,33 +1,38 @@
-"""The replay driver: a recording fed to an :class:`~pendulum_id.pipeline.Analyzer` block by
-block at its real pace (times ``speed``), every course row published to the view.
+"""The replay driver: a recording fed to its method (:func:`pendulum_id.api.method_for`, routed
+by the data's kind) block by block at its real pace (times ``speed``), every course row
+published to the view.
 
-Both methods stream the rows :meth:`Analyzer.feed` returns: the paper's method its course,
+Every method streams the rows :meth:`Method.feed` returns: the paper's method its course,
 the improved method the provisional course of its smoothed paper pass (about one row per 10
-samples). At the end of the recording :meth:`Analyzer.finish` gives the final result (with the
+samples), the free-swing analysis none until the end. At the end of the recording
+:meth:`Method.finish` gives the final result (with the
 improved method the fit of the whole recording, which takes seconds); it runs in a worker
 thread, so the pages stay served meanwhile, and its parameters go out in the ``done`` event.
 """
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import math
 import sys
 import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import numpy as np
 
-from ..errors import NoSwingError, ParameterError
-from ..pipeline import AnalysisConfig, Analyzer
-from ..recording import Recording
-from .hub import Hub, analyzer_state, course_messages, result_summary
+from pendulum_id.core.errors import NoSwingError, ParameterError
+from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.api import method_for
+from pendulum_id.methods import Method
+from pendulum_id.core.recording import Recording
+from pendulum_id.web.hub import Hub, analyzer_state, course_messages, result_summary
 
 #: Seconds between two blocks fed (wall time): ~10 samples at 500 Hz and speed 1.
 TICK = 0.02
+#: Rows published at a time at the end of the recording.
+FINAL_CHUNK = 500
 
 
 async def in_thread(fn: Callable[[], Any]) -> Any:
@@ -58,7 +63,7 @@ async def in_thread(fn: Callable[[], Any]) -> Any:
 
 
 class Replay:
-    """Feeds ``recording`` to a fresh Analyzer at ``speed`` x real time and publishes to ``hub``.
+    """Feeds ``recording`` to a fresh method at ``speed`` x real time and publishes to ``hub``.
 
     Parameters
     ----------
@@ -71,11 +76,14 @@ class Replay:
         Start when the first page connects (so it sees the release), else at once.
     tick : float
         Wall seconds between blocks.
+    source : str
+        A name for the recording (default: its ``meta["source"]``).
+    given : names of the analysis settings the user gave (checked against the method).
     """
 
     def __init__(self, recording: Recording, config: AnalysisConfig, hub: Hub,
                  speed: float = 1.0, wait_for_client: bool = True, tick: float = TICK,
-                 source: str = "") -> None:
+                 source: str = "", given: Iterable[str] | Mapping[str, str] = ()) -> None:
         if not (isinstance(speed, (int, float)) and math.isfinite(speed) and speed > 0):
             raise ParameterError(f"speed must be a positive number, got {speed!r}")
         self.recording = recording
@@ -85,7 +93,9 @@ class Replay:
         self.wait_for_client = wait_for_client
         self.tick = tick
         self.source = source or str(recording.meta.get("source", ""))
-        self.analyzer: Analyzer | None = None
+        self.given = given
+        method_for(recording, config, given)        # a bad option fails before serving
+        self.analyzer: Method | None = None
         self.rows_published = 0                 # course rows sent to the pages
         self.result = None
         self.done = asyncio.Event()
@@ -106,7 +116,8 @@ class Replay:
                   duration_s=duration, t_start=float(t[0]) if n else 0.0,
                   radius_m=self.config.radius, method=self.config.method,
                   sample_rate_hz=self.config.sample_rate)
-        an = self.analyzer = Analyzer(self.config, source=self.source)
+        an = self.analyzer = method_for(self.recording, self.config, self.given)
+        an.source = self.source
         loop = asyncio.get_running_loop()
         start = loop.time()
         i = 0
@@ -130,37 +141,14 @@ class Replay:
         except Exception as exc:                # noqa: BLE001 - the pages must hear of it
             traceback.print_exc(file=sys.stderr)
             summary = {"error": f"the analysis failed: {exc}"}
-        rest = an.course.rows[self.rows_published:]    # rows the end of the stream flushed
-        if len(rest):
-            self.rows_published += len(rest)
-            hub.publish(course_messages(rest, analyzer_state(an)))
+        # rows the end of the stream flushed (all of them for a method that analyses at the
+        # end): in chunks, so the pages keep up with them (a page's queue is bounded)
+        rest = an.course.rows[self.rows_published:]
+        state = analyzer_state(an)
+        for i in range(0, len(rest), FINAL_CHUNK):
+            chunk = rest[i:i + FINAL_CHUNK]
+            self.rows_published += len(chunk)
+            hub.publish(course_messages(chunk, state))
+            await asyncio.sleep(self.tick)
         hub.finish(summary)
         self.done.set()
-
-
-def cmd_replay(args: argparse.Namespace) -> int:
-    """``pendulum-id replay REC --radius M [--speed X] [--web HOST:PORT]``."""
-    from ..report import read_and_configure
-    from .app import bind_socket, create_app, parse_address, serve, url_of
-    if not (math.isfinite(args.speed) and args.speed > 0):
-        raise ParameterError(f"--speed must be a positive number, got {args.speed:g}")
-    host, port = parse_address(args.web)
-    rec, config = read_and_configure(args)
-    hub = Hub()
-    replay = Replay(rec, config, hub, speed=args.speed, wait_for_client=not args.no_wait,
-                    source=args.recording)
-    app = create_app(hub, replay)
-    sock = bind_socket(host, port)
-    try:
-        if args.quiet:
-            print(url_of(sock), flush=True)
-        else:
-            when = "now" if args.no_wait else "when the page connects"
-            print(f"pendulum-id: serving the live view of {args.recording} at {url_of(sock)} "
-                  f"(speed {args.speed:g}, starts {when}; Ctrl-C to stop)", flush=True)
-        serve(app, sock)
-    except KeyboardInterrupt:                   # Ctrl-C is how the view is stopped
-        pass
-    finally:
-        sock.close()
-    return 0

@@ -1,0 +1,7 @@
+"""``python -m pendulum_id``: the command line."""
+
+import sys
+
+from pendulum_id.cli import main
+
+sys.exit(main())

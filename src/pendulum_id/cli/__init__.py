@@ -1,0 +1,53 @@
+"""The command line: ``pendulum-id COMMAND ...``, one module per group of commands.
+
+Errors in the input end the run with one line on stderr and exit status 2, no traceback, and
+no output file left behind. Nothing outside this package imports it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from pendulum_id.cli import analyze, live, report
+from pendulum_id.cli.options import EXIT_BAD_INPUT
+from pendulum_id.core import __version__
+from pendulum_id.core.errors import PendulumIdError
+
+__all__ = ["build_parser", "main"]
+
+#: the groups of commands, each adding its subparsers (in the order of ``--help``)
+COMMANDS = {"analyze, simulate, compare, demo": analyze.add_parsers,
+            "report, replay": report.add_parsers,
+            "live, emulate": live.add_parsers}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pendulum-id",
+        description="Identify the oscillation of a pendulum from a dual-axis accelerometer: "
+                    "amplitudes, period, damping, predicted course.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in COMMANDS.values():
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``pendulum-id`` command; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except PendulumIdError as exc:
+        print(f"pendulum-id: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("pendulum-id: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

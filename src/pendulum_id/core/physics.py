@@ -1,0 +1,155 @@
+"""The equations of the pendulum and of the sensor, each in one place.
+
+Conventions (docs/design.md §2): phi > 0 to the left; axis t tangential towards increasing phi, axis n
+along the arm towards the pivot, so a_n = +g at rest. Angles are in radians here; degrees only
+at the edges (readers, sinks, CLI).
+
+Equation numbers refer to the MM Science Journal 2016 paper (DOI 10.17973/MMSJ.2016_10_201685).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+#: Standard gravity (m/s^2), used everywhere a value of g is needed by default.
+STANDARD_GRAVITY = 9.80665
+
+#: ADIS16006 output: 12-bit offset binary, 2048 counts at 0 g, 256 counts per g.
+ADIS_ZERO_COUNT = 2048.0
+ADIS_COUNTS_PER_G = 256.0
+ADIS_MAX_COUNT = 4095
+#: ADIS16006 measurement range (+-5 g).
+ADIS_RANGE_G = 5.0
+
+
+def specific_force(phi: ArrayLike, omega: ArrayLike, epsilon: ArrayLike, radius: float,
+                   g: float = STANDARD_GRAVITY) -> tuple[np.ndarray, np.ndarray]:
+    """Tangential and normal specific force at distance ``radius`` on a rigid arm.
+
+    a_t = r*phi'' + g*sin(phi),  a_n = r*phi'^2 + g*cos(phi)  (docs/design.md §2, exact).
+    """
+    phi = np.asarray(phi, dtype=float)
+    omega = np.asarray(omega, dtype=float)
+    epsilon = np.asarray(epsilon, dtype=float)
+    return radius * epsilon + g * np.sin(phi), radius * omega**2 + g * np.cos(phi)
+
+
+def static_angle(a_t: ArrayLike, a_n: ArrayLike) -> np.ndarray:
+    """Angle of an arm held still, phi = atan2(a_t, a_n) (eq. 1)."""
+    return np.arctan2(a_t, a_n)
+
+
+def bottom_angular_velocity(a_n: ArrayLike, radius: float,
+                            g: float = STANDARD_GRAVITY) -> np.ndarray:
+    """Magnitude of phi' at the bottom of the swing, sqrt((a_n - g)/r) (eq. 2).
+
+    Readings below g (noise) give 0.
+    """
+    a_n = np.asarray(a_n, dtype=float)
+    return np.sqrt(np.clip(a_n - g, 0.0, None) / radius)
+
+
+def turning_point_amplitude(a_n: ArrayLike, g: float = STANDARD_GRAVITY) -> np.ndarray:
+    """Magnitude of the angle at a turning point, arccos(a_n/g) (eq. 3), clipped to [0, pi]."""
+    return np.arccos(np.clip(np.asarray(a_n, dtype=float) / g, -1.0, 1.0))
+
+
+def angular_frequency(period: ArrayLike) -> np.ndarray:
+    """Damped angular frequency omega1 = 2*pi/T (eq. 4)."""
+    return 2.0 * np.pi / np.asarray(period, dtype=float)
+
+
+def damping_paper(phi1: ArrayLike, phi2: ArrayLike, period: ArrayLike) -> np.ndarray:
+    """The paper's damping coefficient, ln(1 - (phi1 - phi2)/phi2)/T (eq. 5).
+
+    ``phi1`` and ``phi2`` are two successive amplitudes of the same side, one period apart.
+    A first-order approximation of :func:`damping_exact`; negative for a decaying swing.
+    """
+    phi1 = np.abs(np.asarray(phi1, dtype=float))
+    phi2 = np.abs(np.asarray(phi2, dtype=float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log(1.0 - (phi1 - phi2) / phi2) / np.asarray(period, dtype=float)
+
+
+def damping_exact(phi1: ArrayLike, phi2: ArrayLike, period: ArrayLike) -> np.ndarray:
+    """Logarithmic decrement per second, ln(phi2/phi1)/T: exact for exponential decay."""
+    phi1 = np.abs(np.asarray(phi1, dtype=float))
+    phi2 = np.abs(np.asarray(phi2, dtype=float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log(phi2 / phi1) / np.asarray(period, dtype=float)
+
+
+def damped_course(tau: ArrayLike, amplitude: float, omega1: float,
+                  delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predicted course after a turning point: phi, phi', phi'' at times ``tau`` after it.
+
+    phi(tau) = phi_m * exp(delta*tau) * cos(omega1*tau)  (the paper's mode 1 model);
+    the derivatives are analytic.
+    """
+    tau = np.asarray(tau, dtype=float)
+    e = amplitude * np.exp(delta * tau)
+    c = np.cos(omega1 * tau)
+    s = np.sin(omega1 * tau)
+    phi = e * c
+    omega = e * (delta * c - omega1 * s)
+    epsilon = e * ((delta**2 - omega1**2) * c - 2.0 * delta * omega1 * s)
+    return phi, omega, epsilon
+
+
+def predicted_next_amplitude(amplitude: float, period: float, delta: float) -> float:
+    """The next (opposite-side) amplitude, half a period after ``amplitude``.
+
+    phi_maxP = phi_m * exp(delta*T/2) * cos(pi) -- the damped course at tau = T/2.
+    """
+    return -amplitude * math.exp(delta * period / 2.0)
+
+
+def prediction_error(predicted: ArrayLike, measured: ArrayLike) -> np.ndarray:
+    """Prediction error dphi = phi_maxP - phi_maxS (eq. 6)."""
+    return np.asarray(predicted, dtype=float) - np.asarray(measured, dtype=float)
+
+
+def period_amplitude_factor(amplitude: ArrayLike) -> np.ndarray:
+    """T/T0 of the undamped pendulum at amplitude ``amplitude`` (rad).
+
+    1 + phi0^2/16 + 11*phi0^4/3072 (series of the complete elliptic integral).
+    """
+    a = np.asarray(amplitude, dtype=float)
+    return 1.0 + a**2 / 16.0 + 11.0 * a**4 / 3072.0
+
+
+def equivalent_length(omega0: ArrayLike, g: float = STANDARD_GRAVITY) -> np.ndarray:
+    """Equivalent length of a physical pendulum, L_eq = g/omega0^2."""
+    return g / np.asarray(omega0, dtype=float) ** 2
+
+
+def tangential_at_turn(phi, radius: float, length_eq: float, g: float = STANDARD_GRAVITY):
+    """a_t at a turning point at angle ``phi``: g sin(phi) (1 - r/L_eq) (docs/design.md §2)."""
+    return g * np.sin(phi) * (1.0 - radius / length_eq)
+
+
+def tangential_sign(radius: float, length_eq: float) -> int:
+    """Sign linking a_t at a turning point to the side: sign(1 - r/L_eq) (docs/design.md §2).
+
+    At a turning point a_t = g*sin(phi)*(1 - r/L_eq), so phi has the sign of a_t times this.
+    -1 for the paper's pendulum (sensor beyond the centre of oscillation).
+    """
+    return 1 if radius < length_eq else -1
+
+
+def counts_to_acceleration(counts: ArrayLike, offset: float = ADIS_ZERO_COUNT,
+                           counts_per_g: float = ADIS_COUNTS_PER_G,
+                           g: float = STANDARD_GRAVITY) -> np.ndarray:
+    """ADIS16006 counts to m/s^2: (counts - offset)/counts_per_g * g."""
+    return (np.asarray(counts, dtype=float) - offset) / counts_per_g * g
+
+
+def acceleration_to_counts(a: ArrayLike, offset: float = ADIS_ZERO_COUNT,
+                           counts_per_g: float = ADIS_COUNTS_PER_G,
+                           g: float = STANDARD_GRAVITY) -> np.ndarray:
+    """m/s^2 to ADIS16006 counts, rounded and clipped to the 12-bit range."""
+    c = np.rint(np.asarray(a, dtype=float) / g * counts_per_g + offset)
+    return np.clip(c, 0, ADIS_MAX_COUNT).astype(np.int64)

@@ -1,0 +1,240 @@
+"""Result objects with named fields: what an analysis found, ready for the sinks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pendulum_id.core.errors import PendulumIdError
+from pendulum_id.core.serialize import jsonable
+from pendulum_id.core.validation import check_option
+
+from pendulum_id.core.records import (BottomPassage, CleaningReport, Parameters, Period,
+                                      Prediction, Release, Stop, Table1, TurningPoint)
+
+
+class Course:
+    """The angle course, one row per processed sample: t, phi, omega, epsilon (rad), mode."""
+
+    def __init__(self) -> None:
+        self._parts: list[np.ndarray] = []
+        self._cache: np.ndarray | None = np.empty((0, 5))
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray) -> "Course":
+        """A course holding ``rows`` (n, 5): t, phi, omega, epsilon, mode."""
+        c = cls()
+        c._cache = rows
+        return c
+
+    def extend(self, other: "Course") -> None:
+        if self._cache is not None and len(self._cache):
+            self._parts.append(self._cache)
+        self._cache = None
+        self._parts.append(other.rows)
+
+    @property
+    def rows(self) -> np.ndarray:
+        if self._cache is None:
+            self._cache = np.vstack(self._parts) if self._parts else np.empty((0, 5))
+            self._parts = []
+        return self._cache
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    t = property(lambda self: self.rows[:, 0])
+    phi = property(lambda self: self.rows[:, 1])
+    omega = property(lambda self: self.rows[:, 2])
+    epsilon = property(lambda self: self.rows[:, 3])
+    mode = property(lambda self: self.rows[:, 4].astype(int))
+
+
+def _deg(x: float | None) -> float | None:
+    return None if x is None else math.degrees(x)
+
+
+def _num(x: float | None) -> float | None:
+    """JSON-safe number: NaN and inf become None."""
+    if x is None or not math.isfinite(x):
+        return None
+    return float(x)
+
+
+#: the tables :meth:`Result.to_dataframe` gives
+TABLES = ("amplitudes", "periods", "predictions", "course")
+#: what :meth:`Result.plot` draws
+PLOTS = ("angle", "amplitudes", "accelerations", "prediction_error", "relative_error",
+         "parameters")
+
+
+@dataclass(repr=False)
+class Result:
+    """What an analysis found, with named fields.
+
+    ``to_dict`` gives the JSON summary (docs/design.md, interfaces), ``to_json`` the same as
+    text, ``to_dataframe`` one of its tables as a pandas DataFrame, ``plot`` a figure.
+    """
+
+    method: str
+    config: Any
+    source: str
+    t_start: float | None
+    t_end: float | None
+    release: Release | None
+    stop: Stop | None
+    turning_points: list[TurningPoint]
+    bottom_passages: list[BottomPassage]
+    periods: list[Period]
+    table2: dict
+    table1: Table1 | None
+    final_params: Parameters | None
+    predictions: list[Prediction]
+    course: Course
+    cleaning: CleaningReport
+    tangential_sign: int | None
+    tangential_sign_source: str | None
+    skipped_same_side: int = 0
+    warnings: list[str] = field(default_factory=list)
+    details: dict = field(default_factory=dict)       # what a method knows beyond the paper's
+    extra_events: list[dict] = field(default_factory=list)
+
+    def __repr__(self) -> str:
+        d = self.table2 or {}
+
+        def num(x, spec):
+            return "-" if x is None or not math.isfinite(x) else format(x, spec)
+        T = (d.get("period_s") or {}).get("average")
+        delta = (d.get("delta_per_s") or {}).get("average")
+        rel = f"{self.release.t:.3f} s" if self.release else "-"
+        stop = f"{self.stop.t:.3f} s" if self.stop else "-"
+        lines = [f"Result(method={self.method!r}, source={self.source!r})",
+                 f"  T = {num(T, '.5f')} s, delta = {num(delta, '.6f')} 1/s, "
+                 f"{len(self.turning_points)} amplitudes, {len(self.periods)} periods",
+                 f"  release {rel}, stop {stop}, {len(self.course)} course rows"]
+        if self.warnings:
+            lines.append(f"  {len(self.warnings)} warning(s): {self.warnings[0]}")
+        return "\n".join(lines)
+
+    def to_json(self, indent: int | None = 1) -> str:
+        """The JSON summary (:meth:`to_dict`) as text; NaN written as null."""
+        import json
+        return json.dumps(jsonable(self.to_dict()), indent=indent, allow_nan=False)
+
+    def to_dataframe(self, table: str = "amplitudes"):
+        """One table of the result as a pandas DataFrame (needs pandas: the ``[all]`` extra).
+
+        Parameters
+        ----------
+        table : {"amplitudes", "periods", "predictions", "course"}
+            "amplitudes": ``t``, ``angle_deg`` (as in the JSON); "periods": ``t``, ``side``,
+            ``period_s``, ``delta_per_s``; "predictions": ``t``, ``predicted_deg``,
+            ``measured_deg``, ``error_deg``, ``mode``; "course": ``t``, ``phi_deg``,
+            ``omega_rad_s``, ``epsilon_rad_s2``, ``mode`` (the angle file's columns).
+        """
+        check_option("table", table, TABLES)
+        try:
+            import pandas as pd
+        except ImportError:
+            raise PendulumIdError("to_dataframe needs pandas: pip install "
+                                  "'pendulum-id[all]'") from None
+        if table == "course":
+            c = self.course
+            return pd.DataFrame({"t": c.t, "phi_deg": np.degrees(c.phi), "omega_rad_s": c.omega,
+                                 "epsilon_rad_s2": c.epsilon, "mode": c.mode})
+        d = self.to_dict()
+        columns = {"amplitudes": ["t", "angle_deg"],
+                   "periods": ["t", "side", "period_s", "delta_per_s"],
+                   "predictions": ["t", "predicted_deg", "measured_deg", "error_deg", "mode"]}
+        return pd.DataFrame(d[table], columns=columns[table])
+
+    def plot(self, which: str = "angle", ax=None, truth=None, recording=None):
+        """Draw one figure of the result (needs matplotlib: the ``[plots]`` extra).
+
+        Parameters
+        ----------
+        which : {"angle", "amplitudes", "accelerations", "prediction_error", "relative_error",
+                 "parameters"}
+            The paper's Fig. 7 (angle course), Fig. 8 (amplitude envelopes), Fig. 6
+            (accelerations, needs ``recording``), Fig. 9 and 10 (prediction errors), or the
+            identified parameters.
+        ax : matplotlib Axes, optional
+            Draw "angle" or "amplitudes" into it (a plain version) and return it; otherwise a
+            new Figure is returned.
+        truth, recording : optional
+            The simulator's truth (drawn in the angle figure), the analysed recording.
+
+        Returns
+        -------
+        matplotlib Figure, or ``ax``
+        """
+        check_option("which", which, PLOTS)
+        from pendulum_id.io import plots        # matplotlib, an optional dependency
+        return plots.plot(self, which, ax=ax, truth=truth, recording=recording)
+
+    @property
+    def amplitudes_deg(self) -> np.ndarray:
+        """Signed amplitudes (deg), one per turning point."""
+        return np.degrees([tp.angle for tp in self.turning_points])
+
+    def table1_dict(self) -> dict | None:
+        """The paper's Table 1: the parameters from the switch to mode 2 (or the last ones)."""
+        if self.table1 is not None:
+            t, amp, p = self.table1.t, self.table1.last_amplitude, self.table1.params
+        elif self.final_params is not None:
+            last = self.turning_points[-1]
+            t, amp, p = last.t, last.angle, self.final_params
+        else:
+            return None
+        return {"t": t, "last_amplitude_deg": math.degrees(amp), "period_s": p.period,
+                "omega1_rad_s": p.omega1, "delta_per_s": p.delta,
+                "reached_mode2": self.table1 is not None}
+
+    def to_dict(self) -> dict:
+        """JSON-friendly summary (docs/design.md, interfaces)."""
+        rel, stop = self.release, self.stop
+        cfg = self.config
+        events = []
+        if rel is not None:
+            events.append({"t": rel.t, "kind": "release",
+                           "angle_deg": math.degrees(rel.static_angle)})
+        if stop is not None:
+            events.append({"t": stop.t, "kind": "stop", "angle_deg": math.degrees(stop.angle)})
+        events = sorted(events + self.extra_events, key=lambda e: e["t"])
+        t2 = self.table2
+        return {
+            "source": self.source,
+            "method": self.method,
+            "sample_rate_hz": cfg.sample_rate,
+            "radius_m": cfg.radius,
+            "t_start": self.t_start, "t_end": self.t_end,
+            "release_t": rel.t if rel else None,
+            "static_angle_deg": _deg(rel.static_angle) if rel else None,
+            "stop_t": stop.t if stop else None,
+            "stop_angle_deg": _deg(stop.angle) if stop else None,
+            "tangential_sign": {"value": self.tangential_sign,
+                                "source": self.tangential_sign_source},
+            "amplitudes": [{"t": tp.t, "angle_deg": math.degrees(tp.angle)}
+                           for tp in self.turning_points],
+            "bottom_passages": [{"t": b.t, "omega_rad_s": b.omega} for b in self.bottom_passages],
+            "period_s": t2["period_s"],
+            "omega1_rad_s": t2["omega1_rad_s"],
+            "delta_per_s": t2["delta_per_s"],
+            "table2_count": t2["count"],
+            "periods": [{"t": p.t, "side": p.side, "period_s": p.period,
+                         "delta_per_s": _num(p.delta)} for p in self.periods],
+            "predictions": [{"t": p.t, "predicted_deg": math.degrees(p.predicted),
+                             "measured_deg": math.degrees(p.measured),
+                             "error_deg": math.degrees(p.error), "mode": p.mode}
+                            for p in self.predictions],
+            "table1": self.table1_dict(),
+            "events": events,
+            "cleaning": self.cleaning.to_dict(),
+            "skipped_same_side": self.skipped_same_side,
+            "warnings": self.warnings,
+            "settings": cfg.to_dict(),
+            **self.details,
+        }

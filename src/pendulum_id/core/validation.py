@@ -1,0 +1,66 @@
+"""Uniform validation helpers: messages name the parameter, what is allowed and what was given."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+from pendulum_id.core.errors import ParameterError
+
+
+def check_positive(name: str, value: float) -> float:
+    """Return ``value`` as float if it is finite and > 0, else raise ParameterError."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a positive number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise ParameterError(f"{name} must be a positive number, got {value!r}")
+    return v
+
+
+def check_nonnegative(name: str, value: float) -> float:
+    """Return ``value`` as float if it is finite and >= 0, else raise ParameterError."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number >= 0, got {value!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise ParameterError(f"{name} must be a number >= 0, got {value!r}")
+    return v
+
+
+def check_int(name: str, value: int, minimum: int = 1) -> int:
+    """Return ``value`` if it is an integer >= ``minimum``, else raise ParameterError."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def check_option(name: str, value: object, allowed: Iterable[object]) -> object:
+    """Return ``value`` if it is one of ``allowed``, else raise ParameterError."""
+    allowed = tuple(allowed)
+    if value not in allowed:
+        choices = ", ".join(repr(a) for a in allowed)
+        raise ParameterError(f"{name} must be one of {choices}, got {value!r}")
+    return value
+
+
+def parse_host_port(text: str, option: str, default_host: str = "127.0.0.1",
+                    port_alone: bool = True) -> tuple[str, int]:
+    """``HOST:PORT`` (``[v6]:PORT``, ``:PORT``, or ``PORT`` alone if ``port_alone``) for the
+    option ``option``; an empty host is ``default_host``; port 0 picks a free one."""
+    text = text.strip()
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        if not port_alone:
+            raise ParameterError(f"{option} needs HOST:PORT, got {text!r}")
+        host, port = "", text
+    host = host.strip("[]") or default_host
+    try:
+        number = int(port)
+    except ValueError:
+        raise ParameterError(f"{option}: expected HOST:PORT, got {text!r}") from None
+    if not 0 <= number <= 65535:
+        raise ParameterError(f"{option}: port must be in 0..65535, got {number}")
+    return host, number

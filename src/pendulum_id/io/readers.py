@@ -1,0 +1,514 @@
+"""Read a recording file into a :class:`~pendulum_id.core.recording.Recording`.
+
+ObsPy-style: every format has a cheap "is this my format?" check on the header and the first
+data rows, and :func:`read_recording` takes the first format in :data:`FORMATS` whose check
+passes (or the one forced by ``fmt``).
+
+Both formats are a text table with a header line naming the columns:
+
+``"text"``
+    Accelerations in m/s^2 (docs/design.md §5): columns t (s), a_t, a_n.
+``"counts"``
+    Raw ADIS16006 counts, 12-bit offset binary (docs/design.md §3 item 1), converted to m/s^2 with a
+    per-axis offset and scale (default 2048 counts at 0 g, 256 counts per g) that a
+    calibration file may override.
+
+The table may be separated by commas, semicolons, tabs or whitespace (sniffed from the header
+line); lines starting with ``#`` and blank lines are skipped. In a semicolon-separated file a
+decimal comma is accepted. Every problem raises :class:`~pendulum_id.core.errors.InputError` with
+a one-line message naming the file and, where it applies, the line and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from itertools import repeat
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pendulum_id.core.errors import InputError
+from pendulum_id.core.physics import (ADIS_COUNTS_PER_G, ADIS_MAX_COUNT, ADIS_ZERO_COUNT, STANDARD_GRAVITY,
+                      counts_to_acceleration)
+from pendulum_id.core.recording import Recording
+from pendulum_id.core.validation import check_positive
+
+__all__ = ["FORMATS", "read_recording", "load_calibration", "default_calibration"]
+
+#: Header names (after normalisation) recognised for each column, in order of preference.
+ALIASES: dict[str, tuple[str, ...]] = {
+    "t": ("t", "time"),
+    "a_t": ("a_t", "at", "x", "ax"),
+    "a_n": ("a_n", "an", "y", "ay"),
+}
+_ROLE_WORDS = {"t": "time", "a_t": "tangential", "a_n": "normal"}
+#: Number of data rows the format checks look at.
+HEAD_ROWS = 50
+_QUOTES = "\"'"
+_UNIT = re.compile(r"\s*[(\[][^)\]]*[)\]]$")
+
+
+# ----------------------------------------------------------------------------- file and header
+
+def _read_text(path: Path, name: str) -> str:
+    """The file's text, or an InputError saying why it cannot be had."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{name}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{name}: is a directory, not a file") from None
+    except PermissionError:
+        raise InputError(f"{name}: permission denied") from None
+    except OSError as e:
+        raise InputError(f"{name}: cannot read: {e.strerror or e}") from None
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        line = raw.count(b"\n", 0, nul) + 1
+        raise InputError(f"{name}:{line}: not a text file (binary data)")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise InputError(f"{name}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
+
+
+def _normalize(name: str) -> str:
+    """Column name for matching: no quotes, surrounding blanks or trailing unit; lower case."""
+    s = name.strip().strip(_QUOTES).strip()
+    s = _UNIT.sub("", s).strip().strip(_QUOTES).strip()
+    return s.lower()
+
+
+def _sniff_delimiter(header: str) -> str | None:
+    """The first of ``,``, ``;``, tab found in the header line; None means whitespace."""
+    return next((d for d in (",", ";", "\t") if d in header), None)
+
+
+def _split_header(header: str, delimiter: str | None) -> list[str]:
+    """Header fields; with whitespace separation a unit like ``(m / s^2)`` stays attached."""
+    if delimiter is not None:
+        return [f.strip().strip(_QUOTES).strip() for f in header.split(delimiter)]
+    out: list[str] = []
+    for tok in header.split():
+        unclosed = out and (out[-1].count("(") + out[-1].count("[")
+                            > out[-1].count(")") + out[-1].count("]"))
+        if out and (tok[0] in "([" or unclosed):
+            out[-1] += " " + tok
+        else:
+            out.append(tok)
+    return [f.strip(_QUOTES) for f in out]
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+# ----------------------------------------------------------------------------- columns
+
+def _find_columns(names: list[str], columns: str | Sequence[str] | None,
+                  name: str) -> dict[str, int | None]:
+    """Index of the time (or None), tangential and normal column in the header."""
+    keys = [_normalize(n) for n in names]
+    listing = ", ".join(names)
+    if columns is None:
+        cols = {role: next((keys.index(a) for a in aliases if a in keys), None)
+                for role, aliases in ALIASES.items()}
+        for role in ("a_t", "a_n"):
+            if cols[role] is None:
+                raise InputError(f"{name}: no {_ROLE_WORDS[role]} column (looked for "
+                                 f"{', '.join(ALIASES[role])}); columns are: {listing}")
+        return cols
+    wanted = [c.strip() for c in columns.split(",")] if isinstance(columns, str) else list(columns)
+    if len(wanted) not in (2, 3):
+        raise InputError(f"{name}: --columns needs 2 names (tangential, normal) or 3 "
+                         f"(time, tangential, normal), got {len(wanted)}: {', '.join(wanted)}")
+    roles = ("t", "a_t", "a_n") if len(wanted) == 3 else ("a_t", "a_n")
+    cols: dict[str, int | None] = {"t": None}
+    for role, want in zip(roles, wanted):
+        if _normalize(want) not in keys:
+            raise InputError(f"{name}: no column {want!r} for {_ROLE_WORDS[role]}; "
+                             f"columns are: {listing}")
+        cols[role] = keys.index(_normalize(want))
+    return cols
+
+
+# ----------------------------------------------------------------------------- table body
+
+@dataclass
+class _Table:
+    """A parsed header and the lines under it.
+
+    ``rows`` indexes the data lines in ``body`` (no blank or comment lines), ``linenos`` holds
+    their line numbers in the file, ``text`` is the body for the fast pass.
+    """
+
+    name: str
+    delimiter: str | None
+    names: list[str]
+    cols: dict[str, int | None]
+    body: list[str]
+    rows: np.ndarray
+    linenos: np.ndarray
+    text: str
+
+    @property
+    def used(self) -> list[int]:
+        """Column indices of t (if any), a_t, a_n, in that order."""
+        return [i for i in self.cols.values() if i is not None]
+
+    def parse(self, rows: int | None = None) -> np.ndarray:
+        """Values of the used columns of the first ``rows`` data rows (all if None).
+
+        A fast numpy pass; only when it fails, a line-by-line pass that reports the bad line.
+        """
+        if rows is None:
+            fast = self._parse_fast()
+            if fast is not None:
+                return fast
+        return self._parse_slow([self.body[i] for i in self.rows[:rows]], self.linenos[:rows])
+
+    def _parse_fast(self) -> np.ndarray | None:
+        text, d = self.text, self.delimiter
+        if d is not None:
+            if _has_empty_field(text, d):
+                return None  # then a field holding two numbers could go unnoticed
+            text = text.replace(d, " ")
+            if d == ";":
+                text = text.replace(",", ".")
+        ncol = len(self.names)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")  # numpy < 2.x only warns on unparsed text
+                flat = np.fromstring(text, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+        if flat.size != len(self.rows) * ncol:
+            return None  # a field holding more than one token, e.g. '1 2'
+        values = flat.reshape(-1, ncol)[:, self.used]
+        return values if np.isfinite(values).all() else None
+
+    def _parse_slow(self, lines: list[str], linenos: np.ndarray) -> np.ndarray:
+        used = self.used
+        out = np.empty((len(lines), len(used)))
+        for r, (line, lineno) in enumerate(zip(lines, linenos)):
+            fields = line.split(self.delimiter)
+            for c, j in enumerate(used):
+                out[r, c] = self._number(fields[j], int(lineno), self.names[j])
+        return out
+
+    def _number(self, field: str, lineno: int, column: str) -> float:
+        s = field.strip().strip(_QUOTES).strip()
+        if self.delimiter == ";":
+            s = s.replace(",", ".")
+        where = f"{self.name}:{lineno}: field {column!r}"
+        if not s:
+            raise InputError(f"{where}: missing value")
+        try:
+            v = float(s)
+        except ValueError:
+            raise InputError(f"{where}: could not convert {s!r} to a number") from None
+        if not math.isfinite(v):
+            raise InputError(f"{where}: not a finite number ({s!r})")
+        return v
+
+
+def _has_empty_field(text: str, delimiter: str) -> bool:
+    """Whether some field between delimiters is empty or blank (checked at C speed)."""
+    d = delimiter
+    squeezed = text.replace(" ", "").replace("\t", "") if d != "\t" else text.replace(" ", "")
+    return (squeezed.startswith(d) or squeezed.endswith(d)
+            or any(pair in squeezed for pair in (d + d, "\n" + d, d + "\n", d + "\r")))
+
+
+def _open_table(text: str, name: str, columns: str | Sequence[str] | None) -> _Table:
+    """Find the header, the columns and the data lines; check every row's field count."""
+    lines = text.split("\n")
+    offset = 0
+    for h, line in enumerate(lines):
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
+        offset += len(line) + 1
+    else:
+        raise InputError(f"{name}: file is empty" if not text.strip()
+                         else f"{name}: no header line (only comments)")
+    header = lines[h].strip()
+    delimiter = _sniff_delimiter(header)
+    names = _split_header(header, delimiter)
+    if all(_is_number(f) for f in names):
+        raise InputError(f"{name}:{h + 1}: no header line: the first line holds numbers; "
+                         "add a header naming the columns, e.g. t,a_t,a_n")
+    cols = _find_columns(names, columns, name)
+
+    body, body_text = lines[h + 1:], text[offset + len(lines[h]) + 1:]
+    if delimiter is None:
+        nfields = np.fromiter(map(len, map(str.split, body)), np.int64, len(body))
+    else:
+        nfields = np.fromiter(map(str.count, body, repeat(delimiter)), np.int64, len(body)) + 1
+    for i in np.flatnonzero(nfields == 1):  # a blank line gives 1 field with a delimiter
+        if not body[i].strip():
+            nfields[i] = 0
+    keep = nfields > 0
+    comments = "#" in body_text
+    if comments:
+        keep &= ~np.fromiter((s.lstrip().startswith("#") for s in body), bool, len(body))
+    bad = np.flatnonzero(keep & (nfields != len(names)))
+    if bad.size:
+        i = bad[0]
+        raise InputError(f"{name}:{h + 2 + i}: {nfields[i]} fields, expected {len(names)} "
+                         f"({', '.join(names)})")
+    rows = np.flatnonzero(keep)
+    if rows.size == 0:
+        raise InputError(f"{name}: no data rows")
+    if comments:  # blank lines do not disturb the fast pass, comment lines do
+        body_text = "\n".join(body[i] for i in rows)
+    return _Table(name, delimiter, names, cols, body, rows, rows + h + 2, body_text)
+
+
+# ----------------------------------------------------------------------------- calibration
+
+def default_calibration() -> dict[str, Any]:
+    """The ADIS16006 data-sheet calibration: 2048 counts at 0 g, 256 counts per g."""
+    axis = {"offset": ADIS_ZERO_COUNT, "counts_per_g": ADIS_COUNTS_PER_G}
+    return {"t": dict(axis), "n": dict(axis), "g": STANDARD_GRAVITY}
+
+
+def _cal_number(value: object, key: str, name: str, positive: bool) -> float:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or (positive and value <= 0):
+        kind = "a positive number" if positive else "a finite number"
+        raise InputError(f"{name}: {key} must be {kind}, got {value!r}")
+    return float(value)
+
+
+def load_calibration(calibration: str | Path | Mapping[str, Any]) -> dict[str, Any]:
+    """Read and check a counts calibration.
+
+    Parameters
+    ----------
+    calibration : str, Path or mapping
+        A TOML or JSON file (chosen by the suffix ``.toml``/``.json``, else by the content),
+        or the mapping itself: ``{"t": {"offset": 2050.0, "counts_per_g": 255.0},
+        "n": {...}, "g": 9.81}``. ``x``/``y`` are accepted for ``t``/``n``; every key is
+        optional and defaults to :func:`default_calibration`.
+
+    Returns
+    -------
+    dict
+        ``{"t": {"offset", "counts_per_g"}, "n": {...}, "g"}`` with float values.
+
+    Raises
+    ------
+    InputError
+        Unreadable or malformed file, unknown key, non-numeric value, scale or g <= 0.
+    """
+    if isinstance(calibration, Mapping):
+        name, data = "calibration", calibration
+    else:
+        path = Path(calibration)
+        name = str(calibration)
+        text = _read_text(path, name)
+        as_json = (path.suffix.lower() == ".json"
+                   or (path.suffix.lower() != ".toml" and text.lstrip().startswith("{")))
+        try:
+            data = json.loads(text) if as_json else tomllib.loads(text)
+        except json.JSONDecodeError as e:
+            raise InputError(f"{name}:{e.lineno}: invalid JSON: {e.msg}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise InputError(f"{name}: invalid TOML: {e}") from None
+        if not isinstance(data, dict):
+            raise InputError(f"{name}: expected a table of axes t, n (or x, y) and g")
+    cal = default_calibration()
+    seen: dict[str, str] = {}
+    for key, value in data.items():
+        axis = {"t": "t", "x": "t", "n": "n", "y": "n"}.get(key)
+        if key == "g":
+            cal["g"] = _cal_number(value, "g", name, positive=True)
+            continue
+        if axis is None:
+            raise InputError(f"{name}: unknown key {key!r} (allowed: t, n, x, y, g)")
+        if axis in seen:
+            raise InputError(f"{name}: both {seen[axis]!r} and {key!r} given for axis {axis}")
+        seen[axis] = key
+        if not isinstance(value, Mapping):
+            raise InputError(f"{name}: {key} must be a table with offset and counts_per_g")
+        for field, v in value.items():
+            if field not in ("offset", "counts_per_g"):
+                raise InputError(f"{name}: unknown key '{key}.{field}' "
+                                 "(allowed: offset, counts_per_g)")
+            cal[axis][field] = _cal_number(v, f"{key}.{field}", name,
+                                           positive=field == "counts_per_g")
+    return cal
+
+
+# ----------------------------------------------------------------------------- formats
+
+def _is_text(table: _Table, head: np.ndarray) -> bool:
+    """Any table with the columns found: accelerations in m/s^2 (the fallback)."""
+    return True
+
+
+def _is_counts(table: _Table, head: np.ndarray) -> bool:
+    """Header names x and y, and every head value of them an integer in 0..4095."""
+    names = tuple(_normalize(table.names[table.cols[role]]) for role in ("a_t", "a_n"))
+    return names == ("x", "y") and _bad_counts(head[:, -2:]).size == 0
+
+
+def _bad_counts(counts: np.ndarray) -> np.ndarray:
+    """Indices (flat) of values that are not integers in 0..4095."""
+    ok = (counts == np.round(counts)) & (counts >= 0) & (counts <= ADIS_MAX_COUNT)
+    return np.flatnonzero(~ok)
+
+
+def _convert_text(table: _Table, values: np.ndarray,
+                  cal: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Accelerations as written (m/s^2)."""
+    return values[:, -2], values[:, -1]
+
+
+def _convert_counts(table: _Table, values: np.ndarray,
+                    cal: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Counts checked to be 12-bit integers, then converted with the calibration."""
+    cal = cal or default_calibration()
+    out = []
+    for role, axis, counts in zip(("a_t", "a_n"), ("t", "n"), (values[:, -2], values[:, -1])):
+        bad = _bad_counts(counts)
+        if bad.size:
+            i = bad[0]
+            value = np.format_float_positional(counts[i], trim="-")
+            raise InputError(f"{table.name}:{table.linenos[i]}: field "
+                             f"{table.names[table.cols[role]]!r}: {value} is not a "
+                             f"12-bit count (an integer 0..{ADIS_MAX_COUNT})")
+        out.append(counts_to_acceleration(counts, cal[axis]["offset"], cal[axis]["counts_per_g"],
+                                          cal["g"]))
+    return out[0], out[1]
+
+
+@dataclass(frozen=True)
+class _Format:
+    """A format: its check on the header and first rows, and its conversion to m/s^2."""
+
+    is_format: Callable[[_Table, np.ndarray], bool]
+    convert: Callable[[_Table, np.ndarray, dict[str, Any] | None], tuple[np.ndarray, np.ndarray]]
+
+
+#: The formats, in the order they are tried when none is forced.
+FORMATS: dict[str, _Format] = {
+    "counts": _Format(_is_counts, _convert_counts),
+    "text": _Format(_is_text, _convert_text),
+}
+
+
+#: Three-axis phone / IMU formats, detected on the header before :data:`FORMATS` (see
+#: :mod:`kinds`): phyphox CSV exports ("Time (s)", "Linear Acceleration x (m/s^2)",
+#: "Acceleration x (m/s^2)", "Gyroscope x (rad/s)") and MetaMotion / mbient CSV
+#: ("elapsed (s)", "x-axis (g)", ...). They set ``meta["kind"]``, ``meta["xyz"]``.
+XYZ_FORMATS = ("phyphox", "mbient")
+
+
+# ----------------------------------------------------------------------------- entry point
+
+def read_recording(path: str | Path, *, rate: float | None = None,
+                   columns: str | Sequence[str] | None = None,
+                   calibration: str | Path | Mapping[str, Any] | None = None,
+                   fmt: str | None = None) -> Recording:
+    """Read a recording file (text in m/s^2 or raw ADIS16006 counts).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file. Messages name it as given.
+    rate : float, optional
+        Sample rate (Hz). Required when the file has no time column (t = arange(n)/rate);
+        with a time column it overrides 1/median(diff(t)) as the nominal rate.
+    columns : str or sequence of str, optional
+        Column names to use instead of the aliases, "time,tangential,normal" or a sequence of
+        3 names, or 2 names (tangential, normal) for no time column. Case-insensitive; units
+        in parentheses or brackets are ignored.
+    calibration : str, Path or mapping, optional
+        Counts calibration (see :func:`load_calibration`). Giving one means the file holds
+        counts.
+    fmt : {"text", "counts"}, optional
+        Force a format; None detects it (see :data:`FORMATS`).
+
+    Returns
+    -------
+    Recording
+        With ``meta``: ``source``, ``format``, ``columns`` (role -> header name, ``t`` None
+        without a time column), ``delimiter`` (``","``, ``";"``, ``"\\t"`` or ``" "`` for
+        whitespace) and ``calibration`` (the dict used for counts, else None).
+
+    Raises
+    ------
+    InputError
+        The file cannot be read or parsed, a column is missing, time does not increase,
+        a count is out of range, ``fmt`` is unknown or the calibration is bad.
+    ParameterError
+        ``rate`` is not a positive number.
+    """
+    name = str(path)
+    if fmt is not None and fmt not in FORMATS and fmt not in XYZ_FORMATS:
+        raise InputError(f"{name}: unknown format {fmt!r} (known: {', '.join(FORMATS)})")
+    if rate is not None:
+        rate = check_positive("rate", rate)
+    cal = None
+    if calibration is not None:
+        if fmt == "text":
+            raise InputError(f"{name}: a calibration applies to raw counts, not to fmt='text'")
+        cal, fmt = load_calibration(calibration), "counts"
+
+    text = _read_text(Path(path), name)
+    if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
+        from pendulum_id.io.kinds import read_xyz, sniff_format       # phone / IMU three-axis formats
+        head = next((ln for ln in text.split("\n")
+                     if ln.strip() and not ln.lstrip().startswith("#")), "")
+        info = sniff_format(head)
+        if info is not None and fmt in (None, info["format"]):
+            rec = read_xyz(text, name, info, Path(path))
+            if rate is not None:
+                rec.sample_rate = rate
+            return rec
+        if fmt is not None:
+            raise InputError(f"{name}: not a {fmt} file (header: {head.strip()[:80]})")
+    table = _open_table(text, name, columns)
+    if table.cols["t"] is None and rate is None:
+        raise InputError(f"{name} has no time column: give --rate HZ")
+    if fmt is None:
+        head = table.parse(HEAD_ROWS)
+        fmt = next(f for f, form in FORMATS.items() if form.is_format(table, head))
+    values = table.parse()
+    a_t, a_n = FORMATS[fmt].convert(table, values, cal)
+
+    if table.cols["t"] is None:
+        t = np.arange(len(values)) / rate
+    else:
+        t = values[:, 0]
+        step = np.diff(t)
+        bad = np.flatnonzero(step <= 0)
+        if bad.size:
+            i = bad[0] + 1
+            raise InputError(f"{name}:{table.linenos[i]}: time does not increase "
+                             f"({float(t[i])!r} after {float(t[i - 1])!r})")
+        if rate is None:
+            if step.size == 0:
+                raise InputError(f"{name}: only one data row: give --rate HZ")
+            rate = 1.0 / float(np.median(step))
+    meta = {
+        "source": name,
+        "format": fmt,
+        "columns": {role: None if i is None else table.names[i] for role, i in table.cols.items()},
+        "delimiter": table.delimiter or " ",
+        "calibration": (cal or default_calibration()) if fmt == "counts" else None,
+    }
+    return Recording(t, a_t, a_n, rate, meta)

@@ -1,0 +1,220 @@
+"""Sinks at the edge: the JSON summary, the angle file and the text tables.
+
+Files are written to a temporary file in the target folder and renamed into place, so a
+failed run never leaves a half-written output behind.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, TYPE_CHECKING
+
+import numpy as np
+
+from pendulum_id.core.errors import InputError
+from pendulum_id.core.serialize import jsonable
+
+if TYPE_CHECKING:
+    from pendulum_id.core.result import Course, Result
+
+ANGLE_HEADER = "t,phi_deg,omega_rad_s,epsilon_rad_s2,mode"
+
+
+class StagedOutputs:
+    """Several output files that appear together or not at all.
+
+    Each :meth:`add` writes to a temporary file in the target folder; :meth:`commit` renames
+    them all into place. Used as a context manager, an error discards every temporary file and
+    leaves the folders as they were.
+
+    Examples
+    --------
+    >>> with StagedOutputs() as out:                       # doctest: +SKIP
+    ...     out.add("a.json", lambda fh: fh.write("{}"))
+    ...     out.add("b.csv", lambda fh: fh.write("t\\n"))
+    """
+
+    def __init__(self) -> None:
+        self._staged: list[tuple[str, Path]] = []
+
+    def add(self, path: str | os.PathLike, write: Callable[[IO[str]], None]) -> None:
+        """Write one file through ``write(fh)`` to its temporary file.
+
+        Raises
+        ------
+        InputError
+            The folder does not exist or is not writable (the message names the path).
+        """
+        path = Path(path)
+        folder = path.parent if str(path.parent) else Path(".")
+        if path.is_dir():
+            raise InputError(f"{path}: cannot write: is a directory")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        self._staged.append((tmp, path))
+        try:
+            os.fchmod(fd, 0o666 & ~_umask())      # the permissions a plain open() would give
+            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+                write(fh)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+    def commit(self) -> None:
+        """Rename every staged file into place."""
+        try:
+            for tmp, path in self._staged:
+                os.replace(tmp, path)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        finally:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove the temporary files not yet renamed."""
+        for tmp, _ in self._staged:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        self._staged = []
+
+    def __enter__(self) -> "StagedOutputs":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[str]], None]) -> None:
+    """Write one text file through ``write(fh)`` to a temporary file, then rename it to ``path``.
+
+    Raises
+    ------
+    InputError
+        The folder does not exist or is not writable (the message names the path).
+    """
+    with StagedOutputs() as out:
+        out.add(path, write)
+
+
+def json_writer(data: dict) -> Callable[[IO[str]], None]:
+    """A writer of ``data`` as indented JSON (NaN written as null)."""
+    text = json.dumps(jsonable(data), indent=1, allow_nan=False)
+    return lambda fh: fh.write(text + "\n")
+
+
+def write_json(data: dict, path: str | os.PathLike) -> None:
+    """Write a dict as indented JSON, atomically."""
+    atomic_write(path, json_writer(data))
+
+
+def format_angle_rows(rows: np.ndarray) -> str:
+    """Rows (t, phi rad, omega, epsilon, mode) as CSV lines of the angle file (no header)."""
+    if len(rows) == 0:
+        return ""
+    out = np.empty((len(rows), 5))
+    out[:, 0] = rows[:, 0]
+    out[:, 1] = np.degrees(rows[:, 1])
+    out[:, 2:] = rows[:, 2:]
+    lines = [f"{t:.6f},{p:.5f},{w:.6f},{e:.5f},{int(m)}"
+             for t, p, w, e, m in out.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def angle_writer(course: Course) -> Callable[[IO[str]], None]:
+    """A writer of the angle course ``t,phi_deg,omega_rad_s,epsilon_rad_s2,mode``.
+
+    Undefined values (mode 0, before the first identification) are written as ``nan``.
+    """
+    def write(fh: IO[str]) -> None:
+        fh.write(ANGLE_HEADER + "\n")
+        rows = course.rows
+        for start in range(0, len(rows), 100_000):
+            fh.write(format_angle_rows(rows[start:start + 100_000]))
+    return write
+
+
+def write_angle_csv(course: Course, path: str | os.PathLike) -> None:
+    """Write the angle course (see :func:`angle_writer`), atomically."""
+    atomic_write(path, angle_writer(course))
+
+
+def _f(x: float | None, fmt: str) -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, fmt)
+
+
+def format_tables(result: Result) -> str:
+    """The paper's Table 1 and Table 2, with units in the headers, and the events."""
+    d = result.to_dict()
+    lines = [f"source: {d['source'] or '-'}   method: {d['method']}   "
+             f"sample rate: {d['sample_rate_hz']:.3f} Hz   radius: "
+             f"{_f(d['radius_m'], '.4f')} m"]
+    rel = f"{d['release_t']:.3f} s at {d['static_angle_deg']:.2f} deg" \
+        if d["release_t"] is not None else "not seen (swinging from the start)"
+    stop = f"{d['stop_t']:.3f} s" if d["stop_t"] is not None else "not reached"
+    lines.append(f"release: {rel}   stop: {stop}   amplitudes: {len(d['amplitudes'])}   "
+                 f"periods: {len(d['periods'])}")
+    t1 = d["table1"]
+    lines += ["", "Table 1 - parameters for the prediction "
+              + ("(from the switch to mode 2)" if t1 and t1["reached_mode2"]
+                 else "(moving averages at the last amplitude; mode 2 not reached)"),
+              f"  {'t [s]':>10} {'last amplitude [deg]':>21} {'T [s]':>9} "
+              f"{'omega1 [rad/s]':>15} {'delta [1/s]':>12}"]
+    if t1:
+        lines.append(f"  {t1['t']:10.3f} {t1['last_amplitude_deg']:21.3f} "
+                     f"{t1['period_s']:9.5f} {t1['omega1_rad_s']:15.5f} "
+                     f"{t1['delta_per_s']:12.6f}")
+    n = d["table2_count"]
+    lines += ["", "Table 2 - identified parameters",
+              f"  {'':16} {'left':>12} {'right':>12} {'average':>12}"]
+    for key, label, fmt in (("period_s", "T [s]", ".5f"), ("omega1_rad_s", "omega1 [rad/s]", ".5f"),
+                            ("delta_per_s", "delta [1/s]", ".6f")):
+        v = d[key]
+        lines.append(f"  {label:16} {_f(v['left'], fmt):>12} {_f(v['right'], fmt):>12} "
+                     f"{_f(v['average'], fmt):>12}")
+    lines.append(f"  {'periods used':16} {n['left']:>12} {n['right']:>12} {n['average']:>12}")
+    pred = [p["error_deg"] for p in d["predictions"] if p["mode"] == 1]
+    if pred:
+        e = np.array(pred)
+        lines += ["", f"prediction error (mode 1, eq. 6): {len(e)} amplitudes, mean "
+                  f"{e.mean():+.3f} deg, RMS {np.sqrt(np.mean(e**2)):.3f} deg, "
+                  f"range {e.min():+.3f} .. {e.max():+.3f} deg"]
+    pm, dm, sm = d.get("period_model"), d.get("damping"), d.get("sensor")
+    if pm:
+        lines += ["", f"small-amplitude period T0 = {pm['T0_s']:.5f} +- {pm['T0_se_s']:.5f} s, "
+                  f"L_eq = {pm['L_eq_m']:.5f} +- {pm['L_eq_se_m']:.5f} m, a_t polarity "
+                  f"{pm['tangential_sign']:+d} (sensor {'inside' if pm['tangential_sign'] > 0 else 'beyond'}"
+                  " the centre of oscillation)"]
+        lines.append("  period at amplitude: " + ", ".join(
+            f"{x['amplitude_deg']:.0f} deg {x['period_s']:.5f} s" for x in pm["period_at_amplitude"]))
+    if dm:
+        terms = [f"{k} {dm[v]:.5g}" + (f" +- {dm['se'][k]:.2g}" if k in dm["se"] else "")
+                 for k, v in (("viscous", "viscous_per_s"), ("quadratic", "quadratic_per_rad"),
+                              ("dry", "dry_rad_s2")) if dm[v]]
+        lines.append(f"damping law: {dm['law']} ({', '.join(terms) or 'none'}; viscous in 1/s, "
+                     "quadratic in 1/rad, dry in rad/s^2)")
+    if sm:
+        lines.append(f"sensor: gains {sm['gain_t']:.4f} (t), {sm['gain_n']:.4f} (n); "
+                     f"misalignment {sm['misalignment_deg']:+.2f} deg; bias {sm['bias_t_m_s2']:+.4f}"
+                     f" (t), {sm['bias_n_m_s2']:+.4f} (n) m/s^2; drift {sm['bias_drift_t_m_s2']:+.4f}, "
+                     f"{sm['bias_drift_n_m_s2']:+.4f} m/s^2; noise {sm['noise_t_m_s2']:.4f}, "
+                     f"{sm['noise_n_m_s2']:.4f} m/s^2")
+    lines += ["", "cleaning: " + result.cleaning.summary()]
+    lines += [f"warning: {w}" for w in d["warnings"]]
+    return "\n".join(lines)

@@ -1,0 +1,179 @@
+"""The one interface every identification method has, and the registry that picks one.
+
+A method is a small object with explicit state, fed blocks of samples (the same update code
+for a whole recording in one block and for what a live link delivers)::
+
+    method = make_method(config, kind="specific_force")
+    for t, a_t, a_n in blocks:
+        rows = method.feed(t, a_t, a_n)     # the (provisional) angle course of this block
+        method.status()                     # a typed snapshot for a status line or a page
+    result = method.finish()
+
+The registry maps each kind of data (``Recording.meta["kind"]``) to the methods that read it;
+:func:`method_class` is the one routing by kind that the API and every command use.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, fields
+from typing import Any, ClassVar
+
+import numpy as np
+
+from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.core.errors import ParameterError
+from pendulum_id.core.result import Course, Result
+
+__all__ = ["KINDS", "COMMON_OPTIONS", "Method", "Status", "check_options", "method_class",
+           "methods_for", "register"]
+
+#: The kinds of data a recording may hold: specific force (an accelerometer with gravity
+#: included), linear acceleration (gravity removed by the device), angular rate (gyroscope).
+KINDS = ("specific_force", "linear_acceleration", "angular_rate")
+#: Settings every method honours (or needs no more than to pass on).
+COMMON_OPTIONS = frozenset({"sample_rate", "radius", "method", "g"})
+
+
+@dataclass(frozen=True)
+class Status:
+    """What a method knows so far, for a status line or a live page.
+
+    Fields a method does not know are None (``turning_points`` 0).
+    """
+
+    state: str | None = None            # "waiting" (for the release), "swinging", "stopped"
+    turning_points: int = 0
+    amplitude_deg: float | None = None  # the last measured amplitude and its time
+    amplitude_t: float | None = None
+    period_s: float | None = None       # moving averages of T, omega1, delta
+    omega1_rad_s: float | None = None
+    delta_per_s: float | None = None
+    released_t: float | None = None
+    stop_t: float | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class Method:
+    """Base class of the identification methods.
+
+    Subclasses set :attr:`name`, :attr:`kinds` (the data kinds they read) and :attr:`options`
+    (the :class:`AnalysisConfig` fields they honour beyond :data:`COMMON_OPTIONS`), and
+    implement :meth:`feed`, :meth:`finish` and :meth:`status`.
+
+    Parameters
+    ----------
+    config : AnalysisConfig
+        The settings; ``config.sample_rate`` is the nominal rate of the samples fed.
+    source : str
+        A name for the data (file name, link address), copied into the result.
+    meta : mapping, optional
+        The recording's metadata (``Recording.meta``), for a method that needs more than the
+        two channels (the free-swing analysis: the three axes, run boundaries).
+    """
+
+    name: ClassVar[str] = ""
+    kinds: ClassVar[tuple[str, ...]] = ()
+    options: ClassVar[frozenset[str]] = frozenset()
+    #: what the method does, one line (``--help`` and error messages)
+    summary: ClassVar[str] = ""
+
+    def __init__(self, config: AnalysisConfig, source: str = "",
+                 meta: Mapping[str, Any] | None = None) -> None:
+        self.config = config
+        self.source = source
+        self.meta = dict(meta or {})
+        self.course = Course()          # every row fed so far (and those finish added)
+
+    def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
+        """Process one block of samples; returns the angle course rows it produced."""
+        raise NotImplementedError
+
+    def finish(self) -> Result:
+        """End of the stream: flush and return the result (the same on a second call)."""
+        raise NotImplementedError
+
+    def status(self) -> Status:
+        """A snapshot of what the method knows so far."""
+        return Status()
+
+    def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Result:
+        """Batch use: feed the arrays as one block and finish."""
+        self.feed(t, a_t, a_n)
+        return self.finish()
+
+
+#: kind -> {method name -> class}; filled by :func:`register` (see ``methods/__init__.py``)
+_REGISTRY: dict[str, dict[str, type[Method]]] = {k: {} for k in KINDS}
+#: kind -> the method used when the user names none (or names "improved", the best one)
+_DEFAULT: dict[str, str] = {}
+
+
+def register(cls: type[Method], *, default_for: Iterable[str] = ()) -> type[Method]:
+    """Add ``cls`` to the registry under its name, for each of its kinds."""
+    for kind in cls.kinds:
+        _REGISTRY[kind][cls.name] = cls
+    for kind in default_for:
+        _DEFAULT[kind] = cls.name
+    return cls
+
+
+def methods_for(kind: str) -> dict[str, type[Method]]:
+    """The methods that read data of ``kind`` (name -> class)."""
+    if kind not in _REGISTRY:
+        raise ParameterError(f"kind must be one of {', '.join(map(repr, KINDS))}, got {kind!r}")
+    return dict(_REGISTRY[kind])
+
+
+def method_class(method: str | None, kind: str = "specific_force") -> type[Method]:
+    """The method class for ``method`` on data of ``kind``.
+
+    ``None`` and ``"improved"`` mean the best method for that kind (the equation-of-motion
+    fit for specific force, the free-swing analysis for gravity-free or gyroscope data).
+    """
+    available = methods_for(kind)
+    if method is None or (method == "improved" and method not in available):
+        method = _DEFAULT[kind]
+    if method not in available:
+        known = {name: c for k in _REGISTRY.values() for name, c in k.items()}
+        if method in known:
+            raise ParameterError(
+                f"method {method!r} cannot analyse {kind} data (it reads "
+                f"{' or '.join(known[method].kinds)}); for {kind} use one of "
+                f"{', '.join(map(repr, sorted(available)))}")
+        raise ParameterError(f"method must be one of {', '.join(map(repr, sorted(known)))}, "
+                             f"got {method!r}")
+    return available[method]
+
+
+def check_options(cls: type[Method], given: Iterable[str] | Mapping[str, str]) -> None:
+    """Reject a setting in ``given`` (AnalysisConfig field names) that ``cls`` cannot honour.
+
+    ``given`` may map each field name to the name the user gave it (``"q_t"`` to ``"--q-t"``),
+    which the message then shows.
+    """
+    valid = {f.name for f in fields(AnalysisConfig)}
+    shown_as = dict(given) if isinstance(given, Mapping) else {name: name for name in given}
+    for name, shown in shown_as.items():
+        if name not in valid:
+            raise ParameterError(f"unknown analysis option {name!r}; known: "
+                                 f"{', '.join(sorted(valid))}")
+        if name in COMMON_OPTIONS or name in cls.options:
+            continue
+        takers = sorted({c.name for k in _REGISTRY.values() for c in k.values()
+                         if name in c.options})
+        hint = f" (an option of the {' and '.join(takers)} method)" if takers else ""
+        raise ParameterError(f"{shown}: the {cls.name} method does not use this option"
+                             f"{hint}; {cls.summary}")
+
+
+def make_method(config: AnalysisConfig, kind: str = "specific_force", source: str = "",
+                given: Iterable[str] | Mapping[str, str] = (),
+                meta: Mapping[str, Any] | None = None) -> Method:
+    """The method ``config.method`` names for data of ``kind``, checked against ``given``
+    (the settings the user gave, see :func:`check_options`)."""
+    cls = method_class(config.method, kind)
+    check_options(cls, given)
+    return cls(config, source=source, meta=meta)

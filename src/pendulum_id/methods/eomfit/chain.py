@@ -1,0 +1,423 @@
+"""The improved method: the equation of motion fitted to both channels around every turning
+point, with a sensor model and a damping law shared by the whole recording.
+
+Steps (each in the module named):
+1. cleaning (:mod:`clean`), then the paper's method as a coarse pass (:mod:`pipeline`): the
+   release, the turning points it can see, a first period and damping;
+2. the chain of windows: one per turning point from the release to the end, where the coarse
+   pass missed one (small amplitudes) its time and amplitude are predicted from the last;
+3. the joint fit (:mod:`fit`): A_k, t_k, omega0, the sensor model;
+4. the damping law from the amplitudes (:mod:`damping`), and the fit again with it (under
+   strong dry friction from a chain restarted by the law below 5 deg, :func:`reseed_tail`);
+5. the angle at every sample from the window models (:mod:`estimate`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pendulum_id.core import physics
+from pendulum_id.methods.eomfit.damping import DampingFit, fit_damping, half_swing_loss
+from pendulum_id.core.errors import NoSwingError
+from pendulum_id.methods.paper.events import robust_noise
+from pendulum_id.methods.eomfit.fit import (FitReport, FitState, Samples, SensorModel, Windows,
+                  _grid, bin_samples, fit)
+from pendulum_id.methods.eomfit.motion import DampingLaw, integrate_half_swings, period_at_amplitude, strong_dry
+
+#: Width of the time bins the fit works on (s); at most this, at least one sample interval.
+BIN_WIDTH = 0.01
+#: Samples this close to the coarse release (s) are fitted one by one, not in bins (the
+#: coarse release is within about 25 ms).
+RAW_AROUND_RELEASE = 0.05
+#: A damping law identified again that changes the loss per half swing by less than this
+#: (rad) stands: no fit again with it.
+LAW_TOLERANCE = math.radians(0.005)
+#: At most this many rounds of identifying the damping law and fitting with it.
+LAW_ROUNDS = 4
+#: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
+WINDOW = 0.75
+
+
+@dataclass
+class ImprovedFit:
+    """The fitted windows and everything the result needs from them."""
+
+    state: FitState
+    report: FitReport
+    samples: Samples
+    t_first: float
+    t_last: float
+    release_t: float | None
+    damping: DampingFit | None = None
+
+
+def coarse_omega0(coarse) -> float:
+    """omega0 from the coarse periods: T(A) = 4 K(sin^2(A/2))/omega0 solved for omega0."""
+    if not coarse.periods:
+        raise NoSwingError("no period found")
+    vals = [float(period_at_amplitude(0.5 * (abs(p.amplitude1) + abs(p.amplitude2)), 1.0))
+            / p.period for p in coarse.periods]
+    return float(np.median(vals))
+
+
+def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
+    """Exponential decay rate (1/s, <= 0) of the coarse amplitudes: a line through ln|A|."""
+    sel = [(tp.t, math.log(abs(tp.angle))) for tp in tps if abs(tp.angle) >= min_amplitude]
+    if len(sel) < 4:
+        return 0.0
+    t, la = np.array(sel).T
+    return min(float(np.polyfit(t, la, 1)[0]), 0.0)
+
+
+def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
+                min_amplitude: float = math.radians(0.05)) -> tuple[np.ndarray, np.ndarray]:
+    """Turning times and amplitudes from the first coarse turning point to the end.
+
+    A coarse turning point within a sixth of a period of the predicted one, on the other side,
+    is taken; otherwise the prediction (half a period of the current amplitude later, the
+    amplitude decayed by exp(delta T/2)).
+    """
+    ct = np.array([tp.t for tp in coarse_tps])
+    ca = np.array([tp.angle for tp in coarse_tps])
+    t, a = float(ct[0]), float(ca[0])
+    ts, amps = [t], [a]
+    if not math.isfinite(delta):
+        delta = 0.0
+    max_steps = int(4.0 * (t_end - t) * omega0 / math.pi) + 10     # half periods, generously
+    for _ in range(max_steps):
+        half = 0.5 * float(period_at_amplitude(abs(a), omega0))
+        t_pred = t + half
+        a_pred = -a * math.exp(delta * half)
+        if t_pred + 0.5 * half > t_end or abs(a_pred) < min_amplitude:
+            break
+        j = int(np.searchsorted(ct, t_pred))
+        best = None
+        for i in (j - 1, j):
+            if 0 <= i < len(ct) and abs(ct[i] - t_pred) < half / 3 and ca[i] * a < 0:
+                if best is None or abs(ct[i] - t_pred) < abs(ct[best] - t_pred):
+                    best = i
+        if best is not None:
+            t, a = float(ct[best]), float(ca[best])
+        else:
+            t, a = t_pred, a_pred
+        ts.append(t)
+        amps.append(a)
+    return np.array(ts), np.array(amps)
+
+
+def extend_back(t0: np.ndarray, amp: np.ndarray, omega0: float, delta: float,
+                t_start: float) -> tuple[np.ndarray, np.ndarray]:
+    """Prepend the turning points the coarse pass missed between ``t_start`` and the first."""
+    ts, amps = list(t0), list(amp)
+    while True:
+        half = 0.5 * float(period_at_amplitude(abs(amps[0]), omega0))
+        if ts[0] - half < t_start + 0.5 * half:
+            break
+        ts.insert(0, ts[0] - half)
+        amps.insert(0, -amps[0] * math.exp(-delta * half))
+    return np.array(ts), np.array(amps)
+
+
+def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: float,
+                  release_t: float | None, window: float = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample index ranges of the windows: WINDOW periods either side of each turning point
+    (but not before the release, where the arm was held)."""
+    half = (window or WINDOW) * period_at_amplitude(np.abs(amp), omega0)
+    lo = t0 - half
+    if release_t is not None:
+        lo = np.maximum(lo, release_t)
+    hold = np.zeros(len(t0), bool)
+    if release_t is not None and len(t0):
+        hold[0] = True                      # the first swing starts from the held arm
+        lo[0] = float(samples.t[0])       # the whole rest: it ties the sensor to the angle
+    hi = t0 + half
+    start = np.searchsorted(samples.t, lo)
+    stop = np.searchsorted(samples.t, hi)
+    return start, stop, hold
+
+
+def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
+                  radius: float, coarse, g: float = physics.STANDARD_GRAVITY,
+                  law: DampingLaw | None = None) -> ImprovedFit:
+    """Run steps 2-4 on cleaned samples, given the coarse (paper) result."""
+    if len(coarse.turning_points) < 3:
+        raise NoSwingError("too few turning points for the improved method")
+    omega0 = coarse_omega0(coarse)
+    release_t = coarse.release.t if coarse.release else None
+    # coarse turning points from the first one after the release (the first comes half a
+    # period after it: anything much earlier is the release itself seen through the filter)
+    quarter = 0.25 * 2.0 * math.pi / omega0
+    tps = [tp for tp in coarse.turning_points
+           if release_t is None or tp.t > release_t + quarter]
+    if not tps:
+        raise NoSwingError("no turning point after the release")
+    delta = coarse_decay(tps)
+    width = max(BIN_WIDTH, 1.0 / sample_rate)
+    # the samples around the release one by one: phi'' steps there (by 6.6 m/s^2 in a_t at
+    # 60 deg), and a bin holding the step matches no smooth model of the bin
+    raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
+        if release_t is not None else None
+    samples = bin_samples(t, a_t, a_n, width, raw)
+    t0, amp = build_chain(tps, omega0, delta, float(t[-1]))
+    t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
+                          else float(t[0]))
+    start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
+    keep = (stop - start) >= 8
+    wins = Windows(t0[keep], amp[keep], start[keep], stop[keep], hold[keep])
+    rests = []          # the rest before release is in the first window (held there)
+    sigma = np.array([robust_noise(a_t), robust_noise(a_n)])
+    sigma = np.maximum(sigma, 1e-3)
+    t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
+    law_given = law
+    law = law or DampingLaw(viscous=-delta)
+    state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, radius,
+                     g, rests, sigma)
+    state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
+    state.sigma = residual_sigma(rep, samples, state)
+    state, rep = fit(state, samples, max_iter=3, fit_sensor=False)
+    for _ in range(4):                      # mend the chain where a window went astray
+        state, n_bad = repair_chain(state, rep)
+        if not n_bad:
+            break
+        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
+        state, rep = fit(state, samples, max_iter=6, fit_sensor=False)
+    state = trim_tail(state, rep)           # windows past the end of the visible swing
+    state, rep = fit(state, samples, max_iter=30)
+    state.sigma = residual_sigma(rep, samples, state)
+    inside = (float(t[0]), float(t[-1]))
+    damping = None
+    if law_given is None:
+        # the damping law from the amplitudes, then the fit again with it, until the law
+        # stands: the first law comes from windows below 5 deg that still follow the coarse
+        # exponential decay (under dry friction that law has mu 10-70 % low). Each round
+        # starts from the windows and the sensor model fitted before the first: the scale of
+        # the amplitudes is weakly held by the data (with a small release near the centre of
+        # oscillation, only by the pendulum's nonlinearity), and a wrong law bends the gains
+        # and amplitudes along it by several percent, which later rounds undo only slowly.
+        sensor0, windows0 = state.sensor, state.windows
+        for _ in range(LAW_ROUNDS):
+            sig = significant(state, rep) & within_data(state, *inside)
+            new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
+            if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
+                                                  state.w02) < LAW_TOLERANCE:
+                break                       # the law stands: no need to fit again
+            damping = new
+            state.law = damping.law
+            state.sensor, state.windows = sensor0, windows0
+            state = reseed_tail(state, float(t[-1]))
+            # under dry friction the longer windows reach over steps of a_t that the fit
+            # handles less well: the turning point's own swing only (when dry friction takes
+            # more than 0.05 deg a half swing)
+            window = 0.5 if strong_dry(state.law, state.w02) else None
+            state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02),
+                                        release_t, window)
+            state, rep = fit(state, samples, max_iter=15)
+            state, rep = mend_chain(state, rep, samples, release_t, window)
+    else:
+        state, rep = mend_chain(state, rep, samples, release_t, None)
+    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
+
+
+def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
+               window: float | None, rounds: int = 2) -> tuple[FitState, FitReport]:
+    """Windows that went astray in the last fit (:func:`repair_chain`) restarted where the
+    window before predicts them, and the fit again."""
+    for _ in range(rounds):
+        repaired, n_bad = repair_chain(state, rep)
+        if not n_bad:
+            break
+        state = repaired
+        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
+                                    window)
+        state, rep = fit(state, samples, max_iter=10)
+    return state, rep
+
+
+def law_change(old: DampingLaw, new: DampingLaw, amplitudes: np.ndarray, w02: float) -> float:
+    """The largest change of the loss per half swing (rad) between two damping laws at
+    ``amplitudes``."""
+    a = np.abs(amplitudes)
+    return float(np.max(np.abs(half_swing_loss(a, w02, new) - half_swing_loss(a, w02, old)),
+                        initial=0.0))
+
+
+def model_release(state: FitState) -> tuple[float | None, float | None]:
+    """(time, angle) where the first window's swing leaves the held arm, by the model; None
+    where the first window holds no release or the swing does not reach it."""
+    w = state.windows
+    if not len(w) or not w.hold_back[0]:
+        return None, None
+    h, n = _grid(state, w.amp[:1], state.w02)
+    bwd = integrate_half_swings(w.amp[:1], -1, state.w02, state.law, h, n, hold=[True])
+    if not (np.isfinite(bwd.tau_turn[0]) and np.isfinite(bwd.phi_turn[0])):
+        return None, None
+    return float(w.t0[0] - bwd.tau_turn[0]), float(bwd.phi_turn[0])
+
+
+def last_swinging(sig: np.ndarray) -> int:
+    """Index of the last window with a swing before the first run of three without one."""
+    idx = np.flatnonzero(sig)
+    if not len(idx):
+        return -1
+    K = len(sig)
+    for k in idx:
+        if k + 3 < K and not sig[k + 1:k + 4].any():
+            return int(k)
+    return int(idx[-1])
+
+
+def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
+    """Drop the windows after the swing has faded into the noise (or stuck), but ``keep``."""
+    last = last_swinging(significant(state, rep))
+    n = min(len(state.windows), max(last + 1 + keep, 3))
+    if n == len(state.windows):
+        return state
+    w = state.windows
+    win = Windows(w.t0[:n], w.amp[:n], w.start[:n], w.stop[:n], w.hold_back[:n])
+    rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
+    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma)
+
+
+def reseed_tail(state: FitState, t_end: float,
+                min_amplitude: float = math.radians(5.0)) -> FitState:
+    """Under strong dry friction, restart the windows below ``min_amplitude`` from the motion
+    the identified law predicts.
+
+    The fits before the law is known follow the coarse decay, an exponential fitted to the
+    amplitudes of at least ``min_amplitude`` (:func:`coarse_decay`). Below them that is an
+    extrapolation, and under dry friction a poor one: the swing loses a fixed angle every
+    half swing and stops. The windows there settle where that law put them (too large, out
+    of step), and being the weakest in the chain they stay there and bend the sensor model.
+    From the last window above ``min_amplitude`` each turning point follows from the one
+    before by the equation of motion (:func:`predict_next`), until the swing sticks or the
+    data end; the windows after the stick are no swing and go.
+    """
+    w = state.windows
+    if not strong_dry(state.law, state.w02):
+        return state
+    big = np.flatnonzero(np.abs(w.amp) >= min_amplitude)
+    if not len(big) or big[-1] >= len(w) - 1:
+        return state
+    k = int(big[-1])
+    ts, amps = list(w.t0[:k + 1]), list(w.amp[:k + 1])
+    # the law's turning points from there on, at most as many as there were
+    for tn, an in follow_motion(state, ts[-1], amps[-1], len(w)):
+        if tn + 0.5 * (tn - ts[-1]) > t_end:
+            break
+        ts.append(tn)
+        amps.append(an)
+    n = len(ts)
+    hold = np.zeros(n, bool)
+    hold[:k + 1] = w.hold_back[:k + 1]
+    pad = np.zeros(n, np.int64)
+    win = Windows(np.array(ts), np.array(amps), pad, pad, hold)   # ranges set by the caller
+    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma)
+
+
+def within_data(state: FitState, t_first: float, t_last: float) -> np.ndarray:
+    """Windows whose turning point has data on both sides: one cut by the start or the end of
+    the recording is no measurement of it."""
+    w = state.windows
+    half = 0.5 * period_at_amplitude(np.abs(w.amp), math.sqrt(state.w02))
+    return (w.t0 - 0.6 * half >= t_first) & (w.t0 + 0.6 * half <= t_last)
+
+
+def significant(state: FitState, rep: FitReport) -> np.ndarray:
+    """Windows whose amplitude stands out of its uncertainty (a swing is still there)."""
+    amp = np.abs(state.windows.amp)
+    moving = state.w02 * np.sin(amp) > state.law.dry      # not held by dry friction
+    return moving & (amp > np.maximum(4.0 * rep.se_local[:, 0], math.radians(0.05)))
+
+
+def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t,
+                window: float | None = None) -> Windows:
+    start, stop, hold = window_ranges(samples, win.t0, win.amp, omega0, release_t, window)
+    return Windows(win.t0, win.amp, start, stop, hold)
+
+
+def residual_sigma(rep: FitReport, samples: Samples, state: FitState) -> np.ndarray:
+    """Noise per raw sample and channel from the window residuals (vibration included)."""
+    med = np.median(rep.rms_window, axis=0)
+    mean_count = float(np.median(samples.count))
+    return np.maximum(med * math.sqrt(mean_count), 1e-4)
+
+
+def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState:
+    """The windows, followed by the motion the model predicts from the last one to ``t_end``.
+
+    Past the last window the data held no swing the fit could see (it faded into the noise);
+    the course there is the identified motion carried on, not the last window's course frozen
+    at the end of its grid.
+    """
+    w = state.windows
+    if not len(w):
+        return state
+    ts, amps = [float(w.t0[-1])], [float(w.amp[-1])]
+    reach = 0.87 * float(period_at_amplitude(min(abs(amps[0]), 3.0), math.sqrt(state.w02)))
+    if ts[-1] + reach < t_end:
+        for tn, an in follow_motion(state, ts[-1], amps[-1], max_windows):
+            ts.append(tn)
+            amps.append(an)
+            if tn + reach >= t_end:
+                break
+    if len(ts) == 1:
+        return state
+    n = len(ts) - 1
+    pad = np.zeros(n, np.int64)
+    win = Windows(np.r_[w.t0, ts[1:]], np.r_[w.amp, amps[1:]], np.r_[w.start, pad],
+                  np.r_[w.stop, pad], np.r_[w.hold_back, np.zeros(n, bool)])
+    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma)
+
+
+def follow_motion(state: FitState, t: float, amp: float, limit: int):
+    """The turning points (time, angle) that follow (``t``, ``amp``) one after the other by the
+    equation of motion, at most ``limit``; they end where the swing sticks (dry friction)."""
+    for _ in range(limit):
+        tn, an = predict_next(state, np.array([t]), np.array([amp]))
+        if not (np.isfinite(tn[0]) and np.isfinite(an[0])) or tn[0] <= t:
+            return                          # stuck: it rests at (t, amp)
+        t, amp = float(tn[0]), float(an[0])
+        yield t, amp
+
+
+def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
+    """The next turning point (time, angle) after each (t0, amp), by the equation of motion."""
+    h, n = _grid(state, amp, state.w02)
+    fwd = integrate_half_swings(amp, 1, state.w02, state.law, h, n)
+    return t0 + fwd.tau_turn, fwd.phi_turn
+
+
+def repair_chain(state: FitState, rep: FitReport) -> tuple[FitState, int]:
+    """Replace windows that disagree with the motion predicted from the window before.
+
+    A window is kept when its fit is good (residual RMS within 1.6 sigma on both channels)
+    and its turning point lies where the previous one predicts it (within a tenth of a half
+    period, and 0.3 deg or 10 % of the amplitude); otherwise it restarts from the prediction.
+    """
+    win = state.windows
+    t0, amp = win.t0.copy(), win.amp.copy()
+    t_next, a_next = predict_next(state, t0, amp)
+    fit_ok = (rep.rms_window <= 1.6 * state.sigma / np.sqrt(3.0)).all(axis=1)
+    n_bad = 0
+    for k in range(1, len(t0)):
+        tp, ap = t_next[k - 1], a_next[k - 1]
+        if not (np.isfinite(tp) and np.isfinite(ap)):
+            continue
+        half = tp - t0[k - 1]
+        ok = (abs(t0[k] - tp) < 0.1 * half
+              and abs(amp[k] - ap) < max(math.radians(0.3), 0.1 * abs(ap)) and fit_ok[k])
+        if not ok:
+            n_bad += 1
+            t0[k], amp[k] = tp, ap
+            tn, an = predict_next(state, t0[k:k + 1], amp[k:k + 1])
+            t_next[k], a_next[k] = tn[0], an[0]
+    new = Windows(t0, amp, win.start, win.stop, win.hold_back)
+    return FitState(new, state.w02, state.sensor, state.law, state.radius, state.g,
+                    state.rests, state.sigma), n_bad

@@ -1,0 +1,140 @@
+"""The damping law from the amplitude decay.
+
+Each half swing loses |A_k| - |A_{k+1}| of amplitude. For small damping that loss is linear in
+the coefficients of the law,
+
+    dA_k = b * G_b(A_k) + c * G_c(A_k) + mu * G_mu(A_k),
+
+where G_x(A) is the loss per unit coefficient, computed by integrating the equation of motion
+(:mod:`motion`) through the half swing. Every combination of viscous (b), quadratic (c) and dry
+(mu) damping is fitted by non-negative least squares; the law with the lowest BIC is the one
+reported.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import nnls
+
+from pendulum_id.methods.eomfit.motion import DampingLaw, grid_step, integrate_half_swings, period_at_amplitude
+
+TERMS = ("viscous", "quadratic", "dry")
+#: Unit coefficients for the finite differences: small enough to stay linear.
+_UNIT = {"viscous": 1e-3, "quadratic": 1e-3, "dry": 1e-3}
+
+
+@dataclass
+class DampingFit:
+    """The identified law, its coefficients' standard errors and how the candidates fared."""
+
+    law: DampingLaw
+    terms: tuple[str, ...]
+    se: dict[str, float]
+    bic: dict[str, float]
+    rms_residual: float          # rad, per half swing
+
+    @property
+    def name(self) -> str:
+        return "+".join(self.terms) if self.terms else "none"
+
+    def to_dict(self) -> dict:
+        return {"law": self.name,
+                "viscous_per_s": self.law.viscous, "quadratic_per_rad": self.law.quadratic,
+                "dry_rad_s2": self.law.dry,
+                "se": self.se, "bic": self.bic, "rms_residual_deg": math.degrees(self.rms_residual)}
+
+
+def half_swing_loss(amplitude: np.ndarray, w02: float, law: DampingLaw) -> np.ndarray:
+    """|A| - |A_next| over one half swing from each amplitude (rad) under ``law``."""
+    amplitude = np.asarray(amplitude, dtype=float)
+    w0 = math.sqrt(w02)
+    h = grid_step(w0) / 2.0
+    big = float(np.max(np.abs(amplitude))) if len(amplitude) else 0.0
+    n = int(math.ceil(0.6 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
+    hs = integrate_half_swings(amplitude, 1, w02, law, h, n)
+    nxt = np.where(np.isfinite(hs.phi_turn), np.abs(hs.phi_turn), 0.0)
+    return np.abs(amplitude) - nxt
+
+
+def loss_basis(amplitude: np.ndarray, w02: float) -> np.ndarray:
+    """G (n, 3): the loss per unit of each coefficient at each amplitude."""
+    base = half_swing_loss(amplitude, w02, DampingLaw())
+    cols = []
+    for term in TERMS:
+        law = DampingLaw(**{term: _UNIT[term]})
+        cols.append((half_swing_loss(amplitude, w02, law) - base) / _UNIT[term])
+    return np.column_stack(cols)
+
+
+def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None,
+                use: np.ndarray | None = None) -> DampingFit:
+    """Identify the damping law from successive amplitudes (signed, alternating, rad).
+
+    Parameters
+    ----------
+    amplitudes : ndarray
+        Consecutive turning-point angles, one half swing apart.
+    se : ndarray, optional
+        Their standard errors (weights the losses); equal weights if omitted.
+    use : ndarray of bool, optional
+        Which amplitudes are measured; a loss counts where both of its half swing's ends are.
+        All if omitted.
+    """
+    a = np.abs(np.asarray(amplitudes, dtype=float))
+    pair = np.ones(max(len(a) - 1, 0), bool) if use is None else \
+        np.asarray(use[:-1], bool) & np.asarray(use[1:], bool)
+    if pair.sum() < 3:
+        return DampingFit(DampingLaw(), (), {}, {}, math.nan)
+    loss = (a[:-1] - a[1:])[pair]
+    G = loss_basis(a[:-1][pair], w02)
+    if se is None:
+        w = np.ones(len(loss))
+    else:
+        s2 = (np.asarray(se[:-1]) ** 2 + np.asarray(se[1:]) ** 2)[pair]
+        w = 1.0 / np.maximum(s2, np.median(s2) * 1e-2)
+    sw = np.sqrt(w)
+    n = len(loss)
+    best = None
+    bic = {}
+    for p in range(0, 4):
+        for terms in itertools.combinations(range(3), p):
+            if p == 0:
+                coef = np.zeros(0)
+                rss = float((w * loss ** 2).sum())
+            else:
+                Gs = G[:, terms] * sw[:, None]
+                coef, rnorm = nnls(Gs, loss * sw)
+                if np.any(coef <= 0):
+                    continue            # a term at its bound is the smaller law, counted there
+                rss = rnorm ** 2
+            name = "+".join(TERMS[i] for i in terms) or "none"
+            bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
+            if best is None or bic[name] < best[0]:
+                best = (bic[name], terms, coef, rss)
+    _, terms, coef, rss = best
+    kw = {TERMS[i]: float(c) for i, c in zip(terms, coef)}
+    se_out = {}
+    if terms:
+        Gs = G[:, terms] * sw[:, None]
+        dof = max(n - len(terms), 1)
+        cov = np.linalg.inv(Gs.T @ Gs) * rss / dof
+        se_out = {TERMS[i]: float(math.sqrt(max(cov[j, j], 0.0))) for j, i in enumerate(terms)}
+    resid = loss - (G[:, terms] @ coef if terms else 0.0)
+    return DampingFit(DampingLaw(**kw), tuple(TERMS[i] for i in terms), se_out, bic,
+                      float(np.sqrt(np.mean(resid ** 2))))
+
+
+def delta_at(amplitude: np.ndarray, w02: float, law: DampingLaw) -> np.ndarray:
+    """delta (1/s) the law implies at each amplitude: ln(A_after_one_period/A)/T."""
+    a = np.abs(np.asarray(amplitude, dtype=float))
+    l1 = half_swing_loss(a, w02, law)
+    a1 = a - l1
+    a2 = a1 - half_swing_loss(a1, w02, law)
+    w0 = math.sqrt(w02)
+    T = 0.5 * (period_at_amplitude(a, w0) + period_at_amplitude(np.maximum(a2, 0), w0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.log(a2 / a) / T

@@ -1,0 +1,61 @@
+"""The angle, angular velocity and angular acceleration at every sample, from the window
+models of the improved method.
+
+Between two turning points the courses of their two windows are blended with weights
+cos^2 and sin^2 of the phase between them (a partition of unity), so the estimate is smooth
+and each sample is given by the models fitted to the data around it, whatever the amplitude.
+Before the release the arm is at its resting angle; after a stop, at the angle it stopped at.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pendulum_id.methods.eomfit.fit import FitState, window_course
+
+
+CHUNK = 100_000            # samples per block (bounds the memory of the temporaries)
+
+
+def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
+                 rest_angle: float | None, stop_t: float | None,
+                 stop_angle: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """phi, phi', phi'' (rad, rad/s, rad/s^2) at times ``t`` from the fitted windows."""
+    t = np.asarray(t, dtype=float)
+    if len(t) > CHUNK:
+        parts = [angle_course(state, t[i:i + CHUNK], release_t, rest_angle, stop_t, stop_angle)
+                 for i in range(0, len(t), CHUNK)]
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(3))
+    win = state.windows
+    K = len(win)
+    t = np.asarray(t, dtype=float)
+    phi = np.zeros(len(t))
+    om = np.zeros(len(t))
+    eps = np.zeros(len(t))
+    if K == 0:
+        return phi, om, eps
+    k = np.searchsorted(win.t0, t, side="right") - 1          # window at or before t
+    k_lo = np.clip(k, 0, K - 1)
+    k_hi = np.clip(k + 1, 0, K - 1)
+    (p1, w1, e1, _), swings = window_course(state, t, k_lo, win.t0, win.amp, win.hold_back,
+                                            state.w02)
+    (p2, w2, e2, _), _ = window_course(state, t, k_hi, win.t0, win.amp, win.hold_back,
+                                       state.w02, swings)
+    span = win.t0[k_hi] - win.t0[k_lo]
+    x = np.where(span > 0, (t - win.t0[k_lo]) / np.where(span > 0, span, 1.0), 0.0)
+    x = np.clip(x, 0.0, 1.0)
+    wgt = np.cos(0.5 * math.pi * x) ** 2
+    wgt = np.where(k < 0, 0.0, np.where(k >= K - 1, 1.0, wgt))
+    # before the first turning point: its window alone; after the last: the last alone
+    phi = wgt * p1 + (1 - wgt) * p2
+    om = wgt * w1 + (1 - wgt) * w2
+    eps = wgt * e1 + (1 - wgt) * e2
+    if release_t is not None and rest_angle is not None:
+        before = t < release_t
+        phi[before], om[before], eps[before] = rest_angle, 0.0, 0.0
+    if stop_t is not None and stop_angle is not None:
+        after = t >= stop_t
+        phi[after], om[after], eps[after] = stop_angle, 0.0, 0.0
+    return phi, om, eps

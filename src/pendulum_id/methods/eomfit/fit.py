@@ -1,0 +1,567 @@
+"""Fitting the equation of motion, through the measurement equations, to both channels.
+
+One window per turning point k, about one period long (from the turning point before to the one
+after). In it the swing is the solution of the equation of motion (:mod:`motion`) through
+phi(t_k) = A_k, phi'(t_k) = 0; the sensor sees it through the measurement equations and a sensor
+model shared by the whole recording::
+
+    f_t = r phi'' + g sin(phi),  f_n = r phi'^2 + g cos(phi)                  (docs/design.md §2)
+    y = M [f_t, f_n] + b + d * s(t)        M: gains and cross-talk (misalignment),
+                                           b: offsets, d: their linear drift
+
+Unknowns: A_k and t_k of every window (local) and omega0^2, M, b, d (global). A Gauss-Newton
+(Levenberg-Marquardt) step solves the normal equations by the Schur complement over the local
+blocks, so a recording of thousands of windows costs little more than its samples. The damping
+law is held fixed here; :mod:`damping` identifies it from the amplitudes. Under strong dry
+friction a_t is modelled as the mean over each bin (its steps at the turning points would
+otherwise make the cost jump with t_k), and a window whose own cost a step raises keeps its
+A_k, t_k (:func:`_keep_better_windows`: a window thrown across a stick would otherwise block
+every step).
+
+Rest segments (held before release, at rest after a stop) enter as extra blocks with one local
+unknown, the resting angle: they tie M and b to the known norm of gravity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from pendulum_id.methods.eomfit.motion import (DampingLaw, HalfSwings, evaluate, grid_step, integrate_half_swings,
+                     period_at_amplitude, specific_force_and_rate, strong_dry)
+from pendulum_id.core.physics import STANDARD_GRAVITY
+
+#: Global parameters, in this order.
+GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n")
+N_GLOBAL = len(GLOBALS)
+#: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
+#: wide enough for any real mount, but they keep degenerate directions finite.
+PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
+            "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
+CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
+GROUP = 1000                  # windows integrated together (bounds the grids' memory)
+
+
+@dataclass
+class Samples:
+    """Samples for the fit (usually binned means): t, y_t, y_n, how many raw samples each
+    holds (its weight) and the time their samples cover (count times the sample interval; 0
+    for a sample kept on its own, None when there are no bins)."""
+
+    t: np.ndarray
+    y_t: np.ndarray
+    y_n: np.ndarray
+    count: np.ndarray
+    span: np.ndarray | None = None
+
+
+def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
+                raw: tuple[float, float] | None = None) -> Samples:
+    """Means over consecutive time bins of ``width`` s (empty bins dropped).
+
+    Averaging k samples lowers the noise by sqrt(k) and loses nothing the slow swing carries;
+    the bin time is the mean time of its samples, so lost samples do not shift it. A bin of k
+    samples spans k sample intervals (the median interval) around its time. Samples in
+    ``raw`` = (start, end) stay one by one (count 1, span 0): a step of phi'' there (the
+    release) falls between samples, which no smooth model of a bin matches.
+    """
+    idx = np.floor((t - t[0]) / width).astype(np.int64)
+    single = np.zeros(len(t), bool) if raw is None else (t >= raw[0]) & (t < raw[1])
+    if single.any():
+        idx[single] = idx.max() + 1 + np.arange(int(single.sum()))    # bins of their own
+    n = np.bincount(idx)
+    keep = n > 0
+    cnt = n[keep].astype(float)
+    mean = [np.bincount(idx, weights=x)[keep] / cnt for x in (t, a_t, a_n)]
+    interval = float(np.median(np.diff(t))) if len(t) > 1 else width
+    span = np.where(np.bincount(idx, weights=single)[keep] > 0, 0.0, cnt * interval)
+    order = np.argsort(mean[0], kind="stable")
+    mean, cnt, span = [m[order] for m in mean], cnt[order], span[order]
+    return Samples(mean[0], mean[1], mean[2], cnt, span)
+
+
+@dataclass
+class SensorModel:
+    """y = M f + b + d s(t), s(t) = (t - t_mid)/t_half."""
+
+    m: np.ndarray = field(default_factory=lambda: np.eye(2))
+    b: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    d: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    t_mid: float = 0.0
+    t_half: float = 1.0
+
+    def vector(self) -> np.ndarray:
+        return np.concatenate([self.m.ravel(), self.b, self.d])
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray, t_mid: float, t_half: float) -> "SensorModel":
+        return cls(v[:4].reshape(2, 2).copy(), v[4:6].copy(), v[6:8].copy(), t_mid, t_half)
+
+    def s(self, t):
+        return (np.asarray(t) - self.t_mid) / self.t_half
+
+    def apply(self, f_t, f_n, t):
+        s = self.s(t)
+        m, b, d = self.m, self.b, self.d
+        return (m[0, 0] * f_t + m[0, 1] * f_n + b[0] + d[0] * s,
+                m[1, 0] * f_t + m[1, 1] * f_n + b[1] + d[1] * s)
+
+    def invert(self, y_t, y_n, t):
+        """Specific force from readings: M^-1 (y - b - d s)."""
+        s = self.s(t)
+        inv = np.linalg.inv(self.m)
+        zt = np.asarray(y_t) - self.b[0] - self.d[0] * s
+        zn = np.asarray(y_n) - self.b[1] - self.d[1] * s
+        return inv[0, 0] * zt + inv[0, 1] * zn, inv[1, 0] * zt + inv[1, 1] * zn
+
+
+@dataclass
+class Windows:
+    """The windows: turning time and amplitude (the unknowns), and which samples each holds."""
+
+    t0: np.ndarray            # (K,)
+    amp: np.ndarray           # (K,)
+    start: np.ndarray         # (K,) first sample index
+    stop: np.ndarray          # (K,) one past the last
+    hold_back: np.ndarray     # (K,) the arm was held before this swing (first after release)
+
+    def __len__(self) -> int:
+        return len(self.t0)
+
+
+@dataclass
+class RestBlock:
+    """Samples at rest: their mean readings, count and mean time; unknown: the angle."""
+
+    t: float
+    y_t: float
+    y_n: float
+    count: float
+    angle: float
+
+
+@dataclass
+class FitState:
+    """Everything the fit estimates, and what it needs fixed."""
+
+    windows: Windows
+    w02: float
+    sensor: SensorModel
+    law: DampingLaw
+    radius: float
+    g: float = STANDARD_GRAVITY
+    rests: list[RestBlock] = field(default_factory=list)
+    sigma: np.ndarray = field(default_factory=lambda: np.array([0.05, 0.05]))
+
+    def global_vector(self) -> np.ndarray:
+        return np.concatenate([[self.w02], self.sensor.vector()])
+
+
+@dataclass
+class FitReport:
+    """Convergence and uncertainties of a fit."""
+
+    iterations: int
+    cost: float
+    converged: bool
+    se_local: np.ndarray          # (K, 2): standard errors of A_k, t_k
+    se_global: np.ndarray         # (N_GLOBAL,)
+    sigma: np.ndarray             # residual std per channel (per raw sample)
+    rms_window: np.ndarray        # (K, 2) residual RMS per window and channel
+
+
+# --------------------------------------------------------------------------- the window model
+
+def _grid(state: FitState, amp: np.ndarray, w02: float) -> tuple[float, int]:
+    w0 = math.sqrt(w02)
+    h = grid_step(w0)
+    big = float(np.max(np.abs(amp))) if len(amp) else 0.0
+    n = int(math.ceil(0.87 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
+    return h, n
+
+
+def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
+                  amp: np.ndarray, hold_back: np.ndarray, w02: float,
+                  swings: tuple[HalfSwings, HalfSwings] | None = None):
+    """phi, phi', phi'', phi''' of windows ``rows`` at sample times ``t`` (same shape).
+
+    ``t0``, ``amp``, ``hold_back`` describe the windows (indexed by ``rows``). Returns the four
+    arrays and the half swings (reusable for other times with the same windows).
+    """
+    (out,), swings = window_course_variants(state, t, rows, t0, [(amp, w02)], hold_back, swings)
+    return out, swings
+
+
+def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray) -> HalfSwings:
+    """Both half swings of K windows for each (amplitudes, omega0^2) variant, in one call:
+    rows v*K + k forward and (V + v)*K + k backward in time."""
+    K = len(hold_back)
+    V = len(variants)
+    amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
+    w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
+    direction = np.repeat([1.0, -1.0], V * K)
+    hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
+    h, n = _grid(state, amps, float(np.max(w02s)))
+    return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
+
+
+def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
+                           variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None):
+    """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
+    integrated together: both halves of every window of every variant in one call."""
+    law = state.law
+    K = len(t0)
+    V = len(variants)
+    if swings is None:
+        swings = integrate_variants(state, variants, hold_back)
+    tau = t - t0[rows]
+    ahead = tau >= 0
+    # each sample from the half swing it lies on: forward after the turning point, else back
+    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K))
+            for v in range(V)]
+    return outs, swings
+
+
+def _chunks(win: Windows) -> list[np.ndarray]:
+    """Blocks of windows for the accumulation. A window much longer than the others (the first,
+    with the whole rest before release) gets a block of its own: the block is padded to its
+    longest window."""
+    K = len(win)
+    lengths = win.stop - win.start
+    typical = float(np.median(lengths)) if K else 0.0
+    long_ = [k for k in range(min(K, 2)) if lengths[k] > 1.5 * typical]
+    first = max(long_) + 1 if long_ else 0
+    blocks = [np.array([k]) for k in range(first)]
+    blocks += [np.arange(lo, min(lo + CHUNK, K)) for lo in range(first, K, CHUNK)]
+    return blocks
+
+
+def _groups(win: Windows) -> list[tuple[int, int, list[np.ndarray]]]:
+    """Consecutive blocks of :func:`_chunks` gathered into groups of about ``GROUP`` windows:
+    the half swings of a group are integrated in one call (the cost is per step, not per
+    window), then evaluated block by block. Returns (first window, one past the last, blocks)."""
+    groups: list[tuple[int, int, list[np.ndarray]]] = []
+    for sel in _chunks(win):
+        if groups and groups[-1][1] - groups[-1][0] + len(sel) <= GROUP:
+            lo, _, blocks = groups[-1]
+            groups[-1] = (lo, int(sel[-1]) + 1, blocks + [sel])
+        else:
+            groups.append((int(sel[0]), int(sel[-1]) + 1, [sel]))
+    return groups
+
+
+def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
+    """Padded sample indices (k, m) of the windows ``sel`` and their mask."""
+    lengths = win.stop[sel] - win.start[sel]
+    m = int(lengths.max()) if len(sel) else 0
+    j = np.arange(m)[None, :]
+    mask = j < lengths[:, None]
+    idx = np.where(mask, win.start[sel][:, None] + j, 0)
+    return idx, mask
+
+
+def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: float,
+                      g: float = STANDARD_GRAVITY):
+    """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
+
+    Dry friction steps phi'' by 2 mu at every turning point (and a stick sets it to 0): the
+    value at the bin time is then no mean of the bin, and a step passing a bin time makes the
+    fit's cost jump with t_k. phi' is continuous, and the mean of phi'' over a bin is the
+    change of phi' across it (s: the bin's span)::
+
+        <a_t> = r (phi'(t + s/2) - phi'(t - s/2)) / s + g sin(phi)
+        d<a_t>/dt = r (phi''(t + s/2) - phi''(t - s/2)) / s + g cos(phi) phi'
+
+    ``phi``, ``om``, ``acc``, ``jerk`` are the course at the bin times, ``course_lo`` and
+    ``course_hi`` at t - s/2 and t + s/2. A single sample (span 0) has its value at its time.
+    """
+    single = span <= 0.0
+    s = np.where(single, 1.0, span)
+    f_t = np.where(single, radius * acc, radius * (course_hi[1] - course_lo[1]) / s) \
+        + g * np.sin(phi)
+    df_t = np.where(single, radius * jerk, radius * (course_hi[2] - course_lo[2]) / s) \
+        + g * np.cos(phi) * om
+    return f_t, df_t
+
+
+def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, sensor,
+             swings: HalfSwings | None = None):
+    """Model readings at the samples ``idx`` of windows ``rows`` for each (amplitudes,
+    omega0^2) variant; ``swings`` (integrated for those variants) is reused when given.
+    Returns the readings and the half swings.
+
+    Under strong dry friction (:func:`motion.strong_dry`) a_t is the mean over each bin
+    (:func:`binned_tangential`).
+    """
+    t = samples.t[idx]
+    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings)
+    binned = samples.span is not None and strong_dry(state.law, state.w02)
+    if binned:
+        span = samples.span[idx]
+        lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings)
+        hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
+    res = []
+    for v, (phi, om, acc, jerk) in enumerate(outs):
+        f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        if binned:
+            f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
+                                          state.g)
+        y_t, y_n = sensor.apply(f_t, f_n, t)
+        res.append((y_t, y_n, f_t, f_n, df_t, df_n))
+    return res, swings
+
+
+def _variants(amp: np.ndarray, w02: float, want_jac: bool, eps_a: float, eps_w: float):
+    """(amplitudes, omega0^2) of the model and, with ``want_jac``, of its two differences."""
+    if not want_jac:
+        return [(amp, w02)]
+    return [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
+
+
+def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float):
+    """The accumulation's blocks with the half swings of their group: yields (first window
+    of the group, one past its last, the block's windows, the group's :func:`_variants` and
+    their half swings)."""
+    win = state.windows
+    for lo, hi, blocks in _groups(win):
+        variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
+        swings = integrate_variants(state, variants, win.hold_back[lo:hi])
+        for sel in blocks:
+            yield lo, hi, sel, variants, swings
+
+
+# --------------------------------------------------------------------------- normal equations
+
+def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
+    """Cost and, with ``want_jac``, the blocks of the normal equations over all windows; and
+    each window's residual RMS per channel and own cost."""
+    win = state.windows
+    K = len(win)
+    sensor = state.sensor
+    w02 = state.w02
+    wt_c = 1.0 / state.sigma ** 2
+    U = np.zeros((K, 2, 2))
+    C = np.zeros((K, 2, N_GLOBAL))
+    gl = np.zeros((K, 2))
+    V = np.zeros((N_GLOBAL, N_GLOBAL))
+    gg = np.zeros(N_GLOBAL)
+    cost = 0.0
+    rms = np.zeros((K, 2))
+    wcost = np.zeros(K)
+    eps_a = 1e-6
+    eps_w = 1e-7 * w02
+    m = sensor.m
+    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w):
+        idx, mask = _chunk_arrays(samples, win, sel)
+        rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
+        t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
+        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
+        y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
+        r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
+        w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
+        rr = (w * r * r)
+        cost += float(rr.sum())
+        wcost[sel] = rr.sum(axis=(1, 2))
+        cnt = np.maximum((mask * samples.count[idx]).sum(axis=1), 1.0)
+        rms[sel] = np.sqrt((mask[..., None] * samples.count[idx][..., None] * r * r).sum(axis=1)
+                           / cnt[:, None])
+        if not want_jac:
+            continue
+        # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0; under
+        # dry friction the bin means keep it smooth across the steps of a_t)
+        ya_t, ya_n = preds[1][:2]
+        yw_t, yw_n = preds[2][:2]
+        s = sensor.s(samples.t[idx])
+        Jl = np.empty(idx.shape + (2, 2))
+        Jl[..., 0, 0] = (ya_t - y_t) / eps_a
+        Jl[..., 1, 0] = (ya_n - y_n) / eps_a
+        Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
+        Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
+        Jg = np.zeros(idx.shape + (2, N_GLOBAL))
+        Jg[..., 0, 0] = (yw_t - y_t) / eps_w
+        Jg[..., 1, 0] = (yw_n - y_n) / eps_w
+        Jg[..., 0, 1], Jg[..., 0, 2] = f_t, f_n
+        Jg[..., 1, 3], Jg[..., 1, 4] = f_t, f_n
+        Jg[..., 0, 5] = 1.0
+        Jg[..., 1, 6] = 1.0
+        Jg[..., 0, 7] = s
+        Jg[..., 1, 8] = s
+        # the sums over samples and channels as matrix products: (k, m*2, .) per window
+        k_ = len(sel)
+        wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
+        Jl2, Jg2 = Jl.reshape(k_, -1, 2), Jg.reshape(k_, -1, N_GLOBAL)
+        r2 = r.reshape(k_, -1, 1)
+        U[sel] = wJl @ Jl2
+        C[sel] = wJl @ Jg2
+        gl[sel] = (wJl @ r2)[..., 0]
+        wJg = (Jg * w[..., None]).reshape(-1, N_GLOBAL).T                     # (G, k*m*2)
+        V += wJg @ Jg.reshape(-1, N_GLOBAL)
+        gg += wJg @ r.reshape(-1)
+    return cost, U, C, gl, V, gg, rms, wcost
+
+
+def _rest_terms(state: FitState):
+    """Cost and normal-equation blocks of the rest segments (one local unknown each)."""
+    out = []
+    cost = 0.0
+    g = state.g
+    sensor = state.sensor
+    wt_c = 1.0 / state.sigma ** 2
+    for rb in state.rests:
+        f_t, f_n = g * math.sin(rb.angle), g * math.cos(rb.angle)
+        y_t, y_n = sensor.apply(f_t, f_n, rb.t)
+        r = np.array([rb.y_t - y_t, rb.y_n - y_n])
+        w = rb.count * wt_c
+        cost += float((w * r * r).sum())
+        m = sensor.m
+        jl = np.array([m[0, 0] * g * math.cos(rb.angle) - m[0, 1] * g * math.sin(rb.angle),
+                       m[1, 0] * g * math.cos(rb.angle) - m[1, 1] * g * math.sin(rb.angle)])
+        s = float(sensor.s(rb.t))
+        jg = np.zeros((2, N_GLOBAL))
+        jg[0, 1], jg[0, 2], jg[1, 3], jg[1, 4] = f_t, f_n, f_t, f_n
+        jg[0, 5] = jg[1, 6] = 1.0
+        jg[0, 7] = jg[1, 8] = s
+        out.append((float((w * jl * jl).sum()), (w * jl) @ jg, float((w * jl * r).sum()),
+                    (jg.T * w) @ jg, (jg.T * w) @ r))
+    return cost, out
+
+
+def _prior(state: FitState, theta: np.ndarray):
+    """Diagonal prior precision and the prior's pull on the globals."""
+    P = np.zeros(N_GLOBAL)
+    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    for i, name in enumerate(GLOBALS):
+        if name in PRIOR_SD:
+            P[i] = 1.0 / PRIOR_SD[name] ** 2
+    return P, -P * (theta - ideal), float((P * (theta - ideal) ** 2).sum())
+
+
+def _keep_better_windows(state: FitState, trial: FitState, samples: Samples,
+                         wcost: np.ndarray, wcost_trial: np.ndarray) -> FitState:
+    """``trial``, a step from ``state`` (window costs ``wcost``, and ``wcost_trial`` there),
+    where every window whose own cost rose keeps its old A_k, t_k if these do better with the
+    trial's globals.
+
+    Given the globals the windows are independent, so this never raises the cost; it keeps a
+    window that the step throws across a jump of its model (under dry friction: A_k through
+    zero, or a stick appearing at a turning point) from blocking the step of all the others.
+    """
+    worse = np.flatnonzero(wcost_trial > wcost)
+    if not len(worse):
+        return trial
+    old, new = state.windows, trial.windows
+    probe = replace(trial, windows=Windows(old.t0[worse], old.amp[worse], old.start[worse],
+                                           old.stop[worse], old.hold_back[worse]))
+    back = _accumulate(probe, samples, want_jac=False)[-1] < wcost_trial[worse]
+    if not back.any():
+        return trial
+    k = worse[back]
+    t0, amp = new.t0.copy(), new.amp.copy()
+    t0[k], amp[k] = old.t0[k], old.amp[k]
+    return replace(trial, windows=Windows(t0, amp, new.start, new.stop, new.hold_back))
+
+
+def _cost_of(state: FitState, accumulated: tuple) -> float:
+    """The whole cost at ``state``: the windows' (from its accumulation), rests' and prior's."""
+    return (accumulated[0] + _rest_terms(state)[0]
+            + _prior(state, state.global_vector())[2])
+
+
+def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
+    win = state.windows
+    new_win = Windows(win.t0 + dt0, win.amp + dA, win.start, win.stop, win.hold_back)
+    theta = state.global_vector() + dG
+    sensor = SensorModel.from_vector(theta[1:], state.sensor.t_mid, state.sensor.t_half)
+    rests = [RestBlock(rb.t, rb.y_t, rb.y_n, rb.count, rb.angle + da)
+             for rb, da in zip(state.rests, drest)]
+    return FitState(new_win, float(theta[0]), sensor, state.law, state.radius, state.g,
+                    rests, state.sigma)
+
+
+def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
+        fit_w02: bool = True, tol: float = 1e-7) -> tuple[FitState, FitReport]:
+    """Levenberg-Marquardt over the windows' A_k, t_k and the globals.
+
+    Parameters
+    ----------
+    fit_sensor, fit_w02 : bool
+        Whether the sensor model and omega0^2 are estimated (else held where they are).
+    """
+    lam = 1e-4
+    free = np.ones(N_GLOBAL, bool)
+    free[0] = fit_w02
+    free[1:] = fit_sensor
+    # every accumulation brings its normal equations: an accepted trial's serve the next step
+    acc = _accumulate(state, samples)
+    cost = _cost_of(state, acc)
+    converged = False
+    it = 0
+    for it in range(1, max_iter + 1):
+        c0, U, C, gl, V, gg, _, wcost = acc
+        c_rest, rest = _rest_terms(state)
+        theta = state.global_vector()
+        P, pull, c_prior = _prior(state, theta)
+        V = V + np.diag(P)
+        gg = gg + pull
+        for (u, c, gr, v, g2) in rest:
+            V = V + v
+            gg = gg + g2
+        improved = False
+        for _ in range(8):
+            Ud = U + lam * np.einsum("kii->ki", U)[..., None] * np.eye(2) + 1e-12 * np.eye(2)
+            Ui = np.linalg.inv(Ud)
+            S = V + lam * np.diag(np.diag(V)) - np.einsum("kia,kij,kjb->ab", C, Ui, C)
+            rhs = gg - np.einsum("kia,kij,kj->a", C, Ui, gl)
+            for (u, c, gr, v, g2) in rest:
+                ud = u * (1 + lam) + 1e-12
+                S = S - np.outer(c, c) / ud
+                rhs = rhs - c * gr / ud
+            dG = np.zeros(N_GLOBAL)
+            if free.any():
+                Sf = S[np.ix_(free, free)]
+                dG[free] = np.linalg.solve(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free])
+            dL = np.einsum("kij,kj->ki", Ui, gl - np.einsum("kia,a->ki", C, dG))
+            drest = [(gr - c @ dG) / (u * (1 + lam) + 1e-12) for (u, c, gr, v, g2) in rest]
+            trial = _apply_step(state, dL[:, 0], dL[:, 1], dG, drest)
+            if trial.w02 <= 0:
+                lam *= 10
+                continue
+            acc_new = _accumulate(trial, samples)
+            if strong_dry(state.law, state.w02):
+                better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
+                if better is not trial:
+                    trial, acc_new = better, _accumulate(better, samples)
+            c_new = _cost_of(trial, acc_new)
+            if c_new < cost:
+                rel = (cost - c_new) / max(cost, 1e-300)
+                state, cost, acc = trial, c_new, acc_new
+                lam = max(lam / 3.0, 1e-9)
+                improved = True
+                break
+            lam *= 5.0
+        if not improved or rel < tol:
+            converged = True
+            break
+    # uncertainties at the solution (no damping)
+    c0, U, C, gl, V, gg, rms, _ = acc
+    _, rest = _rest_terms(state)
+    P, _, _ = _prior(state, state.global_vector())
+    V = V + np.diag(P)
+    for (u, c, gr, v, g2) in rest:
+        V = V + v
+    Ui = np.linalg.inv(U + 1e-12 * np.eye(2))
+    S = V - np.einsum("kia,kij,kjb->ab", C, Ui, C)
+    for (u, c, gr, v, g2) in rest:
+        S = S - np.outer(c, c) / (u + 1e-12)
+    cov_g = np.zeros((N_GLOBAL, N_GLOBAL))
+    if free.any():
+        cov_g[np.ix_(free, free)] = np.linalg.inv(S[np.ix_(free, free)])
+    # local covariance including the globals' uncertainty
+    UiC = np.einsum("kij,kjb->kib", Ui, C)
+    cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)
+    se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
+    se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))
+    report = FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
+    return state, report

@@ -1,0 +1,229 @@
+"""The equation of motion, integrated for many half swings at once.
+
+    phi'' = -omega0^2 sin(phi) - 2*b*phi' - c*phi'*|phi'| - mu*sign(phi')
+
+(viscous b, quadratic air drag c, dry friction mu). Each window of the improved method is
+modelled by the swing through one turning point: phi(t_k) = A_k, phi'(t_k) = 0, integrated
+forward and backward in time. A fixed-step RK4 over all windows at once (numpy arrays of one
+entry per window) is fast enough for an hour of data; the course at the sample times comes
+from cubic Hermite interpolation of (phi, phi') on that grid. Under dry friction phi'' steps at
+each turning point: the integration step that reaches one goes on from the turn with the new
+sign, and the interpolation in that step runs from the turn itself on either side.
+
+When a half swing reaches the next turning point it either goes on, or is held there: by dry
+friction (omega0^2 |sin phi| <= mu) or because the arm was held before release (the backward
+half of the first swing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ellipk
+
+from pendulum_id.core.physics import STANDARD_GRAVITY, specific_force
+
+
+@dataclass(frozen=True)
+class DampingLaw:
+    """Damping coefficients: viscous b (1/s), quadratic c (1/rad), dry mu (rad/s^2)."""
+
+    viscous: float = 0.0
+    quadratic: float = 0.0
+    dry: float = 0.0
+
+    def acceleration(self, phi, omega, w02, s):
+        """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction)."""
+        a = -w02 * np.sin(phi)
+        if self.viscous:
+            a = a - (2.0 * self.viscous) * omega
+        if self.quadratic:
+            a = a - self.quadratic * omega * np.abs(omega)
+        if self.dry:
+            a = a - self.dry * s
+        return a
+
+
+def strong_dry(law: DampingLaw, w02: float) -> bool:
+    """Whether dry friction takes more than 0.05 deg a half swing (2 mu / omega0^2): enough for
+    its steps of phi'' at the turning points to need care in the fit."""
+    return 2.0 * law.dry / w02 > math.radians(0.05)
+
+
+def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
+    """Undamped period of the pendulum at amplitude ``amplitude`` (rad): 4 K(sin^2(A/2))/omega0."""
+    m = np.sin(np.asarray(amplitude, dtype=float) / 2.0) ** 2
+    return 4.0 * ellipk(m) / omega0
+
+
+@dataclass
+class HalfSwings:
+    """Grids of phi and phi' for K half swings, at tau = direction * h * j, j = 0..n."""
+
+    phi: np.ndarray          # (K, n+1)
+    omega: np.ndarray        # (K, n+1)
+    h: float
+    direction: np.ndarray    # (K,) +1 forward, -1 backward in time
+    w02: np.ndarray          # (K,) omega0^2 of each half swing
+    s0: np.ndarray           # (K,) sign of phi' on the half swing
+    tau_turn: np.ndarray     # (K,) |tau| of the next turning point (inf if not reached)
+    phi_turn: np.ndarray     # (K,) angle at that turning point
+    held: np.ndarray         # (K,) held there (dry friction or before release)
+
+
+def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
+    """One classical Runge-Kutta step of (phi, phi') over ``dt`` with the sign ``s`` of phi'."""
+    acc = law.acceleration
+    k1p, k1w = w, acc(p, w, w02, s)
+    p2, w2 = p + 0.5 * dt * k1p, w + 0.5 * dt * k1w
+    k2p, k2w = w2, acc(p2, w2, w02, s)
+    p3, w3 = p + 0.5 * dt * k2p, w + 0.5 * dt * k2w
+    k3p, k3w = w3, acc(p3, w3, w02, s)
+    p4, w4 = p + dt * k3p, w + dt * k3w
+    k4p, k4w = w4, acc(p4, w4, w02, s)
+    return (p + dt / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p),
+            w + dt / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w))
+
+
+def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
+                          h: float, n: int, hold: np.ndarray | None = None) -> HalfSwings:
+    """Integrate K half swings from (A_k, 0) for ``n`` steps of ``h`` in time ``direction``.
+
+    Parameters
+    ----------
+    amplitude : ndarray (K,)
+        The angle at the turning point, tau = 0 (rad).
+    direction : {1, -1} or ndarray (K,) of them
+        Forward or backward in time (per half swing).
+    w02 : float or ndarray (K,)
+        omega0^2 (per half swing). Integrating many variants in one call costs little more
+        than one: the work is per step, not per element.
+    hold : ndarray of bool (K,), optional
+        Hold each half swing at its next turning point whatever the friction (the arm held
+        before release).
+    """
+    A = np.asarray(amplitude, dtype=float)
+    K = len(A)
+    direction = np.broadcast_to(np.asarray(direction, dtype=float), (K,)).copy()
+    w02 = np.broadcast_to(np.asarray(w02, dtype=float), (K,)).copy()
+    hold = np.zeros(K, bool) if hold is None else np.asarray(hold, bool)
+    # phi' moves away from A: forward in time towards the other side, backward it came from it
+    s = np.where(A >= 0, -1.0, 1.0) * direction
+    s0 = s.copy()
+    phi = np.empty((K, n + 1))
+    om = np.empty((K, n + 1))
+    p, w = A.copy(), np.zeros(K)
+    phi[:, 0], om[:, 0] = p, w
+    dt = direction * h
+    tau_turn = np.full(K, np.inf)
+    phi_turn = np.full(K, np.nan)
+    held = np.zeros(K, bool)
+    # stuck at the start already: dry friction holds the arm at A
+    stuck0 = (w02 * np.abs(np.sin(A)) <= law.dry) & (direction > 0)
+    active = ~stuck0
+    held |= stuck0
+    tau_turn[stuck0] = 0.0
+    phi_turn[stuck0] = A[stuck0]
+    for j in range(1, n + 1):
+        pn, wn = _rk4_step(p, w, dt, w02, s, law)
+        # phi' changing sign is the next turning point
+        crossed = active & (s * wn < 0) & ~np.isfinite(tau_turn)
+        if crossed.any():
+            frac = w[crossed] / (w[crossed] - wn[crossed])
+            pt = p[crossed] + frac * (pn[crossed] - p[crossed])
+            tau_turn[crossed] = (j - 1 + frac) * h
+            phi_turn[crossed] = pt
+            stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= law.dry)
+            idx = np.flatnonzero(crossed)
+            sidx = idx[stick]
+            held[sidx] = True
+            active[sidx] = False
+            pn[sidx], wn[sidx] = pt[stick], 0.0
+            go = idx[~stick]
+            s[go] *= -1.0
+            if law.dry:
+                # dry friction steps phi'' at the turn: the rest of the step from the turning
+                # point (pt, 0) with the new sign, not on with the old one
+                rest = (1.0 - frac[~stick]) * dt[go]
+                pn[go], wn[go] = _rk4_step(pt[~stick], np.zeros(len(go)), rest, w02[go],
+                                           s[go], law)
+        pn[~active] = phi_turn[~active]        # held where it turned
+        wn[~active] = 0.0
+        p, w = pn, wn
+        phi[:, j], om[:, j] = p, w
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held)
+
+
+def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
+             rows: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """phi and its first three derivatives at times ``tau`` from the turning point.
+
+    ``tau`` is (K, m), one row per half swing, when ``rows`` is None; else any shape, with
+    ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used.
+    """
+    h = hs.h
+    n = hs.phi.shape[1] - 1
+    u = np.clip(np.abs(tau) / h, 0.0, n - 1e-9)
+    j = np.floor(u).astype(np.intp)
+    s = u - j
+    if rows is None:
+        rows = np.arange(hs.phi.shape[0])[:, None]
+    p0, p1 = hs.phi[rows, j], hs.phi[rows, j + 1]
+    w0, w1 = hs.omega[rows, j], hs.omega[rows, j + 1]
+    dt = hs.direction[rows] * h
+    w02 = hs.w02[rows]
+    beyond = np.abs(tau) >= hs.tau_turn[rows]
+    s0 = hs.s0[rows]
+    sign = np.where(beyond, -s0, s0)
+    a0 = law.acceleration(p0, w0, w02, sign)
+    a1 = law.acceleration(p1, w1, w02, sign)
+    if law.dry:
+        # the step holding the next turning point: phi'' steps there, so interpolate between
+        # the grid point and the turn itself (phi_turn, phi' = 0) on either side of it
+        tt = hs.tau_turn[rows]
+        cell = np.floor(tt / h) == j
+        if cell.any():
+            pt = hs.phi_turn[rows]
+            at = law.acceleration(pt, 0.0, w02, sign)
+            lo, hi = j * h, (j + 1) * h
+            before = u * h < tt
+            start = np.where(cell & ~before, tt, lo)
+            span = np.where(cell, np.where(before, tt - lo, hi - tt), h)
+            s = np.where(cell, (u * h - start) / np.maximum(span, 1e-12), s)
+            p0, w0, a0 = (np.where(cell & ~before, pt, p0), np.where(cell & ~before, 0.0, w0),
+                          np.where(cell & ~before, at, a0))
+            p1, w1, a1 = (np.where(cell & before, pt, p1), np.where(cell & before, 0.0, w1),
+                          np.where(cell & before, at, a1))
+            dt = dt * span / h
+    s2, s3 = s * s, s * s * s
+    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+    phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
+    om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
+    acc = law.acceleration(phi, om, w02, sign)
+    jerk = (-w02 * np.cos(phi) * om - 2.0 * law.viscous * acc
+            - 2.0 * law.quadratic * np.abs(om) * acc)
+    held = beyond & hs.held[rows]
+    if held.any():
+        phi = np.where(held, hs.phi_turn[rows], phi)
+        om = np.where(held, 0.0, om)
+        acc = np.where(held, 0.0, acc)
+        jerk = np.where(held, 0.0, jerk)
+    return phi, om, acc, jerk
+
+
+def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY):
+    """a_t, a_n (the measurement equations, :func:`physics.specific_force`) and their time
+    derivatives, from phi and its derivatives."""
+    f_t, f_n = specific_force(phi, om, acc, radius, g)
+    sp, cp = np.sin(phi), np.cos(phi)
+    df_t = radius * jerk + g * cp * om
+    df_n = 2.0 * radius * om * acc - g * sp * om
+    return f_t, f_n, df_t, df_n
+
+
+def grid_step(omega0: float) -> float:
+    """Integration step: 1/200 of the small-amplitude period (RK4 error below 1e-6 rad)."""
+    return 2.0 * math.pi / omega0 / 200.0

@@ -1,0 +1,255 @@
+"""Where the swing ends: the last window with a swing in it and, under dry friction, the stop
+(chains of turning points followed by the damping law until they stick, the best fit wins);
+the noise that reaches the slow swing; the refit once the stop is known."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pendulum_id.core import physics
+from pendulum_id.methods.eomfit.fit import (FitState, RestBlock, Samples, Windows,
+                  _grid, fit)
+from pendulum_id.methods.eomfit.motion import integrate_half_swings, period_at_amplitude, strong_dry
+
+from pendulum_id.methods.eomfit.chain import ImprovedFit, last_swinging, predict_next, propagate
+
+
+def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
+    """The last window with a swing in it, and the stop (time, angle) if the swing stopped.
+
+    With dry friction the law is followed from the last measured amplitude until it sticks;
+    without, the swing never stops (it may only fall below what the noise lets one see).
+    """
+    state = F.state
+    K = len(state.windows)
+    last = last_swinging(sig)
+    if last < 0:
+        return -1, None, None
+    if state.law.dry <= 0.0:
+        # without dry friction the swing never sticks; but once it has faded into the noise
+        # for good (more than two periods of data without it) and the data there are those
+        # of an arm at rest, not of the swing carried on, it is over for the user
+        w = state.windows
+        half = 0.5 * float(period_at_amplitude(abs(w.amp[last]), math.sqrt(state.w02)))
+        end = float(w.t0[last] + half)
+        if F.t_last > w.t0[last] + 5 * half and last < K - 1 and at_rest_after(F, end):
+            return last, end, None
+        return last, None, None
+    return (last, *locate_stop(F, last))
+
+
+def model_readings(state: FitState, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The readings (a_t, a_n) the fitted windows predict at times ``t``: their angle course
+    (:func:`estimate.angle_course`) through the measurement equations and the sensor model."""
+    from pendulum_id.methods.eomfit.estimate import angle_course
+    phi, om, acc = angle_course(state, t, None, None, None, None)
+    f_t, f_n = physics.specific_force(phi, om, acc, state.radius, state.g)
+    return state.sensor.apply(f_t, f_n, t)
+
+
+def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
+    """Whether the readings from ``t_from`` on are those of an arm at rest (a_t constant,
+    a_n that of the arm hanging still) rather than of the identified swing carried on: the
+    rest must fit them better by ``margin`` (chi^2)."""
+    S, state = F.samples, F.state
+    sel = S.t >= t_from
+    if sel.sum() < 10:
+        return False
+    ts, cnt = S.t[sel], S.count[sel]
+    y_t, y_n = model_readings(propagate(state, F.t_last), ts)
+    swing = float((cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
+                          + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
+    r_t, r_n = state.sensor.apply(0.0, state.g, ts)
+    z_t, z_n = S.y_t[sel] - r_t, S.y_n[sel] - r_n
+    z_t = z_t - np.average(z_t, weights=cnt)             # the resting angle: free
+    rest = float((cnt * ((z_t / state.sigma[0]) ** 2 + (z_n / state.sigma[1]) ** 2)).sum())
+    return rest + margin < swing
+
+
+def follow_chains(state: FitState, t0: float, amps: np.ndarray, n: int, t_last: float):
+    """The turning points that follow (``t0``, ``amps[i]``) by the equation of motion, for
+    every i at once: T, A (m, n + 1), NaN past each chain's end; L, how many each has; and
+    whether each stuck (dry friction) rather than reaching ``t_last`` or ``n``."""
+    m = len(amps)
+    T = np.full((m, n + 1), np.nan)
+    A = np.full((m, n + 1), np.nan)
+    T[:, 0], A[:, 0] = t0, amps
+    L = np.ones(m, np.int64)
+    alive = np.ones(m, bool)
+    natural = np.zeros(m, bool)
+    for j in range(n):
+        i = np.flatnonzero(alive)
+        if not len(i):
+            break
+        stuck = state.law.dry >= state.w02 * np.abs(np.sin(A[i, j]))
+        natural[i[stuck]] = True
+        alive[i[stuck]] = False
+        i = i[~stuck]
+        if not len(i):
+            break
+        tn, an = predict_next(state, T[i, j], A[i, j])
+        ok = np.isfinite(tn) & np.isfinite(an) & (tn > T[i, j]) & (tn <= t_last)
+        alive[i[~ok]] = False
+        i = i[ok]
+        T[i, j + 1], A[i, j + 1] = tn[ok], an[ok]
+        L[i] += 1
+    return T, A, L, natural
+
+
+def chain_costs(state: FitState, S: Samples, sel: np.ndarray, T: np.ndarray, A: np.ndarray,
+                L: np.ndarray) -> np.ndarray:
+    """(m, n + 1): chi^2 of each chain's course (:func:`follow_chains`) against the samples
+    ``sel``, summed up to each of them (column s: the first s); chains in blocks (bounds the
+    memory). a_t is the bin mean under strong dry friction, as in the fit."""
+    from pendulum_id.methods.eomfit.fit import binned_tangential
+    from pendulum_id.methods.eomfit.motion import evaluate, specific_force_and_rate
+    ts, cnt = S.t[sel], S.count[sel]
+    m = len(T)
+    nodes = np.flatnonzero(np.isfinite(T.ravel()))
+    h, n_grid = _grid(state, A.ravel()[nodes], state.w02)
+    fwd = integrate_half_swings(A.ravel()[nodes], 1, state.w02, state.law, h, n_grid)
+    first = np.concatenate([[0], np.cumsum(L)[:-1]])          # row of chain i's node 0
+    binned = strong_dry(state.law, state.w02) and S.span is not None
+    cost = np.zeros((m, len(ts) + 1))
+    block = max(1, 200_000 // len(ts))
+    for c0 in range(0, m, block):
+        ci = np.arange(c0, min(c0 + block, m))
+
+        def course(tq):
+            k = np.empty((len(ci), len(tq)), np.int64)
+            for j, i in enumerate(ci):
+                k[j] = np.clip(np.searchsorted(T[i, :L[i]], tq, side="right") - 1, 0,
+                               L[i] - 1)
+            return evaluate(fwd, tq[None, :] - T[ci[:, None], k], state.law,
+                            first[ci, None] + k)
+
+        phi, om, acc, jerk = course(ts)
+        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        if binned:
+            half = 0.5 * S.span[sel]
+            f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half),
+                                       course(ts + half), S.span[sel], state.radius, state.g)
+        y_t, y_n = state.sensor.apply(f_t, f_n, ts)
+        r2 = cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
+                    + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)
+        cost[ci, 1:] = np.cumsum(r2, axis=1)
+    return cost
+
+
+def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
+                max_chains: int = 400, max_half_swings: int = 200):
+    """Where a swing under dry friction sticks, from the data after the last clear window.
+
+    The half swings after the last clear window are too small to fit one by one, but the
+    data over them still tell where the swing stuck: until then dry friction steps a_t by
+    2 r mu at every turn, after it the readings are constant. From the last window's turning
+    point the law is followed for amplitudes around the fitted one (that one is uncertain
+    there: about 0.2 deg at 1 deg), and for each such chain the swing may stick at any of its
+    turning points (the law's own sticking point among them). Each choice gives a course
+    for the rest of the data, held after the sticking point at the chain's angle there; the
+    one that fits the readings best wins. Returns (stop time, angle), or (None, None) if it
+    swings on past the data.
+
+    An arm that turns at less than twice the sticking angle theta_s = mu/omega0^2 (but beyond
+    it) does not swing through the bottom again: it creeps to 2 theta_s - |A| on the same side
+    and sticks there. During that creep its readings are nearly those of an arm at rest (a_t
+    about g theta_s either way), so the data can hardly tell the two apart. Here the swing
+    stops at the last turning point it reached through the bottom (the simulator's truth
+    counts such a creep in).
+    """
+    state = F.state
+    w, S = state.windows, F.samples
+    t_k, a_k = float(w.t0[last]), float(w.amp[last])
+    sgn = 1.0 if a_k >= 0 else -1.0
+    spread = max(4.0 * float(F.report.se_local[last, 0]), math.radians(0.3))
+    step = max(step, 2.0 * spread / max_chains)
+    amps = sgn * (abs(a_k) + np.arange(-spread, spread + 0.5 * step, step))
+    amps = amps[sgn * amps > 0]
+    m = len(amps)
+    # dry friction takes at least 2 mu/omega0^2 a half swing: they stick within n of them
+    n = min(int(math.ceil((abs(a_k) + spread) * state.w02 / (2.0 * state.law.dry))) + 2,
+            max_half_swings)
+    T, A, L, natural = follow_chains(state, t_k, amps, n, F.t_last)
+    t_end = min(F.t_last, float(np.nanmax(T)) + 3.0)
+    sel = (S.t >= t_k) & (S.t <= t_end)
+    if sel.sum() < 10:
+        return None, None
+    ts, cnt = S.t[sel], S.count[sel]
+    swing_cost = chain_costs(state, S, sel, T, A, L)
+    # held from sample s on at the chain's angle there, through the sensor model:
+    # y - y(at rest at 0 deg) = M (g sin A, g (cos A - 1)), a constant pair per candidate
+    z_t, z_n = (y - m0 for y, m0 in zip((S.y_t[sel], S.y_n[sel]),
+                                         state.sensor.apply(0.0, state.g, ts)))
+
+    def tail_sum(x):
+        return np.concatenate([np.cumsum(x[::-1])[::-1], [0.0]])
+
+    W, Zt, Zt2, Zn, Zn2 = (tail_sum(x) for x in (cnt, cnt * z_t, cnt * z_t ** 2, cnt * z_n,
+                                                 cnt * z_n ** 2))
+    M = state.sensor.m
+    best = (math.inf, None, None)
+    for i in range(m):
+        s_c = np.searchsorted(ts, T[i, :L[i]], side="left")
+        a = A[i, :L[i]]
+        df_t, df_n = state.g * np.sin(a), state.g * (np.cos(a) - 1.0)
+        c_t, c_n = M[0, 0] * df_t + M[0, 1] * df_n, M[1, 0] * df_t + M[1, 1] * df_n
+        rest = ((Zt2[s_c] - 2 * c_t * Zt[s_c] + c_t ** 2 * W[s_c]) / state.sigma[0] ** 2
+                + (Zn2[s_c] - 2 * c_n * Zn[s_c] + c_n ** 2 * W[s_c]) / state.sigma[1] ** 2)
+        cost = swing_cost[i, s_c] + rest
+        c = int(np.argmin(cost))
+        if cost[c] < best[0]:
+            e = c                           # a creep to the same side is no swing
+            while e > 0 and A[i, e] * A[i, e - 1] > 0:
+                e -= 1
+            best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
+        if not natural[i] and swing_cost[i, -1] < best[0]:
+            best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
+    return best[1], best[2]
+
+
+def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
+    """How much of the residual noise reaches the slow swing: the white-noise level seen in
+    residual means over ``block`` s, over the level of the samples themselves.
+
+    Vibration well above the swing frequency raises the sample noise but averages out of
+    the fit; standard errors computed from the sample noise would overstate the uncertainty
+    by this factor (about 1 for white noise).
+    """
+    S, state = F.samples, F.state
+    y_t, y_n = model_readings(state, S.t)
+    idx = np.floor((S.t - S.t[0]) / block).astype(np.int64)
+    ratios = []
+    for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
+        n = np.bincount(idx, weights=S.count)
+        m = np.bincount(idx, weights=S.count * r)
+        ok = n > 0
+        z = m[ok] / n[ok] * np.sqrt(n[ok])          # white noise: std sig
+        ratios.append(float(np.sqrt(np.median(z ** 2) / 0.4549)) / sig)  # median of chi2(1)
+    return float(np.clip(np.mean(ratios), 0.1, 10.0))
+
+
+def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
+                     noise_scale: float) -> ImprovedFit:
+    """The swing stopped at ``stop_t``: drop the windows after it, let the rest that follows
+    calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit.
+    """
+    state = F.state
+    w = state.windows
+    keep = w.t0 <= stop_t + 1e-9
+    if keep.sum() < 3:
+        return F
+    after = t > stop_t + 0.3
+    rests = list(state.rests)
+    if after.sum() >= 50:
+        yt, yn = float(a_t[after].mean()), float(a_n[after].mean())
+        rests.append(RestBlock(float(t[after].mean()), yt, yn, float(after.sum()),
+                               math.atan2(yt, yn)))
+    win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
+    new = FitState(win, state.w02, state.sensor, state.law, state.radius, state.g, rests,
+                   state.sigma)
+    new, rep = fit(new, F.samples, max_iter=15)
+    rep.se_local = rep.se_local * noise_scale
+    rep.se_global = rep.se_global * noise_scale
+    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping)

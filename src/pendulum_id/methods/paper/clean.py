@@ -1,0 +1,154 @@
+"""Cleaning: time order, gaps from lost samples, isolated spikes, out-of-range and saturation.
+
+Nothing is papered over: gaps are reported (count, total duration, samples lost), not filled;
+rejected samples are counted by reason. The stage holds back the newest sample of each block
+until the next one arrives, because telling an isolated spike needs both neighbours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pendulum_id.core.errors import PendulumIdError
+from pendulum_id.core.records import CleaningReport
+from pendulum_id.core.physics import ADIS_RANGE_G, STANDARD_GRAVITY
+from pendulum_id.core.validation import check_positive
+
+#: At most this many gaps and saturated stretches are listed one by one.
+MAX_LISTED = 50
+
+
+@dataclass
+class CleanConfig:
+    """Parameters of the cleaning stage.
+
+    Parameters
+    ----------
+    sample_rate : float
+        Nominal sample rate (Hz); an interval longer than ``gap_factor`` sample intervals is
+        a gap.
+    range_g : float
+        Sensor range in g (ADIS16006: 5). A reading beyond it cannot come from the sensor and
+        is rejected; a reading at it is saturated and flagged.
+    spike_threshold : float
+        An isolated sample further than this (m/s^2) from both neighbours, which agree with
+        each other, is a spike and is rejected.
+    gap_factor : float
+        See ``sample_rate``.
+    """
+
+    sample_rate: float
+    range_g: float = ADIS_RANGE_G
+    spike_threshold: float = 2.0
+    gap_factor: float = 1.5
+    g: float = STANDARD_GRAVITY
+
+    def __post_init__(self) -> None:
+        check_positive("sample_rate", self.sample_rate)
+        check_positive("range_g", self.range_g)
+        check_positive("spike_threshold", self.spike_threshold)
+        check_positive("gap_factor", self.gap_factor)
+
+
+def isolated_spikes(x: np.ndarray, threshold: float) -> np.ndarray:
+    """Mask of the inner samples of ``x`` (along its last axis) that stand alone beyond
+    ``threshold``.
+
+    Sample i is a spike when it differs from both neighbours by more than ``threshold`` in
+    the same direction while the neighbours differ from each other by less than half of it.
+    The first and last samples are never marked (they lack a neighbour).
+    """
+    mask = np.zeros(x.shape, dtype=bool)
+    if x.shape[-1] < 3:
+        return mask
+    d_left = x[..., 1:-1] - x[..., :-2]
+    d_right = x[..., 1:-1] - x[..., 2:]
+    mask[..., 1:-1] = ((np.abs(d_left) > threshold) & (np.abs(d_right) > threshold)
+                       & (np.sign(d_left) == np.sign(d_right))
+                       & (np.abs(x[..., 2:] - x[..., :-2]) < threshold / 2))
+    return mask
+
+
+class Cleaner:
+    """Stage: cleans blocks of (t, a_t, a_n); see the module docstring."""
+
+    def __init__(self, config: CleanConfig) -> None:
+        self.config = config
+        self.report = CleaningReport()
+        self._tail = np.empty((3, 0))       # up to the last two raw samples (t, a_t, a_n)
+        self._undecided = 0                 # how many of the tail are not yet emitted
+        self._limit = config.range_g * config.g
+
+    def process(self, t: np.ndarray, a_t: np.ndarray,
+                a_n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Clean one block; returns the accepted samples decided so far."""
+        block = np.vstack([np.asarray(t, float), np.asarray(a_t, float),
+                           np.asarray(a_n, float)])
+        if block.shape[1] == 0:
+            return block[0], block[1], block[2]
+        self._check_time(block[0])
+        self.report.samples_in += block.shape[1]
+        full = np.hstack([self._tail, block])
+        first = self._tail.shape[1] - self._undecided
+        decided = self._decide(full, first, full.shape[1] - 1)
+        self._tail = full[:, -2:]
+        self._undecided = 1
+        return decided
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Decide the held-back sample at the end of the stream."""
+        full = self._tail
+        first = full.shape[1] - self._undecided
+        self._undecided = 0
+        return self._decide(full, first, full.shape[1])
+
+    def _check_time(self, t: np.ndarray) -> None:
+        prev = self._tail[0, -1:] if self._tail.shape[1] else t[:0]
+        tt = np.concatenate([prev, t])
+        dt = np.diff(tt)
+        bad = np.flatnonzero(~(dt > 0))
+        if len(bad):
+            i = bad[0]
+            raise PendulumIdError(f"time does not increase: {float(tt[i + 1])!r} after {float(tt[i])!r}")
+        period = 1.0 / self.config.sample_rate
+        for i in np.flatnonzero(dt > self.config.gap_factor * period):
+            rep = self.report
+            lost = max(int(round(dt[i] / period)) - 1, 1)
+            rep.gap_count += 1
+            rep.gap_duration += float(dt[i] - period)
+            rep.lost_samples += lost
+            if len(rep.gaps) < MAX_LISTED:
+                rep.gaps.append((float(tt[i]), float(dt[i] - period), lost))
+
+    def _decide(self, full: np.ndarray, start: int,
+                stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Accept or reject samples ``start:stop`` of ``full`` (neighbours from ``full``)."""
+        sel = slice(start, stop)
+        acc = full[1:, sel]
+        finite = np.isfinite(acc).all(axis=0)
+        size = np.abs(acc)                  # NaN compares False: counted as not finite only
+        in_range = ~(size > self._limit * 1.001).any(axis=0)
+        ok_values = finite & in_range
+        lo, hi = max(start - 1, 0), min(stop + 1, full.shape[1])
+        spike = isolated_spikes(full[1:, lo:hi], self.config.spike_threshold).any(axis=0)
+        spike = spike[start - lo:start - lo + (stop - start)] & ok_values
+        keep = ok_values & ~spike
+        sat = keep & (size >= self._limit * 0.999).any(axis=0)
+        rep = self.report
+        n_keep = int(np.count_nonzero(keep))
+        rep.samples_out += n_keep
+        if n_keep < stop - start:
+            rep.not_finite += int((~finite).sum())
+            rep.out_of_range += int((finite & ~in_range).sum())
+            rep.spikes += int(spike.sum())
+            if spike.any() and len(rep.spike_t) < MAX_LISTED:
+                rep.spike_t.extend(float(x) for x in
+                                   full[0, sel][spike][:MAX_LISTED - len(rep.spike_t)])
+        if sat.any():
+            rep.saturated += int(sat.sum())
+            room = MAX_LISTED - len(rep.saturated_t)
+            rep.saturated_t.extend(float(x) for x in full[0, sel][sat][:max(room, 0)])
+        out = full[:, sel] if n_keep == stop - start else full[:, sel][:, keep]
+        return out[0], out[1], out[2]

@@ -1,0 +1,296 @@
+"""Event detection on the decimated stream: release, turning points, bottom passages, stop.
+
+Every detector takes one sample at a time (they run at about 50 Hz after decimation) and keeps
+its state explicitly, so a stream split into any blocks gives the same events.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from pendulum_id.core import physics
+from pendulum_id.core.records import Release, Stop
+
+
+@dataclass(frozen=True)
+class Extremum:
+    """A confirmed local extreme of a_n: ``kind`` is "min" (turning point) or "max" (bottom)."""
+
+    kind: str
+    t: float
+    a_n: float
+    a_t: float
+
+
+class ExtremumDetector:
+    """Local minima and maxima of a_n with an adaptive hysteresis.
+
+    A minimum is confirmed once a_n has risen ``h`` above it, a maximum once it has fallen
+    ``h`` below it; ``h = max(h_min, fraction * last swing range)``. The lowest sample of a noisy
+    dip wins, so noise does not make several minima of one turning point.
+    """
+
+    def __init__(self, h_min: float = 0.05, fraction: float = 0.25) -> None:
+        self.h_min = h_min
+        self.fraction = fraction
+        self._dir = 0                       # +1 rising (seeking a max), -1 falling, 0 unknown
+        self._ext: tuple[float, float, float] | None = None   # (t, a_n, a_t) of the extreme
+        self._first: tuple[float, float, float] | None = None
+        self._last_min: float | None = None
+        self._last_max: float | None = None
+
+    def reset(self, t: float, a_n: float, a_t: float, direction: int) -> None:
+        """Start afresh at a sample, with a known direction (+1 rising, -1 falling, 0 unknown)."""
+        self._dir = direction
+        self._ext = (t, a_n, a_t)
+
+        self._first = (t, a_n, a_t)
+        self._last_min = self._last_max = None
+
+    @property
+    def hysteresis(self) -> float:
+        if self._last_min is None or self._last_max is None:
+            return self.h_min
+        return max(self.h_min, self.fraction * (self._last_max - self._last_min))
+
+    def update(self, t: float, a_n: float, a_t: float) -> Extremum | None:
+        """Feed one sample; returns an extreme when one is confirmed by this sample."""
+        return self.scan(np.array([t]), np.array([a_n]), np.array([a_t]))[1]
+
+    def scan(self, t: np.ndarray, a_n: np.ndarray, a_t: np.ndarray,
+             start: int = 0) -> tuple[int, Extremum | None]:
+        """Feed samples ``start:`` until one confirms an extreme.
+
+        Returns (index of that sample, the extreme), the state updated through that sample;
+        or (len(t), None) when none does. The same as :meth:`update` sample by sample.
+        """
+        n, i = len(t), start
+        while i < n:
+            if self._ext is None:
+                self.reset(float(t[i]), float(a_n[i]), float(a_t[i]), 0)
+                i += 1
+                continue
+            h = self.hysteresis
+            seg = a_n[i:]
+            if self._dir == 0:              # direction not known yet: wait for a clear move
+                fv = self._first[1]
+                hit = np.flatnonzero((seg > fv + h) | (seg < fv - h))
+                if not len(hit):
+                    return n, None
+                k = i + int(hit[0])
+                self._dir = 1 if a_n[k] > fv + h else -1
+                self._ext = (float(t[k]), float(a_n[k]), float(a_t[k]))
+                i = k + 1
+                continue
+            ev = self._ext[1]
+            # the extreme so far before each sample, and the first sample beyond it by h
+            if self._dir < 0:
+                before = np.minimum.accumulate(np.concatenate(([ev], seg[:-1])))
+                beyond = np.flatnonzero(seg > before + h)
+            else:
+                before = np.maximum.accumulate(np.concatenate(([ev], seg[:-1])))
+                beyond = np.flatnonzero(seg < before - h)
+            k = int(beyond[0]) if len(beyond) else len(seg)
+            if k:                           # a new extreme among the samples before it
+                j = int(np.argmin(seg[:k]) if self._dir < 0 else np.argmax(seg[:k]))
+                if (seg[j] < ev) if self._dir < 0 else (seg[j] > ev):
+                    self._ext = (float(t[i + j]), float(seg[j]), float(a_t[i + j]))
+            if k == len(seg):
+                return n, None
+            et, ev, ea = self._ext
+            kk = i + k
+            nxt = (float(t[kk]), float(a_n[kk]), float(a_t[kk]))
+            if self._dir < 0:
+                self._dir, self._ext, self._last_min = 1, nxt, ev
+                return kk, Extremum("min", et, ev, ea)
+            self._dir, self._ext, self._last_max = -1, nxt, ev
+            return kk, Extremum("max", et, ev, ea)
+        return n, None
+
+
+class ReleaseDetector:
+    """Held still, then let go.
+
+    At rest both channels stay within ``tolerance`` of their mean over ``window`` seconds.
+    The release is the first sample after a rest that leaves that band. If no rest is seen
+    within ``patience`` seconds of the start, the recording starts in motion (``gave_up``).
+    """
+
+    def __init__(self, window: float = 0.5, tolerance: float = 0.3,
+                 patience: float = 1.0) -> None:
+        self.window = window
+        self.tolerance = tolerance
+        self.patience = patience
+        self._buf: deque[tuple[float, float, float]] = deque()
+        self._t0: float | None = None
+        self._rest_sum = None               # (n, sum a_t, sum a_n, t of rest start)
+        self.gave_up = False
+
+    def update(self, t: float, a_t: float, a_n: float) -> Release | None:
+        """Feed one sample; returns the release when this sample is the first one after it."""
+        return self.scan(np.array([t]), np.array([a_t]), np.array([a_n]))[1]
+
+    def scan(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+             start: int = 0) -> tuple[int, Release | None]:
+        """Feed samples ``start:`` until the release, or until the detector gives up.
+
+        Returns (index of the sample it happened at, the release or None when it gave up
+        there), or (len(t), None). The same as :meth:`update` sample by sample.
+        """
+        n, i = len(t), start
+        while i < n:
+            if self._rest_sum is not None:
+                k, rel = self._scan_rest(t, a_t, a_n, i)
+                return k, rel
+            if self._t0 is None:
+                self._t0 = float(t[i])
+            if self._search(float(t[i]), float(a_t[i]), float(a_n[i])):
+                i += 1                      # a rest begins: the next samples test for its end
+                continue
+            if self.gave_up:
+                return i, None
+            i += 1
+        return n, None
+
+    def _scan_rest(self, t, a_t, a_n, i: int) -> tuple[int, Release | None]:
+        """At rest: the first sample off the running mean of the rest by more than
+        ``tolerance`` is the release."""
+        n, st, sn, t_rest = self._rest_sum
+        # running sums in the order one sample at a time adds them (cumsum is sequential)
+        ct = np.cumsum(np.concatenate(([st], a_t[i:])))
+        cn = np.cumsum(np.concatenate(([sn], a_n[i:])))
+        count = n + np.arange(len(ct) - 1)
+        mt, mn = ct[:-1] / count, cn[:-1] / count
+        off = np.flatnonzero((np.abs(a_t[i:] - mt) > self.tolerance)
+                             | (np.abs(a_n[i:] - mn) > self.tolerance))
+        if len(off):
+            k = int(off[0])
+            return i + k, Release(float(t[i + k]),
+                                  float(physics.static_angle(mt[k], mn[k])), t_rest)  # eq. 1
+        self._rest_sum = (n + len(ct) - 1, float(ct[-1]), float(cn[-1]), t_rest)
+        return len(t), None
+
+    def _search(self, t: float, a_t: float, a_n: float) -> bool:
+        """No rest yet: keep ``window`` seconds of samples; True when they are a rest."""
+        self._buf.append((t, a_t, a_n))
+        while self._buf[0][0] < t - self.window:
+            self._buf.popleft()
+        if len(self._buf) >= 5 and t - self._buf[0][0] >= 0.8 * self.window:
+            arr = np.array(self._buf)
+            mean = arr[:, 1:].mean(axis=0)
+            if (np.abs(arr[:, 1:] - mean).max(axis=0) <= self.tolerance).all():
+                self._rest_sum = (len(arr), float(arr[:, 1].sum()), float(arr[:, 2].sum()),
+                                  float(arr[0, 0]))
+                self._buf.clear()
+                return True
+        if t - self._t0 > self.patience:
+            self.gave_up = True
+        return False
+
+
+def robust_noise(x: np.ndarray):
+    """White-noise standard deviation from the median absolute second difference (of each
+    row, for a 2-D ``x``).
+
+    For white noise of std s, the second difference has std s*sqrt(6); a slow signal barely
+    contributes to it. Fewer than 5 samples give inf.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    if n < 5:
+        return math.inf if x.ndim == 1 else np.full(x.shape[:-1], math.inf)
+    d2 = np.abs(np.diff(x, 2, axis=-1))
+    # the median along the last axis: numpy's (the middle one, or the mean of the two
+    # middle ones), without its overhead
+    h = (n - 2) // 2
+    if (n - 2) % 2:
+        med = np.partition(d2, h, axis=-1)[..., h]
+    else:
+        part = np.partition(d2, (h - 1, h), axis=-1)
+        med = (part[..., h - 1] + part[..., h]) / 2.0
+    noise = med / 0.6744897501960817 / math.sqrt(6.0)
+    return float(noise) if x.ndim == 1 else noise
+
+
+class StopDetector:
+    """The swing has stopped when, over a window of one period (at least ``min_window`` s),
+    neither channel varies more than ``factor`` times its white-noise level (at least
+    ``noise_floor``, m/s^2, so quantised data still stop): what is left of the oscillation is
+    no longer told from noise. Checked every ``every``-th sample.
+    """
+
+    def __init__(self, min_window: float = 1.0, factor: float = 1.5, every: int = 5,
+                 noise_floor: float = 0.005) -> None:
+        self.min_window = min_window
+        self.noise_floor = noise_floor
+        self.factor = factor
+        self.every = every
+        self._buf = (np.empty(0),) * 3      # the samples of the current window: t, a_t, a_n
+        self._count = 0
+
+    def update(self, t: float, a_t: float, a_n: float, period: float | None) -> Stop | None:
+        """Feed one sample (and the current period estimate, if any)."""
+        return self.scan(np.array([t]), np.array([a_t]), np.array([a_n]), period)[1]
+
+    def scan(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, period: float | None,
+             start: int = 0, stop: int | None = None,
+             detect: bool = True) -> tuple[int, Stop | None]:
+        """Feed samples ``start:stop`` with one period estimate; returns (index, the stop) at
+        the first sample that shows it, else (stop, None). The same as :meth:`update` sample
+        by sample. With ``detect`` False the samples only fill the window."""
+        stop = len(t) if stop is None else stop
+        if stop <= start:
+            return stop, None
+        window = max(self.min_window, period or 0.0)
+        nb = len(self._buf[0])
+        T, X_t, X_n = (np.concatenate((self._buf[c], x[start:stop]))
+                       for c, x in enumerate((t, a_t, a_n)))
+        found = None
+        # checked every ``every``-th sample, once its window (from the first sample not older
+        # than ``window``) spans nearly the whole window
+        first = (-(self._count + 1)) % self.every
+        if detect and first < stop - start:
+            pos = nb + np.arange(first, stop - start, self.every)
+            left = np.searchsorted(T, T[pos] - window, side="left")
+            ok = np.flatnonzero(T[pos] - T[left] >= window * 0.96)
+            if len(ok):
+                q = self._first_quiet(X_t, X_n, left[ok], pos[ok] + 1)
+                if q is not None:
+                    found = int(pos[ok[q]]) - nb
+        last = nb + (stop - start - 1 if found is None else found)
+        lo = int(np.searchsorted(T, T[last] - window, side="left"))
+        self._count += last - nb + 1
+        self._buf = (T[lo:last + 1], X_t[lo:last + 1], X_n[lo:last + 1])
+        if found is not None:
+            return start + found, Stop(float(T[lo]), float(physics.static_angle(
+                X_t[lo:last + 1].mean(), X_n[lo:last + 1].mean())))                   # eq. 1
+        return stop, None
+
+    def _first_quiet(self, x_t, x_n, lo: np.ndarray, hi: np.ndarray) -> int | None:
+        """The first of the windows ``lo[i]:hi[i]`` in which both channels are quiet."""
+        lengths = hi - lo
+        first = None
+        for length in np.unique(lengths):
+            sel = np.flatnonzero(lengths == length)
+            idx = lo[sel][:, None] + np.arange(length)[None, :]
+            quiet = self._quiet(x_t[idx])
+            if quiet.any():                 # a_n only where a_t is quiet
+                sel = sel[quiet]
+                quiet = self._quiet(x_n[idx[quiet]])
+                if quiet.any():
+                    q = int(sel[np.argmax(quiet)])
+                    first = q if first is None else min(first, q)
+        return first
+
+    def _quiet(self, x: np.ndarray) -> np.ndarray:
+        """Per row of ``x`` (one window each): its standard deviation is no more than
+        ``factor`` times its white-noise level (:func:`robust_noise`, at least
+        ``noise_floor``). The standard deviation as numpy's, row by row."""
+        n = x.shape[1]
+        d = x - np.add.reduce(x, axis=1, keepdims=True) / n
+        std = np.sqrt(np.add.reduce(d * d, axis=1) / n)
+        return ~(std > self.factor * np.maximum(robust_noise(x), self.noise_floor))

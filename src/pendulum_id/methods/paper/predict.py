@@ -1,0 +1,64 @@
+"""The paper's modes 0/1/2: which course is predicted from which amplitude, and how far each
+predicted amplitude missed (docs/design.md §3 steps 5-7)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pendulum_id.core import physics
+from pendulum_id.core.records import (MODE0, MODE1, MODE2, REST, STOPPED, Parameters,  # noqa: F401
+                                      Prediction, Table1, TurningPoint)
+
+
+@dataclass
+class Predictor:
+    """Stage: at each turning point chooses the mode and the model of the course.
+
+    Mode 0 until a first period is identified: amplitudes only. Mode 1 while amplitudes are
+    at least ``threshold`` (rad): the course from each amplitude with the moving averages.
+    Mode 2 below: the course from the last amplitude with the parameters frozen (Table 1).
+    """
+
+    threshold: float = math.radians(10.0)
+    mode: int = MODE0
+    anchor: TurningPoint | None = None
+    params: Parameters | None = None
+    table1: Table1 | None = None
+    predictions: list[Prediction] = field(default_factory=list)
+    _pending: float | None = None
+    _halves: int = 0
+
+    def turning_point(self, tp: TurningPoint, params: Parameters | None) -> None:
+        """A new amplitude with the parameters identified so far (None: not yet)."""
+        if self._pending is not None:
+            self.predictions.append(Prediction(tp.t, self._pending, tp.angle, self.mode))
+            self._pending = None
+        if self.mode == MODE2:
+            self._halves += 1
+            p = self.params
+            self._pending = physics.predicted_next_amplitude(
+                self.anchor.angle * (-1) ** self._halves
+                * math.exp(p.delta * self._halves * p.period / 2.0), p.period, p.delta)
+            return
+        if params is None:
+            return
+        if abs(tp.angle) >= self.threshold:
+            self.mode = MODE1
+        else:
+            self.mode = MODE2
+            self.table1 = Table1(tp.t, tp.angle, params)
+            self._halves = 0
+        self.anchor, self.params = tp, params
+        self._pending = physics.predicted_next_amplitude(tp.angle, params.period, params.delta)
+
+    def course(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Predicted phi, phi', phi'' at times ``t`` (NaN in mode 0)."""
+        t = np.asarray(t, dtype=float)
+        if self.anchor is None or self.mode == MODE0:
+            nan = np.full(t.shape, math.nan)
+            return nan, nan.copy(), nan.copy()
+        p = self.params
+        return physics.damped_course(t - self.anchor.t, self.anchor.angle, p.omega1, p.delta)

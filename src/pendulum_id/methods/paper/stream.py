@@ -1,0 +1,326 @@
+"""The paper's method as a stream: its processing stages wired together, fed sample blocks.
+
+    samples -> clean -> kalman -> decimate -> events -> identify -> predict -> course rows
+
+:class:`PaperMethod` takes blocks of any size; a whole recording is one block. Both give the
+same result for the same samples.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import math
+from collections import deque
+
+import numpy as np
+
+from pendulum_id.core import physics
+from pendulum_id.methods.paper.clean import Cleaner, CleanConfig
+from pendulum_id.methods.paper.decimate import Decimator
+from pendulum_id.core.errors import NoSwingError
+from pendulum_id.methods.paper.events import ExtremumDetector, Release, ReleaseDetector, Stop, StopDetector
+from pendulum_id.methods.paper.identify import Identifier, TurningPoint
+from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.methods.paper.kalman import KalmanFilter
+from pendulum_id.methods.paper.predict import REST, STOPPED, Predictor
+from pendulum_id.core.records import BottomPassage
+from pendulum_id.core.result import Course, Result
+from pendulum_id.methods.base import Method, Status
+
+#: Minima of a_n (two periods) over which the period is measured to derive the a_t polarity.
+SIGN_MINIMA = 5
+#: Turning points whose a_t offsets tell the side of the next (side_rule "offset").
+OFFSET_TURNS = 20
+
+
+class PaperMethod(Method):
+    """The reference method of the MMSJ 2016 paper, stage by stage with explicit state.
+
+    ``feed`` blocks, then ``finish`` for the result (see :class:`~pendulum_id.methods.base.Method`).
+
+    Parameters
+    ----------
+    config : AnalysisConfig
+    source : str
+        A name for the data, copied into the result.
+    keep_samples : bool
+        Keep the cleaned samples (:meth:`cleaned_samples`) for a method that refines this
+        one's result (the equation-of-motion fit).
+
+    Examples
+    --------
+    >>> m = PaperMethod(AnalysisConfig(sample_rate=500.0, radius=0.42, method="paper"))
+    >>> for t, a_t, a_n in blocks:                                      # doctest: +SKIP
+    ...     rows = m.feed(t, a_t, a_n)     # the angle course of this block
+    >>> result = m.finish()                                            # doctest: +SKIP
+    """
+
+    name = "paper"
+    kinds = ("specific_force",)
+    options = frozenset({"tangential_sign", "mode1_threshold_deg", "decimation",
+                         "decimation_mode", "kalman", "spike_threshold", "range_g",
+                         "hysteresis_min", "rest_tolerance", "stop_factor", "side_rule"})
+    summary = ("the paper's method: Kalman filter, decimation, turning points from the minima "
+               "of a_n, eq. 3-6")
+
+    def __init__(self, config: AnalysisConfig, source: str = "",
+                 meta: Mapping[str, Any] | None = None, keep_samples: bool = False) -> None:
+        super().__init__(config, source, meta)
+        self._kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = (
+            [] if keep_samples else None)
+        c = config
+        self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
+        self.kalman = KalmanFilter(c.kalman)
+        self.decimator = Decimator(c.decimation, c.decimation_mode)
+        self.extrema = ExtremumDetector(h_min=c.hysteresis_min)
+        self.release_detector = ReleaseDetector(tolerance=c.rest_tolerance)
+        self.stop_detector = StopDetector(factor=c.stop_factor)
+        self.identifier = Identifier(damping="paper")
+        self.predictor = Predictor(threshold=math.radians(c.mode1_threshold_deg))
+        self.release: Release | None = None
+        self.stop: Stop | None = None
+        self.bottom_passages: list[BottomPassage] = []
+        self.sign: int | None = c.tangential_sign
+        self.sign_source = "user" if c.tangential_sign is not None else None
+        self.skipped_same_side = 0
+        self._length_eq: float | None = None     # from the first periods (_derive_sign)
+        # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
+        self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
+        self.warnings: list[str] = []
+        self._state = "waiting"             # waiting (for release) | swinging | stopped
+        self._event_done = 0                # 1: the extreme at the next sample is handled
+        self._minima: list = []             # minima waiting for the a_t polarity
+        self._t_first: float | None = None
+        self._t_last: float | None = None
+        self._finished = False
+
+    # -- feeding --------------------------------------------------------------------------
+    def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
+        """Process one block of samples; returns the angle course rows it produced."""
+        return self._process(*self._clean(*self.cleaner.process(t, a_t, a_n)))
+
+    def _clean(self, t, a_t, a_n):
+        if self._kept is not None and len(t):
+            self._kept.append((t, a_t, a_n))
+        return t, a_t, a_n
+
+    def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``)."""
+        if self._kept is None:
+            raise RuntimeError("cleaned_samples needs PaperMethod(keep_samples=True)")
+        return tuple(np.concatenate([b[i] for b in self._kept]) if self._kept
+                     else np.empty(0) for i in range(3))
+
+    def finish(self) -> Result:
+        """End of the stream: flush the stages and return the result."""
+        if not self._finished:
+            self._finished = True
+            self._process(*self._clean(*self.cleaner.finish()))
+            if self.sign is None and len(self._minima) >= 2:
+                self._derive_sign(final=True)
+                pending, self._minima = self._minima, []
+                for e in pending:
+                    self._turning_point(e)
+        return self.result()
+
+    def _process(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
+        if len(t) == 0:
+            return Course()
+        if self._t_first is None:
+            self._t_first = float(t[0])
+        self._t_last = float(t[-1])
+        xt, xn = self.kalman.process(a_t, a_n)
+        dt, dxt, dxn = self.decimator.process(t, xt, xn)
+        rows = np.empty((len(dt), 5))
+        rows[:, 0] = dt
+        i = 0
+        while i < len(dt):              # the stream's segments between events, each at once
+            if self._state == "waiting":
+                i = self._waiting(dt, dxt, dxn, i, rows)
+            elif self._state == "swinging":
+                i = self._swinging(dt, dxt, dxn, i, rows)
+            else:
+                rows[i:, 1:] = (self.stop.angle, 0.0, 0.0, STOPPED)
+                i = len(dt)
+        out = Course.from_rows(rows)
+        self.course.extend(out)
+        return out
+
+    # -- the decimated stream, from sample i on; each returns where it got to ------------------
+    def _waiting(self, t, at, an, i: int, rows: np.ndarray) -> int:
+        """Held still before the release: the static angle (eq. 1) until it is let go."""
+        k, rel = self.release_detector.scan(t, at, an, i)
+        rows[i:k, 1] = physics.static_angle(at[i:k], an[i:k])                       # eq. 1
+        rows[i:k, 2:4] = 0.0
+        rows[i:k, 4] = REST
+        if k < len(t):                  # released, or no rest seen: swinging from sample k
+            self._state = "swinging"
+            if rel is not None:
+                self.release = rel
+                self.extrema.reset(float(t[k]), float(an[k]), float(at[k]), +1)  # a_n rises
+            else:
+                self.extrema.reset(float(t[k]), float(an[k]), float(at[k]), 0)
+        return k
+
+    def _swinging(self, t, at, an, i: int, rows: np.ndarray) -> int:
+        """Swinging: the samples from i up to the next extreme of a_n share the course model
+        and the period the stop detector uses. The extreme's event comes first at its own
+        sample, which then opens the next segment (``_event_done``)."""
+        j, ext = self.extrema.scan(t, an, at, i + self._event_done)
+        self._event_done = 0
+        if self._stop_scan(t, at, an, i, j, rows):
+            return len(t)
+        self._course_rows(t, i, j, rows)
+        if ext is not None:
+            if ext.kind == "min":
+                self._minimum(ext)
+            else:
+                self._maximum(ext)
+            self._event_done = 1
+        return j
+
+    def _stop_scan(self, t, at, an, i: int, j: int, rows: np.ndarray) -> bool:
+        """The stop detector over samples i:j; True (rows filled from the stop on) if it saw
+        the stop there. It looks for one once two turning points give a period."""
+        params = (self.identifier.moving_average()
+                  if len(self.identifier.turning_points) >= 2 else None)
+        k, stop = self.stop_detector.scan(t, at, an, params.period if params else None, i, j,
+                                          detect=params is not None)
+        if stop is None:
+            return False
+        self.stop = stop
+        self._state = "stopped"
+        self._course_rows(t, i, k, rows)
+        rows[k:, 1:] = (stop.angle, 0.0, 0.0, STOPPED)
+        return True
+
+    def _course_rows(self, t, i: int, j: int, rows: np.ndarray) -> None:
+        if j > i:
+            rows[i:j, 1], rows[i:j, 2], rows[i:j, 3] = self.predictor.course(t[i:j])
+            rows[i:j, 4] = self.predictor.mode
+
+    def _minimum(self, ext) -> None:
+        if self.sign is None:
+            self._minima.append(ext)
+            self._derive_sign()
+            if self.sign is None:
+                return
+            pending, self._minima = self._minima, []
+            for e in pending:
+                self._turning_point(e)
+        else:
+            self._turning_point(ext)
+
+    def _derive_sign(self, final: bool = False) -> None:
+        """The a_t polarity: from the period and the radius (physics), else from the release.
+
+        The period is measured over the first two periods (five minima of a_n), or over what
+        there is at the end of the stream (``final``).
+        """
+        c = self.config
+        m = self._minima
+        if len(m) < 2 or (len(m) < SIGN_MINIMA and not final):
+            return
+        weak = True
+        if c.radius is not None:
+            span = len(m) - 1 if len(m) < SIGN_MINIMA else SIGN_MINIMA - 1
+            half = (m[span].t - m[0].t) / span
+            amp = float(physics.turning_point_amplitude(m[0].a_n, c.g))
+            t0 = 2.0 * half / float(physics.period_amplitude_factor(amp))
+            length = float(physics.equivalent_length(2.0 * math.pi / t0, c.g))
+            self._length_eq = length
+            self.sign = physics.tangential_sign(c.radius, length)
+            self.sign_source = "physics"
+            weak = abs(1.0 - c.radius / length) < 0.05
+        if weak and self.release is not None and m[0].a_t != 0.0:
+            side0 = -1.0 if self.release.static_angle > 0 else 1.0
+            self.sign = int(side0 * math.copysign(1.0, m[0].a_t))
+            self.sign_source = "release"
+        elif self.sign is None:
+            self.sign = -1
+            self.sign_source = "paper rule"
+            self.warnings.append("a_t polarity not derivable (no radius, no release): "
+                                 "using the paper's rule, negative a_t = positive angle")
+        elif weak:
+            self.warnings.append("sensor close to the centre of oscillation: a_t carries "
+                                 "little signal and the side of each amplitude is uncertain")
+
+    def _turning_point(self, ext) -> None:
+        tps = self.identifier.turning_points
+        c = self.config
+        offset = c.side_rule == "offset" and self._length_eq is not None
+        held = offset and self.release is not None and ext.t - self.release.t < 0.25 * (
+            2.0 * math.pi * math.sqrt(self._length_eq / c.g))   # the release itself
+        if held:
+            side = 1.0 if self.release.static_angle > 0 else -1.0
+            offset = False          # a_t of the held arm is g sin(phi0): no offset there
+        elif offset and not tps and self.release is not None:
+            side = -1.0 if self.release.static_angle > 0 else 1.0   # away from the held arm
+        elif offset and self._offsets:
+            side = 1.0 if self.sign * (ext.a_t - float(np.median(self._offsets))) >= 0 else -1.0
+        else:
+            side = 1.0 if self.sign * ext.a_t >= 0 else -1.0
+        if tps and (tps[-1].angle > 0) == (side > 0):
+            self.skipped_same_side += 1     # the paper's rule: opposite side after an extreme
+            return
+        amp = side * float(physics.turning_point_amplitude(ext.a_n, self.config.g))  # eq. 3
+        tp = TurningPoint(ext.t, amp)
+        if offset:                  # a_t there less what the swing gives: the offset
+            self._offsets.append(float(ext.a_t) - float(physics.tangential_at_turn(
+                amp, c.radius, self._length_eq, c.g)))
+        self.identifier.add(tp)
+        self.predictor.turning_point(tp, self.identifier.moving_average())
+
+    def _maximum(self, ext) -> None:
+        tps = self.identifier.turning_points
+        omega = None
+        if self.config.radius is not None and tps:
+            direction = -1.0 if tps[-1].angle > 0 else 1.0
+            omega = direction * float(physics.bottom_angular_velocity(
+                ext.a_n, self.config.radius, self.config.g))                         # eq. 2
+        self.bottom_passages.append(BottomPassage(ext.t, omega, ext.a_n))
+
+    def status(self) -> Status:
+        """The last amplitude, the moving averages of T, omega1, delta, and the state."""
+        tps = self.identifier.turning_points
+        params = self.identifier.moving_average()
+        last = tps[-1] if tps else None
+        return Status(
+            state=self._state, turning_points=len(tps),
+            amplitude_deg=math.degrees(last.angle) if last else None,
+            amplitude_t=last.t if last else None,
+            period_s=params.period if params else None,
+            omega1_rad_s=params.omega1 if params else None,
+            delta_per_s=params.delta if params else None,
+            released_t=self.release.t if self.release else None,
+            stop_t=self.stop.t if self.stop else None)
+
+    # -- result ------------------------------------------------------------------------------
+    def result(self) -> Result:
+        """The result so far (complete after :meth:`finish`)."""
+        n = len(self.identifier.turning_points)
+        if n < 3:
+            raise NoSwingError(f"only {n} turning point{'s' if n != 1 else ''} found "
+                               "(3 are needed for a period)")
+        return Result(
+            method=self.name,
+            config=self.config,
+            source=self.source,
+            t_start=self._t_first, t_end=self._t_last,
+            release=self.release, stop=self.stop,
+            turning_points=list(self.identifier.turning_points),
+            bottom_passages=list(self.bottom_passages),
+            periods=list(self.identifier.periods),
+            table2=self.identifier.table2(math.radians(self.config.mode1_threshold_deg)),
+            table1=self.predictor.table1,
+            final_params=self.identifier.moving_average(),
+            predictions=list(self.predictor.predictions),
+            course=self.course,
+            cleaning=self.cleaner.report,
+            tangential_sign=self.sign, tangential_sign_source=self.sign_source,
+            skipped_same_side=self.skipped_same_side,
+            warnings=list(self.warnings),
+        )
+

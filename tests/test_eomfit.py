@@ -1,0 +1,165 @@
+"""The equation-of-motion method's parts on their own: the motion integrator against closed
+forms, each damping law recovered from its own decay, the joint fit recovering a noise-free
+pendulum's parameters, the angle estimate between the turning points."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from scipy.special import ellipk
+
+from pendulum_id import AnalysisConfig
+from pendulum_id.methods import PaperMethod
+from pendulum_id.methods.eomfit.chain import fit_recording
+from pendulum_id.methods.eomfit.damping import delta_at, fit_damping, half_swing_loss
+from pendulum_id.methods.eomfit.estimate import angle_course
+from pendulum_id.methods.eomfit.method import coarse_config
+from pendulum_id.methods.eomfit.motion import (DampingLaw, evaluate, grid_step,
+                                               integrate_half_swings, period_at_amplitude)
+from pendulum_id.sim.simulate import SimulationConfig, simulate
+
+W0 = math.sqrt(9.80665 / 0.388)          # the paper's pendulum
+
+
+# -- motion ------------------------------------------------------------------------------------
+
+def test_period_at_amplitude_is_the_elliptic_integral():
+    A = np.radians([1.0, 40.0, 90.0])
+    assert_allclose(period_at_amplitude(A, W0), 4 * ellipk(np.sin(A / 2) ** 2) / W0, rtol=1e-15)
+    assert float(period_at_amplitude(0.0, W0)) == pytest.approx(2 * math.pi / W0, rel=1e-15)
+    # the series of docs/design.md §2: +3 % at 40 deg
+    a = math.radians(40.0)
+    assert float(period_at_amplitude(a, W0)) * W0 / (2 * math.pi) == pytest.approx(
+        1 + a ** 2 / 16 + 11 * a ** 4 / 3072, rel=2e-4)
+
+
+@pytest.mark.parametrize("amp_deg", [5.0, 40.0, 80.0])
+def test_undamped_half_swing_against_the_closed_form(amp_deg):
+    A = math.radians(amp_deg)
+    h = grid_step(W0)
+    hs = integrate_half_swings(np.array([A]), 1, W0 ** 2, DampingLaw(), h, 150)
+    T = float(period_at_amplitude(A, W0))
+    assert hs.tau_turn[0] == pytest.approx(T / 2, rel=1e-6)        # the next turning point
+    # the turn is interpolated within a grid step of T/200: good to 1e-4 of the amplitude
+    assert hs.phi_turn[0] == pytest.approx(-A, rel=1e-4)
+    # at the bottom (a quarter period on) the energy: |phi'| = 2 omega0 sin(A/2)
+    phi, om, acc, _ = evaluate(hs, np.array([[T / 4]]), DampingLaw())
+    assert phi[0, 0] == pytest.approx(0.0, abs=1e-6)
+    assert abs(om[0, 0]) == pytest.approx(2 * W0 * math.sin(A / 2), rel=1e-6)
+    assert acc[0, 0] == pytest.approx(-W0 ** 2 * math.sin(phi[0, 0]), abs=1e-9)
+
+
+def test_small_viscous_swing_against_the_damped_oscillator():
+    """A = 1e-3 rad: sin(phi) = phi to 2e-7, so the linear solution is the truth."""
+    A, b = 1e-3, 0.05
+    law = DampingLaw(viscous=b)
+    h = grid_step(W0)
+    hs = integrate_half_swings(np.array([A]), 1, W0 ** 2, law, h, 120)
+    tau = np.linspace(0.0, 0.55, 40)[None, :]
+    phi, om, _, _ = evaluate(hs, tau, law)
+    wd = math.sqrt(W0 ** 2 - b ** 2)
+    x = tau[0]
+    exact = A * np.exp(-b * x) * (np.cos(wd * x) + b / wd * np.sin(wd * x))
+    d_exact = -A * np.exp(-b * x) * (W0 ** 2 / wd) * np.sin(wd * x)
+    assert_allclose(phi[0], exact, atol=1e-9)
+    assert_allclose(om[0], d_exact, atol=1e-8)
+
+
+def test_backward_in_time_mirrors_forward():
+    A = math.radians(30.0)
+    h = grid_step(W0)
+    fw = integrate_half_swings(np.array([A]), 1, W0 ** 2, DampingLaw(), h, 120)
+    bw = integrate_half_swings(np.array([A]), -1, W0 ** 2, DampingLaw(), h, 120)
+    assert_allclose(bw.phi, fw.phi, atol=1e-12)          # undamped: time-reversible
+    assert_allclose(bw.omega, -fw.omega, atol=1e-12)
+
+
+def test_dry_friction_loses_two_mu_over_omega0_squared_a_half_swing():
+    mu = 0.05
+    A = np.radians([0.5, 1.0, 2.0])                      # small: sin(phi) = phi
+    loss = half_swing_loss(A, W0 ** 2, DampingLaw(dry=mu))
+    assert_allclose(loss, 2 * mu / W0 ** 2, rtol=2e-4)
+    # and sticks where omega0^2 |sin(A)| <= mu
+    hs = integrate_half_swings(np.array([0.5 * mu / W0 ** 2]), 1, W0 ** 2, DampingLaw(dry=mu),
+                               grid_step(W0), 50)
+    assert hs.held[0] and hs.tau_turn[0] == 0.0
+
+
+# -- damping: each law recovered from its own decay --------------------------------------------
+
+@pytest.mark.parametrize("law,terms", [
+    (DampingLaw(viscous=0.02), ("viscous",)),
+    pytest.param(DampingLaw(quadratic=0.15), ("quadratic",), marks=pytest.mark.xfail(
+        strict=True, reason="issue 12: air drag alone is read as viscous + quadratic")),
+    (DampingLaw(dry=0.05), ("dry",)),
+    pytest.param(DampingLaw(viscous=0.01, quadratic=0.1), ("viscous", "quadratic"),
+                 marks=pytest.mark.xfail(strict=True, reason="issue 12: the quadratic term "
+                                         "is traded for the viscous one")),
+])
+def test_fit_damping_recovers_each_law(law, terms):
+    """The amplitudes of the simulator's own (independent) integration, read to 0.01 deg."""
+    cfg = SimulationConfig(phi0_deg=-50.0, noise=0.0, duration=60.0, viscous=law.viscous,
+                           quadratic=law.quadratic, dry=law.dry, seed=1)
+    _, truth = simulate(cfg)
+    amps = truth.turning_points[:, 1]
+    amps = amps[np.abs(amps) > math.radians(0.5)]
+    rng = np.random.default_rng(8)
+    noisy = amps + rng.normal(0.0, math.radians(0.01), len(amps))
+    fit = fit_damping(noisy, cfg.g / cfg.length_eq)
+    assert fit.terms == terms
+    for name in terms:
+        assert getattr(fit.law, name) == pytest.approx(getattr(law, name), rel=0.03)
+
+
+def test_delta_at_is_the_exponential_rate_of_a_viscous_swing():
+    """A linear viscous swing decays as exp(-b t): delta = -b at small amplitudes."""
+    d = delta_at(np.radians([1.0, 2.0]), W0 ** 2, DampingLaw(viscous=0.02))
+    assert_allclose(d, -0.02, rtol=2e-3)
+
+
+# -- the joint fit and the angle estimate on a noise-free pendulum ------------------------------
+
+@pytest.fixture(scope="module")
+def clean_fit():
+    cfg = SimulationConfig(duration=20.0, noise=0.0, seed=3, viscous=0.02)
+    rec, truth = simulate(cfg)
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius)
+    coarse = PaperMethod(coarse_config(config), keep_samples=True)
+    coarse.feed(rec.t, rec.a_t, rec.a_n)
+    res = coarse.finish()
+    t, a_t, a_n = coarse.cleaned_samples()
+    return cfg, truth, rec, fit_recording(t, a_t, a_n, rec.sample_rate, cfg.radius, res)
+
+
+def test_fit_recovers_the_pendulum(clean_fit):
+    cfg, truth, _, F = clean_fit
+    st = F.state
+    assert st.w02 == pytest.approx(cfg.g / cfg.length_eq, rel=3e-5)
+    # every window's turning point where the truth has it
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    k = np.searchsorted(tt, st.windows.t0)
+    near = np.where(np.abs(tt[np.clip(k, 0, len(tt) - 1)] - st.windows.t0)
+                    < np.abs(tt[np.clip(k - 1, 0, len(tt) - 1)] - st.windows.t0),
+                    np.clip(k, 0, len(tt) - 1), np.clip(k - 1, 0, len(tt) - 1))
+    assert_allclose(st.windows.t0, tt[near], atol=2e-4)
+    # the scale of the amplitudes is the weakest direction of the fit (docs/design.md §3)
+    assert_allclose(np.degrees(st.windows.amp), np.degrees(ta[near]), atol=0.01)
+    assert_allclose(np.diag(st.sensor.m), 1.0, atol=1e-3)        # an error-free sensor
+    assert_allclose(st.sensor.b, 0.0, atol=2e-3)
+    assert F.damping is not None and F.damping.terms == ("viscous",)
+    assert F.damping.law.viscous == pytest.approx(cfg.viscous, rel=0.02)
+
+
+def test_angle_course_between_the_turning_points(clean_fit):
+    cfg, truth, rec, F = clean_fit
+    t = rec.t
+    phi, om, eps = angle_course(F.state, t, F.release_t, None, None, None)
+    after = t > cfg.hold + 1.0
+    assert np.sqrt(np.mean((np.degrees(phi - truth.phi)[after]) ** 2)) < 5e-3
+    assert np.max(np.abs(om - truth.omega)[after]) < 1e-3
+    # the equation of motion holds along the estimate
+    expect = -F.state.w02 * np.sin(phi) - 2 * F.state.law.viscous * om
+    assert_allclose(eps[after], expect[after], atol=1e-6)
