@@ -295,3 +295,28 @@ def test_the_example_notebook_tour_runs(tmp_path):
                       (first.split("the first ")[1], first.split("true: ")[1]))
     assert measured == pytest.approx(true, abs=0.1)
     assert (tmp_path / "angle.png").stat().st_size > 10_000
+
+
+# -- the same routing by kind in every command ---------------------------------------------------
+
+def test_kind_options_reach_compare_report_and_replay(short_file, tmp_path):
+    """--kind / --gravity were accepted and ignored by compare, report and replay."""
+    from pendulum_id.cli import build_parser
+    from pendulum_id.cli.options import make_method as cli_method
+    from pendulum_id.cli.options import read_input
+    base = [short_file, "--radius", RADIUS, "--gravity", "removed"]
+    rc, out, err = run_main(["compare", *base])
+    assert rc == 0, err
+    assert out.splitlines()[0].split() == ["freeswing"]
+    rc, out, err = run_main(["compare", short_file, "--radius", RADIUS])
+    assert rc == 0 and out.splitlines()[0].split() == ["paper", "improved"]
+    html = tmp_path / "r.html"
+    rc, _, err = run_main(["report", *base, "-o", html, "--no-figures", "-q"])
+    assert rc == 0, err
+    assert "<b>freeswing</b>" in html.read_text()
+    args = build_parser().parse_args(["replay", *map(str, base)])
+    assert isinstance(cli_method(read_input(args), args, "x"), FreeSwingMethod)
+    args = build_parser().parse_args(["replay", str(short_file), "--radius", "0.42"])
+    assert isinstance(cli_method(read_input(args), args, "x"), EomFitMethod)
+    rc, _, err = run_main(["replay", *base, "--method", "paper", "--web", "127.0.0.1:0"])
+    assert rc == 2 and "method 'paper' cannot analyse linear_acceleration data" in err

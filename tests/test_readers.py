@@ -401,7 +401,7 @@ def test_time_error_line_counts_comments():
 
 
 def test_unknown_format():
-    with raises(r"rec\.csv: unknown format 'mseed' \(known: counts, text\)$"):
+    with raises(r"rec\.csv: unknown format 'mseed' \(known: counts, text, phyphox, mbient\)$"):
         read_recording(write(table("t,a_t,a_n")), fmt="mseed")
     assert set(FORMATS) == {"text", "counts"}
 

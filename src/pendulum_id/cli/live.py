@@ -21,7 +21,7 @@ from pendulum_id.live import protocol as P
 from pendulum_id.live.emulate import START_DELAY, Emulator, EmulatorOptions, parse_hostport
 from pendulum_id.live.link import Link
 from pendulum_id.live.session import (AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE, NOMINAL_RATE,
-                                      STATUS_EVERY, LiveSession, _fmt, run_session)
+                                      STATUS_EVERY, LiveSession, format_value, run_session)
 from pendulum_id.methods import check_options, method_class
 
 
@@ -214,7 +214,7 @@ def cmd_live(args: argparse.Namespace) -> int:
         for s in doc["sources"][1:]:
             r = s.get("result")
             print(f"source {s['address']}: {s['rows']} rows, "
-                  + (f"{len(r['amplitudes'])} amplitudes, T {_fmt(r['period_s']['average'], '.5f')} s"
+                  + (f"{len(r['amplitudes'])} amplitudes, T {format_value(r['period_s']['average'], '.5f')} s"
                      if r else s.get("error", "no result")))
     if session.callback_error:
         print(f"pendulum-id: warning: {session.callback_errors} update callback error(s); "

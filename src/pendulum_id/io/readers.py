@@ -39,6 +39,7 @@ from pendulum_id.core.physics import (ADIS_COUNTS_PER_G, ADIS_MAX_COUNT, ADIS_ZE
                       counts_to_acceleration)
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_positive
+from pendulum_id.io.kinds import read_xyz, sniff_format       # phone / IMU three-axis formats
 
 __all__ = ["FORMATS", "read_recording", "load_calibration", "default_calibration"]
 
@@ -459,7 +460,8 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     """
     name = str(path)
     if fmt is not None and fmt not in FORMATS and fmt not in XYZ_FORMATS:
-        raise InputError(f"{name}: unknown format {fmt!r} (known: {', '.join(FORMATS)})")
+        raise InputError(f"{name}: unknown format {fmt!r} (known: "
+                         f"{', '.join(tuple(FORMATS) + XYZ_FORMATS)})")
     if rate is not None:
         rate = check_positive("rate", rate)
     cal = None
@@ -470,7 +472,6 @@ def read_recording(path: str | Path, *, rate: float | None = None,
 
     text = _read_text(Path(path), name)
     if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
-        from pendulum_id.io.kinds import read_xyz, sniff_format       # phone / IMU three-axis formats
         head = next((ln for ln in text.split("\n")
                      if ln.strip() and not ln.lstrip().startswith("#")), "")
         info = sniff_format(head)

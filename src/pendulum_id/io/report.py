@@ -24,6 +24,8 @@ from typing import Any
 
 from pendulum_id.core import __version__
 from pendulum_id.io.sinks import atomic_write
+from pendulum_id.io.plots import render_figures
+from pendulum_id.sim.evaluate import compare_with_truth
 
 #: Keys of ``Result.to_dict()`` that have a section of their own.
 KNOWN_KEYS = frozenset({
@@ -547,11 +549,9 @@ def render_report(result, recording=None, truth=None, figures: bool = True,
         sec += ['<h2 id="s-warnings">Warnings</h2>', "<ul>" + "".join(
             f'<li class="warn">{_esc(w)}</li>' for w in warnings) + "</ul>"]
     if truth is not None:
-        from pendulum_id.sim.evaluate import compare_with_truth
         sec += ['<h2 id="s-truth">Against the simulator\'s truth</h2>',
                 f"<pre>{_esc(compare_with_truth(result, truth))}</pre>"]
     if figures:
-        from pendulum_id.io.plots import render_figures
         sec += ['<h2 id="s-figures">Figures</h2>',
                 _figures(render_figures(result, truth=truth, recording=recording),
                          improved=_improved(d))]

@@ -411,7 +411,7 @@ class LiveSession:
             return (f"live: waiting for samples ({st.bytes} bytes, {st.frames} frames, "
                     f"{st.bad_checksum} bad)")
         s = self.status()
-        f = _fmt
+        f = format_value
         line = (f"live {s['source']}  t {f(s['t'], '.2f')} s  amp {f(s['amplitude_deg'], '+.2f')} deg"
                 f"  T {f(s['period_s'], '.4f')} s  delta {f(s['delta_per_s'], '+.5f')} 1/s"
                 f"  mode {f(s['mode'], 'd')}  {s['samples_per_s']:.0f} S/s"
@@ -541,7 +541,8 @@ def _warm_up(config: AnalysisConfig) -> None:
     _WARM.add(config.method)
 
 
-def _fmt(x, spec: str) -> str:
+def format_value(x: float | int | None, spec: str) -> str:
+    """``x`` formatted with ``spec``; "-" for None, NaN and inf."""
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 

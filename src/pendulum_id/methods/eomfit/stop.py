@@ -14,6 +14,9 @@ from pendulum_id.methods.eomfit.fit import (FitState, RestBlock, Samples, Window
 from pendulum_id.methods.eomfit.motion import integrate_half_swings, period_at_amplitude, strong_dry
 
 from pendulum_id.methods.eomfit.chain import ImprovedFit, last_swinging, predict_next, propagate
+from pendulum_id.methods.eomfit.estimate import angle_course
+from pendulum_id.methods.eomfit.fit import binned_tangential
+from pendulum_id.methods.eomfit.motion import evaluate, specific_force_and_rate
 
 
 def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
@@ -43,7 +46,6 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
 def model_readings(state: FitState, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The readings (a_t, a_n) the fitted windows predict at times ``t``: their angle course
     (:func:`estimate.angle_course`) through the measurement equations and the sensor model."""
-    from pendulum_id.methods.eomfit.estimate import angle_course
     phi, om, acc = angle_course(state, t, None, None, None, None)
     f_t, f_n = physics.specific_force(phi, om, acc, state.radius, state.g)
     return state.sensor.apply(f_t, f_n, t)
@@ -103,8 +105,6 @@ def chain_costs(state: FitState, S: Samples, sel: np.ndarray, T: np.ndarray, A: 
     """(m, n + 1): chi^2 of each chain's course (:func:`follow_chains`) against the samples
     ``sel``, summed up to each of them (column s: the first s); chains in blocks (bounds the
     memory). a_t is the bin mean under strong dry friction, as in the fit."""
-    from pendulum_id.methods.eomfit.fit import binned_tangential
-    from pendulum_id.methods.eomfit.motion import evaluate, specific_force_and_rate
     ts, cnt = S.t[sel], S.count[sel]
     m = len(T)
     nodes = np.flatnonzero(np.isfinite(T.ravel()))

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import find_peaks
 
 __all__ = ["Segment", "dominant_period", "smooth", "noise_sigma", "find_extrema",
            "find_segments"]
@@ -87,6 +86,8 @@ def noise_sigma(s: np.ndarray, sm: np.ndarray) -> float:
 
 def find_extrema(sm: np.ndarray, spacing: int) -> np.ndarray:
     """Indices of alternating-sign extrema of ``sm`` at least ``spacing`` samples apart."""
+    # scipy.signal takes 0.6 s to import: only gravity-free and gyroscope data pay for it
+    from scipy.signal import find_peaks
     hi, _ = find_peaks(sm, distance=spacing)
     lo, _ = find_peaks(-sm, distance=spacing)
     idx = np.sort(np.concatenate([hi[sm[hi] > 0], lo[sm[lo] < 0]]))
