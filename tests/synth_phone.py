@@ -47,7 +47,7 @@ def write_phyphox(path, t, xyz, kind="linear_acceleration", unit=None) -> None:
     else:
         name, unit = "Gyroscope", unit or "rad/s"
         absname = "Absolute"
-    head = [f'"Time (s)"'] + [f'"{name} {c} ({unit})"' for c in "xyz"] + [f'"{absname} ({unit})"']
+    head = ['"Time (s)"'] + [f'"{name} {c} ({unit})"' for c in "xyz"] + [f'"{absname} ({unit})"']
     data = np.column_stack([t, xyz, np.linalg.norm(xyz, axis=1)])
     with open(path, "w") as fh:
         fh.write(",".join(head) + "\n")

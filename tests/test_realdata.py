@@ -186,3 +186,30 @@ def test_replay_streams_the_course_of_every_real_file(rel, radius):
     assert rows == replay.rows_published == len(replay.result.course) > 500
     phi = [m["phi_deg"] for m in data if m["phi_deg"] is not None]
     assert phi and max(abs(p) for p in phi) < 75.0
+
+
+@pytest.mark.parametrize("rel,radius", REAL_FILES, ids=IDS)
+def test_the_angle_course_passes_through_the_measured_amplitudes(rel, radius):
+    """The free-swing angle course (from a_t, or the integrated rate) against the amplitudes
+    read from the peaks, a separate measurement: at every turning point."""
+    import pendulum_id
+    res = pendulum_id.analyze(REAL / rel, radius=radius)
+    c = res.course
+    tp_t = np.array([tp.t for tp in res.turning_points])
+    tp_a = np.degrees([tp.angle for tp in res.turning_points])
+    inside = (tp_t > c.t[0] + 0.5) & (tp_t < c.t[-1] - 0.5)
+    # the course's extreme within 0.1 s of each turning point
+    ext = []
+    for t0 in tp_t[inside]:
+        w = np.abs(c.t - t0) < 0.1
+        seg = np.degrees(c.phi[w])
+        ext.append(seg[np.argmax(np.abs(seg))])
+    ext = np.array(ext)
+    assert len(ext) >= 5
+    assert np.all(np.sign(ext) == np.sign(tp_a[inside]))
+    err = np.abs(ext - tp_a[inside])
+    # a knock on the phone (harinlee 60 deg at 15.3 s: a_t 0.6 m/s^2 above its neighbours)
+    # moves one sample's angle more than the refined peak's: at most 1 in 20 off
+    ok = err <= np.maximum(0.3, 0.03 * np.abs(tp_a[inside]))
+    assert ok.mean() >= 0.95, err
+    assert np.median(err) < 0.25

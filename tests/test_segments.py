@@ -24,7 +24,7 @@ def _runs():
     for k, (phi0, dur) in enumerate([(20.0, 14.0), (25.0, 12.0), (15.0, 13.0)]):
         tr = motion(phi0_deg=phi0, duration=dur, hold=0.5, viscous=0.08, seed=k)
         w = gyro(tr, seed=10 + k)
-        n = len(tr.t)
+        len(tr.t)
         # push: the rate grows over the first 1.5 s (a hand pushing), then the release
         ramp = tr.t < tr.release_t + 1.5
         w[ramp] *= np.linspace(0.2, 1.0, ramp.sum())[:, None]

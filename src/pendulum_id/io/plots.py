@@ -58,6 +58,9 @@ def _threshold(d: dict) -> float:
 
 def mode_names(d: dict) -> dict[int, str]:
     """What each mode of the course means for the method of ``d``."""
+    if d.get("method") == "freeswing":
+        thr = _threshold(d)
+        return {1: f"amplitude >= {thr:g} deg", 2: f"amplitude < {thr:g} deg"}
     if not _improved(d):
         return MODE_NAMES
     thr = _threshold(d)
@@ -332,9 +335,12 @@ def fig_angle(d: dict, course, truth=None) -> Any:
             _errorbar(ax, ta, va, se, fmt=".", ms=4, color="tab:red",
                       label="fitted amplitudes" + _se_text(se, "deg"))
         else:
-            ax.plot(ta, va, ".", ms=4, color="tab:red", label="measured amplitudes (eq. 3)")
+            label = ("measured amplitudes (peaks)" if d.get("method") == "freeswing"
+                     else "measured amplitudes (eq. 3)")
+            ax.plot(ta, va, ".", ms=4, color="tab:red", label=label)
     ax.set_ylabel("phi [deg]  (> 0: left)")
     ax.set_title(_title(d, "Estimated angle course (fitted equation of motion)" if improved
+                        else "Angle course (free swing)" if d.get("method") == "freeswing"
                         else "Angle course (paper Fig. 7)"))
     _legend(ax)
     return fig

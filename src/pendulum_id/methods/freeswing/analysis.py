@@ -89,14 +89,18 @@ def mean_period(crossings: np.ndarray, t0: float = -math.inf, t1: float = math.i
 
 
 def segment_course(kind: str, t: np.ndarray, x: np.ndarray, radius: float | None,
-                   omega0: float, period: float, threshold: float) -> Course:
+                   omega0: float, period: float, threshold: float,
+                   turns: np.ndarray | None = None) -> Course:
     """The angle course over a segment from its offset-free signal ``x``.
 
     Linear acceleration: a_t = r phi'' and, for the free swing, phi'' = -omega0^2 sin(phi), so
-    phi = -arcsin(a_t / (r omega0^2)) and epsilon = a_t / r; omega is the time derivative of
-    phi (nan without a radius). Angular rate: omega = phi' itself, phi its integral less its
-    mean over one period (the rate's offset and the start angle are unknown), epsilon its
-    derivative. The mode is 1 where the envelope of phi is at least ``threshold``, else 2.
+    phi = -arcsin(a_t / (r omega0^2)) and epsilon = a_t / r, from a_t smoothed over a tenth of
+    a period; omega is the time derivative of phi (nan without a radius). Angular rate: omega = phi' itself, phi its integral less the
+    midline (the rate's offset and the start angle are unknown): at each turning point
+    ``turns`` (the rate's zero crossings) the midline is (phi_(k-1) + 2 phi_k + phi_(k+1))/4,
+    which cancels the alternation and a steady decay; between them it is interpolated.
+    epsilon is the derivative of the rate. The mode is 1 where the envelope of phi is at
+    least ``threshold``, else 2.
     """
     n = len(t)
     if n < 3:
@@ -104,10 +108,24 @@ def segment_course(kind: str, t: np.ndarray, x: np.ndarray, radius: float | None
     if kind == "angular_rate":
         om = x
         phi = np.concatenate([[0.0], np.cumsum(0.5 * (x[1:] + x[:-1]) * np.diff(t))])
-        dt = float(np.median(np.diff(t)))
-        phi = phi - smooth(phi, max(1, round(period / dt)))
+        tk = np.asarray([] if turns is None else turns, dtype=float)
+        tk = tk[np.isfinite(tk) & (tk >= t[0]) & (tk <= t[-1])]
+        if len(tk) >= 3:
+            pk = np.interp(tk, t, phi)
+            mid = 0.25 * (pk[:-2] + 2.0 * pk[1:-1] + pk[2:])
+            phi = phi - np.interp(t, tk[1:-1], mid)
+        else:
+            dt = float(np.median(np.diff(t)))
+            phi = phi - smooth(phi, max(1, round(period / dt)))
         eps = np.gradient(om, t)
     elif radius is not None:
+        # a cubic Savitzky-Golay smoothing over a tenth of a period: the noise of a single
+        # sample out (a phone's a_t is noisy), the swing kept (its gain at f is 1 - 1e-4)
+        from scipy.signal import savgol_filter     # 0.6 s to import: only this path needs it
+        dt = float(np.median(np.diff(t)))
+        width = int(round(period / 10.0 / dt)) | 1
+        if width >= 5 and width < n:
+            x = savgol_filter(x, width, 3)
         phi = -np.arcsin(np.clip(x / (radius * omega0 ** 2), -1.0, 1.0))
         om = np.gradient(phi, t)
         eps = x / radius
@@ -213,7 +231,7 @@ def analyze_segment(rec: Recording, seg: Segment, *, radius: float | None, confi
                         "average": len(periods)}}
     sl = slice(seg.start, seg.stop)
     course = segment_course(kind, t[sl], x[sl], radius, omega0, T,
-                            math.radians(config.mode1_threshold_deg))
+                            math.radians(config.mode1_threshold_deg), turns=z)
     a_T, b_T, se_T = line_fit((z[2:] + z[:-2])[np.isfinite(per_T)] / 2,
                               per_T[np.isfinite(per_T)]) if len(per_T) > 2 else (math.nan,) * 3
     law = None
