@@ -24,6 +24,7 @@ COMMANDS = {"analyze, simulate, compare, demo": analyze.add_parsers,
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``pendulum-id`` with every command's subparser."""
     parser = argparse.ArgumentParser(
         prog="pendulum-id",
         description="Identify the oscillation of a pendulum from a dual-axis accelerometer: "

@@ -41,11 +41,13 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
+    """``pendulum-id analyze REC``: read, analyse, write the outputs asked for."""
     run_analysis(read_input(args), args, args.recording)
     return 0
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    """``pendulum-id compare REC``: every method for the data's kind, side by side."""
     from pendulum_id.sim.evaluate import format_comparison
     rec = read_input(args)
     truth = None
@@ -60,6 +62,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    """``pendulum-id demo``: the paper's pendulum simulated (fixed seed) and analysed."""
     from pendulum_id.sim.evaluate import compare_with_truth
     from pendulum_id.sim.simulate import paper_demo_config, simulate
     cfg = paper_demo_config()
@@ -78,6 +81,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """``pendulum-id simulate OUT.csv``: a simulated recording (and its truth)."""
     from pendulum_id.sim.simulate import SimulationConfig, csv_writer, simulate, truth_writer
     fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(SimulationConfig)}
     rec, truth = simulate(SimulationConfig(**fields))

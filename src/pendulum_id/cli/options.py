@@ -82,6 +82,7 @@ def add_analysis_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_output_options(p: argparse.ArgumentParser) -> None:
+    """The output options: --json, --angle-out, --plots, -q."""
     g = p.add_argument_group("output")
     g.add_argument("--json", metavar="OUT.json", help="write the JSON summary")
     g.add_argument("--angle-out", metavar="OUT.csv",

@@ -11,6 +11,7 @@ from pendulum_id.core.errors import ParameterError
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    """``pendulum-id report REC``: analyse and write the HTML report atomically."""
     from pendulum_id.io.report import write_report
     truth = None
     if args.truth:

@@ -23,6 +23,7 @@ class TurningPoint:
 
     @property
     def side(self) -> str:
+        """"left" for a positive angle, else "right"."""
         return "left" if self.angle > 0 else "right"
 
 
@@ -39,6 +40,7 @@ class Period:
 
     @property
     def omega1(self) -> float:
+        """The damped angular frequency 2 pi / T (eq. 4)."""
         return float(physics.angular_frequency(self.period))      # eq. 4
 
 
@@ -79,6 +81,7 @@ class Prediction:
 
     @property
     def error(self) -> float:
+        """The prediction error predicted - measured (eq. 6), rad."""
         return float(physics.prediction_error(self.predicted, self.measured))      # eq. 6
 
 
@@ -119,9 +122,11 @@ class CleaningReport:
 
     @property
     def rejected(self) -> int:
+        """Samples rejected: spikes, out of range and not finite."""
         return self.spikes + self.out_of_range + self.not_finite
 
     def to_dict(self) -> dict:
+        """The report as plain data (the JSON ``cleaning``)."""
         return {
             "samples_in": self.samples_in, "samples_out": self.samples_out,
             "rejected": {"spikes": self.spikes, "out_of_range": self.out_of_range,

@@ -31,6 +31,7 @@ class Course:
         return c
 
     def extend(self, other: "Course") -> None:
+        """Append the rows of ``other``."""
         if self._cache is not None and len(self._cache):
             self._parts.append(self._cache)
         self._cache = None
@@ -38,6 +39,7 @@ class Course:
 
     @property
     def rows(self) -> np.ndarray:
+        """All rows as one (n, 5) array: t, phi, omega, epsilon (rad), mode."""
         if self._cache is None:
             self._cache = np.vstack(self._parts) if self._parts else np.empty((0, 5))
             self._parts = []

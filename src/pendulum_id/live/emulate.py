@@ -119,6 +119,7 @@ class EmulatorOptions:
                                  f"{self.address}")
 
     def addresses(self) -> list[bytes]:
+        """The source address of each sensor: ADDRESS, ADDRESS+1, ..."""
         raw, _ = P.parse_address(self.address)
         base = int.from_bytes(raw, "big")
         return [(base + k).to_bytes(len(raw), "big") for k in range(self.sensors)]
@@ -142,9 +143,11 @@ class PlayStats:
     client: str = ""
 
     def to_dict(self) -> dict:
+        """The counts as plain data (the JSON of ``emulate --json``)."""
         return dataclasses.asdict(self)
 
     def summary(self) -> str:
+        """One line: frames sent, dropped and corrupted."""
         end = ("end of stream sent" if self.eos_sent else
                "client went away" if self.disconnected else "stopped")
         return (f"{self.frames} frames, {self.dropped} dropped, {self.corrupted} corrupted "
@@ -340,6 +343,7 @@ class Emulator:
         Playback(recording, options)        # fail early on a bad recording
 
     def say(self, text: str) -> None:
+        """Print one line of progress (unless quiet)."""
         with self._lock:
             print(f"emulate: {text}", file=self.out, flush=True)
 
@@ -461,6 +465,7 @@ class Emulator:
             view = view[n:]
 
     def total(self) -> dict:
+        """Frames sent, dropped and corrupted over every client so far."""
         keys = ("frames", "sent", "dropped", "corrupted", "missing", "bytes")
         d = {k: sum(getattr(s, k) for s in self.results) for k in keys}
         d["clients"] = len(self.results)

@@ -199,6 +199,7 @@ class Link:
         self.serial.write(data)
 
     def close(self) -> None:
+        """Close the link (a second call does nothing)."""
         ser, self.serial, self._fd = self.serial, None, None
         if ser is not None:
             try:
@@ -208,6 +209,7 @@ class Link:
 
     @property
     def is_open(self) -> bool:
+        """Whether the link is open now."""
         return self.serial is not None
 
     def __enter__(self) -> "Link":

@@ -464,6 +464,7 @@ class SourceStats:
     sample_interval_us: float | None = None
 
     def to_dict(self) -> dict:
+        """The counts as plain data."""
         from dataclasses import asdict
         return asdict(self)
 
@@ -595,6 +596,7 @@ class DecoderStats:
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
+        """The counts as plain data (the JSON ``link``)."""
         from dataclasses import asdict
         d = asdict(self)
         d.update(d.pop("extra"))
@@ -674,14 +676,17 @@ class Decoder:
         return bool(self.sources) and all(s.stats.eos for s in self.sources.values())
 
     def source_stats(self) -> dict[str, SourceStats]:
+        """The counts of every source address seen."""
         return {k: s.stats for k, s in self.sources.items()}
 
     def source_stat(self, source: str) -> SourceStats | None:
+        """The counts of ``source``, None if it was never seen."""
         s = self.sources.get(source)
         return None if s is None else s.stats
 
     @property
     def bad_checksum(self) -> int:
+        """Frames rejected for a bad checksum."""
         return self.frames.stats.bad_checksum
 
     def sample_rate(self, source: str) -> float | None:
@@ -690,6 +695,7 @@ class Decoder:
         return None if s is None or s.dt_us is None else 1e6 / s.dt_us
 
     def stats(self) -> DecoderStats:
+        """The decoder's counts so far."""
         f = self.frames.stats
         ss = [s.stats for s in self.sources.values()]
         return DecoderStats(
@@ -734,6 +740,7 @@ class TextDecoder:
         self.sources: dict[str, object] = {}
 
     def feed(self, chunk: bytes) -> list[Block]:
+        """Decode the lines in ``data``; returns the sample blocks they complete."""
         if not chunk:
             return []
         self.bytes += len(chunk)
@@ -788,6 +795,7 @@ class TextDecoder:
         an.append(b)
 
     def flush(self) -> list[Block]:
+        """The samples of a last line without its newline, at the end."""
         if not self._buf:
             return []
         rest = bytes(self._buf)
@@ -795,18 +803,22 @@ class TextDecoder:
         return self.feed(rest + b"\n")
 
     def reset_link(self) -> None:
+        """The link was reopened: drop a partial line."""
         if self._buf:
             self.truncated += 1
         self._buf.clear()
 
     def ended(self, source: str) -> bool:
+        """Whether ``source`` sent its end of stream."""
         return self.eos
 
     @property
     def all_ended(self) -> bool:
+        """Whether every source sent its end of stream."""
         return self.eos
 
     def source_stats(self) -> dict[str, SourceStats]:
+        """The counts of the (one) text source."""
         if not self.samples and not self.eos:
             return {}
         return {TEXT_SOURCE: SourceStats(frames=self.lines, samples=self.samples,
@@ -815,14 +827,17 @@ class TextDecoder:
                                          last_t=None if self.samples == 0 else self.last_t)}
 
     def source_stat(self, source: str) -> SourceStats | None:
+        """The counts of ``source``, None if it was never seen."""
         return self.source_stats().get(source)
 
     bad_checksum = 0
 
     def sample_rate(self, source: str) -> float | None:
+        """The sample rate measured from the time stamps, None before two."""
         return None
 
     def stats(self) -> DecoderStats:
+        """The decoder's counts so far."""
         return DecoderStats(
             frames=self.lines, samples=self.samples, bad_checksum=0, lost_frames=0,
             resyncs=0, bad_length=0, bad_frames=self.bad_lines, other_frames=0,

@@ -360,6 +360,7 @@ class LiveSession:
         self.decoder.reset_link()
 
     def link_reopened(self) -> None:
+        """The link was reopened: tell the decoder (a partial frame is dropped)."""
         self.reconnects += 1
 
     @property

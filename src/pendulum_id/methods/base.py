@@ -53,6 +53,7 @@ class Status:
     stop_t: float | None = None
 
     def to_dict(self) -> dict:
+        """The snapshot as plain data (the live status and the page's state)."""
         return asdict(self)
 
 

@@ -142,6 +142,7 @@ def bind_socket(host: str, port: int) -> socket.socket:
 
 
 def url_of(sock: socket.socket) -> str:
+    """The http:// address a bound socket serves."""
     host, port = sock.getsockname()[:2]
     if ":" in host:
         host = f"[{host}]"

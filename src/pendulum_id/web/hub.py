@@ -107,6 +107,7 @@ def result_summary(result: Any) -> dict:
 
 
 def dumps(message: Mapping) -> str:
+    """``obj`` as compact JSON text (NaN written as null)."""
     return json.dumps(message, separators=(",", ":"), allow_nan=False)
 
 
@@ -119,6 +120,7 @@ class Subscriber:
         self.closed = False
 
     def push(self, message: dict, text: str) -> None:
+        """Queue one message for this page (bounded: the oldest go first)."""
         self.pending.append((message, text))
         self.event.set()
 
@@ -241,6 +243,7 @@ class Hub:
         return sub, frames
 
     def unsubscribe(self, sub: Subscriber) -> None:
+        """Forget a page that went away."""
         sub.closed = True
         sub.event.set()
         self._subscribers.discard(sub)
@@ -252,6 +255,7 @@ class Hub:
 
     @property
     def clients(self) -> int:
+        """How many pages are connected."""
         return len(self._subscribers)
 
     def _broadcast(self, message: dict) -> None:

@@ -39,9 +39,11 @@ class DampingFit:
 
     @property
     def name(self) -> str:
+        """The terms of the law joined by '+', "none" without damping."""
         return "+".join(self.terms) if self.terms else "none"
 
     def to_dict(self) -> dict:
+        """The law as plain data (the JSON ``damping``)."""
         return {"law": self.name,
                 "viscous_per_s": self.law.viscous, "quadratic_per_rad": self.law.quadratic,
                 "dry_rad_s2": self.law.dry,

@@ -93,16 +93,20 @@ class SensorModel:
     t_half: float = 1.0
 
     def vector(self) -> np.ndarray:
+        """The model's parameters as one vector (the fit's global unknowns)."""
         return np.concatenate([self.m.ravel(), self.b, self.d])
 
     @classmethod
     def from_vector(cls, v: np.ndarray, t_mid: float, t_half: float) -> "SensorModel":
+        """The model from :meth:`vector`'s layout."""
         return cls(v[:4].reshape(2, 2).copy(), v[4:6].copy(), v[6:8].copy(), t_mid, t_half)
 
     def s(self, t):
+        """Normalised time of the bias drift, -1 .. 1 over the recording."""
         return (np.asarray(t) - self.t_mid) / self.t_half
 
     def apply(self, f_t, f_n, t):
+        """The readings the sensor gives for the specific force (f_t, f_n)."""
         s = self.s(t)
         m, b, d = self.m, self.b, self.d
         return (m[0, 0] * f_t + m[0, 1] * f_n + b[0] + d[0] * s,
@@ -156,6 +160,7 @@ class FitState:
     sigma: np.ndarray = field(default_factory=lambda: np.array([0.05, 0.05]))
 
     def global_vector(self) -> np.ndarray:
+        """omega0^2 and the sensor model as one vector."""
         return np.concatenate([[self.w02], self.sensor.vector()])
 
 

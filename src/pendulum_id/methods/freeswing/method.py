@@ -58,6 +58,7 @@ class FreeSwingMethod(Method):
         return Course()
 
     def status(self) -> Status:
+        """The last amplitude once :meth:`finish` has run (nothing before)."""
         if self._result is None or not self._result.turning_points:
             return Status()
         last = self._result.turning_points[-1]
@@ -65,6 +66,7 @@ class FreeSwingMethod(Method):
                       amplitude_deg=math.degrees(last.angle), amplitude_t=last.t)
 
     def finish(self) -> Result:
+        """Find the free-swing segments and analyse them (the same on a second call)."""
         if self._result is None:
             t, a_t, a_n = (np.concatenate([b[i] for b in self._blocks]) if self._blocks
                            else np.empty(0) for i in range(3))

@@ -41,9 +41,11 @@ class Segment:
 
     @property
     def duration(self) -> float:
+        """Time from the segment's first to its last sample (s)."""
         return self.t_end - self.t_start
 
     def to_dict(self) -> dict:
+        """The segment as plain data (the JSON ``segments``)."""
         return {"t_start": self.t_start, "t_end": self.t_end, "extrema": int(len(self.extrema)),
                 "start_reason": self.start_reason, "end_reason": self.end_reason}
 

@@ -53,6 +53,7 @@ class ExtremumDetector:
 
     @property
     def hysteresis(self) -> float:
+        """The hysteresis the detector uses now (m/s^2)."""
         if self._last_min is None or self._last_max is None:
             return self.h_min
         return max(self.h_min, self.fraction * (self._last_max - self._last_min))
