@@ -8,14 +8,20 @@ import math
 
 import numpy as np
 import pytest
+from conftest import run_main
 from numpy.testing import assert_array_equal
 
 import pendulum_id
-from conftest import run_main
 from pendulum_id import AnalysisConfig, ParameterError, analyze
 from pendulum_id.core.config import KalmanConfig
-from pendulum_id.methods import (EomFitMethod, FreeSwingMethod, PaperMethod, Status,
-                                 make_method, method_class)
+from pendulum_id.methods import (
+    EomFitMethod,
+    FreeSwingMethod,
+    PaperMethod,
+    Status,
+    make_method,
+    method_class,
+)
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 RADIUS = 0.42

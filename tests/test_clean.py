@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pendulum_id.methods.paper.clean import Cleaner, CleanConfig, isolated_spikes
 from pendulum_id.core.errors import ParameterError, PendulumIdError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
+from pendulum_id.methods.paper.clean import CleanConfig, Cleaner, isolated_spikes
 
 
 def _signal(n=2000, rate=500.0, seed=0):

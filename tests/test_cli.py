@@ -20,8 +20,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
 from conftest import run_main, strict_json
+
 from pendulum_id.cli import main
 
 RADIUS = "0.42"

@@ -15,16 +15,16 @@ import time
 
 import numpy as np
 import pytest
+from conftest import run_main
 from numpy.testing import assert_array_equal
 
-from pendulum_id.core import physics
-from pendulum_id.live import protocol as P
-from conftest import run_main
 from pendulum_id.cli import main
-from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback, parse_hostport, play
+from pendulum_id.core import physics
 from pendulum_id.core.errors import ParameterError
-from pendulum_id.io.readers import read_recording
 from pendulum_id.core.recording import Recording
+from pendulum_id.io.readers import read_recording
+from pendulum_id.live import protocol as P
+from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback, parse_hostport, play
 from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
 
 

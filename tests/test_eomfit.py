@@ -17,8 +17,13 @@ from pendulum_id.methods.eomfit.chain import fit_recording
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping, half_swing_loss
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.method import coarse_config
-from pendulum_id.methods.eomfit.motion import (DampingLaw, evaluate, grid_step,
-                                               integrate_half_swings, period_at_amplitude)
+from pendulum_id.methods.eomfit.motion import (
+    DampingLaw,
+    evaluate,
+    grid_step,
+    integrate_half_swings,
+    period_at_amplitude,
+)
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 W0 = math.sqrt(9.80665 / 0.388)          # the paper's pendulum

@@ -5,8 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_id.methods.paper.events import ExtremumDetector, ReleaseDetector, StopDetector, robust_noise
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
+from pendulum_id.methods.paper.events import (
+    ExtremumDetector,
+    ReleaseDetector,
+    StopDetector,
+    robust_noise,
+)
 
 
 def test_extrema_of_a_noisy_cosine_at_the_right_times():

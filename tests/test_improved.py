@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from pendulum_id.sim.evaluate import score
 from pendulum_id import AnalysisConfig, analyze
 from pendulum_id.methods import make_method
+from pendulum_id.sim.evaluate import score
 from pendulum_id.sim.scenarios import scenario
 from pendulum_id.sim.simulate import simulate
 

@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pendulum_id.methods.paper.decimate import Decimator
 from pendulum_id.core.errors import ParameterError
-from pendulum_id.methods.paper.kalman import (PAPER_Q_N, PAPER_Q_T, PAPER_R, KalmanConfig, KalmanFilter,
-                                first_order_recursion, scalar_kalman)
+from pendulum_id.methods.paper.decimate import Decimator
+from pendulum_id.methods.paper.kalman import (
+    PAPER_Q_N,
+    PAPER_Q_T,
+    PAPER_R,
+    KalmanConfig,
+    KalmanFilter,
+    first_order_recursion,
+    scalar_kalman,
+)
 
 
 def _recurrence(z, q, r):

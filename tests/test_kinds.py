@@ -7,15 +7,22 @@ import math
 
 import numpy as np
 import pytest
+from synth_phone import (
+    RADIUS,
+    gravity_free,
+    gyro,
+    motion,
+    rotation,
+    true_amplitudes,
+    true_period,
+    write_phyphox,
+)
 
 from pendulum_id.cli import main
-from pendulum_id.methods.freeswing.analysis import analyze_freeswing
-from pendulum_id.io.kinds import apply_kind, parse_axes, principal_axes, sniff_format
 from pendulum_id.core.errors import InputError
+from pendulum_id.io.kinds import apply_kind, parse_axes, principal_axes, sniff_format
 from pendulum_id.io.readers import read_recording
-
-from synth_phone import (RADIUS, gravity_free, gyro, motion, rotation, true_amplitudes,
-                         true_period, write_phyphox)
+from pendulum_id.methods.freeswing.analysis import analyze_freeswing
 
 
 @pytest.fixture(scope="module")

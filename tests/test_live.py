@@ -22,21 +22,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_main
 from numpy.testing import assert_allclose, assert_array_equal
 
-from pendulum_id.core import physics
-from conftest import run_main
+from pendulum_id import AnalysisConfig, analyze
 from pendulum_id.cli import build_parser
 from pendulum_id.cli.options import analysis_config as _analysis_config
+from pendulum_id.core import physics
 from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback
 from pendulum_id.live.link import Link, LinkError, LinkLost
 from pendulum_id.live.session import LINK_KEYS, LiveSession, run_session
-from pendulum_id import AnalysisConfig, analyze
+
 METHODS = ("improved", "paper")   # the methods for specific force (a live XBee link)
-from pendulum_id.io.readers import read_recording
 from pendulum_id.core.recording import Recording
-from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
+from pendulum_id.io.readers import read_recording
 from pendulum_id.io.sinks import ANGLE_HEADER
+from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
 
 RADIUS = 0.42
 CLI = [sys.executable, "-m", "pendulum_id.cli"]

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id import AnalysisConfig, analyze
+from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id.methods import make_method
 from pendulum_id.sim.simulate import SimulationConfig, paper_demo_config, simulate
 

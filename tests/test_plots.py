@@ -19,12 +19,22 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from pendulum_id.cli import main  # noqa: E402
 from pendulum_id import analyze  # noqa: E402
-from pendulum_id.io.plots import (FIGURES, _png, fig_accelerations, fig_amplitudes,  # noqa: E402
-                               fig_angle, fig_parameters, fig_prediction_error,
-                               fig_relative_error, model_accelerations, model_curves,
-                               period_uncertainties, plot_result)
+from pendulum_id.cli import main  # noqa: E402
+from pendulum_id.io.plots import (  # noqa: E402
+    FIGURES,
+    _png,
+    fig_accelerations,
+    fig_amplitudes,
+    fig_angle,
+    fig_parameters,
+    fig_prediction_error,
+    fig_relative_error,
+    model_accelerations,
+    model_curves,
+    period_uncertainties,
+    plot_result,
+)
 from pendulum_id.sim.simulate import SimulationConfig, save_truth, simulate, write_csv  # noqa: E402
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REAL_FILES, run_main
+
 from pendulum_id.cli import main
 from pendulum_id.methods.freeswing.analysis import mean_period
 

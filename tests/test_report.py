@@ -17,12 +17,17 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from pendulum_id.cli import main  # noqa: E402
 from pendulum_id import analyze  # noqa: E402
+from pendulum_id.cli import main  # noqa: E402
 from pendulum_id.io.plots import FIGURES  # noqa: E402
 from pendulum_id.io.report import render_report, write_report  # noqa: E402
-from pendulum_id.sim.simulate import (SimulationConfig, paper_demo_config, save_truth,  # noqa: E402
-                                  simulate, write_csv)
+from pendulum_id.sim.simulate import (  # noqa: E402
+    SimulationConfig,
+    paper_demo_config,
+    save_truth,
+    simulate,
+    write_csv,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 METHODS = ("paper", "improved")

@@ -6,13 +6,17 @@ import json
 
 import numpy as np
 import pytest
+from synth_phone import RADIUS, gravity_free, gyro, motion, true_period, write_phyphox
 
 from pendulum_id.cli import main
-from pendulum_id.methods.freeswing.analysis import analyze_freeswing
 from pendulum_id.io.readers import read_recording
-from pendulum_id.methods.freeswing.segments import dominant_period, find_extrema, find_segments, smooth
-
-from synth_phone import RADIUS, gravity_free, gyro, motion, true_period, write_phyphox
+from pendulum_id.methods.freeswing.analysis import analyze_freeswing
+from pendulum_id.methods.freeswing.segments import (
+    dominant_period,
+    find_extrema,
+    find_segments,
+    smooth,
+)
 
 RATE = 100.0
 

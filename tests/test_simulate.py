@@ -12,8 +12,16 @@ from scipy.special import ellipk
 
 from pendulum_id.core import physics
 from pendulum_id.core.errors import InputError, ParameterError
-from pendulum_id.sim.simulate import (SimulationConfig, Truth, load_truth, paper_demo_config,
-                                  save_truth, simulate, solve_motion, write_csv)
+from pendulum_id.sim.simulate import (
+    SimulationConfig,
+    Truth,
+    load_truth,
+    paper_demo_config,
+    save_truth,
+    simulate,
+    solve_motion,
+    write_csv,
+)
 
 G = physics.STANDARD_GRAVITY
 

@@ -29,11 +29,10 @@ import pytest
 pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
 
+from pendulum_id import AnalysisConfig, analyze  # noqa: E402
 from pendulum_id.cli import main  # noqa: E402
 from pendulum_id.core.errors import ParameterError, PendulumIdError  # noqa: E402
-from pendulum_id import AnalysisConfig, analyze  # noqa: E402
-from pendulum_id.sim.simulate import (SimulationConfig, paper_demo_config, simulate,  # noqa: E402
-                                  write_csv)
+from pendulum_id.sim.simulate import SimulationConfig, paper_demo_config, simulate, write_csv  # noqa: E402
 from pendulum_id.web.app import bind_socket, create_app, parse_address, running  # noqa: E402
 from pendulum_id.web.hub import MAX_BURST, Hub, Subscriber, course_messages, dumps  # noqa: E402
 from pendulum_id.web.replay import Replay  # noqa: E402
@@ -275,6 +274,7 @@ def test_live_session_feeds_the_view(swing, analysed, method):
     row the session streamed and, at the end, the session's result."""
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
+
     from pendulum_id.live.session import LiveSession
     from pendulum_id.web.live import LiveView
     rec = swing

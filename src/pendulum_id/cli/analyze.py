@@ -6,9 +6,14 @@ import argparse
 import dataclasses
 
 from pendulum_id import api
-from pendulum_id.cli.options import (add_analysis_options, add_output_options,
-                                     add_reading_options, add_simulation_options, read_input,
-                                     run_method)
+from pendulum_id.cli.options import (
+    add_analysis_options,
+    add_output_options,
+    add_reading_options,
+    add_simulation_options,
+    read_input,
+    run_method,
+)
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.sinks import StagedOutputs, angle_writer, format_tables, json_writer
 from pendulum_id.methods import methods_for

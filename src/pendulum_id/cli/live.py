@@ -12,16 +12,28 @@ import threading
 import time
 from typing import IO
 
-from pendulum_id.cli.options import (add_analysis_options, add_simulation_options,
-                                     analysis_config, batch_arg, given_options)
+from pendulum_id.cli.options import (
+    add_analysis_options,
+    add_simulation_options,
+    analysis_config,
+    batch_arg,
+    given_options,
+)
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.live import protocol as P
 from pendulum_id.live.emulate import START_DELAY, Emulator, EmulatorOptions, parse_hostport
 from pendulum_id.live.link import Link
-from pendulum_id.live.session import (AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE, NOMINAL_RATE,
-                                      STATUS_EVERY, LiveSession, format_value, run_session)
+from pendulum_id.live.session import (
+    AUTO_BATCH_MAX,
+    AUTO_BATCH_PER_SOURCE,
+    NOMINAL_RATE,
+    STATUS_EVERY,
+    LiveSession,
+    format_value,
+    run_session,
+)
 from pendulum_id.methods import check_options, method_class
 
 

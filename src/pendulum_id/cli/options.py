@@ -11,8 +11,14 @@ import argparse
 import dataclasses
 
 from pendulum_id import api
-from pendulum_id.core.config import PAPER_Q_N, PAPER_Q_T, PAPER_R, AnalysisConfig, KalmanConfig
-from pendulum_id.core.config import METHODS
+from pendulum_id.core.config import (
+    METHODS,
+    PAPER_Q_N,
+    PAPER_Q_T,
+    PAPER_R,
+    AnalysisConfig,
+    KalmanConfig,
+)
 from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.readers import FORMATS, XYZ_FORMATS

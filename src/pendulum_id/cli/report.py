@@ -5,8 +5,14 @@ from __future__ import annotations
 import argparse
 import math
 
-from pendulum_id.cli.options import (add_analysis_options, add_reading_options, given_options,
-                                     make_method, read_input, run_method)
+from pendulum_id.cli.options import (
+    add_analysis_options,
+    add_reading_options,
+    given_options,
+    make_method,
+    read_input,
+    run_method,
+)
 from pendulum_id.core.errors import ParameterError
 
 

@@ -10,8 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from pendulum_id.core import physics
-from pendulum_id.core.validation import (check_int, check_nonnegative, check_option,
-                                         check_positive)
+from pendulum_id.core.validation import check_int, check_nonnegative, check_option, check_positive
 
 #: The names a user may give as ``method`` (the registry in :mod:`pendulum_id.methods` maps
 #: them to a method class for each kind of data).

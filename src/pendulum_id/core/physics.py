@@ -1,8 +1,8 @@
 """The equations of the pendulum and of the sensor, each in one place.
 
-Conventions (docs/design.md §2): phi > 0 to the left; axis t tangential towards increasing phi, axis n
-along the arm towards the pivot, so a_n = +g at rest. Angles are in radians here; degrees only
-at the edges (readers, sinks, CLI).
+Conventions (docs/design.md §2): phi > 0 to the left; axis t tangential towards increasing
+phi, axis n along the arm towards the pivot, so a_n = +g at rest. Angles are in radians
+here; degrees only at the edges (readers, sinks, CLI).
 
 Equation numbers refer to the MM Science Journal 2016 paper (DOI 10.17973/MMSJ.2016_10_201685).
 """

@@ -11,7 +11,9 @@ from pendulum_id.core import physics
 #: STOPPED: at rest after the stop (the resting angle by eq. 1).
 REST, MODE0, MODE1, MODE2, STOPPED = -1, 0, 1, 2, 3
 
-__all__ = ["REST", "MODE0", "MODE1", "MODE2", "STOPPED"] + ['TurningPoint', 'Period', 'Parameters', 'Release', 'Stop', 'Prediction', 'Table1', 'BottomPassage', 'CleaningReport']
+__all__ = ["REST", "MODE0", "MODE1", "MODE2", "STOPPED", "TurningPoint", "Period",
+           "Parameters", "Release", "Stop", "Prediction", "Table1", "BottomPassage",
+           "CleaningReport"]
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,8 @@ class Period:
 
 @dataclass(frozen=True)
 class Parameters:
-    """Oscillation parameters: period T (s), damped angular frequency omega1 (rad/s), delta (1/s)."""
+    """Oscillation parameters: period T (s), damped angular frequency omega1 (rad/s) and
+    delta (1/s)."""
 
     period: float
     omega1: float

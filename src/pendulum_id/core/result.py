@@ -9,11 +9,19 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.errors import PendulumIdError
+from pendulum_id.core.records import (
+    BottomPassage,
+    CleaningReport,
+    Parameters,
+    Period,
+    Prediction,
+    Release,
+    Stop,
+    Table1,
+    TurningPoint,
+)
 from pendulum_id.core.serialize import jsonable
 from pendulum_id.core.validation import check_option
-
-from pendulum_id.core.records import (BottomPassage, CleaningReport, Parameters, Period,
-                                      Prediction, Release, Stop, Table1, TurningPoint)
 
 
 class Course:
@@ -174,7 +182,7 @@ class Result:
         matplotlib Figure, or ``ax``
         """
         check_option("which", which, PLOTS)
-        from pendulum_id.io import plots        # matplotlib, an optional dependency
+        from pendulum_id.io import plots  # matplotlib, an optional dependency
         return plots.plot(self, which, ax=ax, truth=truth, recording=recording)
 
     @property

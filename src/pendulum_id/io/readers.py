@@ -35,11 +35,16 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.errors import InputError
-from pendulum_id.core.physics import (ADIS_COUNTS_PER_G, ADIS_MAX_COUNT, ADIS_ZERO_COUNT, STANDARD_GRAVITY,
-                      counts_to_acceleration)
+from pendulum_id.core.physics import (
+    ADIS_COUNTS_PER_G,
+    ADIS_MAX_COUNT,
+    ADIS_ZERO_COUNT,
+    STANDARD_GRAVITY,
+    counts_to_acceleration,
+)
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_positive
-from pendulum_id.io.kinds import read_xyz, sniff_format       # phone / IMU three-axis formats
+from pendulum_id.io.kinds import read_xyz, sniff_format  # phone / IMU three-axis formats
 
 __all__ = ["FORMATS", "read_recording", "load_calibration", "default_calibration"]
 

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from pendulum_id.core import __version__
-from pendulum_id.io.sinks import atomic_write
 from pendulum_id.io.plots import render_figures
+from pendulum_id.io.sinks import atomic_write
 from pendulum_id.sim.evaluate import compare_with_truth
 
 #: Keys of ``Result.to_dict()`` that have a section of their own.

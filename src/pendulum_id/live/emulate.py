@@ -37,11 +37,16 @@ from typing import IO
 
 import numpy as np
 
-from pendulum_id.live import protocol as P
 from pendulum_id.core.errors import InputError, ParameterError
-from pendulum_id.core.physics import ADIS_COUNTS_PER_G, ADIS_MAX_COUNT, ADIS_ZERO_COUNT, STANDARD_GRAVITY
+from pendulum_id.core.physics import (
+    ADIS_COUNTS_PER_G,
+    ADIS_MAX_COUNT,
+    ADIS_ZERO_COUNT,
+    STANDARD_GRAVITY,
+)
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import parse_host_port
+from pendulum_id.live import protocol as P
 
 #: Frames written in one go at most when several are due at once.
 MAX_BURST = 64

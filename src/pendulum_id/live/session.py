@@ -1,4 +1,4 @@
-"""Live analysis: the link's bytes -> decoder -> one :class:`~pendulum_id.methods.paper.stream.Analyzer`
+"""Live analysis: the link's bytes -> decoder -> one :class:`~pendulum_id.methods.base.Method`
 per source address -> the angle file, the raw file, a status line and, at the end, the JSON.
 
     pendulum-id live --port socket://127.0.0.1:5000 --radius 0.42 --json out.json \\
@@ -9,15 +9,16 @@ The pieces, usable on their own:
 :class:`LiveSession`
     Takes bytes (:meth:`LiveSession.feed_bytes`), keeps a decoder
     (:class:`~pendulum_id.live.protocol.Decoder` or :class:`~pendulum_id.live.protocol.TextDecoder`)
-    and, per source address, an ``Analyzer`` (the same core ``analyze`` uses, with the
-    method of the configuration), appends the angle course to the angle file and every
-    accepted sample to the raw file, and builds the JSON at :meth:`LiveSession.finish`.
+    and, per source address, a method (:func:`~pendulum_id.methods.make_method`: the same
+    core ``analyze`` uses, the configuration's method), appends the angle course to the
+    angle file and every accepted sample to the raw file, and builds the JSON at
+    :meth:`LiveSession.finish`.
     It does no I/O on the link and needs no thread.
 :func:`run_session`
     The loop: read the :class:`~pendulum_id.live.link.Link`, feed the session, reopen a dropped
     link with backoff, stop at the end of the stream, at ``duration`` or when ``stop`` is set.
 
-The method is the configuration's (``--method``), passed through to the Analyzer. With the
+The method is the configuration's (``--method``). With the
 paper's method the rows written live are the final course, the same as ``analyze``'s. The
 improved method fits the whole run when it ends: the rows (and the status) while it runs
 are its provisional course, and the JSON at the end holds its final identification -- the
@@ -66,21 +67,21 @@ from typing import IO, Any
 import numpy as np
 
 from pendulum_id.core import physics
-from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
-from pendulum_id.live.link import Link, LinkDropped, LinkLost
 from pendulum_id.core.config import AnalysisConfig
-from pendulum_id.methods import Method, make_method
-from pendulum_id.live.protocol import Block, Decoder, TextDecoder
+from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
+from pendulum_id.core.validation import check_nonnegative
 from pendulum_id.io.readers import default_calibration
 from pendulum_id.io.sinks import ANGLE_HEADER, format_angle_rows
-from pendulum_id.core.validation import check_nonnegative
+from pendulum_id.live.link import Link, LinkDropped, LinkLost
+from pendulum_id.live.protocol import Block, Decoder, TextDecoder
+from pendulum_id.methods import Method, make_method
 
 #: Default nominal sample rate (Hz): places a source's samples only until its frames give
-#: the measured interval, and is the Analyzer's nominal rate when it is not measured.
+#: the measured interval, and is the method's nominal rate when it is not measured.
 NOMINAL_RATE = 500.0
 #: ``batch="auto"``: this much sensor time (s) per source followed, at most AUTO_BATCH_MAX.
 #: One sensor is analysed frame by frame; a thousand are analysed once a second, which is
-#: what lets one core follow them (the Analyzer's cost per call, not per sample, dominates
+#: what lets one core follow them (the method's cost per call, not per sample, dominates
 #: small batches).
 AUTO_BATCH_PER_SOURCE = 0.001
 AUTO_BATCH_MAX = 1.0
@@ -137,13 +138,13 @@ class _Track:
 
 
 class LiveSession:
-    """Decoder + one Analyzer per source + the live outputs; see the module docstring.
+    """Decoder + one method per source + the live outputs; see the module docstring.
 
     Parameters
     ----------
     make_config : callable
         ``make_config(sample_rate) -> AnalysisConfig`` for a new source (its ``method`` is
-        passed through to the Analyzer).
+        passed through to make_method).
     protocol : {"api", "text"}
         XBee API frames or text lines ``t a_t a_n``.
     escaped : bool
@@ -425,7 +426,7 @@ class LiveSession:
 
     # -- the end ----------------------------------------------------------------------------------
     def finish(self, reason: str = "end of stream") -> dict:
-        """Analyse what is still held back, finish every Analyzer, write the rest of the
+        """Analyse what is still held back, finish every method, write the rest of the
         rows, close the files; returns the JSON document.
 
         The top level is the first source's result (docs/design.md §5) with ``link`` (all sources),

@@ -14,8 +14,16 @@ name           kinds                        what it does
 A new method subclasses :class:`~pendulum_id.methods.base.Method` and is registered here.
 """
 
-from pendulum_id.methods.base import (KINDS, Method, Status, check_options, make_method,
-                                      method_class, methods_for, register)
+from pendulum_id.methods.base import (
+                                      KINDS,
+                                      Method,
+                                      Status,
+                                      check_options,
+                                      make_method,
+                                      method_class,
+                                      methods_for,
+                                      register,
+)
 from pendulum_id.methods.eomfit.method import EomFitMethod
 from pendulum_id.methods.freeswing.method import FreeSwingMethod
 from pendulum_id.methods.paper.stream import PaperMethod

@@ -20,8 +20,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
 from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 from typing import IO, Any, NamedTuple
 
 import numpy as np
@@ -32,8 +32,8 @@ from pendulum_id.core import physics
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import ADIS_COUNTS_PER_G, ADIS_RANGE_G, STANDARD_GRAVITY
 from pendulum_id.core.recording import Recording
-from pendulum_id.io.sinks import atomic_write
 from pendulum_id.core.validation import check_int, check_nonnegative, check_positive
+from pendulum_id.io.sinks import atomic_write
 
 #: Integration tolerances (DOP853): the angle is good to ~1e-9 rad.
 RTOL = 1e-10

@@ -14,7 +14,7 @@ final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in
 loop's thread; :meth:`Hub.publish_threadsafe` from any other thread (a serial-link reader, say).
 
 With the improved method the data messages are the provisional course (the smoothed paper
-pass the Analyzer streams, about one row per 10 samples) and its parameters; ``done`` carries
+pass the method streams, about one row per 10 samples) and its parameters; ``done`` carries
 the improved method's final parameters and their standard errors.
 """
 

@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from pendulum_id.core.errors import NoSwingError, ParameterError
-from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.api import method_for
-from pendulum_id.methods import Method
+from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
+from pendulum_id.methods import Method
 from pendulum_id.web.hub import Hub, analyzer_state, course_messages, result_summary
 
 #: Seconds between two blocks fed (wall time): ~10 samples at 500 Hz and speed 1.

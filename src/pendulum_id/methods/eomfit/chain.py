@@ -20,12 +20,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from pendulum_id.core import physics
-from pendulum_id.methods.eomfit.damping import DampingFit, fit_damping, half_swing_loss
 from pendulum_id.core.errors import NoSwingError
+from pendulum_id.methods.eomfit.damping import DampingFit, fit_damping, half_swing_loss
+from pendulum_id.methods.eomfit.fit import (
+    FitReport,
+    FitState,
+    Samples,
+    SensorModel,
+    Windows,
+    _grid,
+    bin_samples,
+    fit,
+)
+from pendulum_id.methods.eomfit.motion import (
+    DampingLaw,
+    integrate_half_swings,
+    period_at_amplitude,
+    strong_dry,
+)
 from pendulum_id.methods.paper.events import robust_noise
-from pendulum_id.methods.eomfit.fit import (FitReport, FitState, Samples, SensorModel, Windows,
-                  _grid, bin_samples, fit)
-from pendulum_id.methods.eomfit.motion import DampingLaw, integrate_half_swings, period_at_amplitude, strong_dry
 
 #: Width of the time bins the fit works on (s); at most this, at least one sample interval.
 BIN_WIDTH = 0.01

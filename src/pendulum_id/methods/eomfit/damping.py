@@ -20,7 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import nnls
 
-from pendulum_id.methods.eomfit.motion import DampingLaw, grid_step, integrate_half_swings, period_at_amplitude
+from pendulum_id.methods.eomfit.motion import (
+    DampingLaw,
+    grid_step,
+    integrate_half_swings,
+    period_at_amplitude,
+)
 
 TERMS = ("viscous", "quadratic", "dry")
 #: Unit coefficients for the finite differences: small enough to stay linear.

@@ -15,7 +15,6 @@ import numpy as np
 
 from pendulum_id.methods.eomfit.fit import FitState, window_course
 
-
 CHUNK = 100_000            # samples per block (bounds the memory of the temporaries)
 
 

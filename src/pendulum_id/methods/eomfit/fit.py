@@ -29,9 +29,17 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pendulum_id.methods.eomfit.motion import (DampingLaw, HalfSwings, evaluate, grid_step, integrate_half_swings,
-                     period_at_amplitude, specific_force_and_rate, strong_dry)
 from pendulum_id.core.physics import STANDARD_GRAVITY
+from pendulum_id.methods.eomfit.motion import (
+    DampingLaw,
+    HalfSwings,
+    evaluate,
+    grid_step,
+    integrate_half_swings,
+    period_at_amplitude,
+    specific_force_and_rate,
+    strong_dry,
+)
 
 #: Global parameters, in this order.
 GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n")

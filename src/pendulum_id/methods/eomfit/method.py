@@ -3,23 +3,40 @@ pass (the coarse pass) over the stream, then the joint fit and the result."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
-
 import math
+from collections.abc import Mapping
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
 from pendulum_id.core.errors import NoSwingError, ParameterError
-from pendulum_id.core.records import (MODE0, MODE1, MODE2, REST, STOPPED, CleaningReport,
-                                      Parameters, Period, Prediction, Release, Stop, Table1,
-                                      TurningPoint)
+from pendulum_id.core.records import (
+    MODE0,
+    MODE1,
+    MODE2,
+    REST,
+    STOPPED,
+    CleaningReport,
+    Parameters,
+    Period,
+    Prediction,
+    Release,
+    Stop,
+    Table1,
+    TurningPoint,
+)
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status
-from pendulum_id.methods.eomfit.chain import (fit_recording, model_release, predict_next,
-                                             propagate, significant, within_data)
+from pendulum_id.methods.eomfit.chain import (
+    fit_recording,
+    model_release,
+    predict_next,
+    propagate,
+    significant,
+    within_data,
+)
 from pendulum_id.methods.eomfit.damping import delta_at
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.fit import GLOBALS

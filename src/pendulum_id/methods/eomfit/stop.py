@@ -9,14 +9,24 @@ import math
 import numpy as np
 
 from pendulum_id.core import physics
-from pendulum_id.methods.eomfit.fit import (FitState, RestBlock, Samples, Windows,
-                  _grid, fit)
-from pendulum_id.methods.eomfit.motion import integrate_half_swings, period_at_amplitude, strong_dry
-
 from pendulum_id.methods.eomfit.chain import ImprovedFit, last_swinging, predict_next, propagate
 from pendulum_id.methods.eomfit.estimate import angle_course
-from pendulum_id.methods.eomfit.fit import binned_tangential
-from pendulum_id.methods.eomfit.motion import evaluate, specific_force_and_rate
+from pendulum_id.methods.eomfit.fit import (
+    FitState,
+    RestBlock,
+    Samples,
+    Windows,
+    _grid,
+    binned_tangential,
+    fit,
+)
+from pendulum_id.methods.eomfit.motion import (
+    evaluate,
+    integrate_half_swings,
+    period_at_amplitude,
+    specific_force_and_rate,
+    strong_dry,
+)
 
 
 def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:

@@ -23,16 +23,23 @@ import math
 
 import numpy as np
 
-from pendulum_id.methods.paper.clean import CleaningReport
-from pendulum_id.methods.eomfit.damping import fit_damping
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
-from pendulum_id.methods.paper.identify import Period, TurningPoint
-from pendulum_id.methods.eomfit.motion import period_at_amplitude
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.records import MODE1, MODE2
 from pendulum_id.core.result import Course, Result
-from pendulum_id.methods.freeswing.segments import RATIO_MAX, RATIO_MIN, Segment, dominant_period, find_segments, smooth
+from pendulum_id.methods.eomfit.damping import fit_damping
+from pendulum_id.methods.eomfit.motion import period_at_amplitude
+from pendulum_id.methods.freeswing.segments import (
+    RATIO_MAX,
+    RATIO_MIN,
+    Segment,
+    dominant_period,
+    find_segments,
+    smooth,
+)
+from pendulum_id.methods.paper.clean import CleaningReport
+from pendulum_id.methods.paper.identify import Period, TurningPoint
 
 __all__ = ["analyze_freeswing", "analyze_segment", "line_fit", "mean_period"]
 
@@ -95,10 +102,11 @@ def segment_course(kind: str, t: np.ndarray, x: np.ndarray, radius: float | None
 
     Linear acceleration: a_t = r phi'' and, for the free swing, phi'' = -omega0^2 sin(phi), so
     phi = -arcsin(a_t / (r omega0^2)) and epsilon = a_t / r, from a_t smoothed over a tenth of
-    a period; omega is the time derivative of phi (nan without a radius). Angular rate: omega = phi' itself, phi its integral less the
-    midline (the rate's offset and the start angle are unknown): at each turning point
-    ``turns`` (the rate's zero crossings) the midline is (phi_(k-1) + 2 phi_k + phi_(k+1))/4,
-    which cancels the alternation and a steady decay; between them it is interpolated.
+    a period; omega is the time derivative of phi (nan without a radius). Angular rate:
+    omega = phi' itself, phi its integral less the midline (the rate's offset and the start
+    angle are unknown): at each turning point ``turns`` (the rate's zero crossings) the
+    midline is (phi_(k-1) + 2 phi_k + phi_(k+1))/4, which cancels the alternation and a
+    steady decay; between them it is interpolated.
     epsilon is the derivative of the rate. The mode is 1 where the envelope of phi is at
     least ``threshold``, else 2.
     """
@@ -121,7 +129,7 @@ def segment_course(kind: str, t: np.ndarray, x: np.ndarray, radius: float | None
     elif radius is not None:
         # a cubic Savitzky-Golay smoothing over a tenth of a period: the noise of a single
         # sample out (a phone's a_t is noisy), the swing kept (its gain at f is 1 - 1e-4)
-        from scipy.signal import savgol_filter     # 0.6 s to import: only this path needs it
+        from scipy.signal import savgol_filter  # 0.6 s to import: only this path needs it
         dt = float(np.median(np.diff(t)))
         width = int(round(period / 10.0 / dt)) | 1
         if width >= 5 and width < n:

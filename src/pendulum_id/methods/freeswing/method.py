@@ -3,10 +3,9 @@ accelerations and gyroscope rates, segment by segment (:mod:`.analysis`)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
-
-import math
 
 import numpy as np
 

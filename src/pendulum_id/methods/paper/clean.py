@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pendulum_id.core.errors import PendulumIdError
-from pendulum_id.core.records import CleaningReport
 from pendulum_id.core.physics import ADIS_RANGE_G, STANDARD_GRAVITY
+from pendulum_id.core.records import CleaningReport
 from pendulum_id.core.validation import check_positive
 
 #: At most this many gaps and saturated stretches are listed one by one.

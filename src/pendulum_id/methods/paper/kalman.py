@@ -21,6 +21,7 @@ import numpy as np
 
 from pendulum_id.core.config import PAPER_Q_N, PAPER_Q_T, PAPER_R, KalmanConfig  # noqa: F401
 
+
 def scalar_kalman(z: np.ndarray, q: float, r: float, x0: float | None = None,
                   p0: float | None = None) -> np.ndarray:
     """Reference implementation: the scalar random-walk Kalman filter over ``z``, sample by sample.

@@ -9,8 +9,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pendulum_id.core import physics
-from pendulum_id.core.records import (MODE0, MODE1, MODE2, REST, STOPPED, Parameters,  # noqa: F401
-                                      Prediction, Table1, TurningPoint)
+from pendulum_id.core.records import (  # noqa: F401
+    MODE0,
+    MODE1,
+    MODE2,
+    REST,
+    STOPPED,
+    Parameters,
+    Prediction,
+    Table1,
+    TurningPoint,
+)
 
 
 @dataclass

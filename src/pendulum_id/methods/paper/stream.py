@@ -8,26 +8,31 @@ same result for the same samples.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
-
 import math
 from collections import deque
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from pendulum_id.core import physics
-from pendulum_id.methods.paper.clean import Cleaner, CleanConfig
-from pendulum_id.methods.paper.decimate import Decimator
-from pendulum_id.core.errors import NoSwingError
-from pendulum_id.methods.paper.events import ExtremumDetector, Release, ReleaseDetector, Stop, StopDetector
-from pendulum_id.methods.paper.identify import Identifier, TurningPoint
 from pendulum_id.core.config import AnalysisConfig
-from pendulum_id.methods.paper.kalman import KalmanFilter
-from pendulum_id.methods.paper.predict import REST, STOPPED, Predictor
+from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.records import BottomPassage
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status
+from pendulum_id.methods.paper.clean import CleanConfig, Cleaner
+from pendulum_id.methods.paper.decimate import Decimator
+from pendulum_id.methods.paper.events import (
+    ExtremumDetector,
+    Release,
+    ReleaseDetector,
+    Stop,
+    StopDetector,
+)
+from pendulum_id.methods.paper.identify import Identifier, TurningPoint
+from pendulum_id.methods.paper.kalman import KalmanFilter
+from pendulum_id.methods.paper.predict import REST, STOPPED, Predictor
 
 #: Minima of a_n (two periods) over which the period is measured to derive the a_t polarity.
 SIGN_MINIMA = 5
