@@ -326,3 +326,15 @@ def test_kind_options_reach_compare_report_and_replay(short_file, tmp_path):
     assert isinstance(cli_method(read_input(args), args, "x"), EomFitMethod)
     rc, _, err = run_main(["replay", *base, "--method", "paper", "--web", "127.0.0.1:0"])
     assert rc == 2 and "method 'paper' cannot analyse linear_acceleration data" in err
+
+
+def test_the_demo_through_the_api_and_the_cli_gives_the_same_json(tmp_path):
+    from pendulum_id.sim.simulate import paper_demo_config
+    out = tmp_path / "demo.json"
+    rc, _, err = run_main(["demo", "--json", out, "-q"])
+    assert rc == 0, err
+    cli = json.loads(out.read_text())
+    cfg = paper_demo_config()
+    api = json.loads(analyze(simulate(cfg)[0], radius=cfg.radius).to_json())
+    assert api == cli
+    assert len(api["amplitudes"]) == 202

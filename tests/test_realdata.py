@@ -120,6 +120,9 @@ def test_api_and_cli_give_the_same_json(rel, radius, tmp_path_factory):
     d = run(rel, radius, tmp_path_factory)
     res = pendulum_id.analyze(REAL / rel, radius=radius)
     assert json.loads(res.to_json()) == d
+    # a Recording read first takes the same route (it raised NoSwingError before)
+    rec = pendulum_id.read_recording(REAL / rel)
+    assert json.loads(pendulum_id.analyze(rec, radius=radius).to_json()) == d
     # no amplitude of a gravity-free or gyroscope recording near +-90 deg
     amps = [abs(a["angle_deg"]) for a in d["amplitudes"] if a["angle_deg"] is not None]
     assert amps and max(amps) < 75.0
