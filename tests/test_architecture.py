@@ -155,3 +155,39 @@ def test_core_imports_with_numpy_and_scipy_alone():
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+#: what a function may import for itself: the optional dependencies, scipy.signal (0.6 s to
+#: import, for the free-swing analysis only), and Result.plot's hand-off to the plotting module
+LAZY_OK = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal")
+
+
+def test_imports_inside_functions_only_for_optional_dependencies():
+    offenders = []
+    for module, path in MODULES.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for fn in ast.walk(tree):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, ast.ImportFrom):
+                    name = node.module or ""
+                elif isinstance(node, ast.Import):
+                    name = node.names[0].name
+                else:
+                    continue
+                allowed = name.startswith(LAZY_OK) or (
+                    module == "pendulum_id.core.result" and name == "pendulum_id.io")
+                if not allowed:
+                    offenders.append(f"{module}:{node.lineno} {name}")
+    assert offenders == []
+
+
+def test_the_command_line_starts_without_optional_dependencies():
+    code = ("import sys\nimport pendulum_id.cli\n"
+            "print([m for m in ('matplotlib', 'pandas', 'serial', 'starlette', 'uvicorn',\n"
+            "                   'scipy.signal') if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"

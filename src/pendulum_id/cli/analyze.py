@@ -15,8 +15,19 @@ from pendulum_id.cli.options import (
     run_method,
 )
 from pendulum_id.core.recording import Recording
+from pendulum_id.io.plots import stage_plots
 from pendulum_id.io.sinks import StagedOutputs, angle_writer, format_tables, json_writer
 from pendulum_id.methods import methods_for
+from pendulum_id.methods.freeswing.analysis import format_summary
+from pendulum_id.sim.evaluate import compare_with_truth, format_comparison
+from pendulum_id.sim.simulate import (
+    SimulationConfig,
+    csv_writer,
+    load_truth,
+    paper_demo_config,
+    simulate,
+    truth_writer,
+)
 
 
 def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
@@ -34,11 +45,9 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
         if args.angle_out:
             out.add(args.angle_out, angle_writer(result.course))
         if getattr(args, "plots", None):
-            from pendulum_id.io.plots import stage_plots
             stage_plots(out, result, args.plots, getattr(args, "truth", None), rec)
     if not args.quiet:
         if result.method == "freeswing":
-            from pendulum_id.methods.freeswing.analysis import format_summary
             print(format_summary(result))
         else:
             print(format_tables(result))
@@ -53,11 +62,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``pendulum-id compare REC``: every method for the data's kind, side by side."""
-    from pendulum_id.sim.evaluate import format_comparison
     rec = read_input(args)
     truth = None
     if args.truth:
-        from pendulum_id.sim.simulate import load_truth
         truth = load_truth(args.truth)
     kind = api.recording_kind(rec)
     names = ("paper", "improved") if kind == "specific_force" else tuple(methods_for(kind))
@@ -68,8 +75,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``pendulum-id demo``: the paper's pendulum simulated (fixed seed) and analysed."""
-    from pendulum_id.sim.evaluate import compare_with_truth
-    from pendulum_id.sim.simulate import paper_demo_config, simulate
     cfg = paper_demo_config()
     if not args.quiet:
         print(f"demo: the paper's laboratory pendulum, simulated (phi0 = {cfg.phi0_deg:g} deg, "
@@ -87,7 +92,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``pendulum-id simulate OUT.csv``: a simulated recording (and its truth)."""
-    from pendulum_id.sim.simulate import SimulationConfig, csv_writer, simulate, truth_writer
     fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(SimulationConfig)}
     rec, truth = simulate(SimulationConfig(**fields))
     with StagedOutputs() as out:              # the recording and its truth, or neither

@@ -22,6 +22,8 @@ from pendulum_id.cli.options import (
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
+from pendulum_id.io.readers import load_calibration, read_recording
+from pendulum_id.io.sinks import format_tables, write_json
 from pendulum_id.live import protocol as P
 from pendulum_id.live.emulate import START_DELAY, Emulator, EmulatorOptions, parse_hostport
 from pendulum_id.live.link import Link
@@ -35,6 +37,8 @@ from pendulum_id.live.session import (
     run_session,
 )
 from pendulum_id.methods import check_options, method_class
+from pendulum_id.sim.simulate import SimulationConfig, simulate
+from pendulum_id.web.live import LiveView
 
 
 class _StatusLine:
@@ -150,8 +154,6 @@ def cmd_live(args: argparse.Namespace) -> int:
     """``pendulum-id live``: 0 at the end of the stream, --duration or Ctrl-C; 1 when the
     link was lost for good or the analysis raised at the end (the outputs are written all
     the same); 2 on bad input or when no swing was found (after writing the outputs)."""
-    from pendulum_id.io.readers import load_calibration
-    from pendulum_id.io.sinks import format_tables, write_json
 
     _check_live_args(args)
 
@@ -168,7 +170,6 @@ def cmd_live(args: argparse.Namespace) -> int:
     cal = load_calibration(args.calibration) if args.calibration else None
     view = None
     if getattr(args, "web", None):                  # the browser view (pendulum_id.web.live)
-        from pendulum_id.web.live import LiveView
         view = LiveView(args.web, label=args.port)  # a bad address fails before any file
     session = LiveSession(make_config, protocol=args.format, escaped=args.escaped,
                           rate=args.rate, calibration=cal, angle_out=args.angle_out,
@@ -295,8 +296,6 @@ def add_emulate_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _load(args: argparse.Namespace) -> tuple[Recording, str]:
-    from pendulum_id.io.readers import read_recording
-    from pendulum_id.sim.simulate import SimulationConfig, simulate
     if args.simulate:
         if args.recording:
             raise ParameterError("give either REC or --simulate, not both")
@@ -318,7 +317,6 @@ def _load(args: argparse.Namespace) -> tuple[Recording, str]:
 def cmd_emulate(args: argparse.Namespace) -> int:
     """``pendulum-id emulate``: serve until the clients are done or Ctrl-C / SIGTERM, then
     print (and with --json write) what was sent, dropped and corrupted."""
-    from pendulum_id.io.sinks import write_json
     if args.clients is not None and args.clients < 1:
         raise ParameterError(f"--clients must be >= 1, got {args.clients!r}")
     opts = EmulatorOptions(speed=args.speed, drop=args.drop, corrupt=args.corrupt,

@@ -21,8 +21,10 @@ from pendulum_id.core.config import (
 )
 from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
+from pendulum_id.core.validation import check_nonnegative
 from pendulum_id.io.readers import FORMATS, XYZ_FORMATS
 from pendulum_id.methods import KINDS, Method
+from pendulum_id.sim.simulate import SimulationConfig
 
 EXIT_BAD_INPUT = 2
 
@@ -99,7 +101,6 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
 
 def add_simulation_options(p: argparse.ArgumentParser) -> None:
     """One option per field of the simulator's configuration."""
-    from pendulum_id.sim.simulate import SimulationConfig
     g = p.add_argument_group("simulation (defaults: the paper's laboratory pendulum)")
     for f in dataclasses.fields(SimulationConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -167,7 +168,6 @@ def run_method(rec: Recording, args: argparse.Namespace, name: str, method: str 
 
 def batch_arg(text: str) -> float | str:
     """``--batch``: "auto" or a number of seconds >= 0."""
-    from pendulum_id.core.validation import check_nonnegative
     if text == "auto":
         return text
     try:

@@ -14,14 +14,17 @@ from pendulum_id.cli.options import (
     run_method,
 )
 from pendulum_id.core.errors import ParameterError
+from pendulum_id.io.report import write_report
+from pendulum_id.sim.simulate import load_truth
+from pendulum_id.web.app import bind_socket, create_app, parse_address, serve, url_of
+from pendulum_id.web.hub import Hub
+from pendulum_id.web.replay import Replay
 
 
 def cmd_report(args: argparse.Namespace) -> int:
     """``pendulum-id report REC``: analyse and write the HTML report atomically."""
-    from pendulum_id.io.report import write_report
     truth = None
     if args.truth:
-        from pendulum_id.sim.simulate import load_truth
         truth = load_truth(args.truth)          # a bad truth file fails before any work
     rec = read_input(args)
     result = run_method(rec, args, args.recording)
@@ -34,9 +37,6 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     """``pendulum-id replay REC --radius M [--speed X] [--web HOST:PORT]``."""
-    from pendulum_id.web.app import bind_socket, create_app, parse_address, serve, url_of
-    from pendulum_id.web.hub import Hub
-    from pendulum_id.web.replay import Replay
     if not (math.isfinite(args.speed) and args.speed > 0):
         raise ParameterError(f"--speed must be a positive number, got {args.speed:g}")
     host, port = parse_address(args.web)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -131,7 +132,6 @@ class Result:
 
     def to_json(self, indent: int | None = 1) -> str:
         """The JSON summary (:meth:`to_dict`) as text; NaN written as null."""
-        import json
         return json.dumps(jsonable(self.to_dict()), indent=indent, allow_nan=False)
 
     def to_dataframe(self, table: str = "amplitudes"):

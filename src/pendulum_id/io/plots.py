@@ -32,6 +32,10 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.errors import InputError, PendulumIdError
+from pendulum_id.io.sinks import StagedOutputs
+from pendulum_id.methods.eomfit.damping import delta_at
+from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
+from pendulum_id.sim.simulate import load_truth
 
 #: Figure size (inches) and resolution: 1100 x 550 pixels.
 FIGSIZE = (11.0, 5.5)
@@ -528,7 +532,6 @@ def model_curves(d: dict, amplitude_deg: np.ndarray) -> tuple[np.ndarray | None,
     a = np.radians(np.abs(np.asarray(amplitude_deg, dtype=float)))
     T = delta = None
     try:
-        from pendulum_id.methods.eomfit.motion import period_at_amplitude
         T = np.asarray(period_at_amplitude(a, float(w0)), dtype=float)
     except Exception:                           # noqa: BLE001 - the model may change; fall back
         grid = pm.get("period_at_amplitude") or []
@@ -537,8 +540,6 @@ def model_curves(d: dict, amplitude_deg: np.ndarray) -> tuple[np.ndarray | None,
             T = np.interp(np.degrees(a) ** 2, ga ** 2, [g["period_s"] for g in grid])
     law = d.get("damping") or {}
     try:
-        from pendulum_id.methods.eomfit.damping import delta_at
-        from pendulum_id.methods.eomfit.motion import DampingLaw
         coeffs = DampingLaw(viscous=float(law["viscous_per_s"]),
                             quadratic=float(law["quadratic_per_rad"]),
                             dry=float(law["dry_rad_s2"]))
@@ -651,7 +652,6 @@ def render_figures(result, truth=None, recording=None) -> dict[str, bytes]:
         The analysed recording; without it Fig. 6 (the accelerations) is left out.
     """
     if isinstance(truth, (str, os.PathLike)):
-        from pendulum_id.sim.simulate import load_truth
         truth = load_truth(truth)
     d = result.to_dict()
     g = float(getattr(result.config, "g", 9.80665))
@@ -726,7 +726,6 @@ def plot_result(result, folder: str | os.PathLike, truth=None, recording=None) -
     list of Path
         The files written, in the order of :data:`FIGURES`.
     """
-    from pendulum_id.io.sinks import StagedOutputs
     with StagedOutputs() as out:
         return stage_plots(out, result, folder, truth=truth, recording=recording)
 
@@ -734,7 +733,6 @@ def plot_result(result, folder: str | os.PathLike, truth=None, recording=None) -
 def plot(result, which: str = "angle", ax=None, truth=None, recording=None):
     """One figure of ``result`` (see :meth:`pendulum_id.core.result.Result.plot`)."""
     if isinstance(truth, (str, os.PathLike)):
-        from pendulum_id.sim.simulate import load_truth
         truth = load_truth(truth)
     d = result.to_dict()
     if ax is not None:

@@ -26,6 +26,7 @@ from pendulum_id.core import __version__
 from pendulum_id.io.plots import render_figures
 from pendulum_id.io.sinks import atomic_write
 from pendulum_id.sim.evaluate import compare_with_truth
+from pendulum_id.sim.simulate import load_truth
 
 #: Keys of ``Result.to_dict()`` that have a section of their own.
 KNOWN_KEYS = frozenset({
@@ -516,7 +517,6 @@ def render_report(result, recording=None, truth=None, figures: bool = True,
         Embed the figures (needs matplotlib).
     """
     if isinstance(truth, (str, os.PathLike)):
-        from pendulum_id.sim.simulate import load_truth
         truth = load_truth(truth)
     d = result.to_dict()
     name = Path(str(d.get("source") or "recording")).name

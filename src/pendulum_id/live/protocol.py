@@ -32,7 +32,7 @@ import math
 import re
 import struct
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -465,7 +465,6 @@ class SourceStats:
 
     def to_dict(self) -> dict:
         """The counts as plain data."""
-        from dataclasses import asdict
         return asdict(self)
 
 
@@ -597,7 +596,6 @@ class DecoderStats:
 
     def to_dict(self) -> dict:
         """The counts as plain data (the JSON ``link``)."""
-        from dataclasses import asdict
         d = asdict(self)
         d.update(d.pop("extra"))
         return d
