@@ -366,10 +366,8 @@ BAD_FILES = [
     ("no-normal-column", "t,a_t,bar\n" + GOOD_ROWS, [], ["{f}: ", "normal", "bar"]),
     ("columns-option-absent", "t,a_t,a_n\n" + GOOD_ROWS, ["--columns", "t,a_t,zz"],
      ["{f}: ", "'zz'"]),
-    ("time-repeated", "t,a_t,a_n\n0,0.5,9.8\n0.002,0.6,9.7\n0.002,0.7,9.6\n", [],
-     ["{f}:4: ", "time does not increase"]),
-    ("time-decreasing", "t,a_t,a_n\n0,0.5,9.8\n0.002,0.6,9.7\n0.004,0.7,9.6\n0.001,0.8,9.5\n",
-     [], ["{f}:5: ", "time does not increase"]),
+    ("time-goes-back-often", "t,a_t,a_n\n0,0.5,9.8\n0.002,0.6,9.7\n0.004,0.7,9.6\n"
+     "0.001,0.8,9.5\n0.0015,0.8,9.5\n", [], ["{f}:5: ", "time goes back", "2 of 5 rows"]),
     ("no-time-no-rate", "a_t,a_n\n0.5,9.8\n0.6,9.7\n", [], ["{f}", "time column", "--rate"]),
     ("rate-not-positive", "t,a_t,a_n\n" + GOOD_ROWS, ["--rate=0"], ["rate"]),
     ("count-out-of-range", "t,x,y\n0,2048,2304\n0.002,2048,5000\n", ["--format", "counts"],
@@ -431,12 +429,23 @@ def test_malformed_value_deep_in_a_real_recording(capsys, sim, tmp_path, outdir)
                   expected=[f"{rec}:4322: ", "'a_n'", f"{a_n}e"])
 
 
-def test_time_not_increasing_deep_in_a_real_recording(capsys, sim, tmp_path, outdir):
+def test_a_row_out_of_time_order_is_dropped_and_counted(sim, tmp_path):
+    """Two rows swapped deep in a recording: the one whose stamp goes back is dropped, counted
+    in ``cleaning.timing``, and the result is the one of the file without it."""
     lines = sim.rec.read_text(encoding="utf-8").splitlines(keepends=True)
     lines[7000], lines[7001] = lines[7001], lines[7000]    # file lines 7001 and 7002
     rec = write(tmp_path / "swapped.csv", "".join(lines))
-    analyze_error(capsys, outdir, rec, "--radius", RADIUS,
-                  expected=[f"{rec}:7002: ", "time does not increase"])
+    rc, _, err = run_main(["analyze", rec, "--radius", RADIUS, "--method", "paper", "--json",
+                           tmp_path / "s.json", "-q"])
+    assert rc == 0 and err == ""
+    d = strict_json(tmp_path / "s.json")
+    assert d["cleaning"]["timing"] == {"repeated_stamps": 0, "out_of_order": 1}
+    del lines[7001]                                         # the row that went back
+    ref = write(tmp_path / "ref.csv", "".join(lines))
+    assert run_main(["analyze", ref, "--radius", RADIUS, "--method", "paper", "--json",
+                     tmp_path / "r.json", "-q"])[0] == 0
+    r = strict_json(tmp_path / "r.json")
+    assert d["amplitudes"] == r["amplitudes"] and d["period_s"] == r["period_s"]
 
 
 # ----------------------------------------------------------------------------- no swing

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
@@ -384,20 +385,35 @@ def test_file_errors(text, match):
     assert "\n" not in str(info.value)
 
 
-@pytest.mark.parametrize("times, line, msg", [
-    ([0.0, 0.002, 0.004, 0.004, 0.006], 5, r"0\.004 after 0\.004"),
-    ([4.0, 4.002, 4.004, 4.002, 4.006, 4.0], 5, r"4\.002 after 4\.004"),
-])
-def test_time_must_increase(times, line, msg):
-    rows = [(t, 0.1, 9.8) for t in times]
-    with raises(rf"rec\.csv:{line}: time does not increase \({msg}\)$"):
-        read_recording(write(table("t,a_t,a_n", rows=rows)))
+def test_repeated_stamps_are_spread_up_to_the_next():
+    """A logger's resolution repeats stamps: each run spread evenly to the next stamp."""
+    times = [0.0, 0.0, 0.004, 0.004, 0.008, 0.008, 0.012]
+    rec = read_recording(write(table("t,a_t,a_n", rows=[(t, 0.1, 9.8) for t in times])))
+    assert_allclose(rec.t, [0.0, 0.002, 0.004, 0.006, 0.008, 0.010, 0.012], atol=1e-15)
+    assert rec.meta["timing"] == {"repeated_stamps": 3, "out_of_order": 0}
+    assert rec.sample_rate == pytest.approx(500.0)
+    # the last run has no next stamp: spread at the median step
+    rec = read_recording(write(table("t,a_t,a_n", rows=[(t, 0.1, 9.8) for t in
+                                                        [0.0, 0.002, 0.004, 0.004]])))
+    assert_allclose(rec.t, [0.0, 0.002, 0.004, 0.006], atol=1e-15)
 
 
-def test_time_error_line_counts_comments():
-    text = "t,a_t,a_n\n0,0,9.8\n# pause\n\n0.002,0,9.8\n0.001,0,9.8\n"
-    with raises(r"rec\.csv:6: time does not increase \(0\.001 after 0\.002\)$"):
+def test_a_stamp_that_goes_back_is_dropped_and_counted():
+    times = [4.0, 4.002, 4.004, 4.002, 4.006, 4.008]
+    rows = [(t, 0.1 * k, 9.8) for k, t in enumerate(times)]
+    rec = read_recording(write(table("t,a_t,a_n", rows=rows)))
+    assert_allclose(rec.t, [4.0, 4.002, 4.004, 4.006, 4.008])
+    assert_allclose(rec.a_t, [0.0, 0.1, 0.2, 0.4, 0.5])
+    assert rec.meta["timing"] == {"repeated_stamps": 0, "out_of_order": 1}
+
+
+def test_time_going_back_often_is_refused_at_its_first_line():
+    text = "t,a_t,a_n\n0,0,9.8\n# pause\n\n0.002,0,9.8\n0.001,0,9.8\n0.0015,0,9.8\n"
+    with raises(r"rec\.csv:6: time goes back \(0\.001 after 0\.002\) in 2 of 4 rows: not one "
+                r"time-ordered recording$"):
         read_recording(write(text))
+    with raises(r"rec\.csv: every time stamp is 1\.0$"):
+        read_recording(write("t,a_t,a_n\n1,0,9.8\n1,0,9.8\n1,0,9.8\n"))
 
 
 def test_unknown_format():

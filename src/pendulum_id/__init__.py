@@ -19,7 +19,12 @@ from __future__ import annotations
 from pendulum_id.api import analyze, load, method_for
 from pendulum_id.core import __version__
 from pendulum_id.core.config import AnalysisConfig
-from pendulum_id.core.errors import InputError, NoSwingError, ParameterError, PendulumIdError
+from pendulum_id.core.errors import (
+           InputError,
+           NoSwingError,
+           ParameterError,
+           PendulumIdError,
+)
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.result import Result
 from pendulum_id.io.readers import read_recording

@@ -20,14 +20,14 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig
-from pendulum_id.core.errors import InputError
+from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.result import Result
-from pendulum_id.io.kinds import apply_kind
+from pendulum_id.io.kinds import apply_kind, orient_normal
 from pendulum_id.io.readers import read_recording
 from pendulum_id.methods import Method, make_method
 
-__all__ = ["analyze", "load", "method_for", "recording_kind"]
+__all__ = ["analyze", "load", "method_for", "recording_kind", "time_window"]
 
 #: the AnalysisConfig fields ``analyze`` takes as options
 _OPTIONS = {f.name for f in fields(AnalysisConfig)} - {"sample_rate", "radius", "method"}
@@ -71,7 +71,8 @@ def _from_arrays(t, a_t, a_n, rate: float | None, source: str) -> Recording:
 def load(source: str | os.PathLike | Recording | Any, *, rate: float | None = None,
          columns: str | None = None, calibration: Any = None, fmt: str | None = None,
          kind: str | None = None, gravity: str | None = None,
-         axes: str | None = None) -> Recording:
+         axes: str | None = None, t_start: float | None = None,
+         t_end: float | None = None) -> Recording:
     """A :class:`Recording` from a file, a recording, a table or arrays, its kind settled.
 
     Parameters
@@ -90,6 +91,8 @@ def load(source: str | os.PathLike | Recording | Any, *, rate: float | None = No
         Accelerations with gravity included (specific force) or removed.
     axes : str, optional
         Axes of a three-axis file, e.g. ``"x"`` or ``"-x,y"`` (default: principal components).
+    t_start, t_end : float, optional
+        Keep only the samples from ``t_start`` to ``t_end`` (s, the recording's own times).
 
     Returns
     -------
@@ -110,9 +113,32 @@ def load(source: str | os.PathLike | Recording | Any, *, rate: float | None = No
     else:
         raise InputError("source must be a path, a Recording, a DataFrame or a tuple "
                          f"(t, a_t, a_n), got {type(source).__name__}")
+    if t_start is not None or t_end is not None:
+        rec = time_window(rec, t_start, t_end)
     if kind or gravity or axes:
         rec = apply_kind(rec, kind, axes, gravity)
-    return rec
+    return orient_normal(rec)
+
+
+def time_window(rec: Recording, t_start: float | None, t_end: float | None) -> Recording:
+    """The samples of ``rec`` from ``t_start`` to ``t_end`` (s), its three axes with them."""
+    lo = -np.inf if t_start is None else float(t_start)
+    hi = np.inf if t_end is None else float(t_end)
+    for label, v in (("t_start", t_start), ("t_end", t_end)):
+        if v is not None and not np.isfinite(v):
+            raise ParameterError(f"{label} must be a finite number of seconds, got {v!r}")
+    if hi <= lo:
+        raise ParameterError(f"t_end ({hi:g} s) must come after t_start ({lo:g} s)")
+    keep = (rec.t >= lo) & (rec.t <= hi)
+    if keep.sum() < 2:
+        span = f"{rec.t[0]:g} to {rec.t[-1]:g} s" if len(rec) else "no samples"
+        raise InputError(f"{rec.meta.get('source', 'recording')}: fewer than 2 samples between "
+                         f"{lo:g} and {hi:g} s (the recording spans {span})")
+    meta = dict(rec.meta)
+    if meta.get("xyz") is not None and len(meta["xyz"]) == len(rec):
+        meta["xyz"] = np.asarray(meta["xyz"])[keep]
+    meta["window"] = {"t_start": t_start, "t_end": t_end}
+    return Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, meta)
 
 
 def recording_kind(recording: Recording) -> str:
@@ -140,7 +166,8 @@ def method_for(recording: Recording, config: AnalysisConfig,
 def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None = None,
             method: str = "improved", config: AnalysisConfig | None = None,
             rate: float | None = None, kind: str | None = None, gravity: str | None = None,
-            axes: str | None = None, **options: Any) -> Result:
+            axes: str | None = None, t_start: float | None = None, t_end: float | None = None,
+            **options: Any) -> Result:
     """Identify the oscillation in ``source``.
 
     Parameters
@@ -157,7 +184,7 @@ def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None
         All the settings at once, instead of ``radius``, ``method`` and ``options`` (its
         ``sample_rate`` is used as given). Fields that differ from their defaults count as
         given.
-    rate, kind, gravity, axes
+    rate, kind, gravity, axes, t_start, t_end
         See :func:`load`.
     **options
         Further :class:`~pendulum_id.core.config.AnalysisConfig` fields
@@ -188,7 +215,8 @@ def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None
     if unknown:
         raise TypeError(f"analyze() got unknown option(s) {', '.join(unknown)}; known: "
                         f"{', '.join(sorted(_OPTIONS))}")
-    rec = load(source, rate=rate, kind=kind, gravity=gravity, axes=axes)
+    rec = load(source, rate=rate, kind=kind, gravity=gravity, axes=axes, t_start=t_start,
+               t_end=t_end)
     if config is not None:
         if options or radius is not None or method != "improved":
             raise TypeError("analyze(): give either config or radius/method/options, not both")

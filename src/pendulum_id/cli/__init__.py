@@ -8,7 +8,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
+
+import numpy as np
 
 from pendulum_id.cli import analyze, live, report
 from pendulum_id.cli.options import EXIT_BAD_INPUT
@@ -21,6 +24,16 @@ __all__ = ["build_parser", "main"]
 COMMANDS = {"analyze, simulate, compare, demo": analyze.add_parsers,
             "report, replay": report.add_parsers,
             "live, emulate": live.add_parsers}
+
+
+#: the longest error line the command prints
+MAX_MESSAGE = 300
+
+
+def one_line(text: str, limit: int = MAX_MESSAGE) -> str:
+    """``text`` on one line, cut to ``limit`` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,9 +54,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        # numerical warnings are no output of a command: a real problem is an error line
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return args.func(args)
     except PendulumIdError as exc:
-        print(f"pendulum-id: error: {exc}", file=sys.stderr)
+        print(f"pendulum-id: error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("pendulum-id: interrupted", file=sys.stderr)

@@ -25,7 +25,12 @@ from pendulum_id.core.recording import Recording
 from pendulum_id.io.readers import load_calibration, read_recording
 from pendulum_id.io.sinks import format_tables, write_json
 from pendulum_id.live import protocol as P
-from pendulum_id.live.emulate import START_DELAY, Emulator, EmulatorOptions, parse_hostport
+from pendulum_id.live.emulate import (
+    START_DELAY,
+    Emulator,
+    EmulatorOptions,
+    parse_hostport,
+)
 from pendulum_id.live.link import Link
 from pendulum_id.live.session import (
     AUTO_BATCH_MAX,

@@ -54,6 +54,9 @@ def add_reading_options(p: argparse.ArgumentParser) -> None:
                    help="what the file holds (default: detected from the header)")
     g.add_argument("--gravity", choices=("included", "removed"),
                    help="accelerations with gravity included or removed (default: detected)")
+    g.add_argument("--t-start", type=float, metavar="S",
+                   help="analyse from this time on (s, the file's own times)")
+    g.add_argument("--t-end", type=float, metavar="S", help="analyse up to this time (s)")
     g.add_argument("--axes", metavar="T[,N]",
                    help="axes of a three-axis file: tangential (or rotation) and radial, "
                         "e.g. x or -x,y (default: principal components)")
@@ -141,7 +144,8 @@ def read_input(args: argparse.Namespace) -> Recording:
     return api.load(args.recording, rate=args.rate, columns=args.columns,
                     calibration=args.calibration, fmt=args.format,
                     kind=getattr(args, "kind", None), gravity=getattr(args, "gravity", None),
-                    axes=getattr(args, "axes", None))
+                    axes=getattr(args, "axes", None), t_start=getattr(args, "t_start", None),
+                    t_end=getattr(args, "t_end", None))
 
 
 def make_method(rec: Recording, args: argparse.Namespace, name: str,

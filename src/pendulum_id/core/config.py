@@ -10,7 +10,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from pendulum_id.core import physics
-from pendulum_id.core.validation import check_int, check_nonnegative, check_option, check_positive
+from pendulum_id.core.validation import (
+    check_int,
+    check_nonnegative,
+    check_option,
+    check_positive,
+    check_rate,
+)
 
 #: The names a user may give as ``method`` (the registry in :mod:`pendulum_id.methods` maps
 #: them to a method class for each kind of data).
@@ -92,7 +98,7 @@ class AnalysisConfig:
     side_rule: str = "sign"
 
     def __post_init__(self) -> None:
-        check_positive("sample_rate", self.sample_rate)
+        check_rate("sample_rate", self.sample_rate)
         if self.radius is not None:
             check_positive("radius", self.radius)
         check_option("method", self.method, METHODS)

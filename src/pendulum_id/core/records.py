@@ -122,6 +122,8 @@ class CleaningReport:
     gap_duration: float = 0.0
     lost_samples: int = 0
     gaps: list[tuple[float, float, int]] = field(default_factory=list)
+    repeated_stamps: int = 0            # rows whose time stamp repeated the one before
+    out_of_order: int = 0               # rows dropped because their stamp went back
 
     @property
     def rejected(self) -> int:
@@ -136,6 +138,8 @@ class CleaningReport:
                          "not_finite": self.not_finite},
             "saturated": self.saturated, "saturated_t": self.saturated_t,
             "spike_t": self.spike_t,
+            "timing": {"repeated_stamps": self.repeated_stamps,
+                       "out_of_order": self.out_of_order},
             "gaps": {"count": self.gap_count, "total_s": self.gap_duration,
                      "lost_samples": self.lost_samples,
                      "list": [{"t": t, "duration_s": d, "lost_samples": n}
@@ -148,5 +152,9 @@ class CleaningReport:
                 f"{self.spikes} spikes, {self.out_of_range} out of range, "
                 f"{self.not_finite} not finite; {self.saturated} saturated; "
                 f"{self.gap_count} gaps, {self.gap_duration:.3f} s, "
-                f"~{self.lost_samples} samples lost")
+                f"~{self.lost_samples} samples lost"
+                + (f"; {self.repeated_stamps} repeated time stamps spread"
+                   if self.repeated_stamps else "")
+                + (f"; {self.out_of_order} rows out of time order dropped"
+                   if self.out_of_order else ""))
 

@@ -8,6 +8,13 @@ from collections.abc import Iterable
 from pendulum_id.core.errors import ParameterError
 
 
+def shorten(text: object, limit: int = 60) -> str:
+    """``repr(text)`` of a quoted input, cut to ``limit`` characters (an error message quotes
+    what it must, never a whole line of a file)."""
+    r = repr(text) if not isinstance(text, str) or len(text) <= limit else repr(text[:limit])
+    return r if len(r) <= limit + 2 else r[:limit] + "..."
+
+
 def check_positive(name: str, value: float) -> float:
     """Return ``value`` as float if it is finite and > 0, else raise ParameterError."""
     try:
@@ -16,6 +23,19 @@ def check_positive(name: str, value: float) -> float:
         raise ParameterError(f"{name} must be a positive number, got {value!r}") from None
     if not math.isfinite(v) or v <= 0:
         raise ParameterError(f"{name} must be a positive number, got {value!r}")
+    return v
+
+
+#: The sample rates an analysis accepts (Hz).
+MIN_RATE, MAX_RATE = 0.1, 1e6
+
+
+def check_rate(name: str, value: float) -> float:
+    """``value`` as float if it is a sample rate in [MIN_RATE, MAX_RATE] Hz, else raise."""
+    v = check_positive(name, value)
+    if not MIN_RATE <= v <= MAX_RATE:
+        raise ParameterError(f"{name} must be between {MIN_RATE:g} and {MAX_RATE:g} Hz, "
+                             f"got {value!r}")
     return v
 
 

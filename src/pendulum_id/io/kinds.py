@@ -29,10 +29,13 @@ import numpy as np
 from pendulum_id.core.errors import InputError
 from pendulum_id.core.physics import STANDARD_GRAVITY
 from pendulum_id.core.recording import Recording
+from pendulum_id.io.timing import repair_time
 
 __all__ = ["KINDS", "sniff_format", "read_xyz", "principal_axes", "parse_axes", "apply_kind"]
 
 KINDS = ("specific_force", "linear_acceleration", "angular_rate")
+#: Readings beyond this (m/s^2, or rad/s) come from no sensor: a corrupted row.
+MAX_READING = 1e5
 _NUM = re.compile(r"^[\s\"']*[-+0-9.]")
 
 # (format name, kind, header patterns of x/y/z, time pattern, unit pattern)
@@ -77,7 +80,10 @@ def sniff_format(header: str) -> dict | None:
                         "scale": _unit_scale(names[ax["x"]], kind)}
     if any(n.startswith("elapsed") for n in low) and any("x-axis" in n for n in low):  # mbient
         t = next(i for i, n in enumerate(low) if n.startswith("elapsed"))
-        ax = {c: next(i for i, n in enumerate(low) if n.startswith(f"{c}-axis")) for c in "xyz"}
+        ax = {c: next((i for i, n in enumerate(low) if n.startswith(f"{c}-axis")), None)
+              for c in "xyz"}
+        if None in ax.values():
+            return None             # not the three axes a MetaMotion export holds
         unit = names[ax["x"]].lower()
         kind = "angular_rate" if ("deg/s" in unit or "rad/s" in unit or "dps" in unit) \
             else "specific_force"
@@ -104,39 +110,46 @@ def _pauses(path: Path) -> list[float]:
 
 def read_xyz(text: str, name: str, info: dict, path: Path | None = None) -> Recording:
     """Read a phyphox / mbient table; t, xyz (SI) into a Recording with meta kind, xyz."""
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    header = lines[0]
+    numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    header = numbered[0][1]
     d = next((c for c in (",", ";", "\t") if c in header), None)
+    comma = d in (";", "\t")               # phyphox offers a decimal comma with these
     ncol = len(_fields(header))
-    rows = []
+    rows, linenos = [], []
     used = [info["time"], info["axes"]["x"], info["axes"]["y"], info["axes"]["z"]]
-    for k, line in enumerate(lines[1:], start=2):
+    for k, line in numbered[1:]:
         f = line.split(d) if d else line.split()
         if len(f) != ncol:
             raise InputError(f"{name}:{k}: {len(f)} fields, expected {ncol}")
         try:
-            rows.append([float(f[i].strip().strip("\"'")) for i in used])
+            cells = [f[i].strip().strip("\"'") for i in used]
+            rows.append([float(c.replace(",", ".") if comma else c) for c in cells])
         except ValueError:
             raise InputError(f"{name}:{k}: could not convert a field to a number") from None
+        linenos.append(k)
     if len(rows) < 2:
         raise InputError(f"{name}: no data rows")
     v = np.asarray(rows, dtype=float)
     if not np.isfinite(v).all():
         bad = int(np.flatnonzero(~np.isfinite(v).all(axis=1))[0])
-        raise InputError(f"{name}:{bad + 2}: not a finite number")
+        raise InputError(f"{name}:{linenos[bad]}: not a finite number")
+    wild = np.abs(v[:, 1:] * info["scale"]) > MAX_READING
+    if wild.any():
+        r, c = (int(x[0]) for x in np.nonzero(wild))
+        raise InputError(f"{name}:{linenos[r]}: field {'xyz'[c]!r}: {v[r, c + 1]:g} is beyond "
+                         f"any sensor's range ({MAX_READING:g} SI units)")
     t = v[:, 0] * info["time_scale"]
     if info["format"] == "mbient" and t[0] > 1e6:
         t = t - t[0]
+    t, keep, timing = repair_time(t, name, np.asarray(linenos))
+    xyz = v[keep, 1:] * info["scale"]
     step = np.diff(t)
-    if (step <= 0).any():
-        i = int(np.flatnonzero(step <= 0)[0]) + 1
-        raise InputError(f"{name}:{i + 2}: time does not increase ({t[i]!r} after {t[i - 1]!r})")
-    xyz = v[:, 1:] * info["scale"]
     meta = {"source": name, "format": info["format"], "kind": info["kind"],
             "kind_source": "header", "xyz": xyz, "axis_names": ["x", "y", "z"],
             "columns": {"t": _fields(header)[info["time"]]},
             "pauses": _pauses(path) if path is not None else [],
-            "delimiter": d or " ", "calibration": None}
+            "delimiter": d or " ", "calibration": None, "timing": timing}
     rec = Recording(t, xyz[:, 0], xyz[:, 1], 1.0 / float(np.median(step)), meta)
     return apply_kind(rec)
 
@@ -193,6 +206,27 @@ def principal_axes(xyz: np.ndarray, kind: str) -> dict:
             rad = rest[:, 0]
         out["radial"] = rad
     return out
+
+
+def orient_normal(rec: Recording, g: float = STANDARD_GRAVITY) -> Recording:
+    """A specific-force recording whose normal axis reads about -g at rest, turned over.
+
+    At rest a_n = +g (axis n points along the arm to the pivot). A sensor mounted the other
+    way up (or ``--axes`` with the sign the other way) reads a_n near -g: the normal axis is
+    inverted, and with it a note in ``meta["notes"]``. The tangential polarity is derived
+    from the period by every method, so a_t is left as it is.
+    """
+    if rec.meta.get("kind", "specific_force") != "specific_force" or len(rec) < 2:
+        return rec
+    median = float(np.median(rec.a_n))
+    if median > -0.5 * g:
+        return rec
+    meta = dict(rec.meta)
+    meta["notes"] = list(meta.get("notes", [])) + [
+        f"the normal axis reads {median:.2f} m/s^2 (about -g) at its median: inverted "
+        "(a sensor mounted the other way up)"]
+    meta["normal_inverted"] = True
+    return Recording(rec.t, rec.a_t, -rec.a_n, rec.sample_rate, meta)
 
 
 def apply_kind(rec: Recording, kind: str | None = None, axes: str | None = None,

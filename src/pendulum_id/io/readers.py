@@ -43,8 +43,12 @@ from pendulum_id.core.physics import (
     counts_to_acceleration,
 )
 from pendulum_id.core.recording import Recording
-from pendulum_id.core.validation import check_positive
-from pendulum_id.io.kinds import read_xyz, sniff_format  # phone / IMU three-axis formats
+from pendulum_id.core.validation import check_rate, shorten
+from pendulum_id.io.kinds import (  # phone / IMU three-axis formats
+    read_xyz,
+    sniff_format,
+)
+from pendulum_id.io.timing import repair_time
 
 __all__ = ["FORMATS", "read_recording", "load_calibration", "default_calibration"]
 
@@ -80,10 +84,12 @@ def _read_text(path: Path, name: str) -> str:
         line = raw.count(b"\n", 0, nul) + 1
         raise InputError(f"{name}:{line}: not a text file (binary data)")
     try:
-        return raw.decode("utf-8-sig")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         line = raw.count(b"\n", 0, e.start) + 1
         raise InputError(f"{name}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
+    # Windows (CR LF) and classic Mac (CR alone) line endings read as newlines
+    return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
 
 
 def _normalize(name: str) -> str:
@@ -113,6 +119,14 @@ def _split_header(header: str, delimiter: str | None) -> list[str]:
     return [f.strip(_QUOTES) for f in out]
 
 
+def _listing(names: Sequence[str], limit: int = 120) -> str:
+    """The names joined by commas, cut to about ``limit`` characters."""
+    text = ", ".join(str(n)[:40] for n in names[:12])
+    if len(names) > 12:
+        text += f", ... ({len(names)} in all)"
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def _is_number(s: str) -> bool:
     try:
         float(s)
@@ -127,7 +141,7 @@ def _find_columns(names: list[str], columns: str | Sequence[str] | None,
                   name: str) -> dict[str, int | None]:
     """Index of the time (or None), tangential and normal column in the header."""
     keys = [_normalize(n) for n in names]
-    listing = ", ".join(names)
+    listing = _listing(names)
     if columns is None:
         cols = {role: next((keys.index(a) for a in aliases if a in keys), None)
                 for role, aliases in ALIASES.items()}
@@ -139,12 +153,12 @@ def _find_columns(names: list[str], columns: str | Sequence[str] | None,
     wanted = [c.strip() for c in columns.split(",")] if isinstance(columns, str) else list(columns)
     if len(wanted) not in (2, 3):
         raise InputError(f"{name}: --columns needs 2 names (tangential, normal) or 3 "
-                         f"(time, tangential, normal), got {len(wanted)}: {', '.join(wanted)}")
+                         f"(time, tangential, normal), got {len(wanted)}: {_listing(wanted)}")
     roles = ("t", "a_t", "a_n") if len(wanted) == 3 else ("a_t", "a_n")
     cols: dict[str, int | None] = {"t": None}
     for role, want in zip(roles, wanted):
         if _normalize(want) not in keys:
-            raise InputError(f"{name}: no column {want!r} for {_ROLE_WORDS[role]}; "
+            raise InputError(f"{name}: no column {shorten(want, 40)} for {_ROLE_WORDS[role]}; "
                              f"columns are: {listing}")
         cols[role] = keys.index(_normalize(want))
     return cols
@@ -218,15 +232,15 @@ class _Table:
         s = field.strip().strip(_QUOTES).strip()
         if self.delimiter == ";":
             s = s.replace(",", ".")
-        where = f"{self.name}:{lineno}: field {column!r}"
+        where = f"{self.name}:{lineno}: field {shorten(column, 40)}"
         if not s:
             raise InputError(f"{where}: missing value")
         try:
             v = float(s)
         except ValueError:
-            raise InputError(f"{where}: could not convert {s!r} to a number") from None
+            raise InputError(f"{where}: could not convert {shorten(s)} to a number") from None
         if not math.isfinite(v):
-            raise InputError(f"{where}: not a finite number ({s!r})")
+            raise InputError(f"{where}: not a finite number ({shorten(s)})")
         return v
 
 
@@ -273,7 +287,7 @@ def _open_table(text: str, name: str, columns: str | Sequence[str] | None) -> _T
     if bad.size:
         i = bad[0]
         raise InputError(f"{name}:{h + 2 + i}: {nfields[i]} fields, expected {len(names)} "
-                         f"({', '.join(names)})")
+                         f"({_listing(names)})")
     rows = np.flatnonzero(keep)
     if rows.size == 0:
         raise InputError(f"{name}: no data rows")
@@ -290,12 +304,28 @@ def default_calibration() -> dict[str, Any]:
     return {"t": dict(axis), "n": dict(axis), "g": STANDARD_GRAVITY}
 
 
+#: The smallest counts per g a calibration may give (an ADC with fewer is no accelerometer).
+MIN_COUNTS_PER_G = 1.0
+#: The largest count offset (and g) a calibration may give.
+MAX_CAL_VALUE = 1e6
+
+
 def _cal_number(value: object, key: str, name: str, positive: bool) -> float:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or (positive and value <= 0):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    try:
+        v = float(value) if ok else math.nan
+    except OverflowError:           # an integer of hundreds of digits
+        v = math.inf
+    if not ok or (math.isfinite(v) and positive and v <= 0) or math.isnan(v):
         kind = "a positive number" if positive else "a finite number"
-        raise InputError(f"{name}: {key} must be {kind}, got {value!r}")
-    return float(value)
+        raise InputError(f"{name}: {key} must be {kind}, got {shorten(value, 30)}")
+    if not abs(v) <= MAX_CAL_VALUE:
+        raise InputError(f"{name}: {key} must be at most {MAX_CAL_VALUE:g} in size, "
+                         f"got {shorten(value, 30)}")
+    if key.endswith("counts_per_g") and v < MIN_COUNTS_PER_G:
+        raise InputError(f"{name}: {key} must be at least {MIN_COUNTS_PER_G:g} count per g, "
+                         f"got {v:g}")
+    return v
 
 
 def load_calibration(calibration: str | Path | Mapping[str, Any]) -> dict[str, Any]:
@@ -332,7 +362,12 @@ def load_calibration(calibration: str | Path | Mapping[str, Any]) -> dict[str, A
         except json.JSONDecodeError as e:
             raise InputError(f"{name}:{e.lineno}: invalid JSON: {e.msg}") from None
         except tomllib.TOMLDecodeError as e:
-            raise InputError(f"{name}: invalid TOML: {e}") from None
+            raise InputError(f"{name}: invalid TOML: {shorten(str(e), 120)}") from None
+        except RecursionError:
+            raise InputError(f"{name}: nested too deeply to be a calibration") from None
+        except ValueError as e:     # an integer of more than 4300 digits
+            raise InputError(f"{name}: invalid {'JSON' if as_json else 'TOML'}: "
+                             f"{shorten(str(e), 80)}") from None
         if not isinstance(data, dict):
             raise InputError(f"{name}: expected a table of axes t, n (or x, y) and g")
     cal = default_calibration()
@@ -468,7 +503,7 @@ def read_recording(path: str | Path, *, rate: float | None = None,
         raise InputError(f"{name}: unknown format {fmt!r} (known: "
                          f"{', '.join(tuple(FORMATS) + XYZ_FORMATS)})")
     if rate is not None:
-        rate = check_positive("rate", rate)
+        rate = check_rate("rate", rate)
     cal = None
     if calibration is not None:
         if fmt == "text":
@@ -496,25 +531,23 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     values = table.parse()
     a_t, a_n = FORMATS[fmt].convert(table, values, cal)
 
+    timing = {"repeated_stamps": 0, "out_of_order": 0}
     if table.cols["t"] is None:
         t = np.arange(len(values)) / rate
     else:
-        t = values[:, 0]
-        step = np.diff(t)
-        bad = np.flatnonzero(step <= 0)
-        if bad.size:
-            i = bad[0] + 1
-            raise InputError(f"{name}:{table.linenos[i]}: time does not increase "
-                             f"({float(t[i])!r} after {float(t[i - 1])!r})")
+        if len(values) < 2 and rate is None:
+            raise InputError(f"{name}: only one data row: give --rate HZ")
+        t, keep, timing = repair_time(values[:, 0], name, table.linenos)
+        if not keep.all():
+            a_t, a_n = a_t[keep], a_n[keep]
         if rate is None:
-            if step.size == 0:
-                raise InputError(f"{name}: only one data row: give --rate HZ")
-            rate = 1.0 / float(np.median(step))
+            rate = 1.0 / float(np.median(np.diff(t)))
     meta = {
         "source": name,
         "format": fmt,
         "columns": {role: None if i is None else table.names[i] for role, i in table.cols.items()},
         "delimiter": table.delimiter or " ",
         "calibration": (cal or default_calibration()) if fmt == "counts" else None,
+        "timing": timing,
     }
     return Recording(t, a_t, a_n, rate, meta)

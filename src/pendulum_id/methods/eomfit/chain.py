@@ -160,6 +160,8 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
+    if not (math.isfinite(omega0) and omega0 > 0):
+        raise NoSwingError("the turning points found give no period a pendulum could have")
     release_t = coarse.release.t if coarse.release else None
     # coarse turning points from the first one after the release (the first comes half a
     # period after it: anything much earlier is the release itself seen through the filter)
@@ -333,12 +335,20 @@ def reseed_tail(state: FitState, t_end: float,
                     state.rests, state.sigma)
 
 
-def within_data(state: FitState, t_first: float, t_last: float) -> np.ndarray:
+def within_data(state: FitState, t_first: float, t_last: float,
+                samples: Samples | None = None) -> np.ndarray:
     """Windows whose turning point has data on both sides: one cut by the start or the end of
-    the recording is no measurement of it."""
+    the recording (or, given the ``samples``, by a gap: less than half of either side's 0.6
+    half swing covered) is no measurement of it."""
     w = state.windows
     half = 0.5 * period_at_amplitude(np.abs(w.amp), math.sqrt(state.w02))
-    return (w.t0 - 0.6 * half >= t_first) & (w.t0 + 0.6 * half <= t_last)
+    ok = (w.t0 - 0.6 * half >= t_first) & (w.t0 + 0.6 * half <= t_last)
+    if samples is not None and len(samples.t):
+        covered = np.concatenate([[0.0], np.cumsum(samples.span)])
+        for lo, hi in ((w.t0 - 0.6 * half, w.t0), (w.t0, w.t0 + 0.6 * half)):
+            i, j = np.searchsorted(samples.t, lo), np.searchsorted(samples.t, hi)
+            ok &= covered[j] - covered[i] >= 0.5 * (hi - lo)
+    return ok
 
 
 def significant(state: FitState, rep: FitReport) -> np.ndarray:

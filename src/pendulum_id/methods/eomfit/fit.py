@@ -79,12 +79,13 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
     single = np.zeros(len(t), bool) if raw is None else (t >= raw[0]) & (t < raw[1])
     if single.any():
         idx[single] = idx.max() + 1 + np.arange(int(single.sum()))    # bins of their own
-    n = np.bincount(idx)
-    keep = n > 0
-    cnt = n[keep].astype(float)
-    mean = [np.bincount(idx, weights=x)[keep] / cnt for x in (t, a_t, a_n)]
+    # the occupied bins only: work and memory follow the samples, not the time they span (a
+    # clock jump of 1e9 s would otherwise ask for 1e11 bins)
+    _, idx = np.unique(idx, return_inverse=True)
+    cnt = np.bincount(idx).astype(float)
+    mean = [np.bincount(idx, weights=x) / cnt for x in (t, a_t, a_n)]
     interval = float(np.median(np.diff(t))) if len(t) > 1 else width
-    span = np.where(np.bincount(idx, weights=single)[keep] > 0, 0.0, cnt * interval)
+    span = np.where(np.bincount(idx, weights=single) > 0, 0.0, cnt * interval)
     order = np.argsort(mean[0], kind="stable")
     mean, cnt, span = [m[order] for m in mean], cnt[order], span[order]
     return Samples(mean[0], mean[1], mean[2], cnt, span)

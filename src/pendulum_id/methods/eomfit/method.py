@@ -41,7 +41,11 @@ from pendulum_id.methods.eomfit.damping import delta_at
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.fit import GLOBALS
 from pendulum_id.methods.eomfit.motion import period_at_amplitude
-from pendulum_id.methods.eomfit.stop import find_stop, refit_after_stop, slow_noise_ratio
+from pendulum_id.methods.eomfit.stop import (
+    find_stop,
+    refit_after_stop,
+    slow_noise_ratio,
+)
 from pendulum_id.methods.paper.stream import PaperMethod
 
 __all__ = ["EomFitMethod", "coarse_config", "fit_result"]
@@ -91,7 +95,8 @@ class EomFitMethod(Method):
             raise ParameterError("the improved method needs the sensor's distance from the "
                                  "pivot: give --radius M (or use --method paper)")
         super().__init__(config, source, meta)
-        self.coarse = PaperMethod(coarse_config(config), source=source, keep_samples=True)
+        self.coarse = PaperMethod(coarse_config(config), source=source, meta=meta,
+                                  keep_samples=True)
         self.course = self.coarse.course    # the provisional course, until finish
         self._t_first: float | None = None
         self._t_last: float | None = None
@@ -144,14 +149,14 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     win = state.windows
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
-    inside = within_data(F.state, F.t_first, F.t_last)
+    inside = within_data(F.state, F.t_first, F.t_last, F.samples)
     last, stop_t, stop_angle = find_stop(F, sig & inside)
     if stop_t is not None:
         F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale)
         state, rep = F.state, F.report
         win = state.windows
         sig = significant(state, rep)
-        inside = within_data(F.state, F.t_first, F.t_last)
+        inside = within_data(F.state, F.t_first, F.t_last, F.samples)
         last = len(win) - 1
     use = np.zeros(len(win), bool)
     use[:last + 1] = True

@@ -9,7 +9,12 @@ import math
 import numpy as np
 
 from pendulum_id.core import physics
-from pendulum_id.methods.eomfit.chain import ImprovedFit, last_swinging, predict_next, propagate
+from pendulum_id.methods.eomfit.chain import (
+    ImprovedFit,
+    last_swinging,
+    predict_next,
+    propagate,
+)
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.fit import (
     FitState,
@@ -230,6 +235,7 @@ def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
     S, state = F.samples, F.state
     y_t, y_n = model_readings(state, S.t)
     idx = np.floor((S.t - S.t[0]) / block).astype(np.int64)
+    _, idx = np.unique(idx, return_inverse=True)     # occupied blocks only (a clock jump)
     ratios = []
     for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
         n = np.bincount(idx, weights=S.count)

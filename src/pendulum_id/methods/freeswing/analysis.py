@@ -129,7 +129,9 @@ def segment_course(kind: str, t: np.ndarray, x: np.ndarray, radius: float | None
     elif radius is not None:
         # a cubic Savitzky-Golay smoothing over a tenth of a period: the noise of a single
         # sample out (a phone's a_t is noisy), the swing kept (its gain at f is 1 - 1e-4)
-        from scipy.signal import savgol_filter  # 0.6 s to import: only this path needs it
+        from scipy.signal import (
+            savgol_filter,  # 0.6 s to import: only this path needs it
+        )
         dt = float(np.median(np.diff(t)))
         width = int(round(period / 10.0 / dt)) | 1
         if width >= 5 and width < n:
@@ -277,7 +279,10 @@ def analyze_segment(rec: Recording, seg: Segment, *, radius: float | None, confi
                   t_start=float(t[ext[0]]), t_end=float(t[ext[-1]]), release=None, stop=None,
                   turning_points=turning, bottom_passages=[], periods=periods, table2=table2,
                   table1=None, final_params=None, predictions=[], course=course,
-                  cleaning=CleaningReport(samples_in=len(rec), samples_out=len(rec)),
+                  cleaning=CleaningReport(
+                      samples_in=len(rec), samples_out=len(rec),
+                      repeated_stamps=int((rec.meta.get("timing") or {}).get("repeated_stamps", 0)),
+                      out_of_order=int((rec.meta.get("timing") or {}).get("out_of_order", 0))),
                   tangential_sign=None, tangential_sign_source=None, details=details)
 
 
@@ -317,7 +322,7 @@ def analyze_freeswing(rec: Recording, radius: float | None = None, config=None) 
                    "noise": info["noise"], "pauses": list(rec.meta.get("pauses") or []),
                    "record": {"t_first": float(rec.t[0]), "t_last": float(rec.t[-1]),
                               "samples": len(rec)}}
-    top.warnings = list(top.warnings)
+    top.warnings = list(rec.meta.get("notes", [])) + list(top.warnings)
     if kind != "angular_rate" and radius is None:
         top.warnings.append("no --radius: amplitudes unavailable; periods and damping only")
     return top

@@ -77,6 +77,9 @@ class PaperMethod(Method):
             [] if keep_samples else None)
         c = config
         self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
+        timing = self.meta.get("timing") or {}      # what the reader repaired (io.timing)
+        self.cleaner.report.repeated_stamps = int(timing.get("repeated_stamps", 0))
+        self.cleaner.report.out_of_order = int(timing.get("out_of_order", 0))
         self.kalman = KalmanFilter(c.kalman)
         self.decimator = Decimator(c.decimation, c.decimation_mode)
         self.extrema = ExtremumDetector(h_min=c.hysteresis_min)
@@ -93,7 +96,7 @@ class PaperMethod(Method):
         self._length_eq: float | None = None     # from the first periods (_derive_sign)
         # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
         self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
-        self.warnings: list[str] = []
+        self.warnings: list[str] = list(self.meta.get("notes", []))
         self._state = "waiting"             # waiting (for release) | swinging | stopped
         self._event_done = 0                # 1: the extreme at the next sample is handled
         self._minima: list = []             # minima waiting for the a_t polarity
