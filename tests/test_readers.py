@@ -114,10 +114,30 @@ def test_column_order_and_extra_columns_ignored():
 
 def test_columns_override_string():
     rows = [(t, 1.0, a, n) for t, a, n in zip(T, AT, AN)]
-    rec = read_recording(write(table("TIME (s),x,Acc_X [g],ACC_Y", rows=rows)),
+    rec = read_recording(write(table("TIME (s),x,Acc_X [m/s^2],ACC_Y", rows=rows)),
                          columns="time,acc_x,acc_y")
     assert_default(rec)
-    assert rec.meta["columns"] == {"t": "TIME (s)", "a_t": "Acc_X [g]", "a_n": "ACC_Y"}
+    assert rec.meta["columns"] == {"t": "TIME (s)", "a_t": "Acc_X [m/s^2]", "a_n": "ACC_Y"}
+
+
+@pytest.mark.parametrize("head,t_scale,a_scale", [
+    ("t [s],a_t [g],a_n [g]", 1.0, 9.80665),
+    ("time [ms],a_t (m/s^2),a_n (m/s^2)", 1e-3, 1.0),
+    ("t (us),a_t (mg),a_n (mg)", 1e-6, 9.80665e-3),
+    ("t,a_t (ft/s^2),a_n (ft/s²)", 1.0, 0.3048),
+])
+def test_units_in_the_header_are_converted(head, t_scale, a_scale):
+    rows = [(t, a, n) for t, a, n in zip(T, AT, AN)]
+    rec = read_recording(write(table(head, rows=rows)))
+    assert_allclose(rec.t, np.asarray(T) * t_scale, rtol=1e-12)
+    assert_allclose(rec.a_t, np.asarray(AT) * a_scale, rtol=1e-12)
+    assert_allclose(rec.a_n, np.asarray(AN) * a_scale, rtol=1e-12)
+
+
+def test_a_unit_not_understood_is_named():
+    with raises(r"rec\.csv: column 'a_t \[furlong\]': unit 'furlong' not understood for an "
+                r"acceleration \(known: m/s\^2, .*, mg, ft/s\^2"):
+        read_recording(write(table("t,a_t [furlong],a_n", rows=[(0, 0, 9.8), (1, 0, 9.8)])))
 
 
 def test_columns_override_sequence_of_three():

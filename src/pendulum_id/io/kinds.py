@@ -20,7 +20,6 @@ direction with the largest mean (r phi'^2 >= 0) and 2f content.
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from pendulum_id.core.errors import InputError
 from pendulum_id.core.physics import STANDARD_GRAVITY
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.timing import repair_time
+from pendulum_id.io.units import acceleration_scale, rate_scale, time_scale
 
 __all__ = ["KINDS", "sniff_format", "read_xyz", "principal_axes", "parse_axes", "apply_kind"]
 
@@ -52,14 +52,13 @@ def _fields(line: str) -> list[str]:
     return [p.strip().strip("\"'").strip() for p in parts]
 
 
-def _unit_scale(name: str, kind: str) -> float:
-    unit = (re.search(r"[(\[]([^)\]]*)[)\]]", name) or [None, ""])[1].strip().lower()
-    if kind == "angular_rate":
-        return math.pi / 180.0 if unit.startswith("deg") or unit in ("°/s", "dps") else 1.0
-    return STANDARD_GRAVITY if unit in ("g", "gs") else 1.0
+def _unit_scale(name: str, kind: str, source: str) -> float:
+    """SI per unit of a data column (:mod:`pendulum_id.io.units`)."""
+    return (rate_scale(name, source) if kind == "angular_rate"
+            else acceleration_scale(name, source))
 
 
-def sniff_format(header: str) -> dict | None:
+def sniff_format(header: str, source: str = "header") -> dict | None:
     """The phone / IMU format of a header line, or None (cheap: the header only).
 
     Returns a dict ``format, kind, time (column index), time_scale, axes {x,y,z: index},
@@ -76,8 +75,9 @@ def sniff_format(header: str) -> dict | None:
                 if m and (kind != "specific_force" or not n.startswith("linear")):
                     ax.setdefault(m.group(1), i)
             if len(ax) == 3:
-                return {"format": fmt, "kind": kind, "time": t, "time_scale": 1.0, "axes": ax,
-                        "scale": _unit_scale(names[ax["x"]], kind)}
+                return {"format": fmt, "kind": kind, "time": t,
+                        "time_scale": time_scale(names[t], source), "axes": ax,
+                        "scale": _unit_scale(names[ax["x"]], kind, source)}
     if any(n.startswith("elapsed") for n in low) and any("x-axis" in n for n in low):  # mbient
         t = next(i for i, n in enumerate(low) if n.startswith("elapsed"))
         ax = {c: next((i for i, n in enumerate(low) if n.startswith(f"{c}-axis")), None)
@@ -87,8 +87,9 @@ def sniff_format(header: str) -> dict | None:
         unit = names[ax["x"]].lower()
         kind = "angular_rate" if ("deg/s" in unit or "rad/s" in unit or "dps" in unit) \
             else "specific_force"
-        return {"format": "mbient", "kind": kind, "time": t, "time_scale": 1.0, "axes": ax,
-                "scale": _unit_scale(names[ax["x"]], kind)}
+        return {"format": "mbient", "kind": kind, "time": t,
+                "time_scale": time_scale(names[t], source), "axes": ax,
+                "scale": _unit_scale(names[ax["x"]], kind, source)}
     return None
 
 

@@ -49,6 +49,7 @@ from pendulum_id.io.kinds import (  # phone / IMU three-axis formats
     sniff_format,
 )
 from pendulum_id.io.timing import repair_time
+from pendulum_id.io.units import acceleration_scale, time_scale
 
 __all__ = ["FORMATS", "read_recording", "load_calibration", "default_calibration"]
 
@@ -414,8 +415,12 @@ def _bad_counts(counts: np.ndarray) -> np.ndarray:
 
 def _convert_text(table: _Table, values: np.ndarray,
                   cal: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray]:
-    """Accelerations as written (m/s^2)."""
-    return values[:, -2], values[:, -1]
+    """Accelerations in the unit the header names (m/s^2 when it names none)."""
+    out = []
+    for role, column in (("a_t", values[:, -2]), ("a_n", values[:, -1])):
+        scale = acceleration_scale(table.names[table.cols[role]], table.name)
+        out.append(column * scale if scale != 1.0 else column)
+    return out[0], out[1]
 
 
 def _convert_counts(table: _Table, values: np.ndarray,
@@ -514,7 +519,7 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
         head = next((ln for ln in text.split("\n")
                      if ln.strip() and not ln.lstrip().startswith("#")), "")
-        info = sniff_format(head)
+        info = sniff_format(head, name)
         if info is not None and fmt in (None, info["format"]):
             rec = read_xyz(text, name, info, Path(path))
             if rate is not None:
@@ -537,7 +542,9 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     else:
         if len(values) < 2 and rate is None:
             raise InputError(f"{name}: only one data row: give --rate HZ")
-        t, keep, timing = repair_time(values[:, 0], name, table.linenos)
+        t_scale = time_scale(table.names[table.cols["t"]], name)
+        stamps = values[:, 0] * t_scale if t_scale != 1.0 else values[:, 0]
+        t, keep, timing = repair_time(stamps, name, table.linenos)
         if not keep.all():
             a_t, a_n = a_t[keep], a_n[keep]
         if rate is None:
