@@ -183,3 +183,57 @@ def test_hostile_calibrations(swing, tmp_path, name, text, expect):
     cal.write_text(text)
     analyze_fails(tmp_path, counts, "--radius", RADIUS, "--calibration", cal,
                   expect=[f"{name}: ", expect])
+
+
+# -- phyphox exports as phyphox writes them: zip, folder, decimal comma, pauses ------------------
+
+def _phyphox_export(folder, comma: bool):
+    """A gyroscope export (generated: tests/synth_phone.py) with two runs and a pause."""
+    from synth_phone import gyro, motion, write_phyphox
+    tr = motion(phi0_deg=25.0, duration=40.0, viscous=0.03, seed=3)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "meta").mkdir(exist_ok=True)
+    data = folder / "Raw Data.csv"
+    write_phyphox(data, tr.t, gyro(tr), kind="angular_rate")
+    time_csv = ('"event","experiment time","system time","system time text"\n'
+                '"START",0.000000000E0,1.7E9,"x"\n"PAUSE",2.000000000E1,1.7E9,"x"\n'
+                '"START",2.000000000E1,1.7E9,"x"\n"PAUSE",4.000000000E1,1.7E9,"x"\n')
+    (folder / "meta" / "time.csv").write_text(time_csv)
+    (folder / "meta" / "device.csv").write_text('"property","value"\n"version","1.1.16"\n')
+    if comma:                       # phyphox's "CSV (semicolon, decimal comma)"
+        for f in (data, folder / "meta" / "time.csv"):
+            lines = f.read_text().splitlines()
+            f.write_text("\n".join(
+                ";".join(c if c.startswith('"') else c.replace(".", ",") for c in ln.split(","))
+                for ln in lines) + "\n")
+    return folder
+
+
+@pytest.mark.parametrize("comma", [False, True], ids=["point", "comma"])
+def test_phyphox_zip_folder_and_file_read_alike(tmp_path, comma):
+    import zipfile
+    folder = _phyphox_export(tmp_path / "export", comma)
+    archive = tmp_path / "export.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        for p in folder.rglob("*.csv"):
+            zf.write(p, str(p.relative_to(folder)))
+    ref = analyze_ok(tmp_path, folder / "Raw Data.csv", name="file")
+    assert ref["pauses"] == [20.0, 40.0]
+    for src in (folder, archive):
+        d = analyze_ok(tmp_path, src, name="x")
+        assert d["source"].endswith("Raw Data.csv")
+        assert d["pauses"] == [20.0, 40.0]
+        assert d["amplitudes"] == ref["amplitudes"] and d["period_s"] == ref["period_s"]
+    if comma:                       # the same numbers as the decimal-point export
+        point = _phyphox_export(tmp_path / "point", False)
+        p = analyze_ok(tmp_path, point / "Raw Data.csv", name="p")
+        assert p["amplitudes"] == ref["amplitudes"]
+
+
+def test_exports_without_measurements_are_named(tmp_path):
+    (tmp_path / "empty").mkdir()
+    analyze_fails(tmp_path, tmp_path / "empty",
+                  expect=["empty: a folder with no phyphox or MetaMotion CSV in it"])
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"PK\x03\x04garbage")
+    analyze_fails(tmp_path, bad, expect=["bad.zip: not a readable zip archive"])

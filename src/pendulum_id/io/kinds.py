@@ -93,24 +93,42 @@ def sniff_format(header: str, source: str = "header") -> dict | None:
     return None
 
 
+def parse_pauses(text: str) -> list[float]:
+    """phyphox run boundaries: the experiment times of the START/PAUSE events of a
+    ``time.csv`` (any of phyphox's delimiters, decimal point or comma)."""
+    out = []
+    lines = text.splitlines()
+    header = lines[0] if lines else ""
+    d = next((c for c in (",", ";", "\t") if c in header), None)    # the header has no number
+    for line in lines[1:]:
+        f = [p.strip().strip("\"'") for p in (line.split(d) if d else line.split())]
+        if len(f) >= 2 and f[0].upper() in ("START", "PAUSE"):
+            value = f[1].replace(",", ".") if d in (";", "\t") else f[1]
+            try:
+                out.append(float(value))
+            except ValueError:
+                continue            # a broken event row: the boundaries are a hint only
+    return sorted(set(v for v in out if v > 0))
+
+
 def _pauses(path: Path) -> list[float]:
-    """phyphox run boundaries (PAUSE/START experiment times) from a sibling ``time.csv``."""
+    """phyphox run boundaries from a ``time.csv`` beside the file or in ``meta/``."""
     for cand in (path.parent / "time.csv", path.parent / "meta" / "time.csv"):
         if cand.is_file() and cand != path:
             try:
-                out = []
-                for line in cand.read_text(encoding="utf-8-sig").splitlines()[1:]:
-                    f = _fields(line)
-                    if len(f) >= 2 and f[0].upper() in ("START", "PAUSE"):
-                        out.append(float(f[1]))
-                return sorted(set(v for v in out if v > 0))
-            except (OSError, ValueError):
+                return parse_pauses(cand.read_text(encoding="utf-8-sig"))
+            except (OSError, UnicodeDecodeError):
                 return []
     return []
 
 
-def read_xyz(text: str, name: str, info: dict, path: Path | None = None) -> Recording:
-    """Read a phyphox / mbient table; t, xyz (SI) into a Recording with meta kind, xyz."""
+def read_xyz(text: str, name: str, info: dict, path: Path | None = None,
+             pauses: list[float] | None = None) -> Recording:
+    """Read a phyphox / mbient table; t, xyz (SI) into a Recording with meta kind, xyz.
+
+    ``pauses``: the run boundaries when known (a zip export's ``meta/time.csv``), else read
+    from a ``time.csv`` beside ``path``.
+    """
     numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
                 if ln.strip() and not ln.lstrip().startswith("#")]
     header = numbered[0][1]
@@ -149,7 +167,8 @@ def read_xyz(text: str, name: str, info: dict, path: Path | None = None) -> Reco
     meta = {"source": name, "format": info["format"], "kind": info["kind"],
             "kind_source": "header", "xyz": xyz, "axis_names": ["x", "y", "z"],
             "columns": {"t": _fields(header)[info["time"]]},
-            "pauses": _pauses(path) if path is not None else [],
+            "pauses": (pauses if pauses is not None
+                       else _pauses(path) if path is not None else []),
             "delimiter": d or " ", "calibration": None, "timing": timing}
     rec = Recording(t, xyz[:, 0], xyz[:, 1], 1.0 / float(np.median(step)), meta)
     return apply_kind(rec)

@@ -26,6 +26,7 @@ import math
 import re
 import tomllib
 import warnings
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import repeat
@@ -44,10 +45,7 @@ from pendulum_id.core.physics import (
 )
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_rate, shorten
-from pendulum_id.io.kinds import (  # phone / IMU three-axis formats
-    read_xyz,
-    sniff_format,
-)
+from pendulum_id.io.kinds import parse_pauses, read_xyz, sniff_format  # phone, IMU formats
 from pendulum_id.io.timing import repair_time
 from pendulum_id.io.units import acceleration_scale, time_scale
 
@@ -91,6 +89,87 @@ def _read_text(path: Path, name: str) -> str:
         raise InputError(f"{name}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
     # Windows (CR LF) and classic Mac (CR alone) line endings read as newlines
     return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
+
+
+#: Files of a phyphox export that hold no measurements.
+_EXPORT_META = {"time.csv", "device.csv", "segments.csv"}
+#: The largest member of a zip export that is read (bytes).
+MAX_EXPORT_MEMBER = 1 << 30
+
+
+def _is_zip(path: Path) -> bool:
+    """Whether ``path`` is a zip archive (phyphox's default export)."""
+    try:
+        with path.open("rb") as fh:
+            return fh.read(4) == b"PK\x03\x04"
+    except OSError:
+        return False
+
+
+def _decode(raw: bytes, name: str) -> str:
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise InputError(f"{name}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
+    return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
+
+
+def _read_export(path: Path, name: str) -> tuple[str, str, list[float]]:
+    """The measurements of a phyphox export, a folder or a zip archive: (text, name, pauses).
+
+    The data file is the CSV whose header a phone format recognises (the first in name
+    order); the run boundaries come from ``time.csv`` (or ``meta/time.csv``).
+    """
+    members: dict[str, callable] = {}
+    if path.is_dir():
+        for p in sorted(path.rglob("*.csv")):
+            members[str(p.relative_to(path))] = p.read_bytes
+        where = f"{name}/"
+    else:
+        try:
+            zf = zipfile.ZipFile(path)
+        except (zipfile.BadZipFile, OSError) as e:
+            raise InputError(f"{name}: not a readable zip archive ({shorten(str(e), 60)})") \
+                from None
+        for info in sorted(zf.infolist(), key=lambda i: i.filename):
+            if info.filename.lower().endswith(".csv") and not info.is_dir():
+                if info.file_size > MAX_EXPORT_MEMBER:
+                    raise InputError(f"{name}!{info.filename}: {info.file_size} bytes, more "
+                                     "than a recording holds")
+                members[info.filename] = (lambda i=info: zf.read(i))
+        where = f"{name}!"
+    chosen = None
+    for member, read in members.items():
+        base = member.replace("\\", "/").rsplit("/", 1)[-1].lower()
+        try:
+            if base in _EXPORT_META or chosen is not None:
+                continue
+            text = _decode(read(), where + member)
+        except (OSError, RuntimeError, ValueError) as e:
+            raise InputError(f"{where}{member}: cannot read: {shorten(str(e), 60)}") from None
+        head = next((ln for ln in text.split("\n")
+                     if ln.strip() and not ln.lstrip().startswith("#")), "")
+        if sniff_format(head, where + member) is not None:
+            chosen = (text, where + member, member)
+    if chosen is None:
+        kind = "folder" if path.is_dir() else "zip archive"
+        raise InputError(f"{name}: a {kind} with no phyphox or MetaMotion CSV in it "
+                         f"({len(members)} CSV files)")
+    # the run boundaries of that export: its time.csv, beside it or in meta/
+    folder = chosen[2].replace("\\", "/").rpartition("/")[0]
+    pauses: list[float] = []
+    for cand in (f"{folder}/time.csv" if folder else "time.csv",
+                 f"{folder}/meta/time.csv" if folder else "meta/time.csv"):
+        match = next((m for m in members if m.replace("\\", "/").lower() == cand.lower()),
+                     None)
+        if match is not None:
+            try:
+                pauses = parse_pauses(_decode(members[match](), where + match))
+            except (OSError, RuntimeError, ValueError, InputError):
+                pauses = []         # the boundaries are a hint: the data stand without them
+            break
+    return chosen[0], chosen[1], pauses
 
 
 def _normalize(name: str) -> str:
@@ -515,13 +594,18 @@ def read_recording(path: str | Path, *, rate: float | None = None,
             raise InputError(f"{name}: a calibration applies to raw counts, not to fmt='text'")
         cal, fmt = load_calibration(calibration), "counts"
 
-    text = _read_text(Path(path), name)
+    pauses = None
+    if Path(path).is_dir() or _is_zip(Path(path)):
+        text, name, pauses = _read_export(Path(path), name)
+        path = Path(name.split("!")[0])
+    else:
+        text = _read_text(Path(path), name)
     if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
         head = next((ln for ln in text.split("\n")
                      if ln.strip() and not ln.lstrip().startswith("#")), "")
         info = sniff_format(head, name)
         if info is not None and fmt in (None, info["format"]):
-            rec = read_xyz(text, name, info, Path(path))
+            rec = read_xyz(text, name, info, Path(path), pauses=pauses)
             if rate is not None:
                 rec.sample_rate = rate
             return rec
