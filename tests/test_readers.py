@@ -354,8 +354,8 @@ def test_calibration_file_errors():
 def test_missing_file_and_directory():
     with raises(r"rec\.csv: no such file$"):
         read_recording("rec.csv")
-    Path("recs").mkdir()
-    with raises(r"recs: is a directory, not a file$"):
+    Path("recs").mkdir()        # a folder is read as a phone export: here an empty one
+    with raises(r"recs: a folder with no phyphox or MetaMotion CSV in it \(0 CSV files\)$"):
         read_recording("recs")
 
 
