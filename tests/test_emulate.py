@@ -24,7 +24,13 @@ from pendulum_id.core.errors import ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.readers import read_recording
 from pendulum_id.live import protocol as P
-from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback, parse_hostport, play
+from pendulum_id.live.emulate import (
+    Emulator,
+    EmulatorOptions,
+    Playback,
+    parse_hostport,
+    play,
+)
 from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
 
 

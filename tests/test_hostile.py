@@ -4,12 +4,10 @@ gives exit 0 with a valid result, or exit 2 with one short line on stderr and no
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
-
 from conftest import run_main, strict_json
+
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 RADIUS = "0.42"
@@ -237,3 +235,49 @@ def test_exports_without_measurements_are_named(tmp_path):
     bad = tmp_path / "bad.zip"
     bad.write_bytes(b"PK\x03\x04garbage")
     analyze_fails(tmp_path, bad, expect=["bad.zip: not a readable zip archive"])
+
+
+# -- a MetaMotion export: with gravity or without, the data tell ---------------------------------
+
+def _metamotion(path, truth, xyz_si):
+    """The MetaMotion (mbient) CSV layout, in g, generated from the simulator's truth."""
+    rows = ["epoc (ms),timestamp (+0100),elapsed (s),x-axis (g),y-axis (g),z-axis (g)"]
+    for t, (x, y, z) in zip(truth.t, xyz_si / 9.80665):
+        rows.append(f"{1600000000000 + int(round(t * 1000))},2020-09-13T12:26:40.000,"
+                    f"{t:.3f},{x:.5f},{y:.5f},{z:.5f}")
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_a_gravity_free_metamotion_export_is_read_as_such(tmp_path):
+    from synth_phone import RADIUS as R
+    from synth_phone import gravity_free, motion, true_amplitudes, true_period
+    tr = motion(phi0_deg=30.0, duration=40.0, viscous=0.02, seed=6)
+    path = _metamotion(tmp_path / "mm.csv", tr, gravity_free(tr, noise=0.02))
+    d = analyze_ok(tmp_path, path, "--radius", str(R))
+    assert (d["kind"], d["kind_source"], d["format"]) == ("linear_acceleration", "data", "mbient")
+    assert d["warnings"] == [] or all("period" not in w for w in d["warnings"])
+    T = true_period(tr, tr.release_t + 2, tr.t[-1] - 2)
+    assert d["period_s"]["average"] == pytest.approx(T, rel=0.003)
+    first = abs(d["first_amplitude_deg"])
+    assert first == pytest.approx(true_amplitudes(tr)[0], abs=1.0)
+    # the swing is analysed from its start: the segment begins within a period of the release
+    assert d["segment"]["t_start"] < tr.release_t + 1.5 * T
+    rc, _, err = run_main(["analyze", path, "--radius", str(R), "--method", "paper", "-q"])
+    assert rc == 2 and "method 'paper' cannot analyse linear_acceleration data" in err
+
+
+def test_an_absurd_result_is_flagged(tmp_path):
+    """Gravity-free data forced through the paper's method as specific force: arccos(a_n/g)
+    reads every amplitude near 90 deg; the result says the data hold no gravity."""
+    from synth_phone import RADIUS as R
+    from synth_phone import gravity_free, motion
+    tr = motion(phi0_deg=30.0, duration=40.0, viscous=0.02, seed=6)
+    path = _metamotion(tmp_path / "mm.csv", tr, gravity_free(tr, noise=0.02))
+    d = analyze_ok(tmp_path, path, "--radius", str(R), "--gravity", "included", "--method",
+                   "paper")
+    assert max(abs(a["angle_deg"]) for a in d["amplitudes"]) > 85.0
+    assert any("far below g: the data hold no gravity" in w for w in d["warnings"])
+    # and the same file read as what it is has no such warning
+    ok = analyze_ok(tmp_path, path, "--radius", str(R), name="ok")
+    assert not any("gravity" in w or "dominant period" in w for w in ok["warnings"])

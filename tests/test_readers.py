@@ -12,7 +12,12 @@ from numpy.testing import assert_allclose
 
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
-from pendulum_id.io.readers import FORMATS, default_calibration, load_calibration, read_recording
+from pendulum_id.io.readers import (
+    FORMATS,
+    default_calibration,
+    load_calibration,
+    read_recording,
+)
 
 T = [0.0, 0.002, 0.004, 0.006]
 AT = [0.5, -1.25, 2.0, 3.5]

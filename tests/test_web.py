@@ -32,7 +32,12 @@ pytest.importorskip("uvicorn")
 from pendulum_id import AnalysisConfig, analyze  # noqa: E402
 from pendulum_id.cli import main  # noqa: E402
 from pendulum_id.core.errors import ParameterError, PendulumIdError  # noqa: E402
-from pendulum_id.sim.simulate import SimulationConfig, paper_demo_config, simulate, write_csv  # noqa: E402
+from pendulum_id.sim.simulate import (  # noqa: E402
+    SimulationConfig,
+    paper_demo_config,
+    simulate,
+    write_csv,
+)
 from pendulum_id.web.app import bind_socket, create_app, parse_address, running  # noqa: E402
 from pendulum_id.web.hub import MAX_BURST, Hub, Subscriber, course_messages, dumps  # noqa: E402
 from pendulum_id.web.replay import Replay  # noqa: E402

@@ -52,7 +52,7 @@ def _fields(line: str) -> list[str]:
     return [p.strip().strip("\"'").strip() for p in parts]
 
 
-def _unit_scale(name: str, kind: str, source: str) -> float:
+def _unit_scale(name: str, kind: str, source: str) -> float:  # kind "accelerometer" too
     """SI per unit of a data column (:mod:`pendulum_id.io.units`)."""
     return (rate_scale(name, source) if kind == "angular_rate"
             else acceleration_scale(name, source))
@@ -86,7 +86,7 @@ def sniff_format(header: str, source: str = "header") -> dict | None:
             return None             # not the three axes a MetaMotion export holds
         unit = names[ax["x"]].lower()
         kind = "angular_rate" if ("deg/s" in unit or "rad/s" in unit or "dps" in unit) \
-            else "specific_force"
+            else "accelerometer"        # with gravity or without: the data tell (read_xyz)
         return {"format": "mbient", "kind": kind, "time": t,
                 "time_scale": time_scale(names[t], source), "axes": ax,
                 "scale": _unit_scale(names[ax["x"]], kind, source)}
@@ -170,8 +170,20 @@ def read_xyz(text: str, name: str, info: dict, path: Path | None = None,
             "pauses": (pauses if pauses is not None
                        else _pauses(path) if path is not None else []),
             "delimiter": d or " ", "calibration": None, "timing": timing}
+    if info["kind"] == "accelerometer":     # a header that does not say whether g is in
+        meta["kind"], meta["kind_source"] = gravity_from_data(xyz), "data"
     rec = Recording(t, xyz[:, 0], xyz[:, 1], 1.0 / float(np.median(step)), meta)
     return apply_kind(rec)
+
+
+def gravity_from_data(xyz: np.ndarray, g: float = STANDARD_GRAVITY) -> str:
+    """Specific force or linear acceleration, from the mean of three accelerometer axes.
+
+    With gravity included the mean vector is about g long whatever the mount (the swing
+    averages out); with gravity removed it is about 0. The midpoint g/2 tells them apart.
+    """
+    mean = np.linalg.norm(np.mean(xyz, axis=0))
+    return "specific_force" if mean > 0.5 * g else "linear_acceleration"
 
 
 def parse_axes(spec: str) -> list[tuple[int, float]]:

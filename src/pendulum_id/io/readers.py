@@ -45,7 +45,11 @@ from pendulum_id.core.physics import (
 )
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_rate, shorten
-from pendulum_id.io.kinds import parse_pauses, read_xyz, sniff_format  # phone, IMU formats
+from pendulum_id.io.kinds import (  # phone, IMU formats
+    parse_pauses,
+    read_xyz,
+    sniff_format,
+)
 from pendulum_id.io.timing import repair_time
 from pendulum_id.io.units import acceleration_scale, time_scale
 

@@ -338,16 +338,16 @@ def reseed_tail(state: FitState, t_end: float,
 def within_data(state: FitState, t_first: float, t_last: float,
                 samples: Samples | None = None) -> np.ndarray:
     """Windows whose turning point has data on both sides: one cut by the start or the end of
-    the recording (or, given the ``samples``, by a gap: less than half of either side's 0.6
-    half swing covered) is no measurement of it."""
+    the recording, or (given the ``samples``) by a gap of a period or more, as a clock jump
+    leaves, is no measurement of it. Shorter gaps (lost frames) are what the fit bridges."""
     w = state.windows
     half = 0.5 * period_at_amplitude(np.abs(w.amp), math.sqrt(state.w02))
-    ok = (w.t0 - 0.6 * half >= t_first) & (w.t0 + 0.6 * half <= t_last)
-    if samples is not None and len(samples.t):
-        covered = np.concatenate([[0.0], np.cumsum(samples.span)])
-        for lo, hi in ((w.t0 - 0.6 * half, w.t0), (w.t0, w.t0 + 0.6 * half)):
-            i, j = np.searchsorted(samples.t, lo), np.searchsorted(samples.t, hi)
-            ok &= covered[j] - covered[i] >= 0.5 * (hi - lo)
+    lo, hi = w.t0 - 0.6 * half, w.t0 + 0.6 * half
+    ok = (lo >= t_first) & (hi <= t_last)
+    if samples is not None and len(samples.t) > 1:
+        period = 2.0 * math.pi / math.sqrt(state.w02)
+        for k in np.flatnonzero(np.diff(samples.t) > period):
+            ok &= ~((samples.t[k] < hi) & (samples.t[k + 1] > lo))
     return ok
 
 

@@ -52,8 +52,17 @@ class Segment:
 
 def dominant_period(t: np.ndarray, s: np.ndarray, fmin: float = 0.1,
                     fmax: float = 5.0) -> float:
-    """Period (s) of the FFT peak of ``s`` between fmin and fmax (uniform resampling)."""
+    """Period (s) of the FFT peak of ``s`` between fmin and fmax (uniform resampling).
+
+    Over the longest stretch without a gap of more than 10 sample intervals: the work
+    follows the samples, not the time a clock jump spans.
+    """
     dt = float(np.median(np.diff(t)))
+    if t[-1] - t[0] > 2.0 * dt * len(t):
+        cut = np.flatnonzero(np.diff(t) > 10.0 * dt)
+        bounds = np.concatenate([[0], cut + 1, [len(t)]])
+        k = int(np.argmax(np.diff(bounds)))
+        t, s = t[bounds[k]:bounds[k + 1]], s[bounds[k]:bounds[k + 1]]
     tu = np.arange(t[0], t[-1], dt)
     su = np.interp(tu, t, s)
     su = (su - su.mean()) * np.hanning(len(su))
