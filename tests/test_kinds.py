@@ -44,7 +44,7 @@ def test_sniff_headers():
                        '"Gyroscope z (deg/s)"')
     assert deg["scale"] == pytest.approx(math.pi / 180)
     mb = sniff_format("epoch (ms),time (-13:00),elapsed (s),x-axis (g),y-axis (g),z-axis (g)")
-    assert mb["format"] == "mbient" and mb["kind"] == "specific_force" and mb["time"] == 2
+    assert mb["format"] == "mbient" and mb["kind"] == "accelerometer" and mb["time"] == 2
     mbg = sniff_format("epoch (ms),time (-13:00),elapsed (s),x-axis (deg/s),y-axis (deg/s),"
                        "z-axis (deg/s)")
     assert mbg["kind"] == "angular_rate" and mbg["scale"] == pytest.approx(math.pi / 180)

@@ -14,6 +14,7 @@ import io
 import json
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -29,15 +30,16 @@ from pendulum_id import AnalysisConfig, analyze
 from pendulum_id.cli import build_parser
 from pendulum_id.cli.options import analysis_config as _analysis_config
 from pendulum_id.core import physics
-from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback
-from pendulum_id.live.link import Link, LinkError, LinkLost
-from pendulum_id.live.session import LINK_KEYS, LiveSession, run_session
-
-METHODS = ("improved", "paper")   # the methods for specific force (a live XBee link)
+from pendulum_id.core.errors import ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.readers import read_recording
 from pendulum_id.io.sinks import ANGLE_HEADER
+from pendulum_id.live.emulate import Emulator, EmulatorOptions, Playback
+from pendulum_id.live.link import Link, LinkError, LinkLost
+from pendulum_id.live.session import LINK_KEYS, LiveSession, run_session
 from pendulum_id.sim.simulate import SimulationConfig, simulate, write_csv
+
+METHODS = ("improved", "paper")   # the methods for specific force (a live XBee link)
 
 RADIUS = 0.42
 CLI = [sys.executable, "-m", "pendulum_id.cli"]
@@ -716,3 +718,67 @@ def test_ctrl_c_writes_the_json(children, tmp_path):
     assert rows[-1] == pytest.approx(doc["t_end"], abs=0.05)
     emu.send_signal(signal.SIGTERM)
     assert children.finish(emu, 10) == 0
+
+
+# -- bounded by design: the source cap, SIGTERM while waiting, the Host check --------------------
+
+def test_sources_beyond_the_cap_are_refused_and_counted(q500, tmp_path):
+    data = b"".join(d for _, d in Playback(q500["rec"], EmulatorOptions(sensors=5)))
+    angle = tmp_path / "angle.csv"
+    s = LiveSession(config, angle_out=str(angle), max_sources=2)
+    feed_in_chunks(s, data, 5)
+    doc = s.finish()
+    assert [x["address"] for x in doc["sources"]] == ["0001", "0002"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["angle.0002.csv", "angle.csv"]
+    refused = doc["refused_sources"]
+    assert refused["count"] == 3 and refused["addresses"] == ["0003", "0004", "0005"]
+    assert refused["blocks"] == 3 * -(-len(q500["rec"]) // 20)
+    assert "more than 2 sources" in refused["why"]
+    assert any("3 source(s) refused" in w for w in doc["warnings"])
+    assert_same_identification(doc, q500["json"], tol=0.0)     # the first is untouched
+    with pytest.raises(ParameterError, match="max_sources must be an integer >= 1, got 0"):
+        LiveSession(config, max_sources=0)
+
+
+def test_sources_whose_files_cannot_be_opened_are_refused(q500, tmp_path, monkeypatch):
+    """Out of file descriptors: the session goes on with the sources it has."""
+    from pendulum_id.live import session as S
+    data = b"".join(d for _, d in Playback(q500["rec"], EmulatorOptions(sensors=3)))
+    real = S._open_out
+
+    def no_more(path, header):
+        if path.endswith(".0003.csv"):
+            raise OSError(24, "Too many open files")
+        return real(path, header)
+    monkeypatch.setattr(S, "_open_out", no_more)
+    s = LiveSession(config, angle_out=str(tmp_path / "a.csv"))
+    feed_in_chunks(s, data, 5)
+    doc = s.finish()
+    assert [x["address"] for x in doc["sources"]] == ["0001", "0002"]
+    assert doc["refused_sources"]["count"] == 1 and "Too many open files" in \
+        doc["refused_sources"]["why"]
+    assert not (tmp_path / "a.0003.csv").exists()
+
+
+def test_sigterm_while_waiting_for_the_link_is_ctrl_c(tmp_path):
+    """The link never opens: SIGTERM ends the wait like Ctrl-C, and no file is left."""
+    with socket.socket() as probe:              # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    exe = Path(sys.executable).parent / "pendulum-id"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "pendulum_id.cli"]
+    angle, js = tmp_path / "a.csv", tmp_path / "o.json"
+    proc = subprocess.Popen(cmd + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
+                                   str(RADIUS), "--reconnect-timeout", "60", "--angle-out", str(angle),
+                                   "--json", str(js), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(1.5)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not angle.exists() and not js.exists()

@@ -273,6 +273,32 @@ def test_cross_site_websocket_is_refused():
                 ws.recv(timeout=5)
 
 
+def test_a_page_of_another_host_name_is_refused():
+    """DNS rebinding: a site's name pointed at 127.0.0.1, and a matching Origin. Neither
+    /api/state nor /ws answers it; the server's own addresses do."""
+    import socket
+
+    import httpx
+    from websockets.sync.client import connect
+    with running(create_app(Hub(), hosts=("pendulum.lab",))) as url:
+        port = url.rstrip("/").rsplit(":", 1)[1]
+        evil = f"evil.example:{port}"
+        r = httpx.get(url + "api/state", headers={"Host": evil}, timeout=5)
+        assert r.status_code == 421 and "unknown Host" in r.text
+        for host, status in ((evil, b"403"), (f"127.0.0.1:{port}", b"101")):
+            # the upgrade by hand: Host and Origin of the same (rebound) site
+            with socket.create_connection(("127.0.0.1", int(port)), timeout=5) as sk:
+                sk.sendall((f"GET /ws HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\n"
+                            "Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                            f"Sec-WebSocket-Version: 13\r\nOrigin: http://{host}\r\n\r\n").encode())
+                assert sk.recv(200).split(b"\r\n")[0].split()[1] == status, host
+        for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"pendulum.lab:{port}"):
+            assert httpx.get(url + "api/state", headers={"Host": host},
+                             timeout=5).status_code == 200, host
+        with connect(_ws_url(url), open_timeout=5) as ws:
+            assert json.loads(ws.recv(timeout=5))["event"] == "hello"
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_live_session_feeds_the_view(swing, analysed, method):
     """``live --web``: the LiveSession's on_update hook drives the view; the pages get every

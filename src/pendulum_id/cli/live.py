@@ -35,6 +35,7 @@ from pendulum_id.live.link import Link
 from pendulum_id.live.session import (
     AUTO_BATCH_MAX,
     AUTO_BATCH_PER_SOURCE,
+    MAX_SOURCES,
     NOMINAL_RATE,
     STATUS_EVERY,
     LiveSession,
@@ -116,6 +117,9 @@ def add_parsers(sub) -> None:
                         f"{AUTO_BATCH_PER_SOURCE * 1000:g} ms per sensor followed, at most "
                         f"{AUTO_BATCH_MAX:g} s, so one sensor is analysed frame by frame "
                         "and a thousand still keep up")
+    p.add_argument("--max-sources", type=int, default=MAX_SOURCES, metavar="N",
+                   help="follow at most N sensor addresses; the blocks of others are refused "
+                        "and counted in the JSON (default: %(default)s)")
     p.add_argument("--flush-interval", type=float, default=0.0, metavar="S",
                    help="flush the files at most every S seconds, S <= 1 (default: after "
                         "every batch)")
@@ -179,19 +183,28 @@ def cmd_live(args: argparse.Namespace) -> int:
     session = LiveSession(make_config, protocol=args.format, escaped=args.escaped,
                           rate=args.rate, calibration=cal, angle_out=args.angle_out,
                           raw_out=args.raw_out, batch=args.batch,
-                          flush_interval=args.flush_interval)
+                          flush_interval=args.flush_interval, max_sources=args.max_sources)
     if view is not None:
         view.attach(session)
     status = _StatusLine(session, sys.stderr, enabled=not args.quiet and sys.stderr.isatty())
     stop = threading.Event()
     link = Link(args.port, baudrate=args.baud, reconnect_timeout=args.reconnect_timeout,
                 on_wait=status.message, cancel=stop)
+    # SIGTERM while the link is being opened is Ctrl-C: nothing arrived, nothing is kept
+    term = None
+    if threading.current_thread() is threading.main_thread():
+        def on_term(signum, frame):
+            raise KeyboardInterrupt
+        term = signal.signal(signal.SIGTERM, on_term)
     try:
         link.open()                         # Ctrl-C here: KeyboardInterrupt, nothing kept
     except BaseException:
         status.clear()
         session.discard()                   # nothing arrived: leave no files behind
         raise
+    finally:
+        if term is not None:
+            signal.signal(signal.SIGTERM, term)
     # From here Ctrl-C (and SIGTERM) ask the loop to stop after the current read, so the
     # analysis is never cut in the middle of a block; a second Ctrl-C forces.
     restore = {}

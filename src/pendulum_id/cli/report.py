@@ -46,7 +46,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     replay = Replay(rec, method.config, hub, speed=args.speed,
                     wait_for_client=not args.no_wait, source=args.recording,
                     given=given_options(args))
-    app = create_app(hub, replay)
+    app = create_app(hub, replay, hosts=(host,))
     sock = bind_socket(host, port)
     try:
         if args.quiet:

@@ -54,6 +54,7 @@ it is counted (``callback_errors`` in the JSON's ``live`` part) and the first on
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import threading
@@ -69,7 +70,7 @@ import numpy as np
 from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
-from pendulum_id.core.validation import check_nonnegative
+from pendulum_id.core.validation import check_int, check_nonnegative
 from pendulum_id.io.readers import default_calibration
 from pendulum_id.io.sinks import ANGLE_HEADER, format_angle_rows
 from pendulum_id.live.link import Link, LinkDropped, LinkLost
@@ -102,6 +103,10 @@ def _derived_path(path: str, index: int, source: str) -> str:
         return path
     p = Path(path)
     return str(p.with_name(f"{p.stem}.{source}{p.suffix}"))
+
+
+#: Sources (sensor addresses) a live session follows at most by default; each opens its files.
+MAX_SOURCES = 64
 
 
 def _open_out(path: str, header: str) -> IO[str]:
@@ -175,7 +180,7 @@ class LiveSession:
                  protocol: str = "api", escaped: bool = False, rate: float | None = None,
                  calibration: dict | None = None, angle_out: str | None = None,
                  raw_out: str | None = None, batch: float | str = 0.0,
-                 flush_interval: float = 0.0,
+                 flush_interval: float = 0.0, max_sources: int = MAX_SOURCES,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if protocol not in ("api", "text"):
             raise ParameterError(f"protocol must be 'api' or 'text', got {protocol!r}")
@@ -187,6 +192,10 @@ class LiveSession:
             except ParameterError:
                 raise ParameterError(f"batch must be a number >= 0 or 'auto', "
                                      f"got {batch!r}") from None
+        self.max_sources = check_int("max_sources", max_sources)
+        self.refused: dict[str, int] = {}       # source -> blocks refused (the first 100)
+        self.refused_blocks = 0
+        self.refused_why: str | None = None
         self.make_config = make_config
         self.protocol = protocol
         self.rate = rate
@@ -240,6 +249,8 @@ class LiveSession:
         waiting = self._waiting
         for b in blocks:
             tr = self.tracks.get(b.source) or self._track(b.source)
+            if tr is None:                  # refused: beyond the cap, or no file for it
+                continue
             if not tr.pending:
                 tr.pending_since = now
                 waiting[b.source] = tr
@@ -270,10 +281,17 @@ class LiveSession:
             return min(AUTO_BATCH_MAX, AUTO_BATCH_PER_SOURCE * max(len(self.tracks), 1))
         return float(self.batch)
 
-    def _track(self, source: str) -> _Track:
+    def _track(self, source: str) -> _Track | None:
+        """The track of ``source``, opened on its first block; None when it is refused
+        (more sources than ``max_sources``, or its files cannot be opened): the session goes
+        on with the others and counts what it refused."""
         tr = self.tracks.get(source)
-        if tr is None:
-            tr = self.tracks[source] = _Track(source, len(self.tracks))
+        if tr is not None:
+            return tr
+        if len(self.tracks) >= self.max_sources:
+            return self._refuse(source, f"more than {self.max_sources} sources (--max-sources)")
+        tr = _Track(source, len(self.tracks))
+        try:
             if self.angle_out:
                 tr.angle_path = _derived_path(self.angle_out, tr.index, source)
                 tr.angle_fh = (self._first_files.pop("angle") if tr.index == 0
@@ -282,7 +300,22 @@ class LiveSession:
                 tr.raw_path = _derived_path(self.raw_out, tr.index, source)
                 tr.raw_fh = (self._first_files.pop("raw") if tr.index == 0
                              else _open_out(tr.raw_path, self._raw_header))
+        except (InputError, OSError) as exc:
+            for fh, path in ((tr.angle_fh, tr.angle_path), (tr.raw_fh, tr.raw_path)):
+                if fh is not None:
+                    fh.close()
+                    with contextlib.suppress(OSError):
+                        os.unlink(path)
+            return self._refuse(source, f"cannot open its files ({exc})")
+        self.tracks[source] = tr
         return tr
+
+    def _refuse(self, source: str, why: str) -> None:
+        self.refused_blocks += 1
+        if source in self.refused or len(self.refused) < 100:
+            self.refused[source] = self.refused.get(source, 0) + 1
+        self.refused_why = self.refused_why or why
+        return None
 
     @property
     def _raw_header(self) -> str:
@@ -487,6 +520,14 @@ class LiveSession:
                        "protocol": self.protocol, "batch": self.batch, "batch_s": self.batch_s,
                        "callback_errors": self.callback_errors}
         doc["sources"] = sources
+        if self.refused_blocks:
+            doc["refused_sources"] = {"count": len(self.refused), "blocks": self.refused_blocks,
+                                      "why": self.refused_why,
+                                      "addresses": sorted(self.refused)[:20]}
+            doc.setdefault("warnings", [])
+            doc["warnings"] = list(doc["warnings"]) + [
+                f"{len(self.refused)} source(s) refused ({self.refused_blocks} blocks): "
+                f"{self.refused_why}"]
         return doc
 
     @property

@@ -24,9 +24,9 @@ import numpy as np
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import ParameterError
 from pendulum_id.core.result import Course, Result
-from pendulum_id.methods.freeswing.segments import dominant_period
 
-__all__ = ["KINDS", "COMMON_OPTIONS", "Method", "Status", "check_options", "method_class",
+__all__ = ["KINDS", "COMMON_OPTIONS", "Method", "Status", "check_options", "implausible",
+           "method_class",
            "methods_for", "register"]
 
 #: The kinds of data a recording may hold: specific force (an accelerometer with gravity
@@ -102,47 +102,29 @@ class Method:
         return Status()
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Result:
-        """Batch use: feed the arrays as one block and finish; a result that the data
-        contradict carries a warning (:func:`implausible`)."""
+        """Batch use: feed the arrays as one block and finish."""
         self.feed(t, a_t, a_n)
-        result = self.finish()
-        for w in implausible(result, np.asarray(t, float), np.asarray(a_t, float),
-                             np.asarray(a_n, float) if "specific_force" in self.kinds else None,
-                             self.config.g):
-            if w not in result.warnings:
-                result.warnings.append(w)
-        return result
+        return self.finish()
 
 
-#: An identified period further than this (relative) from the data's dominant one is flagged.
-PERIOD_MISMATCH = 0.15
+def implausible(result: Result, mean_a_n: float | None = None,
+                g: float = 9.80665) -> list[str]:
+    """What a person would call absurd in ``result``: warnings to carry with it.
 
-
-def implausible(result: Result, t: np.ndarray, a_t: np.ndarray,
-                a_n: np.ndarray | None = None, g: float = 9.80665) -> list[str]:
-    """What a person would call absurd in ``result``, given the channels.
-
-    - the average period far (more than :data:`PERIOD_MISMATCH`) from the dominant period of
-      a_t, which swings at the pendulum's frequency whatever the kind of data;
     - delta > 0 over the periods: the swing would grow, which no free pendulum does;
-    - for specific force (``a_n`` given), a_n whose median is below g/2: at rest it is g, and
-      a swing moves it between g cos(phi_m) and g + r phi'^2, so gravity is most likely not
-      in the data at all.
+    - for specific force, a mean a_n (``mean_a_n``) below g/2: a swing keeps a_n between
+      g cos(phi_m) and g + r phi'^2, above g/2 on average up to 90 deg, so the data most
+      likely hold no gravity (a gravity-free export read as specific force).
     """
     out = []
-    if a_n is not None and len(a_n) and float(np.median(a_n)) < 0.5 * g:
-        out.append(f"a_n has a median of {float(np.median(a_n)):.3g} m/s^2, far below g: the "
-                   "data hold no gravity (give --gravity removed, or --kind)")
     T = (result.table2.get("period_s") or {}).get("average")
     delta = (result.table2.get("delta_per_s") or {}).get("average")
-    if T is not None and np.isfinite(T) and len(t) > 64:
-        Td = dominant_period(t, a_t, fmin=0.02, fmax=5.0)
-        if np.isfinite(Td) and abs(T - Td) > PERIOD_MISMATCH * Td:
-            out.append(f"the identified period {T:.4g} s is far from the data's dominant period "
-                       f"{Td:.4g} s: check what the file holds (--kind, --gravity, --axes)")
     if delta is not None and np.isfinite(delta) and T and delta * T > 0.01:
         out.append(f"delta = {delta:+.4g} 1/s > 0: the amplitudes grow, which no free swing does "
                    "(a driven pendulum, or data of another kind: --kind, --gravity)")
+    if mean_a_n is not None and np.isfinite(mean_a_n) and mean_a_n < 0.5 * g:
+        out.append(f"a_n averages {mean_a_n:.3g} m/s^2, far below g: the data hold no gravity "
+                   "(give --gravity removed, or --kind)")
     return out
 
 

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import socket
 import threading
 import time
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterable, Iterator
 from pathlib import Path
 from urllib.parse import urlsplit
 
@@ -37,7 +38,52 @@ def _starlette():
                               "pip install 'pendulum-id[web]'") from None
 
 
-def create_app(hub: Hub, driver: Callable[[], Awaitable[None]] | None = None):
+def host_allowed(host_header: str, names: Iterable[str] = ()) -> bool:
+    """Whether a request's ``Host`` header names this server, not another site.
+
+    Accepted: an IP address literal, ``localhost``, and the ``names`` the server was given
+    (``--web NAME:PORT``). A DNS name of another site pointing at 127.0.0.1 (DNS rebinding)
+    is refused: a page of that site could otherwise read the live data.
+    """
+    try:
+        hostname = urlsplit("//" + host_header).hostname
+    except ValueError:
+        return False
+    if not hostname:
+        return False
+    if hostname == "localhost" or hostname in {n.strip("[]").lower() for n in names}:
+        return True
+    try:
+        ipaddress.ip_address(hostname)
+    except ValueError:
+        return False
+    return True
+
+
+class HostCheck:
+    """ASGI middleware: requests whose Host is not :func:`host_allowed` get 421 (HTTP) or a
+    refused upgrade (WebSocket)."""
+
+    def __init__(self, app, names: Iterable[str] = ()) -> None:
+        self.app, self.names = app, tuple(names)
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] in ("http", "websocket"):
+            host = dict(scope.get("headers") or []).get(b"host", b"").decode("latin-1")
+            if not host_allowed(host, self.names):
+                if scope["type"] == "http":
+                    await send({"type": "http.response.start", "status": 421,
+                                "headers": [(b"content-type", b"text/plain")]})
+                    await send({"type": "http.response.body",
+                                "body": b"misdirected request: unknown Host\n"})
+                else:
+                    await send({"type": "websocket.close", "code": 1008})
+                return
+        await self.app(scope, receive, send)
+
+
+def create_app(hub: Hub, driver: Callable[[], Awaitable[None]] | None = None,
+               hosts: Iterable[str] = ()):
     """The ASGI app of the view.
 
     Parameters
@@ -46,6 +92,8 @@ def create_app(hub: Hub, driver: Callable[[], Awaitable[None]] | None = None):
         Where the messages come from.
     driver : async callable, optional
         Started as a task when the server starts (a replay), cancelled when it stops.
+    hosts : host names the server answers to besides IP literals and localhost (the name
+        given to ``--web``); any other ``Host`` is refused (:class:`HostCheck`).
     """
     _starlette()
     from starlette.applications import Starlette
@@ -111,7 +159,7 @@ def create_app(hub: Hub, driver: Callable[[], Awaitable[None]] | None = None):
 
     routes = [Route("/", index), Route("/api/state", state), WebSocketRoute("/ws", ws_endpoint),
               Mount("/static", app=StaticFiles(directory=STATIC), name="static")]
-    return Starlette(routes=routes, lifespan=lifespan)
+    return HostCheck(Starlette(routes=routes, lifespan=lifespan), hosts)
 
 
 # ----------------------------------------------------------------------------- serving

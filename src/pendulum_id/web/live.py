@@ -41,7 +41,8 @@ class LiveView:
         host, port = parse_address(address)
         self.label = label
         self.hub = Hub()
-        self.server = BackgroundServer(create_app(self.hub), bind_socket(host, port))
+        self.server = BackgroundServer(create_app(self.hub, hosts=(host,)),
+                                       bind_socket(host, port))
         self.source: str | None = None
         self.url: str | None = None
 

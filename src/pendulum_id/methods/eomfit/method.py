@@ -28,7 +28,7 @@ from pendulum_id.core.records import (
     TurningPoint,
 )
 from pendulum_id.core.result import Course, Result
-from pendulum_id.methods.base import Method, Status
+from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
     fit_recording,
     model_release,
@@ -309,7 +309,7 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     for k in np.flatnonzero((rep.rms_window > 2.0 * med).any(axis=1)):
         events.append({"t": float(win.t0[k]), "kind": "disturbance",
                        "rms_m_s2": [float(x) for x in rep.rms_window[k]]})
-    return Result(
+    res = Result(
         method="improved", config=config, source=source,
         t_start=t_start, t_end=t_end,
         release=release, stop=stop, turning_points=tps, bottom_passages=[],
@@ -317,4 +317,7 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         predictions=predictions, course=course, cleaning=cleaning,
         tangential_sign=details["period_model"]["tangential_sign"],
         tangential_sign_source="physics", skipped_same_side=0,
-        warnings=list(coarse.warnings), details=details, extra_events=events)
+        warnings=[w for w in coarse.warnings if not w.startswith("delta = ")],
+        details=details, extra_events=events)
+    res.warnings += implausible(res)         # the coarse pass's a_n check is already in
+    return res

@@ -28,6 +28,7 @@ from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.records import MODE1, MODE2
 from pendulum_id.core.result import Course, Result
+from pendulum_id.methods.base import implausible
 from pendulum_id.methods.eomfit.damping import fit_damping
 from pendulum_id.methods.eomfit.motion import period_at_amplitude
 from pendulum_id.methods.freeswing.segments import (
@@ -322,7 +323,7 @@ def analyze_freeswing(rec: Recording, radius: float | None = None, config=None) 
                    "noise": info["noise"], "pauses": list(rec.meta.get("pauses") or []),
                    "record": {"t_first": float(rec.t[0]), "t_last": float(rec.t[-1]),
                               "samples": len(rec)}}
-    top.warnings = list(rec.meta.get("notes", [])) + list(top.warnings)
+    top.warnings = list(rec.meta.get("notes", [])) + list(top.warnings) + implausible(top)
     if kind != "angular_rate" and radius is None:
         top.warnings.append("no --radius: amplitudes unavailable; periods and damping only")
     return top

@@ -20,7 +20,7 @@ from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.records import BottomPassage
 from pendulum_id.core.result import Course, Result
-from pendulum_id.methods.base import Method, Status
+from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.paper.clean import CleanConfig, Cleaner
 from pendulum_id.methods.paper.decimate import Decimator
 from pendulum_id.methods.paper.events import (
@@ -97,6 +97,7 @@ class PaperMethod(Method):
         # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
         self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
         self.warnings: list[str] = list(self.meta.get("notes", []))
+        self._a_n_sum, self._a_n_count = 0.0, 0          # the mean a_n (plausibility)
         self._state = "waiting"             # waiting (for release) | swinging | stopped
         self._event_done = 0                # 1: the extreme at the next sample is handled
         self._minima: list = []             # minima waiting for the a_t polarity
@@ -110,8 +111,11 @@ class PaperMethod(Method):
         return self._process(*self._clean(*self.cleaner.process(t, a_t, a_n)))
 
     def _clean(self, t, a_t, a_n):
-        if self._kept is not None and len(t):
-            self._kept.append((t, a_t, a_n))
+        if len(t):
+            self._a_n_sum += float(np.sum(a_n))
+            self._a_n_count += len(a_n)
+            if self._kept is not None:
+                self._kept.append((t, a_t, a_n))
         return t, a_t, a_n
 
     def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -312,7 +316,7 @@ class PaperMethod(Method):
         if n < 3:
             raise NoSwingError(f"only {n} turning point{'s' if n != 1 else ''} found "
                                "(3 are needed for a period)")
-        return Result(
+        res = Result(
             method=self.name,
             config=self.config,
             source=self.source,
@@ -331,4 +335,7 @@ class PaperMethod(Method):
             skipped_same_side=self.skipped_same_side,
             warnings=list(self.warnings),
         )
+        mean_a_n = self._a_n_sum / self._a_n_count if self._a_n_count else None
+        res.warnings += implausible(res, mean_a_n, self.config.g)
+        return res
 
