@@ -281,3 +281,16 @@ def test_an_absurd_result_is_flagged(tmp_path):
     # and the same file read as what it is has no such warning
     ok = analyze_ok(tmp_path, path, "--radius", str(R), name="ok")
     assert not any("gravity" in w or "dominant period" in w for w in ok["warnings"])
+
+
+def test_degenerate_phone_files_give_one_line_and_nothing_else(swing, tmp_path):
+    """All-zero and constant columns (numpy's RuntimeWarnings used to precede the line)."""
+    rec = swing[0]
+    zero = _phyphox(tmp_path / "zero.csv", [f"{t:.4f},0,0,0" for t in rec.t[:3000]])
+    analyze_fails(tmp_path, zero, "--radius", RADIUS, expect=["no swing found in"])
+    const = _phyphox(tmp_path / "const.csv", [f"{t:.4f},1.5,9.7,0.2" for t in rec.t[:3000]])
+    analyze_fails(tmp_path, const, "--radius", RADIUS, expect=["no swing found in"])
+    good = [f"{a:.6f},{b:.6f},{c:.6f},0.01" for a, b, c in zip(rec.t, rec.a_t, rec.a_n)]
+    d = analyze_ok(tmp_path, _phyphox(tmp_path / "ok.csv", good), "--radius", RADIUS,
+                   "--axes=-x", "--method", "paper")
+    assert len(d["amplitudes"]) > 20
