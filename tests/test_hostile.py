@@ -294,3 +294,16 @@ def test_degenerate_phone_files_give_one_line_and_nothing_else(swing, tmp_path):
     d = analyze_ok(tmp_path, _phyphox(tmp_path / "ok.csv", good), "--radius", RADIUS,
                    "--axes=-x", "--method", "paper")
     assert len(d["amplitudes"]) > 20
+
+
+def test_units_in_the_header_through_the_cli(swing, exact, tmp_path):
+    """g and ms in the header: the numbers converted, the result that of SI columns."""
+    rec = swing[0]
+    g = 9.80665
+    path = write_csv(tmp_path / "units.csv", rec.t * 1000.0, rec.a_t / g, rec.a_n / g,
+                     head="time [ms],a_t [g],a_n [g]")
+    d = analyze_ok(tmp_path, path, "--radius", RADIUS, "--method", "paper")
+    np.testing.assert_allclose(amplitudes(d), amplitudes(exact[1]["paper"]), atol=1e-3)
+    bad = write_csv(tmp_path / "bad.csv", rec.t, rec.a_t, rec.a_n, head="t [fortnight],a_t,a_n")
+    analyze_fails(tmp_path, bad, "--radius", RADIUS,
+                  expect=["column 't [fortnight]': unit 'fortnight' not understood for a time"])

@@ -782,3 +782,23 @@ def test_sigterm_while_waiting_for_the_link_is_ctrl_c(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert not angle.exists() and not js.exists()
+
+
+def test_the_source_cap_over_tcp(tmp_path):
+    """Five sensors on a link served over 127.0.0.1, ``live --max-sources 2``: two followed,
+    three refused and counted, the JSON written, exit 0."""
+    rec, _ = quantised_recording(duration=6.0, seed=12)
+    emu, th = _serve_in_thread(rec, EmulatorOptions(speed=20.0, sensors=5), clients=1)
+    try:
+        rc, out, err = run_main(["live", "--port", f"socket://127.0.0.1:{emu.address[1]}",
+                                 "--radius", RADIUS, "--method", "paper", "--max-sources", "2",
+                                 "--json", tmp_path / "o.json", "--angle-out",
+                                 tmp_path / "a.csv", "-q"])
+    finally:
+        emu.stop.set()
+        th.join(5)
+    doc = json.loads((tmp_path / "o.json").read_text())
+    assert rc in (0, 2), err            # 2: a short swing may hold no period; the JSON stands
+    assert [s["address"] for s in doc["sources"]] == ["0001", "0002"]
+    assert doc["refused_sources"]["count"] == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.0002.csv", "a.csv", "o.json"]
