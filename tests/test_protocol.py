@@ -20,7 +20,11 @@ PROP = settings(max_examples=150, deadline=None,
 
 
 def _counts(rng, n):
-    return rng.integers(0, 4096, n), rng.integers(0, 4096, n)
+    """Counts a sensor sends: a random walk of a few counts a sample (random bytes, which no
+    arm gives, are refused as damaged frames: test_frames_damaged_past_the_checksum)."""
+    def walk():
+        return np.clip(rng.integers(500, 3500) + np.cumsum(rng.integers(-8, 9, n)), 0, 4095)
+    return walk(), walk()
 
 
 def _stream(n_frames=30, k=20, addr=A1, dt_us=2000, t0=0, seq0=0, escaped=False, seed=0,
@@ -438,3 +442,42 @@ def test_a_single_bit_flip_is_always_caught(stream, data, cuts):
         out += dec.feed(bytes([P.START]))                # mode 1 peeks at the next byte
     assert out == frames[:k] + frames[k + 1:]
     assert dec.stats.bad_checksum == 1
+
+
+# -- what the 8-bit checksum cannot see -----------------------------------------------------------
+
+def test_frames_damaged_past_the_checksum_are_dropped_not_believed():
+    """Payload bytes replaced and the checksum made to fit (one damaged frame in 256 fits by
+    chance): a frame whose samples no arm gives, or whose time stamp contradicts its sequence
+    number, is dropped and counted; the frames after it are all kept (before, a stamp thrown
+    ahead made every later sample 'not newer' and lost it)."""
+    from pendulum_id.live.emulate import EmulatorOptions, Playback
+    from pendulum_id.sim.simulate import SimulationConfig, simulate
+    rec, _ = simulate(SimulationConfig(rate=500.0, duration=20.0, noise=0.03, seed=2))
+    frames = [f for _, f in Playback(rec, EmulatorOptions(frame_samples=20))]
+    rng = np.random.default_rng(5)
+    damaged = list(frames)
+    hit = sorted(rng.choice(np.arange(20, len(frames) - 1), 12, replace=False))
+    for k, i in enumerate(hit):
+        data = bytearray(P.FrameDecoder().feed(frames[i])[0])
+        pay = 1 + 2 + 2                     # API id, address (16 bit), RSSI, options
+        if k % 2 == 0:                      # the samples: random bytes
+            data[pay + 7:] = rng.integers(0, 256, len(data) - pay - 7, dtype=np.uint8).tobytes()
+            data[pay + 7::2] = bytes(b & 0x0F for b in data[pay + 7::2])   # counts <= 4095
+        else:                               # the time stamp thrown 20 min ahead
+            ts = int.from_bytes(data[pay + 2:pay + 6], "big") + 1_200_000_000
+            data[pay + 2:pay + 6] = (ts % (1 << 32)).to_bytes(4, "big")
+        damaged[i] = P.encode_frame(bytes(data))
+    clean_dec, bad_dec = P.Decoder(), P.Decoder()
+    clean = [b for f in frames for b in clean_dec.feed(f)] + clean_dec.flush()
+    got = [b for f in damaged for b in bad_dec.feed(f)] + bad_dec.flush()
+    st = bad_dec.stats()
+    assert st.bad_checksum == 0                     # the checksum saw nothing
+    assert st.implausible_frames == len(hit)
+    assert st.duplicate_samples == 0 and st.lost_frames == len(hit)
+    t_clean = np.concatenate([b.t for b in clean])
+    t_got = np.concatenate([b.t for b in got])
+    assert len(t_got) == len(t_clean) - 20 * len(hit)
+    kept = np.isin(t_clean, t_got)
+    assert_array_equal(np.concatenate([b.x for b in got]),
+                       np.concatenate([b.x for b in clean])[kept])

@@ -456,6 +456,7 @@ class SourceStats:
     stale_frames: int = 0
     duplicate_samples: int = 0
     seq_restarts: int = 0
+    implausible_frames: int = 0         # checksum right, contents no sensor could send
     eos: bool = False
     rssi: int | None = None
     first_t: float | None = None
@@ -466,6 +467,14 @@ class SourceStats:
     def to_dict(self) -> dict:
         """The counts as plain data."""
         return asdict(self)
+
+
+#: A frame whose samples step by more than this on the median (counts: 1 g) is garbage.
+MAX_STEP_COUNTS = 256
+#: A frame a few sequence numbers on whose time is off by more than this (s) is garbage.
+MAX_TIME_SLIP = 0.5
+#: "A few sequence numbers": up to this many frames lost in between.
+MAX_SEQ_AHEAD = 200
 
 
 class _Source:
@@ -509,11 +518,35 @@ class _Source:
         self.dt_us = self._sum_us / self._sum_n          # exact: integer sums
         self.stats.sample_interval_us = self.dt_us
 
+    def implausible(self, p: Packet, ext: int) -> bool:
+        """Whether a frame the checksum passed holds what no sensor sends (the 8-bit checksum
+        lets about 1 in 256 damaged frames through): once the sample interval is known,
+
+        - a sequence number that says "the next frame or a few later" with a timestamp far
+          from where that frame's samples must start (more than :data:`MAX_TIME_SLIP` s);
+        - samples jumping by more than a g (:data:`MAX_STEP_COUNTS`) from one to the next on
+          the median: an arm moves smoothly at these rates; random bytes do not.
+        """
+        if len(p) >= 3:
+            for c in (p.x, p.y):
+                if float(np.median(np.abs(np.diff(c.astype(np.int64))))) > MAX_STEP_COUNTS:
+                    return True
+        if self.dt_us is None or self.ref is None or self.last_seq is None:
+            return False
+        d = (p.seq - self.last_seq) % SEQ_MOD
+        if 0 < d <= MAX_SEQ_AHEAD:
+            expected = self.ref + d * self.last_n * self.dt_us
+            return abs(ext - expected) > MAX_TIME_SLIP * 1e6
+        return False
+
     def accept(self, p: Packet) -> list[Block]:
         st = self.stats
         st.frames += 1
         st.rssi = p.rssi
         ext = self.unwrap(p.timestamp)
+        if self.implausible(p, ext):
+            st.implausible_frames += 1
+            return []
         if self.ref is not None and (ext < self.ref or (ext == self.ref and not p.eos)):
             st.stale_frames += 1            # older than the last frame: replay or reorder
             if p.eos:
@@ -589,6 +622,7 @@ class DecoderStats:
     other_frames: int
     stale_frames: int
     duplicate_samples: int
+    implausible_frames: int
     truncated: int
     skipped_bytes: int
     bytes: int
@@ -701,6 +735,7 @@ class Decoder:
             bad_checksum=f.bad_checksum, lost_frames=sum(s.lost_frames for s in ss),
             resyncs=f.resyncs, bad_length=f.bad_length, bad_frames=self.bad_frames,
             other_frames=self.other_frames, stale_frames=sum(s.stale_frames for s in ss),
+            implausible_frames=sum(s.implausible_frames for s in ss),
             duplicate_samples=sum(s.duplicate_samples for s in ss), truncated=f.truncated,
             skipped_bytes=f.skipped_bytes, bytes=f.bytes)
 
@@ -839,7 +874,7 @@ class TextDecoder:
         return DecoderStats(
             frames=self.lines, samples=self.samples, bad_checksum=0, lost_frames=0,
             resyncs=0, bad_length=0, bad_frames=self.bad_lines, other_frames=0,
-            stale_frames=0, duplicate_samples=self.duplicate_samples,
+            stale_frames=0, duplicate_samples=self.duplicate_samples, implausible_frames=0,
             truncated=self.truncated, skipped_bytes=0, bytes=self.bytes,
             extra={"bad_lines": self.bad_lines, "header_lines": self.header_lines})
 
