@@ -107,11 +107,18 @@ class Method:
         return self.finish()
 
 
+#: Periods scattering by more than this (relative) are flagged by :func:`implausible`.
+PERIOD_SCATTER = 0.25
+
+
 def implausible(result: Result, mean_a_n: float | None = None,
                 g: float = 9.80665) -> list[str]:
     """What a person would call absurd in ``result``: warnings to carry with it.
 
     - delta > 0 over the periods: the swing would grow, which no free pendulum does;
+    - periods that scatter by more than :data:`PERIOD_SCATTER` (10th to 90th percentile over
+      the median): a pendulum's period moves with its amplitude by a few per cent, so such
+      turning points are not those of one swing;
     - for specific force, a mean a_n (``mean_a_n``) below g/2: a swing keeps a_n between
       g cos(phi_m) and g + r phi'^2, above g/2 on average up to 90 deg, so the data most
       likely hold no gravity (a gravity-free export read as specific force).
@@ -122,6 +129,13 @@ def implausible(result: Result, mean_a_n: float | None = None,
     if delta is not None and np.isfinite(delta) and T and delta * T > 0.01:
         out.append(f"delta = {delta:+.4g} 1/s > 0: the amplitudes grow, which no free swing does "
                    "(a driven pendulum, or data of another kind: --kind, --gravity)")
+    periods = np.array([p.period for p in result.periods if np.isfinite(p.period)])
+    if len(periods) >= 4:
+        p10, p50, p90 = np.percentile(periods, [10, 50, 90])
+        if p50 > 0 and (p90 - p10) / p50 > PERIOD_SCATTER:
+            out.append(f"the periods found scatter from {p10:.4g} to {p90:.4g} s (10th to 90th "
+                       "percentile): the turning points are not those of one swing (check "
+                       "--kind, --gravity, --axes)")
     if mean_a_n is not None and np.isfinite(mean_a_n) and mean_a_n < 0.5 * g:
         out.append(f"a_n averages {mean_a_n:.3g} m/s^2, far below g: the data hold no gravity "
                    "(give --gravity removed, or --kind)")

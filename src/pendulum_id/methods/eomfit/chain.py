@@ -86,12 +86,15 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
-                min_amplitude: float = math.radians(0.05)) -> tuple[np.ndarray, np.ndarray]:
+                min_amplitude: float = math.radians(0.05),
+                gaps: list[tuple[float, float]] = ()) -> tuple[np.ndarray, np.ndarray]:
     """Turning times and amplitudes from the first coarse turning point to the end.
 
     A coarse turning point within a sixth of a period of the predicted one, on the other side,
     is taken; otherwise the prediction (half a period of the current amplitude later, the
-    amplitude decayed by exp(delta T/2)).
+    amplitude decayed by exp(delta T/2)). Across a gap in the data (``gaps``: (start, end)
+    of each, see :func:`long_gaps`) nothing is predicted: the chain goes on from the first
+    coarse turning point after it, or ends.
     """
     ct = np.array([tp.t for tp in coarse_tps])
     ca = np.array([tp.angle for tp in coarse_tps])
@@ -99,11 +102,21 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
     ts, amps = [t], [a]
     if not math.isfinite(delta):
         delta = 0.0
-    max_steps = int(4.0 * (t_end - t) * omega0 / math.pi) + 10     # half periods, generously
+    covered = (t_end - t) - sum(min(e, t_end) - max(s, t) for s, e in gaps if e > t and s < t_end)
+    max_steps = int(4.0 * max(covered, 0.0) * omega0 / math.pi) + 10 + 2 * len(gaps)
     for _ in range(max_steps):
         half = 0.5 * float(period_at_amplitude(abs(a), omega0))
         t_pred = t + half
         a_pred = -a * math.exp(delta * half)
+        gap = next(((s, e) for s, e in gaps if t < s < t_pred + 0.5 * half), None)
+        if gap is not None:             # data stop here: on from the next coarse turn, if any
+            j = int(np.searchsorted(ct, gap[1]))
+            if j >= len(ct):
+                break
+            t, a = float(ct[j]), float(ca[j])
+            ts.append(t)
+            amps.append(a)
+            continue
         if t_pred + 0.5 * half > t_end or abs(a_pred) < min_amplitude:
             break
         j = int(np.searchsorted(ct, t_pred))
@@ -119,6 +132,20 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
         ts.append(t)
         amps.append(a)
     return np.array(ts), np.array(amps)
+
+
+def long_gaps(t: np.ndarray, period: float, factor: float = 10.0) -> list[tuple[float, float]]:
+    """(start, end) of every stretch of more than ``factor`` periods without a sample."""
+    i = np.flatnonzero(np.diff(t) > factor * period)
+    return [(float(t[k]), float(t[k + 1])) for k in i]
+
+
+def data_end(F: "ImprovedFit", after: float) -> float:
+    """Where the data stop after ``after``: the start of the first long gap past it (a clock
+    jump), else the last sample. The motion is carried on to here, not across the gap."""
+    period = 2.0 * math.pi / math.sqrt(F.state.w02)
+    starts = [s for s, _ in long_gaps(F.samples.t, period) if s >= after]
+    return min(starts) if starts else F.t_last
 
 
 def extend_back(t0: np.ndarray, amp: np.ndarray, omega0: float, delta: float,
@@ -177,7 +204,8 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
         if release_t is not None else None
     samples = bin_samples(t, a_t, a_n, width, raw)
-    t0, amp = build_chain(tps, omega0, delta, float(t[-1]))
+    gaps = long_gaps(t, 2.0 * math.pi / omega0)
+    t0, amp = build_chain(tps, omega0, delta, float(t[-1]), gaps=gaps)
     t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
                           else float(t[0]))
     start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)

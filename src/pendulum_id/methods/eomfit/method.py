@@ -30,6 +30,7 @@ from pendulum_id.core.records import (
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
+    data_end,
     fit_recording,
     model_release,
     predict_next,
@@ -240,7 +241,8 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     final = params_at(amp[-1]) if len(amp) else None
 
     # the angle at every sample
-    phi, om, eps = angle_course(state if stop else propagate(state, float(t[-1])), t,
+    end = data_end(F, float(win.t0[-1])) if len(win) else float(t[-1])
+    phi, om, eps = angle_course(state if stop else propagate(state, end), t,
                                 release.t if release else None, rest_angle,
                                 stop.t if stop else None, stop.angle if stop else None)
     kk = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, max(len(t0) - 1, 0))

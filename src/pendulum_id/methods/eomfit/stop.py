@@ -11,6 +11,7 @@ import numpy as np
 from pendulum_id.core import physics
 from pendulum_id.methods.eomfit.chain import (
     ImprovedFit,
+    data_end,
     last_swinging,
     predict_next,
     propagate,
@@ -75,7 +76,7 @@ def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
     if sel.sum() < 10:
         return False
     ts, cnt = S.t[sel], S.count[sel]
-    y_t, y_n = model_readings(propagate(state, F.t_last), ts)
+    y_t, y_n = model_readings(propagate(state, data_end(F, t_from)), ts)
     swing = float((cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
                           + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
     r_t, r_n = state.sensor.apply(0.0, state.g, ts)
