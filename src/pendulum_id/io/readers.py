@@ -86,13 +86,7 @@ def _read_text(path: Path, name: str) -> str:
     if nul >= 0:
         line = raw.count(b"\n", 0, nul) + 1
         raise InputError(f"{name}:{line}: not a text file (binary data)")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        line = raw.count(b"\n", 0, e.start) + 1
-        raise InputError(f"{name}:{line}: not UTF-8 text (byte 0x{raw[e.start]:02x})") from None
-    # Windows (CR LF) and classic Mac (CR alone) line endings read as newlines
-    return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
+    return _decode(raw, name)
 
 
 #: Files of a phyphox export that hold no measurements.
@@ -111,6 +105,8 @@ def _is_zip(path: Path) -> bool:
 
 
 def _decode(raw: bytes, name: str) -> str:
+    """UTF-8 text (a BOM dropped) with every line ending a newline: Windows (CR LF) and
+    classic Mac (CR alone) alike."""
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
