@@ -338,3 +338,36 @@ def test_the_demo_through_the_api_and_the_cli_gives_the_same_json(tmp_path):
     api = json.loads(analyze(simulate(cfg)[0], radius=cfg.radius).to_json())
     assert api == cli
     assert len(api["amplitudes"]) == 202
+
+
+# -- g from a length and the damping figures through the CLI (issue 16) ---------------------------
+
+@pytest.mark.parametrize("method,rel", [("improved", 5e-4), ("paper", 5e-3)])
+def test_g_from_the_simulators_length(tmp_path, method, rel):
+    """The demo pendulum: L_eq = 0.388 m, g = 9.80665 m/s^2 in the simulator."""
+    out = tmp_path / "g.json"
+    rc, stdout, err = run_main(["demo", "--method", method, "--length", "0.388", "--json", out])
+    assert rc == 0, err
+    d = json.loads(out.read_text())
+    assert d["g_m_s2"] == pytest.approx(9.80665, rel=rel)
+    assert abs(d["g_m_s2"] - 9.80665) < 3 * d["g_se_m_s2"] + 1e-4
+    assert d["length_m"] == 0.388 and "g = " in stdout
+    fig = d["damping_figures"]
+    # the simulator's viscous 0.019 1/s: zeta = b / omega0 for a viscous swing
+    omega0 = math.sqrt(9.80665 / 0.388)
+    assert fig["damping_ratio"] == pytest.approx(0.019 / omega0, rel=0.05 if method == "improved"
+                                                 else 0.25)
+    assert fig["quality_factor"] == pytest.approx(1 / (2 * fig["damping_ratio"]), rel=1e-12)
+    rc, _, err = run_main(["demo", "--length", "-1", "-q"])
+    assert rc == 2 and "length must be a positive number, got -1.0" in err
+
+
+def test_dry_friction_figures():
+    from pendulum_id.sim.scenarios import scenario
+    cfg = scenario("dry", seed=21)          # 90 s: the swing sticks within it
+    rec, _ = simulate(cfg)
+    fig = analyze(rec, radius=cfg.radius).to_dict()["damping_figures"]
+    assert fig["friction_rad_s2"] == pytest.approx(cfg.dry, rel=0.1)
+    w02 = cfg.g / cfg.length_eq
+    assert fig["loss_per_half_swing_deg"] == pytest.approx(math.degrees(2 * cfg.dry / w02),
+                                                           rel=0.1)

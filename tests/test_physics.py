@@ -91,3 +91,35 @@ def test_period_amplitude_factor():
 def test_counts_conversion():
     assert_allclose(ph.counts_to_acceleration([2048, 2304, 1792]), [0.0, G, -G], rtol=1e-15)
     assert_allclose(ph.acceleration_to_counts([0.0, G, -G, 100 * G]), [2048, 2304, 1792, 4095])
+
+
+# -- the figures people quote (issue 16) -----------------------------------------------------------
+
+def test_damping_figures_against_hand_computed_values():
+    from pendulum_id.core.physics import damping_figures
+    delta, T, d_se, T_se = -0.02, 1.25, 0.001, 0.0005
+    f = damping_figures(delta, T, d_se, T_se)
+    lam = 0.025                                             # -delta T
+    zeta = lam / math.sqrt(4 * math.pi ** 2 + lam ** 2)     # 0.0039788...
+    assert f["log_decrement"] == pytest.approx(lam, rel=1e-12)
+    assert f["damping_ratio"] == pytest.approx(zeta, rel=1e-12)
+    assert f["damping_ratio"] == pytest.approx(0.003978842, rel=1e-6)
+    assert f["quality_factor"] == pytest.approx(1 / (2 * zeta), rel=1e-12)
+    assert f["quality_factor"] == pytest.approx(125.66470, rel=1e-6)
+    assert f["tau_s"] == pytest.approx(50.0, rel=1e-12)
+    lam_se = math.hypot(T * d_se, delta * T_se)              # 0.0012500...
+    assert f["log_decrement_se"] == pytest.approx(lam_se, rel=1e-12)
+    zeta_se = 4 * math.pi ** 2 / (4 * math.pi ** 2 + lam ** 2) ** 1.5 * lam_se
+    assert f["damping_ratio_se"] == pytest.approx(zeta_se, rel=1e-12)
+    assert f["quality_factor_se"] == pytest.approx(zeta_se / (2 * zeta ** 2), rel=1e-12)
+    assert f["tau_se_s"] == pytest.approx(d_se / delta ** 2, rel=1e-12)      # 2.5 s
+    assert damping_figures(delta, T)["damping_ratio_se"] is None
+
+
+def test_gravity_from_a_length():
+    from pendulum_id.core.physics import gravity_from_length
+    g, se = gravity_from_length(0.388, 2 * math.pi * math.sqrt(0.388 / 9.80665), 1e-4)
+    assert g == pytest.approx(9.80665, rel=1e-12)
+    assert se == pytest.approx(2 * 9.80665 * 1e-4 / (2 * math.pi * math.sqrt(0.388 / 9.80665)),
+                               rel=1e-9)
+    assert gravity_from_length(1.0, 2.0)[1] is None

@@ -34,6 +34,7 @@ _ANALYSIS = {
     "mode1_threshold": ("mode1_threshold_deg", "--mode1-threshold"),
     "decimation": ("decimation", "--decimation"),
     "decimation_mode": ("decimation_mode", "--decimation-mode"),
+    "length": ("length", "--length"),
 }
 _KALMAN = {"q_t": "--q-t", "q_n": "--q-n", "r": "--r"}
 
@@ -73,6 +74,9 @@ def add_analysis_options(p: argparse.ArgumentParser) -> None:
                         "for accelerometers with gravity, the free-swing analysis for "
                         "gravity-free or gyroscope data), paper (the paper's method) or "
                         "freeswing")
+    g.add_argument("--length", type=float, metavar="L",
+                   help="a measured length (m), the pivot-to-centre distance of a simple "
+                        "pendulum or L_eq: the result then holds g = L (2 pi / T0)^2")
     g.add_argument("--tangential-sign", type=int, choices=(1, -1), metavar="{1,-1}",
                    help="override the a_t polarity: the side of a turning point is the sign of "
                         "SIGN*a_t (default: derived from the period and the radius)")

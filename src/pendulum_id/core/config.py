@@ -79,6 +79,9 @@ class AnalysisConfig:
         last 20 turning points of a_t less g sin(phi) (1 - r/L_eq)). An offset of a_t (a bias,
         a misaligned mount reading g cos(phi)) can flip the sign of a_t itself when the sensor
         sits near the centre of oscillation. The improved method's coarse pass uses it.
+    length : float or None
+        A measured length (m): the pivot-to-centre distance of a simple pendulum, or L_eq.
+        With it the result holds g = L (2 pi / T0)^2 (``g_m_s2``) and its standard error.
     """
 
     sample_rate: float
@@ -96,6 +99,7 @@ class AnalysisConfig:
     rest_tolerance: float = 0.3
     stop_factor: float = 1.5
     side_rule: str = "sign"
+    length: float | None = None
 
     def __post_init__(self) -> None:
         check_rate("sample_rate", self.sample_rate)
@@ -107,6 +111,8 @@ class AnalysisConfig:
         check_int("decimation", self.decimation)
         check_option("decimation_mode", self.decimation_mode, ("pick", "mean"))
         check_option("side_rule", self.side_rule, ("sign", "offset"))
+        if self.length is not None:
+            check_positive("length", self.length)
 
     def to_dict(self) -> dict:
         """The settings as plain data (the JSON ``settings``)."""

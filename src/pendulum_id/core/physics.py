@@ -121,6 +121,43 @@ def period_amplitude_factor(amplitude: ArrayLike) -> np.ndarray:
     return 1.0 + a**2 / 16.0 + 11.0 * a**4 / 3072.0
 
 
+def gravity_from_length(length: float, period0: float,
+                        period0_se: float | None = None) -> tuple[float, float | None]:
+    """g = L (2 pi / T0)^2 from a measured length and the small-amplitude period, with its
+    standard error from that of T0 (the length taken as exact): se_g = 2 g se_T0 / T0."""
+    g = length * (2.0 * math.pi / period0) ** 2
+    return g, (None if period0_se is None else 2.0 * g * period0_se / period0)
+
+
+def damping_figures(delta: float, period: float, delta_se: float | None = None,
+                    period_se: float | None = None) -> dict[str, float | None]:
+    """The damping figures people quote, from delta (1/s, < 0 for a decay) and the period.
+
+    - logarithmic decrement per period: Lambda = -delta T;
+    - damping ratio: zeta = Lambda / sqrt(4 pi^2 + Lambda^2) (exact for viscous damping);
+    - quality factor: Q = 1 / (2 zeta);
+    - decay time: tau = -1 / delta.
+
+    Each with its standard error by linear propagation (None without ``delta_se``).
+    """
+    lam = -delta * period
+    root = math.sqrt(4.0 * math.pi ** 2 + lam ** 2)
+    zeta = lam / root
+    out: dict[str, float | None] = {
+        "log_decrement": lam, "damping_ratio": zeta,
+        "quality_factor": 1.0 / (2.0 * zeta) if zeta else math.inf,
+        "tau_s": -1.0 / delta if delta else math.inf,
+        "log_decrement_se": None, "damping_ratio_se": None, "quality_factor_se": None,
+        "tau_se_s": None}
+    if delta_se is not None:
+        lam_se = math.hypot(period * delta_se, delta * (period_se or 0.0))
+        zeta_se = 4.0 * math.pi ** 2 / root ** 3 * lam_se                # d zeta / d Lambda
+        out.update(log_decrement_se=lam_se, damping_ratio_se=zeta_se,
+                   quality_factor_se=zeta_se / (2.0 * zeta ** 2) if zeta else None,
+                   tau_se_s=delta_se / delta ** 2 if delta else None)
+    return out
+
+
 def equivalent_length(omega0: ArrayLike, g: float = STANDARD_GRAVITY) -> np.ndarray:
     """Equivalent length of a physical pendulum, L_eq = g/omega0^2."""
     return g / np.asarray(omega0, dtype=float) ** 2

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from pendulum_id.core import physics
 from pendulum_id.core.errors import PendulumIdError
 from pendulum_id.core.records import (
     BottomPassage,
@@ -185,6 +186,63 @@ class Result:
         from pendulum_id.io import plots  # matplotlib, an optional dependency
         return plots.plot(self, which, ax=ax, truth=truth, recording=recording)
 
+    def _period_delta(self) -> tuple[float | None, float | None, float | None, float | None,
+                                      float | None, float | None]:
+        """(T, se T, delta, se delta, T0, se T0) as this result's method knows them."""
+        t2, det = self.table2 or {}, self.details or {}
+        T = (t2.get("period_s") or {}).get("average")
+        delta = (t2.get("delta_per_s") or {}).get("average")
+        se = t2.get("se") or {}
+        T_se = (se.get("period_s") or {}).get("average")
+        d_se = (se.get("delta_per_s") or {}).get("average")
+        T0 = T0_se = None
+        if "period_model" in det:                         # the improved method
+            T0, T0_se = det["period_model"]["T0_s"], det["period_model"]["T0_se_s"]
+        elif "period0_s" in det:                          # the free-swing analysis
+            dm = det.get("damping") or {}
+            delta, d_se = dm.get("delta_per_s", delta), dm.get("delta_se_per_s")
+            T, T_se = det.get("period_mean_s", T), det.get("period_se_s")
+            T0 = det.get("period0_s")
+            T0_se = None if T0 is None or T_se is None or not T else T_se * T0 / T
+        else:                                             # the paper's method
+            per = np.array([p.period for p in self.periods if math.isfinite(p.period)])
+            dl = np.array([p.delta for p in self.periods if math.isfinite(p.delta)])
+            if len(per) > 1:
+                T_se = float(per.std(ddof=1) / math.sqrt(len(per)))
+            if len(dl) > 1:
+                d_se = float(dl.std(ddof=1) / math.sqrt(len(dl)))
+            # T0: each period less its amplitude's lengthening (docs/design.md §2)
+            t0 = np.array([p.period / float(physics.period_amplitude_factor(
+                0.5 * (abs(p.amplitude1) + abs(p.amplitude2))))
+                for p in self.periods if math.isfinite(p.period)])
+            if len(t0) > 1:
+                T0, T0_se = float(t0.mean()), float(t0.std(ddof=1) / math.sqrt(len(t0)))
+        return T, T_se, delta, d_se, T0, T0_se
+
+    def figures(self) -> dict:
+        """The damping figures (log decrement, damping ratio, Q, tau, each with its standard
+        error; under dry friction the friction and the loss per half swing) and, with a
+        ``length`` in the configuration, g (see :func:`pendulum_id.core.physics.damping_figures`
+        and :func:`~pendulum_id.core.physics.gravity_from_length`)."""
+        T, T_se, delta, d_se, T0, T0_se = self._period_delta()
+        out: dict = {}
+        if T and delta is not None and math.isfinite(delta) and delta != 0:
+            out["damping_figures"] = {"delta_per_s": delta, "delta_se_per_s": d_se,
+                                      **physics.damping_figures(delta, T, d_se, T_se)}
+            law = ((self.details or {}).get("damping") or {})
+            mu = law.get("dry_rad_s2")
+            pm = (self.details or {}).get("period_model")
+            if mu and pm:
+                out["damping_figures"]["friction_rad_s2"] = mu
+                out["damping_figures"]["loss_per_half_swing_deg"] = math.degrees(
+                    2.0 * mu / pm["omega0_rad_s"] ** 2)
+        length = getattr(self.config, "length", None)
+        if length and T0:
+            g, g_se = physics.gravity_from_length(length, T0, T0_se)
+            out.update(length_m=length, g_m_s2=g, g_se_m_s2=g_se,
+                       g_from="T0, the small-amplitude period: g = L (2 pi / T0)^2")
+        return out
+
     @property
     def amplitudes_deg(self) -> np.ndarray:
         """Signed amplitudes (deg), one per turning point."""
@@ -247,4 +305,5 @@ class Result:
             "warnings": self.warnings,
             "settings": cfg.to_dict(),
             **self.details,
+            **self.figures(),
         }

@@ -195,6 +195,21 @@ def format_tables(result: Result) -> str:
         lines += ["", f"prediction error (mode 1, eq. 6): {len(e)} amplitudes, mean "
                   f"{e.mean():+.3f} deg, RMS {np.sqrt(np.mean(e**2)):.3f} deg, "
                   f"range {e.min():+.3f} .. {e.max():+.3f} deg"]
+    fig = d.get("damping_figures")
+    if fig:
+        def pm_(key, fmt):
+            se = fig.get(key + "_se") if key != "tau_s" else fig.get("tau_se_s")
+            return _f(fig[key], fmt) + (f" +- {_f(se, fmt)}" if se is not None else "")
+        lines += ["", f"damping: log decrement {pm_('log_decrement', '.5f')} per period, "
+                  f"damping ratio {pm_('damping_ratio', '.6f')}, Q {pm_('quality_factor', '.1f')},"
+                  f" tau {pm_('tau_s', '.1f')} s"]
+        if "friction_rad_s2" in fig:
+            lines.append(f"dry friction: {fig['friction_rad_s2']:.5f} rad/s^2 (torque per unit "
+                         f"inertia), {fig['loss_per_half_swing_deg']:.4f} deg lost per half swing")
+    if d.get("g_m_s2") is not None:
+        se = d.get("g_se_m_s2")
+        lines.append(f"g = {d['g_m_s2']:.5f}" + (f" +- {se:.5f}" if se is not None else "")
+                     + f" m/s^2 from the length {d['length_m']:g} m and T0")
     pm, dm, sm = d.get("period_model"), d.get("damping"), d.get("sensor")
     if pm:
         lines += ["", f"small-amplitude period T0 = {pm['T0_s']:.5f} +- {pm['T0_se_s']:.5f} s, "

@@ -33,7 +33,7 @@ __all__ = ["KINDS", "COMMON_OPTIONS", "Method", "Status", "check_options", "impl
 #: included), linear acceleration (gravity removed by the device), angular rate (gyroscope).
 KINDS = ("specific_force", "linear_acceleration", "angular_rate")
 #: Settings every method honours (or needs no more than to pass on).
-COMMON_OPTIONS = frozenset({"sample_rate", "radius", "method", "g"})
+COMMON_OPTIONS = frozenset({"sample_rate", "radius", "method", "g", "length"})
 
 
 @dataclass(frozen=True)
