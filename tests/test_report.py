@@ -9,6 +9,7 @@ simulation is seeded.
 from __future__ import annotations
 
 import base64
+import json
 import math
 import re
 from html.parser import HTMLParser
@@ -181,7 +182,7 @@ def test_report_command_on_a_simulated_recording(sim, results, capsys, method):
         return
 
     # the improved method's sections, with the values of the result
-    assert h2_ids(html)[3:7] == IMPROVED_SECTIONS
+    assert h2_ids(html)[3:8] == ["figures-quoted", *IMPROVED_SECTIONS]
     se2 = d["uncertainties"]["table2"]
     for key, label in (("period_s", "SE of T [s]"), ("delta_per_s", "SE of delta [1/s]")):
         assert t2[label] == [format(se2[key][s], ".2e") for s in ("left", "right", "average")]
@@ -304,6 +305,28 @@ def test_write_report_is_atomic(results, tmp_path, method):
     html = path.read_text(encoding="utf-8")
     assert html.startswith("<!DOCTYPE html>")
     extra = IMPROVED_SECTIONS if method == "improved" else []
-    assert h2_ids(html)[:6 + len(extra)] == \
-        ["summary", "table1", "table2", *extra, "prediction", "events", "cleaning"]
+    assert h2_ids(html)[:7 + len(extra)] == \
+        ["summary", "table1", "table2", "figures-quoted", *extra, "prediction", "events",
+         "cleaning"]
     assert [p.name for p in tmp_path.iterdir()] == ["r.html"]
+
+
+def test_report_quotes_the_damping_figures_and_g(tmp_path):
+    from conftest import run_main
+    rec, _ = simulate(SimulationConfig(duration=30.0, seed=4, noise=0.03))
+    path = tmp_path / "rec.csv"
+    write_csv(rec, path)
+    html, js = tmp_path / "r.html", tmp_path / "r.json"
+    rc, _, err = run_main(["report", path, "--radius", "0.42", "--length", "0.388", "-o", html,
+                           "--no-figures", "-q"])
+    assert rc == 0, err
+    assert run_main(["analyze", path, "--radius", "0.42", "--length", "0.388", "--json", js,
+                     "-q"])[0] == 0
+    d = json.loads(js.read_text())
+    text = html.read_text(encoding="utf-8")
+    section = text[text.index('id="s-figures-quoted"'):text.index('id="s-period-model"')]
+    for label in ("logarithmic decrement", "damping ratio", "quality factor", "decay time",
+                  "g from the length 0.388 m"):
+        assert label in section, label
+    assert f"{d['damping_figures']['quality_factor']:.5g}" in section
+    assert f"{d['g_m_s2']:.6g}" in section

@@ -35,7 +35,9 @@ KNOWN_KEYS = frozenset({
     "bottom_passages", "period_s", "omega1_rad_s", "delta_per_s", "table2_count", "periods",
     "predictions", "table1", "events", "cleaning", "skipped_same_side", "warnings", "settings",
     # the improved method's
-    "period_model", "damping", "delta_at_amplitude", "sensor", "uncertainties", "fit"})
+    "period_model", "damping", "delta_at_amplitude", "sensor", "uncertainties", "fit",
+    # every method's figures (Result.figures)
+    "damping_figures", "length_m", "g_m_s2", "g_se_m_s2", "g_from"})
 #: Rows shown of a long list before the rest is left out (the JSON output has them all).
 MAX_ROWS = 2000
 
@@ -364,6 +366,31 @@ DAMPING_TERMS = (("viscous", "viscous_per_s", "viscous b", "1/s"),
                  ("dry", "dry_rad_s2", "dry friction mu", "rad/s²"))
 
 
+def _quoted(d: dict) -> str:
+    """The damping figures people quote (and g from a given length), each with its error."""
+    fig = d.get("damping_figures") or {}
+    rows = []
+    for key, se_key, label, unit, spec in (
+            ("log_decrement", "log_decrement_se", "logarithmic decrement Λ = -δ T", "per period",
+             ".5g"),
+            ("damping_ratio", "damping_ratio_se", "damping ratio ζ = Λ / √(4π² + Λ²)", "",
+             ".5g"),
+            ("quality_factor", "quality_factor_se", "quality factor Q = 1 / (2ζ)", "", ".5g"),
+            ("tau_s", "tau_se_s", "decay time τ = -1 / δ", "s", ".5g"),
+            ("friction_rad_s2", None, "dry friction (torque per unit inertia)", "rad/s²",
+             ".5g"),
+            ("loss_per_half_swing_deg", None, "dry friction: amplitude lost per half swing",
+             "deg", ".4g")):
+        if key in fig:
+            rows.append((label, _pm(fig[key], fig.get(se_key) if se_key else None, spec), unit))
+    if d.get("g_m_s2") is not None:
+        rows.append((f"g from the length {fmt(d.get('length_m'))} m and T0",
+                     _pm(d["g_m_s2"], d.get("g_se_m_s2"), ".6g"), "m/s²"))
+    if not rows:
+        return "<p>No damping figures (no period and delta identified).</p>"
+    return _kv_table(rows, "quoted")
+
+
 def _damping(d: dict) -> str:
     dmp = d.get("damping")
     delta_grid = d.get("delta_at_amplitude") or []
@@ -532,6 +559,7 @@ def render_report(result, recording=None, truth=None, figures: bool = True,
         '<h2 id="s-summary">Summary</h2>', _summary(d),
         '<h2 id="s-table1">Table 1 - parameters for the prediction</h2>', _table1(d),
         '<h2 id="s-table2">Table 2 - identified parameters</h2>', _table2(d),
+        '<h2 id="s-figures-quoted">Damping figures and g</h2>', _quoted(d),
     ]
     if _improved(d) or any(k in d for k in ("period_model", "damping", "sensor",
                                             "uncertainties")):
