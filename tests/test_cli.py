@@ -9,9 +9,11 @@ Every simulation is seeded.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -23,6 +25,7 @@ import pytest
 from conftest import run_main, strict_json
 
 from pendulum_id.cli import main
+from pendulum_id.sim.simulate import SimulationConfig
 
 RADIUS = "0.42"
 SIM_ARGS = ["--duration", "25", "--noise", "0.03", "--seed", "7"]
@@ -639,3 +642,16 @@ def test_subprocess_usage_error_is_not_a_traceback(tmp_path):
                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and "usage:" in proc.stderr
+
+
+@pytest.mark.parametrize("command", ["simulate", "emulate"])
+def test_every_simulation_option_says_what_it_is(capsys, command):
+    """Each option's help gives its meaning (and unit), not only its default (issue 16)."""
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for f in dataclasses.fields(SimulationConfig):
+        flag = "--" + f.name.replace("_", "-")
+        m = re.search(re.escape(flag) + r"(?: X)? (.*?)\(default: ", out)
+        assert m and len(m.group(1).strip()) > 8, flag
+    assert "Release angle (deg)" in out and "Air drag (1/rad)" in out

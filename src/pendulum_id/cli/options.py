@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 
 from pendulum_id import api
 from pendulum_id.core.config import (
@@ -106,17 +107,37 @@ def add_output_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
 
 
+def field_help(cls: type) -> dict[str, str]:
+    """Each field's description from a numpydoc ``Parameters`` section (``a, b : type`` lines
+    share the text under them), for ``--help``."""
+    out: dict[str, str] = {}
+    names: list[str] = []
+    for line in (cls.__doc__ or "").splitlines():
+        head = re.match(r"^    (\w+(?:, \w+)*) : ", line)
+        if head:
+            names = head.group(1).split(", ")
+        elif names and line.startswith("        "):
+            for n in names:
+                out[n] = (out.get(n, "") + " " + line.strip()).strip()
+        elif not line.strip():
+            names = []
+    return out
+
+
 def add_simulation_options(p: argparse.ArgumentParser) -> None:
-    """One option per field of the simulator's configuration."""
+    """One option per field of the simulator's configuration, with its meaning and unit."""
     g = p.add_argument_group("simulation (defaults: the paper's laboratory pendulum)")
+    helps = field_help(SimulationConfig)
     for f in dataclasses.fields(SimulationConfig):
         flag = "--" + f.name.replace("_", "-")
+        text = helps.get(f.name, "").replace("%", "%%")
         if f.type in (bool, "bool"):
-            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default,
+                           help=f"{text} (default: %(default)s)")
         else:
             typ = int if f.type in (int, "int") else float
             g.add_argument(flag, type=typ, default=f.default, metavar="X",
-                           help=f"(default: {f.default})")
+                           help=f"{text} (default: {f.default})")
 
 
 def given_options(args: argparse.Namespace) -> dict[str, str]:
