@@ -655,3 +655,21 @@ def test_every_simulation_option_says_what_it_is(capsys, command):
         m = re.search(re.escape(flag) + r"(?: X)? (.*?)\(default: ", out)
         assert m and len(m.group(1).strip()) > 8, flag
     assert "Release angle (deg)" in out and "Air drag (1/rad)" in out
+
+
+def test_compare_reads_at_a_glance(tmp_path):
+    """No stop in the truth and none found reads 'none', not a 0.000 error; counts and
+    shares say what they count; --method is refused (issue 16)."""
+    rec, truth = tmp_path / "r.csv", tmp_path / "t.json"
+    assert run_main(["simulate", rec, "--truth", truth, "--duration", "30", "--noise", "0.03",
+                     "-q"])[0] == 0
+    rc, out, err = run_main(["compare", rec, "--radius", RADIUS, "--truth", truth])
+    assert rc == 0, err
+    rows = {line[:34].strip(): line[34:].split() for line in out.splitlines()[1:]}
+    assert rows["stop time error [s]"] == ["none", "none", "(no", "stop)"]
+    n_true = len(strict_json(truth)["turning_points"])
+    assert rows["amplitudes found (all sizes)"][-1] == str(n_true)
+    assert rows["share of amplitudes >= 5 deg found"] == ["1.000", "1.000"]
+    assert int(rows["amplitudes >= 5 deg found"][1]) == int(rows["amplitudes >= 5 deg found"][2])
+    rc, out, err = run_main(["compare", rec, "--radius", RADIUS, "--method", "paper"])
+    assert rc == 2 and "--method paper: compare runs every method" in err

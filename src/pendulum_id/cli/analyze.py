@@ -14,6 +14,7 @@ from pendulum_id.cli.options import (
     read_input,
     run_method,
 )
+from pendulum_id.core.errors import ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.plots import stage_plots
 from pendulum_id.io.sinks import StagedOutputs, angle_writer, format_tables, json_writer
@@ -62,6 +63,9 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """``pendulum-id compare REC``: every method for the data's kind, side by side."""
+    if args.method is not None:
+        raise ParameterError(f"--method {args.method}: compare runs every method for the kind "
+                             "of data side by side; leave --method out")
     rec = read_input(args)
     truth = None
     if args.truth:

@@ -131,10 +131,9 @@ def format_comparison(results: dict, truth=None) -> str:
     lines = [
         ("T average [s]", lambda d: d["period_s"]["average"], ".5f", None),
         ("delta average [1/s]", lambda d: d["delta_per_s"]["average"], ".6f", None),
-        ("amplitudes found", lambda d: len(d["amplitudes"]), "d",
-         first["amplitudes"]["true"] if truth else None),
-        ("periods identified", lambda d: len(d["periods"]), "d",
-         first["periods"]["true"] if truth else None),
+        ("amplitudes found (all sizes)", lambda d: len(d["amplitudes"]), "d",
+         len(truth.turning_points) if truth else None),
+        ("periods identified", lambda d: len(d["periods"]), "d", None),
         ("release [s]", lambda d: d["release_t"], ".3f", truth.release_t if truth else None),
         ("stop [s]", lambda d: d["stop_t"], ".3f", truth.stop_t if truth else None),
     ]
@@ -142,19 +141,29 @@ def format_comparison(results: dict, truth=None) -> str:
         rows.append(f"{label:34} " + " ".join(f"{f(get(dicts[m]), fmt):>12}" for m in names)
                     + (f" {f(t, fmt):>12}" if truth else ""))
     if truth:
+        big = first["amplitudes"]["true"]
+        rows.append(f"{'amplitudes >= 5 deg found':34} " + " ".join(
+            f"{scores[m]['amplitudes']['found']:>12d}" for m in names) + f" {big:>12d}")
         for label, key, sub, fmt in (
                 ("amplitude RMS error (>=5 deg) [deg]", "amplitudes", "rms_deg", ".4f"),
-                ("amplitudes found (>=5 deg)", "amplitudes", "found_fraction", ".3f"),
+                ("share of amplitudes >= 5 deg found", "amplitudes", "found_fraction", ".3f"),
                 ("median period error [%]", "periods", "median_rel_error", ".4f"),
                 ("average period error [%]", "periods", "average_rel_error", ".4f"),
                 ("average delta error [%]", "periods", "delta_rel_error", ".3f"),
                 ("angle RMS error [deg]", "angle", "rms_deg", ".3f"),
-                ("angle RMS error below 5 deg [deg]", "angle", "rms_small_deg", ".3f"),
-                ("stop time error [s]", "stop", "error_s", ".3f")):
+                ("angle RMS error below 5 deg [deg]", "angle", "rms_small_deg", ".3f")):
             vals = [scores[m][key][sub] for m in names]
             if "[%]" in label:
                 vals = [None if v is None else 100 * v for v in vals]
             rows.append(f"{label:34} " + " ".join(f"{f(v, fmt):>12}" for v in vals))
+
+        def stop_cell(st):             # no stop in the truth nor found: say so, not 0.000
+            if st["true_t"] is None:
+                return "none" if st["t"] is None else "invented"
+            return "missed" if st["t"] is None else f"{abs(st['t'] - st['true_t']):.3f}"
+        rows.append(f"{'stop time error [s]':34} " + " ".join(
+            f"{stop_cell(scores[m]['stop']):>12}" for m in names)
+            + (f" {'(no stop)':>12}" if truth.stop_t is None else ""))
         last = scores[names[-1]]["periods"]
         label = "true average period [s]"
         rows.append(f"{label:34} " + " ".join(f"{'':>12}" for _ in names[:-1])
