@@ -4,7 +4,7 @@ pass (the coarse pass) over the stream, then the joint fit and the result."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -123,7 +123,9 @@ class EomFitMethod(Method):
             coarse = self.coarse.finish()
             t, a_t, a_n = self.coarse.cleaned_samples()
             self._result = fit_result(t, a_t, a_n, coarse, self.coarse.cleaner.report,
-                                      self.config, self.source, self._t_first, self._t_last)
+                                      self.config, self.source, self._t_first, self._t_last,
+                                      notes=self.coarse.warnings,
+                                      mean_a_n=self.coarse.mean_a_n)
         return self._result
 
 
@@ -139,9 +141,15 @@ def coarse_config(config: AnalysisConfig) -> AnalysisConfig:
 
 def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
                cleaning: CleaningReport, config: AnalysisConfig, source: str,
-               t_start: float, t_end: float) -> Result:
+               t_start: float, t_end: float, notes: Sequence[str] = (),
+               mean_a_n: float | None = None) -> Result:
     """The joint fit over the cleaned samples ``t, a_t, a_n``, seeded by the coarse pass's
-    result, and the :class:`Result` from it (the paper's fields, and more)."""
+    result, and the :class:`Result` from it (the paper's fields, and more).
+
+    ``notes``: what the coarse pass noted on the data (not its own result's checks, which
+    :func:`~pendulum_id.methods.base.implausible` makes again on this result, with the
+    samples' ``mean_a_n``).
+    """
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g)
     state, rep = F.state, F.report
     noise_scale = slow_noise_ratio(F)
@@ -319,7 +327,6 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         predictions=predictions, course=course, cleaning=cleaning,
         tangential_sign=details["period_model"]["tangential_sign"],
         tangential_sign_source="physics", skipped_same_side=0,
-        warnings=[w for w in coarse.warnings if not w.startswith("delta = ")],
-        details=details, extra_events=events)
-    res.warnings += implausible(res)         # the coarse pass's a_n check is already in
+        warnings=list(notes), details=details, extra_events=events)
+    res.warnings += implausible(res, mean_a_n, config.g)
     return res

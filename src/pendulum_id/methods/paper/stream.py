@@ -335,7 +335,11 @@ class PaperMethod(Method):
             skipped_same_side=self.skipped_same_side,
             warnings=list(self.warnings),
         )
-        mean_a_n = self._a_n_sum / self._a_n_count if self._a_n_count else None
-        res.warnings += implausible(res, mean_a_n, self.config.g)
+        res.warnings += implausible(res, self.mean_a_n, self.config.g)
         return res
+
+    @property
+    def mean_a_n(self) -> float | None:
+        """The mean a_n of the cleaned samples so far (m/s^2), None before any."""
+        return self._a_n_sum / self._a_n_count if self._a_n_count else None
 
