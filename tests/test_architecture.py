@@ -4,6 +4,7 @@ numpy and scipy alone, and the subpackages keep to their layers."""
 from __future__ import annotations
 
 import ast
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -140,21 +141,24 @@ def test_layers():
             assert above(m, ("pendulum_id.core", "pendulum_id.methods")) == [], m
 
 
-def test_core_imports_with_numpy_and_scipy_alone():
-    """``import pendulum_id`` and an analysis load no optional dependency."""
-    code = (
-        "import sys\n"
-        "import pendulum_id\n"
-        "from pendulum_id.sim.simulate import SimulationConfig, simulate\n"
-        "rec, _ = simulate(SimulationConfig(duration=8.0, seed=1))\n"
-        "pendulum_id.analyze(rec, radius=0.42, method='paper')\n"
-        "bad = [m for m in ('matplotlib', 'pandas', 'serial', 'starlette', 'uvicorn', 'httpx')\n"
-        "       if m in sys.modules]\n"
-        "print(bad)\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+def loaded_after(code: str, modules: tuple[str, ...]) -> list[str]:
+    """Which of ``modules`` a fresh interpreter has loaded after running ``code``."""
+    probe = (code + "\nimport json, sys\n"
+             f"print(json.dumps([m for m in {modules!r} if m in sys.modules]))\n")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    return json.loads(proc.stdout)
+
+
+def test_core_imports_with_numpy_and_scipy_alone():
+    """``import pendulum_id`` and an analysis load no optional dependency."""
+    code = ("import pendulum_id\n"
+            "from pendulum_id.sim.simulate import SimulationConfig, simulate\n"
+            "rec, _ = simulate(SimulationConfig(duration=8.0, seed=1))\n"
+            "pendulum_id.analyze(rec, radius=0.42, method='paper')")
+    optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "httpx")
+    assert loaded_after(code, optional) == []
 
 
 #: what a function may import for itself: the optional dependencies, scipy.signal (0.6 s to
@@ -184,10 +188,5 @@ def test_imports_inside_functions_only_for_optional_dependencies():
 
 
 def test_the_command_line_starts_without_optional_dependencies():
-    code = ("import sys\nimport pendulum_id.cli\n"
-            "print([m for m in ('matplotlib', 'pandas', 'serial', 'starlette', 'uvicorn',\n"
-            "                   'scipy.signal') if m in sys.modules])\n")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == "[]"
+    optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal")
+    assert loaded_after("import pendulum_id.cli", optional) == []

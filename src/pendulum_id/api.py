@@ -147,7 +147,8 @@ def recording_kind(recording: Recording) -> str:
 
 
 def method_for(recording: Recording, config: AnalysisConfig,
-               given: Iterable[str] | Mapping[str, str] = ()) -> Method:
+               given: Iterable[str] | Mapping[str, str] = (),
+               source: str | None = None) -> Method:
     """The method that analyses ``recording`` with ``config`` (routed by the data's kind).
 
     Parameters
@@ -157,10 +158,12 @@ def method_for(recording: Recording, config: AnalysisConfig,
         ``config.method``: a method name or ``"improved"``, the best one for the kind.
     given : names of the settings the user gave (or a mapping to how they were given, such
         as ``{"q_t": "--q-t"}``); one the method cannot honour raises ParameterError.
+    source : str, optional
+        A name for the data in the result (default: the recording's ``meta["source"]``).
     """
     return make_method(config, kind=recording_kind(recording),
-                       source=str(recording.meta.get("source", "")), given=given,
-                       meta=recording.meta)
+                       source=str(recording.meta.get("source", "")) if source is None else source,
+                       given=given, meta=recording.meta)
 
 
 def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None = None,

@@ -42,7 +42,7 @@ from pendulum_id.live.session import (
     format_value,
     run_session,
 )
-from pendulum_id.methods import check_options, method_class
+from pendulum_id.methods import make_method
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 from pendulum_id.web.live import LiveView
 
@@ -171,11 +171,8 @@ def cmd_live(args: argparse.Namespace) -> int:
     def make_config(rate: float) -> AnalysisConfig:
         return analysis_config(args, rate)
 
-    config = make_config(args.rate or NOMINAL_RATE)     # bad analysis options fail here
-    if config.method == "improved" and config.radius is None:
-        raise ParameterError("live: the improved method needs the sensor's distance from the "
-                             "pivot: give --radius M (or use --method paper)")
-    check_options(method_class(config.method, "specific_force"), given)
+    # bad analysis options (and the improved method without a radius) fail here
+    make_method(make_config(args.rate or NOMINAL_RATE), "specific_force", given=given)
     cal = load_calibration(args.calibration) if args.calibration else None
     view = None
     if getattr(args, "web", None):                  # the browser view (pendulum_id.web.live)

@@ -46,8 +46,13 @@ _PHYPHOX = [
 ]
 
 
+def sniff_delimiter(header: str) -> str | None:
+    """The first of ``,``, ``;``, tab found in a header line; None means whitespace."""
+    return next((d for d in (",", ";", "\t") if d in header), None)
+
+
 def _fields(line: str) -> list[str]:
-    d = next((c for c in (",", ";", "\t") if c in line), None)
+    d = sniff_delimiter(line)
     parts = line.split(d) if d else line.split()
     return [p.strip().strip("\"'").strip() for p in parts]
 
@@ -99,7 +104,7 @@ def parse_pauses(text: str) -> list[float]:
     out = []
     lines = text.splitlines()
     header = lines[0] if lines else ""
-    d = next((c for c in (",", ";", "\t") if c in header), None)    # the header has no number
+    d = sniff_delimiter(header)             # the header has no number: a comma is a delimiter
     for line in lines[1:]:
         f = [p.strip().strip("\"'") for p in (line.split(d) if d else line.split())]
         if len(f) >= 2 and f[0].upper() in ("START", "PAUSE"):
@@ -132,7 +137,7 @@ def read_xyz(text: str, name: str, info: dict, path: Path | None = None,
     numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
                 if ln.strip() and not ln.lstrip().startswith("#")]
     header = numbered[0][1]
-    d = next((c for c in (",", ";", "\t") if c in header), None)
+    d = sniff_delimiter(header)
     comma = d in (";", "\t")               # phyphox offers a decimal comma with these
     ncol = len(_fields(header))
     rows, linenos = [], []

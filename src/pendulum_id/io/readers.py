@@ -48,6 +48,7 @@ from pendulum_id.core.validation import check_rate, shorten
 from pendulum_id.io.kinds import (  # phone, IMU formats
     parse_pauses,
     read_xyz,
+    sniff_delimiter,
     sniff_format,
 )
 from pendulum_id.io.timing import repair_time
@@ -121,7 +122,7 @@ def _read_export(path: Path, name: str) -> tuple[str, str, list[float]]:
     The data file is the CSV whose header a phone format recognises (the first in name
     order); the run boundaries come from ``time.csv`` (or ``meta/time.csv``).
     """
-    members: dict[str, callable] = {}
+    members: dict[str, Callable[[], bytes]] = {}
     if path.is_dir():
         for p in sorted(path.rglob("*.csv")):
             members[str(p.relative_to(path))] = p.read_bytes
@@ -177,11 +178,6 @@ def _normalize(name: str) -> str:
     s = name.strip().strip(_QUOTES).strip()
     s = _UNIT.sub("", s).strip().strip(_QUOTES).strip()
     return s.lower()
-
-
-def _sniff_delimiter(header: str) -> str | None:
-    """The first of ``,``, ``;``, tab found in the header line; None means whitespace."""
-    return next((d for d in (",", ";", "\t") if d in header), None)
 
 
 def _split_header(header: str, delimiter: str | None) -> list[str]:
@@ -344,7 +340,7 @@ def _open_table(text: str, name: str, columns: str | Sequence[str] | None) -> _T
         raise InputError(f"{name}: file is empty" if not text.strip()
                          else f"{name}: no header line (only comments)")
     header = lines[h].strip()
-    delimiter = _sniff_delimiter(header)
+    delimiter = sniff_delimiter(header)
     names = _split_header(header, delimiter)
     if all(_is_number(f) for f in names):
         raise InputError(f"{name}:{h + 1}: no header line: the first line holds numbers; "

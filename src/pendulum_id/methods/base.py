@@ -23,6 +23,7 @@ import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import ParameterError
+from pendulum_id.core.physics import STANDARD_GRAVITY
 from pendulum_id.core.result import Course, Result
 
 __all__ = ["KINDS", "COMMON_OPTIONS", "Method", "Status", "check_options", "implausible",
@@ -112,7 +113,7 @@ PERIOD_SCATTER = 0.25
 
 
 def implausible(result: Result, mean_a_n: float | None = None,
-                g: float = 9.80665) -> list[str]:
+                g: float = STANDARD_GRAVITY) -> list[str]:
     """What a person would call absurd in ``result``: warnings to carry with it.
 
     - delta > 0 over the periods: the swing would grow, which no free pendulum does;

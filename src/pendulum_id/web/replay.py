@@ -93,8 +93,8 @@ class Replay:
         self.wait_for_client = wait_for_client
         self.tick = tick
         self.source = source or str(recording.meta.get("source", ""))
-        self.given = given
-        method_for(recording, config, given)        # a bad option fails before serving
+        # made here, so a bad option fails before serving; fed from the start by run()
+        self._method = method_for(recording, config, given, source=self.source)
         self.analyzer: Method | None = None
         self.rows_published = 0                 # course rows sent to the pages
         self.result = None
@@ -116,8 +116,7 @@ class Replay:
                   duration_s=duration, t_start=float(t[0]) if n else 0.0,
                   radius_m=self.config.radius, method=self.config.method,
                   sample_rate_hz=self.config.sample_rate)
-        an = self.analyzer = method_for(self.recording, self.config, self.given)
-        an.source = self.source
+        an = self.analyzer = self._method
         loop = asyncio.get_running_loop()
         start = loop.time()
         i = 0

@@ -373,9 +373,8 @@ def within_data(state: FitState, t_first: float, t_last: float,
     lo, hi = w.t0 - 0.6 * half, w.t0 + 0.6 * half
     ok = (lo >= t_first) & (hi <= t_last)
     if samples is not None and len(samples.t) > 1:
-        period = 2.0 * math.pi / math.sqrt(state.w02)
-        for k in np.flatnonzero(np.diff(samples.t) > period):
-            ok &= ~((samples.t[k] < hi) & (samples.t[k + 1] > lo))
+        for start, end in long_gaps(samples.t, 2.0 * math.pi / math.sqrt(state.w02), 1.0):
+            ok &= ~((start < hi) & (end > lo))
     return ok
 
 
