@@ -21,6 +21,7 @@ import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, ParameterError
+from pendulum_id.core.progress import Progress
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.result import Result
 from pendulum_id.io.kinds import apply_kind, orient_normal
@@ -170,7 +171,7 @@ def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None
             method: str = "improved", config: AnalysisConfig | None = None,
             rate: float | None = None, kind: str | None = None, gravity: str | None = None,
             axes: str | None = None, t_start: float | None = None, t_end: float | None = None,
-            **options: Any) -> Result:
+            progress: Progress | None = None, **options: Any) -> Result:
     """Identify the oscillation in ``source``.
 
     Parameters
@@ -189,6 +190,9 @@ def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None
         given.
     rate, kind, gravity, axes, t_start, t_end
         See :func:`load`.
+    progress : callable, optional
+        Called as ``progress(done, total)`` while the analysis runs (the samples fed, then
+        the stages of the method's final work), e.g. to draw a progress bar.
     **options
         Further :class:`~pendulum_id.core.config.AnalysisConfig` fields
         (``mode1_threshold_deg``, ``tangential_sign``, ``decimation``, ...). One the chosen
@@ -229,4 +233,4 @@ def analyze(source: str | os.PathLike | Recording | Any, *, radius: float | None
         config = AnalysisConfig(sample_rate=rec.sample_rate, radius=radius, method=method,
                                 **options)
         given = list(options)
-    return method_for(rec, config, given=given).run(rec.t, rec.a_t, rec.a_n)
+    return method_for(rec, config, given=given).run(rec.t, rec.a_t, rec.a_n, progress=progress)

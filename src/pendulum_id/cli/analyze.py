@@ -14,7 +14,9 @@ from pendulum_id.cli.options import (
     read_input,
     run_method,
 )
+from pendulum_id.cli.progress import command_bar
 from pendulum_id.core.errors import ParameterError
+from pendulum_id.core.progress import span
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.plots import stage_plots
 from pendulum_id.io.sinks import StagedOutputs, angle_writer, format_tables, json_writer
@@ -31,6 +33,10 @@ from pendulum_id.sim.simulate import (
 )
 
 
+#: The share of an ``analyze`` run's work the analysis takes (the rest: writing the outputs).
+ANALYSIS_SHARE = 0.9
+
+
 def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
     """Analyse ``rec`` with the options of ``args`` and write every output asked for (all of
     them, or none); print the tables unless ``--quiet``."""
@@ -39,14 +45,18 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
         print(f"detected: format {rec.meta.get('format')}, kind {api.recording_kind(rec)} "
               f"({rec.meta.get('kind_source')}), tangential {ax['tangential_label']}, "
               f"radial {ax.get('radial_label', '-')} ({ax['source']})")
-    result = run_method(rec, args, name)
-    with StagedOutputs() as out:              # all the outputs, or none of them
-        if args.json:
-            out.add(args.json, json_writer(result.to_dict()))
-        if args.angle_out:
-            out.add(args.angle_out, angle_writer(result.course))
-        if getattr(args, "plots", None):
-            stage_plots(out, result, args.plots, getattr(args, "truth", None), rec)
+    with command_bar(args, f"{args.command} {name}") as bar:
+        result = run_method(rec, args, name, progress=span(bar.follow, 0.0, ANALYSIS_SHARE))
+        with StagedOutputs() as out:          # all the outputs, or none of them
+            if args.json:
+                out.add(args.json, json_writer(result.to_dict()))
+            if args.angle_out:
+                bar.update(0.5 * (1.0 + ANALYSIS_SHARE))
+                out.add(args.angle_out, angle_writer(result.course))
+            if getattr(args, "plots", None):
+                bar.update(0.5 * (1.0 + ANALYSIS_SHARE))
+                stage_plots(out, result, args.plots, getattr(args, "truth", None), rec)
+        bar.update(1.0)
     if not args.quiet:
         if result.method == "freeswing":
             print(format_summary(result))
@@ -97,11 +107,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``pendulum-id simulate OUT.csv``: a simulated recording (and its truth)."""
     fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(SimulationConfig)}
-    rec, truth = simulate(SimulationConfig(**fields))
-    with StagedOutputs() as out:              # the recording and its truth, or neither
-        out.add(args.output, csv_writer(rec, counts=args.counts))
-        if args.truth:
-            out.add(args.truth, truth_writer(truth))
+    # the shares of the work: the motion, the CSV file, the truth's JSON (the slowest)
+    motion, written = (0.4, 0.55) if args.truth else (0.75, 1.0)
+    with command_bar(args, f"simulate {args.output}") as bar:
+        rec, truth = simulate(SimulationConfig(**fields), progress=span(bar.follow, 0, motion))
+        with StagedOutputs() as out:          # the recording and its truth, or neither
+            bar.update(motion)
+            out.add(args.output, csv_writer(rec, counts=args.counts))
+            bar.update(written)
+            if args.truth:
+                out.add(args.truth, truth_writer(truth))
+        bar.update(1.0)
     if not args.quiet:
         print(f"{args.output}: {len(rec)} samples, {rec.duration:.2f} s at "
               f"{rec.sample_rate:.3f} Hz, {len(truth.turning_points)} turning points"

@@ -21,6 +21,7 @@ from pendulum_id.core.config import (
     KalmanConfig,
 )
 from pendulum_id.core.errors import NoSwingError, ParameterError
+from pendulum_id.core.progress import Progress
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_nonnegative
 from pendulum_id.io.readers import FORMATS, XYZ_FORMATS
@@ -186,11 +187,13 @@ def make_method(rec: Recording, args: argparse.Namespace, name: str,
     return api.method_for(rec, config, given_options(args))
 
 
-def run_method(rec: Recording, args: argparse.Namespace, name: str, method: str | None = None):
-    """Analyse ``rec`` as the options say; a missing swing names the recording."""
+def run_method(rec: Recording, args: argparse.Namespace, name: str, method: str | None = None,
+               progress: Progress | None = None):
+    """Analyse ``rec`` as the options say; a missing swing names the recording.
+    ``progress(done, total)`` follows the analysis."""
     m = make_method(rec, args, name, method)
     try:
-        return m.run(rec.t, rec.a_t, rec.a_n)
+        return m.run(rec.t, rec.a_t, rec.a_n, progress=progress)
     except NoSwingError as exc:
         raise NoSwingError(f"no swing found in {name}: {exc}") from None
 

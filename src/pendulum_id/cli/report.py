@@ -13,12 +13,18 @@ from pendulum_id.cli.options import (
     read_input,
     run_method,
 )
+from pendulum_id.cli.progress import command_bar
 from pendulum_id.core.errors import ParameterError
+from pendulum_id.core.progress import span
 from pendulum_id.io.report import write_report
 from pendulum_id.sim.simulate import load_truth
 from pendulum_id.web.app import bind_socket, create_app, parse_address, serve, url_of
 from pendulum_id.web.hub import Hub
 from pendulum_id.web.replay import Replay
+
+
+#: The share of a report's work the analysis takes (the rest: drawing the figures).
+ANALYSIS_SHARE = 0.8
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -27,9 +33,12 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.truth:
         truth = load_truth(args.truth)          # a bad truth file fails before any work
     rec = read_input(args)
-    result = run_method(rec, args, args.recording)
-    path = write_report(result, args.output, recording=rec, truth=truth,
-                        figures=not args.no_figures)
+    with command_bar(args, f"report {args.recording}") as bar:
+        share = 1.0 if args.no_figures else ANALYSIS_SHARE
+        result = run_method(rec, args, args.recording, progress=span(bar.follow, 0.0, share))
+        path = write_report(result, args.output, recording=rec, truth=truth,
+                            figures=not args.no_figures)
+        bar.update(1.0)
     if not args.quiet:
         print(f"{path}: report of {args.recording} written")
     return 0

@@ -24,6 +24,7 @@ import numpy as np
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import ParameterError
 from pendulum_id.core.physics import STANDARD_GRAVITY
+from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.result import Course, Result
 
 __all__ = ["KINDS", "COMMON_OPTIONS", "Method", "Status", "check_options", "implausible",
@@ -82,6 +83,11 @@ class Method:
     options: ClassVar[frozenset[str]] = frozenset()
     #: what the method does, one line (``--help`` and error messages)
     summary: ClassVar[str] = ""
+    #: the share of :meth:`run`'s work that :meth:`finish` takes (the rest is feeding), for
+    #: the progress it reports
+    finish_share: ClassVar[float] = 0.0
+    #: samples per block that :meth:`run` feeds (the result does not depend on it)
+    run_block: ClassVar[int] = 1 << 16
 
     def __init__(self, config: AnalysisConfig, source: str = "",
                  meta: Mapping[str, Any] | None = None) -> None:
@@ -94,18 +100,41 @@ class Method:
         """Process one block of samples; returns the angle course rows it produced."""
         raise NotImplementedError
 
-    def finish(self) -> Result:
-        """End of the stream: flush and return the result (the same on a second call)."""
+    def finish(self, progress: Progress | None = None) -> Result:
+        """End of the stream: flush and return the result (the same on a second call).
+
+        ``progress(done, total)``, if given, follows the work done at the end of the stream.
+        """
         raise NotImplementedError
 
     def status(self) -> Status:
         """A snapshot of what the method knows so far."""
         return Status()
 
-    def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Result:
-        """Batch use: feed the arrays as one block and finish."""
-        self.feed(t, a_t, a_n)
-        return self.finish()
+    def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+            progress: Progress | None = None) -> Result:
+        """Batch use: feed the arrays (in blocks of :attr:`run_block` samples) and finish.
+
+        Parameters
+        ----------
+        t, a_t, a_n : ndarray
+            The samples (s, m/s^2, m/s^2).
+        progress : callable, optional
+            Called as ``progress(done, total)`` as the work proceeds: the samples fed, then
+            the stages of :meth:`finish` (their share is :attr:`finish_share`).
+
+        Returns
+        -------
+        Result
+        """
+        n, block = len(t), self.run_block
+        feeding = span(progress, 0.0, 1.0 - self.finish_share)
+        for i in range(0, max(n, 1), block):
+            self.feed(t[i:i + block], a_t[i:i + block], a_n[i:i + block])
+            report(feeding, min(i + block, n), max(n, 1))
+        result = self.finish(progress=span(progress, 1.0 - self.finish_share, 1.0))
+        report(progress, 1.0)
+        return result
 
 
 #: Periods scattering by more than this (relative) are flagged by :func:`implausible`.

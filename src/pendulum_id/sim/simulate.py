@@ -31,6 +31,7 @@ from scipy.integrate import solve_ivp
 from pendulum_id.core import physics
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import ADIS_COUNTS_PER_G, ADIS_RANGE_G, STANDARD_GRAVITY
+from pendulum_id.core.progress import Progress, report
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_int, check_nonnegative, check_positive
 from pendulum_id.io.sinks import atomic_write
@@ -223,7 +224,7 @@ class Motion(NamedTuple):
 
 
 def solve_motion(config: SimulationConfig, t: ArrayLike,
-                 t_end: float | None = None) -> Motion:
+                 t_end: float | None = None, progress: Progress | None = None) -> Motion:
     """Integrate the pendulum and evaluate phi, phi', phi'' at the instants ``t``.
 
     Parameters
@@ -235,6 +236,8 @@ def solve_motion(config: SimulationConfig, t: ArrayLike,
         Instants (s), any order.
     t_end : float, optional
         End of the integration; default max(config.duration, max(t)).
+    progress : callable, optional
+        ``progress(done, total)``: the seconds integrated of those to integrate.
 
     Returns
     -------
@@ -267,6 +270,7 @@ def solve_motion(config: SimulationConfig, t: ArrayLike,
         stop_t = t0
     max_step = 2.0 * math.pi / math.sqrt(w0sq) / 8.0   # never step over a turning point
     while stop_t is None and t0 < t_end:
+        report(progress, t0, t_end)
         def rhs(_t: float, y: np.ndarray, s: float = s) -> list[float]:
             p, w = y
             return [w, -w0sq * math.sin(p) - c2 * w - q * w * abs(w) - d * s]
@@ -474,13 +478,16 @@ def _increasing(t: np.ndarray, gap: float) -> np.ndarray:
     return np.maximum.accumulate(np.sort(t) - k) + k
 
 
-def simulate(config: SimulationConfig | None = None) -> tuple[Recording, Truth]:
+def simulate(config: SimulationConfig | None = None,
+             progress: Progress | None = None) -> tuple[Recording, Truth]:
     """Simulate a recording of the pendulum and the sensor.
 
     Parameters
     ----------
     config : SimulationConfig, optional
         Default: ``SimulationConfig()`` (the paper's pendulum, noise-free).
+    progress : callable, optional
+        ``progress(done, total)`` while the motion is integrated (most of the work).
 
     Returns
     -------
@@ -510,7 +517,8 @@ def simulate(config: SimulationConfig | None = None) -> tuple[Recording, Truth]:
         t_true = np.sort(t_true + r_jit.normal(0.0, cfg.jitter, n))
     t_rep = t_true + (r_ts.normal(0.0, cfg.timestamp_error, n) if cfg.timestamp_error > 0
                       else 0.0)
-    motion = solve_motion(cfg, t_true, t_end=max(cfg.duration, float(t_true[-1])))
+    motion = solve_motion(cfg, t_true, t_end=max(cfg.duration, float(t_true[-1])),
+                          progress=progress)
 
     # True specific force a_t = r phi'' + g sin phi, a_n = r phi'^2 + g cos phi (docs/design.md §2).
     a_t, a_n = physics.specific_force(motion.phi, motion.omega, motion.epsilon, cfg.radius, g)

@@ -21,6 +21,7 @@ import numpy as np
 
 from pendulum_id.core import physics
 from pendulum_id.core.errors import NoSwingError
+from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.methods.eomfit.damping import DampingFit, fit_damping, half_swing_loss
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
@@ -50,6 +51,14 @@ RAW_AROUND_RELEASE = 0.05
 LAW_TOLERANCE = math.radians(0.005)
 #: At most this many rounds of identifying the damping law and fitting with it.
 LAW_ROUNDS = 4
+#: The share of :func:`fit_recording`'s work each stage reports as (the first fits, the
+#: repairs of the chain, the full fit, the rounds of the damping law), for its progress: on
+#: a 10-minute recording the stages before the law took 7 % of the time, its first two rounds
+#: the rest (a third round found the law standing).
+STAGES = {"first": (0.0, 0.02), "second": (0.02, 0.03), "repair": (0.03, 0.06),
+          "full": (0.06, 0.1), "law": (0.1, 1.0)}
+#: The share of the law's span each of its rounds reports as.
+LAW_ROUND_SHARES = (0.45, 0.4, 0.1, 0.05)
 #: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
 WINDOW = 0.75
 
@@ -182,8 +191,13 @@ def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: flo
 
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
                   radius: float, coarse, g: float = physics.STANDARD_GRAVITY,
-                  law: DampingLaw | None = None) -> ImprovedFit:
-    """Run steps 2-4 on cleaned samples, given the coarse (paper) result."""
+                  law: DampingLaw | None = None,
+                  progress: Progress | None = None) -> ImprovedFit:
+    """Run steps 2-4 on cleaned samples, given the coarse (paper) result.
+
+    ``progress(done, total)``, if given, follows the fits (each stage a fixed share, from the
+    time the stages take on long recordings).
+    """
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
@@ -219,17 +233,22 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     law = law or DampingLaw(viscous=-delta)
     state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, radius,
                      g, rests, sigma)
-    state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
+    state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
+                     progress=span(progress, *STAGES["first"]))
     state.sigma = residual_sigma(rep, samples, state)
-    state, rep = fit(state, samples, max_iter=3, fit_sensor=False)
-    for _ in range(4):                      # mend the chain where a window went astray
+    state, rep = fit(state, samples, max_iter=3, fit_sensor=False,
+                     progress=span(progress, *STAGES["second"]))
+    lo, hi = STAGES["repair"]
+    for i in range(4):                      # mend the chain where a window went astray
         state, n_bad = repair_chain(state, rep)
         if not n_bad:
             break
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
-        state, rep = fit(state, samples, max_iter=6, fit_sensor=False)
+        state, rep = fit(state, samples, max_iter=6, fit_sensor=False,
+                         progress=span(progress, lo + (hi - lo) * i / 4,
+                                       lo + (hi - lo) * (i + 1) / 4))
     state = trim_tail(state, rep)           # windows past the end of the visible swing
-    state, rep = fit(state, samples, max_iter=30)
+    state, rep = fit(state, samples, max_iter=30, progress=span(progress, *STAGES["full"]))
     state.sigma = residual_sigma(rep, samples, state)
     inside = (float(t[0]), float(t[-1]))
     damping = None
@@ -242,7 +261,11 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         # oscillation, only by the pendulum's nonlinearity), and a wrong law bends the gains
         # and amplitudes along it by several percent, which later rounds undo only slowly.
         sensor0, windows0 = state.sensor, state.windows
-        for _ in range(LAW_ROUNDS):
+        lo, hi = STAGES["law"]
+        edges = np.cumsum((0.0,) + LAW_ROUND_SHARES)
+        for i in range(LAW_ROUNDS):
+            stage = span(progress, lo + (hi - lo) * float(edges[min(i, len(edges) - 2)]),
+                         lo + (hi - lo) * float(edges[min(i + 1, len(edges) - 1)]))
             sig = significant(state, rep) & within_data(state, *inside)
             new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
@@ -258,25 +281,32 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             window = 0.5 if strong_dry(state.law, state.w02) else None
             state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02),
                                         release_t, window)
-            state, rep = fit(state, samples, max_iter=15)
-            state, rep = mend_chain(state, rep, samples, release_t, window)
+            state, rep = fit(state, samples, max_iter=15, progress=span(stage, 0.0, 0.5))
+            state, rep = mend_chain(state, rep, samples, release_t, window,
+                                    progress=span(stage, 0.5, 1.0))
     else:
-        state, rep = mend_chain(state, rep, samples, release_t, None)
+        state, rep = mend_chain(state, rep, samples, release_t, None,
+                                progress=span(progress, STAGES["law"][0], 1.0))
+    report(progress, 1.0)
     return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
-               window: float | None, rounds: int = 2) -> tuple[FitState, FitReport]:
+               window: float | None, rounds: int = 2,
+               progress: Progress | None = None) -> tuple[FitState, FitReport]:
     """Windows that went astray in the last fit (:func:`repair_chain`) restarted where the
-    window before predicts them, and the fit again."""
-    for _ in range(rounds):
+    window before predicts them, and the fit again (``progress``: each round its share)."""
+    for i in range(rounds):
         repaired, n_bad = repair_chain(state, rep)
+        report(progress, i + 0.3, rounds)   # the repair predicts every window: slow too
         if not n_bad:
             break
         state = repaired
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
-        state, rep = fit(state, samples, max_iter=10)
+        state, rep = fit(state, samples, max_iter=10,
+                         progress=span(progress, (i + 0.3) / rounds, (i + 1) / rounds))
+    report(progress, 1.0)
     return state, rep
 
 

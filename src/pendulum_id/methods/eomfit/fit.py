@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from pendulum_id.core.physics import STANDARD_GRAVITY
+from pendulum_id.core.progress import Progress, report
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwings,
@@ -495,13 +496,16 @@ def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
 
 
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
-        fit_w02: bool = True, tol: float = 1e-7) -> tuple[FitState, FitReport]:
+        fit_w02: bool = True, tol: float = 1e-7,
+        progress: Progress | None = None) -> tuple[FitState, FitReport]:
     """Levenberg-Marquardt over the windows' A_k, t_k and the globals.
 
     Parameters
     ----------
     fit_sensor, fit_w02 : bool
         Whether the sensor model and omega0^2 are estimated (else held where they are).
+    progress : callable, optional
+        ``progress(iteration, max_iter)`` after each iteration (and ``(1, 1)`` at the end).
     """
     lam = 1e-4
     free = np.ones(N_GLOBAL, bool)
@@ -558,6 +562,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         if not improved or rel < tol:
             converged = True
             break
+        report(progress, it, max_iter)
     # uncertainties at the solution (no damping)
     c0, U, C, gl, V, gg, rms, _ = acc
     _, rest = _rest_terms(state)
@@ -577,5 +582,5 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)
     se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))
-    report = FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
-    return state, report
+    report(progress, 1.0)
+    return state, FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)

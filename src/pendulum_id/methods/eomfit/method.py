@@ -12,6 +12,7 @@ import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
 from pendulum_id.core.errors import NoSwingError, ParameterError
+from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.records import (
     MODE0,
     MODE1,
@@ -51,6 +52,9 @@ from pendulum_id.methods.paper.stream import PaperMethod
 
 __all__ = ["EomFitMethod", "coarse_config", "fit_result"]
 
+#: The share of :func:`fit_result`'s work the fit takes (the rest: the refit after a stop).
+FIT_SHARE = 0.92
+
 
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
              se: np.ndarray) -> tuple[float | None, float | None]:
@@ -87,6 +91,7 @@ class EomFitMethod(Method):
     kinds = ("specific_force",)
     options = frozenset({"tangential_sign", "mode1_threshold_deg", "spike_threshold",
                          "range_g"})
+    finish_share = 0.97                 # the coarse pass is quick, the fit is not
     summary = ("the improved method fits the equation of motion to the raw samples (no "
                "Kalman filter, no decimation); give --method paper for the paper's stages")
 
@@ -115,8 +120,9 @@ class EomFitMethod(Method):
         """The coarse pass's snapshot (the fit runs at the end)."""
         return self.coarse.status()
 
-    def finish(self) -> Result:
-        """Finish the coarse pass and fit the model to the cleaned samples."""
+    def finish(self, progress: Progress | None = None) -> Result:
+        """Finish the coarse pass and fit the model to the cleaned samples (``progress``
+        follows the fits)."""
         if self._result is None:
             if self._t_first is None:
                 raise NoSwingError("no samples")
@@ -125,7 +131,8 @@ class EomFitMethod(Method):
             self._result = fit_result(t, a_t, a_n, coarse, self.coarse.cleaner.report,
                                       self.config, self.source, self._t_first, self._t_last,
                                       notes=self.coarse.warnings,
-                                      mean_a_n=self.coarse.mean_a_n)
+                                      mean_a_n=self.coarse.mean_a_n, progress=progress)
+        report(progress, 1.0)
         return self._result
 
 
@@ -142,15 +149,16 @@ def coarse_config(config: AnalysisConfig) -> AnalysisConfig:
 def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
                cleaning: CleaningReport, config: AnalysisConfig, source: str,
                t_start: float, t_end: float, notes: Sequence[str] = (),
-               mean_a_n: float | None = None) -> Result:
+               mean_a_n: float | None = None, progress: Progress | None = None) -> Result:
     """The joint fit over the cleaned samples ``t, a_t, a_n``, seeded by the coarse pass's
     result, and the :class:`Result` from it (the paper's fields, and more).
 
     ``notes``: what the coarse pass noted on the data (not its own result's checks, which
     :func:`~pendulum_id.methods.base.implausible` makes again on this result, with the
-    samples' ``mean_a_n``).
+    samples' ``mean_a_n``). ``progress(done, total)`` follows the fits.
     """
-    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g)
+    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g,
+                      progress=span(progress, 0.0, FIT_SHARE))
     state, rep = F.state, F.report
     noise_scale = slow_noise_ratio(F)
     rep.se_local = rep.se_local * noise_scale
@@ -161,7 +169,8 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     inside = within_data(F.state, F.t_first, F.t_last, F.samples)
     last, stop_t, stop_angle = find_stop(F, sig & inside)
     if stop_t is not None:
-        F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale)
+        F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale,
+                             progress=span(progress, FIT_SHARE, 1.0))
         state, rep = F.state, F.report
         win = state.windows
         sig = significant(state, rep)

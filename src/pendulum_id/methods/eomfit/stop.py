@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from pendulum_id.core import physics
+from pendulum_id.core.progress import Progress
 from pendulum_id.methods.eomfit.chain import (
     ImprovedFit,
     data_end,
@@ -248,9 +249,10 @@ def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
 
 
 def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
-                     noise_scale: float) -> ImprovedFit:
+                     noise_scale: float, progress: Progress | None = None) -> ImprovedFit:
     """The swing stopped at ``stop_t``: drop the windows after it, let the rest that follows
-    calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit.
+    calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit
+    (``progress`` follows the fit).
     """
     state = F.state
     w = state.windows
@@ -266,7 +268,7 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
     win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
     new = FitState(win, state.w02, state.sensor, state.law, state.radius, state.g, rests,
                    state.sigma)
-    new, rep = fit(new, F.samples, max_iter=15)
+    new, rep = fit(new, F.samples, max_iter=15, progress=progress)
     rep.se_local = rep.se_local * noise_scale
     rep.se_global = rep.se_global * noise_scale
     return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping)

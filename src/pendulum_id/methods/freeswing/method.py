@@ -11,6 +11,7 @@ import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
+from pendulum_id.core.progress import Progress, report
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status
@@ -64,8 +65,9 @@ class FreeSwingMethod(Method):
         return Status(state="swinging", turning_points=len(self._result.turning_points),
                       amplitude_deg=math.degrees(last.angle), amplitude_t=last.t)
 
-    def finish(self) -> Result:
-        """Find the free-swing segments and analyse them (the same on a second call)."""
+    def finish(self, progress: Progress | None = None) -> Result:
+        """Find the free-swing segments and analyse them (the same on a second call;
+        ``progress`` is told the end only)."""
         if self._result is None:
             t, a_t, a_n = (np.concatenate([b[i] for b in self._blocks]) if self._blocks
                            else np.empty(0) for i in range(3))
@@ -78,4 +80,5 @@ class FreeSwingMethod(Method):
             rec = Recording(t, a_t, a_n, self.config.sample_rate, meta)
             self._result = analyze_freeswing(rec, config=self.config)
             self.course.extend(self._result.course)
+        report(progress, 1.0)
         return self._result

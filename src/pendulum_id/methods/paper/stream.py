@@ -18,6 +18,7 @@ import numpy as np
 from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
+from pendulum_id.core.progress import Progress, report
 from pendulum_id.core.records import BottomPassage
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
@@ -125,8 +126,9 @@ class PaperMethod(Method):
         return tuple(np.concatenate([b[i] for b in self._kept]) if self._kept
                      else np.empty(0) for i in range(3))
 
-    def finish(self) -> Result:
-        """End of the stream: flush the stages and return the result."""
+    def finish(self, progress: Progress | None = None) -> Result:
+        """End of the stream: flush the stages and return the result (``progress``: see
+        :meth:`Method.finish`; the flush is quick, so it is only told the end)."""
         if not self._finished:
             self._finished = True
             self._process(*self._clean(*self.cleaner.finish()))
@@ -135,6 +137,7 @@ class PaperMethod(Method):
                 pending, self._minima = self._minima, []
                 for e in pending:
                     self._turning_point(e)
+        report(progress, 1.0)
         return self.result()
 
     def _process(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
