@@ -43,6 +43,7 @@ class Refs(HTMLParser):
         self.urls: list[str] = []
         self.tags: set[str] = set()
         self.tables: dict[str, list[list[str]]] = {}
+        self.captions: dict[str, str] = {}      # table id -> its <caption>
         self._table: str | None = None
         self._cell: list[str] | None = None
 
@@ -59,15 +60,22 @@ class Refs(HTMLParser):
             self.tables[self._table].append([])
         elif tag in ("td", "th") and self._table:
             self._cell = []
+        elif tag == "caption" and self._table:
+            self._caption: list[str] | None = []
 
     def handle_endtag(self, tag):
-        if tag in ("td", "th") and self._cell is not None and self._table:
+        if tag == "caption" and self._table and getattr(self, "_caption", None) is not None:
+            self.captions[self._table] = "".join(self._caption).strip()
+            self._caption = None
+        elif tag in ("td", "th") and self._cell is not None and self._table:
             self.tables[self._table][-1].append("".join(self._cell).strip())
             self._cell = None
         elif tag == "table":
             self._table = None
 
     def handle_data(self, data):
+        if getattr(self, "_caption", None) is not None:
+            self._caption.append(data)
         if self._cell is not None:
             self._cell.append(data)
 
@@ -171,7 +179,10 @@ def test_report_command_on_a_simulated_recording(sim, results, capsys, method):
     assert cleaning["gaps"] == str(c["gaps"]["count"])
     settings = {row[0]: row[1] for row in refs.tables["settings"]}
     assert settings["radius"] == "0.42" and settings["method"] == method
-    assert settings["kalman.q_t"] == format(d["settings"]["kalman"]["q_t"], ".6g")
+    if method == "paper":
+        assert settings["kalman.q_t"] == format(d["settings"]["kalman"]["q_t"], ".6g")
+    else:
+        assert not [k for k in settings if k.startswith("kalman") or k.startswith("decim")]
     assert len(refs.tables["data-amplitudes"]) == len(d["amplitudes"]) + 1
     assert "Against the simulator" in html
     assert "Further results" not in html       # every key of the result has its section
@@ -330,3 +341,88 @@ def test_report_quotes_the_damping_figures_and_g(tmp_path):
         assert label in section, label
     assert f"{d['damping_figures']['quality_factor']:.5g}" in section
     assert f"{d['g_m_s2']:.6g}" in section
+
+
+# ----------------------------------------------------------------------------- issue 16
+
+
+@pytest.fixture(scope="module")
+def near_centre():
+    """A sensor close to the centre of oscillation (r = 0.5 m, L_eq = 0.52 m): released at
+    -30 deg, the rest reads a_t = g sin(-30 deg) = -4.9 m/s^2 while the swing spans only
+    g sin(phi) (1 - r/L_eq), about +-0.2 m/s^2. Short and still swinging at its end."""
+    cfg = SimulationConfig(phi0_deg=-30.0, radius=0.5, length_eq=0.52, duration=14.0,
+                           hold=2.0, noise=0.02, seed=4)
+    rec, _ = simulate(cfg)
+    return rec, {m: analyze(rec, radius=0.5, method=m) for m in METHODS}
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_fig6_scales_a_t_on_the_swing_not_the_rest(near_centre, method):
+    from pendulum_id.io.plots import fig_accelerations, tangential_limits
+    rec, res = near_centre
+    d = res[method].to_dict()
+    fig = fig_accelerations(d, rec, 9.80665, res[method].course)
+    lo, hi = fig.axes[0].get_ylim()
+    after = rec.a_t[rec.t > d["release_t"]]
+    before = rec.a_t[rec.t < d["release_t"] - 0.1]
+    assert before.mean() == pytest.approx(-4.9, abs=0.1)          # the rest is far below
+    assert after.min() > -1.0 and after.max() < 1.0
+    assert -1.2 < lo < after.min() + 0.1 and after.max() - 0.1 < hi < 1.2   # the swing fills it
+    assert hi - lo < 0.35 * (after.max() - before.mean())
+    assert tangential_limits(d, rec) == (pytest.approx(lo), pytest.approx(hi), True)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert any("off the scale" in t and "-4.9" in t for t in texts), texts
+    html = render_report(res[method], recording=rec)
+    assert "the rest before the release lies beyond it and is clipped" in html
+
+
+def test_fig6_unclipped_when_the_rest_is_within_the_swing():
+    from pendulum_id.io.plots import fig_accelerations, tangential_limits
+    # far outside the centre of oscillation (r = 0.9 m, L_eq = 0.35 m) a turning point reads
+    # a_t = g sin(phi) (1 - r/L_eq), 1.6 times the rest's g sin(phi)
+    rec, _ = simulate(SimulationConfig(phi0_deg=-20.0, radius=0.9, length_eq=0.35,
+                                       duration=12.0, noise=0.02, seed=5))
+    res = analyze(rec, radius=0.9, method="paper")
+    d = res.to_dict()
+    lo, hi, clipped = tangential_limits(d, rec)
+    rest = rec.a_t[rec.t < d["release_t"]]
+    assert not clipped and lo < rest.min() and rest.max() < hi
+    fig = fig_accelerations(d, rec, 9.80665)
+    assert fig.axes[0].get_ylim() == (pytest.approx(lo), pytest.approx(hi))
+    assert not fig.axes[0].texts
+    assert "is clipped" not in render_report(res, recording=rec)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_tables_have_captions_units_and_only_the_methods_settings(near_centre, method):
+    res = near_centre[1][method]
+    d = res.to_dict()
+    assert d["stop_t"] is None                                    # still swinging at the end
+    html = render_report(res, figures=False)
+    refs = parse(html)
+    assert "not reached s" not in html
+    summary = kv(refs, "summary")
+    assert summary["stop"] == ["not reached", ""]
+    if method == "improved":
+        assert refs.captions["period-at-amplitude"].startswith("The period T(A)")
+        assert refs.captions["delta-at-amplitude"].startswith("The damping delta(A)")
+    settings = kv(refs, "settings")
+    units = {k: v[1] for k, v in settings.items()}
+    assert units["sample_rate"] == "Hz" and units["radius"] == "m" and units["g"] == "m/s²"
+    assert units["mode1_threshold_deg"] == "deg" and units["spike_threshold"] == "m/s²"
+    assert units["range_g"] == "g"
+    from pendulum_id.io.report import SETTING_UNITS
+    choices = {"method", "tangential_sign", "decimation_mode", "side_rule"}
+    for key, unit in units.items():          # every numeric setting has its unit
+        assert key in SETTING_UNITS, key
+        assert unit or key in choices, key
+    kalman = [k for k in settings if k.startswith("kalman.")]
+    paper_only = {"decimation", "decimation_mode", "hysteresis_min", "rest_tolerance",
+                  "stop_factor", "side_rule"}
+    if method == "paper":
+        assert len(kalman) == 5 and units["kalman.q_t"] == "(m/s²)² per sample"
+        assert paper_only <= set(settings) and units["decimation"] == "samples"
+    else:
+        assert kalman == [] and not paper_only & set(settings)
+        assert "Kalman filter and decimation are the paper method" in html

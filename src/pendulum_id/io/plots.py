@@ -248,6 +248,45 @@ def _zero_crossings(course) -> np.ndarray:
     return t[i] + w * (t[i + 1] - t[i])
 
 
+#: Fig. 6 scales a_t on these percentiles of the swing (a spike does not set the scale) ...
+SWING_PERCENTILES = (0.1, 99.9)
+#: ... widened by this share of their span on each side.
+SWING_MARGIN = 0.08
+
+
+def tangential_limits(d: dict, recording) -> tuple[float, float, bool]:
+    """Fig. 6's a_t axis: limits from the swing after the release, and whether the rest
+    before the release lies outside them (it is then clipped, and the figure says so).
+
+    The rest before a release at 30 deg reads a_t = -4.9 m/s^2 where a swing of a sensor near
+    the centre of oscillation spans +-0.4 m/s^2: scaled on all samples, the swing would be a
+    flat line.
+
+    Returns
+    -------
+    lo, hi : float
+        The axis limits (m/s^2).
+    clipped : bool
+        True if samples before the release fall outside them.
+    """
+    t = np.asarray(recording.t, dtype=float)
+    a = np.asarray(recording.a_t, dtype=float)
+    release = d.get("release_t")
+    swing = np.isfinite(a)
+    if isinstance(release, (int, float)) and math.isfinite(release):
+        after = swing & (t > release)
+        if after.sum() >= 10:
+            swing = after
+    if not swing.any():
+        return -1.0, 1.0, False
+    lo, hi = np.percentile(a[swing], SWING_PERCENTILES)
+    pad = max(SWING_MARGIN * (hi - lo), 1e-3)
+    lo, hi = float(lo - pad), float(hi + pad)
+    rest = a[np.isfinite(a) & ~swing]
+    clipped = bool(len(rest) and ((rest < lo) | (rest > hi)).any())
+    return lo, hi, clipped
+
+
 def fig_accelerations(d: dict, recording, g: float, course=None) -> Any:
     """Paper Fig. 6: a_t and a_n with the turning points and bottom passages marked.
 
@@ -289,6 +328,13 @@ def fig_accelerations(d: dict, recording, g: float, course=None) -> Any:
                   label=label_n)
         ax_t.plot(tb, np.interp(tb, t, recording.a_t), "^", ms=4, color="tab:green",
                   label=label_t)
+    lo, hi, clipped = tangential_limits(d, recording)
+    ax_t.set_ylim(lo, hi)
+    if clipped:
+        rest = np.asarray(recording.a_t, dtype=float)[t <= d["release_t"]]
+        ax_t.text(0.01, 0.03, f"a_t scaled on the swing: the rest before the release "
+                  f"(a_t ≈ {np.median(rest):.2f} m/s²) is off the scale",
+                  transform=ax_t.transAxes, fontsize=8, color="0.3")
     ax_t.set_ylabel("a_t [m/s²]")
     ax_n.set_ylabel("a_n [m/s²]")
     ax_n.set_xlabel("t [s]")

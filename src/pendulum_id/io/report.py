@@ -23,8 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from pendulum_id.core import __version__
-from pendulum_id.io.plots import render_figures
+from pendulum_id.io.plots import render_figures, tangential_limits
 from pendulum_id.io.sinks import atomic_write
+from pendulum_id.methods import KINDS, methods_for
+from pendulum_id.methods.base import COMMON_OPTIONS
 from pendulum_id.sim.evaluate import compare_with_truth
 from pendulum_id.sim.simulate import load_truth
 
@@ -48,7 +50,8 @@ FIGURE_CAPTIONS = {
     "fig8_amplitudes": "Amplitude envelopes, measured vs predicted (paper Fig. 8).",
     "fig9_prediction_error": "Absolute prediction error per period, eq. 6 (paper Fig. 9).",
     "fig10_relative_error": "Relative prediction error (paper Fig. 10).",
-    "parameters": "Period T and damping delta over time, with error bars.",
+    "parameters": "Period T and damping delta over time: single periods (dots) and the means "
+                  "of 5 periods per side with ±1 std.",
 }
 FIGURE_CAPTIONS_IMPROVED = {
     "fig6_accelerations": "Accelerations a_t and a_n with the fitted model (the sensor model "
@@ -123,8 +126,9 @@ def _kv_table(rows: Iterable[tuple[str, str, str]], table_id: str = "") -> str:
 
 
 def _list_table(items: list[Mapping], columns: list[tuple[str, str, str]] | None = None,
-                table_id: str = "") -> str:
-    """A table of a list of dicts; ``columns`` = (key, header, format spec), default all keys."""
+                table_id: str = "", caption: str = "") -> str:
+    """A table of a list of dicts; ``columns`` = (key, header, format spec), default all keys;
+    ``caption``: what the table shows (plain text)."""
     if columns is None:
         keys: list[str] = []
         for it in items:
@@ -141,7 +145,8 @@ def _list_table(items: list[Mapping], columns: list[tuple[str, str, str]] | None
         body.append("<tr>" + "".join(cells) + "</tr>")
     more = (f'<p class="meta">{len(items) - MAX_ROWS} more rows left out '
             "(all are in the JSON output).</p>" if len(items) > MAX_ROWS else "")
-    return f"<table{ident}><tr>{head}</tr>{''.join(body)}</table>{more}"
+    cap = f"<caption>{_esc(caption)}</caption>" if caption else ""
+    return f"<table{ident}>{cap}<tr>{head}</tr>{''.join(body)}</table>{more}"
 
 
 def _cell(v: Any, spec: str = ".6g") -> str:
@@ -189,8 +194,8 @@ def _summary(d: dict) -> str:
         ("time span", f"{fmt(d.get('t_start'), '.3f')} … {fmt(d.get('t_end'), '.3f')}", "s"),
         ("release", fmt(d.get("release_t"), ".3f"), "s"),
         ("static angle before release", fmt(d.get("static_angle_deg"), ".3f"), "deg"),
-        ("stop", fmt(d.get("stop_t"), ".3f") if d.get("stop_t") is not None
-         else "not reached", "s"),
+        ("stop", fmt(d.get("stop_t"), ".3f"), "s") if d.get("stop_t") is not None
+        else ("stop", "not reached", ""),
         ("resting angle after the stop", fmt(d.get("stop_angle_deg"), ".3f"), "deg"),
         ("amplitudes", fmt(len(d.get("amplitudes") or [])), ""),
         ("same-side periods", fmt(len(d.get("periods") or [])), ""),
@@ -357,7 +362,10 @@ def _period_model(d: dict) -> str:
     grid = pm.get("period_at_amplitude") or []
     if grid:
         out += _list_table(grid, [("amplitude_deg", "amplitude [deg]", ".4g"),
-                                  ("period_s", "T(A) [s]", ".6f")], "period-at-amplitude")
+                                  ("period_s", "T(A) [s]", ".6f")], "period-at-amplitude",
+                           caption="The period T(A) of the fitted pendulum at amplitude A "
+                                   "(T(A) = 4 K(sin²(A/2)) / omega0, undamped), up to the "
+                                   "largest amplitude measured.")
     return out
 
 
@@ -424,7 +432,10 @@ def _damping(d: dict) -> str:
     if delta_grid:
         out += _list_table(delta_grid, [("amplitude_deg", "amplitude [deg]", ".4g"),
                                         ("delta_per_s", "delta(A) [1/s]", ".6f")],
-                           "delta-at-amplitude")
+                           "delta-at-amplitude",
+                           caption="The damping delta(A) of the fitted damping law at "
+                                   "amplitude A (the paper's sign: negative for a decaying "
+                                   "swing), up to the largest amplitude measured.")
     return out
 
 
@@ -510,6 +521,36 @@ def _uncertainties(d: dict) -> str:
     return "".join(out)
 
 
+#: The unit of every analysis setting (``AnalysisConfig``, flattened); "" for a choice.
+SETTING_UNITS = {
+    "sample_rate": "Hz", "radius": "m", "method": "", "g": "m/s²", "tangential_sign": "",
+    "mode1_threshold_deg": "deg", "decimation": "samples", "decimation_mode": "",
+    "kalman.q_t": "(m/s²)² per sample", "kalman.q_n": "(m/s²)² per sample",
+    "kalman.r_t": "(m/s²)²", "kalman.r_n": "(m/s²)²", "kalman.p0": "(m/s²)²",
+    "spike_threshold": "m/s²", "range_g": "g", "hysteresis_min": "m/s²",
+    "rest_tolerance": "m/s²", "stop_factor": "× noise level", "side_rule": "", "length": "m",
+}
+
+
+def used_settings(d: dict) -> list[tuple[str, Any]]:
+    """The settings (flattened) the result's method uses: the common ones and its own
+    (``Method.options``), so the improved method's report lists no Kalman filter."""
+    settings = _flatten(d.get("settings") or {})
+    classes = {c.name: c for kind in KINDS for c in methods_for(kind).values()}
+    cls = classes.get(str(d.get("method")))
+    if cls is None:                         # a method this version does not know: all
+        return settings
+    used = COMMON_OPTIONS | cls.options
+    return [(k, v) for k, v in settings if k.split(".")[0] in used]
+
+
+def _settings(d: dict) -> str:
+    rows = [(k, _cell(v), SETTING_UNITS.get(k, "")) for k, v in used_settings(d)]
+    note = ('<p class="meta">The settings the method uses (the paper\'s Kalman filter and '
+            "decimation are the paper method\'s only).</p>" if _improved(d) else "")
+    return note + _kv_table(rows, "settings")
+
+
 def _with_se(items: list[Mapping], values: Any, key: str) -> list[Mapping]:
     """``items`` with ``values[i]`` added under ``key`` when there is one per item."""
     if not isinstance(values, list) or len(values) != len(items):
@@ -517,12 +558,19 @@ def _with_se(items: list[Mapping], values: Any, key: str) -> list[Mapping]:
     return [{**it, key: v} for it, v in zip(items, values)]
 
 
-def _figures(figures: Mapping[str, bytes], improved: bool = False) -> str:
+#: Added to Fig. 6's caption when the rest before the release is off its a_t scale.
+CLIPPED_REST = (" The a_t axis is scaled on the swing after the release; the rest before the "
+                "release lies beyond it and is clipped.")
+
+
+def _figures(figures: Mapping[str, bytes], improved: bool = False,
+             notes: Mapping[str, str] | None = None) -> str:
     parts = []
     captions = FIGURE_CAPTIONS_IMPROVED if improved else FIGURE_CAPTIONS
     for name, png in figures.items():
         b64 = base64.b64encode(png).decode("ascii")
-        cap = captions.get(name) or FIGURE_CAPTIONS.get(name, name)
+        cap = (captions.get(name) or FIGURE_CAPTIONS.get(name, name)) + \
+            (notes or {}).get(name, "")
         parts.append(f'<figure id="{_esc(name)}"><img alt="{_esc(cap)}" '
                      f'src="data:image/png;base64,{b64}"><figcaption>{_esc(cap)}</figcaption>'
                      "</figure>")
@@ -580,9 +628,12 @@ def render_report(result, recording=None, truth=None, figures: bool = True,
         sec += ['<h2 id="s-truth">Against the simulator\'s truth</h2>',
                 f"<pre>{_esc(compare_with_truth(result, truth))}</pre>"]
     if figures:
+        notes = {}
+        if recording is not None and len(recording.t) and tangential_limits(d, recording)[2]:
+            notes["fig6_accelerations"] = CLIPPED_REST
         sec += ['<h2 id="s-figures">Figures</h2>',
                 _figures(render_figures(result, truth=truth, recording=recording),
-                         improved=_improved(d))]
+                         improved=_improved(d), notes=notes)]
     other = {k: v for k, v in d.items() if k not in KNOWN_KEYS}
     if other:
         sec.append('<h2 id="s-further">Further results</h2>')
@@ -619,9 +670,7 @@ def render_report(result, recording=None, truth=None, figures: bool = True,
             continue                            # the improved method has none
         sec.append(f"<details><summary>{_esc(label)} ({len(items)})</summary>"
                    f"{_list_table(items, cols, 'data-' + key)}</details>")
-    settings = d.get("settings") or {}
-    sec += ['<h2 id="s-settings">Settings</h2>',
-            _kv_table(((k, _cell(v), "") for k, v in _flatten(settings)), "settings")]
+    sec += ['<h2 id="s-settings">Settings</h2>', _settings(d)]
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{_esc(title)}</title><meta name=\"viewport\" "
             "content=\"width=device-width, initial-scale=1\">"
