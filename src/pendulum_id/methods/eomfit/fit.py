@@ -527,7 +527,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             V = V + v
             gg = gg + g2
         improved = False
-        for _ in range(8):
+        for trial_no in range(8):
             Ud = U + lam * np.einsum("kii->ki", U)[..., None] * np.eye(2) + 1e-12 * np.eye(2)
             Ui = np.linalg.inv(Ud)
             S = V + lam * np.diag(np.diag(V)) - np.einsum("kia,kij,kjb->ab", C, Ui, C)
@@ -547,6 +547,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 lam *= 10
                 continue
             acc_new = _accumulate(trial, samples)
+            # each trial step is a pass over every window: a long fit moves on with them
+            report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
