@@ -404,6 +404,7 @@ def test_tables_have_captions_units_and_only_the_methods_settings(near_centre, m
     assert "not reached s" not in html
     summary = kv(refs, "summary")
     assert summary["stop"] == ["not reached", ""]
+    assert summary["resting angle after the stop"] == ["–", ""]     # no unit without a value
     if method == "improved":
         assert refs.captions["period-at-amplitude"].startswith("The period T(A)")
         assert refs.captions["delta-at-amplitude"].startswith("The damping delta(A)")
@@ -416,7 +417,7 @@ def test_tables_have_captions_units_and_only_the_methods_settings(near_centre, m
     choices = {"method", "tangential_sign", "decimation_mode", "side_rule"}
     for key, unit in units.items():          # every numeric setting has its unit
         assert key in SETTING_UNITS, key
-        assert unit or key in choices, key
+        assert unit or key in choices or settings[key][0] == "–", key
     kalman = [k for k in settings if k.startswith("kalman.")]
     paper_only = {"decimation", "decimation_mode", "hysteresis_min", "rest_tolerance",
                   "stop_factor", "side_rule"}

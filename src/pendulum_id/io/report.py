@@ -118,10 +118,12 @@ def fmt(x: Any, spec: str = ".6g") -> str:
 
 
 def _kv_table(rows: Iterable[tuple[str, str, str]], table_id: str = "") -> str:
-    """A key / value / unit table; the values are already HTML."""
+    """A key / value / unit table; the values are already HTML. A missing value (a dash)
+    shows no unit."""
     ident = f' id="{_esc(table_id)}"' if table_id else ""
-    body = "".join(f'<tr><th class="k">{_esc(k)}</th><td>{v}</td><td class="k">{_esc(u)}</td>'
-                   f"</tr>" for k, v, u in rows)
+    body = "".join(f'<tr><th class="k">{_esc(k)}</th><td>{v}</td>'
+                   f'<td class="k">{_esc(u if v != fmt(None) else "")}</td></tr>'
+                   for k, v, u in rows)
     return f"<table{ident}>{body}</table>"
 
 
