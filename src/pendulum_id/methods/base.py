@@ -53,6 +53,14 @@ class Status:
     delta_per_s: float | None = None
     released_t: float | None = None
     stop_t: float | None = None
+    # the course's own latest turning point and the model it follows from there (the course
+    # predicted from it): phi = A exp(delta tau) cos(omega1 tau), tau = t - t_turn. None
+    # where the course is no such model (no course yet, mode 0). In mode 2 this is not the
+    # last measured amplitude: the course keeps to the parameters frozen in Table 1.
+    course_turn_t: float | None = None
+    course_turn_deg: float | None = None
+    course_omega1_rad_s: float | None = None
+    course_delta_per_s: float | None = None
 
     def to_dict(self) -> dict:
         """The snapshot as plain data (the live status and the page's state)."""

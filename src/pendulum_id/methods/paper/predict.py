@@ -63,6 +63,21 @@ class Predictor:
         self.anchor, self.params = tp, params
         self._pending = physics.predicted_next_amplitude(tp.angle, params.period, params.delta)
 
+    def last_turn(self, t_now: float) -> TurningPoint | None:
+        """The course's latest turning point at or before ``t_now`` (None in mode 0).
+
+        The course keeps to its model between amplitudes (in mode 2 until the stop), so this
+        is the anchor, or the model's own extreme a number of half periods after it:
+        (t_m + k pi/omega1, phi_m (-1)^k exp(delta k pi/omega1)). The model from there is the
+        model from the anchor.
+        """
+        if self.anchor is None or self.mode == MODE0:
+            return None
+        half = math.pi / self.params.omega1
+        k = max(0, math.floor((t_now - self.anchor.t) / half))
+        return TurningPoint(self.anchor.t + k * half,
+                            self.anchor.angle * (-1) ** k * math.exp(self.params.delta * k * half))
+
     def course(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted phi, phi', phi'' at times ``t`` (NaN in mode 0)."""
         t = np.asarray(t, dtype=float)

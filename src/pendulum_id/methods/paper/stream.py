@@ -103,6 +103,7 @@ class PaperMethod(Method):
         self._minima: list = []             # minima waiting for the a_t polarity
         self._t_first: float | None = None
         self._t_last: float | None = None
+        self._row_t: float | None = None    # the time of the last course row
         self._finished = False
 
     # -- feeding --------------------------------------------------------------------------
@@ -156,6 +157,8 @@ class PaperMethod(Method):
             else:
                 rows[i:, 1:] = (self.stop.angle, 0.0, 0.0, STOPPED)
                 i = len(dt)
+        if len(dt):
+            self._row_t = float(dt[-1])
         out = Course.from_rows(rows)
         self.course.extend(out)
         return out
@@ -295,10 +298,15 @@ class PaperMethod(Method):
         self.bottom_passages.append(BottomPassage(ext.t, omega, ext.a_n))
 
     def status(self) -> Status:
-        """The last amplitude, the moving averages of T, omega1, delta, and the state."""
+        """The last amplitude, the moving averages of T, omega1, delta, the state, and the
+        course's latest turning point with the model it follows (its last row's time, or the
+        stop's)."""
         tps = self.identifier.turning_points
         params = self.identifier.moving_average()
         last = tps[-1] if tps else None
+        pr = self.predictor
+        t_ref = self.stop.t if self.stop is not None else self._row_t
+        turn = pr.last_turn(t_ref) if t_ref is not None else None
         return Status(
             state=self._state, turning_points=len(tps),
             amplitude_deg=math.degrees(last.angle) if last else None,
@@ -307,7 +315,11 @@ class PaperMethod(Method):
             omega1_rad_s=params.omega1 if params else None,
             delta_per_s=params.delta if params else None,
             released_t=self.release.t if self.release else None,
-            stop_t=self.stop.t if self.stop else None)
+            stop_t=self.stop.t if self.stop else None,
+            course_turn_t=turn.t if turn else None,
+            course_turn_deg=math.degrees(turn.angle) if turn else None,
+            course_omega1_rad_s=pr.params.omega1 if turn else None,
+            course_delta_per_s=pr.params.delta if turn else None)
 
     # -- result ------------------------------------------------------------------------------
     def result(self) -> Result:
