@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import signal
 import subprocess
@@ -262,6 +263,105 @@ def test_app_serves_page_assets_and_streams(swing, analysed, method):
         assert done["T0_s"] == pytest.approx(d["period_model"]["T0_s"], rel=1e-12)
         assert done["T0_s"] < done["period_s"]   # a finite amplitude swings slower
         assert done["damping_law"] == d["damping"]["law"]
+
+
+# ----------------------------------------------------------------------------- marks and ghost
+
+@pytest.fixture(scope="module")
+def fading():
+    """A swing that fades into the paper's mode 2: released at -16 deg, 30 s, 0.05 1/s; the
+    last amplitudes are measured by arccos of a noisy a_n (coarse), the course keeps to the
+    parameters frozen in Table 1 (here the measured last amplitude was 4.1 deg where the
+    course turned at 3.2 deg)."""
+    rec, _ = simulate(SimulationConfig(phi0_deg=-16.0, hold=1.0, duration=30.0, viscous=0.05,
+                                       noise=0.03, seed=11))
+    return rec
+
+
+def ghost_at(m: dict, t: float) -> float:
+    """The predicted course of a data message at time t, as the page draws it (app.js)."""
+    tau = t - m["course_turn_t"]
+    return (m["course_turn_deg"] * math.exp(m["course_delta_per_s"] * tau)
+            * math.cos(m["course_omega1_rad_s"] * tau))
+
+
+def course_extreme(t: np.ndarray, phi: np.ndarray, near: float) -> tuple[float, float]:
+    """(t, phi) of the drawn course's largest |phi| within 0.1 s of ``near``."""
+    w = np.flatnonzero(np.abs(t - near) <= 0.1)
+    assert len(w) >= 5 and np.all(np.isfinite(phi[w])), f"no course drawn around {near}"
+    k = w[np.argmax(np.abs(phi[w]))]
+    return float(t[k]), float(phi[k])
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_end_of_replay_mark_and_ghost_lie_on_the_drawn_course(fading, method):
+    """What /ws sends at the end of a replay (issue 16): the last amplitude mark is the drawn
+    course's own turning point (angle within 0.02 deg, time within a row), and the predicted
+    course starts at the course's angle at that moment (within 0.01 deg)."""
+    from websockets.sync.client import connect
+    rec = fading
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method=method)
+    hub = Hub()
+    with running(create_app(hub, Replay(rec, config, hub, speed=400.0))) as url:
+        with connect(_ws_url(url), open_timeout=5) as ws:
+            points, data, done = [], [], None
+            while done is None:
+                m = json.loads(ws.recv(timeout=10))
+                if m.get("event") == "done":
+                    done = m
+                elif "event" not in m:
+                    points += m.get("trail", []) + [[m["t"], m["phi_deg"], m["mode"]]]
+                    data.append(m)
+    t = np.array([p[0] for p in points])
+    phi = np.array([np.nan if p[1] is None else p[1] for p in points])
+    assert np.all(np.diff(t) > 0) and t[-1] > 29.9
+    last = data[-1]
+    assert last["mode"] == 2                      # faded below 10 deg: frozen parameters
+    assert 29.9 - 1.3 < last["course_turn_t"] <= last["t"]   # within the last period
+    te, pe = course_extreme(t, phi, last["course_turn_t"])
+    assert last["course_turn_deg"] == pytest.approx(pe, abs=0.02)
+    assert last["course_turn_t"] == pytest.approx(te, abs=0.021)    # rows ~20 ms apart
+    assert ghost_at(last, last["t"]) == pytest.approx(last["phi_deg"], abs=0.01)
+    # the measured amplitude stays on the panel: the final one at the end
+    assert done["amplitude_deg"] is not None and last["amplitude_deg"] is not None
+
+
+@pytest.mark.parametrize("rec_name", ["swing", "fading"])
+def test_every_block_sends_a_mark_and_ghost_of_its_course(request, rec_name):
+    """The paper's course fed 10 samples at a time (one row, as a replay at speed 1 does):
+    after every block the message's ghost starts at the row's angle (0.01 deg), and its mark
+    is the drawn course's turning point - in mode 2 within 0.03 deg; in mode 1 within the
+    prediction error of that amplitude (eq. 6) + 0.03 deg, since the rows up to its detection
+    came from the prediction made at the amplitude before."""
+    from pendulum_id.methods import make_method
+    from pendulum_id.web.hub import analyzer_state
+    rec = request.getfixturevalue(rec_name)
+    an = make_method(AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS,
+                                    method="paper"))
+    pts, last = [], []
+    for k in range(0, len(rec.t), 10):
+        rows = an.feed(rec.t[k:k + 10], rec.a_t[k:k + 10], rec.a_n[k:k + 10])
+        msgs = course_messages(rows.rows, analyzer_state(an))
+        pts += [(m["t"], np.nan if m["phi_deg"] is None else m["phi_deg"]) for m in msgs]
+        if msgs and msgs[-1]["mode"] in (1, 2):
+            last.append(msgs[-1])
+    t, phi = np.array(pts).T
+    errors = {round(p.t, 6): abs(math.degrees(p.error)) for p in an.predictor.predictions}
+    assert len(last) > 0.8 * (len(t) - np.sum(t < 4.0))   # modes 1/2 from ~4 s on
+    checked = {1: 0, 2: 0}
+    for m in last:
+        assert ghost_at(m, m["t"]) == pytest.approx(m["phi_deg"], abs=0.01), m
+        turn = m["course_turn_t"]
+        assert turn <= m["t"] + 1e-4             # (t is sent to 0.1 ms)
+        w = np.abs(t - turn) <= 0.1
+        if turn + 0.1 > m["t"] or not np.all(np.isfinite(phi[w])):
+            continue                    # the course around it not drawn (yet, or mode 0)
+        _, pe = course_extreme(t, phi, turn)
+        measured = round(m["amplitude_t"], 6) == round(turn, 6)
+        slack = errors.get(round(turn, 6), 0.0) if measured else 0.0
+        assert abs(m["course_turn_deg"] - pe) <= slack + 0.03, (m, pe, slack)
+        checked[m["mode"]] += 1
+    assert checked[1] > 100 and (checked[2] > 100) == (rec_name == "fading")
 
 
 def test_cross_site_websocket_is_refused():

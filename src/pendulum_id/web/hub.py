@@ -5,9 +5,16 @@ Pure Python (no web framework), so drivers and tests can use it without Starlett
 A data message is one row of the angle course with the parameters known at that moment::
 
     {"t": s, "phi_deg": deg, "omega_rad_s": rad/s, "mode": int, "amplitude_deg": deg,
-     "period_s": s, "delta_per_s": 1/s, "amplitude_t": s, "omega1_rad_s": rad/s}
+     "period_s": s, "delta_per_s": 1/s, "amplitude_t": s, "omega1_rad_s": rad/s,
+     "course_turn_t": s, "course_turn_deg": deg, "course_omega1_rad_s": rad/s,
+     "course_delta_per_s": 1/s}
 
-(undefined values are null). Control messages carry an ``"event"`` key: ``hello`` (what is
+(undefined values are null). ``amplitude_*`` and the moving averages are what the method
+measured (the panel); ``course_*`` is the course's own latest turning point and the model it
+follows from there (:class:`~pendulum_id.methods.base.Status`): the page marks that point on
+the chart and draws the predicted course from it, so both lie on the course it draws, whichever
+method made the course (in the paper's mode 2 the course keeps to the frozen Table 1
+parameters, not the amplitudes measured since). Control messages carry an ``"event"`` key: ``hello`` (what is
 shown), ``history`` (the recent course for a page that connects late), ``note`` (a line for the
 status, e.g. while the improved method fits the recording after the stream) and ``done`` (the
 final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
@@ -47,11 +54,20 @@ def _num(x: Any, digits: int = 5) -> float | None:
 
 def analyzer_state(method: Any) -> dict:
     """The parameters a method knows so far (:meth:`Method.status`), rounded for the page:
-    the last measured amplitude (and its time) and the moving averages of T, omega1, delta."""
-    st = method.status()
-    return {"amplitude_deg": _num(st.amplitude_deg, 4), "amplitude_t": _num(st.amplitude_t, 4),
-            "period_s": _num(st.period_s, 6), "omega1_rad_s": _num(st.omega1_rad_s, 6),
-            "delta_per_s": _num(st.delta_per_s, 6)}
+    the last measured amplitude (and its time), the moving averages of T, omega1, delta, and
+    the course's latest turning point with the model it follows."""
+    return state_of(method.status().to_dict())
+
+
+#: The parameters of a method's status that go with every data message.
+STATE_KEYS = ("amplitude_deg", "amplitude_t", "period_s", "omega1_rad_s", "delta_per_s",
+              "course_turn_t", "course_turn_deg", "course_omega1_rad_s", "course_delta_per_s")
+
+
+def state_of(status: Mapping[str, Any]) -> dict:
+    """The :data:`STATE_KEYS` of a status dict, rounded (6 digits: the model's time and
+    angle must evaluate to the course's row within 1e-3 deg over seconds)."""
+    return {k: _num(status.get(k), 6) for k in STATE_KEYS}
 
 
 def course_messages(rows: Any, state: Mapping[str, Any]) -> list[dict]:

@@ -15,10 +15,7 @@ import time
 from typing import Any
 
 from pendulum_id.web.app import BackgroundServer, bind_socket, create_app, parse_address
-from pendulum_id.web.hub import Hub, _num, course_messages, result_summary
-
-#: The parameters taken from the session's status into every message.
-STATE_KEYS = ("amplitude_deg", "amplitude_t", "period_s", "omega1_rad_s", "delta_per_s")
+from pendulum_id.web.hub import Hub, course_messages, result_summary, state_of
 
 
 def _method_of(session: Any) -> str | None:
@@ -62,7 +59,7 @@ class LiveView:
             self.source = source
         if source != self.source:
             return
-        state = {k: _num(status.get(k), 6) for k in STATE_KEYS}
+        state = state_of(status)
         self.hub.publish_threadsafe(course_messages(rows, state))
 
     def close(self, session: Any = None, linger: float = 0.3) -> None:

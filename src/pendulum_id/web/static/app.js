@@ -108,22 +108,31 @@
   }, 250);
 
   // ------------------------------------------------------------------ the model
-  // The course predicted from the last amplitude: phi = A exp(delta tau) cos(omega1 tau).
-  function predicted(m, t) {
+  // The course's own latest turning point (course_turn_t, course_turn_deg) and the model it
+  // follows from there, phi = A exp(delta tau) cos(omega1 tau), tau = t - t_turn: the method
+  // sends them with every row, so the mark and the predicted course lie on the course drawn,
+  // whichever method made it.
+  function turn(m) {
     if (!m || (m.mode !== 1 && m.mode !== 2)) return null;
-    if (!finite(m.amplitude_deg) || !finite(m.amplitude_t) || !finite(m.period_s)) return null;
-    const tau = t - m.amplitude_t;
-    const w = 2 * Math.PI / m.period_s;
-    const d = finite(m.delta_per_s) ? m.delta_per_s : 0;
-    return m.amplitude_deg * Math.exp(d * tau) * Math.cos(w * tau);
+    if (!finite(m.course_turn_t) || !finite(m.course_turn_deg)) return null;
+    return {t: m.course_turn_t, deg: m.course_turn_deg};
+  }
+
+  function predicted(m, t) {
+    const p = turn(m);
+    if (!p || !finite(m.course_omega1_rad_s)) return null;
+    const tau = t - p.t;
+    const d = finite(m.course_delta_per_s) ? m.course_delta_per_s : 0;
+    return p.deg * Math.exp(d * tau) * Math.cos(m.course_omega1_rad_s * tau);
   }
 
   function nextAmplitude(m) {
-    if (!m || (m.mode !== 1 && m.mode !== 2)) return null;
-    if (!finite(m.amplitude_deg) || !finite(m.period_s)) return null;
-    const d = finite(m.delta_per_s) ? m.delta_per_s : 0;
-    return -m.amplitude_deg * Math.exp(d * m.period_s / 2);
+    const p = turn(m);
+    if (!p || !finite(m.course_omega1_rad_s)) return null;
+    const d = finite(m.course_delta_per_s) ? m.course_delta_per_s : 0;
+    return -p.deg * Math.exp(d * Math.PI / m.course_omega1_rad_s);
   }
+  view.predicted = predicted;     // for tests: the ghost's angle at time t
 
   // ------------------------------------------------------------------ drawing
   function fitCanvas(c) {
@@ -196,8 +205,9 @@
       }
     }
     // the current swing range
-    if (m && finite(m.amplitude_deg)) {
-      const a = Math.abs(m.amplitude_deg) * Math.PI / 180;
+    const swing = turn(m);
+    if (swing) {
+      const a = Math.abs(swing.deg) * Math.PI / 180;
       ctx.strokeStyle = "#c9d3e0";
       ctx.setLineDash([4, 4]);
       ctx.lineWidth = 1.5;
@@ -263,7 +273,7 @@
     const t0 = tNow - WINDOW_S, t1 = tNow + AHEAD_S;
     let ymax = 5;
     for (const p of pts) if (p[0] >= t0 && p[1] !== null) ymax = Math.max(ymax, Math.abs(p[1]));
-    if (m && finite(m.amplitude_deg)) ymax = Math.max(ymax, Math.abs(m.amplitude_deg));
+    if (turn(m)) ymax = Math.max(ymax, Math.abs(turn(m).deg));
     const ystep = niceStep(2 * ymax * 1.1, 6);
     ymax = Math.ceil(ymax * 1.1 / ystep) * ystep;
     const X = (t) => left + (t - t0) / (t1 - t0) * pw;
@@ -359,10 +369,11 @@
       pen = true;
     }
     ctx.stroke();
-    if (m && finite(m.amplitude_t) && finite(m.amplitude_deg) && m.amplitude_t >= t0) {
+    const mark = turn(m);
+    if (mark && mark.t >= t0) {
       ctx.fillStyle = RED;
       ctx.beginPath();
-      ctx.arc(X(m.amplitude_t), Y(m.amplitude_deg), 4, 0, 2 * Math.PI);
+      ctx.arc(X(mark.t), Y(mark.deg), 4, 0, 2 * Math.PI);
       ctx.fill();
     }
     ctx.restore();
@@ -394,7 +405,7 @@
       ctx.beginPath();
       ctx.arc(x + 11, y, 4, 0, 2 * Math.PI);
       ctx.fill();
-    }, "last amplitude");
+    }, "last amplitude of φ");
     for (const mode of ["-1", "0", "1", "2", "3"]) {
       if (!seen.has(mode)) continue;
       entry((x, y) => {
