@@ -293,25 +293,41 @@ def course_extreme(t: np.ndarray, phi: np.ndarray, near: float) -> tuple[float, 
     return float(t[k]), float(phi[k])
 
 
+@pytest.fixture(scope="module")
+def fading_replayed(fading):
+    """``fading_replayed(method)``: a replay of ``fading`` at speed 400 (cached): what the
+    driver published (``info``, ``sent``: every data message, ``done``) and what a page got
+    over /ws (``frames``)."""
+    from websockets.sync.client import connect
+    cache: dict = {}
+
+    def get(method: str) -> dict:
+        if method not in cache:
+            config = AnalysisConfig(sample_rate=fading.sample_rate, radius=RADIUS,
+                                    method=method)
+            hub, sent = Hub(), []
+            publish = hub.publish
+            hub.publish = lambda messages: publish(sent.extend(messages) or messages)
+            frames = []
+            with running(create_app(hub, Replay(fading, config, hub, speed=400.0))) as url:
+                with connect(_ws_url(url), open_timeout=5) as ws:
+                    while not frames or frames[-1].get("event") != "done":
+                        frames.append(json.loads(ws.recv(timeout=10)))
+            cache[method] = {"info": dict(hub.info), "sent": sent, "done": hub.final,
+                             "frames": frames}
+        return cache[method]
+    return get
+
+
 @pytest.mark.parametrize("method", METHODS)
-def test_end_of_replay_mark_and_ghost_lie_on_the_drawn_course(fading, method):
+def test_end_of_replay_mark_and_ghost_lie_on_the_drawn_course(fading_replayed, method):
     """What /ws sends at the end of a replay (issue 16): the last amplitude mark is the drawn
     course's own turning point (angle within 0.02 deg, time within a row), and the predicted
     course starts at the course's angle at that moment (within 0.01 deg)."""
-    from websockets.sync.client import connect
-    rec = fading
-    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, method=method)
-    hub = Hub()
-    with running(create_app(hub, Replay(rec, config, hub, speed=400.0))) as url:
-        with connect(_ws_url(url), open_timeout=5) as ws:
-            points, data, done = [], [], None
-            while done is None:
-                m = json.loads(ws.recv(timeout=10))
-                if m.get("event") == "done":
-                    done = m
-                elif "event" not in m:
-                    points += m.get("trail", []) + [[m["t"], m["phi_deg"], m["mode"]]]
-                    data.append(m)
+    frames = fading_replayed(method)["frames"]
+    data = [m for m in frames if "event" not in m]
+    done = frames[-1]
+    points = [p for m in data for p in m.get("trail", []) + [[m["t"], m["phi_deg"], m["mode"]]]]
     t = np.array([p[0] for p in points])
     phi = np.array([np.nan if p[1] is None else p[1] for p in points])
     assert np.all(np.diff(t) > 0) and t[-1] > 29.9
@@ -640,3 +656,94 @@ def test_page_on_the_demo_recording_fast(browser):
             assert not foreign, foreign
         finally:
             page.close()
+
+
+# the layout check, in the page: what sticks out of the viewport or is cut
+LAYOUT = """() => {
+    const W = window.innerWidth, out = [];
+    const name = (e) => e.tagName.toLowerCase() + (e.id ? '#' + e.id : '')
+        + (e.className && typeof e.className === 'string' ? '.' + e.className : '');
+    if (document.documentElement.scrollWidth > W)
+        out.push(`document ${document.documentElement.scrollWidth} px wide`);
+    for (const e of document.body.querySelectorAll('*')) {
+        const r = e.getBoundingClientRect(), st = getComputedStyle(e);
+        if (!r.width || !r.height || st.visibility === 'hidden') continue;
+        if (r.left < -0.5 || r.right > W + 0.5)
+            out.push(`${name(e)} spans ${r.left.toFixed(1)}..${r.right.toFixed(1)}`);
+    }
+    for (const e of document.querySelectorAll('header, header *'))
+        if (e.scrollWidth > e.clientWidth)
+            out.push(`${name(e)} cut: ${e.scrollWidth} > ${e.clientWidth} px`);
+    const dpr = window.devicePixelRatio || 1;
+    for (const c of document.querySelectorAll('canvas')) {
+        const box = c.parentElement, ps = getComputedStyle(box);
+        const inner = box.clientWidth - parseFloat(ps.paddingLeft) - parseFloat(ps.paddingRight);
+        const want = c.id === 'pendulum' ? Math.min(440, inner) : inner;
+        if (Math.abs(c.clientWidth - want) > 1)
+            out.push(`canvas#${c.id} ${c.clientWidth} px in a ${inner} px container`);
+        if (c.width !== Math.round(c.clientWidth * dpr)
+                || c.height !== Math.round(c.clientHeight * dpr))
+            out.push(`canvas#${c.id} drawn at ${c.width}x${c.height} for `
+                     + `${c.clientWidth}x${c.clientHeight} css px`);
+    }
+    return out;
+}"""
+
+RED_NEAR = """([x, y]) => {
+    const c = document.getElementById('chart'), dpr = window.devicePixelRatio || 1;
+    const d = c.getContext('2d').getImageData(Math.round(x * dpr) - 2, Math.round(y * dpr) - 2,
+                                              5, 5).data;
+    let n = 0;
+    for (let i = 0; i < d.length; i += 4)
+        if (Math.abs(d[i] - 0xc0) < 30 && Math.abs(d[i+1] - 0x39) < 30
+            && Math.abs(d[i+2] - 0x2b) < 30) n++;
+    return n; }"""
+
+
+def test_page_fits_a_phone_and_a_desktop(browser, fading_replayed):
+    """Issue 16: at 390 px (a phone) and 1280 px nothing sticks out of the viewport, the
+    header's text (a long source name) is not cut, the canvases take their containers' width
+    with their pixels sized to it, also after a resize; at the end of the replay the chart's
+    red mark is drawn where the course turned and the ghost starts where the course ends.
+    The pages are shown the end of an improved replay (its final result has the widest
+    panel). Screenshots in /tmp (pendulum-id-390.png, pendulum-id-1280.png), for a look."""
+    replayed = fading_replayed("improved")
+    source = "/work/shared/data/real/harinlee_phone_string/l2LongTheta45.csv"
+    hub = Hub()
+    hub.start(**{**replayed["info"], "source": source})
+    hub.publish(replayed["sent"])
+    hub.finish({k: v for k, v in replayed["done"].items() if k != "event"})
+    with running(create_app(hub)) as url:
+        pages = {}
+        try:
+            for width, height in ((390, 844), (1280, 900)):
+                page, problems, foreign = _open(browser, url)
+                page.set_viewport_size({"width": width, "height": height})
+                pages[width] = page, problems, foreign
+            for width, (page, problems, foreign) in pages.items():
+                _wait(page, "pendulumView.final !== null", 20)
+                page.wait_for_timeout(100)         # drawn since
+                assert source in page.locator("#source").inner_text()
+                assert page.evaluate(LAYOUT) == [], width
+                page.screenshot(path=f"/tmp/pendulum-id-{width}.png", full_page=True)
+                drawn = page.evaluate("pendulumView.drawn")
+                last = page.evaluate("pendulumView.last")
+                assert last["mode"] == 2 and drawn["mark"] is not None
+                assert page.evaluate(RED_NEAR, drawn["mark"]) >= 3, width
+                assert drawn["ghostStart"][0] == pytest.approx(drawn["courseEnd"][0], abs=0.01)
+                assert drawn["ghostStart"][1] == pytest.approx(drawn["courseEnd"][1], abs=0.5)
+                assert not problems, problems
+                assert not foreign, foreign
+            page = pages[1280][0]                  # a desktop window made narrow, and back
+            page.bring_to_front()                  # (a page behind another draws no frames)
+            for width in (390, 1280):
+                draws = page.evaluate("pendulumView.draws")
+                page.set_viewport_size({"width": width, "height": 900})
+                _wait(page, f"pendulumView.draws > {draws}", 5)
+                assert page.evaluate(LAYOUT) == [], f"resized to {width}"
+            narrow = pages[390][0].locator("#chart").bounding_box()
+            wide = page.locator("#chart").bounding_box()
+            assert narrow["width"] < 390 < wide["width"]
+        finally:
+            for page, _, _ in pages.values():
+                page.close()

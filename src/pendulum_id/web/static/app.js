@@ -20,6 +20,7 @@
   const view = window.pendulumView = {
     connected: false, frames: 0, messages: 0, rate: 0, draws: 0,
     points: [], last: null, info: {}, final: null, note: null,
+    drawn: {},      // where the chart drew the course's end, the mark, the ghost's start
   };
   const arrivals = [];
   let dirty = true;
@@ -266,7 +267,10 @@
   function drawChart() {
     const {ctx, W, H} = fitCanvas($("chart"));
     ctx.clearRect(0, 0, W, H);
-    const left = 58, right = 190, top = 12, bottom = 36;
+    // wide: the legend in a column right of the plot; narrow (a phone): in rows below it
+    const narrow = W < 560, LEGEND_ROWS = 3;
+    const left = narrow ? 46 : 58, right = narrow ? 12 : 190, top = 12;
+    const bottom = narrow ? 40 + LEGEND_ROWS * 18 : 36;
     const pw = W - left - right, ph = H - top - bottom;
     const pts = view.points, m = view.last;
     const tNow = pts.length ? pts[pts.length - 1][0] : 0;
@@ -323,7 +327,7 @@
     ctx.strokeRect(left, top, pw, ph);
     ctx.fillStyle = "#1d2430";
     ctx.font = "12px system-ui, sans-serif";
-    ctx.fillText("t [s]", left + pw / 2, H - 4);
+    ctx.fillText("t [s]", left + pw / 2, top + ph + 32);
     ctx.save();
     ctx.translate(14, top + ph / 2);
     ctx.rotate(-Math.PI / 2);
@@ -341,6 +345,12 @@
     ctx.beginPath();
     ctx.rect(left, top, pw, ph);
     ctx.clip();
+    const at = (t, v) => [X(t), Y(v)];
+    const end = pts.length ? pts[pts.length - 1] : null;
+    view.drawn = {courseEnd: end && end[1] !== null ? at(end[0], end[1]) : null,
+                  ghostStart: m && predicted(m, tNow) !== null ? at(tNow, predicted(m, tNow))
+                    : null,
+                  mark: turn(m) && turn(m).t >= t0 ? at(turn(m).t, turn(m).deg) : null};
     // the predicted course ahead of now
     if (m && predicted(m, tNow) !== null) {
       ctx.strokeStyle = GHOST_LINE;
@@ -378,15 +388,21 @@
     }
     ctx.restore();
     // legend
-    let ly = top + 6;
-    const lx = left + pw + 14;
+    const x0 = narrow ? 8 : left + pw + 14;
+    let lx = x0, ly = narrow ? top + ph + 40 : top + 6;
     const entry = (draw, text) => {
+      ctx.font = "11px system-ui, sans-serif";
+      const width = 28 + ctx.measureText(text).width + 14;
+      if (narrow && lx > x0 && lx + width > W - 8) {     // the next row
+        lx = x0;
+        ly += 18;
+      }
       draw(lx, ly + 6);
       ctx.fillStyle = "#1d2430";
       ctx.textAlign = "left";
       ctx.font = "11px system-ui, sans-serif";
       ctx.fillText(text, lx + 28, ly + 10);
-      ly += 18;
+      if (narrow) lx += width; else ly += 18;
     };
     const line = (colour, dash) => (x, y) => {
       ctx.strokeStyle = colour;
@@ -477,6 +493,7 @@
     requestAnimationFrame(frame);
   }
 
+  window.addEventListener("resize", () => { dirty = true; });   // canvases follow the page
   connect();
   requestAnimationFrame(frame);
 })();
