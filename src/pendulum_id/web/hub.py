@@ -14,7 +14,10 @@ measured (the panel); ``course_*`` is the course's own latest turning point and 
 follows from there (:class:`~pendulum_id.methods.base.Status`): the page marks that point on
 the chart and draws the predicted course from it, so both lie on the course it draws, whichever
 method made the course (in the paper's mode 2 the course keeps to the frozen Table 1
-parameters, not the amplitudes measured since). Control messages carry an ``"event"`` key: ``hello`` (what is
+parameters, not the amplitudes measured since; in mode 1 the rows up to an amplitude's
+detection came from the prediction made at the one before, so its mark sits off them by that
+prediction's error, eq. 6). All the rows of one block carry the state after the block: the
+last row's is its own. Control messages carry an ``"event"`` key: ``hello`` (what is
 shown), ``history`` (the recent course for a page that connects late), ``note`` (a line for the
 status, e.g. while the improved method fits the recording after the stream) and ``done`` (the
 final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
