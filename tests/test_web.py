@@ -461,6 +461,9 @@ def test_live_session_feeds_the_view(swing, analysed, method):
     else:
         assert 5 * rows < len(result.course)      # provisional rows, not the final course
     assert any(m["mode"] == 1 and m["period_s"] for m in data)
+    last = data[-1]                                # the course's own mark and model go too
+    assert last["mode"] == 1 and last["course_turn_t"] <= last["t"] + 1e-4
+    assert ghost_at(last, last["t"]) == pytest.approx(last["phi_deg"], abs=0.01)
     assert len(done) == 1
     assert done[0]["method"] == method
     assert done[0]["period_s"] == pytest.approx(result.to_dict()["period_s"]["average"],
