@@ -133,7 +133,6 @@
     const d = finite(m.course_delta_per_s) ? m.course_delta_per_s : 0;
     return -p.deg * Math.exp(d * Math.PI / m.course_omega1_rad_s);
   }
-  view.predicted = predicted;     // for tests: the ghost's angle at time t
 
   // ------------------------------------------------------------------ drawing
   function fitCanvas(c) {
@@ -264,13 +263,33 @@
     return 10 * p;
   }
 
+  const LEGEND = ["φ, estimated", "predicted course", "last amplitude of φ", "held still",
+                  "mode 0", "mode 1", "mode 2", "stopped"];
+  const entryWidth = (ctx, text) => 28 + ctx.measureText(text).width + 14;
+
+  // rows the legend takes below a narrow chart with every entry in it
+  function legendRows(ctx, W) {
+    ctx.font = "11px system-ui, sans-serif";
+    let rows = 1, x = 8;
+    for (const text of LEGEND) {
+      const w = entryWidth(ctx, text);
+      if (x > 8 && x + w > W - 8) {
+        rows++;
+        x = 8;
+      }
+      x += w;
+    }
+    return rows;
+  }
+
   function drawChart() {
     const {ctx, W, H} = fitCanvas($("chart"));
     ctx.clearRect(0, 0, W, H);
-    // wide: the legend in a column right of the plot; narrow (a phone): in rows below it
-    const narrow = W < 560, LEGEND_ROWS = 3;
+    // wide: the legend in a column right of the plot; narrow (a phone): in rows below it,
+    // as many as all its entries could take
+    const narrow = W < 560;
     const left = narrow ? 46 : 58, right = narrow ? 12 : 190, top = 12;
-    const bottom = narrow ? 40 + LEGEND_ROWS * 18 : 36;
+    const bottom = narrow ? 40 + legendRows(ctx, W) * 18 : 36;
     const pw = W - left - right, ph = H - top - bottom;
     const pts = view.points, m = view.last;
     const tNow = pts.length ? pts[pts.length - 1][0] : 0;
@@ -392,7 +411,7 @@
     let lx = x0, ly = narrow ? top + ph + 40 : top + 6;
     const entry = (draw, text) => {
       ctx.font = "11px system-ui, sans-serif";
-      const width = 28 + ctx.measureText(text).width + 14;
+      const width = entryWidth(ctx, text);
       if (narrow && lx > x0 && lx + width > W - 8) {     // the next row
         lx = x0;
         ly += 18;
@@ -414,14 +433,14 @@
       ctx.stroke();
       ctx.setLineDash([]);
     };
-    entry(line(BLUE, []), "φ, estimated");
-    entry(line(GHOST_LINE, [6, 4]), "predicted course");
+    entry(line(BLUE, []), LEGEND[0]);
+    entry(line(GHOST_LINE, [6, 4]), LEGEND[1]);
     entry((x, y) => {
       ctx.fillStyle = RED;
       ctx.beginPath();
       ctx.arc(x + 11, y, 4, 0, 2 * Math.PI);
       ctx.fill();
-    }, "last amplitude of φ");
+    }, LEGEND[2]);
     for (const mode of ["-1", "0", "1", "2", "3"]) {
       if (!seen.has(mode)) continue;
       entry((x, y) => {
