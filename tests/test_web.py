@@ -14,6 +14,7 @@ paper's method where that saves time.
 
 from __future__ import annotations
 
+import asyncio
 import io
 import json
 import math
@@ -750,3 +751,32 @@ def test_page_fits_a_phone_and_a_desktop(browser, fading_replayed):
         finally:
             for page, _, _ in pages.values():
                 page.close()
+
+
+def test_free_swing_replay_marks_its_last_amplitude_on_its_course():
+    """A phone's gravity-free recording goes to the free-swing analysis, whose course comes at
+    the end: the last message marks its last amplitude, a point of that course (0.1 deg,
+    one row), and predicts nothing (no course model)."""
+    from conftest import REAL
+
+    from pendulum_id.api import load
+    path = REAL / "harinlee_phone_string" / "l2LongTheta25.csv"
+    if not path.exists():
+        pytest.skip(f"no {path}")
+    rec = load(path)
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=0.2585)
+    hub, sent = Hub(), []
+    publish = hub.publish
+    hub.publish = lambda messages: publish(sent.extend(messages) or messages)
+    replay = Replay(rec, config, hub, speed=1e4, wait_for_client=False, tick=0.001)
+    asyncio.run(replay.run())
+    assert replay.result.method == "freeswing"
+    t = np.array([m["t"] for m in sent])
+    phi = np.array([np.nan if m["phi_deg"] is None else m["phi_deg"] for m in sent])
+    last = sent[-1]
+    assert last["mode"] in (1, 2)
+    assert last["course_turn_deg"] == pytest.approx(last["amplitude_deg"])
+    te, pe = course_extreme(t, phi, last["course_turn_t"])
+    assert last["course_turn_deg"] == pytest.approx(pe, abs=0.1)
+    assert last["course_turn_t"] == pytest.approx(te, abs=0.03)
+    assert last["course_omega1_rad_s"] is None     # the page draws no predicted course

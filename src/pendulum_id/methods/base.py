@@ -55,8 +55,9 @@ class Status:
     stop_t: float | None = None
     # the course's own latest turning point and the model it follows from there (the course
     # predicted from it): phi = A exp(delta tau) cos(omega1 tau), tau = t - t_turn. None
-    # where the course is no such model (no course yet, mode 0). In mode 2 this is not the
-    # last measured amplitude: the course keeps to the parameters frozen in Table 1.
+    # where there is no course yet (mode 0); omega1 and delta None where the method predicts
+    # none. In the paper's mode 2 the turn is not the last measured amplitude: the course
+    # keeps to the parameters frozen in Table 1.
     course_turn_t: float | None = None
     course_turn_deg: float | None = None
     course_omega1_rad_s: float | None = None

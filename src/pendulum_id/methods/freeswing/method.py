@@ -57,12 +57,15 @@ class FreeSwingMethod(Method):
         return Course()
 
     def status(self) -> Status:
-        """The last amplitude once :meth:`finish` has run (nothing before)."""
+        """The last amplitude once :meth:`finish` has run (nothing before); it is a point of
+        the course too (both come from the same refined peaks), so also its last turn."""
         if self._result is None or not self._result.turning_points:
             return Status()
         last = self._result.turning_points[-1]
+        deg = math.degrees(last.angle)
         return Status(state="swinging", turning_points=len(self._result.turning_points),
-                      amplitude_deg=math.degrees(last.angle), amplitude_t=last.t)
+                      amplitude_deg=deg, amplitude_t=last.t,
+                      course_turn_t=last.t, course_turn_deg=deg)
 
     def finish(self) -> Result:
         """Find the free-swing segments and analyse them (the same on a second call)."""
