@@ -22,6 +22,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -769,7 +770,10 @@ def test_free_swing_replay_marks_its_last_amplitude_on_its_course():
     publish = hub.publish
     hub.publish = lambda messages: publish(sent.extend(messages) or messages)
     replay = Replay(rec, config, hub, speed=1e4, wait_for_client=False, tick=0.001)
-    asyncio.run(replay.run())
+    # in a thread of its own: Playwright's sync API may hold this thread's event loop
+    worker = threading.Thread(target=asyncio.run, args=(replay.run(),))
+    worker.start()
+    worker.join(60)
     assert replay.result.method == "freeswing"
     t = np.array([m["t"] for m in sent])
     phi = np.array([np.nan if m["phi_deg"] is None else m["phi_deg"] for m in sent])
