@@ -210,6 +210,36 @@ def _ws_url(url: str) -> str:
     return url.replace("http://", "ws://") + "ws"
 
 
+def split_frames(frames: list[dict]) -> tuple[list[dict], dict | None, list[dict]]:
+    """The data messages of a stream before the final result's ``course`` event, that event
+    (None if there is none) and the data messages after it."""
+    k = next((i for i, m in enumerate(frames) if m.get("event") == "course"), len(frames))
+    data = lambda part: [m for m in part if "event" not in m]   # noqa: E731
+    return data(frames[:k]), (frames[k] if k < len(frames) else None), data(frames[k + 1:])
+
+
+def check_final_course(course: dict | None, after: list[dict], done: dict, result) -> None:
+    """The end of the fit's course as sent after the stream: its points are the result's
+    course (every ~20 ms over the last 20 s or all of it, ending at its last row); the data
+    message after it marks the result's last amplitude on it and predicts nothing."""
+    assert course is not None and len(after) == 1
+    pts = np.array([[np.nan if v is None else v for v in p] for p in course["points"]])
+    rows = result.course.rows
+    assert pts[-1, 0] == pytest.approx(rows[-1, 0], abs=1e-4)
+    assert pts[-1, 0] - pts[0, 0] == pytest.approx(min(20.0, rows[-1, 0] - rows[0, 0]),
+                                                   abs=0.05)
+    assert np.median(np.diff(pts[:, 0])) == pytest.approx(0.02, abs=0.003)
+    k = np.searchsorted(rows[:, 0], pts[:, 0] - 5e-5)
+    assert np.allclose(pts[:, 1], np.degrees(rows[k, 1]), atol=1e-3, equal_nan=True)
+    m = after[0]
+    assert m["t"] == pytest.approx(pts[-1, 0]) and m["course_omega1_rad_s"] is None
+    assert m["course_turn_deg"] == pytest.approx(done["amplitude_deg"], abs=1e-5)
+    assert m["period_s"] == pytest.approx(done["period_s"], rel=1e-5)
+    te, pe = course_extreme(pts[:, 0], pts[:, 1], m["course_turn_t"])
+    assert m["course_turn_deg"] == pytest.approx(pe, abs=0.02)
+    assert m["course_turn_t"] == pytest.approx(te, abs=0.021)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_app_serves_page_assets_and_streams(swing, analysed, method):
     """The page, its assets and /ws: every row the replay streamed reaches the page, then the
@@ -230,15 +260,12 @@ def test_app_serves_page_assets_and_streams(swing, analysed, method):
         with connect(_ws_url(url), open_timeout=5) as ws:
             hello = json.loads(ws.recv(timeout=5))
             assert hello["event"] == "hello"
-            data, notes, done = [], [], None
-            while done is None:
-                m = json.loads(ws.recv(timeout=10))
-                if m.get("event") == "done":
-                    done = m
-                elif m.get("event") == "note":
-                    notes.append(m)
-                elif "event" not in m:
-                    data.append(m)
+            frames = []
+            while not frames or frames[-1].get("event") != "done":
+                frames.append(json.loads(ws.recv(timeout=10)))
+        done = frames[-1]
+        notes = [m for m in frames if m.get("event") == "note"]
+        data, course, after = split_frames(frames)
         assert all(KEYS <= set(m) for m in data)
         rows = sum(1 + len(m.get("trail", [])) for m in data)
         streamed = replay.rows_published
@@ -255,9 +282,11 @@ def test_app_serves_page_assets_and_streams(swing, analysed, method):
     if method == "paper":
         assert rows == len(result.course) and not notes
         assert "period_se_s" not in done
+        assert course is None and not after     # the course streamed is the result's
     else:
         assert 5 * rows < len(result.course)      # provisional rows, not the final course
         assert len(notes) == 1 and "fitting" in notes[0]["text"]
+        check_final_course(course, after, done, replay.result)
         se = d["uncertainties"]["table2"]
         assert done["period_se_s"] == pytest.approx(se["period_s"]["average"], rel=1e-9)
         assert 0 < done["period_se_s"] < 1e-3
@@ -311,12 +340,13 @@ def fading_replayed(fading):
             publish = hub.publish
             hub.publish = lambda messages: publish(sent.extend(messages) or messages)
             frames = []
-            with running(create_app(hub, Replay(fading, config, hub, speed=400.0))) as url:
+            replay = Replay(fading, config, hub, speed=400.0)
+            with running(create_app(hub, replay)) as url:
                 with connect(_ws_url(url), open_timeout=5) as ws:
                     while not frames or frames[-1].get("event") != "done":
                         frames.append(json.loads(ws.recv(timeout=10)))
             cache[method] = {"info": dict(hub.info), "sent": sent, "done": hub.final,
-                             "frames": frames}
+                             "frames": frames, "result": replay.result}
         return cache[method]
     return get
 
@@ -325,10 +355,16 @@ def fading_replayed(fading):
 def test_end_of_replay_mark_and_ghost_lie_on_the_drawn_course(fading_replayed, method):
     """What /ws sends at the end of a replay (issue 16): the last amplitude mark is the drawn
     course's own turning point (angle within 0.02 deg, time within a row), and the predicted
-    course starts at the course's angle at that moment (within 0.01 deg)."""
-    frames = fading_replayed(method)["frames"]
-    data = [m for m in frames if "event" not in m]
+    course starts at the course's angle at that moment (within 0.01 deg). With the improved
+    method the fit's course follows, its mark the final result's last amplitude."""
+    replayed = fading_replayed(method)
+    frames = replayed["frames"]
+    data, course, after = split_frames(frames)
     done = frames[-1]
+    if method == "paper":
+        assert course is None and not after
+    else:
+        check_final_course(course, after, done, replayed["result"])
     points = [p for m in data for p in m.get("trail", []) + [[m["t"], m["phi_deg"], m["mode"]]]]
     t = np.array([p[0] for p in points])
     phi = np.array([np.nan if p[1] is None else p[1] for p in points])
@@ -453,15 +489,17 @@ def test_live_session_feeds_the_view(swing, analysed, method):
                 pass
     finally:
         view.close()
-    data = [m for m in messages if "event" not in m]
+    data, course, after = split_frames(messages)
     done = [m for m in messages if m.get("event") == "done"]
     assert all(KEYS <= set(m) for m in data)
     rows = sum(1 + len(m.get("trail", [])) for m in data)
     assert rows == sum(streamed) > 0               # every row the session streamed
     if method == "paper":
         assert rows == len(result.course)
+        assert course is None and not after
     else:
         assert 5 * rows < len(result.course)      # provisional rows, not the final course
+        check_final_course(course, after, done[0], session.result)
     assert any(m["mode"] == 1 and m["period_s"] for m in data)
     last = data[-1]                                # the course's own mark and model go too
     assert last["mode"] == 1 and last["course_turn_t"] <= last["t"] + 1e-4
@@ -708,16 +746,18 @@ RED_NEAR = """([x, y]) => {
 def test_page_fits_a_phone_and_a_desktop(browser, fading_replayed):
     """Issue 16: at 390 px (a phone) and 1280 px nothing sticks out of the viewport, the
     header's text (a long source name) is not cut, the canvases take their containers' width
-    with their pixels sized to it, also after a resize; at the end of the replay the chart's
-    red mark is drawn where the course turned and the ghost starts where the course ends.
-    The pages are shown the end of an improved replay (its final result has the widest
-    panel). Screenshots in /tmp (pendulum-id-390.png, pendulum-id-1280.png), for a look."""
+    with their pixels sized to it, also after a resize. The pages are shown an improved
+    replay of ``fading`` as it was sent: at the end of the stream the chart's red mark is drawn
+    where the course turned and the ghost starts where the course ends; then the fit's course
+    and the final result (the widest panel), the mark on that course. Screenshots in /tmp
+    (pendulum-id-390.png, pendulum-id-1280.png), for a look by eye."""
     replayed = fading_replayed("improved")
+    _, course, after = split_frames(replayed["frames"])
     source = "/work/shared/data/real/harinlee_phone_string/l2LongTheta45.csv"
     hub = Hub()
     hub.start(**{**replayed["info"], "source": source})
     hub.publish(replayed["sent"])
-    hub.finish({k: v for k, v in replayed["done"].items() if k != "event"})
+    end_t = replayed["sent"][-1]["t"]
     with running(create_app(hub)) as url:
         pages = {}
         try:
@@ -726,17 +766,29 @@ def test_page_fits_a_phone_and_a_desktop(browser, fading_replayed):
                 page.set_viewport_size({"width": width, "height": height})
                 pages[width] = page, problems, foreign
             for width, (page, problems, foreign) in pages.items():
-                _wait(page, "pendulumView.final !== null", 20)
+                _wait(page, f"pendulumView.last && pendulumView.last.t === {end_t}", 10)
                 page.wait_for_timeout(100)         # drawn since
+                assert page.evaluate(LAYOUT) == [], width
+                drawn = page.evaluate("pendulumView.drawn")
+                assert page.evaluate("pendulumView.last.mode") == 2 and drawn["mark"]
+                assert page.evaluate(RED_NEAR, drawn["mark"]) >= 3, width
+                assert drawn["ghostStart"][0] == pytest.approx(drawn["courseEnd"][0], abs=0.01)
+                assert drawn["ghostStart"][1] == pytest.approx(drawn["courseEnd"][1], abs=0.5)
+            hub.call_threadsafe("replace_course", course, after[0])
+            hub.call_threadsafe("finish", {k: v for k, v in replayed["done"].items()
+                                           if k != "event"})
+            for width, (page, problems, foreign) in pages.items():
+                page.bring_to_front()              # (a page behind another draws no frames)
+                _wait(page, "pendulumView.final !== null", 10)
+                page.wait_for_timeout(100)
                 assert source in page.locator("#source").inner_text()
                 assert page.evaluate(LAYOUT) == [], width
                 page.screenshot(path=f"/tmp/pendulum-id-{width}.png", full_page=True)
                 drawn = page.evaluate("pendulumView.drawn")
-                last = page.evaluate("pendulumView.last")
-                assert last["mode"] == 2 and drawn["mark"] is not None
+                assert drawn["ghostStart"] is None          # nothing predicted past the end
                 assert page.evaluate(RED_NEAR, drawn["mark"]) >= 3, width
-                assert drawn["ghostStart"][0] == pytest.approx(drawn["courseEnd"][0], abs=0.01)
-                assert drawn["ghostStart"][1] == pytest.approx(drawn["courseEnd"][1], abs=0.5)
+                shown = float(page.locator("#p-amp").inner_text())
+                assert shown == pytest.approx(after[0]["course_turn_deg"], abs=0.006)
                 assert not problems, problems
                 assert not foreign, foreign
             page = pages[1280][0]                  # a desktop window made narrow, and back

@@ -19,8 +19,10 @@ detection came from the prediction made at the one before, so its mark sits off 
 prediction's error, eq. 6). All the rows of one block carry the state after the block: the
 last row's is its own. Control messages carry an ``"event"`` key: ``hello`` (what is
 shown), ``history`` (the recent course for a page that connects late), ``note`` (a line for the
-status, e.g. while the improved method fits the recording after the stream) and ``done`` (the
-final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
+status, e.g. while the improved method fits the recording after the stream), ``course`` (the
+end of the final result's course, where it is not the course streamed: it replaces what the
+page drew from its first point on, see :func:`final_course`) and ``done`` (the final result,
+see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
 loop's thread; :meth:`Hub.publish_threadsafe` from any other thread (a serial-link reader, say).
 
 With the improved method the data messages are the provisional course (the smoothed paper
@@ -125,6 +127,46 @@ def result_summary(result: Any) -> dict:
     return out
 
 
+#: Points a second of a final course sent to the pages (the streamed course has about 50).
+FINAL_RATE_HZ = 50.0
+
+
+def final_course(result: Any, streamed: Any = None,
+                 seconds: float = HISTORY_SECONDS) -> tuple[dict, dict] | None:
+    """The end of ``result``'s course for the pages, where it is not the course ``streamed``
+    (with the improved method the fit's course, not the provisional one): a ``course`` event
+    with its points over the last ``seconds`` (at most :data:`FINAL_RATE_HZ` a second), and the
+    data message of its last point, which marks the result's last amplitude (a point of that
+    course) with the final parameters and predicts nothing past the end. None where the
+    result's course is the one streamed, or empty.
+    """
+    rows = np.asarray(result.course.rows, dtype=float)
+    if streamed is not None:
+        old = np.asarray(getattr(streamed, "rows", streamed), dtype=float)
+        if len(old) == len(rows) and (not len(rows) or np.array_equal(old[-1], rows[-1],
+                                                                        equal_nan=True)):
+            return None
+    if rows.ndim != 2 or len(rows) == 0:
+        return None
+    rows = rows[rows[:, 0] >= rows[-1, 0] - seconds]
+    span = rows[-1, 0] - rows[0, 0]
+    step = max(1, int(len(rows) // max(1.0, span * FINAL_RATE_HZ)))
+    points = rows[::-1][::step][::-1]           # every step-th row, ending at the last
+    summary = result_summary(result)
+    tps = getattr(result, "turning_points", None) or []
+    last = tps[-1] if tps else None
+    state = {"amplitude_deg": summary["amplitude_deg"],
+             "amplitude_t": last.t if last else None,
+             "period_s": summary["period_s"], "omega1_rad_s": summary["omega1_rad_s"],
+             "delta_per_s": summary["delta_per_s"],
+             "course_turn_t": last.t if last else None,
+             "course_turn_deg": math.degrees(last.angle) if last else None,
+             "course_omega1_rad_s": None, "course_delta_per_s": None}
+    msgs = course_messages(points, state_of(state))
+    event = {"event": "course", "points": [[m["t"], m["phi_deg"], m["mode"]] for m in msgs]}
+    return event, msgs[-1]
+
+
 def dumps(message: Mapping) -> str:
     """``obj`` as compact JSON text (NaN written as null)."""
     return json.dumps(message, separators=(",", ":"), allow_nan=False)
@@ -219,6 +261,14 @@ class Hub:
             while self.history and self.history[0][0] is not None \
                     and self.history[0][0] < horizon:
                 self.history.popleft()
+
+    def replace_course(self, event: dict, last: dict) -> None:
+        """The final course (:func:`final_course`): the pages redraw from its first point on,
+        and ``last`` is the latest message (kept for pages that connect later)."""
+        self.history = deque(event["points"])
+        self.last = last
+        self._broadcast(event)
+        self._broadcast(last)
 
     def note(self, text: str) -> None:
         """A line for the pages' status (kept for pages that connect later, until done)."""

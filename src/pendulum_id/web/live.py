@@ -15,7 +15,13 @@ import time
 from typing import Any
 
 from pendulum_id.web.app import BackgroundServer, bind_socket, create_app, parse_address
-from pendulum_id.web.hub import Hub, course_messages, result_summary, state_of
+from pendulum_id.web.hub import (
+    Hub,
+    course_messages,
+    final_course,
+    result_summary,
+    state_of,
+)
 
 
 def _method_of(session: Any) -> str | None:
@@ -68,6 +74,12 @@ class LiveView:
             result = getattr(session, "result", None)
             summary = (result_summary(result) if result is not None
                        else {"error": f"no result: {getattr(session, 'error', None)}"})
+            track = getattr(session, "tracks", {}).get(self.source)
+            analyzer = getattr(track, "analyzer", None)
+            end = (final_course(result, analyzer.course)
+                   if result is not None and analyzer is not None else None)
+            if end is not None:                 # the fit's course, not the provisional one
+                self.hub.call_threadsafe("replace_course", *end)
             self.hub.call_threadsafe("finish", summary)
             time.sleep(linger)                  # let the pages receive it
         self.server.stop()

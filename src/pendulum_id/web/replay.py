@@ -7,7 +7,8 @@ the improved method the provisional course of its smoothed paper pass (about one
 samples), the free-swing analysis none until the end. At the end of the recording
 :meth:`Method.finish` gives the final result (with the
 improved method the fit of the whole recording, which takes seconds); it runs in a worker
-thread, so the pages stay served meanwhile, and its parameters go out in the ``done`` event.
+thread, so the pages stay served meanwhile, and its parameters go out in the ``done`` event,
+after the end of its course where that is not the course streamed (``course``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,13 @@ from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
 from pendulum_id.methods import Method
-from pendulum_id.web.hub import Hub, analyzer_state, course_messages, result_summary
+from pendulum_id.web.hub import (
+    Hub,
+    analyzer_state,
+    course_messages,
+    final_course,
+    result_summary,
+)
 
 #: Seconds between two blocks fed (wall time): ~10 samples at 500 Hz and speed 1.
 TICK = 0.02
@@ -149,5 +156,9 @@ class Replay:
             self.rows_published += len(chunk)
             hub.publish(course_messages(chunk, state))
             await asyncio.sleep(self.tick)
+        if self.result is not None:             # the fit's course, not the provisional one
+            end = final_course(self.result, an.course)
+            if end is not None:
+                hub.replace_course(*end)
         hub.finish(summary)
         self.done.set()

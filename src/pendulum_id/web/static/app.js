@@ -62,6 +62,12 @@
     } else if (m.event === "history") {
       for (const p of m.points) addPoint(p[0], p[1], p[2]);
       trim();
+    } else if (m.event === "course") {
+      // the final result's course: it replaces what was drawn from its first point on
+      const first = m.points.length ? m.points[0][0] : Infinity;
+      view.points = view.points.filter((p) => p[0] < first);
+      for (const p of m.points) addPoint(p[0], p[1], p[2]);
+      trim();
     } else if (m.event === "note") {
       view.note = m.text;
     } else if (m.event === "done") {
