@@ -14,12 +14,15 @@ paper's method where that saves time.
 
 from __future__ import annotations
 
+import asyncio
 import io
 import json
+import math
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -207,6 +210,36 @@ def _ws_url(url: str) -> str:
     return url.replace("http://", "ws://") + "ws"
 
 
+def split_frames(frames: list[dict]) -> tuple[list[dict], dict | None, list[dict]]:
+    """The data messages of a stream before the final result's ``course`` event, that event
+    (None if there is none) and the data messages after it."""
+    k = next((i for i, m in enumerate(frames) if m.get("event") == "course"), len(frames))
+    data = lambda part: [m for m in part if "event" not in m]   # noqa: E731
+    return data(frames[:k]), (frames[k] if k < len(frames) else None), data(frames[k + 1:])
+
+
+def check_final_course(course: dict | None, after: list[dict], done: dict, result) -> None:
+    """The end of the fit's course as sent after the stream: its points are the result's
+    course (every ~20 ms over the last 20 s or all of it, ending at its last row); the data
+    message after it marks the result's last amplitude on it and predicts nothing."""
+    assert course is not None and len(after) == 1
+    pts = np.array([[np.nan if v is None else v for v in p] for p in course["points"]])
+    rows = result.course.rows
+    assert pts[-1, 0] == pytest.approx(rows[-1, 0], abs=1e-4)
+    assert pts[-1, 0] - pts[0, 0] == pytest.approx(min(20.0, rows[-1, 0] - rows[0, 0]),
+                                                   abs=0.05)
+    assert np.median(np.diff(pts[:, 0])) == pytest.approx(0.02, abs=0.003)
+    k = np.searchsorted(rows[:, 0], pts[:, 0] - 5e-5)
+    assert np.allclose(pts[:, 1], np.degrees(rows[k, 1]), atol=1e-3, equal_nan=True)
+    m = after[0]
+    assert m["t"] == pytest.approx(pts[-1, 0]) and m["course_omega1_rad_s"] is None
+    assert m["course_turn_deg"] == pytest.approx(done["amplitude_deg"], abs=1e-5)
+    assert m["period_s"] == pytest.approx(done["period_s"], rel=1e-5)
+    te, pe = course_extreme(pts[:, 0], pts[:, 1], m["course_turn_t"])
+    assert m["course_turn_deg"] == pytest.approx(pe, abs=0.02)
+    assert m["course_turn_t"] == pytest.approx(te, abs=0.021)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_app_serves_page_assets_and_streams(swing, analysed, method):
     """The page, its assets and /ws: every row the replay streamed reaches the page, then the
@@ -227,15 +260,12 @@ def test_app_serves_page_assets_and_streams(swing, analysed, method):
         with connect(_ws_url(url), open_timeout=5) as ws:
             hello = json.loads(ws.recv(timeout=5))
             assert hello["event"] == "hello"
-            data, notes, done = [], [], None
-            while done is None:
-                m = json.loads(ws.recv(timeout=10))
-                if m.get("event") == "done":
-                    done = m
-                elif m.get("event") == "note":
-                    notes.append(m)
-                elif "event" not in m:
-                    data.append(m)
+            frames = []
+            while not frames or frames[-1].get("event") != "done":
+                frames.append(json.loads(ws.recv(timeout=10)))
+        done = frames[-1]
+        notes = [m for m in frames if m.get("event") == "note"]
+        data, course, after = split_frames(frames)
         assert all(KEYS <= set(m) for m in data)
         rows = sum(1 + len(m.get("trail", [])) for m in data)
         streamed = replay.rows_published
@@ -252,9 +282,11 @@ def test_app_serves_page_assets_and_streams(swing, analysed, method):
     if method == "paper":
         assert rows == len(result.course) and not notes
         assert "period_se_s" not in done
+        assert course is None and not after     # the course streamed is the result's
     else:
         assert 5 * rows < len(result.course)      # provisional rows, not the final course
         assert len(notes) == 1 and "fitting" in notes[0]["text"]
+        check_final_course(course, after, done, replay.result)
         se = d["uncertainties"]["table2"]
         assert done["period_se_s"] == pytest.approx(se["period_s"]["average"], rel=1e-9)
         assert 0 < done["period_se_s"] < 1e-3
@@ -262,6 +294,128 @@ def test_app_serves_page_assets_and_streams(swing, analysed, method):
         assert done["T0_s"] == pytest.approx(d["period_model"]["T0_s"], rel=1e-12)
         assert done["T0_s"] < done["period_s"]   # a finite amplitude swings slower
         assert done["damping_law"] == d["damping"]["law"]
+
+
+# ----------------------------------------------------------------------------- marks and ghost
+
+@pytest.fixture(scope="module")
+def fading():
+    """A swing that fades into the paper's mode 2: released at -16 deg, 30 s, 0.05 1/s; the
+    last amplitudes are measured by arccos of a noisy a_n (coarse), the course keeps to the
+    parameters frozen in Table 1 (here the measured last amplitude was 4.1 deg where the
+    course turned at 3.2 deg)."""
+    rec, _ = simulate(SimulationConfig(phi0_deg=-16.0, hold=1.0, duration=30.0, viscous=0.05,
+                                       noise=0.03, seed=11))
+    return rec
+
+
+def ghost_at(m: dict, t: float) -> float:
+    """The predicted course of a data message at time t, as the page draws it (app.js)."""
+    tau = t - m["course_turn_t"]
+    return (m["course_turn_deg"] * math.exp(m["course_delta_per_s"] * tau)
+            * math.cos(m["course_omega1_rad_s"] * tau))
+
+
+def course_extreme(t: np.ndarray, phi: np.ndarray, near: float) -> tuple[float, float]:
+    """(t, phi) of the drawn course's largest |phi| within 0.1 s of ``near``."""
+    w = np.flatnonzero(np.abs(t - near) <= 0.1)
+    assert len(w) >= 5 and np.all(np.isfinite(phi[w])), f"no course drawn around {near}"
+    k = w[np.argmax(np.abs(phi[w]))]
+    return float(t[k]), float(phi[k])
+
+
+@pytest.fixture(scope="module")
+def fading_replayed(fading):
+    """``fading_replayed(method)``: a replay of ``fading`` at speed 400 (cached): what the
+    driver published (``info``, ``sent``: every data message, ``done``) and what a page got
+    over /ws (``frames``)."""
+    from websockets.sync.client import connect
+    cache: dict = {}
+
+    def get(method: str) -> dict:
+        if method not in cache:
+            config = AnalysisConfig(sample_rate=fading.sample_rate, radius=RADIUS,
+                                    method=method)
+            hub, sent = Hub(), []
+            publish = hub.publish
+            hub.publish = lambda messages: publish(sent.extend(messages) or messages)
+            frames = []
+            replay = Replay(fading, config, hub, speed=400.0)
+            with running(create_app(hub, replay)) as url:
+                with connect(_ws_url(url), open_timeout=5) as ws:
+                    while not frames or frames[-1].get("event") != "done":
+                        frames.append(json.loads(ws.recv(timeout=10)))
+            cache[method] = {"info": dict(hub.info), "sent": sent, "done": hub.final,
+                             "frames": frames, "result": replay.result}
+        return cache[method]
+    return get
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_end_of_replay_mark_and_ghost_lie_on_the_drawn_course(fading_replayed, method):
+    """What /ws sends at the end of a replay (issue 16): the last amplitude mark is the drawn
+    course's own turning point (angle within 0.02 deg, time within a row), and the predicted
+    course starts at the course's angle at that moment (within 0.01 deg). With the improved
+    method the fit's course follows, its mark the final result's last amplitude."""
+    replayed = fading_replayed(method)
+    frames = replayed["frames"]
+    data, course, after = split_frames(frames)
+    done = frames[-1]
+    if method == "paper":
+        assert course is None and not after
+    else:
+        check_final_course(course, after, done, replayed["result"])
+    points = [p for m in data for p in m.get("trail", []) + [[m["t"], m["phi_deg"], m["mode"]]]]
+    t = np.array([p[0] for p in points])
+    phi = np.array([np.nan if p[1] is None else p[1] for p in points])
+    assert np.all(np.diff(t) > 0) and t[-1] > 29.9
+    last = data[-1]
+    assert last["mode"] == 2                      # faded below 10 deg: frozen parameters
+    assert 29.9 - 1.3 < last["course_turn_t"] <= last["t"]   # within the last period
+    te, pe = course_extreme(t, phi, last["course_turn_t"])
+    assert last["course_turn_deg"] == pytest.approx(pe, abs=0.02)
+    assert last["course_turn_t"] == pytest.approx(te, abs=0.021)    # rows ~20 ms apart
+    assert ghost_at(last, last["t"]) == pytest.approx(last["phi_deg"], abs=0.01)
+    # the measured amplitude stays on the panel: the final one at the end
+    assert done["amplitude_deg"] is not None and last["amplitude_deg"] is not None
+
+
+@pytest.mark.parametrize("rec_name", ["swing", "fading"])
+def test_every_block_sends_a_mark_and_ghost_of_its_course(request, rec_name):
+    """The paper's course fed 10 samples at a time (one row, as a replay at speed 1 does):
+    after every block the message's ghost starts at the row's angle (0.01 deg), and its mark
+    is the drawn course's turning point - in mode 2 within 0.03 deg; in mode 1 within the
+    prediction error of that amplitude (eq. 6) + 0.03 deg, since the rows up to its detection
+    came from the prediction made at the amplitude before."""
+    from pendulum_id.methods import make_method
+    from pendulum_id.web.hub import analyzer_state
+    rec = request.getfixturevalue(rec_name)
+    an = make_method(AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS,
+                                    method="paper"))
+    pts, last = [], []
+    for k in range(0, len(rec.t), 10):
+        rows = an.feed(rec.t[k:k + 10], rec.a_t[k:k + 10], rec.a_n[k:k + 10])
+        msgs = course_messages(rows.rows, analyzer_state(an))
+        pts += [(m["t"], np.nan if m["phi_deg"] is None else m["phi_deg"]) for m in msgs]
+        if msgs and msgs[-1]["mode"] in (1, 2):
+            last.append(msgs[-1])
+    t, phi = np.array(pts).T
+    errors = {round(p.t, 6): abs(math.degrees(p.error)) for p in an.predictor.predictions}
+    assert len(last) > 0.8 * (len(t) - np.sum(t < 4.0))   # modes 1/2 from ~4 s on
+    checked = {1: 0, 2: 0}
+    for m in last:
+        assert ghost_at(m, m["t"]) == pytest.approx(m["phi_deg"], abs=0.01), m
+        turn = m["course_turn_t"]
+        assert turn <= m["t"] + 1e-4             # (t is sent to 0.1 ms)
+        w = np.abs(t - turn) <= 0.1
+        if turn + 0.1 > m["t"] or not np.all(np.isfinite(phi[w])):
+            continue                    # the course around it not drawn (yet, or mode 0)
+        _, pe = course_extreme(t, phi, turn)
+        measured = round(m["amplitude_t"], 6) == round(turn, 6)
+        slack = errors.get(round(turn, 6), 0.0) if measured else 0.0
+        assert abs(m["course_turn_deg"] - pe) <= slack + 0.03, (m, pe, slack)
+        checked[m["mode"]] += 1
+    assert checked[1] > 100 and (checked[2] > 100) == (rec_name == "fading")
 
 
 def test_cross_site_websocket_is_refused():
@@ -335,16 +489,21 @@ def test_live_session_feeds_the_view(swing, analysed, method):
                 pass
     finally:
         view.close()
-    data = [m for m in messages if "event" not in m]
+    data, course, after = split_frames(messages)
     done = [m for m in messages if m.get("event") == "done"]
     assert all(KEYS <= set(m) for m in data)
     rows = sum(1 + len(m.get("trail", [])) for m in data)
     assert rows == sum(streamed) > 0               # every row the session streamed
     if method == "paper":
         assert rows == len(result.course)
+        assert course is None and not after
     else:
         assert 5 * rows < len(result.course)      # provisional rows, not the final course
+        check_final_course(course, after, done[0], session.result)
     assert any(m["mode"] == 1 and m["period_s"] for m in data)
+    last = data[-1]                                # the course's own mark and model go too
+    assert last["mode"] == 1 and last["course_turn_t"] <= last["t"] + 1e-4
+    assert ghost_at(last, last["t"]) == pytest.approx(last["phi_deg"], abs=0.01)
     assert len(done) == 1
     assert done[0]["method"] == method
     assert done[0]["period_s"] == pytest.approx(result.to_dict()["period_s"]["average"],
@@ -540,3 +699,140 @@ def test_page_on_the_demo_recording_fast(browser):
             assert not foreign, foreign
         finally:
             page.close()
+
+
+# the layout check, in the page: what sticks out of the viewport or is cut
+LAYOUT = """() => {
+    const W = window.innerWidth, out = [];
+    const name = (e) => e.tagName.toLowerCase() + (e.id ? '#' + e.id : '')
+        + (e.className && typeof e.className === 'string' ? '.' + e.className : '');
+    if (document.documentElement.scrollWidth > W)
+        out.push(`document ${document.documentElement.scrollWidth} px wide`);
+    for (const e of document.body.querySelectorAll('*')) {
+        const r = e.getBoundingClientRect(), st = getComputedStyle(e);
+        if (!r.width || !r.height || st.visibility === 'hidden') continue;
+        if (r.left < -0.5 || r.right > W + 0.5)
+            out.push(`${name(e)} spans ${r.left.toFixed(1)}..${r.right.toFixed(1)}`);
+    }
+    for (const e of document.querySelectorAll('header, header *'))
+        if (e.scrollWidth > e.clientWidth)
+            out.push(`${name(e)} cut: ${e.scrollWidth} > ${e.clientWidth} px`);
+    const dpr = window.devicePixelRatio || 1;
+    for (const c of document.querySelectorAll('canvas')) {
+        const box = c.parentElement, ps = getComputedStyle(box);
+        const inner = box.clientWidth - parseFloat(ps.paddingLeft) - parseFloat(ps.paddingRight);
+        const want = c.id === 'pendulum' ? Math.min(440, inner) : inner;
+        if (Math.abs(c.clientWidth - want) > 1)
+            out.push(`canvas#${c.id} ${c.clientWidth} px in a ${inner} px container`);
+        if (c.width !== Math.round(c.clientWidth * dpr)
+                || c.height !== Math.round(c.clientHeight * dpr))
+            out.push(`canvas#${c.id} drawn at ${c.width}x${c.height} for `
+                     + `${c.clientWidth}x${c.clientHeight} css px`);
+    }
+    return out;
+}"""
+
+RED_NEAR = """([x, y]) => {
+    const c = document.getElementById('chart'), dpr = window.devicePixelRatio || 1;
+    const d = c.getContext('2d').getImageData(Math.round(x * dpr) - 2, Math.round(y * dpr) - 2,
+                                              5, 5).data;
+    let n = 0;
+    for (let i = 0; i < d.length; i += 4)
+        if (Math.abs(d[i] - 0xc0) < 30 && Math.abs(d[i+1] - 0x39) < 30
+            && Math.abs(d[i+2] - 0x2b) < 30) n++;
+    return n; }"""
+
+
+def test_page_fits_a_phone_and_a_desktop(browser, fading_replayed):
+    """Issue 16: at 390 px (a phone) and 1280 px nothing sticks out of the viewport, the
+    header's text (a long source name) is not cut, the canvases take their containers' width
+    with their pixels sized to it, also after a resize. The pages are shown an improved
+    replay of ``fading`` as it was sent: at the end of the stream the chart's red mark is drawn
+    where the course turned and the ghost starts where the course ends; then the fit's course
+    and the final result (the widest panel), the mark on that course. Screenshots in /tmp
+    (pendulum-id-390.png, pendulum-id-1280.png), for a look by eye."""
+    replayed = fading_replayed("improved")
+    _, course, after = split_frames(replayed["frames"])
+    source = "/work/shared/data/real/harinlee_phone_string/l2LongTheta45.csv"
+    hub = Hub()
+    hub.start(**{**replayed["info"], "source": source})
+    hub.publish(replayed["sent"])
+    end_t = replayed["sent"][-1]["t"]
+    with running(create_app(hub)) as url:
+        pages = {}
+        try:
+            for width, height in ((390, 844), (1280, 900)):
+                page, problems, foreign = _open(browser, url)
+                page.set_viewport_size({"width": width, "height": height})
+                pages[width] = page, problems, foreign
+            for width, (page, problems, foreign) in pages.items():
+                _wait(page, f"pendulumView.last && pendulumView.last.t === {end_t}", 10)
+                page.wait_for_timeout(100)         # drawn since
+                assert page.evaluate(LAYOUT) == [], width
+                drawn = page.evaluate("pendulumView.drawn")
+                assert page.evaluate("pendulumView.last.mode") == 2 and drawn["mark"]
+                assert page.evaluate(RED_NEAR, drawn["mark"]) >= 3, width
+                assert drawn["ghostStart"][0] == pytest.approx(drawn["courseEnd"][0], abs=0.01)
+                assert drawn["ghostStart"][1] == pytest.approx(drawn["courseEnd"][1], abs=0.5)
+            hub.call_threadsafe("replace_course", course, after[0])
+            hub.call_threadsafe("finish", {k: v for k, v in replayed["done"].items()
+                                           if k != "event"})
+            for width, (page, problems, foreign) in pages.items():
+                page.bring_to_front()              # (a page behind another draws no frames)
+                _wait(page, "pendulumView.final !== null", 10)
+                page.wait_for_timeout(100)
+                assert source in page.locator("#source").inner_text()
+                assert page.evaluate(LAYOUT) == [], width
+                page.screenshot(path=f"/tmp/pendulum-id-{width}.png", full_page=True)
+                drawn = page.evaluate("pendulumView.drawn")
+                assert drawn["ghostStart"] is None          # nothing predicted past the end
+                assert page.evaluate(RED_NEAR, drawn["mark"]) >= 3, width
+                shown = float(page.locator("#p-amp").inner_text())
+                assert shown == pytest.approx(after[0]["course_turn_deg"], abs=0.006)
+                assert not problems, problems
+                assert not foreign, foreign
+            page = pages[1280][0]                  # a desktop window made narrow, and back
+            page.bring_to_front()                  # (a page behind another draws no frames)
+            for width in (390, 1280):
+                draws = page.evaluate("pendulumView.draws")
+                page.set_viewport_size({"width": width, "height": 900})
+                _wait(page, f"pendulumView.draws > {draws}", 5)
+                assert page.evaluate(LAYOUT) == [], f"resized to {width}"
+            narrow = pages[390][0].locator("#chart").bounding_box()
+            wide = page.locator("#chart").bounding_box()
+            assert narrow["width"] < 390 < wide["width"]
+        finally:
+            for page, _, _ in pages.values():
+                page.close()
+
+
+def test_free_swing_replay_marks_its_last_amplitude_on_its_course():
+    """A phone's gravity-free recording goes to the free-swing analysis, whose course comes at
+    the end: the last message marks its last amplitude, a point of that course (0.1 deg,
+    one row), and predicts nothing (no course model)."""
+    from conftest import REAL
+
+    from pendulum_id.api import load
+    path = REAL / "harinlee_phone_string" / "l2LongTheta25.csv"
+    if not path.exists():
+        pytest.skip(f"no {path}")
+    rec = load(path)
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=0.2585)
+    hub, sent = Hub(), []
+    publish = hub.publish
+    hub.publish = lambda messages: publish(sent.extend(messages) or messages)
+    replay = Replay(rec, config, hub, speed=1e4, wait_for_client=False, tick=0.001)
+    # in a thread of its own: Playwright's sync API may hold this thread's event loop
+    worker = threading.Thread(target=asyncio.run, args=(replay.run(),))
+    worker.start()
+    worker.join(60)
+    assert replay.result.method == "freeswing"
+    t = np.array([m["t"] for m in sent])
+    phi = np.array([np.nan if m["phi_deg"] is None else m["phi_deg"] for m in sent])
+    last = sent[-1]
+    assert last["mode"] in (1, 2)
+    assert last["course_turn_deg"] == pytest.approx(last["amplitude_deg"])
+    te, pe = course_extreme(t, phi, last["course_turn_t"])
+    assert last["course_turn_deg"] == pytest.approx(pe, abs=0.1)
+    assert last["course_turn_t"] == pytest.approx(te, abs=0.03)
+    assert last["course_omega1_rad_s"] is None     # the page draws no predicted course

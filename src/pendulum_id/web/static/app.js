@@ -20,6 +20,7 @@
   const view = window.pendulumView = {
     connected: false, frames: 0, messages: 0, rate: 0, draws: 0,
     points: [], last: null, info: {}, final: null, note: null,
+    drawn: {},      // where the chart drew the course's end, the mark, the ghost's start
   };
   const arrivals = [];
   let dirty = true;
@@ -59,6 +60,12 @@
       const method = m.method ? ` · method ${m.method}` : "";
       $("source").textContent = m.source ? `${m.kind || ""} ${m.source}${speed}${method}` : "";
     } else if (m.event === "history") {
+      for (const p of m.points) addPoint(p[0], p[1], p[2]);
+      trim();
+    } else if (m.event === "course") {
+      // the final result's course: it replaces what was drawn from its first point on
+      const first = m.points.length ? m.points[0][0] : Infinity;
+      view.points = view.points.filter((p) => p[0] < first);
       for (const p of m.points) addPoint(p[0], p[1], p[2]);
       trim();
     } else if (m.event === "note") {
@@ -108,21 +115,29 @@
   }, 250);
 
   // ------------------------------------------------------------------ the model
-  // The course predicted from the last amplitude: phi = A exp(delta tau) cos(omega1 tau).
-  function predicted(m, t) {
+  // The course's own latest turning point (course_turn_t, course_turn_deg) and the model it
+  // follows from there, phi = A exp(delta tau) cos(omega1 tau), tau = t - t_turn: the method
+  // sends them with every row, so the mark and the predicted course lie on the course drawn,
+  // whichever method made it.
+  function turn(m) {
     if (!m || (m.mode !== 1 && m.mode !== 2)) return null;
-    if (!finite(m.amplitude_deg) || !finite(m.amplitude_t) || !finite(m.period_s)) return null;
-    const tau = t - m.amplitude_t;
-    const w = 2 * Math.PI / m.period_s;
-    const d = finite(m.delta_per_s) ? m.delta_per_s : 0;
-    return m.amplitude_deg * Math.exp(d * tau) * Math.cos(w * tau);
+    if (!finite(m.course_turn_t) || !finite(m.course_turn_deg)) return null;
+    return {t: m.course_turn_t, deg: m.course_turn_deg};
+  }
+
+  function predicted(m, t) {
+    const p = turn(m);
+    if (!p || !finite(m.course_omega1_rad_s)) return null;
+    const tau = t - p.t;
+    const d = finite(m.course_delta_per_s) ? m.course_delta_per_s : 0;
+    return p.deg * Math.exp(d * tau) * Math.cos(m.course_omega1_rad_s * tau);
   }
 
   function nextAmplitude(m) {
-    if (!m || (m.mode !== 1 && m.mode !== 2)) return null;
-    if (!finite(m.amplitude_deg) || !finite(m.period_s)) return null;
-    const d = finite(m.delta_per_s) ? m.delta_per_s : 0;
-    return -m.amplitude_deg * Math.exp(d * m.period_s / 2);
+    const p = turn(m);
+    if (!p || !finite(m.course_omega1_rad_s)) return null;
+    const d = finite(m.course_delta_per_s) ? m.course_delta_per_s : 0;
+    return -p.deg * Math.exp(d * Math.PI / m.course_omega1_rad_s);
   }
 
   // ------------------------------------------------------------------ drawing
@@ -196,8 +211,9 @@
       }
     }
     // the current swing range
-    if (m && finite(m.amplitude_deg)) {
-      const a = Math.abs(m.amplitude_deg) * Math.PI / 180;
+    const swing = turn(m);
+    if (swing) {
+      const a = Math.abs(swing.deg) * Math.PI / 180;
       ctx.strokeStyle = "#c9d3e0";
       ctx.setLineDash([4, 4]);
       ctx.lineWidth = 1.5;
@@ -253,17 +269,40 @@
     return 10 * p;
   }
 
+  const LEGEND = ["φ, estimated", "predicted course", "last amplitude of φ", "held still",
+                  "mode 0", "mode 1", "mode 2", "stopped"];
+  const entryWidth = (ctx, text) => 28 + ctx.measureText(text).width + 14;
+
+  // rows the legend takes below a narrow chart with every entry in it
+  function legendRows(ctx, W) {
+    ctx.font = "11px system-ui, sans-serif";
+    let rows = 1, x = 8;
+    for (const text of LEGEND) {
+      const w = entryWidth(ctx, text);
+      if (x > 8 && x + w > W - 8) {
+        rows++;
+        x = 8;
+      }
+      x += w;
+    }
+    return rows;
+  }
+
   function drawChart() {
     const {ctx, W, H} = fitCanvas($("chart"));
     ctx.clearRect(0, 0, W, H);
-    const left = 58, right = 190, top = 12, bottom = 36;
+    // wide: the legend in a column right of the plot; narrow (a phone): in rows below it,
+    // as many as all its entries could take
+    const narrow = W < 560;
+    const left = narrow ? 46 : 58, right = narrow ? 12 : 190, top = 12;
+    const bottom = narrow ? 40 + legendRows(ctx, W) * 18 : 36;
     const pw = W - left - right, ph = H - top - bottom;
     const pts = view.points, m = view.last;
     const tNow = pts.length ? pts[pts.length - 1][0] : 0;
     const t0 = tNow - WINDOW_S, t1 = tNow + AHEAD_S;
     let ymax = 5;
     for (const p of pts) if (p[0] >= t0 && p[1] !== null) ymax = Math.max(ymax, Math.abs(p[1]));
-    if (m && finite(m.amplitude_deg)) ymax = Math.max(ymax, Math.abs(m.amplitude_deg));
+    if (turn(m)) ymax = Math.max(ymax, Math.abs(turn(m).deg));
     const ystep = niceStep(2 * ymax * 1.1, 6);
     ymax = Math.ceil(ymax * 1.1 / ystep) * ystep;
     const X = (t) => left + (t - t0) / (t1 - t0) * pw;
@@ -313,7 +352,7 @@
     ctx.strokeRect(left, top, pw, ph);
     ctx.fillStyle = "#1d2430";
     ctx.font = "12px system-ui, sans-serif";
-    ctx.fillText("t [s]", left + pw / 2, H - 4);
+    ctx.fillText("t [s]", left + pw / 2, top + ph + 32);
     ctx.save();
     ctx.translate(14, top + ph / 2);
     ctx.rotate(-Math.PI / 2);
@@ -331,6 +370,12 @@
     ctx.beginPath();
     ctx.rect(left, top, pw, ph);
     ctx.clip();
+    const at = (t, v) => [X(t), Y(v)];
+    const end = pts.length ? pts[pts.length - 1] : null;
+    view.drawn = {courseEnd: end && end[1] !== null ? at(end[0], end[1]) : null,
+                  ghostStart: m && predicted(m, tNow) !== null ? at(tNow, predicted(m, tNow))
+                    : null,
+                  mark: turn(m) && turn(m).t >= t0 ? at(turn(m).t, turn(m).deg) : null};
     // the predicted course ahead of now
     if (m && predicted(m, tNow) !== null) {
       ctx.strokeStyle = GHOST_LINE;
@@ -359,23 +404,30 @@
       pen = true;
     }
     ctx.stroke();
-    if (m && finite(m.amplitude_t) && finite(m.amplitude_deg) && m.amplitude_t >= t0) {
+    const mark = turn(m);
+    if (mark && mark.t >= t0) {
       ctx.fillStyle = RED;
       ctx.beginPath();
-      ctx.arc(X(m.amplitude_t), Y(m.amplitude_deg), 4, 0, 2 * Math.PI);
+      ctx.arc(X(mark.t), Y(mark.deg), 4, 0, 2 * Math.PI);
       ctx.fill();
     }
     ctx.restore();
     // legend
-    let ly = top + 6;
-    const lx = left + pw + 14;
+    const x0 = narrow ? 8 : left + pw + 14;
+    let lx = x0, ly = narrow ? top + ph + 40 : top + 6;
     const entry = (draw, text) => {
+      ctx.font = "11px system-ui, sans-serif";
+      const width = entryWidth(ctx, text);
+      if (narrow && lx > x0 && lx + width > W - 8) {     // the next row
+        lx = x0;
+        ly += 18;
+      }
       draw(lx, ly + 6);
       ctx.fillStyle = "#1d2430";
       ctx.textAlign = "left";
       ctx.font = "11px system-ui, sans-serif";
       ctx.fillText(text, lx + 28, ly + 10);
-      ly += 18;
+      if (narrow) lx += width; else ly += 18;
     };
     const line = (colour, dash) => (x, y) => {
       ctx.strokeStyle = colour;
@@ -387,14 +439,14 @@
       ctx.stroke();
       ctx.setLineDash([]);
     };
-    entry(line(BLUE, []), "φ, estimated");
-    entry(line(GHOST_LINE, [6, 4]), "predicted course");
+    entry(line(BLUE, []), LEGEND[0]);
+    entry(line(GHOST_LINE, [6, 4]), LEGEND[1]);
     entry((x, y) => {
       ctx.fillStyle = RED;
       ctx.beginPath();
       ctx.arc(x + 11, y, 4, 0, 2 * Math.PI);
       ctx.fill();
-    }, "last amplitude");
+    }, LEGEND[2]);
     for (const mode of ["-1", "0", "1", "2", "3"]) {
       if (!seen.has(mode)) continue;
       entry((x, y) => {
@@ -466,6 +518,7 @@
     requestAnimationFrame(frame);
   }
 
+  window.addEventListener("resize", () => { dirty = true; });   // canvases follow the page
   connect();
   requestAnimationFrame(frame);
 })();
