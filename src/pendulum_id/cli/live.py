@@ -22,6 +22,7 @@ from pendulum_id.cli.options import (
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
 from pendulum_id.core.recording import Recording
+from pendulum_id.core.validation import parse_host_port
 from pendulum_id.io.readers import load_calibration, read_recording
 from pendulum_id.io.sinks import format_tables, write_json
 from pendulum_id.live import protocol as P
@@ -32,6 +33,8 @@ from pendulum_id.live.emulate import (
     parse_hostport,
 )
 from pendulum_id.live.link import Link
+from pendulum_id.live.phyphox import AXES_SETTLE_S, PhyphoxLink
+from pendulum_id.live.phyphox_server import PhyphoxEmulator
 from pendulum_id.live.session import (
     AUTO_BATCH_MAX,
     AUTO_BATCH_PER_SOURCE,
@@ -43,6 +46,7 @@ from pendulum_id.live.session import (
     run_session,
 )
 from pendulum_id.methods import make_method
+from pendulum_id.methods.freeswing.analysis import format_summary
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 from pendulum_id.web.live import LiveView
 
@@ -87,14 +91,34 @@ class _StatusLine:
 def add_parsers(sub) -> None:
     """``live`` and ``emulate``."""
     p = sub.add_parser(
-        "live", help="analyse a live link (serial port, TCP, pty)",
+        "live", help="analyse a live link (serial port, TCP, pty, a phone with phyphox)",
         description="Read the sensor module's frames from a link opened by URL (a serial "
-                    "device such as /dev/ttyUSB0, socket://HOST:PORT, loop://), analyse them "
+                    "device such as /dev/ttyUSB0, socket://HOST:PORT, loop://), or a phone's "
+                    "samples from phyphox's remote access (--phyphox), analyse them "
                     "with the same core as analyze, show a status line, append the angle "
                     "course as it goes and write the JSON at the end of the stream, at "
                     "--duration or on Ctrl-C.")
-    p.add_argument("--port", required=True, metavar="URL",
-                   help="the link: a device, socket://HOST:PORT, loop://, ... (pyserial URL)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--port", metavar="URL",
+                     help="the link: a device, socket://HOST:PORT, loop://, ... (pyserial URL)")
+    src.add_argument("--phyphox", metavar="http://PHONE:8080",
+                     help="a phone running phyphox with 'Allow remote access' on: its "
+                          "'Acceleration (without g)', 'Acceleration with g' or 'Gyroscope' "
+                          "experiment is polled at the phone's pace (/get from the last time "
+                          "received, so a reconnect loses nothing); the run ends when the "
+                          "phone stops measuring")
+    ph = p.add_argument_group("phyphox (with --phyphox)")
+    ph.add_argument("--phyphox-buffers", metavar="T,X,Y,Z",
+                    help="the time and x, y, z buffers to read (default: those of the first "
+                         "of linear_acceleration, accelerometer, gyroscope in /config)")
+    ph.add_argument("--phyphox-start", action="store_true",
+                    help="start the phone's measurement (/control?cmd=start) if it is not "
+                         "measuring")
+    ph.add_argument("--axes", metavar="T[,N]",
+                    help="the phone's tangential (or rotation) and radial axes, e.g. x or "
+                         "-x,y (default: principal components of the first "
+                         f"{AXES_SETTLE_S:g} s; a method that analyses at the end takes "
+                         "them from the whole run, as analyze does)")
     p.add_argument("--baud", type=int, default=115200, metavar="N",
                    help="baud rate of a serial device (default: %(default)s)")
     p.add_argument("--format", choices=("api", "text"), default="api",
@@ -157,6 +181,19 @@ def _check_live_args(args: argparse.Namespace) -> None:
         raise ParameterError(f"--rate must be a positive number, got {args.rate!r}")
     if args.baud <= 0:
         raise ParameterError(f"--baud must be a positive integer, got {args.baud!r}")
+    if args.phyphox is None:
+        for flag, value in (("--phyphox-buffers", args.phyphox_buffers),
+                            ("--phyphox-start", args.phyphox_start or None),
+                            ("--axes", args.axes)):
+            if value is not None:
+                raise ParameterError(f"{flag} needs --phyphox")
+    else:
+        for flag, value in (("--format text", args.format != "api" or None),
+                            ("--escaped", args.escaped or None),
+                            ("--calibration", args.calibration),
+                            ("--max-sources", args.max_sources != MAX_SOURCES or None)):
+            if value is not None:
+                raise ParameterError(f"{flag}: an option of the XBee link, not of --phyphox")
 
 
 def cmd_live(args: argparse.Namespace) -> int:
@@ -171,6 +208,8 @@ def cmd_live(args: argparse.Namespace) -> int:
     def make_config(rate: float) -> AnalysisConfig:
         return analysis_config(args, rate)
 
+    if args.phyphox is not None:
+        return _live_phyphox(args, make_config, given)
     # bad analysis options (and the improved method without a radius) fail here
     make_method(make_config(args.rate or NOMINAL_RATE), "specific_force", given=given)
     cal = load_calibration(args.calibration) if args.calibration else None
@@ -187,6 +226,51 @@ def cmd_live(args: argparse.Namespace) -> int:
     stop = threading.Event()
     link = Link(args.port, baudrate=args.baud, reconnect_timeout=args.reconnect_timeout,
                 on_wait=status.message, cancel=stop)
+    return _run_live(args, session, link, status, stop, view)
+
+
+def _live_phyphox(args: argparse.Namespace, make_config, given: dict) -> int:
+    """``live --phyphox URL``: the phone's /config is read first (it says what the data
+    are, and so which method analyses them), then the files are opened and the run goes as
+    over the XBee link."""
+    view = LiveView(args.web, label=args.phyphox) if getattr(args, "web", None) else None
+    stop = threading.Event()
+    enabled = not args.quiet and sys.stderr.isatty()
+    waiting = _StatusLine(None, sys.stderr, enabled=enabled)
+    link = PhyphoxLink(args.phyphox, buffers=args.phyphox_buffers,
+                       reconnect_timeout=args.reconnect_timeout, start=args.phyphox_start,
+                       on_wait=waiting.message, cancel=stop)
+    try:
+        try:
+            link.open()                     # Ctrl-C here: KeyboardInterrupt, nothing kept
+        finally:
+            waiting.clear()
+        kind = link.choice.kind
+        config = make_config(args.rate or NOMINAL_RATE)
+        if kind == "specific_force" and config.method == "improved" and config.radius is None:
+            raise ParameterError(f"{args.phyphox}: the phone's accelerometer includes g: the "
+                                 "improved method needs --radius M (or use --method paper)")
+        make_method(config, kind, given=given)
+        session = LiveSession(make_config, protocol="phyphox", rate=args.rate,
+                              angle_out=args.angle_out, raw_out=args.raw_out, batch=args.batch,
+                              flush_interval=args.flush_interval, decoder=link.decoder,
+                              axes=args.axes)
+    except BaseException:
+        if view is not None:
+            view.close()
+        raise
+    if view is not None:
+        view.attach(session)
+    status = _StatusLine(session, sys.stderr, enabled=enabled)
+    link.on_wait = status.message
+    return _run_live(args, session, link, status, stop, view)
+
+
+def _run_live(args: argparse.Namespace, session: LiveSession, link, status: _StatusLine,
+              stop: threading.Event, view) -> int:
+    """Open the link (unless open), run the session, write the outputs: the part of
+    ``live`` the XBee link and the phone share."""
+    label = args.port or args.phyphox
     # SIGTERM while the link is being opened is Ctrl-C: nothing arrived, nothing is kept
     term = None
     if threading.current_thread() is threading.main_thread():
@@ -194,10 +278,13 @@ def cmd_live(args: argparse.Namespace) -> int:
             raise KeyboardInterrupt
         term = signal.signal(signal.SIGTERM, on_term)
     try:
-        link.open()                         # Ctrl-C here: KeyboardInterrupt, nothing kept
+        if not link.is_open:
+            link.open()                     # Ctrl-C here: KeyboardInterrupt, nothing kept
     except BaseException:
         status.clear()
         session.discard()                   # nothing arrived: leave no files behind
+        if view is not None:
+            view.close()
         raise
     finally:
         if term is not None:
@@ -228,22 +315,36 @@ def cmd_live(args: argparse.Namespace) -> int:
         session.close()
         if view is not None:
             view.close(session)
+    if isinstance(link, PhyphoxLink):
+        doc["link"].update(link.stats())
     if args.json:
         write_json(doc, args.json)
     result = session.result
     if not args.quiet:
         if result is not None:
-            print(format_tables(result))
+            print(format_summary(result) if result.method == "freeswing"
+                  else format_tables(result))
             print()
         lk = doc["link"]
-        print(f"link: {lk['frames']} frames, {lk['samples']} samples, {lk['bad_checksum']} bad "
-              f"checksums, {lk['lost_frames']} lost frames, {lk['resyncs']} resyncs, "
-              f"{lk['reconnects']} reconnects; ended: {reason}")
+        if isinstance(link, PhyphoxLink):
+            print(f"link: {lk['polls']} polls, {lk['answers']} answers, {lk['bytes']} bytes, "
+                  f"{lk['samples']} samples, {lk['nan_points']} NaN points, "
+                  f"{lk['bad_answers']} bad answers, {lk['gaps']} gaps, "
+                  f"{lk['reconnects']} reconnects; ended: {reason}")
+        else:
+            print(f"link: {lk['frames']} frames, {lk['samples']} samples, {lk['bad_checksum']} "
+                  f"bad checksums, {lk['lost_frames']} lost frames, {lk['resyncs']} resyncs, "
+                  f"{lk['reconnects']} reconnects; ended: {reason}")
         for s in doc["sources"][1:]:
             r = s.get("result")
             print(f"source {s['address']}: {s['rows']} rows, "
                   + (f"{len(r['amplitudes'])} amplitudes, T {format_value(r['period_s']['average'], '.5f')} s"
                      if r else s.get("error", "no result")))
+    bad = doc["link"].get("bad_answers", 0)
+    if bad:
+        first = (doc["link"].get("bad_answer_messages") or ["?"])[0]
+        print(f"pendulum-id: warning: {bad} answer(s) could not be used; first: {first}",
+              file=sys.stderr)
     if session.callback_error:
         print(f"pendulum-id: warning: {session.callback_errors} update callback error(s); "
               f"first:\n{session.callback_error}", file=sys.stderr)
@@ -257,7 +358,7 @@ def cmd_live(args: argparse.Namespace) -> int:
         print(f"pendulum-id: {session.lost_message}", file=sys.stderr)
         return 1
     if session.error is not None:
-        raise NoSwingError(f"no swing found in the live stream from {args.port}: "
+        raise NoSwingError(f"no swing found in the live stream from {label}: "
                            f"{session.error}")
     return 0
 
@@ -271,6 +372,11 @@ def add_emulate_arguments(p: argparse.ArgumentParser) -> None:
                        help="TCP server; port 0 picks a free port (printed)")
     where.add_argument("--pty", action="store_true",
                        help="a pseudo-terminal; its device path is printed")
+    where.add_argument("--phyphox-serve", metavar="HOST:PORT",
+                       help="be a phone running phyphox: serve REC over phyphox's remote "
+                            "access (/config, /get, /control, /time) at the recording's pace x "
+                            "--speed, measuring from the start until its last sample; for "
+                            "live --phyphox http://HOST:PORT")
     p.add_argument("--simulate", action="store_true",
                    help="play a simulated recording (the simulation options below) instead "
                         "of REC")
@@ -334,6 +440,8 @@ def cmd_emulate(args: argparse.Namespace) -> int:
     print (and with --json write) what was sent, dropped and corrupted."""
     if args.clients is not None and args.clients < 1:
         raise ParameterError(f"--clients must be >= 1, got {args.clients!r}")
+    if args.phyphox_serve:
+        return _emulate_phyphox(args)
     opts = EmulatorOptions(speed=args.speed, drop=args.drop, corrupt=args.corrupt,
                            seed=args.seed, loop=args.loop, frame_samples=args.frame_samples,
                            address=args.address, sensors=args.sensors, escaped=args.escaped,
@@ -384,4 +492,52 @@ def cmd_emulate(args: argparse.Namespace) -> int:
                     "options": dataclasses.asdict(opts)}, args.json)
     if out is not sys.stdout:
         out.close()
+    return 0
+
+
+#: emulate's options of the XBee emulator, with their defaults (refused with --phyphox-serve)
+_XBEE_ONLY = {"drop": ("--drop", 0.0), "corrupt": ("--corrupt", 0.0), "loop": ("--loop", False),
+              "frame_samples": ("--frame-samples", 20), "address": ("--address", "0001"),
+              "sensors": ("--sensors", 1), "format": ("--format", "api"),
+              "escaped": ("--escaped", False), "clock_offset": ("--clock-offset", 0),
+              "start_delay": ("--start-delay", START_DELAY), "clients": ("--clients", None)}
+
+
+def _emulate_phyphox(args: argparse.Namespace) -> int:
+    """``emulate --phyphox-serve HOST:PORT REC``: serve until Ctrl-C / SIGTERM."""
+    for dest, (flag, default) in _XBEE_ONLY.items():
+        if getattr(args, dest) != default:
+            raise ParameterError(f"{flag}: an option of the XBee emulator, not of "
+                                 "--phyphox-serve")
+    host, port = parse_host_port(args.phyphox_serve, "--phyphox-serve", port_alone=False)
+    rec, name = _load(args)
+    emu = PhyphoxEmulator(rec, host, port, speed=args.speed)
+    restore = None
+    if threading.current_thread() is threading.main_thread():
+        def on_term(signum, frame):
+            raise KeyboardInterrupt
+        restore = signal.signal(signal.SIGTERM, on_term)
+    try:
+        address = emu.start()
+        if args.quiet:
+            print(f"{address[0]}:{address[1]}", flush=True)
+        else:
+            print(f"emulate: phyphox '{emu.title}' at http://{address[0]}:{address[1]} "
+                  f"playing {name}: {len(rec)} samples, {rec.duration:.2f} s, speed "
+                  f"{args.speed:g}", flush=True)
+        while True:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+        if restore is not None:
+            signal.signal(signal.SIGTERM, restore)
+    summary = {"requests": emu.requests, "points_sent": emu.points_sent,
+               "samples": len(rec), "session": emu.session}
+    if not args.quiet:
+        print(f"emulate: {sum(emu.requests.values())} requests, {emu.points_sent} points sent "
+              f"of {len(rec)}", flush=True)
+    if args.json:
+        write_json(summary, args.json)
     return 0

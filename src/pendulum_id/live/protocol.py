@@ -430,8 +430,8 @@ class Block:
     """Timed samples of one source: t (s, strictly increasing), x, y.
 
     For the API protocol x and y are the raw X (tangential) and Y (normal) counts; for the
-    text protocol they are a_t and a_n in m/s^2. ``seq`` is the sequence number of the frame
-    (None for text).
+    text protocol they are a_t and a_n in m/s^2; for a phone (phyphox) x, y, z are its three
+    axes in SI units. ``seq`` is the sequence number of the frame (None for text and phones).
     """
 
     source: str
@@ -439,6 +439,7 @@ class Block:
     x: np.ndarray
     y: np.ndarray
     seq: int | None = None
+    z: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.t)

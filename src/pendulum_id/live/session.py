@@ -74,6 +74,7 @@ from pendulum_id.core.validation import check_int, check_nonnegative
 from pendulum_id.io.readers import default_calibration
 from pendulum_id.io.sinks import ANGLE_HEADER, format_angle_rows
 from pendulum_id.live.link import Link, LinkDropped, LinkLost
+from pendulum_id.live.phyphox import AxisFinder, PhyphoxDecoder
 from pendulum_id.live.protocol import Block, Decoder, TextDecoder
 from pendulum_id.methods import Method, make_method
 
@@ -140,6 +141,8 @@ class _Track:
         self.result = None
         self.error: str | None = None
         self.failure: str | None = None     # traceback of an analysis that raised
+        self.axes: AxisFinder | None = None  # a phone's three axes -> a_t, a_n
+        self.axes_used: dict | None = None   # the axes of the whole run (_whole_run)
 
 
 class LiveSession:
@@ -150,8 +153,9 @@ class LiveSession:
     make_config : callable
         ``make_config(sample_rate) -> AnalysisConfig`` for a new source (its ``method`` is
         passed through to make_method).
-    protocol : {"api", "text"}
-        XBee API frames or text lines ``t a_t a_n``.
+    protocol : {"api", "text", "phyphox"}
+        XBee API frames, text lines ``t a_t a_n``, or a phone's ``/get`` answers (give the
+        ``decoder``, :class:`~pendulum_id.live.phyphox.PhyphoxDecoder`).
     escaped : bool
         API mode 2.
     rate : float, optional
@@ -174,6 +178,11 @@ class LiveSession:
         every batch). At most 1 s.
     clock : callable
         Wall clock (s), ``time.monotonic`` by default.
+    decoder : PhyphoxDecoder, optional
+        The decoder of ``protocol="phyphox"``; its ``kind`` routes the method.
+    axes : str, optional
+        A phone's tangential (or rotation) and radial axes, ``"x"`` or ``"-x,y"`` (default:
+        found from the data, :class:`~pendulum_id.live.phyphox.AxisFinder`).
     """
 
     def __init__(self, make_config: Callable[[float], AnalysisConfig], *,
@@ -181,9 +190,12 @@ class LiveSession:
                  calibration: dict | None = None, angle_out: str | None = None,
                  raw_out: str | None = None, batch: float | str = 0.0,
                  flush_interval: float = 0.0, max_sources: int = MAX_SOURCES,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        if protocol not in ("api", "text"):
-            raise ParameterError(f"protocol must be 'api' or 'text', got {protocol!r}")
+                 clock: Callable[[], float] = time.monotonic,
+                 decoder: PhyphoxDecoder | None = None, axes: str | None = None) -> None:
+        if protocol not in ("api", "text", "phyphox"):
+            raise ParameterError(f"protocol must be 'api', 'text' or 'phyphox', got {protocol!r}")
+        if (protocol == "phyphox") != (decoder is not None):
+            raise ParameterError("the phyphox protocol takes its decoder (and only it)")
         if not 0.0 <= flush_interval <= 1.0:
             raise ParameterError(f"flush interval must be in [0, 1] s, got {flush_interval!r}")
         if batch != "auto":
@@ -199,8 +211,13 @@ class LiveSession:
         self.make_config = make_config
         self.protocol = protocol
         self.rate = rate
-        self.decoder = (Decoder(escaped=escaped, nominal_rate=rate or NOMINAL_RATE)
+        self.decoder = (decoder if decoder is not None
+                        else Decoder(escaped=escaped, nominal_rate=rate or NOMINAL_RATE)
                         if protocol == "api" else TextDecoder())
+        self.kind = decoder.kind if decoder is not None else "specific_force"
+        self.axes = axes
+        if decoder is not None:
+            AxisFinder(self.kind, axes)     # a bad --axes fails before any file is opened
         self.cal = calibration or default_calibration()
         self.angle_out, self.raw_out = angle_out, raw_out
         self.batch = batch
@@ -218,7 +235,7 @@ class LiveSession:
         self.finished = False
         self.lost_message: str | None = None
         self._last_flush = self.started
-        _warm_up(make_config(rate or NOMINAL_RATE))
+        _warm_up(make_config(rate or NOMINAL_RATE), self.kind)
         self._first_files: dict[str, IO[str]] = {}
         if angle_out:
             self._first_files["angle"] = _open_out(angle_out, ANGLE_HEADER)
@@ -319,11 +336,16 @@ class LiveSession:
 
     @property
     def _raw_header(self) -> str:
+        if self.protocol == "phyphox":          # a phyphox export's header: analyze reads it
+            name, unit = _PHONE_COLUMNS[self.kind]
+            return ",".join(['"Time (s)"'] + [f'"{name} {c} ({unit})"' for c in "xyz"])
         return "t,x,y" if self.protocol == "api" else "t,a_t,a_n"
 
     def _analyse(self, tr: _Track, now: float) -> np.ndarray:
         blocks, tr.pending, tr.pending_since = tr.pending, [], None
         self._waiting.pop(tr.source, None)
+        if self.protocol == "phyphox":
+            return self._analyse_phone(tr, blocks, now)
         if len(blocks) == 1:
             b = blocks[0]
             t, x, y = b.t, b.x, b.y
@@ -350,12 +372,54 @@ class LiveSession:
                 tr.raw_fh.write("".join(f"{ti!r},{ai!r},{ni!r}\n" for ti, ai, ni in
                                         zip(t.tolist(), a_t.tolist(), a_n.tolist())))
             self._dirty[tr.source] = tr
+        return self._feed_method(tr, t, a_t, a_n, now)
+
+    def _feed_method(self, tr: _Track, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+                     now: float) -> np.ndarray:
         tr.samples += len(t)
         tr.last_t = float(t[-1])
         tr.rate_window.append((now, len(t)))
         rows = tr.analyzer.feed(t, a_t, a_n).rows
         self._write_rows(tr, rows)
         return rows
+
+    def _analyse_phone(self, tr: _Track, blocks: list[Block], now: float,
+                       release: bool = False) -> np.ndarray:
+        """A phone's three axes: to the raw file as they come, projected on the tangential
+        and radial axes (:class:`~pendulum_id.live.phyphox.AxisFinder`), then analysed."""
+        if tr.axes is None:
+            tr.axes = AxisFinder(self.kind, self.axes)
+        for b in blocks:
+            xyz = np.column_stack([b.x, b.y, b.z])
+            if tr.raw_fh is not None:
+                tr.raw_fh.write("".join(f"{ti!r},{a!r},{c!r},{d!r}\n" for ti, (a, c, d) in
+                                        zip(b.t.tolist(), xyz.tolist())))
+                self._dirty[tr.source] = tr
+            tr.axes.push(b.t, xyz)
+        t, a_t, a_n = tr.axes.release() if (release or tr.axes.ready) else (np.empty(0),) * 3
+        if not len(t):
+            return np.empty((0, 5))
+        if tr.analyzer is None:
+            rate = self.rate or self.decoder.sample_rate(tr.source) or NOMINAL_RATE
+            tr.analyzer = make_method(self.make_config(rate), kind=self.kind,
+                                      source=f"live:{tr.source}")
+        return self._feed_method(tr, t, a_t, a_n, now)
+
+    def _whole_run(self, tr: _Track) -> None:
+        """A method that has shown no row yet (one that analyses at the end, such as the
+        free-swing analysis) is given the whole run at once, its axes found from all of it
+        and the sample rate from all its steps: the same as ``analyze`` of the raw file."""
+        if tr.axes is None or tr.rows_written or tr.analyzer is None:
+            return
+        rec = tr.axes.recording()
+        if len(rec) < 3:
+            return
+        config = self.make_config(self.rate or rec.sample_rate)
+        tr.analyzer = make_method(config, kind=self.kind, source=f"live:{tr.source}",
+                                  meta=rec.meta)
+        tr.analyzer.feed(rec.t, rec.a_t, rec.a_n)
+        tr.axes_used = {k: v for k, v in rec.meta.get("axes", {}).items()
+                        if k != "explained_variance"}
 
     def _write_rows(self, tr: _Track, rows: np.ndarray) -> None:
         if not len(rows):
@@ -473,7 +537,13 @@ class LiveSession:
         now = self.clock()
         self._take(self.decoder.flush(), now)
         for tr in self.tracks.values():
-            if tr.pending:
+            if self.protocol == "phyphox":
+                blocks, tr.pending = tr.pending, []
+                rows = self._analyse_phone(tr, blocks, now, release=True)
+                if len(rows):
+                    self._notify(tr, rows)
+                self._whole_run(tr)
+            elif tr.pending:
                 self._analyse(tr, now)
         for tr in self.tracks.values():
             an = tr.analyzer
@@ -505,6 +575,8 @@ class LiveSession:
                 entry["result"] = tr.result.to_dict() if tr.result is not None else None
             if tr.error:
                 entry["error"] = tr.error
+            if tr.axes is not None:
+                entry["axes"] = tr.axes_used or tr.axes.info
             sources.append(entry)
         first = next(iter(self.tracks.values()), None)
         doc: dict[str, Any] = {}
@@ -569,19 +641,25 @@ class LiveSession:
                     fh.close()
 
 
-_WARM: set[str] = set()
+_WARM: set[tuple[str, str]] = set()
 
 
-def _warm_up(config: AnalysisConfig) -> None:
-    """Run a throwaway method over a few samples once per process and method: the first
-    call pays for lazy imports (the improved method's modules), which must not land on the
-    first frames."""
-    if config.method in _WARM:
+def _warm_up(config: AnalysisConfig, kind: str = "specific_force") -> None:
+    """Run a throwaway method over a few samples once per process, method and kind: the
+    first call pays for lazy imports (the improved method's modules), which must not land on
+    the first frames."""
+    if (config.method, kind) in _WARM:
         return
     n = 4 * max(config.decimation, 1)
     t = np.arange(n) / config.sample_rate
-    make_method(config).feed(t, np.zeros(n), np.full(n, config.g))
-    _WARM.add(config.method)
+    make_method(config, kind=kind).feed(t, np.zeros(n), np.full(n, config.g))
+    _WARM.add((config.method, kind))
+
+
+#: A phone's raw file: the column names of a phyphox export per kind, and their unit.
+_PHONE_COLUMNS = {"linear_acceleration": ("Linear Acceleration", "m/s^2"),
+                  "specific_force": ("Acceleration", "m/s^2"),
+                  "angular_rate": ("Gyroscope", "rad/s")}
 
 
 def format_value(x: float | int | None, spec: str) -> str:
