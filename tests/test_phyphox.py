@@ -1,0 +1,219 @@
+"""A phone running phyphox as the live sensor: the remote-access client and the emulator,
+over real HTTP on 127.0.0.1 (pendulum_id.live.phyphox, pendulum_id.live.phyphox_server)."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import numpy as np
+import pytest
+from conftest import REAL, run_main, strict_json
+from numpy.testing import assert_allclose
+from synth_phone import RADIUS, gravity_free, gyro, motion, rotation, write_phyphox
+
+from pendulum_id import analyze
+from pendulum_id.core.errors import InputError
+from pendulum_id.io.readers import read_recording
+from pendulum_id.live.phyphox import PhyphoxDecoder, choose_buffers, get_query
+from pendulum_id.live.phyphox_server import PhyphoxEmulator, _threshold, java_number
+
+STRING = REAL / "harinlee_phone_string" / "l2LongTheta15.csv"
+ROD = REAL / "kit_p1_phone_rod" / "data_raw.csv"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _get(url: str) -> dict:
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+@pytest.fixture(scope="module")
+def synth_file(tmp_path_factory):
+    """A 12 s gravity-free phyphox export of a 20 deg swing on a tilted phone."""
+    truth = motion(phi0_deg=20.0, duration=12.0, hold=0.5, rate=100.0)
+    path = tmp_path_factory.mktemp("phone") / "synth.csv"
+    write_phyphox(path, truth.t, gravity_free(truth) @ rotation().T)
+    return path
+
+
+# ----------------------------------------------------------------------------- the protocol
+
+def test_numbers_and_thresholds_as_phyphox_prints_and_reads_them():
+    assert java_number(8.152291659e-3) == "8.1522917E-3"
+    assert java_number(1.0) == "1E0"
+    assert java_number(-0.4637309790) == "-4.6373098E-1"
+    assert java_number(322.92) == "3.2292E2"
+    assert java_number(float("nan")) == "null"
+    thr, ref = _threshold("40.1|acc_time")
+    assert ref == "acc_time"
+    assert thr == pytest.approx(40.1 + 1e-6, abs=1e-12)   # moved up past the 8th digit
+    assert _threshold("0")[0] == 0.0
+
+
+def test_the_emulator_answers_as_phyphox_does(synth_file):
+    rec = read_recording(synth_file)
+    with PhyphoxEmulator(rec, speed=0) as emu:
+        base = f"http://127.0.0.1:{emu.address[1]}"
+        cfg = _get(base + "/config")
+        assert cfg["title"] == "Acceleration (without g)"
+        assert re.fullmatch(r"[0-9a-f]+", cfg["crc32"])
+        assert cfg["inputs"][0]["source"] == "linear_acceleration"
+        assert {"t": "acc_time"} in cfg["inputs"][0]["outputs"]
+        full = _get(base + "/get?acc_time=full&accX=full&nosuch=full")
+        assert set(full["buffer"]) == {"acc_time", "accX"}          # unknown: left out
+        assert full["buffer"]["acc_time"]["updateMode"] == "full"
+        assert set(full["status"]) == {"session", "measuring", "timedRun", "countDown"}
+        assert full["status"]["measuring"] is False                 # speed 0: all there
+        t = np.array(full["buffer"]["acc_time"]["buffer"])
+        assert len(t) == len(rec)
+        assert_allclose(t, rec.t, rtol=1e-7)
+        cut = float(t[500])
+        part = _get(base + "/get?" + get_query(choose_buffers(cfg), cut))
+        assert part["buffer"]["accX"]["updateMode"] == "partial"
+        assert part["buffer"]["acc_time"]["buffer"][0] == pytest.approx(t[501], rel=1e-7)
+        assert len(part["buffer"]["accY"]["buffer"]) == len(rec) - 501
+        single = _get(base + "/get?accX=")
+        assert single["buffer"]["accX"]["updateMode"] == "single"
+        assert len(single["buffer"]["accX"]["buffer"]) == 1
+        assert _get(base + "/control?cmd=clear") == {"result": True}
+        assert _get(base + "/get?acc_time=full")["status"]["session"] != full["status"]["session"]
+        assert _get(base + "/control?cmd=dance") == {"result": False}
+        events = _get(base + "/time")
+        assert isinstance(events, list)
+
+
+def test_the_emulator_paces_the_experiment_and_pauses(synth_file):
+    rec = read_recording(synth_file)
+    now = [0.0]
+    emu = PhyphoxEmulator(rec, speed=2.0, clock=lambda: now[0])
+    emu.measure()
+    now[0] = 1.0                                       # 2 s of experiment
+    n = int(np.searchsorted(rec.t, 2.0, side="right"))
+    assert emu._filled() == n
+    emu.pause()
+    now[0] = 5.0
+    assert emu._filled() == n and not emu.measuring
+    emu.measure()
+    now[0] = 100.0
+    assert emu._filled() == len(rec) and not emu.measuring    # the end: as a timed run
+    assert [e["event"] for e in emu.events] == ["START", "PAUSE", "START", "PAUSE"]
+
+
+def test_buffers_are_chosen_from_the_config(synth_file):
+    rec = read_recording(synth_file)
+    cfg = PhyphoxEmulator(rec).config_document()
+    ch = choose_buffers(cfg)
+    assert (ch.sensor, ch.kind, ch.names) == ("linear_acceleration", "linear_acceleration",
+                                              ("acc_time", "accX", "accY", "accZ"))
+    both = {"inputs": [{"source": "gyroscope", "outputs": [
+        {"x": "gyrX"}, {"y": "gyrY"}, {"z": "gyrZ"}, {"t": "gyr_time"}]}] + cfg["inputs"]}
+    assert choose_buffers(both).sensor == "linear_acceleration"
+    named = choose_buffers(both, "gyr_time,gyrX,gyrY,gyrZ")
+    assert (named.sensor, named.kind) == ("gyroscope", "angular_rate")
+    with pytest.raises(InputError, match=r"--phyphox-buffers: give four .* got .acc_time,accX."):
+        choose_buffers(both, "acc_time,accX")
+    with pytest.raises(InputError, match=r"not the t,x,y,z outputs .* \(offered: gyroscope: gyr_time"):
+        choose_buffers(both, "t,a,b,c")
+    with pytest.raises(InputError, match=r"no accelerometer or gyroscope input .* audio"):
+        choose_buffers({"inputs": [{"source": "audio", "outputs": [{"out": "rec"}]}]})
+    with pytest.raises(InputError, match=r"no 'inputs' list"):
+        choose_buffers({"title": "x"})
+
+
+def test_the_decoder_counts_what_it_cannot_use():
+    cfg = {"inputs": [{"source": "linear_acceleration", "outputs": [
+        {"x": "accX"}, {"y": "accY"}, {"z": "accZ"}, {"t": "acc_time"}]}]}
+    dec = PhyphoxDecoder(choose_buffers(cfg))
+
+    def answer(t, x, measuring=True, session="s1"):
+        buf = {"acc_time": {"buffer": t}, "accX": {"buffer": x}, "accY": {"buffer": x},
+               "accZ": {"buffer": x}}
+        return json.dumps({"buffer": buf, "status": {"session": session,
+                                                     "measuring": measuring}}).encode()
+
+    t = [round(0.01 * k, 2) for k in range(1, 31)]
+    x = [0.1] * 30
+    x[3] = None                                        # a NaN comes as null
+    (b,) = dec.feed(answer(t, x))
+    assert len(b) == 29 and dec.nan_points == 1 and dec.threshold == pytest.approx(0.30)
+    assert dec.feed(answer(t[-2:], [0.1, 0.1])) == []  # not newer: dropped, counted
+    assert dec.duplicate_samples == 2
+    assert dec.feed(b"<html>nope</html>") == []
+    assert dec.feed(json.dumps({"buffer": {"acc_time": {"buffer": [1.0]}}}).encode()) == []
+    assert dec.bad_answers == 2
+    assert "not JSON" in dec.messages[0] and "lacks the buffer 'accX'" in dec.messages[1]
+    (b,) = dec.feed(answer([0.31, 0.32, 2.0, 2.01], [0.1] * 4, session="s2"))
+    assert dec.gaps == 1 and dec.gap_s == pytest.approx(1.68) and dec.session_changes == 1
+    assert not dec.all_ended
+    dec.feed(answer([], [], measuring=False, session="s2"))
+    assert dec.all_ended
+    st = dec.stats().to_dict()
+    assert (st["answers"], st["samples"], st["bad_answers"], st["points"]) == (6, 33, 2, 36)
+
+
+# ----------------------------------------------------------------------------- live
+
+def _live(url, tmp_path, *extra, name="live"):
+    js, ang, raw = (tmp_path / f"{name}.json", tmp_path / f"{name}.csv",
+                    tmp_path / f"{name}.raw.csv")
+    rc, out, err = run_main(["live", "--phyphox", url, "--json", js, "--angle-out", ang,
+                             "--raw-out", raw, "-q", *extra])
+    return rc, err, js, ang, raw
+
+
+@pytest.mark.skipif(not STRING.is_file(), reason="real recordings not present")
+def test_acceptance_live_phyphox_equals_analyze_across_a_server_restart(tmp_path):
+    """The gravity-free phyphox recording served at 20x by the emulator, the server stopped
+    for 0.6 s mid-run and started again on the same port: the live run has every sample once
+    and the periods and amplitudes of analyze."""
+    rec = read_recording(STRING)
+    ref = analyze(STRING, radius=0.2585).to_dict()
+    emu = PhyphoxEmulator(rec, speed=20.0)
+    host, port = emu.start()
+
+    def outage():
+        time.sleep(0.7)
+        emu.stop()
+        time.sleep(0.6)
+        emu.start()
+    th = threading.Thread(target=outage)
+    th.start()
+    try:
+        rc, err, js, ang, raw = _live(f"http://{host}:{port}", tmp_path, "--radius", "0.2585",
+                                      "--reconnect-timeout", "10")
+    finally:
+        th.join()
+        emu.stop()
+    assert rc == 0, err
+    doc = strict_json(js)
+    lk = doc["link"]
+    assert lk["reconnects"] >= 1 and lk["failed_polls"] >= 1
+    assert lk["samples"] == len(rec) and lk["duplicate_samples"] == 0
+    assert lk["gaps"] == 0 and lk["nan_points"] == 0 and lk["bad_answers"] == 0
+    assert lk["polls"] == lk["answers"] > 10 and lk["bytes"] > 100_000
+    assert doc["live"]["ended"] == "end of stream"
+    for side in ("left", "right", "average"):
+        assert doc["period_s"][side] == pytest.approx(ref["period_s"][side], rel=5e-4)
+    got = np.array([(a["t"], a["angle_deg"]) for a in doc["amplitudes"]])
+    want = np.array([(a["t"], a["angle_deg"]) for a in ref["amplitudes"]])
+    assert got.shape == want.shape == (79, 2)
+    assert_allclose(got[:, 1], want[:, 1], atol=0.01)
+    assert_allclose(got[:, 0], want[:, 0], atol=1e-4)
+    # the raw file is a phyphox export: analyze reads it to the same result
+    again = analyze(raw, radius=0.2585).to_dict()
+    assert again["period_s"]["average"] == pytest.approx(doc["period_s"]["average"], rel=1e-9)
+    rows = np.loadtxt(ang, delimiter=",", skiprows=1)
+    assert len(rows) == doc["sources"][0]["rows"] > 3000
