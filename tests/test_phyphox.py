@@ -176,18 +176,18 @@ def _live(url, tmp_path, *extra, name="live"):
 
 @pytest.mark.skipif(not STRING.is_file(), reason="real recordings not present")
 def test_acceptance_live_phyphox_equals_analyze_across_a_server_restart(tmp_path):
-    """The gravity-free phyphox recording served at 20x by the emulator, the server stopped
-    for 0.6 s mid-run and started again on the same port: the live run has every sample once
+    """The gravity-free phyphox recording served at 30x by the emulator, the server stopped
+    for 0.4 s mid-run and started again on the same port: the live run has every sample once
     and the periods and amplitudes of analyze."""
     rec = read_recording(STRING)
     ref = analyze(STRING, radius=0.2585).to_dict()
-    emu = PhyphoxEmulator(rec, speed=20.0)
+    emu = PhyphoxEmulator(rec, speed=30.0)
     host, port = emu.start()
 
     def outage():
-        time.sleep(0.7)
+        time.sleep(0.5)
         emu.stop()
-        time.sleep(0.6)
+        time.sleep(0.4)
         emu.start()
     th = threading.Thread(target=outage)
     th.start()
@@ -217,3 +217,154 @@ def test_acceptance_live_phyphox_equals_analyze_across_a_server_restart(tmp_path
     assert again["period_s"]["average"] == pytest.approx(doc["period_s"]["average"], rel=1e-9)
     rows = np.loadtxt(ang, delimiter=",", skiprows=1)
     assert len(rows) == doc["sources"][0]["rows"] > 3000
+
+
+def test_an_unreachable_phone_fails_cleanly_after_the_reconnect_timeout(tmp_path):
+    port = _free_port()
+    t0 = time.monotonic()
+    rc, err, js, ang, raw = _live(f"http://127.0.0.1:{port}", tmp_path,
+                                  "--reconnect-timeout", "0.4")
+    assert rc == 2
+    assert 0.4 <= time.monotonic() - t0 < 5.0
+    line = err.strip()
+    assert "\n" not in line and "Traceback" not in line
+    assert re.search(rf"127\.0\.0\.1:{port}: no answer from phyphox within 0\.4 s", line)
+    assert not js.exists() and not ang.exists() and not raw.exists()
+    rc, _, err = run_main(["live", "--phyphox", "ftp://phone", "-q"])
+    assert rc == 2 and "expected http://HOST:PORT" in err
+    rc, _, err = run_main(["live", "--port", "loop://", "--phyphox-buffers", "a,b,c,d"])
+    assert rc == 2 and "--phyphox-buffers needs --phyphox" in err
+    rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{port}", "--escaped"])
+    assert rc == 2 and "--escaped: an option of the XBee link" in err
+
+
+class _Faulty:
+    """A server in front of the emulator: answers /config as phyphox; of the /get answers,
+    every 4th is not JSON, every 7th lacks accY, and three values of accX become null."""
+
+    def __init__(self, emu: PhyphoxEmulator, html_config: bool = False) -> None:
+        self.emu, self.n, self.nulls = emu, 0, 0
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self):                   # noqa: N802
+                code, body = outer.emu.answer(self.path)
+                if self.path.startswith("/config") and html_config:
+                    body = "<html><body>router login</body></html>"
+                if self.path.startswith("/get?acc_time="):
+                    outer.n += 1
+                    doc = json.loads(body)
+                    if outer.n % 4 == 0:
+                        body = "<html>Internal error</html>"
+                    elif outer.n % 7 == 0:
+                        del doc["buffer"]["accY"]
+                        body = json.dumps(doc)
+                    elif outer.nulls < 3 and len(doc["buffer"]["accX"]["buffer"]) > 5:
+                        doc["buffer"]["accX"]["buffer"][2] = None
+                        outer.nulls += 1
+                        body = json.dumps(doc)
+                data = body.encode()
+                self.send_response(code)
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+            def log_message(self, *args):
+                return
+
+        self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}"
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+
+    def __enter__(self):
+        self.emu.measure()
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.server.shutdown()
+        self.server.server_close()
+
+
+def test_bad_answers_and_nan_points_are_counted_and_the_session_goes_on(synth_file, tmp_path):
+    rec = read_recording(synth_file)
+    ref = analyze(synth_file, radius=RADIUS).to_dict()
+    with _Faulty(PhyphoxEmulator(rec, speed=20.0)) as srv:
+        rc, err, js, ang, raw = _live(srv.url, tmp_path, "--radius", RADIUS)
+    assert rc == 0, err
+    doc = strict_json(js)
+    lk = doc["link"]
+    assert lk["bad_answers"] >= 5 and lk["nan_points"] == 3
+    assert lk["samples"] == len(rec) - 3 and lk["duplicate_samples"] == 0
+    assert any("not JSON" in m for m in lk["bad_answer_messages"])
+    assert any("lacks the buffer 'accY'" in m for m in lk["bad_answer_messages"])
+    warn = [ln for ln in err.splitlines() if "answer(s) could not be used" in ln]
+    assert len(warn) == 1 and len(warn[0]) < 300
+    assert doc["period_s"]["average"] == pytest.approx(ref["period_s"]["average"], rel=5e-4)
+    assert len(doc["amplitudes"]) == len(ref["amplitudes"])
+
+
+def test_an_address_that_is_not_phyphox_is_refused(synth_file, tmp_path):
+    with _Faulty(PhyphoxEmulator(read_recording(synth_file)), html_config=True) as srv:
+        rc, err, js, ang, raw = _live(srv.url, tmp_path, "--radius", RADIUS)
+    assert rc == 2
+    assert re.fullmatch(r"pendulum-id: .*/config: the answer is not JSON: not phyphox's "
+                        r"remote access .*\n", err)
+    assert not js.exists() and not ang.exists()
+
+
+def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
+    """The emulator as the gyroscope experiment (the rate about z) and as the accelerometer
+    with g (the improved method, which streams its course while the run goes on)."""
+    truth = motion(phi0_deg=25.0, duration=10.0, hold=0.5, rate=100.0)
+    gyr = tmp_path / "rec_gyr.csv"
+    write_phyphox(gyr, truth.t, gyro(truth), kind="angular_rate")
+    with PhyphoxEmulator(read_recording(gyr), speed=0) as emu:
+        rc, err, js, _, _ = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path, name="gyr")
+    assert rc == 0, err
+    doc = strict_json(js)
+    assert doc["link"]["sensor"] == "gyroscope" and doc["link"]["buffers"][0] == "gyr_time"
+    assert doc["period_s"]["average"] == pytest.approx(
+        analyze(gyr).to_dict()["period_s"]["average"], rel=5e-4)
+
+    g = 9.80665
+    sf = np.column_stack([RADIUS * truth.epsilon + g * np.sin(truth.phi),
+                          RADIUS * truth.omega ** 2 + g * np.cos(truth.phi),
+                          np.zeros(len(truth.t))])
+    acc = tmp_path / "rec_acc.csv"
+    write_phyphox(acc, truth.t, sf + 0.02 * np.random.default_rng(3).standard_normal(sf.shape),
+                  kind="specific_force")
+    rows_seen = []
+    with PhyphoxEmulator(read_recording(acc), speed=20.0) as emu:
+        rc, err, js, ang, _ = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path,
+                                    "--radius", RADIUS, name="acc")
+        rows_seen.append(emu.requests.get("/get", 0))
+    assert rc == 0, err
+    doc = strict_json(js)
+    assert doc["link"]["sensor"] == "accelerometer" and doc["settings"]["method"] == "improved"
+    want = analyze(acc, radius=RADIUS).to_dict()
+    assert doc["period_s"]["average"] == pytest.approx(want["period_s"]["average"], rel=5e-4)
+    assert rows_seen[0] > 10
+    rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{_free_port()}",
+                           "--phyphox-buffers", "x", "--reconnect-timeout", "0"])
+    assert rc == 2
+
+
+def test_the_emulate_command_serves_a_recording_for_live(synth_file, tmp_path):
+    """``emulate --phyphox-serve`` in its own process, ``live --phyphox`` against it."""
+    proc = subprocess.Popen([sys.executable, "-m", "pendulum_id", "emulate", str(synth_file),
+                             "--phyphox-serve", "127.0.0.1:0", "--speed", "0", "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        address = proc.stdout.readline().strip()
+        assert re.fullmatch(r"127\.0\.0\.1:\d+", address), proc.stderr.read()
+        rc, err, js, _, _ = _live(f"http://{address}", tmp_path, "--radius", RADIUS)
+        assert rc == 0, err
+        assert strict_json(js)["link"]["samples"] == len(read_recording(synth_file))
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    assert proc.returncode == 0
+    rc, _, err = run_main(["emulate", synth_file, "--phyphox-serve", "127.0.0.1:0", "--drop",
+                           "0.1"])
+    assert rc == 2 and "--drop: an option of the XBee emulator" in err
