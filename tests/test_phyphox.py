@@ -334,17 +334,37 @@ def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
     acc = tmp_path / "rec_acc.csv"
     write_phyphox(acc, truth.t, sf + 0.02 * np.random.default_rng(3).standard_normal(sf.shape),
                   kind="specific_force")
-    rows_seen = []
+    web = _free_port()
+    published: list[int] = []
+    done = threading.Event()
+
+    def watch():                        # the live view, while the run goes on
+        import httpx
+        while not done.is_set():
+            try:
+                published.append(httpx.get(f"http://127.0.0.1:{web}/api/state",
+                                           timeout=2).json()["published"])
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.05)
+    watcher = threading.Thread(target=watch)
     with PhyphoxEmulator(read_recording(acc), speed=20.0) as emu:
-        rc, err, js, ang, _ = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path,
-                                    "--radius", RADIUS, name="acc")
-        rows_seen.append(emu.requests.get("/get", 0))
+        watcher.start()
+        try:
+            rc, err, js, ang, _ = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path,
+                                        "--radius", RADIUS, "--web", f"127.0.0.1:{web}",
+                                        name="acc")
+        finally:
+            done.set()
+            watcher.join()
+        polls = emu.requests.get("/get", 0)
     assert rc == 0, err
     doc = strict_json(js)
     assert doc["link"]["sensor"] == "accelerometer" and doc["settings"]["method"] == "improved"
     want = analyze(acc, radius=RADIUS).to_dict()
     assert doc["period_s"]["average"] == pytest.approx(want["period_s"]["average"], rel=5e-4)
-    assert rows_seen[0] > 10
+    assert polls == doc["link"]["polls"] >= 3     # incremental reads, not one
+    assert max(published, default=0) > 0           # the course reached the page
     rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{_free_port()}",
                            "--phyphox-buffers", "x", "--reconnect-timeout", "0"])
     assert rc == 2
