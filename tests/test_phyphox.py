@@ -89,7 +89,9 @@ def test_the_emulator_answers_as_phyphox_does(synth_file):
         assert single["buffer"]["accX"]["updateMode"] == "single"
         assert len(single["buffer"]["accX"]["buffer"]) == 1
         assert _get(base + "/control?cmd=clear") == {"result": True}
-        assert _get(base + "/get?acc_time=full")["status"]["session"] != full["status"]["session"]
+        again = _get(base + "/get?" + get_query(choose_buffers(cfg), cut))
+        assert again["buffer"]["acc_time"]["updateMode"] == "full"    # forced after a clear
+        assert again["status"]["session"] == full["status"]["session"]
         assert _get(base + "/control?cmd=dance") == {"result": False}
         events = _get(base + "/time")
         assert isinstance(events, list)
@@ -155,13 +157,18 @@ def test_the_decoder_counts_what_it_cannot_use():
     assert dec.feed(json.dumps({"buffer": {"acc_time": {"buffer": [1.0]}}}).encode()) == []
     assert dec.bad_answers == 2
     assert "not JSON" in dec.messages[0] and "lacks the buffer 'accX'" in dec.messages[1]
-    (b,) = dec.feed(answer([0.31, 0.32, 2.0, 2.01], [0.1] * 4, session="s2"))
-    assert dec.gaps == 1 and dec.gap_s == pytest.approx(1.68) and dec.session_changes == 1
+    (b,) = dec.feed(answer([0.31, 0.32, 2.0, 2.01], [0.1] * 4))
+    assert dec.gaps == 1 and dec.gap_s == pytest.approx(1.68)
     assert not dec.all_ended
-    dec.feed(answer([], [], measuring=False, session="s2"))
-    assert dec.all_ended
+    dec.feed(answer([], [], measuring=False))
+    assert dec.all_ended and dec.ended_why is None
     st = dec.stats().to_dict()
     assert (st["answers"], st["samples"], st["bad_answers"], st["points"]) == (6, 33, 2, 36)
+    # the phone's buffers start again: the run ends with what it had
+    dec = PhyphoxDecoder(choose_buffers(cfg))
+    dec.feed(answer(t, [0.1] * 30))
+    assert dec.feed(answer(t, [0.1] * 30, session="s2")) == [] and dec.all_ended
+    assert dec.session_changes == 1 and "session changed" in dec.ended_why
 
 
 # ----------------------------------------------------------------------------- live
@@ -315,7 +322,8 @@ def test_an_address_that_is_not_phyphox_is_refused(synth_file, tmp_path):
 
 def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
     """The emulator as the gyroscope experiment (the rate about z) and as the accelerometer
-    with g (the improved method, which streams its course while the run goes on)."""
+    with g (the paper's method, which writes its course while the run goes on, to the web
+    view too; its axes come from the first 5 s, so its amplitudes differ a little)."""
     truth = motion(phi0_deg=25.0, duration=10.0, hold=0.5, rate=100.0)
     gyr = tmp_path / "rec_gyr.csv"
     write_phyphox(gyr, truth.t, gyro(truth), kind="angular_rate")
@@ -349,20 +357,25 @@ def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
             time.sleep(0.05)
     watcher = threading.Thread(target=watch)
     with PhyphoxEmulator(read_recording(acc), speed=20.0) as emu:
+        rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{emu.address[1]}"])
+        assert rc == 2 and "includes g: the improved method needs --radius M" in err
         watcher.start()
         try:
             rc, err, js, ang, _ = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path,
-                                        "--radius", RADIUS, "--web", f"127.0.0.1:{web}",
-                                        name="acc")
+                                        "--radius", RADIUS, "--method", "paper",
+                                        "--web", f"127.0.0.1:{web}", name="acc")
         finally:
             done.set()
             watcher.join()
         polls = emu.requests.get("/get", 0)
     assert rc == 0, err
     doc = strict_json(js)
-    assert doc["link"]["sensor"] == "accelerometer" and doc["settings"]["method"] == "improved"
-    want = analyze(acc, radius=RADIUS).to_dict()
+    assert doc["link"]["sensor"] == "accelerometer" and doc["settings"]["method"] == "paper"
+    want = analyze(acc, radius=RADIUS, method="paper").to_dict()
     assert doc["period_s"]["average"] == pytest.approx(want["period_s"]["average"], rel=5e-4)
+    assert len(doc["amplitudes"]) == len(want["amplitudes"]) >= 10
+    assert_allclose([a["angle_deg"] for a in doc["amplitudes"]],
+                    [a["angle_deg"] for a in want["amplitudes"]], atol=0.5)
     assert polls == doc["link"]["polls"] >= 3     # incremental reads, not one
     assert max(published, default=0) > 0           # the course reached the page
     rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{_free_port()}",
@@ -388,3 +401,24 @@ def test_the_emulate_command_serves_a_recording_for_live(synth_file, tmp_path):
     rc, _, err = run_main(["emulate", synth_file, "--phyphox-serve", "127.0.0.1:0", "--drop",
                            "0.1"])
     assert rc == 2 and "--drop: an option of the XBee emulator" in err
+
+
+def test_data_cleared_on_the_phone_end_the_run_with_what_it_had(synth_file, tmp_path):
+    rec = read_recording(synth_file)
+    emu = PhyphoxEmulator(rec, speed=10.0)
+    host, port = emu.start()
+    timer = threading.Timer(0.7, emu.clear)            # at 7 s of the 12 s experiment
+    timer.start()
+    try:
+        rc, err, js, ang, raw = _live(f"http://{host}:{port}", tmp_path, "--radius", RADIUS)
+    finally:
+        timer.join()
+        emu.stop()
+    assert rc == 0, err
+    doc = strict_json(js)
+    assert doc["live"]["ended"] == "end of stream"
+    assert doc["link"]["ended_why"] == "the phone's data were cleared"
+    assert 0 < doc["link"]["samples"] < len(rec)
+    kept = np.loadtxt(raw, delimiter=",", skiprows=1)
+    assert kept[-1, 0] < 7.5 and len(kept) == doc["link"]["samples"]
+    assert doc["period_s"]["average"] == pytest.approx(1.42, rel=0.02)

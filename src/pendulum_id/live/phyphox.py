@@ -32,7 +32,8 @@ is a dropped link, reopened with backoff, and since the phone keeps its buffers 
 continues from its last time, nothing lost or doubled. :class:`PhyphoxDecoder` is the
 session's decoder for it: an answer's bytes -> a :class:`~pendulum_id.live.protocol.Block`
 of (t, x, y, z), with the counts of the JSON's ``link`` (answers, points, NaN points, bad
-answers, gaps). The run ends when the phone stops measuring and the last points are read.
+answers, gaps). The run ends when the phone stops measuring and the last points are read,
+or when its buffers start again (its data cleared, the experiment reloaded).
 
 The sensor decides the kind (docs/design.md §2): "linear_acceleration" (phyphox
 "Acceleration (without g)") is linear acceleration, "accelerometer" ("Acceleration with g")
@@ -178,7 +179,9 @@ class PhyphoxDecoder:
     newer than the last accepted time too (``duplicate_samples``). A step between samples
     longer than :data:`GAP_FACTOR` median steps is counted in ``gaps`` (``gap_s`` in all).
     The stream ends when the phone is seen not measuring after it has sent samples and an
-    answer brings nothing new.
+    answer brings nothing new, or when its buffers start again (``ended_why``): a new
+    ``status.session``, or a full answer to a request from a time (phyphox's forced update
+    after its data were cleared).
     """
 
     def __init__(self, choice: BufferChoice, url: str = "phyphox") -> None:
@@ -198,6 +201,7 @@ class PhyphoxDecoder:
         self.session_changes = 0
         self.measuring: bool | None = None
         self.eos = False
+        self.ended_why: str | None = None
         self.first_t: float | None = None
         self.last_t: float | None = None
         self._steps: list[float] = []
@@ -225,14 +229,24 @@ class PhyphoxDecoder:
             return self._bad(f"answer is not JSON ({_cut(str(exc))})")
         if not isinstance(doc, dict) or not isinstance(doc.get("buffer"), dict):
             return self._bad("answer has no 'buffer' object")
+        if self.eos:
+            return []
         status = doc.get("status")
         if isinstance(status, dict):
             session = status.get("session")
             if self.session_id is not None and session != self.session_id:
-                self.session_changes += 1   # the phone's data were cleared or reloaded
+                self.session_changes += 1   # phyphox restarted its server or experiment
+                return self._restarted("the phone's session changed (the experiment was "
+                                       "reloaded)")
             self.session_id = session
             if isinstance(status.get("measuring"), bool):
                 self.measuring = status["measuring"]
+        entry = doc["buffer"].get(self.choice.time)
+        if (self.last_t is not None and isinstance(entry, dict)
+                and entry.get("updateMode") == "full"):
+            # asked from a time, answered in full: phyphox's forced update after its data
+            # were cleared; its times start again
+            return self._restarted("the phone's data were cleared")
         cols = []
         for name in self.choice.names:
             entry = doc["buffer"].get(name)
@@ -268,6 +282,13 @@ class PhyphoxDecoder:
         self.last_t = float(t[-1])
         self.samples += len(t)
         return [Block(SOURCE, t, v[1], v[2], z=v[3])]
+
+    def _restarted(self, why: str) -> list[Block]:
+        """The phone's buffers started again: the run ends with what it had (the new data
+        are another run, with times that start again)."""
+        self.eos = True
+        self.ended_why = why
+        return []
 
     def _count_gaps(self, t: np.ndarray) -> None:
         steps = np.diff(t if self.last_t is None else np.concatenate([[self.last_t], t]))
@@ -330,7 +351,7 @@ class PhyphoxDecoder:
                    + self.duplicate_samples, "nan_points": self.nan_points,
                    "bad_answers": self.bad_answers, "bad_answer_messages": list(self.messages),
                    "gaps": self.gaps, "gap_s": self.gap_s,
-                   "session_changes": self.session_changes,
+                   "session_changes": self.session_changes, "ended_why": self.ended_why,
                    "sensor": self.choice.sensor, "kind": self.kind,
                    "buffers": list(self.choice.names)})
 

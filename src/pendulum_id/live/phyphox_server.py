@@ -18,6 +18,8 @@ all at once). After the last sample the measurement stops, as a timed run does. 
 printed as phyphox prints them, with 8 significant digits. :meth:`stop` closes the HTTP server
 and :meth:`start` opens it again on the same port while the experiment goes on, as a phone
 whose network went away and came back: its buffers hold what was measured meanwhile.
+``/control?cmd=clear`` empties the buffers as phyphox does: the rest of the recording comes
+from experiment time 0 on, and the next ``/get`` answers in full.
 """
 
 from __future__ import annotations
@@ -124,6 +126,7 @@ class PhyphoxEmulator:
         self._thread: threading.Thread | None = None
         self.session = uuid.uuid4().hex[:6]
         self._offset = 0.0                   # recording time at experiment time 0
+        self._force_full = False             # after a clear (phyphox: forceFullUpdate)
         self._elapsed = 0.0                  # experiment time (s) up to _since
         self._since: float | None = None     # wall clock of the last start (None: paused)
         self.events: list[dict] = []
@@ -180,15 +183,20 @@ class PhyphoxEmulator:
             self._pause()
 
     def clear(self) -> None:
-        """Empty the buffers: what follows in the recording is served from experiment time
-        0 on (with its own times), under a new session id."""
+        """Empty the buffers, as phyphox's "clear data": the rest of the recording is served
+        from experiment time 0 on (its times less the time of its first sample), and the
+        next ``/get`` answers every buffer in full (phyphox's forced full update)."""
         with self._lock:
             n = self._filled()
             running = self._since is not None
             self._offset = float(self.t[n]) if n < len(self.t) else float(self.t[-1]) + 1.0
             self._elapsed, self._since = 0.0, (self._clock() if running else None)
             self.events = []
-            self.session = uuid.uuid4().hex[:6]
+            self._force_full = True
+
+    def _column(self, name: str, lo: int, n: int) -> np.ndarray:
+        col = self.data[name][lo:n]
+        return col - self._offset if name == self.t_name and self._offset else col
 
     def _first(self) -> int:
         return int(np.searchsorted(self.t, self._offset, side="left"))
@@ -213,12 +221,14 @@ class PhyphoxEmulator:
         with self._lock:
             n = self._filled()
             lo = self._first()
+            full, self._force_full = self._force_full and bool(params), False
             parts = []
             for name, value in params:
-                col = self.data.get(name)
-                if col is None:
+                if name not in self.data:
                     continue                    # phyphox leaves out a buffer it lacks
-                col = col[lo:n]
+                col = self._column(name, lo, n)
+                if full:
+                    value = "full"
                 if value == "":
                     mode, sel = "single", col[-1:]
                 elif value == "full":
@@ -229,7 +239,7 @@ class PhyphoxEmulator:
                         thr, ref = _threshold(value)
                     except ValueError:
                         thr, ref = math.nan, ""
-                    refcol = self.data[ref][lo:n] if ref in self.data else col
+                    refcol = self._column(ref, lo, n) if ref in self.data else col
                     sel = col[~(refcol <= thr)]   # as phyphox: skipped when <= threshold
                 if name == self.t_name:
                     self.points_sent += len(sel)
