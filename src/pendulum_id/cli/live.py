@@ -155,7 +155,8 @@ def add_parsers(sub) -> None:
                    help="append the angle course t,phi_deg,omega_rad_s,epsilon_rad_s2,mode as "
                         "it is computed")
     g.add_argument("--raw-out", metavar="REC.csv",
-                   help="keep every accepted sample (t,x,y counts) in the format analyze reads")
+                   help="keep every accepted sample (t,x,y counts; with --phyphox a phyphox "
+                        "export of the phone's axes) in a format analyze reads")
     g.add_argument("-q", "--quiet", action="store_true",
                    help="no status line and no tables at the end")
     g.add_argument("--web", metavar="HOST:PORT",
@@ -166,7 +167,8 @@ def add_parsers(sub) -> None:
         "emulate", help="emulate the sensor and central modules (TCP server or pty)",
         description="Play a recording (or --simulate) as the sensor module's XBee frames at "
                     "the recording's pace x --speed, over a TCP server (each client gets the "
-                    "stream from the start) or a pseudo-terminal.")
+                    "stream from the start) or a pseudo-terminal; or, with --phyphox-serve, "
+                    "be a phone running phyphox that serves it over its remote access.")
     add_emulate_arguments(p)
     p.set_defaults(func=cmd_emulate)
 
@@ -240,11 +242,18 @@ def _live_phyphox(args: argparse.Namespace, make_config, given: dict) -> int:
     link = PhyphoxLink(args.phyphox, buffers=args.phyphox_buffers,
                        reconnect_timeout=args.reconnect_timeout, start=args.phyphox_start,
                        on_wait=waiting.message, cancel=stop)
+    term = None                             # SIGTERM while waiting for the phone is Ctrl-C
+    if threading.current_thread() is threading.main_thread():
+        def on_term(signum, frame):
+            raise KeyboardInterrupt
+        term = signal.signal(signal.SIGTERM, on_term)
     try:
         try:
             link.open()                     # Ctrl-C here: KeyboardInterrupt, nothing kept
         finally:
             waiting.clear()
+            if term is not None:
+                signal.signal(signal.SIGTERM, term)
         kind = link.choice.kind
         config = make_config(args.rate or NOMINAL_RATE)
         if kind == "specific_force" and config.method == "improved" and config.radius is None:

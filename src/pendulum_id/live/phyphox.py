@@ -378,7 +378,7 @@ class AxisFinder:
         self.info: dict | None = None
         self._t: list[np.ndarray] = []
         self._xyz: list[np.ndarray] = []
-        self._held = 0                  # samples at the end of _t not yet projected
+        self._held = 0                  # chunks at the end of _t not yet projected
         if axes is not None:
             parse_axes(axes)            # a bad spec fails here, before any sample
 
@@ -404,7 +404,7 @@ class AxisFinder:
         """Take samples (:meth:`release` projects them once the axes are known)."""
         self._t.append(t)
         self._xyz.append(xyz)
-        self._held += len(t)
+        self._held += 1
         if self.tangential is None and float(self._t[-1][-1] - self._t[0][0]) >= self.settle_s:
             self._fix(np.concatenate(self._t), np.concatenate(self._xyz))
 
@@ -417,13 +417,13 @@ class AxisFinder:
         """Project whatever is held back (at the end: axes from what there is)."""
         if not self._held:
             return np.empty(0), np.empty(0), np.empty(0)
-        all_t, all_xyz = np.concatenate(self._t), np.concatenate(self._xyz)
-        self._t, self._xyz = [all_t], [all_xyz]
-        if self.tangential is None:
+        if self.tangential is None:     # the end, before AXES_SETTLE_S: what there is
+            all_t = np.concatenate(self._t)
             if len(all_t) < 3:
                 return np.empty(0), np.empty(0), np.empty(0)
-            self._fix(all_t, all_xyz)
-        t, xyz = all_t[-self._held:], all_xyz[-self._held:]
+            self._fix(all_t, np.concatenate(self._xyz))
+        t = np.concatenate(self._t[-self._held:])       # the held chunks only
+        xyz = np.concatenate(self._xyz[-self._held:])
         self._held = 0
         a_n = xyz @ self.radial if self.radial is not None else np.zeros(len(t))
         return t, xyz @ self.tangential, a_n
