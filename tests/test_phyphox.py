@@ -323,7 +323,7 @@ def test_an_address_that_is_not_phyphox_is_refused(synth_file, tmp_path):
 def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
     """The emulator as the gyroscope experiment (the rate about z) and as the accelerometer
     with g (the paper's method, which writes its course while the run goes on, to the web
-    view too; its axes come from the first 5 s, so its amplitudes differ a little)."""
+    view too; with --axes, the projection analyze makes with them)."""
     truth = motion(phi0_deg=25.0, duration=10.0, hold=0.5, rate=100.0)
     gyr = tmp_path / "rec_gyr.csv"
     write_phyphox(gyr, truth.t, gyro(truth), kind="angular_rate")
@@ -356,13 +356,13 @@ def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
                 pass
             time.sleep(0.05)
     watcher = threading.Thread(target=watch)
-    with PhyphoxEmulator(read_recording(acc), speed=20.0) as emu:
+    with PhyphoxEmulator(read_recording(acc), speed=10.0) as emu:
         rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{emu.address[1]}"])
         assert rc == 2 and "includes g: the improved method needs --radius M" in err
         watcher.start()
         try:
             rc, err, js, ang, _ = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path,
-                                        "--radius", RADIUS, "--method", "paper",
+                                        "--radius", RADIUS, "--method", "paper", "--axes", "x,y",
                                         "--web", f"127.0.0.1:{web}", name="acc")
         finally:
             done.set()
@@ -371,12 +371,13 @@ def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
     assert rc == 0, err
     doc = strict_json(js)
     assert doc["link"]["sensor"] == "accelerometer" and doc["settings"]["method"] == "paper"
-    want = analyze(acc, radius=RADIUS, method="paper").to_dict()
+    want = analyze(acc, radius=RADIUS, method="paper", axes="x,y").to_dict()
     assert doc["period_s"]["average"] == pytest.approx(want["period_s"]["average"], rel=5e-4)
     assert len(doc["amplitudes"]) == len(want["amplitudes"]) >= 10
     assert_allclose([a["angle_deg"] for a in doc["amplitudes"]],
-                    [a["angle_deg"] for a in want["amplitudes"]], atol=0.5)
-    assert polls == doc["link"]["polls"] >= 3     # incremental reads, not one
+                    [a["angle_deg"] for a in want["amplitudes"]], atol=1e-6)
+    assert doc["sources"][0]["axes"]["source"] == "option"
+    assert polls == doc["link"]["polls"] >= 2     # incremental reads, not one
     assert max(published, default=0) > 0           # the course reached the page
     rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{_free_port()}",
                            "--phyphox-buffers", "x", "--reconnect-timeout", "0"])
@@ -422,3 +423,33 @@ def test_data_cleared_on_the_phone_end_the_run_with_what_it_had(synth_file, tmp_
     kept = np.loadtxt(raw, delimiter=",", skiprows=1)
     assert kept[-1, 0] < 7.5 and len(kept) == doc["link"]["samples"]
     assert doc["period_s"]["average"] == pytest.approx(1.42, rel=0.02)
+
+
+def test_a_pause_while_the_link_is_down_is_a_run_boundary(synth_file, tmp_path):
+    """The phone paused and resumed while its server was away: /time tells, and the run
+    boundary reaches the analysis as a phyphox export's time.csv would."""
+    rec = read_recording(synth_file)
+    emu = PhyphoxEmulator(rec, speed=20.0)
+    host, port = emu.start()
+
+    def outage():
+        time.sleep(0.25)
+        emu.stop()
+        emu.pause()
+        time.sleep(0.2)
+        emu.measure()
+        emu.start()
+    th = threading.Thread(target=outage)
+    th.start()
+    try:
+        rc, err, js, _, _ = _live(f"http://{host}:{port}", tmp_path, "--radius", RADIUS)
+    finally:
+        th.join()
+        emu.stop()
+    doc = strict_json(js)
+    assert rc == 0, (err, doc["link"], emu.events)
+    pause = emu.events[1]["experimentTime"]
+    assert [e["event"] for e in emu.events[:3]] == ["START", "PAUSE", "START"]
+    assert doc["link"]["pauses"] == [pytest.approx(pause)] and 4.0 < pause < 6.5
+    assert doc["link"]["samples"] == len(rec) and doc["link"]["reconnects"] >= 1
+    assert doc["pauses"] == doc["link"]["pauses"]            # what the analysis used

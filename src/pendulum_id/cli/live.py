@@ -312,6 +312,8 @@ def _run_live(args: argparse.Namespace, session: LiveSession, link, status: _Sta
         try:
             reason = run_session(session, link, duration=args.duration, stop=stop,
                                  on_tick=status)
+            if isinstance(link, PhyphoxLink):
+                link.fetch_pauses()         # run boundaries, as a phyphox export has them
         finally:
             link.close()
             status.clear()

@@ -202,6 +202,7 @@ class PhyphoxDecoder:
         self.measuring: bool | None = None
         self.eos = False
         self.ended_why: str | None = None
+        self.pauses: list[float] | None = None      # from /time at the end (None: unknown)
         self.first_t: float | None = None
         self.last_t: float | None = None
         self._steps: list[float] = []
@@ -352,6 +353,7 @@ class PhyphoxDecoder:
                    "bad_answers": self.bad_answers, "bad_answer_messages": list(self.messages),
                    "gaps": self.gaps, "gap_s": self.gap_s,
                    "session_changes": self.session_changes, "ended_why": self.ended_why,
+                   "pauses": self.pauses,
                    "sensor": self.choice.sensor, "kind": self.kind,
                    "buffers": list(self.choice.names)})
 
@@ -428,9 +430,12 @@ class AxisFinder:
         a_n = xyz @ self.radial if self.radial is not None else np.zeros(len(t))
         return t, xyz @ self.tangential, a_n
 
-    def recording(self) -> Recording:
-        """Every sample so far, the axes found from all of them (as ``analyze`` would)."""
-        return self._recording(np.concatenate(self._t), np.concatenate(self._xyz))
+    def recording(self, pauses: list[float] | None = None) -> Recording:
+        """Every sample so far, the axes found from all of them (as ``analyze`` would), with
+        the run boundaries ``pauses`` (s)."""
+        rec = self._recording(np.concatenate(self._t), np.concatenate(self._xyz))
+        rec.meta["pauses"] = list(pauses or [])
+        return rec
 
 
 # ----------------------------------------------------------------------------- the link
@@ -635,6 +640,28 @@ class PhyphoxLink:
         measuring = self.decoder.measuring is not False
         self._next_poll = self._clock() + (POLL_MEASURING if measuring else POLL_IDLE)
         return body
+
+    def fetch_pauses(self, timeout: float = 2.0) -> list[float] | None:
+        """The run boundaries from ``/time``: the experiment times of its START and PAUSE
+        events within the samples received (a pause and a resume while the link was down,
+        say), as a phyphox export's ``time.csv`` gives them; None (and nothing set) when
+        the phone does not answer."""
+        try:
+            events = json.loads(self.request("/time", timeout=timeout))
+        except (LinkDropped, ValueError, UnicodeDecodeError):
+            return None
+        dec = self.decoder
+        if not isinstance(events, list) or dec is None or dec.first_t is None:
+            return None
+        times = []
+        for e in events:
+            if isinstance(e, dict) and e.get("event") in ("START", "PAUSE"):
+                try:
+                    times.append(float(e.get("experimentTime")))
+                except (TypeError, ValueError):
+                    continue
+        dec.pauses = sorted({v for v in times if dec.first_t < v < dec.last_t})
+        return dec.pauses
 
     def close(self) -> None:
         """Nothing stays open between requests."""

@@ -158,24 +158,25 @@ class PhyphoxEmulator:
         return self._since is not None
 
     def _event(self, name: str) -> None:
-        e = self.experiment_time()
-        self.events.append({"event": name, "experimentTime": e if math.isfinite(e)
-                            else float(self.t[-1] - self._offset), "systemTime": time.time()})
+        """A START or PAUSE at the experiment time reached (``_elapsed``: call it paused
+        or right at a start)."""
+        self.events.append({"event": name, "experimentTime": self._elapsed,
+                            "systemTime": time.time()})
 
     def measure(self) -> None:
         """Start (or resume) the measurement."""
         with self._lock:
             if self._since is None and self._filled() < len(self.t):
-                self._since = self._clock()
                 self._event("START")
+                self._since = self._clock()
 
     def _pause(self) -> None:
         if self._since is None:
             return
         e = self.experiment_time()
         self._elapsed = e if math.isfinite(e) else float(self.t[-1] - self._offset)
-        self._event("PAUSE")
         self._since = None
+        self._event("PAUSE")
 
     def pause(self) -> None:
         """Stop the measurement (the buffers keep their data)."""

@@ -411,7 +411,7 @@ class LiveSession:
         and the sample rate from all its steps: the same as ``analyze`` of the raw file."""
         if tr.axes is None or tr.rows_written or tr.analyzer is None:
             return
-        rec = tr.axes.recording()
+        rec = tr.axes.recording(self.decoder.pauses)
         if len(rec) < 3:
             return
         config = self.make_config(self.rate or rec.sample_rate)
