@@ -193,6 +193,7 @@ def _check_live_args(args: argparse.Namespace) -> None:
         for flag, value in (("--format text", args.format != "api" or None),
                             ("--escaped", args.escaped or None),
                             ("--calibration", args.calibration),
+                            ("--baud", args.baud != 115200 or None),
                             ("--max-sources", args.max_sources != MAX_SOURCES or None)):
             if value is not None:
                 raise ParameterError(f"{flag}: an option of the XBee link, not of --phyphox")
