@@ -379,9 +379,16 @@ def test_a_gyroscope_and_an_accelerometer_with_g(tmp_path):
     assert doc["sources"][0]["axes"]["source"] == "option"
     assert polls == doc["link"]["polls"] >= 2     # incremental reads, not one
     assert max(published, default=0) > 0           # the course reached the page
-    rc, _, err = run_main(["live", "--phyphox", f"http://127.0.0.1:{_free_port()}",
-                           "--phyphox-buffers", "x", "--reconnect-timeout", "0"])
-    assert rc == 2
+    # the improved method fits the whole run at its end: axes from all of it, as analyze
+    with PhyphoxEmulator(read_recording(acc), speed=0) as emu:
+        rc, err, js, _, raw = _live(f"http://127.0.0.1:{emu.address[1]}", tmp_path,
+                                    "--radius", RADIUS, name="improved")
+    assert rc == 0, err
+    doc = strict_json(js)
+    assert doc["sources"][0]["axes"]["source"] == "principal components"
+    want = analyze(raw, radius=RADIUS).to_dict()
+    for side in ("left", "right", "average"):
+        assert doc["period_s"][side] == pytest.approx(want["period_s"][side], rel=1e-9)
 
 
 def test_the_emulate_command_serves_a_recording_for_live(synth_file, tmp_path):

@@ -117,8 +117,9 @@ def add_parsers(sub) -> None:
     ph.add_argument("--axes", metavar="T[,N]",
                     help="the phone's tangential (or rotation) and radial axes, e.g. x or "
                          "-x,y (default: principal components of the first "
-                         f"{AXES_SETTLE_S:g} s; a method that analyses at the end takes "
-                         "them from the whole run, as analyze does)")
+                         f"{AXES_SETTLE_S:g} s; a method that identifies from the whole run "
+                         "at its end, free-swing or improved, takes them from all of it, as "
+                         "analyze does)")
     p.add_argument("--baud", type=int, default=115200, metavar="N",
                    help="baud rate of a serial device (default: %(default)s)")
     p.add_argument("--format", choices=("api", "text"), default="api",

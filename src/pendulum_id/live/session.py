@@ -406,10 +406,14 @@ class LiveSession:
         return self._feed_method(tr, t, a_t, a_n, now)
 
     def _whole_run(self, tr: _Track) -> None:
-        """A method that has shown no row yet (one that analyses at the end, such as the
-        free-swing analysis) is given the whole run at once, its axes found from all of it
-        and the sample rate from all its steps: the same as ``analyze`` of the raw file."""
-        if tr.axes is None or tr.rows_written or tr.analyzer is None:
+        """A method that identifies from the whole run at its end (``Method.whole_run``: the
+        free-swing analysis, the improved method's fit) or has shown no row yet is given the
+        whole run once more, its axes found from all of it and the sample rate from all its
+        steps: its result is that of ``analyze`` of the raw file. The rows already written
+        (provisional) stay."""
+        if tr.axes is None or tr.analyzer is None:
+            return
+        if tr.rows_written and not tr.analyzer.whole_run:
             return
         rec = tr.axes.recording(self.decoder.pauses)
         if len(rec) < 3:

@@ -82,6 +82,9 @@ class Method:
     options: ClassVar[frozenset[str]] = frozenset()
     #: what the method does, one line (``--help`` and error messages)
     summary: ClassVar[str] = ""
+    #: True when :meth:`finish` identifies from every sample fed (a fit or an analysis of
+    #: the whole run) and the rows :meth:`feed` returns, if any, are provisional
+    whole_run: ClassVar[bool] = False
 
     def __init__(self, config: AnalysisConfig, source: str = "",
                  meta: Mapping[str, Any] | None = None) -> None:

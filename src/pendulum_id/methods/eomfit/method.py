@@ -85,6 +85,7 @@ class EomFitMethod(Method):
 
     name = "improved"
     kinds = ("specific_force",)
+    whole_run = True
     options = frozenset({"tangential_sign", "mode1_threshold_deg", "spike_threshold",
                          "range_g"})
     summary = ("the improved method fits the equation of motion to the raw samples (no "

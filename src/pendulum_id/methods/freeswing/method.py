@@ -38,6 +38,7 @@ class FreeSwingMethod(Method):
 
     name = "freeswing"
     kinds = ("linear_acceleration", "angular_rate")
+    whole_run = True
     options = frozenset({"mode1_threshold_deg"})
     summary = ("the free-swing analysis reads gravity-free or gyroscope data from zero "
                "crossings and peaks (no Kalman filter, turning-point detector or fit)")
