@@ -18,6 +18,12 @@ The pieces, usable on their own:
     The loop: read the :class:`~pendulum_id.live.link.Link`, feed the session, reopen a dropped
     link with backoff, stop at the end of the stream, at ``duration`` or when ``stop`` is set.
 
+A phone running phyphox (``live --phyphox``) comes through the same session:
+``protocol="phyphox"`` with a :class:`~pendulum_id.live.phyphox.PhyphoxDecoder` (the bytes are
+its ``/get`` answers, the blocks its three axes), the method routed by the kind its sensor
+gives, the axes found by :class:`~pendulum_id.live.phyphox.AxisFinder`; a method that
+identifies from the whole run gets it once more at the end with the axes of all of it.
+
 The method is the configuration's (``--method``). With the
 paper's method the rows written live are the final course, the same as ``analyze``'s. The
 improved method fits the whole run when it ends: the rows (and the status) while it runs
