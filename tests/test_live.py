@@ -760,6 +760,23 @@ def test_sources_whose_files_cannot_be_opened_are_refused(q500, tmp_path, monkey
     assert not (tmp_path / "a.0003.csv").exists()
 
 
+def _wait_for_handler(proc: subprocess.Popen, signum: int, timeout: float = 30.0) -> None:
+    """Wait until ``proc`` catches ``signum`` (Linux: the SigCgt mask of /proc/PID/status), so a
+    signal sent next meets the command's handler and not the interpreter's start-up, however
+    slow the machine is; elsewhere, wait a fixed 1.5 s."""
+    status = Path(f"/proc/{proc.pid}/status")
+    if not status.exists():
+        time.sleep(1.5)
+        return
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        caught = re.search(r"^SigCgt:\s*([0-9a-f]+)", status.read_text(), re.M)
+        if caught and int(caught.group(1), 16) >> (signum - 1) & 1:
+            time.sleep(0.2)                 # the handler is in; let the link's wait begin
+            return
+        time.sleep(0.02)
+
+
 def test_sigterm_while_waiting_for_the_link_is_ctrl_c(tmp_path):
     """The link never opens: SIGTERM ends the wait like Ctrl-C, and no file is left."""
     with socket.socket() as probe:              # a port nothing listens on
@@ -772,7 +789,7 @@ def test_sigterm_while_waiting_for_the_link_is_ctrl_c(tmp_path):
                                    str(RADIUS), "--reconnect-timeout", "60", "--angle-out", str(angle),
                                    "--json", str(js), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.5)
+    _wait_for_handler(proc, signal.SIGTERM)
     proc.send_signal(signal.SIGTERM)
     try:
         _, err = proc.communicate(timeout=15)
