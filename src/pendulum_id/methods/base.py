@@ -54,6 +54,15 @@ class Status:
     delta_per_s: float | None = None
     released_t: float | None = None
     stop_t: float | None = None
+    # the course's own latest turning point and the model it follows from there (the course
+    # predicted from it): phi = A exp(delta tau) cos(omega1 tau), tau = t - t_turn. None
+    # where there is no course yet (mode 0); omega1 and delta None where the method predicts
+    # none. In the paper's mode 2 the turn is not the last measured amplitude: the course
+    # keeps to the parameters frozen in Table 1.
+    course_turn_t: float | None = None
+    course_turn_deg: float | None = None
+    course_omega1_rad_s: float | None = None
+    course_delta_per_s: float | None = None
 
     def to_dict(self) -> dict:
         """The snapshot as plain data (the live status and the page's state)."""
@@ -88,6 +97,9 @@ class Method:
     finish_share: ClassVar[float] = 0.0
     #: samples per block that :meth:`run` feeds (the result does not depend on it)
     run_block: ClassVar[int] = 1 << 16
+    #: True when :meth:`finish` identifies from every sample fed (a fit or an analysis of
+    #: the whole run) and the rows :meth:`feed` returns, if any, are provisional
+    whole_run: ClassVar[bool] = False
 
     def __init__(self, config: AnalysisConfig, source: str = "",
                  meta: Mapping[str, Any] | None = None) -> None:

@@ -89,6 +89,7 @@ class EomFitMethod(Method):
 
     name = "improved"
     kinds = ("specific_force",)
+    whole_run = True
     options = frozenset({"tangential_sign", "mode1_threshold_deg", "spike_threshold",
                          "range_g"})
     finish_share = 0.97                 # the coarse pass is quick, the fit is not

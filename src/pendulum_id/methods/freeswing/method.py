@@ -39,6 +39,7 @@ class FreeSwingMethod(Method):
 
     name = "freeswing"
     kinds = ("linear_acceleration", "angular_rate")
+    whole_run = True
     options = frozenset({"mode1_threshold_deg"})
     summary = ("the free-swing analysis reads gravity-free or gyroscope data from zero "
                "crossings and peaks (no Kalman filter, turning-point detector or fit)")
@@ -58,12 +59,15 @@ class FreeSwingMethod(Method):
         return Course()
 
     def status(self) -> Status:
-        """The last amplitude once :meth:`finish` has run (nothing before)."""
+        """The last amplitude once :meth:`finish` has run (nothing before); it is a point of
+        the course too (both come from the same refined peaks), so also its last turn."""
         if self._result is None or not self._result.turning_points:
             return Status()
         last = self._result.turning_points[-1]
+        deg = math.degrees(last.angle)
         return Status(state="swinging", turning_points=len(self._result.turning_points),
-                      amplitude_deg=math.degrees(last.angle), amplitude_t=last.t)
+                      amplitude_deg=deg, amplitude_t=last.t,
+                      course_turn_t=last.t, course_turn_deg=deg)
 
     def finish(self, progress: Progress | None = None) -> Result:
         """Find the free-swing segments and analyse them (the same on a second call;
