@@ -34,6 +34,8 @@ echo "a # inside quotes" # a comment
 pendulum-id emulate rec.csv --serve 127.0.0.1:5000 &    # background
 pendulum-id replay rec.csv --web 127.0.0.1:8000
 pendulum-id analyze ../shared/data/real/x.csv
+pendulum-id live --phyphox http://192.168.0.42:8080 --radius 0.26
+pendulum-id live --phyphox http://127.0.0.1:8080 --radius 0.26
 ```
 """
 
@@ -46,15 +48,18 @@ def test_extracts_the_sh_blocks_in_order_with_continuations_and_without_comments
         'echo "a # inside quotes"',
         "pendulum-id emulate rec.csv --serve 127.0.0.1:5000 &",
         "pendulum-id replay rec.csv --web 127.0.0.1:8000",
-        "pendulum-id analyze ../shared/data/real/x.csv"]
-    assert [c.line for c in cmds] == [4, 14, 16, 17, 18, 19]
+        "pendulum-id analyze ../shared/data/real/x.csv",
+        "pendulum-id live --phyphox http://192.168.0.42:8080 --radius 0.26",
+        "pendulum-id live --phyphox http://127.0.0.1:8080 --radius 0.26"]
+    assert [c.line for c in cmds] == [4, 14, 16, 17, 18, 19, 20, 21]
 
 
 def test_classifies_devices_servers_background_and_shared_data(tmp_path):
     cmds = [check_readme.classify(c, None) for c in check_readme.extract(SAMPLE)]
     assert [c.how for c in cmds] == ["run", "skip", "run", "background", "until-stopped",
-                                     "skip"]
+                                     "skip", "skip", "run"]
     assert cmds[1].why == "needs the device /dev/ttyUSB9"
+    assert cmds[6].why == "needs the phone at http://192.168.0.42:8080"
     assert "../shared" in cmds[5].why
     assert check_readme.classify(check_readme.extract(SAMPLE)[5], tmp_path).how == "run"
 
