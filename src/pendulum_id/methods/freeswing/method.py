@@ -41,6 +41,7 @@ class FreeSwingMethod(Method):
     kinds = ("linear_acceleration", "angular_rate")
     whole_run = True
     options = frozenset({"mode1_threshold_deg"})
+    finish_share = 0.9                  # feeding only collects: the analysis is at the end
     summary = ("the free-swing analysis reads gravity-free or gyroscope data from zero "
                "crossings and peaks (no Kalman filter, turning-point detector or fit)")
 
