@@ -30,6 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from pendulum_id.core.physics import STANDARD_GRAVITY
+from pendulum_id.core.progress import Progress, report
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwings,
@@ -495,13 +496,16 @@ def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
 
 
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
-        fit_w02: bool = True, tol: float = 1e-7) -> tuple[FitState, FitReport]:
+        fit_w02: bool = True, tol: float = 1e-7,
+        progress: Progress | None = None) -> tuple[FitState, FitReport]:
     """Levenberg-Marquardt over the windows' A_k, t_k and the globals.
 
     Parameters
     ----------
     fit_sensor, fit_w02 : bool
         Whether the sensor model and omega0^2 are estimated (else held where they are).
+    progress : callable, optional
+        ``progress(iteration, max_iter)`` after each iteration (and ``(1, 1)`` at the end).
     """
     lam = 1e-4
     free = np.ones(N_GLOBAL, bool)
@@ -523,7 +527,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             V = V + v
             gg = gg + g2
         improved = False
-        for _ in range(8):
+        for trial_no in range(8):
             Ud = U + lam * np.einsum("kii->ki", U)[..., None] * np.eye(2) + 1e-12 * np.eye(2)
             Ui = np.linalg.inv(Ud)
             S = V + lam * np.diag(np.diag(V)) - np.einsum("kia,kij,kjb->ab", C, Ui, C)
@@ -543,6 +547,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 lam *= 10
                 continue
             acc_new = _accumulate(trial, samples)
+            # each trial step is a pass over every window: a long fit moves on with them
+            report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
@@ -558,6 +564,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         if not improved or rel < tol:
             converged = True
             break
+        report(progress, it, max_iter)
     # uncertainties at the solution (no damping)
     c0, U, C, gl, V, gg, rms, _ = acc
     _, rest = _rest_terms(state)
@@ -577,5 +584,5 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)
     se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))
-    report = FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
-    return state, report
+    report(progress, 1.0)
+    return state, FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
