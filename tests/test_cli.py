@@ -636,6 +636,23 @@ def test_subprocess_no_swing(tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["flat.csv"]
 
 
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
+    """``pendulum-id ... | head -1``: once stdout's reader has gone the command stops with
+    128 + SIGPIPE and nothing on stderr (no BrokenPipeError traceback)."""
+    rec = tmp_path / "rec.csv"
+    assert main(["simulate", str(rec), "--duration", "8", "--rate", "200", "-q"]) == 0
+    read_end, write_end = os.pipe()
+    os.close(read_end)                      # the reader is gone before the tables come
+    try:
+        proc = subprocess.run([sys.executable, "-m", "pendulum_id.cli", "analyze", str(rec),
+                               "--method", "paper"], stdout=write_end,
+                              stderr=subprocess.PIPE, text=True, timeout=60, cwd=tmp_path)
+    finally:
+        os.close(write_end)
+    assert proc.returncode == 141, proc.stderr
+    assert proc.stderr == ""
+
+
 def test_subprocess_usage_error_is_not_a_traceback(tmp_path):
     """argparse errors: exit status 2 and a usage message, no traceback."""
     proc = subprocess.run([sys.executable, "-m", "pendulum_id.cli", "analyze"],

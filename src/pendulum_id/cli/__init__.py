@@ -7,6 +7,7 @@ no output file left behind. Nothing outside this package imports it.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from collections.abc import Sequence
@@ -17,6 +18,9 @@ from pendulum_id.cli import analyze, live, report
 from pendulum_id.cli.options import EXIT_BAD_INPUT
 from pendulum_id.core import __version__
 from pendulum_id.core.errors import PendulumIdError
+
+#: Exit status when stdout's reader has gone (128 + SIGPIPE, as a shell reports it).
+EXIT_BROKEN_PIPE = 141
 
 __all__ = ["build_parser", "main"]
 
@@ -64,6 +68,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("pendulum-id: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (``| head``): stop quietly, as a shell tool does;
+        # stdout goes to devnull so the interpreter's last flush cannot fail again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -155,8 +155,11 @@ def write_angle_csv(course: Course, path: str | os.PathLike) -> None:
     atomic_write(path, angle_writer(course))
 
 
-def _f(x: float | None, fmt: str) -> str:
-    return "-" if x is None or not math.isfinite(x) else format(x, fmt)
+def _f(x: float | None, fmt: str, unit: str = "") -> str:
+    """``x`` formatted, with its unit; a dash alone for a missing value."""
+    if x is None or not math.isfinite(x):
+        return "-"
+    return format(x, fmt) + (f" {unit}" if unit else "")
 
 
 def format_tables(result: Result) -> str:
@@ -164,7 +167,7 @@ def format_tables(result: Result) -> str:
     d = result.to_dict()
     lines = [f"source: {d['source'] or '-'}   method: {d['method']}   "
              f"sample rate: {d['sample_rate_hz']:.3f} Hz   radius: "
-             f"{_f(d['radius_m'], '.4f')} m"]
+             f"{_f(d['radius_m'], '.4f', 'm')}"]
     rel = f"{d['release_t']:.3f} s at {d['static_angle_deg']:.2f} deg" \
         if d["release_t"] is not None else "not seen (swinging from the start)"
     stop = f"{d['stop_t']:.3f} s" if d["stop_t"] is not None else "not reached"

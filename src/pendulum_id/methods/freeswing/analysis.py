@@ -341,7 +341,8 @@ def format_summary(result: Result) -> str:
              f"{d['kind']} ({d.get('kind_source') or 'detected'})   axes: tangential "
              f"{ax.get('tangential_label', '-')}"
              + (f", radial {ax['radial_label']}" if ax.get("radial_label") else "")
-             + f" ({ax.get('source', '-')})   radius: {_f(d['radius_m'], '.4f')} m",
+             + f" ({ax.get('source', '-')})   radius: "
+             + (f"{d['radius_m']:.4f} m" if d['radius_m'] is not None else "-"),
              f"free-swing segments: {len(d['segments'])} (longest: #{d['longest_segment'] + 1})",
              f"  {'#':>3} {'t [s]':>17} {'T [s]':>9} {'T first..last [s]':>18} "
              f"{'amplitude [deg]':>16} {'delta [1/s]':>20} {'tau [s]':>16}"]
