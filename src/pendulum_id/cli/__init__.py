@@ -16,7 +16,7 @@ import numpy as np
 from pendulum_id.cli import analyze, live, report
 from pendulum_id.cli.options import EXIT_BAD_INPUT
 from pendulum_id.core import __version__
-from pendulum_id.core.errors import PendulumIdError
+from pendulum_id.core.errors import PendulumIdError, one_line
 
 __all__ = ["build_parser", "main"]
 
@@ -24,16 +24,6 @@ __all__ = ["build_parser", "main"]
 COMMANDS = {"analyze, simulate, compare, demo": analyze.add_parsers,
             "report, replay": report.add_parsers,
             "live, emulate": live.add_parsers}
-
-
-#: the longest error line the command prints
-MAX_MESSAGE = 300
-
-
-def one_line(text: str, limit: int = MAX_MESSAGE) -> str:
-    """``text`` on one line, cut to ``limit`` characters."""
-    text = " ".join(text.split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -24,3 +24,13 @@ class NoSwingError(PendulumIdError):
 
 class ParameterError(PendulumIdError):
     """An option or parameter has a value outside what it allows."""
+
+
+#: the longest error line pendulum-id prints (the CLI's error line, a batch table's message)
+MAX_MESSAGE = 300
+
+
+def one_line(text: str, limit: int = MAX_MESSAGE) -> str:
+    """``text`` on one line, cut to ``limit`` characters."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
