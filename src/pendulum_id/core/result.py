@@ -219,6 +219,15 @@ class Result:
                 T0, T0_se = float(t0.mean()), float(t0.std(ddof=1) / math.sqrt(len(t0)))
         return T, T_se, delta, d_se, T0, T0_se
 
+    def headline(self) -> dict:
+        """The headline figures with their standard errors, as this result's method knows
+        them: ``period_s``, ``T0_s`` (the small-amplitude period), ``delta_per_s``, each with
+        its ``*_se``; None where the method has none (the JSON ``headline``)."""
+        T, T_se, delta, d_se, T0, T0_se = self._period_delta()
+        return {"period_s": _num(T), "period_se_s": _num(T_se), "T0_s": _num(T0),
+                "T0_se_s": _num(T0_se), "delta_per_s": _num(delta),
+                "delta_se_per_s": _num(d_se)}
+
     def figures(self) -> dict:
         """The damping figures (log decrement, damping ratio, Q, tau, each with its standard
         error; under dry friction the friction and the loss per half swing) and, with a
@@ -305,5 +314,6 @@ class Result:
             "warnings": self.warnings,
             "settings": cfg.to_dict(),
             **self.details,
+            "headline": self.headline(),
             **self.figures(),
         }
