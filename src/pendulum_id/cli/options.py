@@ -40,9 +40,11 @@ _ANALYSIS = {
 _KALMAN = {"q_t": "--q-t", "q_n": "--q-n", "r": "--r"}
 
 
-def add_reading_options(p: argparse.ArgumentParser) -> None:
-    """REC and how to read it (analyze, compare, report, replay)."""
-    p.add_argument("recording", metavar="REC", help="the recording file")
+def add_reading_options(p: argparse.ArgumentParser, recording: bool = True) -> None:
+    """REC (unless ``recording`` is False) and how to read it (analyze, compare, report,
+    replay, batch)."""
+    if recording:
+        p.add_argument("recording", metavar="REC", help="the recording file")
     g = p.add_argument_group("reading")
     g.add_argument("--rate", type=float, metavar="HZ",
                    help="sample rate; required when the file has no time column")
@@ -164,13 +166,17 @@ def analysis_config(args: argparse.Namespace, sample_rate: float) -> AnalysisCon
                           method=args.method or "improved", **kw)
 
 
+def reading_options(args: argparse.Namespace) -> dict:
+    """The keyword arguments of :func:`pendulum_id.api.load` that the reading options give."""
+    return {"rate": args.rate, "columns": args.columns, "calibration": args.calibration,
+            "fmt": args.format, "kind": getattr(args, "kind", None),
+            "gravity": getattr(args, "gravity", None), "axes": getattr(args, "axes", None),
+            "t_start": getattr(args, "t_start", None), "t_end": getattr(args, "t_end", None)}
+
+
 def read_input(args: argparse.Namespace) -> Recording:
     """``args.recording`` read and its kind settled (--format, --kind, --gravity, --axes)."""
-    return api.load(args.recording, rate=args.rate, columns=args.columns,
-                    calibration=args.calibration, fmt=args.format,
-                    kind=getattr(args, "kind", None), gravity=getattr(args, "gravity", None),
-                    axes=getattr(args, "axes", None), t_start=getattr(args, "t_start", None),
-                    t_end=getattr(args, "t_end", None))
+    return api.load(args.recording, **reading_options(args))
 
 
 def make_method(rec: Recording, args: argparse.Namespace, name: str,
