@@ -157,13 +157,15 @@ def test_core_imports_with_numpy_and_scipy_alone():
             "from pendulum_id.sim.simulate import SimulationConfig, simulate\n"
             "rec, _ = simulate(SimulationConfig(duration=8.0, seed=1))\n"
             "pendulum_id.analyze(rec, radius=0.42, method='paper')")
-    optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "httpx")
+    optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "httpx", "pyarrow",
+                "dask", "distributed")
     assert loaded_after(code, optional) == []
 
 
 #: what a function may import for itself: the optional dependencies, scipy.signal (0.6 s to
 #: import, for the free-swing analysis only), and Result.plot's hand-off to the plotting module
-LAZY_OK = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal")
+LAZY_OK = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal", "pyarrow",
+           "dask", "distributed")
 
 
 def test_imports_inside_functions_only_for_optional_dependencies():
@@ -188,5 +190,6 @@ def test_imports_inside_functions_only_for_optional_dependencies():
 
 
 def test_the_command_line_starts_without_optional_dependencies():
-    optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal")
+    optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal",
+                "pyarrow", "dask", "distributed")
     assert loaded_after("import pendulum_id.cli", optional) == []

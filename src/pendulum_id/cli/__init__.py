@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pendulum_id.cli import analyze, live, report
+from pendulum_id.cli import analyze, batch, live, report
 from pendulum_id.cli.options import EXIT_BAD_INPUT
 from pendulum_id.core import __version__
 from pendulum_id.core.errors import PendulumIdError, one_line
@@ -23,7 +23,8 @@ __all__ = ["build_parser", "main"]
 #: the groups of commands, each adding its subparsers (in the order of ``--help``)
 COMMANDS = {"analyze, simulate, compare, demo": analyze.add_parsers,
             "report, replay": report.add_parsers,
-            "live, emulate": live.add_parsers}
+            "live, emulate": live.add_parsers,
+            "batch": batch.add_parsers}
 
 
 def build_parser() -> argparse.ArgumentParser:
