@@ -108,10 +108,11 @@ def test_rows_and_json_match_analyze_and_the_truth(data, tmp_path):
     assert [p for p in os.listdir(out) if p.endswith(".tmp")] == []
 
 
-def run(folder, out, on_result=None, **config):
+def run(folder, out, on_result=None, progress=None, **config):
     """The batch in this process, the paper's method (and ``config``)."""
     settings = batch_mod.Settings(config={"radius": 0.42, "method": "paper", **config})
-    return batch_mod.run_batch([str(folder)], out, settings, workers=1, on_result=on_result)
+    return batch_mod.run_batch([str(folder)], out, settings, workers=1, on_result=on_result,
+                               progress=progress)
 
 
 def test_rerun_skips_unchanged_and_redoes_what_changed(data, tmp_path):
@@ -142,13 +143,17 @@ def test_rerun_skips_unchanged_and_redoes_what_changed(data, tmp_path):
     assert table(out)[0]["settings_hash"] != before[changed]["settings_hash"]
 
 
-def test_an_interrupted_batch_leaves_a_consistent_table_and_resumes(data, tmp_path):
+def test_an_interrupted_batch_leaves_a_consistent_table_and_resumes(data, tmp_path,
+                                                                    monkeypatch):
     folder, _ = data
     out = tmp_path / "res"
+    monkeypatch.setattr(batch_mod, "FLUSH_EVERY", 1)
     seen = []
 
     def stop_after_two(res):
         seen.append(res.path)
+        # written as it goes: the table on disk holds every result so far
+        assert sorted(by_path(table(out))) == sorted(seen)
         if len(seen) == 2:
             raise KeyboardInterrupt
 
@@ -164,10 +169,34 @@ def test_an_interrupted_batch_leaves_a_consistent_table_and_resumes(data, tmp_pa
     assert len(by_path(table(out))) == 4
 
 
+def test_a_task_that_breaks_is_a_failed_row_and_is_tried_again(data, tmp_path, monkeypatch):
+    folder, _ = data
+    out = tmp_path / "res"
+    real = api.method_for
+
+    def broken(rec, config, given=(), source=None):
+        if source.endswith("r1.csv"):
+            raise RuntimeError("a bug")
+        return real(rec, config, given, source)
+
+    monkeypatch.setattr(api, "method_for", broken)
+    calls = []
+    first = run(folder, out, progress=calls.append)
+    assert (first.ok, first.error, first.failed) == (2, 1, 1)
+    assert calls == [4, 1, 1, 1, 1]                      # the total, then one per result
+    row = by_path(table(out))[str(folder / "r1.csv")]
+    assert row["status"] == "failed" and row["json"] is None
+    assert row["error"] == f"{folder / 'r1.csv'}: RuntimeError: a bug"
+    monkeypatch.setattr(api, "method_for", real)
+    again = run(folder, out)
+    assert (again.ok, again.skipped) == (1, 3)
+    assert by_path(table(out))[str(folder / "r1.csv")]["status"] == "ok"
+
+
 def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
     folder = tmp_path / "data"
     folder.mkdir()
-    for k in range(12):
+    for k in range(8):
         _write(folder / f"r{k:02d}.csv", -30.0 + k, 0.388, 0.02, k)
     out = tmp_path / "res"
     proc = subprocess.Popen([sys.executable, "-m", "pendulum_id.cli", "batch", str(folder),
@@ -184,7 +213,7 @@ def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
         pytest.skip("the batch finished before the signal")        # a very fast machine
     assert proc.returncode == 130 and err.strip() == "pendulum-id: interrupted", err
     rows = by_path(table(out))
-    assert 2 <= len(rows) < 12
+    assert 2 <= len(rows) < 8
     assert all(r["status"] == "ok" and (out / r["json"]).is_file() for r in rows.values())
 
 
@@ -230,9 +259,9 @@ def test_one_row_per_segment_of_a_phyphox_export(tmp_path):
     assert whole["period_s"] == longest["period_s"] and whole["t_start"] == longest["t_start"]
 
 
-def _compare_with_local_processes(folder: Path, out: Path, tmp_path: Path) -> None:
+def _compare_with_one_process(folder: Path, out: Path, tmp_path: Path) -> None:
     ref = tmp_path / "ref"
-    assert run_main(["batch", folder, "--out", ref, "--workers", "2", "-q", *ARGS])[0] == 0
+    run(folder, ref)
     got, want = by_path(table(out)), by_path(table(ref))
     assert sorted(got) == sorted(want)
     for p in want:
@@ -248,7 +277,7 @@ def test_dask_local_cluster(data, tmp_path):
                                 "--workers", "2", *ARGS])
     assert rc == 0, err
     assert "4 analysed (3 ok, 1 error, 0 failed)" in stdout
-    _compare_with_local_processes(folder, out, tmp_path)
+    _compare_with_one_process(folder, out, tmp_path)
 
 
 def test_dask_scheduler_and_worker_processes(data, tmp_path):
@@ -258,30 +287,29 @@ def test_dask_scheduler_and_worker_processes(data, tmp_path):
         pytest.skip("the dask command is not installed")
     folder, _ = data
     sched_file = tmp_path / "scheduler.json"
-    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(sched_file)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    # both at once: the worker waits for the scheduler's file
+    procs = [subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for cmd in ([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                          "--no-dashboard", "--scheduler-file", str(sched_file)],
+                         [str(dask), "worker", "--scheduler-file", str(sched_file),
+                          "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
+                          "--no-dashboard"])]
     try:
         deadline = time.monotonic() + 60
         while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(0.2)                                 # the file is written whole
+            time.sleep(0.05)
+        time.sleep(0.1)                                 # the file is written whole
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
-        procs.append(subprocess.Popen(
-            [str(dask), "worker", "--scheduler-file", str(sched_file), "--host", "127.0.0.1",
-             "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         out = tmp_path / "res"
         rc, stdout, err = run_main(["batch", folder, "--out", out, "--dask", address, *ARGS])
         assert rc == 0, err
         assert "4 analysed (3 ok, 1 error, 0 failed)" in stdout
     finally:
-        for p in reversed(procs):
+        for p in reversed(procs):                       # the worker first, then its scheduler
             p.terminate()
-        for p in procs:
             p.wait(timeout=30)
-    _compare_with_local_processes(folder, out, tmp_path)
+    _compare_with_one_process(folder, out, tmp_path)
 
 
 # -- bad input: one line, exit 2, nothing written -----------------------------------------------

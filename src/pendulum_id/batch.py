@@ -523,11 +523,11 @@ def run_batch(inputs: Sequence[str], out: str | os.PathLike, settings: Settings,
             summary.skipped += 1
         else:
             todo.append(p)
-    keep = {p for p in paths if p not in todo}
+    keep, inputs_set = set(paths) - set(todo), set(paths)
     # the table: rows of recordings skipped or not among the inputs, and the new ones
     table = [r for r in rows if (r["path"] in keep and r["status"] != "failed"
                                  and r["settings_hash"] == settings_hash)
-             or r["path"] not in paths]
+             or r["path"] not in inputs_set]
     if progress is not None:
         progress(len(todo))
     pending = 0
