@@ -47,6 +47,7 @@ from pendulum_id.core.errors import (
     PendulumIdError,
     one_line,
 )
+from pendulum_id.core.serialize import jsonable
 from pendulum_id.core.validation import check_int
 from pendulum_id.io.readers import _EXPORT_META
 from pendulum_id.io.sinks import atomic_write
@@ -212,7 +213,7 @@ def run_one(path: str, settings: Settings) -> TaskOutput:
             except NoSwingError as exc:     # named as the CLI names it
                 raise NoSwingError(f"no swing found in {path}: {exc}") from None
             d = result.to_dict()
-            text = result.to_json()
+            text = json.dumps(jsonable(d), indent=1, allow_nan=False)     # as Result.to_json
     except PendulumIdError as exc:
         msg = str(exc)
         row = base | {"status": "error",
