@@ -199,8 +199,9 @@ def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
     for k in range(8):
         _write(folder / f"r{k:02d}.csv", -30.0 + k, 0.388, 0.02, k)
     out = tmp_path / "res"
+    # local processes and the improved method (slower): the signal comes while they work
     proc = subprocess.Popen([sys.executable, "-m", "pendulum_id.cli", "batch", str(folder),
-                             "--out", str(out), "--workers", "1", *ARGS],
+                             "--out", str(out), "--workers", "2", "--radius", "0.42"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:

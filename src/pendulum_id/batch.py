@@ -345,19 +345,28 @@ def _inline(workers: int, address: str | None):
     yield _Inline(), _Inline.as_completed
 
 
-def _ignore_sigint() -> None:
-    """In a worker process: Ctrl-C is the parent's to handle (it ends the batch)."""
+def _worker_signals() -> None:
+    """In a worker process: Ctrl-C is the parent's to handle (it ends the batch), SIGTERM
+    (the parent ending it) ends it at once, whatever handler it inherited."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 @contextlib.contextmanager
 def _processes(workers: int, address: str | None):
     pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers,
-                                                  initializer=_ignore_sigint)
+                                                  initializer=_worker_signals)
     try:
         yield pool, concurrent.futures.as_completed
-    finally:
+    except BaseException:
+        # interrupted: the analyses under way are dropped, not waited for (the executor has
+        # no public way to end its workers before Python 3.14's terminate_workers)
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
         pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    else:
+        pool.shutdown(wait=True)
 
 
 @contextlib.contextmanager
