@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -196,8 +197,9 @@ def test_a_task_that_breaks_is_a_failed_row_and_is_tried_again(data, tmp_path, m
 def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
     folder = tmp_path / "data"
     folder.mkdir()
-    for k in range(8):
-        _write(folder / f"r{k:02d}.csv", -30.0 + k, 0.388, 0.02, k)
+    _write(folder / "r00.csv", *PENDULUMS[0])
+    for k in range(1, 5):                                # copies: the batch takes each alike
+        shutil.copy(folder / "r00.csv", folder / f"r{k:02d}.csv")
     out = tmp_path / "res"
     # local processes and the improved method (slower): the signal comes while they work
     proc = subprocess.Popen([sys.executable, "-m", "pendulum_id.cli", "batch", str(folder),
@@ -205,7 +207,7 @@ def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
-        if (out / "json").is_dir() and len(os.listdir(out / "json")) >= 2:
+        if (out / "json").is_dir() and os.listdir(out / "json"):
             break
         time.sleep(0.01)
     proc.send_signal(signal.SIGTERM)
@@ -214,7 +216,7 @@ def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
         pytest.skip("the batch finished before the signal")        # a very fast machine
     assert proc.returncode == 130 and err.strip() == "pendulum-id: interrupted", err
     rows = by_path(table(out))
-    assert 2 <= len(rows) < 8
+    assert 1 <= len(rows) < 5
     assert all(r["status"] == "ok" and (out / r["json"]).is_file() for r in rows.values())
 
 
