@@ -262,6 +262,45 @@ def test_one_row_per_segment_of_a_phyphox_export(tmp_path):
     assert whole["period_s"] == longest["period_s"] and whole["t_start"] == longest["t_start"]
 
 
+def test_one_row_per_run_of_a_specific_force_phyphox_export(tmp_path):
+    """Accelerometer runs with gravity: the recording analysed whole (as analyze does), and
+    each START/PAUSE run on its own, as ``analyze --t-start --t-end`` of the same file."""
+    export = tmp_path / "data" / "acc_export"
+    export.mkdir(parents=True)
+    parts, bounds, t0, truths = [], [], 0.0, []
+    for k, phi0 in enumerate((-30.0, 25.0)):
+        rec, truth = simulate(SimulationConfig(phi0_deg=phi0, duration=15.0, rate=100.0,
+                                               noise=0.01, seed=3 + k))
+        xyz = np.column_stack([rec.a_t, rec.a_n, np.zeros(len(rec))]) / 9.80665
+        parts.append(np.column_stack([t0 + rec.t, xyz]))
+        truths.append((t0, truth))
+        t0 += rec.t[-1] + 0.01
+        bounds.append(t0 - 0.005)
+    d = np.vstack(parts)
+    write_phyphox(export / "raw_data.csv", d[:, 0], d[:, 1:], "specific_force", "g")
+    (export / "time.csv").write_text(
+        '"event","experiment time","system time","system time text"\n"START",0.0,0,"x"\n'
+        f'"PAUSE",{bounds[0]:.9E},0,"x"\n"START",{bounds[0]:.9E},0,"x"\n')
+    out = tmp_path / "res"
+    rc, _, err = run_main(["batch", tmp_path / "data", "--out", out, "--workers", "1", "-q",
+                           *ARGS])
+    assert rc == 0, err
+    rows = table(out)
+    assert [r["segment"] for r in rows] == [None, 1, 2]
+    assert all(r["status"] == "ok" and r["path"] == str(export) for r in rows)
+    whole = api.analyze(str(export), radius=0.42, method="paper").to_dict()
+    assert_same_figures(rows[0], {**rows[0], **batch_mod.figures_row(whole)})
+    edges = [None, bounds[0], None]                      # from the start, to the end
+    for row, (start, truth), lo, hi in zip(rows[1:], truths, edges[:-1], edges[1:]):
+        alone = api.analyze(str(export), radius=0.42, method="paper", t_start=lo, t_end=hi)
+        assert_same_figures(row, {**row, **batch_mod.figures_row(alone.to_dict())})
+        T = np.mean([p["period_s"] for p in truth.periods()])
+        assert row["period_s"] == pytest.approx(T, rel=0.01)
+        got = strict_json(out / row["json"])
+        assert {k: v for k, v in got.items() if k != "source"} == \
+            {k: v for k, v in json.loads(alone.to_json()).items() if k != "source"}
+
+
 def _compare_with_one_process(folder: Path, out: Path, tmp_path: Path) -> None:
     ref = tmp_path / "ref"
     run(folder, ref)

@@ -7,8 +7,10 @@ cluster (the ``[dask]`` extra). A recording the analysis refuses becomes a row w
 ``error`` and the one-line message the CLI would print; it never stops the batch.
 
 The output folder holds ``results.parquet`` (the ``[batch]`` extra: pyarrow), one row per
-recording (``segment`` null: the figures ``analyze`` reports) and one per free-swing segment
-(``segment`` 1, 2, ...), and ``json/<name>.json``, each recording's JSON summary. The table is
+recording (``segment`` null: the figures ``analyze`` reports) and one per segment (``segment``
+1, 2, ...: the free-swing analysis's segments, or else each run between a phyphox export's
+START/PAUSE boundaries analysed on its own), and ``json/<name>.json``, each recording's JSON
+summary (``<name>.run<k>.json`` each run's). The table is
 also the manifest of what is done: a recording whose content hash and settings hash match a
 row with status ``ok`` or ``error`` is skipped on the next run, so an interrupted batch
 resumes. The table is rewritten (atomically) every :data:`FLUSH_EVERY` results and at the
@@ -132,12 +134,14 @@ class Settings:
 
 @dataclass
 class TaskOutput:
-    """What :func:`run_one` gives back: the rows (one per recording, one per segment) and the
-    JSON summary as text (None for a recording that failed)."""
+    """What :func:`run_one` gives back: the rows (one per recording, one per segment), the
+    JSON summary as text (None for a recording that failed) and that of each phyphox run
+    analysed on its own (segment number -> text)."""
 
     path: str
     rows: list[dict]
     json_text: str | None
+    run_json: dict[int, str] = field(default_factory=dict)
 
 
 def content_hash(path: str | os.PathLike) -> str:
@@ -213,7 +217,7 @@ def run_one(path: str, settings: Settings) -> TaskOutput:
             except NoSwingError as exc:     # named as the CLI names it
                 raise NoSwingError(f"no swing found in {path}: {exc}") from None
             d = result.to_dict()
-            text = json.dumps(jsonable(d), indent=1, allow_nan=False)     # as Result.to_json
+            text = _json_text(d)
     except PendulumIdError as exc:
         msg = str(exc)
         row = base | {"status": "error",
@@ -231,7 +235,51 @@ def run_one(path: str, settings: Settings) -> TaskOutput:
     rows = [common | figures_row(d)]
     for k, seg in enumerate(d.get("segments") or [], start=1):
         rows.append(common | figures_row(seg) | {"segment": k})
-    return TaskOutput(path, rows, text)
+    run_json = {}
+    if not d.get("segments"):           # the free-swing analysis splits at pauses itself
+        for k, (lo, hi) in enumerate(phyphox_runs(rec), start=1):
+            t1 = time.perf_counter()
+            row, run_json[k] = _run_row(rec, lo, hi, settings, f"{path} run {k}")
+            rows.append(base | row | {"segment": k, "elapsed_s": time.perf_counter() - t1})
+    return TaskOutput(path, rows, text, {k: v for k, v in run_json.items() if v is not None})
+
+
+def _json_text(d: dict) -> str:
+    return json.dumps(jsonable(d), indent=1, allow_nan=False)       # as Result.to_json
+
+
+def phyphox_runs(rec) -> list[tuple[float, float]]:
+    """The runs between a phyphox export's START/PAUSE boundaries, (first, last time) each;
+    none when the recording has no boundary inside it."""
+    t = rec.t
+    inner = [b for b in sorted(rec.meta.get("pauses") or []) if t[0] < b < t[-1]]
+    if not inner:
+        return []
+    edges = [float(t[0])] + inner + [float(t[-1])]
+    return [(lo, hi) for lo, hi in zip(edges[:-1], edges[1:])]
+
+
+def _run_row(rec, lo: float, hi: float, settings: Settings, name: str
+             ) -> tuple[dict, str | None]:
+    """One phyphox run of ``rec`` analysed on its own: its row and its JSON (None when the
+    analysis refused it: the row then has status ``error``)."""
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sub = api.time_window(rec, lo, hi)
+            config = settings.analysis_config(rec.sample_rate)
+            try:
+                result = api.method_for(sub, config, settings.given, source=name).run(
+                    sub.t, sub.a_t, sub.a_n)
+            except NoSwingError as exc:
+                raise NoSwingError(f"no swing found in {name}: {exc}") from None
+            d = result.to_dict()
+    except PendulumIdError as exc:
+        msg = str(exc)
+        return {"status": "error", "error": one_line(msg if name in msg
+                                                     else f"{name}: {msg}")}, None
+    return ({"status": "ok", "method": d.get("method"), "kind": api.recording_kind(rec)}
+            | figures_row(d)), _json_text(d)
 
 
 # -- inputs -----------------------------------------------------------------------------------
@@ -552,10 +600,16 @@ def run_batch(inputs: Sequence[str], out: str | os.PathLike, settings: Settings,
                 res = _collect(fut, futures[fut], settings_hash)
                 if res.json_text is not None:
                     name = names[res.path]
-                    atomic_write(out / JSON_DIR / name,
-                                 lambda fh, text=res.json_text: fh.write(text + "\n"))
+                    files = {None: name} | {k: name.removesuffix(".json") + f".run{k}.json"
+                                            for k in res.run_json}
+                    texts = {None: res.json_text} | res.run_json
+                    for k, fname in files.items():
+                        atomic_write(out / JSON_DIR / fname,
+                                     lambda fh, text=texts[k]: fh.write(text + "\n"))
                     for r in res.rows:
-                        r["json"] = f"{JSON_DIR}/{name}"
+                        own = r["segment"] if r["segment"] in files else None
+                        r["json"] = f"{JSON_DIR}/{files[own]}" if r["status"] == "ok" \
+                            else None
                 table.extend(res.rows)
                 status = res.rows[0]["status"]
                 setattr(summary, status, getattr(summary, status) + 1)

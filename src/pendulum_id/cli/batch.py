@@ -101,7 +101,8 @@ def add_parsers(sub) -> None:
     p = sub.add_parser(
         "batch", help="analyse many recordings in parallel into one table",
         description="Analyse many recordings (files, globs, folders) in parallel: one row per "
-                    "recording and per free-swing segment in RESULTS/results.parquet with the "
+                    "recording and per segment (free-swing segments; phyphox START/PAUSE "
+                    "runs) in RESULTS/results.parquet with the "
                     "headline figures and their standard errors, each recording's JSON in "
                     "RESULTS/json/. A recording that fails is a row with its error. A re-run "
                     "skips what is done and unchanged (content hash and settings), so an "
