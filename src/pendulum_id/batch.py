@@ -54,8 +54,9 @@ from pendulum_id.core.validation import check_int
 from pendulum_id.io.readers import _EXPORT_META
 from pendulum_id.io.sinks import atomic_write
 
-__all__ = ["COLUMNS", "EXECUTORS", "Settings", "TaskOutput", "find_recordings", "run_batch",
-           "run_one"]
+__all__ = ["COLUMNS", "EXECUTORS", "BatchSummary", "Settings", "TaskOutput", "content_hash",
+           "figures_row", "find_recordings", "phyphox_runs", "run_batch", "run_one",
+           "settings_from"]
 
 TABLE = "results.parquet"
 JSON_DIR = "json"
