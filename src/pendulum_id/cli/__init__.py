@@ -14,10 +14,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pendulum_id.cli import analyze, live, report
+from pendulum_id.cli import analyze, batch, live, report
 from pendulum_id.cli.options import EXIT_BAD_INPUT
 from pendulum_id.core import __version__
-from pendulum_id.core.errors import PendulumIdError
+from pendulum_id.core.errors import PendulumIdError, one_line
 
 #: Exit status when stdout's reader has gone (128 + SIGPIPE, as a shell reports it).
 EXIT_BROKEN_PIPE = 141
@@ -27,17 +27,8 @@ __all__ = ["build_parser", "main"]
 #: the groups of commands, each adding its subparsers (in the order of ``--help``)
 COMMANDS = {"analyze, simulate, compare, demo": analyze.add_parsers,
             "report, replay": report.add_parsers,
-            "live, emulate": live.add_parsers}
-
-
-#: the longest error line the command prints
-MAX_MESSAGE = 300
-
-
-def one_line(text: str, limit: int = MAX_MESSAGE) -> str:
-    """``text`` on one line, cut to ``limit`` characters."""
-    text = " ".join(text.split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."
+            "live, emulate": live.add_parsers,
+            "batch": batch.add_parsers}
 
 
 def build_parser() -> argparse.ArgumentParser:
