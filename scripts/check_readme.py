@@ -13,7 +13,8 @@ Some commands cannot simply run to their end; the script knows them by their tex
   not sent to the background) runs for ``--start-timeout`` seconds and is then sent Ctrl-C
   (SIGINT); it passes if it was still running then ("started") or ended with status 0;
 - a command on a serial device that is not there (``--port /dev/ttyUSB0``) or on a phone
-  on the network (``--phyphox http://192.168.0.42:8080``) is skipped ("needs the device");
+  on the network (``--phyphox http://192.168.0.42:8080``) or a Dask scheduler on another
+  machine (``--dask tcp://10.0.0.5:8786``) is skipped ("needs the device");
 - a command that reads ``../shared`` is skipped when there is no shared folder;
 - a command sent to the background (``... &``) is left running; whatever still runs at the
   end is stopped (SIGTERM to the session's process group).
@@ -49,6 +50,8 @@ RUNS_UNTIL_STOPPED = (re.compile(r"\bpendulum-id\s+replay\b.*--web\b"),
 DEVICE = re.compile(r"--port\s+(/dev/tty(?:USB|ACM|S)\d+)")
 #: A phone on the network (phyphox's remote access), not one emulated on this machine.
 PHONE = re.compile(r"--phyphox\s+(http://(?!127\.0\.0\.1|localhost)\S+)")
+#: A Dask scheduler on another machine (``--dask local`` starts one here).
+SCHEDULER = re.compile(r"--dask\s+(tcp://(?!127\.0\.0\.1|localhost)\S+)")
 
 
 @dataclass
@@ -106,10 +109,13 @@ def classify(cmd: Command, shared: Path | None) -> Command:
     """How ``cmd`` is run (see the module's docstring)."""
     dev = DEVICE.search(cmd.text)
     phone = PHONE.search(cmd.text)
+    scheduler = SCHEDULER.search(cmd.text)
     if dev and not os.path.exists(dev.group(1)):
         cmd.how, cmd.why = "skip", f"needs the device {dev.group(1)}"
     elif phone:
         cmd.how, cmd.why = "skip", f"needs the phone at {phone.group(1)}"
+    elif scheduler:
+        cmd.how, cmd.why = "skip", f"needs the Dask scheduler at {scheduler.group(1)}"
     elif "../shared" in cmd.text and shared is None:
         cmd.how, cmd.why = "skip", "needs ../shared (the third-party recordings)"
     elif cmd.text.endswith("&") and not cmd.text.endswith("&&"):

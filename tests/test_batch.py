@@ -82,7 +82,7 @@ def test_rows_and_json_match_analyze_and_the_truth(data, tmp_path):
     folder, truths = data
     out = tmp_path / "res"
     rc, stdout, err = run_main(["batch", folder, "--out", out, "--workers", "2", *ARGS])
-    assert rc == 0, err
+    assert rc == 1, err                     # bad.csv's error row: the table, and status 1
     assert "4 recordings: 4 analysed (3 ok, 1 error, 0 failed), 0 unchanged" in stdout
     rows = by_path(table(out))
     assert sorted(rows) == sorted([str(folder / "bad.csv"), *truths])
@@ -107,6 +107,10 @@ def test_rows_and_json_match_analyze_and_the_truth(data, tmp_path):
     assert bad["error"] == err.strip().removeprefix("pendulum-id: error: ")
     assert sorted(os.listdir(out / "json")) == ["r0.json", "r1.json", "r2.json"]
     assert [p for p in os.listdir(out) if p.endswith(".tmp")] == []
+    # run again: nothing to do, and nothing new failed
+    rc, stdout, err = run_main(["batch", folder, "--out", out, "--workers", "2", *ARGS])
+    assert (rc, err) == (0, "")
+    assert "4 recordings: 0 analysed (0 ok, 0 error, 0 failed), 4 unchanged" in stdout
 
 
 def run(folder, out, on_result=None, progress=None, **config):
@@ -317,7 +321,7 @@ def test_dask_local_cluster(data, tmp_path):
     out = tmp_path / "res"
     rc, stdout, err = run_main(["batch", folder, "--out", out, "--dask", "local",
                                 "--workers", "2", *ARGS])
-    assert rc == 0, err
+    assert rc == 1, err
     assert "4 analysed (3 ok, 1 error, 0 failed)" in stdout
     _compare_with_one_process(folder, out, tmp_path)
 
@@ -345,7 +349,7 @@ def test_dask_scheduler_and_worker_processes(data, tmp_path):
         assert address.startswith("tcp://127.0.0.1:")
         out = tmp_path / "res"
         rc, stdout, err = run_main(["batch", folder, "--out", out, "--dask", address, *ARGS])
-        assert rc == 0, err
+        assert rc == 1, err
         assert "4 analysed (3 ok, 1 error, 0 failed)" in stdout
     finally:
         for p in reversed(procs):                       # the worker first, then its scheduler

@@ -20,6 +20,10 @@ from pendulum_id.cli.options import (
 )
 from pendulum_id.cli.progress import ProgressBar
 
+#: Exit status when the table is written but some recordings of this run gave an error or
+#: failed (their rows say why); 2 stays for bad options, as for every command.
+EXIT_SOME_FAILED = 1
+
 
 def _cores() -> int:
     """The cores this process may run on."""
@@ -74,6 +78,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     def progress(n: int) -> None:
         nonlocal bar
         if bar is None:
+            if n == 0:                      # nothing to do: everything unchanged
+                return
             bar = ProgressBar(n, "batch", enabled=None if not args.quiet else False)
             bar.update(0)
         else:
@@ -93,7 +99,7 @@ def cmd_batch(args: argparse.Namespace) -> int:
               f"{summary.error} error, {summary.failed} failed), {summary.skipped} unchanged "
               f"(skipped) in {summary.elapsed_s:.1f} s; table "
               f"{Path(args.out) / batch.TABLE}")
-    return 0
+    return EXIT_SOME_FAILED if summary.error or summary.failed else 0
 
 
 def add_parsers(sub) -> None:
@@ -107,7 +113,10 @@ def add_parsers(sub) -> None:
                     "RESULTS/json/. A recording that fails is a row with its error. A re-run "
                     "skips what is done and unchanged (content hash and settings), so an "
                     "interrupted batch resumes. Needs the [batch] extra (pyarrow); --dask "
-                    "the [dask] extra.")
+                    "the [dask] extra. Exit status: 0 when every recording analysed is ok, "
+                    "1 when some gave an error or failed (the table is written all the "
+                    "same), 2 for bad options, no recording found or a scheduler out of "
+                    "reach, 130 when interrupted.")
     p.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="a recording, a glob (quoted: 'data/**/*.csv') or a folder (searched "
                         "for .csv .txt .tsv .dat .zip; a phyphox export folder is one "
