@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import re
 from pathlib import Path
 
@@ -12,6 +14,7 @@ from numpy.testing import assert_allclose
 
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
+from pendulum_id.io import readers
 from pendulum_id.io.readers import (
     FORMATS,
     default_calibration,
@@ -24,10 +27,22 @@ AT = [0.5, -1.25, 2.0, 3.5]
 AN = [9.8, 9.9, 10.0, 9.75]
 
 
-@pytest.fixture(autouse=True)
-def _in_tmp(tmp_path, monkeypatch):
-    """Run in tmp_path so files are named as a user would type them ('rec.csv')."""
+@pytest.fixture(autouse=True, params=["columnar", "careful"])
+def _in_tmp(request, tmp_path, monkeypatch):
+    """Run in tmp_path so files are named as a user would type them ('rec.csv'); every test
+    with the columnar reader (when pyarrow is installed) and with the careful reader alone."""
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(readers, "USE_COLUMNAR", request.param == "columnar")
+
+
+@contextlib.contextmanager
+def columnar(on: bool):
+    """The columnar reader on or off within the block."""
+    old, readers.USE_COLUMNAR = readers.USE_COLUMNAR, on
+    try:
+        yield
+    finally:
+        readers.USE_COLUMNAR = old
 
 
 def write(text: str | bytes, name: str = "rec.csv") -> str:
@@ -367,10 +382,11 @@ def test_missing_file_and_directory():
 def test_unreadable_file(monkeypatch):
     name = write(table("t,a_t,a_n"))
 
-    def denied(self):
+    def denied(self, *args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(Path, "read_bytes", denied)  # chmod 000 does not stop root
+    monkeypatch.setattr(Path, "open", denied)        # (the columnar reader opens the file)
     with raises(r"rec\.csv: permission denied$"):
         read_recording(name)
 
@@ -453,3 +469,172 @@ def test_error_names_the_path_as_given(tmp_path):
     path.write_text("t,a_t,a_n\n0,x,1\n")
     with pytest.raises(InputError, match=re.escape(f"{path}:2: field 'a_t'")):
         read_recording(path)
+
+
+# ----------------------------------------------------------------------------- columnar reader
+
+
+
+
+def read_both(name: str, **kw):
+    """The Recording read by the columnar reader and by the careful reader alone."""
+    with columnar(True):
+        fast = read_recording(name, **kw)
+    with columnar(False):
+        careful = read_recording(name, **kw)
+    return fast, careful
+
+
+def assert_same_recording(a, b):
+    for x, y in ((a.t, b.t), (a.a_t, b.a_t), (a.a_n, b.a_n)):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert x.tobytes() == y.tobytes()           # bit for bit (-0.0 too)
+    assert a.sample_rate == b.sample_rate
+    assert a.meta.keys() == b.meta.keys()
+    for k in a.meta:
+        if isinstance(a.meta[k], np.ndarray):
+            assert a.meta[k].tobytes() == b.meta[k].tobytes(), k
+        else:
+            assert a.meta[k] == b.meta[k], k
+
+
+def took_columnar(name: str, columns=None) -> bool:
+    with columnar(True):
+        return readers._columnar_table(Path(name), name, columns) is not None
+
+
+def _plain_files(rng):
+    """(file name, text, read_recording keywords): tables the columnar reader takes."""
+    n = 4000
+    t = np.arange(n) / 500.0
+    a = rng.normal(0, 3, n)
+    b = rng.normal(9.8, 1, n)
+    reprs = [[repr(float(v)) for v in c] for c in (t, a, b)]
+    weird = ["-0", "-0.0", "+1.5", ".5", "5.", "1e5", "1E-5", "4.9e-324", "1e-400",
+             "0.1000000000000000055511151231257827021181583404541015625000001",
+             "123456789012345678901234567890", "2.2250738585072011e-308", "  7 ", "\t8"]
+    w = [weird[k % len(weird)] for k in range(n)]
+    files = [
+        ("repr.csv", table("t,a_t,a_n", rows=zip(*reprs)), {}),
+        ("fixed.csv", table("t,a_t,a_n", rows=[(f"{x:.7f}", f"{y:.6f}", f"{z:.6f}")
+                                               for x, y, z in zip(t, a, b)]), {}),
+        ("weird.csv", table("t,a_t,a_n", rows=zip(reprs[0], w, reprs[2])), {}),
+        ("semi.txt", table("time;x;y", ";", rows=zip(*reprs)), {"fmt": "text"}),
+        ("tabs.tsv", table("t\ta_t\ta_n", "\t", rows=zip(*reprs)), {}),
+        ("units.csv", table("t (ms),a_t (g),a_n [mg]",
+                            rows=zip([repr(float(v) * 1e3) for v in t], *reprs[1:])), {}),
+        ("extra.csv", table("label,a_n,t,a_t,temp µ",
+                            rows=[("x;y", z, x, y, "déjà") for x, y, z in zip(*reprs)]), {}),
+        ("crlf.csv", ("\ufeff# made by hand\r\n\r\nt,a_t,a_n\r\n"
+                      + "".join(f"{x},{y},{z}\r\n" for x, y, z in zip(*reprs))), {}),
+        ("cr.csv", "t,a_t,a_n\r" + "".join(f"{x},{y},{z}\r" for x, y, z in zip(*reprs)), {}),
+        ("noend.csv", table("t,a_t,a_n", rows=zip(*reprs)).rstrip("\n"), {}),
+        ("norate.csv", table("a_t,a_n", rows=zip(*reprs[1:])), {"rate": 250.0}),
+        ("cols.csv", table("q,r,s", rows=zip(*reprs)), {"columns": "q,r,s"}),
+        ("counts.csv", table("t,x,y", rows=zip(reprs[0], rng.integers(0, 4096, n),
+                                               rng.integers(0, 4096, n))), {}),
+        ("stamps.csv", table("t,a_t,a_n", rows=zip([f"{v:.2f}" for v in t], *reprs[1:])), {}),
+        ("back.csv", table("t,a_t,a_n", rows=zip([repr(float(v) - 0.01 * (k % 700 == 5))
+                                                  for k, v in enumerate(t)], *reprs[1:])), {}),
+    ]
+    return files
+
+
+def test_columnar_reader_gives_the_careful_readers_recording_bit_for_bit():
+    pytest.importorskip("pyarrow")
+    for name, text, kw in _plain_files(np.random.default_rng(3)):
+        write(text, name)
+        assert took_columnar(name, kw.get("columns")), name   # not a vacuous comparison
+        fast, careful = read_both(name, **kw)
+        assert_same_recording(fast, careful)
+    rec, _ = read_both("back.csv")
+    assert rec.meta["timing"]["out_of_order"] == 6
+    assert read_both("stamps.csv")[0].meta["timing"]["repeated_stamps"] > 3000
+
+
+@pytest.mark.parametrize("text", [
+    "t,a_t,a_n\n0,0.1,9.8\n\n0.002,0.2,9.7\n",            # a blank line
+    "t,a_t,a_n\n0,0.1,9.8\n# pause\n0.002,0.2,9.7\n",      # a comment line
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.2,9.7\n\n",             # a blank line at the end
+    "t;a_t;a_n\n0;0,1;9,8\n0,002;0,2;9,7\n",               # decimal commas
+    't,a_t,a_n\n0,"0.1",9.8\n0.002,0.2,9.7\n',            # a quoted number
+    "t,a_t,a_n\n0,1_0,9.8\n0.002,0.2,9.7\n",               # what Python's float reads only
+    "t a_t a_n\n0 0.1 9.8\n0.002 0.2 9.7\n",               # whitespace separated
+])
+def test_what_the_columnar_reader_leaves_to_the_careful_one(text):
+    pytest.importorskip("pyarrow")
+    name = write(text)
+    assert not took_columnar(name)
+    fast, careful = read_both(name)
+    assert_same_recording(fast, careful)
+
+
+BAD_FILES = [
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8,1\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,nan,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,NaN,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,1e400,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,-inf,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,9.8x,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,1 2,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8\x00\n",
+    "t,a_t,a_n,note\n0,0.1,9.8,a\n0.002,0.1,9.8,\x00\n",
+    b"t,a_t,a_n,note\n0,0.1,9.8,a\n0.002,0.1,9.8,\xff\n",
+    "t,a_t,a_n\n0,0.1,9.8\n",
+    "t,a_t,a_n\n1,0.1,9.8\n1,0.1,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8\n0.001,0.1,9.8\n0.0015,0.1,9.8\n",
+    'a,t,a_t,a_n\n"1,2",0,0.1,9.8\n"3,4",0.002,0.2,9.7\n',  # a quoted delimiter
+    "t,x,y\n0,2048,2048\n" + "".join(f"{k / 500},2048,2048\n" for k in range(1, 60))
+    + "0.2,5000,2048\n",
+    "t (fortnights),a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8\n",
+    "t,a_t (furlong/s^2),a_n\n0,0.1,9.8\n0.002,0.1,9.8\n",
+    "t,a_t,a_n\n",
+    "1,2,3\n4,5,6\n",
+    "t,a_n,temp\n0,9.8,20\n",
+]
+
+
+@pytest.mark.parametrize("text", BAD_FILES)
+def test_a_bad_file_gives_the_same_message_with_and_without_the_columnar_reader(text):
+    pytest.importorskip("pyarrow")
+    name = write(text)
+    with columnar(True), pytest.raises(InputError) as fast:
+        read_recording(name)
+    with columnar(False), pytest.raises(InputError) as careful:
+        read_recording(name)
+    assert str(fast.value) == str(careful.value)
+    assert str(fast.value).startswith("rec.csv")
+
+
+def test_number_syntax_the_columnar_reader_accepts_is_pythons():
+    """Random number-like fields: what pyarrow reads Python's float reads to the same double;
+    what it refuses (or reads as NaN/inf) sends the file to the careful reader."""
+    pytest.importorskip("pyarrow")
+    rng = np.random.default_rng(11)
+    alphabet = list("0123456789") * 3 + list("+-.eE _xinfaINFA,")
+    fields = ["".join(rng.choice(alphabet, rng.integers(1, 12))) for _ in range(400)]
+    for k, f in enumerate(fields):
+        try:
+            v = float(f.strip())
+            ok = math.isfinite(v)
+        except ValueError:
+            ok = False
+        name = write(f"t,a_t,a_n\n0,{f},9.8\n0.002,0.5,9.8\n", f"n{k}.csv")
+        if took_columnar(name):
+            assert ok, f
+            fast, careful = read_both(name)
+            assert_same_recording(fast, careful)
+        else:
+            assert not ok or "_" in f or "," in f, f   # float("1_0") is Python's own
+
+
+def test_real_recordings_read_alike_with_and_without_the_columnar_reader():
+    pytest.importorskip("pyarrow")
+    from conftest import REAL, REAL_FILES
+    if not REAL.is_dir():
+        pytest.skip("no ../shared/data/real")
+    for rel, _ in REAL_FILES:
+        fast, careful = read_both(str(REAL / rel))
+        assert_same_recording(fast, careful)

@@ -258,6 +258,8 @@ class _Table:
     rows: np.ndarray
     linenos: np.ndarray
     text: str
+    #: the used columns already parsed (the columnar reader, a binary format), else None
+    values: np.ndarray | None = None
 
     @property
     def used(self) -> list[int]:
@@ -269,6 +271,8 @@ class _Table:
 
         A fast numpy pass; only when it fails, a line-by-line pass that reports the bad line.
         """
+        if self.values is not None:
+            return self.values[:rows]
         if rows is None:
             fast = self._parse_fast()
             if fast is not None:
@@ -370,6 +374,120 @@ def _open_table(text: str, name: str, columns: str | Sequence[str] | None) -> _T
     if comments:  # blank lines do not disturb the fast pass, comment lines do
         body_text = "\n".join(body[i] for i in rows)
     return _Table(name, delimiter, names, cols, body, rows, rows + h + 2, body_text)
+
+
+# ----------------------------------------------------------------------------- columnar reader
+
+#: Whether a plain delimited table is read by pyarrow's CSV reader when pyarrow is installed
+#: (the ``fast`` extra). False reads every file with the careful reader above.
+USE_COLUMNAR = True
+#: Bytes read to find the header line before the columnar reader takes the file.
+HEAD_BYTES = 1 << 16
+_LINE = re.compile(rb"[^\r\n]*(?:\r\n|\r|\n)")
+
+
+def _columnar_csv():
+    """``pyarrow.csv``, or None when pyarrow is not installed."""
+    try:
+        import pyarrow.csv
+    except ImportError:
+        return None
+    return pyarrow.csv
+
+
+def _columnar_table(path: Path, name: str,
+                    columns: str | Sequence[str] | None) -> _Table | None:
+    """The table of a plain delimited file read by pyarrow, or None to read it carefully.
+
+    Plain means: the header found (by the same rules as :func:`_open_table`) in the first
+    :data:`HEAD_BYTES`, a delimiter (not whitespace), no phone format, every data line a row of
+    numbers in the used columns, no blank or comment line among them, every value finite. Any
+    doubt gives None, and the careful reader then reads the file (and names the bad line, so
+    the messages are the careful reader's). pyarrow splits exactly at the delimiter (quoting
+    off) and parses correctly rounded doubles, so the values are the careful reader's bit for
+    bit (``tests/test_readers.py`` checks both).
+    """
+    csv = _columnar_csv() if USE_COLUMNAR else None
+    if csv is None:
+        return None
+    import pyarrow
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(HEAD_BYTES)
+    except OSError:
+        return None
+    if b"\0" in head:
+        return None
+    h, body = 0, 0
+    for h, m in enumerate(_LINE.finditer(head)):
+        try:
+            line = m.group(0).decode("utf-8-sig" if h == 0 else "utf-8")
+        except UnicodeDecodeError:
+            return None
+        body = m.end()
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
+    else:
+        return None                      # no complete header line in the head
+    header = line.strip()
+    delimiter = sniff_delimiter(header)
+    if delimiter is None:
+        return None
+    try:
+        if columns is None and sniff_format(header, name) is not None:
+            return None                  # a phone format: kinds.read_xyz reads it
+        names = _split_header(header, delimiter)
+        if all(_is_number(f) for f in names):
+            return None
+        cols = _find_columns(names, columns, name)
+    except InputError:
+        return None
+    used = [i for i in cols.values() if i is not None]
+    source: Any = str(path)
+    if len(set(used)) < len(names):
+        # unread columns are not parsed: check the whole file the way _read_text does
+        try:
+            raw = path.read_bytes()
+        except OSError:
+            return None
+        if b"\0" in raw or raw.find(b"#", body) >= 0:
+            return None
+        if not raw.isascii():
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError:
+                return None
+        source = pyarrow.BufferReader(raw)
+    keys = [f"c{j}" for j in range(len(names))]
+    want = [keys[j] for j in sorted(set(used))]
+    try:
+        table = csv.read_csv(
+            source,
+            read_options=csv.ReadOptions(skip_rows=h + 1, column_names=keys),
+            parse_options=csv.ParseOptions(delimiter=delimiter, quote_char=False,
+                                           double_quote=False, escape_char=False,
+                                           newlines_in_values=False, ignore_empty_lines=False),
+            convert_options=csv.ConvertOptions(
+                column_types={k: pyarrow.float64() for k in want}, include_columns=want,
+                null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False))
+    except (pyarrow.ArrowException, OSError, ValueError):
+        return None                      # ragged, not a number, empty field, ...
+    n = table.num_rows
+    if n == 0:
+        return None
+    values = np.empty((n, len(used)), order="F")   # each column contiguous
+    for c, j in enumerate(used):
+        column = table.column(keys[j])
+        if column.null_count:
+            return None
+        pos = 0
+        for chunk in column.chunks:
+            values[pos:pos + len(chunk), c] = chunk.to_numpy(zero_copy_only=False)
+            pos += len(chunk)
+    if not np.isfinite(values.sum(axis=0)).all() and not np.isfinite(values).all():
+        return None                      # the careful reader names the line
+    rows = np.arange(n)
+    return _Table(name, delimiter, names, cols, [], rows, rows + h + 2, "", values)
 
 
 # ----------------------------------------------------------------------------- calibration
@@ -590,24 +708,44 @@ def read_recording(path: str | Path, *, rate: float | None = None,
             raise InputError(f"{name}: a calibration applies to raw counts, not to fmt='text'")
         cal, fmt = load_calibration(calibration), "counts"
 
-    pauses = None
+    pauses, table = None, None
     if Path(path).is_dir() or _is_zip(Path(path)):
         text, name, pauses = _read_export(Path(path), name)
         path = Path(name.split("!")[0])
     else:
-        text = _read_text(Path(path), name)
+        if fmt not in XYZ_FORMATS:
+            table = _columnar_table(Path(path), name, columns)
+        if table is None:
+            text = _read_text(Path(path), name)
+    if table is None:
+        table = _careful_table(text, name, path, columns, fmt, cal, pauses)
+        if isinstance(table, Recording):
+            if rate is not None:
+                table.sample_rate = rate
+            return table
+    return _recording(table, name, rate, fmt, cal)
+
+
+def _careful_table(text: str, name: str, path: str | Path,
+                   columns: str | Sequence[str] | None, fmt: str | None,
+                   cal: dict[str, Any] | None, pauses: list[float] | None) -> _Table | Recording:
+    """The table of a text file read by the careful reader, or the Recording of a phone
+    format."""
     if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
         head = next((ln for ln in text.split("\n")
                      if ln.strip() and not ln.lstrip().startswith("#")), "")
         info = sniff_format(head, name)
         if info is not None and fmt in (None, info["format"]):
-            rec = read_xyz(text, name, info, Path(path), pauses=pauses)
-            if rate is not None:
-                rec.sample_rate = rate
-            return rec
+            return read_xyz(text, name, info, Path(path), pauses=pauses)
         if fmt is not None:
             raise InputError(f"{name}: not a {fmt} file (header: {head.strip()[:80]})")
-    table = _open_table(text, name, columns)
+    return _open_table(text, name, columns)
+
+
+def _recording(table: _Table, name: str, rate: float | None, fmt: str | None,
+               cal: dict[str, Any] | None) -> Recording:
+    """The Recording of a table: the format detected, the values converted, the time
+    repaired."""
     if table.cols["t"] is None and rate is None:
         raise InputError(f"{name} has no time column: give --rate HZ")
     if fmt is None:

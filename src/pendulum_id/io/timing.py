@@ -54,6 +54,8 @@ def repair_time(t: np.ndarray, name: str,
     n = len(t)
     lines = np.arange(n) + 2 if linenos is None else np.asarray(linenos)
     keep = np.ones(n, bool)
+    if n > 1 and np.diff(t).min() > 0:          # the common case: nothing to repair
+        return t, keep, {"repeated_stamps": 0, "out_of_order": 0}
     if n > 1:
         back = t < np.maximum.accumulate(t)
         if back.any():
