@@ -638,3 +638,86 @@ def test_real_recordings_read_alike_with_and_without_the_columnar_reader():
     for rel, _ in REAL_FILES:
         fast, careful = read_both(str(REAL / rel))
         assert_same_recording(fast, careful)
+
+
+# ----------------------------------------------------------------------------- binary tables
+
+def _columns_of(rng, n=3000):
+    return {"t": np.arange(n) / 500.0, "a_t": rng.normal(0, 3, n), "a_n": rng.normal(9.8, 1, n)}
+
+
+def write_parquet(cols: dict, name: str) -> str:
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+    pq.write_table(pa.table(cols), name)
+    return name
+
+
+def write_npz(cols: dict, name: str) -> str:
+    with open(name, "wb") as fh:
+        np.savez(fh, **cols)
+    return name
+
+
+@pytest.mark.parametrize("writer", [write_parquet, write_npz], ids=["parquet", "npz"])
+def test_binary_tables_read_as_the_same_csv(writer):
+    cols = _columns_of(np.random.default_rng(5))
+    cols = {"time (ms)": cols["t"] * 1e3, "temp": np.arange(len(cols["t"])) % 7,
+            "x (g)": cols["a_t"], "y (g)": cols["a_n"]}
+    name = writer(cols, "rec.bin")
+    write(table(",".join(cols), rows=zip(*[[repr(float(v)) for v in c]
+                                             for c in cols.values()])), "rec.csv")
+    rec, csv = read_recording(name), read_recording("rec.csv")
+    for x, y in ((rec.t, csv.t), (rec.a_t, csv.a_t), (rec.a_n, csv.a_n)):
+        assert x.tobytes() == y.tobytes()
+    assert_allclose(rec.a_t, cols["x (g)"] * G, rtol=1e-15)
+    assert rec.meta["delimiter"] is None
+    assert rec.meta["format"] == "text" and rec.meta["columns"]["t"] == "time (ms)"
+    assert rec.sample_rate == pytest.approx(500.0)
+
+
+@pytest.mark.parametrize("writer", [write_parquet, write_npz], ids=["parquet", "npz"])
+def test_binary_table_errors_name_the_file_the_row_and_the_field(writer):
+    cols = _columns_of(np.random.default_rng(6), 20)
+    bad = dict(cols, a_n=np.where(np.arange(20) == 12, np.nan, cols["a_n"]))
+    with raises(r"rec\.bin:13: field 'a_n': not a finite number \(nan\)$"):
+        read_recording(writer(bad, "rec.bin"))
+    with raises(r"rec\.bin: no normal column \(looked for a_n, an, y, ay\); columns are: t, "
+                r"a_t$"):
+        read_recording(writer({k: cols[k] for k in ("t", "a_t")}, "rec.bin"))
+    with raises(r"rec\.bin: field 'a_t': <U1 values, not numbers$"
+                if writer is write_npz else r"rec\.bin: field 'a_t': string values, not numbers$"):
+        read_recording(writer(dict(cols, a_t=np.array(["x"] * 20)), "rec.bin"))
+    back = dict(cols, t=cols["t"][::-1].copy())
+    with raises(r"rec\.bin:2: time goes back \(0\.036 after 0\.038\) in 19 of 20 rows"):
+        read_recording(writer(back, "rec.bin"))
+    with raises(r"rec\.bin: no data rows$"):
+        read_recording(writer({k: v[:0] for k, v in cols.items()}, "rec.bin"))
+
+
+def test_npz_errors():
+    with raises(r"rec\.npz: field 'a_n': 19 rows, the other columns 20$"):
+        read_recording(write_npz({"t": np.arange(20.0), "a_t": np.zeros(20),
+                                  "a_n": np.zeros(19)}, "rec.npz"))
+    with raises(r"rec\.npz: field 'a_t': 2-D, expected one value per row$"):
+        read_recording(write_npz({"t": np.arange(4.0), "a_t": np.zeros((4, 2)),
+                                  "a_n": np.zeros(4)}, "rec.npz"))
+    with raises(r"rec\.npz: field 'a_t': cannot read \('Object arrays cannot be loaded"):
+        read_recording(write_npz({"t": np.arange(2.0), "a_t": np.array([1, None], object),
+                                  "a_n": np.zeros(2)}, "rec.npz"))
+
+
+def test_parquet_with_a_missing_value_and_without_pyarrow(monkeypatch):
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+    pq.write_table(pa.table({"t": [0.0, 0.002, 0.004], "a_t": [0.1, None, 0.2],
+                             "a_n": [9.8, 9.8, 9.8]}), "rec.parquet")
+    with raises(r"rec\.parquet:2: field 'a_t': missing value$"):
+        read_recording("rec.parquet")
+    Path("junk.parquet").write_bytes(b"PAR1" + b"\x00" * 40)
+    with raises(r"junk\.parquet: not a readable Parquet file"):
+        read_recording("junk.parquet")
+    monkeypatch.setitem(__import__("sys").modules, "pyarrow.parquet", None)
+    with raises(r"rec\.parquet: reading Parquet needs pyarrow: pip install "
+                r"'pendulum-id\[fast\]'$"):
+        read_recording("rec.parquet")

@@ -17,6 +17,17 @@ The table may be separated by commas, semicolons, tabs or whitespace (sniffed fr
 line); lines starting with ``#`` and blank lines are skipped. In a semicolon-separated file a
 decimal comma is accepted. Every problem raises :class:`~pendulum_id.core.errors.InputError` with
 a one-line message naming the file and, where it applies, the line and the field.
+
+Two readers read a text table. With pyarrow installed (the ``fast`` extra) a plain delimited
+table is read by its CSV reader (:func:`_columnar_table`); anything it is not sure of (a
+field that is not a number, a ragged row, a blank or comment line, a value that is not
+finite, whitespace separation, decimal commas) goes to the careful reader, which reads it or
+names the bad line. The two give the same arrays bit for bit.
+
+The same tables come as binary files too, their columns named arrays (found by the same
+names and aliases, units converted alike): Parquet (``_is_parquet``/``_read_parquet``,
+needs pyarrow) and NumPy ``.npz`` (``_is_npz``/``_read_npz``). Their messages give the row
+number from 1 where a text file has its line number.
 """
 
 from __future__ import annotations
@@ -260,6 +271,8 @@ class _Table:
     text: str
     #: the used columns already parsed (the columnar reader, a binary format), else None
     values: np.ndarray | None = None
+    #: a binary table (Parquet, .npz): no delimiter, rows numbered from 1 in the messages
+    binary: bool = False
 
     @property
     def used(self) -> list[int]:
@@ -490,6 +503,116 @@ def _columnar_table(path: Path, name: str,
     return _Table(name, delimiter, names, cols, [], rows, rows + h + 2, "", values)
 
 
+# ----------------------------------------------------------------------------- binary tables
+
+def _is_parquet(path: Path) -> bool:
+    """Whether ``path`` is a Parquet file (its magic ``PAR1``)."""
+    try:
+        with path.open("rb") as fh:
+            return fh.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
+def _is_npz(path: Path) -> bool:
+    """Whether ``path`` is a NumPy ``.npz`` archive: a zip of ``.npy`` members only."""
+    if not path.is_file() or not _is_zip(path):
+        return False
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = zf.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return False
+    return bool(members) and all(m.endswith(".npy") for m in members)
+
+
+def _binary_table(name: str, names: list[str], column: Callable[[str], np.ndarray],
+                  columns: str | Sequence[str] | None) -> _Table:
+    """The table of a file whose columns are arrays by name (Parquet, ``.npz``).
+
+    The messages name a row by its number from 1 (``rec.npz:13: field 'a_n': ...``), where a
+    text file has its line number.
+    """
+    cols = _find_columns(names, columns, name)
+    used = [i for i in cols.values() if i is not None]
+    arrays = []
+    for j in used:
+        a = column(names[j])
+        label = shorten(names[j], 40)
+        if a.ndim != 1:
+            raise InputError(f"{name}: field {label}: {a.ndim}-D, expected one value per row")
+        if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+            raise InputError(f"{name}: field {label}: {a.dtype} values, not numbers")
+        if arrays and len(a) != len(arrays[0]):
+            raise InputError(f"{name}: field {label}: {len(a)} rows, the other columns "
+                             f"{len(arrays[0])}")
+        arrays.append(a)
+    n = len(arrays[0])
+    if n == 0:
+        raise InputError(f"{name}: no data rows")
+    values = np.empty((n, len(used)), order="F")
+    for c, a in enumerate(arrays):
+        values[:, c] = a
+    bad = ~np.isfinite(values)
+    if bad.any():
+        r, c = (int(x[0]) for x in np.nonzero(bad))
+        raise InputError(f"{name}:{r + 1}: field {shorten(names[used[c]], 40)}: not a "
+                         f"finite number ({float(values[r, c])!r})")
+    rows = np.arange(n)
+    return _Table(name, None, names, cols, [], rows, rows + 1, "", values, binary=True)
+
+
+def _read_parquet(path: Path, name: str, columns: str | Sequence[str] | None) -> _Table:
+    """A Parquet file: numeric columns by name (pyarrow, the ``fast`` extra)."""
+    try:
+        import pyarrow.parquet
+    except ImportError:
+        raise InputError(f"{name}: reading Parquet needs pyarrow: "
+                         "pip install 'pendulum-id[fast]'") from None
+    import pyarrow
+    try:
+        pf = pyarrow.parquet.ParquetFile(path)
+        names = list(pf.schema_arrow.names)
+    except (pyarrow.ArrowException, OSError, ValueError) as e:
+        raise InputError(f"{name}: not a readable Parquet file ({shorten(str(e), 60)})") \
+            from None
+
+    def column(col: str) -> np.ndarray:
+        try:
+            data = pf.read(columns=[col]).column(0)
+        except (pyarrow.ArrowException, OSError, ValueError) as e:
+            raise InputError(f"{name}: field {shorten(col, 40)}: cannot read "
+                             f"({shorten(str(e), 60)})") from None
+        if data.null_count:
+            row = int(np.flatnonzero(data.is_null().to_numpy(zero_copy_only=False))[0])
+            raise InputError(f"{name}:{row + 1}: field {shorten(col, 40)}: missing value")
+        if not (pyarrow.types.is_integer(data.type) or pyarrow.types.is_floating(data.type)):
+            raise InputError(f"{name}: field {shorten(col, 40)}: {data.type} values, "
+                             "not numbers")
+        return data.to_numpy()
+
+    return _binary_table(name, names, column, columns)
+
+
+def _read_npz(path: Path, name: str, columns: str | Sequence[str] | None) -> _Table:
+    """A NumPy ``.npz`` archive: one 1-D numeric array per column, by name."""
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise InputError(f"{name}: not a readable .npz archive ({shorten(str(e), 60)})") \
+            from None
+
+    def column(col: str) -> np.ndarray:
+        try:
+            return np.asarray(npz[col])
+        except (OSError, ValueError, zipfile.BadZipFile) as e:
+            raise InputError(f"{name}: field {shorten(col, 40)}: cannot read "
+                             f"({shorten(str(e), 60)})") from None
+
+    with npz:
+        return _binary_table(name, list(npz.files), column, columns)
+
+
 # ----------------------------------------------------------------------------- calibration
 
 def default_calibration() -> dict[str, Any]:
@@ -667,7 +790,9 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     Parameters
     ----------
     path : str or Path
-        The file. Messages name it as given.
+        The file: a delimited text table, a phone export, or a binary table whose columns
+        are named arrays (Parquet, which needs pyarrow; NumPy ``.npz``). Messages name it as
+        given.
     rate : float, optional
         Sample rate (Hz). Required when the file has no time column (t = arange(n)/rate);
         with a time column it overrides 1/median(diff(t)) as the nominal rate.
@@ -686,7 +811,8 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     Recording
         With ``meta``: ``source``, ``format``, ``columns`` (role -> header name, ``t`` None
         without a time column), ``delimiter`` (``","``, ``";"``, ``"\\t"`` or ``" "`` for
-        whitespace) and ``calibration`` (the dict used for counts, else None).
+        whitespace, None for a binary table) and ``calibration`` (the dict used for counts,
+        else None).
 
     Raises
     ------
@@ -709,7 +835,13 @@ def read_recording(path: str | Path, *, rate: float | None = None,
         cal, fmt = load_calibration(calibration), "counts"
 
     pauses, table = None, None
-    if Path(path).is_dir() or _is_zip(Path(path)):
+    binary = (_read_npz if _is_npz(Path(path))
+              else _read_parquet if _is_parquet(Path(path)) else None)
+    if binary is not None:
+        if fmt in XYZ_FORMATS:
+            raise InputError(f"{name}: not a {fmt} file (a binary table)")
+        table = binary(Path(path), name, columns)
+    elif Path(path).is_dir() or _is_zip(Path(path)):
         text, name, pauses = _read_export(Path(path), name)
         path = Path(name.split("!")[0])
     else:
@@ -771,7 +903,7 @@ def _recording(table: _Table, name: str, rate: float | None, fmt: str | None,
         "source": name,
         "format": fmt,
         "columns": {role: None if i is None else table.names[i] for role, i in table.cols.items()},
-        "delimiter": table.delimiter or " ",
+        "delimiter": None if table.binary else table.delimiter or " ",
         "calibration": (cal or default_calibration()) if fmt == "counts" else None,
         "timing": timing,
     }
