@@ -69,3 +69,43 @@ def test_robust_noise_of_rows_is_that_of_each_row():
         assert robust_noise(x[0]) == want[0]
     assert robust_noise(np.ones(4)) == math.inf
     assert robust_noise(np.ones((2, 4))).tolist() == [math.inf, math.inf]
+
+
+def _all_extrema(det, t, a_n, a_t, blocks):
+    """Every extreme of the stream fed in ``blocks`` (sizes), with the index that confirmed
+    it."""
+    found, pos = [], 0
+    for size in blocks:
+        sl = slice(pos, pos + size)
+        bt, bn, ba = t[sl], a_n[sl], a_t[sl]
+        i = 0
+        while i < len(bt):
+            k, ext = det.scan(bt, bn, ba, i)
+            if ext is not None:
+                found.append((pos + k, ext))
+            i = k + 1 if ext is not None else k
+        pos += size
+    return found
+
+
+@pytest.mark.parametrize("direction", [0, 1])
+def test_extremum_scan_of_a_long_stream_is_sample_by_sample(direction):
+    """Windows that double (the scan's work follows the samples up to the event) give the
+    extremes of one sample at a time exactly: times, values, ties (the first of equal values
+    wins) and the index that confirms each; long quiet stretches cross many windows."""
+    rng = np.random.default_rng(21)
+    t = np.arange(0, 120, 0.02)
+    amp = 2.0 * np.exp(-t / 60) * (t % 40 < 30)               # swings, then 10 s still
+    a_n = np.round(G - amp * np.cos(2 * np.pi * t / 1.25) + rng.normal(0, 0.02, len(t)), 2)
+    a_t = rng.normal(0, 1, len(t))
+    one = ExtremumDetector()
+    one.reset(t[0], a_n[0], a_t[0], direction)
+    by_sample = [(k, e) for k, e in ((k, one.update(t[k], a_n[k], a_t[k]))
+                                     for k in range(1, len(t))) if e]
+    assert len(by_sample) > 100
+    for blocks in ([len(t) - 1], [7, 3000, 1] + [500] * 10, rng.integers(1, 900, 40)):
+        det = ExtremumDetector()
+        det.reset(t[0], a_n[0], a_t[0], direction)
+        found = _all_extrema(det, t[1:], a_n[1:], a_t[1:], blocks)
+        assert [(k + 1, e) for k, e in found][:len(by_sample)] == by_sample
+        assert len(found) == len(by_sample) or sum(blocks) < len(t) - 1

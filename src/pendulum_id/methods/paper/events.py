@@ -68,6 +68,10 @@ class ExtremumDetector:
 
         Returns (index of that sample, the extreme), the state updated through that sample;
         or (len(t), None) when none does. The same as :meth:`update` sample by sample.
+
+        The samples are looked at in windows that double from :data:`SCAN_WINDOW`, the
+        extreme so far carried from one to the next, so the work follows the samples up to
+        the event, not the rest of the stream.
         """
         n, i = len(t), start
         while i < n:
@@ -76,20 +80,31 @@ class ExtremumDetector:
                 i += 1
                 continue
             h = self.hysteresis
-            seg = a_n[i:]
             if self._dir == 0:              # direction not known yet: wait for a clear move
                 fv = self._first[1]
-                hit = np.flatnonzero((seg > fv + h) | (seg < fv - h))
-                if not len(hit):
+                for a, b in _windows(i, n):
+                    seg = a_n[a:b]
+                    hit = np.flatnonzero((seg > fv + h) | (seg < fv - h))
+                    if len(hit):
+                        break
+                else:
                     return n, None
-                k = i + int(hit[0])
+                k = a + int(hit[0])
                 self._dir = 1 if a_n[k] > fv + h else -1
                 self._ext = (float(t[k]), float(a_n[k]), float(a_t[k]))
                 i = k + 1
                 continue
-            ev = self._ext[1]
+            return self._scan_extreme(t, a_n, a_t, i, h)
+        return n, None
+
+    def _scan_extreme(self, t, a_n, a_t, i: int, h: float) -> tuple[int, Extremum | None]:
+        """Direction known: the first sample beyond the extreme so far by ``h`` confirms it."""
+        n, falling = len(t), self._dir < 0
+        ev = self._ext[1]
+        for a, b in _windows(i, n):
+            seg = a_n[a:b]
             # the extreme so far before each sample, and the first sample beyond it by h
-            if self._dir < 0:
+            if falling:
                 before = np.minimum.accumulate(np.concatenate(([ev], seg[:-1])))
                 beyond = np.flatnonzero(seg > before + h)
             else:
@@ -97,20 +112,35 @@ class ExtremumDetector:
                 beyond = np.flatnonzero(seg < before - h)
             k = int(beyond[0]) if len(beyond) else len(seg)
             if k:                           # a new extreme among the samples before it
-                j = int(np.argmin(seg[:k]) if self._dir < 0 else np.argmax(seg[:k]))
-                if (seg[j] < ev) if self._dir < 0 else (seg[j] > ev):
-                    self._ext = (float(t[i + j]), float(seg[j]), float(a_t[i + j]))
-            if k == len(seg):
-                return n, None
-            et, ev, ea = self._ext
-            kk = i + k
-            nxt = (float(t[kk]), float(a_n[kk]), float(a_t[kk]))
-            if self._dir < 0:
-                self._dir, self._ext, self._last_min = 1, nxt, ev
-                return kk, Extremum("min", et, ev, ea)
-            self._dir, self._ext, self._last_max = -1, nxt, ev
-            return kk, Extremum("max", et, ev, ea)
-        return n, None
+                j = int(np.argmin(seg[:k]) if falling else np.argmax(seg[:k]))
+                if (seg[j] < ev) if falling else (seg[j] > ev):
+                    self._ext = (float(t[a + j]), float(seg[j]), float(a_t[a + j]))
+                    ev = self._ext[1]
+            if k < len(seg):
+                break
+        else:
+            return n, None
+        et, ev, ea = self._ext
+        kk = a + k
+        nxt = (float(t[kk]), float(a_n[kk]), float(a_t[kk]))
+        if falling:
+            self._dir, self._ext, self._last_min = 1, nxt, ev
+            return kk, Extremum("min", et, ev, ea)
+        self._dir, self._ext, self._last_max = -1, nxt, ev
+        return kk, Extremum("max", et, ev, ea)
+
+
+#: The samples the first window of :meth:`ExtremumDetector.scan` holds (about a period at
+#: 50 Hz); each next window is twice the last.
+SCAN_WINDOW = 64
+
+
+def _windows(i: int, n: int, size: int = SCAN_WINDOW):
+    """``(start, stop)`` of windows over ``i:n``, each twice as long as the one before."""
+    while i < n:
+        yield i, min(n, i + size)
+        i += size
+        size *= 2
 
 
 class ReleaseDetector:
