@@ -162,10 +162,12 @@ def test_core_imports_with_numpy_and_scipy_alone():
     assert loaded_after(code, optional) == []
 
 
-#: what a function may import for itself: the optional dependencies, scipy.signal (0.6 s to
-#: import, for the free-swing analysis only), and Result.plot's hand-off to the plotting module
+#: what a function may import for itself: the optional dependencies, the scipy packages that
+#: are slow to import and needed by one step only (scipy.signal, 0.6 s, the free-swing analysis;
+#: scipy.optimize, 0.4 s, the damping fit; scipy.special, 0.3 s, the period at an amplitude;
+#: scipy.integrate, the simulator), and Result.plot's hand-off to the plotting module
 LAZY_OK = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal", "pyarrow",
-           "dask", "distributed")
+           "dask", "distributed", "scipy.optimize", "scipy.special", "scipy.integrate")
 
 
 def test_imports_inside_functions_only_for_optional_dependencies():
@@ -191,5 +193,6 @@ def test_imports_inside_functions_only_for_optional_dependencies():
 
 def test_the_command_line_starts_without_optional_dependencies():
     optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal",
-                "pyarrow", "dask", "distributed")
+                "pyarrow", "dask", "distributed", "scipy.optimize", "scipy.special",
+                "scipy.integrate")
     assert loaded_after("import pendulum_id.cli", optional) == []

@@ -26,7 +26,6 @@ from typing import IO, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import solve_ivp
 
 from pendulum_id.core import physics
 from pendulum_id.core.errors import InputError, ParameterError
@@ -245,6 +244,10 @@ def solve_motion(config: SimulationConfig, t: ArrayLike,
         phi (rad), omega (rad/s), epsilon (rad/s^2) at ``t``, the turning points after
         release (including a final sticking point) and the stop time and angle.
     """
+    # scipy.integrate is imported here, not with the module: every command's parser imports
+    # this module (SimulationConfig), and only a simulation integrates
+    from scipy.integrate import solve_ivp
+
     t = np.asarray(t, dtype=float)
     order = None if np.all(np.diff(t) >= 0) else np.argsort(t, kind="stable")
     ts = t if order is None else t[order]

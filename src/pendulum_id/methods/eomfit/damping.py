@@ -18,7 +18,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import nnls
 
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
@@ -91,6 +90,11 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
         Which amplitudes are measured; a loss counts where both of its half swing's ends are.
         All if omitted.
     """
+    # scipy.optimize (0.4 s and more to import) here, not with the module: ``import
+    # pendulum_id`` and the commands that fit nothing (the paper's method, simulate, --help)
+    # do without it
+    from scipy.optimize import nnls
+
     a = np.abs(np.asarray(amplitudes, dtype=float))
     pair = np.ones(max(len(a) - 1, 0), bool) if use is None else \
         np.asarray(use[:-1], bool) & np.asarray(use[1:], bool)

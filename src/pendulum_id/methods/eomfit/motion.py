@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ellipk
 
 from pendulum_id.core.physics import STANDARD_GRAVITY, specific_force
 
@@ -54,6 +53,10 @@ def strong_dry(law: DampingLaw, w02: float) -> bool:
 
 def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
     """Undamped period of the pendulum at amplitude ``amplitude`` (rad): 4 K(sin^2(A/2))/omega0."""
+    # scipy.special (0.3 s and more to import, with scipy's array-API layer) at the first call:
+    # the paper's method, simulate and --help never call it
+    from scipy.special import ellipk
+
     m = np.sin(np.asarray(amplitude, dtype=float) / 2.0) ** 2
     return 4.0 * ellipk(m) / omega0
 
