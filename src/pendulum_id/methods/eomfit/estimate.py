@@ -13,23 +13,31 @@ import math
 
 import numpy as np
 
-from pendulum_id.methods.eomfit.fit import FitState, window_course
+from pendulum_id.methods.eomfit.fit import FitState, integrate_variants, window_course
 
 CHUNK = 100_000            # samples per block (bounds the memory of the temporaries)
 
 
 def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
                  rest_angle: float | None, stop_t: float | None,
-                 stop_angle: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """phi, phi', phi'' (rad, rad/s, rad/s^2) at times ``t`` from the fitted windows."""
+                 stop_angle: float | None,
+                 swings=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """phi, phi', phi'' (rad, rad/s, rad/s^2) at times ``t`` from the fitted windows.
+
+    ``swings``: the windows' half swings when already integrated (they do not depend on
+    ``t``); a long ``t`` is evaluated in blocks of :data:`CHUNK` samples, all from the half
+    swings integrated once.
+    """
     t = np.asarray(t, dtype=float)
-    if len(t) > CHUNK:
-        parts = [angle_course(state, t[i:i + CHUNK], release_t, rest_angle, stop_t, stop_angle)
-                 for i in range(0, len(t), CHUNK)]
-        return tuple(np.concatenate([p[j] for p in parts]) for j in range(3))
     win = state.windows
     K = len(win)
-    t = np.asarray(t, dtype=float)
+    if len(t) > CHUNK and K:
+        if swings is None:
+            swings = integrate_variants(state, [(win.amp, state.w02)], win.hold_back)
+        parts = [angle_course(state, t[i:i + CHUNK], release_t, rest_angle, stop_t, stop_angle,
+                              swings)
+                 for i in range(0, len(t), CHUNK)]
+        return tuple(np.concatenate([p[j] for p in parts]) for j in range(3))
     phi = np.zeros(len(t))
     om = np.zeros(len(t))
     eps = np.zeros(len(t))
@@ -39,7 +47,7 @@ def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
     k_lo = np.clip(k, 0, K - 1)
     k_hi = np.clip(k + 1, 0, K - 1)
     (p1, w1, e1, _), swings = window_course(state, t, k_lo, win.t0, win.amp, win.hold_back,
-                                            state.w02)
+                                            state.w02, swings)
     (p2, w2, e2, _), _ = window_course(state, t, k_hi, win.t0, win.amp, win.hold_back,
                                        state.w02, swings)
     span = win.t0[k_hi] - win.t0[k_lo]
