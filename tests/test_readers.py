@@ -6,6 +6,7 @@ import contextlib
 import json
 import math
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,7 @@ def _in_tmp(request, tmp_path, monkeypatch):
     with the columnar reader (when pyarrow is installed) and with the careful reader alone."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(readers, "USE_COLUMNAR", request.param == "columnar")
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 0)     # small files too
 
 
 @contextlib.contextmanager
@@ -721,3 +723,16 @@ def test_parquet_with_a_missing_value_and_without_pyarrow(monkeypatch):
     with raises(r"rec\.parquet: reading Parquet needs pyarrow: pip install "
                 r"'pendulum-id\[fast\]'$"):
         read_recording("rec.parquet")
+
+
+def test_small_files_skip_the_columnar_reader_until_pyarrow_is_loaded(monkeypatch):
+    pytest.importorskip("pyarrow")
+    name = write(table("t,a_t,a_n"))
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 1 << 20)
+    monkeypatch.delitem(sys.modules, "pyarrow.csv", raising=False)
+    assert not readers._worth_columnar(Path(name))          # importing it costs more
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 10)
+    assert readers._worth_columnar(Path(name))
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 1 << 20)
+    monkeypatch.setitem(sys.modules, "pyarrow.csv", object())
+    assert readers._worth_columnar(Path(name))               # loaded: any size

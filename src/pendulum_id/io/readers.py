@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 import tomllib
 import warnings
 import zipfile
@@ -396,7 +397,20 @@ def _open_table(text: str, name: str, columns: str | Sequence[str] | None) -> _T
 USE_COLUMNAR = True
 #: Bytes read to find the header line before the columnar reader takes the file.
 HEAD_BYTES = 1 << 16
+#: Smaller files go to the careful reader unless pyarrow is loaded already: importing it
+#: (0.1-0.3 s) costs more than the careful reader takes for them (about 0.03 s a MB).
+COLUMNAR_MIN_BYTES = 8 << 20
 _LINE = re.compile(rb"[^\r\n]*(?:\r\n|\r|\n)")
+
+
+def _worth_columnar(path: Path) -> bool:
+    """Whether the columnar reader pays for ``path``: pyarrow loaded, or a big file."""
+    if "pyarrow.csv" in sys.modules:
+        return True
+    try:
+        return path.stat().st_size >= COLUMNAR_MIN_BYTES
+    except OSError:
+        return False
 
 
 def _columnar_csv():
@@ -412,6 +426,7 @@ def _columnar_table(path: Path, name: str,
                     columns: str | Sequence[str] | None) -> _Table | None:
     """The table of a plain delimited file read by pyarrow, or None to read it carefully.
 
+    Tried on files of :data:`COLUMNAR_MIN_BYTES` and more (any once pyarrow is loaded).
     Plain means: the header found (by the same rules as :func:`_open_table`) in the first
     :data:`HEAD_BYTES`, a delimiter (not whitespace), no phone format, every data line a row of
     numbers in the used columns, no blank or comment line among them, every value finite. Any
@@ -420,7 +435,7 @@ def _columnar_table(path: Path, name: str,
     off) and parses correctly rounded doubles, so the values are the careful reader's bit for
     bit (``tests/test_readers.py`` checks both).
     """
-    csv = _columnar_csv() if USE_COLUMNAR else None
+    csv = _columnar_csv() if USE_COLUMNAR and _worth_columnar(path) else None
     if csv is None:
         return None
     import pyarrow
