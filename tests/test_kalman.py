@@ -58,10 +58,11 @@ def test_stage_gives_identical_output_for_any_blocks():
 def test_steady_recursion_is_lfilter_to_the_bit():
     """x_n = k z_n + (1-k) x_{n-1}, from a start value: scipy.signal.lfilter's numbers."""
     from scipy.signal import lfilter
-    z = np.random.default_rng(4).normal(9.8, 2.0, 3000)
-    for k in (0.921, 0.3, 0.012):
-        want = lfilter([k], [1.0, -(1.0 - k)], z, zi=[(1.0 - k) * 9.5])[0]
-        assert_array_equal(first_order_recursion(z, k, 9.5), want)
+    for n in (3000, 20_000):                 # one sample at a time, and in blocks
+        z = np.random.default_rng(4).normal(9.8, 2.0, n)
+        for k in (0.921, 0.3, 0.012):
+            want = lfilter([k], [1.0, -(1.0 - k)], z, zi=[(1.0 - k) * 9.5])[0]
+            assert first_order_recursion(z, k, 9.5).tobytes() == want.tobytes()
     assert first_order_recursion(np.array([2.0, 4.0]), 0.5, 0.0).tolist() == [1.0, 2.5]
     assert len(first_order_recursion(np.empty(0), 0.5, 1.0)) == 0
 
@@ -106,3 +107,20 @@ def test_decimator_rejects_bad_options():
         Decimator(0)
     with pytest.raises(ParameterError, match="decimation mode must be one of 'pick', 'mean'"):
         Decimator(10, "median")
+
+
+@pytest.mark.parametrize("k", [0.966, 0.5, 0.05, 0.99999])
+def test_blocked_recursion_is_the_sequential_one_to_the_bit(k):
+    """The blocks run at once meet the sequence of the block before (or, for a small gain
+    whose warm-up does not converge, are run again from it): the same doubles either way,
+    on a long stream with steps, a huge scale and a length that is no multiple of a block."""
+    from pendulum_id.methods.paper.kalman import BLOCK, _sequential
+    rng = np.random.default_rng(8)
+    n = 23 * BLOCK + 301
+    z = np.cumsum(rng.normal(0, 1, n)) * 1e5 + np.where(rng.random(n) < 0.002, 3e6, 0.0)
+    got = first_order_recursion(z, k, -4.25)
+    assert got.tobytes() == _sequential(z, k, -4.25).tobytes()
+    assert got[:3].tolist() == _sequential(z[:3], k, -4.25).tolist()
+    z[5000] = np.nan                                     # not finite: one sample at a time
+    assert np.array_equal(first_order_recursion(z, k, 0.0), _sequential(z, k, 0.0),
+                          equal_nan=True)

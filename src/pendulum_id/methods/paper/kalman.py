@@ -7,10 +7,10 @@ Random-walk model per channel::
 The gain sequence k_n depends on q, r and p0 only, not on the data, and converges to its
 steady state in a few dozen samples. The filter therefore runs the recurrence with its gain
 while the gain still changes, then the steady first-order recursion ``x = k z + (1 - k) x``
-(what ``scipy.signal.lfilter([k], [1, k - 1], z)`` computes, to the bit) through
-:func:`itertools.accumulate`: the same numbers for any split into blocks, about 0.1 us a
-sample, and no import of :mod:`scipy.signal`, which costs more (0.6 s) than filtering an
-hour of 500 Hz data.
+(what ``scipy.signal.lfilter([k], [1, k - 1], z)`` computes, to the bit), run block-wise in
+numpy (:func:`first_order_recursion`): the same numbers for any split into blocks, about
+0.02 us a sample, and no import of :mod:`scipy.signal`, which costs more (0.6 s) than
+filtering an hour of 500 Hz data.
 """
 
 from __future__ import annotations
@@ -55,8 +55,54 @@ def scalar_kalman(z: np.ndarray, q: float, r: float, x0: float | None = None,
     return out
 
 
+#: Samples per block of :func:`first_order_recursion`, and the samples before a block it
+#: starts from to meet the sequence of the block before.
+BLOCK, WARM = 1024, 64
+
+
 def first_order_recursion(z: np.ndarray, k: float, x: float) -> np.ndarray:
-    """x_n = k z_n + (1 - k) x_{n-1} from x_{-1} = ``x``: the steady Kalman update."""
+    """x_n = k z_n + (1 - k) x_{n-1} from x_{-1} = ``x``: the steady Kalman update.
+
+    The numbers of the sample-by-sample recursion, bit for bit, for a long ``z`` without a
+    Python step per sample: every block of :data:`BLOCK` samples runs the recursion at once
+    (one numpy step per sample of a block, over all blocks), each block from a guess
+    :data:`WARM` samples before its start. Two runs of the recursion over the same samples
+    that once hold the same value hold the same values from there on; so where a block's
+    run meets the block before it bit for bit within those samples, it is that sequence's
+    continuation. A block that does not meet it (it never happened in the tests; the
+    difference shrinks by 1 - k a step) is run again from the block before's last value.
+    """
+    z = np.asarray(z, dtype=float)
+    n = len(z)
+    nb = n // BLOCK
+    if nb < 4 or not np.isfinite(z).all():
+        return _sequential(z, k, x)
+    c = 1.0 - k
+    kz = k * z                              # k * z_n, rounded as the recursion rounds it
+    steps = np.empty((WARM + BLOCK, nb))    # row j: sample b*BLOCK - WARM + j of block b
+    steps[WARM:] = kz[:nb * BLOCK].reshape(nb, BLOCK).T
+    head = (np.arange(1, nb) * BLOCK)[None, :] + np.arange(-WARM, 0)[:, None]
+    steps[:WARM, 1:] = kz[head]
+    steps[:WARM, 0] = 0.0                   # block 0 starts from x exactly: 0, ..., 0, x
+    steps[WARM - 1, 0] = x
+    y = np.empty_like(steps)
+    prev = z[np.arange(nb) * BLOCK - WARM - 1]     # a guess: the filter follows z
+    prev[0] = 0.0
+    for j in range(WARM + BLOCK):
+        prev = y[j] = steps[j] + c * prev
+    bits = y.view(np.int64)
+    for b in range(1, nb):                  # does block b meet the (exact) block before?
+        if not (bits[:WARM, b] == bits[BLOCK:, b - 1]).any():
+            y[WARM:, b] = _sequential(z[b * BLOCK:(b + 1) * BLOCK], k, float(y[-1, b - 1]))
+    out = np.empty(n)
+    out[:nb * BLOCK] = y[WARM:].T.ravel()
+    if n > nb * BLOCK:
+        out[nb * BLOCK:] = _sequential(z[nb * BLOCK:], k, float(out[nb * BLOCK - 1]))
+    return out
+
+
+def _sequential(z: np.ndarray, k: float, x: float) -> np.ndarray:
+    """The recursion one sample at a time (through :func:`itertools.accumulate`)."""
     c = 1.0 - k
     out = np.fromiter(accumulate(z.tolist(), lambda xp, zi: k * zi + c * xp, initial=x),
                       dtype=float, count=len(z) + 1)
