@@ -500,22 +500,33 @@ def _columnar_table(path: Path, name: str,
                 null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False))
     except (pyarrow.ArrowException, OSError, ValueError):
         return None                      # ragged, not a number, empty field, ...
-    n = table.num_rows
-    if n == 0:
+    values = _columns(table, [keys[j] for j in used])
+    del table
+    pyarrow.default_memory_pool().release_unused()   # the table's memory back to the system
+    if values is None:
         return None
-    values = np.empty((n, len(used)), order="F")   # each column contiguous
-    for c, j in enumerate(used):
-        column = table.column(keys[j])
+    if not np.isfinite(values.sum(axis=0)).all() and not np.isfinite(values).all():
+        return None                      # the careful reader names the line
+    n = len(values)
+    rows = np.arange(n)
+    return _Table(name, delimiter, names, cols, [], rows, rows + h + 2, "", values)
+
+
+def _columns(table, keys: list[str]) -> np.ndarray | None:
+    """The columns ``keys`` of a pyarrow table as one float array (n, len(keys)), each column
+    contiguous; None when the table has no rows or a null."""
+    if table.num_rows == 0:
+        return None
+    values = np.empty((table.num_rows, len(keys)), order="F")
+    for c, key in enumerate(keys):
+        column = table.column(key)
         if column.null_count:
             return None
         pos = 0
         for chunk in column.chunks:
             values[pos:pos + len(chunk), c] = chunk.to_numpy(zero_copy_only=False)
             pos += len(chunk)
-    if not np.isfinite(values.sum(axis=0)).all() and not np.isfinite(values).all():
-        return None                      # the careful reader names the line
-    rows = np.arange(n)
-    return _Table(name, delimiter, names, cols, [], rows, rows + h + 2, "", values)
+    return values
 
 
 # ----------------------------------------------------------------------------- binary tables
