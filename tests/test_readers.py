@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +15,7 @@ from numpy.testing import assert_allclose
 
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
+from pendulum_id.io import readers
 from pendulum_id.io.readers import (
     FORMATS,
     default_calibration,
@@ -24,10 +28,23 @@ AT = [0.5, -1.25, 2.0, 3.5]
 AN = [9.8, 9.9, 10.0, 9.75]
 
 
-@pytest.fixture(autouse=True)
-def _in_tmp(tmp_path, monkeypatch):
-    """Run in tmp_path so files are named as a user would type them ('rec.csv')."""
+@pytest.fixture(autouse=True, params=["columnar", "careful"])
+def _in_tmp(request, tmp_path, monkeypatch):
+    """Run in tmp_path so files are named as a user would type them ('rec.csv'); every test
+    with the columnar reader (when pyarrow is installed) and with the careful reader alone."""
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(readers, "USE_COLUMNAR", request.param == "columnar")
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 0)     # small files too
+
+
+@contextlib.contextmanager
+def columnar(on: bool):
+    """The columnar reader on or off within the block."""
+    old, readers.USE_COLUMNAR = readers.USE_COLUMNAR, on
+    try:
+        yield
+    finally:
+        readers.USE_COLUMNAR = old
 
 
 def write(text: str | bytes, name: str = "rec.csv") -> str:
@@ -367,10 +384,11 @@ def test_missing_file_and_directory():
 def test_unreadable_file(monkeypatch):
     name = write(table("t,a_t,a_n"))
 
-    def denied(self):
+    def denied(self, *args, **kwargs):
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(Path, "read_bytes", denied)  # chmod 000 does not stop root
+    monkeypatch.setattr(Path, "open", denied)        # (the columnar reader opens the file)
     with raises(r"rec\.csv: permission denied$"):
         read_recording(name)
 
@@ -453,3 +471,268 @@ def test_error_names_the_path_as_given(tmp_path):
     path.write_text("t,a_t,a_n\n0,x,1\n")
     with pytest.raises(InputError, match=re.escape(f"{path}:2: field 'a_t'")):
         read_recording(path)
+
+
+# ----------------------------------------------------------------------------- columnar reader
+
+
+
+
+def read_both(name: str, **kw):
+    """The Recording read by the columnar reader and by the careful reader alone."""
+    with columnar(True):
+        fast = read_recording(name, **kw)
+    with columnar(False):
+        careful = read_recording(name, **kw)
+    return fast, careful
+
+
+def assert_same_recording(a, b):
+    for x, y in ((a.t, b.t), (a.a_t, b.a_t), (a.a_n, b.a_n)):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert x.tobytes() == y.tobytes()           # bit for bit (-0.0 too)
+    assert a.sample_rate == b.sample_rate
+    assert a.meta.keys() == b.meta.keys()
+    for k in a.meta:
+        if isinstance(a.meta[k], np.ndarray):
+            assert a.meta[k].tobytes() == b.meta[k].tobytes(), k
+        else:
+            assert a.meta[k] == b.meta[k], k
+
+
+def took_columnar(name: str, columns=None) -> bool:
+    with columnar(True):
+        return readers._columnar_table(Path(name), name, columns) is not None
+
+
+def _plain_files(rng):
+    """(file name, text, read_recording keywords): tables the columnar reader takes."""
+    n = 4000
+    t = np.arange(n) / 500.0
+    a = rng.normal(0, 3, n)
+    b = rng.normal(9.8, 1, n)
+    reprs = [[repr(float(v)) for v in c] for c in (t, a, b)]
+    weird = ["-0", "-0.0", "+1.5", ".5", "5.", "1e5", "1E-5", "4.9e-324", "1e-400",
+             "0.1000000000000000055511151231257827021181583404541015625000001",
+             "123456789012345678901234567890", "2.2250738585072011e-308", "  7 ", "\t8"]
+    w = [weird[k % len(weird)] for k in range(n)]
+    files = [
+        ("repr.csv", table("t,a_t,a_n", rows=zip(*reprs)), {}),
+        ("fixed.csv", table("t,a_t,a_n", rows=[(f"{x:.7f}", f"{y:.6f}", f"{z:.6f}")
+                                               for x, y, z in zip(t, a, b)]), {}),
+        ("weird.csv", table("t,a_t,a_n", rows=zip(reprs[0], w, reprs[2])), {}),
+        ("semi.txt", table("time;x;y", ";", rows=zip(*reprs)), {"fmt": "text"}),
+        ("tabs.tsv", table("t\ta_t\ta_n", "\t", rows=zip(*reprs)), {}),
+        ("units.csv", table("t (ms),a_t (g),a_n [mg]",
+                            rows=zip([repr(float(v) * 1e3) for v in t], *reprs[1:])), {}),
+        ("extra.csv", table("label,a_n,t,a_t,temp µ",
+                            rows=[("x;y", z, x, y, "déjà") for x, y, z in zip(*reprs)]), {}),
+        ("crlf.csv", ("\ufeff# made by hand\r\n\r\nt,a_t,a_n\r\n"
+                      + "".join(f"{x},{y},{z}\r\n" for x, y, z in zip(*reprs))), {}),
+        ("cr.csv", "t,a_t,a_n\r" + "".join(f"{x},{y},{z}\r" for x, y, z in zip(*reprs)), {}),
+        ("noend.csv", table("t,a_t,a_n", rows=zip(*reprs)).rstrip("\n"), {}),
+        ("norate.csv", table("a_t,a_n", rows=zip(*reprs[1:])), {"rate": 250.0}),
+        ("cols.csv", table("q,r,s", rows=zip(*reprs)), {"columns": "q,r,s"}),
+        ("counts.csv", table("t,x,y", rows=zip(reprs[0], rng.integers(0, 4096, n),
+                                               rng.integers(0, 4096, n))), {}),
+        ("stamps.csv", table("t,a_t,a_n", rows=zip([f"{v:.2f}" for v in t], *reprs[1:])), {}),
+        ("back.csv", table("t,a_t,a_n", rows=zip([repr(float(v) - 0.01 * (k % 700 == 5))
+                                                  for k, v in enumerate(t)], *reprs[1:])), {}),
+    ]
+    return files
+
+
+def test_columnar_reader_gives_the_careful_readers_recording_bit_for_bit():
+    pytest.importorskip("pyarrow")
+    for name, text, kw in _plain_files(np.random.default_rng(3)):
+        write(text, name)
+        assert took_columnar(name, kw.get("columns")), name   # not a vacuous comparison
+        fast, careful = read_both(name, **kw)
+        assert_same_recording(fast, careful)
+    rec, _ = read_both("back.csv")
+    assert rec.meta["timing"]["out_of_order"] == 6
+    assert read_both("stamps.csv")[0].meta["timing"]["repeated_stamps"] > 3000
+
+
+@pytest.mark.parametrize("text", [
+    "t,a_t,a_n\n0,0.1,9.8\n\n0.002,0.2,9.7\n",            # a blank line
+    "t,a_t,a_n\n0,0.1,9.8\n# pause\n0.002,0.2,9.7\n",      # a comment line
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.2,9.7\n\n",             # a blank line at the end
+    "t;a_t;a_n\n0;0,1;9,8\n0,002;0,2;9,7\n",               # decimal commas
+    't,a_t,a_n\n0,"0.1",9.8\n0.002,0.2,9.7\n',            # a quoted number
+    "t,a_t,a_n\n0,1_0,9.8\n0.002,0.2,9.7\n",               # what Python's float reads only
+    "t a_t a_n\n0 0.1 9.8\n0.002 0.2 9.7\n",               # whitespace separated
+])
+def test_what_the_columnar_reader_leaves_to_the_careful_one(text):
+    pytest.importorskip("pyarrow")
+    name = write(text)
+    assert not took_columnar(name)
+    fast, careful = read_both(name)
+    assert_same_recording(fast, careful)
+
+
+BAD_FILES = [
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8,1\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,nan,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,NaN,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,1e400,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,-inf,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,9.8x,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,1 2,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8\x00\n",
+    "t,a_t,a_n,note\n0,0.1,9.8,a\n0.002,0.1,9.8,\x00\n",
+    b"t,a_t,a_n,note\n0,0.1,9.8,a\n0.002,0.1,9.8,\xff\n",
+    "t,a_t,a_n\n0,0.1,9.8\n",
+    "t,a_t,a_n\n1,0.1,9.8\n1,0.1,9.8\n",
+    "t,a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8\n0.001,0.1,9.8\n0.0015,0.1,9.8\n",
+    'a,t,a_t,a_n\n"1,2",0,0.1,9.8\n"3,4",0.002,0.2,9.7\n',  # a quoted delimiter
+    "t,x,y\n0,2048,2048\n" + "".join(f"{k / 500},2048,2048\n" for k in range(1, 60))
+    + "0.2,5000,2048\n",
+    "t (fortnights),a_t,a_n\n0,0.1,9.8\n0.002,0.1,9.8\n",
+    "t,a_t (furlong/s^2),a_n\n0,0.1,9.8\n0.002,0.1,9.8\n",
+    "t,a_t,a_n\n",
+    "1,2,3\n4,5,6\n",
+    "t,a_n,temp\n0,9.8,20\n",
+]
+
+
+@pytest.mark.parametrize("text", BAD_FILES)
+def test_a_bad_file_gives_the_same_message_with_and_without_the_columnar_reader(text):
+    pytest.importorskip("pyarrow")
+    name = write(text)
+    with columnar(True), pytest.raises(InputError) as fast:
+        read_recording(name)
+    with columnar(False), pytest.raises(InputError) as careful:
+        read_recording(name)
+    assert str(fast.value) == str(careful.value)
+    assert str(fast.value).startswith("rec.csv")
+
+
+def test_number_syntax_the_columnar_reader_accepts_is_pythons():
+    """Random number-like fields: what pyarrow reads Python's float reads to the same double;
+    what it refuses (or reads as NaN/inf) sends the file to the careful reader."""
+    pytest.importorskip("pyarrow")
+    rng = np.random.default_rng(11)
+    alphabet = list("0123456789") * 3 + list("+-.eE _xinfaINFA,")
+    fields = ["".join(rng.choice(alphabet, rng.integers(1, 12))) for _ in range(400)]
+    for k, f in enumerate(fields):
+        try:
+            v = float(f.strip())
+            ok = math.isfinite(v)
+        except ValueError:
+            ok = False
+        name = write(f"t,a_t,a_n\n0,{f},9.8\n0.002,0.5,9.8\n", f"n{k}.csv")
+        if took_columnar(name):
+            assert ok, f
+            fast, careful = read_both(name)
+            assert_same_recording(fast, careful)
+        else:
+            assert not ok or "_" in f or "," in f, f   # float("1_0") is Python's own
+
+
+def test_real_recordings_read_alike_with_and_without_the_columnar_reader():
+    pytest.importorskip("pyarrow")
+    from conftest import REAL, REAL_FILES
+    if not REAL.is_dir():
+        pytest.skip("no ../shared/data/real")
+    for rel, _ in REAL_FILES:
+        fast, careful = read_both(str(REAL / rel))
+        assert_same_recording(fast, careful)
+
+
+# ----------------------------------------------------------------------------- binary tables
+
+def _columns_of(rng, n=3000):
+    return {"t": np.arange(n) / 500.0, "a_t": rng.normal(0, 3, n), "a_n": rng.normal(9.8, 1, n)}
+
+
+def write_parquet(cols: dict, name: str) -> str:
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+    pq.write_table(pa.table(cols), name)
+    return name
+
+
+def write_npz(cols: dict, name: str) -> str:
+    with open(name, "wb") as fh:
+        np.savez(fh, **cols)
+    return name
+
+
+@pytest.mark.parametrize("writer", [write_parquet, write_npz], ids=["parquet", "npz"])
+def test_binary_tables_read_as_the_same_csv(writer):
+    cols = _columns_of(np.random.default_rng(5))
+    cols = {"time (ms)": cols["t"] * 1e3, "temp": np.arange(len(cols["t"])) % 7,
+            "x (g)": cols["a_t"], "y (g)": cols["a_n"]}
+    name = writer(cols, "rec.bin")
+    write(table(",".join(cols), rows=zip(*[[repr(float(v)) for v in c]
+                                             for c in cols.values()])), "rec.csv")
+    rec, csv = read_recording(name), read_recording("rec.csv")
+    for x, y in ((rec.t, csv.t), (rec.a_t, csv.a_t), (rec.a_n, csv.a_n)):
+        assert x.tobytes() == y.tobytes()
+    assert_allclose(rec.a_t, cols["x (g)"] * G, rtol=1e-15)
+    assert rec.meta["delimiter"] is None
+    assert rec.meta["format"] == "text" and rec.meta["columns"]["t"] == "time (ms)"
+    assert rec.sample_rate == pytest.approx(500.0)
+
+
+@pytest.mark.parametrize("writer", [write_parquet, write_npz], ids=["parquet", "npz"])
+def test_binary_table_errors_name_the_file_the_row_and_the_field(writer):
+    cols = _columns_of(np.random.default_rng(6), 20)
+    bad = dict(cols, a_n=np.where(np.arange(20) == 12, np.nan, cols["a_n"]))
+    with raises(r"rec\.bin:13: field 'a_n': not a finite number \(nan\)$"):
+        read_recording(writer(bad, "rec.bin"))
+    with raises(r"rec\.bin: no normal column \(looked for a_n, an, y, ay\); columns are: t, "
+                r"a_t$"):
+        read_recording(writer({k: cols[k] for k in ("t", "a_t")}, "rec.bin"))
+    with raises(r"rec\.bin: field 'a_t': <U1 values, not numbers$"
+                if writer is write_npz else r"rec\.bin: field 'a_t': string values, not numbers$"):
+        read_recording(writer(dict(cols, a_t=np.array(["x"] * 20)), "rec.bin"))
+    back = dict(cols, t=cols["t"][::-1].copy())
+    with raises(r"rec\.bin:2: time goes back \(0\.036 after 0\.038\) in 19 of 20 rows"):
+        read_recording(writer(back, "rec.bin"))
+    with raises(r"rec\.bin: no data rows$"):
+        read_recording(writer({k: v[:0] for k, v in cols.items()}, "rec.bin"))
+
+
+def test_npz_errors():
+    with raises(r"rec\.npz: field 'a_n': 19 rows, the other columns 20$"):
+        read_recording(write_npz({"t": np.arange(20.0), "a_t": np.zeros(20),
+                                  "a_n": np.zeros(19)}, "rec.npz"))
+    with raises(r"rec\.npz: field 'a_t': 2-D, expected one value per row$"):
+        read_recording(write_npz({"t": np.arange(4.0), "a_t": np.zeros((4, 2)),
+                                  "a_n": np.zeros(4)}, "rec.npz"))
+    with raises(r"rec\.npz: field 'a_t': cannot read \('Object arrays cannot be loaded"):
+        read_recording(write_npz({"t": np.arange(2.0), "a_t": np.array([1, None], object),
+                                  "a_n": np.zeros(2)}, "rec.npz"))
+
+
+def test_parquet_with_a_missing_value_and_without_pyarrow(monkeypatch):
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+    pq.write_table(pa.table({"t": [0.0, 0.002, 0.004], "a_t": [0.1, None, 0.2],
+                             "a_n": [9.8, 9.8, 9.8]}), "rec.parquet")
+    with raises(r"rec\.parquet:2: field 'a_t': missing value$"):
+        read_recording("rec.parquet")
+    Path("junk.parquet").write_bytes(b"PAR1" + b"\x00" * 40)
+    with raises(r"junk\.parquet: not a readable Parquet file"):
+        read_recording("junk.parquet")
+    monkeypatch.setitem(__import__("sys").modules, "pyarrow.parquet", None)
+    with raises(r"rec\.parquet: reading Parquet needs pyarrow: pip install "
+                r"'pendulum-id\[fast\]'$"):
+        read_recording("rec.parquet")
+
+
+def test_small_files_skip_the_columnar_reader_until_pyarrow_is_loaded(monkeypatch):
+    pytest.importorskip("pyarrow")
+    name = write(table("t,a_t,a_n"))
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 1 << 20)
+    monkeypatch.delitem(sys.modules, "pyarrow.csv", raising=False)
+    assert not readers._worth_columnar(Path(name))          # importing it costs more
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 10)
+    assert readers._worth_columnar(Path(name))
+    monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 1 << 20)
+    monkeypatch.setitem(sys.modules, "pyarrow.csv", object())
+    assert readers._worth_columnar(Path(name))               # loaded: any size

@@ -17,6 +17,17 @@ The table may be separated by commas, semicolons, tabs or whitespace (sniffed fr
 line); lines starting with ``#`` and blank lines are skipped. In a semicolon-separated file a
 decimal comma is accepted. Every problem raises :class:`~pendulum_id.core.errors.InputError` with
 a one-line message naming the file and, where it applies, the line and the field.
+
+Two readers read a text table. With pyarrow installed (the ``fast`` extra) a plain delimited
+table is read by its CSV reader (:func:`_columnar_table`); anything it is not sure of (a
+field that is not a number, a ragged row, a blank or comment line, a value that is not
+finite, whitespace separation, decimal commas) goes to the careful reader, which reads it or
+names the bad line. The two give the same arrays bit for bit.
+
+The same tables come as binary files too, their columns named arrays (found by the same
+names and aliases, units converted alike): Parquet (``_is_parquet``/``_read_parquet``,
+needs pyarrow) and NumPy ``.npz`` (``_is_npz``/``_read_npz``). Their messages give the row
+number from 1 where a text file has its line number.
 """
 
 from __future__ import annotations
@@ -24,6 +35,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 import tomllib
 import warnings
 import zipfile
@@ -258,6 +270,10 @@ class _Table:
     rows: np.ndarray
     linenos: np.ndarray
     text: str
+    #: the used columns already parsed (the columnar reader, a binary format), else None
+    values: np.ndarray | None = None
+    #: a binary table (Parquet, .npz): no delimiter, rows numbered from 1 in the messages
+    binary: bool = False
 
     @property
     def used(self) -> list[int]:
@@ -269,6 +285,8 @@ class _Table:
 
         A fast numpy pass; only when it fails, a line-by-line pass that reports the bad line.
         """
+        if self.values is not None:
+            return self.values[:rows]
         if rows is None:
             fast = self._parse_fast()
             if fast is not None:
@@ -370,6 +388,255 @@ def _open_table(text: str, name: str, columns: str | Sequence[str] | None) -> _T
     if comments:  # blank lines do not disturb the fast pass, comment lines do
         body_text = "\n".join(body[i] for i in rows)
     return _Table(name, delimiter, names, cols, body, rows, rows + h + 2, body_text)
+
+
+# ----------------------------------------------------------------------------- columnar reader
+
+#: Whether a plain delimited table is read by pyarrow's CSV reader when pyarrow is installed
+#: (the ``fast`` extra). False reads every file with the careful reader above.
+USE_COLUMNAR = True
+#: Bytes read to find the header line before the columnar reader takes the file.
+HEAD_BYTES = 1 << 16
+#: Smaller files go to the careful reader unless pyarrow is loaded already: importing it
+#: (0.1-0.3 s) costs more than the careful reader takes for them (about 0.03 s a MB).
+COLUMNAR_MIN_BYTES = 8 << 20
+_LINE = re.compile(rb"[^\r\n]*(?:\r\n|\r|\n)")
+
+
+def _worth_columnar(path: Path) -> bool:
+    """Whether the columnar reader pays for ``path``: pyarrow loaded, or a big file."""
+    if "pyarrow.csv" in sys.modules:
+        return True
+    try:
+        return path.stat().st_size >= COLUMNAR_MIN_BYTES
+    except OSError:
+        return False
+
+
+def _columnar_csv():
+    """``pyarrow.csv``, or None when pyarrow is not installed."""
+    try:
+        import pyarrow.csv
+    except ImportError:
+        return None
+    return pyarrow.csv
+
+
+def _columnar_table(path: Path, name: str,
+                    columns: str | Sequence[str] | None) -> _Table | None:
+    """The table of a plain delimited file read by pyarrow, or None to read it carefully.
+
+    Tried on files of :data:`COLUMNAR_MIN_BYTES` and more (any once pyarrow is loaded).
+    Plain means: the header found (by the same rules as :func:`_open_table`) in the first
+    :data:`HEAD_BYTES`, a delimiter (not whitespace), no phone format, every data line a row of
+    numbers in the used columns, no blank or comment line among them, every value finite. Any
+    doubt gives None, and the careful reader then reads the file (and names the bad line, so
+    the messages are the careful reader's). pyarrow splits exactly at the delimiter (quoting
+    off) and parses correctly rounded doubles, so the values are the careful reader's bit for
+    bit (``tests/test_readers.py`` checks both).
+    """
+    csv = _columnar_csv() if USE_COLUMNAR and _worth_columnar(path) else None
+    if csv is None:
+        return None
+    import pyarrow
+    try:
+        with path.open("rb") as fh:
+            head = fh.read(HEAD_BYTES)
+    except OSError:
+        return None
+    if b"\0" in head:
+        return None
+    h, body = 0, 0
+    for h, m in enumerate(_LINE.finditer(head)):
+        try:
+            line = m.group(0).decode("utf-8-sig" if h == 0 else "utf-8")
+        except UnicodeDecodeError:
+            return None
+        body = m.end()
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
+    else:
+        return None                      # no complete header line in the head
+    header = line.strip()
+    delimiter = sniff_delimiter(header)
+    if delimiter is None:
+        return None
+    try:
+        if columns is None and sniff_format(header, name) is not None:
+            return None                  # a phone format: kinds.read_xyz reads it
+        names = _split_header(header, delimiter)
+        if all(_is_number(f) for f in names):
+            return None
+        cols = _find_columns(names, columns, name)
+    except InputError:
+        return None
+    used = [i for i in cols.values() if i is not None]
+    source: Any = str(path)
+    if len(set(used)) < len(names):
+        # unread columns are not parsed: check the whole file the way _read_text does
+        try:
+            raw = path.read_bytes()
+        except OSError:
+            return None
+        if b"\0" in raw or raw.find(b"#", body) >= 0:
+            return None
+        if not raw.isascii():
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError:
+                return None
+        source = pyarrow.BufferReader(raw)
+    keys = [f"c{j}" for j in range(len(names))]
+    want = [keys[j] for j in sorted(set(used))]
+    try:
+        table = csv.read_csv(
+            source,
+            read_options=csv.ReadOptions(skip_rows=h + 1, column_names=keys),
+            parse_options=csv.ParseOptions(delimiter=delimiter, quote_char=False,
+                                           double_quote=False, escape_char=False,
+                                           newlines_in_values=False, ignore_empty_lines=False),
+            convert_options=csv.ConvertOptions(
+                column_types={k: pyarrow.float64() for k in want}, include_columns=want,
+                null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False))
+    except (pyarrow.ArrowException, OSError, ValueError):
+        return None                      # ragged, not a number, empty field, ...
+    values = _columns(table, [keys[j] for j in used])
+    del table
+    pyarrow.default_memory_pool().release_unused()   # the table's memory back to the system
+    if values is None:
+        return None
+    if not np.isfinite(values.sum(axis=0)).all() and not np.isfinite(values).all():
+        return None                      # the careful reader names the line
+    n = len(values)
+    rows = np.arange(n)
+    return _Table(name, delimiter, names, cols, [], rows, rows + h + 2, "", values)
+
+
+def _columns(table, keys: list[str]) -> np.ndarray | None:
+    """The columns ``keys`` of a pyarrow table as one float array (n, len(keys)), each column
+    contiguous; None when the table has no rows or a null."""
+    if table.num_rows == 0:
+        return None
+    values = np.empty((table.num_rows, len(keys)), order="F")
+    for c, key in enumerate(keys):
+        column = table.column(key)
+        if column.null_count:
+            return None
+        pos = 0
+        for chunk in column.chunks:
+            values[pos:pos + len(chunk), c] = chunk.to_numpy(zero_copy_only=False)
+            pos += len(chunk)
+    return values
+
+
+# ----------------------------------------------------------------------------- binary tables
+
+def _is_parquet(path: Path) -> bool:
+    """Whether ``path`` is a Parquet file (its magic ``PAR1``)."""
+    try:
+        with path.open("rb") as fh:
+            return fh.read(4) == b"PAR1"
+    except OSError:
+        return False
+
+
+def _is_npz(path: Path) -> bool:
+    """Whether ``path`` is a NumPy ``.npz`` archive: a zip of ``.npy`` members only."""
+    if not path.is_file() or not _is_zip(path):
+        return False
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = zf.namelist()
+    except (zipfile.BadZipFile, OSError):
+        return False
+    return bool(members) and all(m.endswith(".npy") for m in members)
+
+
+def _binary_table(name: str, names: list[str], column: Callable[[str], np.ndarray],
+                  columns: str | Sequence[str] | None) -> _Table:
+    """The table of a file whose columns are arrays by name (Parquet, ``.npz``).
+
+    The messages name a row by its number from 1 (``rec.npz:13: field 'a_n': ...``), where a
+    text file has its line number.
+    """
+    cols = _find_columns(names, columns, name)
+    used = [i for i in cols.values() if i is not None]
+    arrays = []
+    for j in used:
+        a = column(names[j])
+        label = shorten(names[j], 40)
+        if a.ndim != 1:
+            raise InputError(f"{name}: field {label}: {a.ndim}-D, expected one value per row")
+        if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+            raise InputError(f"{name}: field {label}: {a.dtype} values, not numbers")
+        if arrays and len(a) != len(arrays[0]):
+            raise InputError(f"{name}: field {label}: {len(a)} rows, the other columns "
+                             f"{len(arrays[0])}")
+        arrays.append(a)
+    n = len(arrays[0])
+    if n == 0:
+        raise InputError(f"{name}: no data rows")
+    values = np.empty((n, len(used)), order="F")
+    for c, a in enumerate(arrays):
+        values[:, c] = a
+    bad = ~np.isfinite(values)
+    if bad.any():
+        r, c = (int(x[0]) for x in np.nonzero(bad))
+        raise InputError(f"{name}:{r + 1}: field {shorten(names[used[c]], 40)}: not a "
+                         f"finite number ({float(values[r, c])!r})")
+    rows = np.arange(n)
+    return _Table(name, None, names, cols, [], rows, rows + 1, "", values, binary=True)
+
+
+def _read_parquet(path: Path, name: str, columns: str | Sequence[str] | None) -> _Table:
+    """A Parquet file: numeric columns by name (pyarrow, the ``fast`` extra)."""
+    try:
+        import pyarrow.parquet
+    except ImportError:
+        raise InputError(f"{name}: reading Parquet needs pyarrow: "
+                         "pip install 'pendulum-id[fast]'") from None
+    import pyarrow
+    try:
+        pf = pyarrow.parquet.ParquetFile(path)
+        names = list(pf.schema_arrow.names)
+    except (pyarrow.ArrowException, OSError, ValueError) as e:
+        raise InputError(f"{name}: not a readable Parquet file ({shorten(str(e), 60)})") \
+            from None
+
+    def column(col: str) -> np.ndarray:
+        try:
+            data = pf.read(columns=[col]).column(0)
+        except (pyarrow.ArrowException, OSError, ValueError) as e:
+            raise InputError(f"{name}: field {shorten(col, 40)}: cannot read "
+                             f"({shorten(str(e), 60)})") from None
+        if data.null_count:
+            row = int(np.flatnonzero(data.is_null().to_numpy(zero_copy_only=False))[0])
+            raise InputError(f"{name}:{row + 1}: field {shorten(col, 40)}: missing value")
+        if not (pyarrow.types.is_integer(data.type) or pyarrow.types.is_floating(data.type)):
+            raise InputError(f"{name}: field {shorten(col, 40)}: {data.type} values, "
+                             "not numbers")
+        return data.to_numpy()
+
+    return _binary_table(name, names, column, columns)
+
+
+def _read_npz(path: Path, name: str, columns: str | Sequence[str] | None) -> _Table:
+    """A NumPy ``.npz`` archive: one 1-D numeric array per column, by name."""
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as e:
+        raise InputError(f"{name}: not a readable .npz archive ({shorten(str(e), 60)})") \
+            from None
+
+    def column(col: str) -> np.ndarray:
+        try:
+            return np.asarray(npz[col])
+        except (OSError, ValueError, zipfile.BadZipFile) as e:
+            raise InputError(f"{name}: field {shorten(col, 40)}: cannot read "
+                             f"({shorten(str(e), 60)})") from None
+
+    with npz:
+        return _binary_table(name, list(npz.files), column, columns)
 
 
 # ----------------------------------------------------------------------------- calibration
@@ -549,7 +816,9 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     Parameters
     ----------
     path : str or Path
-        The file. Messages name it as given.
+        The file: a delimited text table, a phone export, or a binary table whose columns
+        are named arrays (Parquet, which needs pyarrow; NumPy ``.npz``). Messages name it as
+        given.
     rate : float, optional
         Sample rate (Hz). Required when the file has no time column (t = arange(n)/rate);
         with a time column it overrides 1/median(diff(t)) as the nominal rate.
@@ -568,7 +837,8 @@ def read_recording(path: str | Path, *, rate: float | None = None,
     Recording
         With ``meta``: ``source``, ``format``, ``columns`` (role -> header name, ``t`` None
         without a time column), ``delimiter`` (``","``, ``";"``, ``"\\t"`` or ``" "`` for
-        whitespace) and ``calibration`` (the dict used for counts, else None).
+        whitespace, None for a binary table) and ``calibration`` (the dict used for counts,
+        else None).
 
     Raises
     ------
@@ -590,24 +860,50 @@ def read_recording(path: str | Path, *, rate: float | None = None,
             raise InputError(f"{name}: a calibration applies to raw counts, not to fmt='text'")
         cal, fmt = load_calibration(calibration), "counts"
 
-    pauses = None
-    if Path(path).is_dir() or _is_zip(Path(path)):
+    pauses, table = None, None
+    binary = (_read_npz if _is_npz(Path(path))
+              else _read_parquet if _is_parquet(Path(path)) else None)
+    if binary is not None:
+        if fmt in XYZ_FORMATS:
+            raise InputError(f"{name}: not a {fmt} file (a binary table)")
+        table = binary(Path(path), name, columns)
+    elif Path(path).is_dir() or _is_zip(Path(path)):
         text, name, pauses = _read_export(Path(path), name)
         path = Path(name.split("!")[0])
     else:
-        text = _read_text(Path(path), name)
+        if fmt not in XYZ_FORMATS:
+            table = _columnar_table(Path(path), name, columns)
+        if table is None:
+            text = _read_text(Path(path), name)
+    if table is None:
+        table = _careful_table(text, name, path, columns, fmt, cal, pauses)
+        if isinstance(table, Recording):
+            if rate is not None:
+                table.sample_rate = rate
+            return table
+    return _recording(table, name, rate, fmt, cal)
+
+
+def _careful_table(text: str, name: str, path: str | Path,
+                   columns: str | Sequence[str] | None, fmt: str | None,
+                   cal: dict[str, Any] | None, pauses: list[float] | None) -> _Table | Recording:
+    """The table of a text file read by the careful reader, or the Recording of a phone
+    format."""
     if fmt in (None, "phyphox", "mbient") and cal is None and columns is None:
         head = next((ln for ln in text.split("\n")
                      if ln.strip() and not ln.lstrip().startswith("#")), "")
         info = sniff_format(head, name)
         if info is not None and fmt in (None, info["format"]):
-            rec = read_xyz(text, name, info, Path(path), pauses=pauses)
-            if rate is not None:
-                rec.sample_rate = rate
-            return rec
+            return read_xyz(text, name, info, Path(path), pauses=pauses)
         if fmt is not None:
             raise InputError(f"{name}: not a {fmt} file (header: {head.strip()[:80]})")
-    table = _open_table(text, name, columns)
+    return _open_table(text, name, columns)
+
+
+def _recording(table: _Table, name: str, rate: float | None, fmt: str | None,
+               cal: dict[str, Any] | None) -> Recording:
+    """The Recording of a table: the format detected, the values converted, the time
+    repaired."""
     if table.cols["t"] is None and rate is None:
         raise InputError(f"{name} has no time column: give --rate HZ")
     if fmt is None:
@@ -633,7 +929,7 @@ def read_recording(path: str | Path, *, rate: float | None = None,
         "source": name,
         "format": fmt,
         "columns": {role: None if i is None else table.names[i] for role, i in table.cols.items()},
-        "delimiter": table.delimiter or " ",
+        "delimiter": None if table.binary else table.delimiter or " ",
         "calibration": (cal or default_calibration()) if fmt == "counts" else None,
         "timing": timing,
     }
