@@ -405,6 +405,10 @@ def test_tables_have_captions_units_and_only_the_methods_settings(near_centre, m
     summary = kv(refs, "summary")
     assert summary["stop"] == ["not reached", ""]
     assert summary["resting angle after the stop"] == ["–", ""]     # no unit without a value
+    head = d["headline"]                    # the headline figures with their standard errors
+    assert summary["period T"] == [f"{head['period_s']:.6f} ± {head['period_se_s']:.2g}", "s"]
+    assert summary["damping delta"] == [
+        f"{head['delta_per_s']:.6f} ± {head['delta_se_per_s']:.2g}", "1/s"]
     if method == "improved":
         assert refs.captions["period-at-amplitude"].startswith("The period T(A)")
         assert refs.captions["delta-at-amplitude"].startswith("The damping delta(A)")

@@ -39,7 +39,9 @@ KNOWN_KEYS = frozenset({
     # the improved method's
     "period_model", "damping", "delta_at_amplitude", "sensor", "uncertainties", "fit",
     # every method's figures (Result.figures)
-    "damping_figures", "length_m", "g_m_s2", "g_se_m_s2", "g_from"})
+    "damping_figures", "length_m", "g_m_s2", "g_se_m_s2", "g_from",
+    # the headline figures with their standard errors (Result.headline), in the summary
+    "headline"})
 #: Rows shown of a long list before the rest is left out (the JSON output has them all).
 MAX_ROWS = 2000
 
@@ -204,12 +206,19 @@ def _summary(d: dict) -> str:
         ("a_t polarity", f"{fmt(ts.get('value'))} ({fmt(ts.get('source'))})", ""),
         ("same-side extremes skipped", fmt(d.get("skipped_same_side")), ""),
     ]
+    head = d.get("headline") or {}
+    rows += [("period T", _pm(head.get("period_s"), head.get("period_se_s"), ".6f"), "s"),
+             ("damping delta", _pm(head.get("delta_per_s"), head.get("delta_se_per_s"), ".6f"),
+              "1/s")]
     if _improved(d):
         pm = d.get("period_model") or {}
         dmp = d.get("damping") or {}
         rows = [r for r in rows if r[0] != "same-side extremes skipped"]
         rows += [("small-swing period T0", _pm(pm.get("T0_s"), pm.get("T0_se_s"), ".6f"), "s"),
                  ("damping law", fmt(dmp.get("law")), "")]
+    elif head.get("T0_s") is not None:
+        rows.append(("small-swing period T0", _pm(head["T0_s"], head.get("T0_se_s"), ".6f"),
+                     "s"))
     return _kv_table(rows, "summary")
 
 
