@@ -280,8 +280,6 @@ def test_api_refuses_what_the_method_cannot_honour(short):
     cfg = AnalysisConfig(sample_rate=rec.sample_rate, radius=RADIUS, decimation_mode="pick")
     with pytest.raises(ParameterError, match="decimation_mode: the improved method"):
         analyze(rec, config=cfg)
-    with pytest.raises(ParameterError, match="improved method needs the sensor's distance"):
-        analyze(rec)
 
 
 def test_the_example_notebook_tour_runs(tmp_path):

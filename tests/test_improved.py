@@ -274,12 +274,16 @@ def test_cli_compare_side_by_side(tmp_path, capsys):
     assert "paper" in out.splitlines()[0] and "improved" in out.splitlines()[0]
 
 
-def test_cli_improved_needs_the_radius(tmp_path, capsys):
+def test_cli_improved_estimates_the_radius(tmp_path, capsys):
+    import json
+
     from pendulum_id.cli import main
     rec = tmp_path / "rec.csv"
-    assert main(["simulate", str(rec), "--duration", "10", "--seed", "4", "-q"]) == 0
-    assert main(["analyze", str(rec), "--json", str(tmp_path / "o.json")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"pendulum-id: error: {rec}: the improved method needs the sensor's "
-                   "distance from the pivot: give --radius M (or use --method paper)"]
-    assert not (tmp_path / "o.json").exists()
+    assert main(["simulate", str(rec), "--duration", "20", "--noise", "0.03", "--seed", "4",
+                 "-q"]) == 0
+    assert main(["analyze", str(rec), "--json", str(tmp_path / "o.json")]) == 0
+    capsys.readouterr()
+    radius = json.loads((tmp_path / "o.json").read_text())["radius"]
+    assert radius["given_m"] is None
+    assert radius["estimate_m"] == pytest.approx(0.42, rel=0.005)
+    assert 0 < radius["se_m"] < 0.002

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 
 from pendulum_id import api
 from pendulum_id.cli.options import (
@@ -52,6 +53,8 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
             print(format_summary(result))
         else:
             print(format_tables(result))
+    for w in result.warnings:           # what the data contradict, also where a script looks
+        print(f"pendulum-id: warning: {w}", file=sys.stderr)
     return result
 
 

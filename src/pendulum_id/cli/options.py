@@ -179,10 +179,6 @@ def make_method(rec: Recording, args: argparse.Namespace, name: str,
     config = analysis_config(args, rec.sample_rate)
     if method is not None:
         config = dataclasses.replace(config, method=method)
-    kind = api.recording_kind(rec)
-    if kind == "specific_force" and config.method == "improved" and config.radius is None:
-        raise ParameterError(f"{name}: the improved method needs the sensor's distance from "
-                             "the pivot: give --radius M (or use --method paper)")
     return api.method_for(rec, config, given_options(args))
 
 

@@ -15,7 +15,7 @@ Steps (each in the module named):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -83,6 +83,48 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
         return 0.0
     t, la = np.array(sel).T
     return min(float(np.polyfit(t, la, 1)[0]), 0.0)
+
+
+#: Prior width of a radius the user gave, relative (a tape measure's 4 mm on 0.42 m): where the
+#: data tell r better they decide, and a given radius they contradict is reported.
+RADIUS_PRIOR = 0.01
+#: Prior width of the radius where none is given, relative to the first estimate: the data
+#: alone decide.
+RADIUS_PRIOR_FREE = 0.3
+
+
+def radius_from_extremes(tps, bottoms, omega0: float, g: float = physics.STANDARD_GRAVITY,
+                         min_amplitude: float = math.radians(3.0)) -> float | None:
+    """The sensor's radius r (m) from the extremes of a_n, or None where they do not tell it.
+
+    Between two turning points of amplitudes A1, A2 (a_n = g cos A there, eq. 3) the arm
+    passes the bottom with phi'^2 = 2 omega0^2 (1 - cos A) (energy), so a_n there is
+    g + 2 (r/L_eq) g (1 - cos A) (eq. 2): a line through the pairs, x = g (1 - cos A) (A from
+    the mean cosine of the two), y = a_n - g at the bottom, has the slope 2 r/L_eq whatever the
+    bias of a_n (its intercept takes that). ``tps`` and ``bottoms`` are the coarse pass's
+    turning points and bottom passages; L_eq = g/omega0^2.
+    """
+    ct = np.array([tp.t for tp in tps])
+    ca = np.abs(np.array([tp.angle for tp in tps]))
+    xs, ys = [], []
+    for b in bottoms:
+        j = int(np.searchsorted(ct, b.t))
+        if j < 1 or j >= len(ct):
+            continue
+        c = 0.5 * (math.cos(ca[j - 1]) + math.cos(ca[j]))
+        if min(ca[j - 1], ca[j]) < min_amplitude:
+            continue
+        xs.append(g * (1.0 - c))
+        ys.append(b.a_n - g)
+    if len(xs) < 4:
+        return None
+    x, y = np.array(xs), np.array(ys)
+    if np.ptp(x) > 0.2 * np.max(x):        # amplitudes decay enough to tell the intercept
+        slope = float(np.polyfit(x, y, 1)[0])
+    else:                                   # one amplitude: through the origin
+        slope = float((x @ y) / (x @ x))
+    r = 0.5 * slope * g / omega0 ** 2
+    return r if math.isfinite(r) and r > 0 else None
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -181,9 +223,14 @@ def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: flo
 
 
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
-                  radius: float, coarse, g: float = physics.STANDARD_GRAVITY,
+                  radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
                   law: DampingLaw | None = None) -> ImprovedFit:
-    """Run steps 2-4 on cleaned samples, given the coarse (paper) result."""
+    """Run steps 2-4 on cleaned samples, given the coarse (paper) result.
+
+    The radius is estimated with the sensor model, from :func:`radius_from_extremes` on;
+    ``radius`` (the user's, or None) is its prior's centre, RADIUS_PRIOR wide (without one,
+    the first estimate, RADIUS_PRIOR_FREE wide).
+    """
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
@@ -217,8 +264,15 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
     law_given = law
     law = law or DampingLaw(viscous=-delta)
-    state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, radius,
-                     g, rests, sigma)
+    r0 = radius_from_extremes(coarse.turning_points, coarse.bottom_passages, omega0, g)
+    if r0 is None and radius is None:
+        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
+                           "pivot: give --radius M")
+    r_seed = r0 if r0 is not None else radius
+    prior = (radius, RADIUS_PRIOR * radius) if radius is not None \
+        else (r_seed, RADIUS_PRIOR_FREE * r_seed)
+    state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, r_seed,
+                     g, rests, sigma, radius_prior=prior)
     state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
     state.sigma = residual_sigma(rep, samples, state)
     state, rep = fit(state, samples, max_iter=3, fit_sensor=False)
@@ -322,8 +376,7 @@ def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
     w = state.windows
     win = Windows(w.t0[:n], w.amp[:n], w.start[:n], w.stop[:n], w.hold_back[:n])
     rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
-    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma)
+    return replace(state, windows=win)
 
 
 def reseed_tail(state: FitState, t_end: float,
@@ -359,8 +412,7 @@ def reseed_tail(state: FitState, t_end: float,
     hold[:k + 1] = w.hold_back[:k + 1]
     pad = np.zeros(n, np.int64)
     win = Windows(np.array(ts), np.array(amps), pad, pad, hold)   # ranges set by the caller
-    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma)
+    return replace(state, windows=win)
 
 
 def within_data(state: FitState, t_first: float, t_last: float,
@@ -422,8 +474,7 @@ def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState
     pad = np.zeros(n, np.int64)
     win = Windows(np.r_[w.t0, ts[1:]], np.r_[w.amp, amps[1:]], np.r_[w.start, pad],
                   np.r_[w.stop, pad], np.r_[w.hold_back, np.zeros(n, bool)])
-    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma)
+    return replace(state, windows=win)
 
 
 def follow_motion(state: FitState, t: float, amp: float, limit: int):
@@ -469,5 +520,4 @@ def repair_chain(state: FitState, rep: FitReport) -> tuple[FitState, int]:
             tn, an = predict_next(state, t0[k:k + 1], amp[k:k + 1])
             t_next[k], a_next[k] = tn[0], an[0]
     new = Windows(t0, amp, win.start, win.stop, win.hold_back)
-    return FitState(new, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma), n_bad
+    return replace(state, windows=new), n_bad

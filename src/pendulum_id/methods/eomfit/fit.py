@@ -9,7 +9,9 @@ model shared by the whole recording::
     y = M [f_t, f_n] + b + d * s(t)        M: gains and cross-talk (misalignment),
                                            b: offsets, d: their linear drift
 
-Unknowns: A_k and t_k of every window (local) and omega0^2, M, b, d (global). A Gauss-Newton
+Unknowns: A_k and t_k of every window (local) and omega0^2, M, b, d and the sensor's radius r
+(global; r is seen in a_n, where r phi'^2 grows against g cos(phi) with the amplitude, see
+docs/design.md §3). A Gauss-Newton
 (Levenberg-Marquardt) step solves the normal equations by the Schur complement over the local
 blocks, so a recording of thousands of windows costs little more than its samples. The damping
 law is held fixed here; :mod:`damping` identifies it from the amplitudes. Under strong dry
@@ -42,7 +44,7 @@ from pendulum_id.methods.eomfit.motion import (
 )
 
 #: Global parameters, in this order.
-GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n")
+GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n", "r")
 N_GLOBAL = len(GLOBALS)
 #: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
 #: wide enough for any real mount, but they keep degenerate directions finite.
@@ -167,10 +169,12 @@ class FitState:
     g: float = STANDARD_GRAVITY
     rests: list[RestBlock] = field(default_factory=list)
     sigma: np.ndarray = field(default_factory=lambda: np.array([0.05, 0.05]))
+    #: Prior on the radius: (centre, standard deviation) in m; None holds r where it is.
+    radius_prior: tuple[float, float] | None = None
 
     def global_vector(self) -> np.ndarray:
-        """omega0^2 and the sensor model as one vector."""
-        return np.concatenate([[self.w02], self.sensor.vector()])
+        """omega0^2, the sensor model and the radius as one vector."""
+        return np.concatenate([[self.w02], self.sensor.vector(), [self.radius]])
 
 
 @dataclass
@@ -323,7 +327,10 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
             f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
                                           state.g)
         y_t, y_n = sensor.apply(f_t, f_n, t)
-        res.append((y_t, y_n, f_t, f_n, df_t, df_n))
+        # the measurement equations are linear in r: d f/d r = (f - g (sin phi, cos phi))/r
+        dr_t = (f_t - state.g * np.sin(phi)) / state.radius
+        dr_n = (f_n - state.g * np.cos(phi)) / state.radius
+        res.append((y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n))
     return res, swings
 
 
@@ -372,7 +379,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
-        y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
+        y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n = preds[0]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
         rr = (w * r * r)
@@ -402,6 +409,8 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         Jg[..., 1, 6] = 1.0
         Jg[..., 0, 7] = s
         Jg[..., 1, 8] = s
+        Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
+        Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
         # the sums over samples and channels as matrix products: (k, m*2, .) per window
         k_ = len(sel)
         wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
@@ -445,10 +454,13 @@ def _rest_terms(state: FitState):
 def _prior(state: FitState, theta: np.ndarray):
     """Diagonal prior precision and the prior's pull on the globals."""
     P = np.zeros(N_GLOBAL)
-    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, state.radius])
     for i, name in enumerate(GLOBALS):
         if name in PRIOR_SD:
             P[i] = 1.0 / PRIOR_SD[name] ** 2
+    if state.radius_prior is not None:
+        ideal[-1] = state.radius_prior[0]
+        P[-1] = 1.0 / state.radius_prior[1] ** 2
     return P, -P * (theta - ideal), float((P * (theta - ideal) ** 2).sum())
 
 
@@ -490,8 +502,8 @@ def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
     sensor = SensorModel.from_vector(theta[1:], state.sensor.t_mid, state.sensor.t_half)
     rests = [RestBlock(rb.t, rb.y_t, rb.y_n, rb.count, rb.angle + da)
              for rb, da in zip(state.rests, drest)]
-    return FitState(new_win, float(theta[0]), sensor, state.law, state.radius, state.g,
-                    rests, state.sigma)
+    return replace(state, windows=new_win, w02=float(theta[0]), sensor=sensor,
+                   radius=float(theta[-1]), rests=rests)
 
 
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
@@ -501,12 +513,14 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     Parameters
     ----------
     fit_sensor, fit_w02 : bool
-        Whether the sensor model and omega0^2 are estimated (else held where they are).
+        Whether the sensor model and omega0^2 are estimated (else held where they are). The
+        radius is estimated with the sensor model when ``state.radius_prior`` is set.
     """
     lam = 1e-4
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
     free[1:] = fit_sensor
+    free[-1] = fit_sensor and state.radius_prior is not None
     # every accumulation brings its normal equations: an accepted trial's serve the next step
     acc = _accumulate(state, samples)
     cost = _cost_of(state, acc)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
-from pendulum_id.core.errors import NoSwingError, ParameterError
+from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.records import (
     MODE0,
     MODE1,
@@ -78,7 +78,8 @@ class EomFitMethod(Method):
     Parameters
     ----------
     config : AnalysisConfig
-        ``radius`` is required.
+        ``radius`` is optional: the fit estimates it (a given one that the data contradict
+        is reported in a warning with the estimate).
     source : str
         A name for the data, copied into the result.
     """
@@ -92,9 +93,6 @@ class EomFitMethod(Method):
 
     def __init__(self, config: AnalysisConfig, source: str = "",
                  meta: Mapping[str, Any] | None = None) -> None:
-        if config.radius is None:
-            raise ParameterError("the improved method needs the sensor's distance from the "
-                                 "pivot: give --radius M (or use --method paper)")
         super().__init__(config, source, meta)
         self.coarse = PaperMethod(coarse_config(config), source=source, meta=meta,
                                   keep_samples=True)
@@ -276,12 +274,14 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
             "T0_s": period0, "T0_se_s": period0 * 0.5 * se_w02 / state.w02,
             "omega0_rad_s": w0, "omega0_se_rad_s": 0.5 * se_w02 / w0,
             "L_eq_m": L, "L_eq_se_m": state.g / state.w02 ** 2 * se_w02,
-            "tangential_sign": 1 if config.radius < L else -1,
+            "tangential_sign": 1 if state.radius < L else -1,
             "period_at_amplitude": [{"amplitude_deg": math.degrees(a),
                                      "period_s": float(period_at_amplitude(a, w0))}
                                     for a in amps_grid],
         },
         "damping": (F.damping.to_dict() if F.damping else None),
+        "radius": radius_figures(config.radius, float(state.radius), float(se_g["r"]),
+                                 state.radius_prior),
         "delta_at_amplitude": [{"amplitude_deg": math.degrees(a), "delta_per_s": float(d)}
                                for a, d in zip(amps_grid,
                                                delta_at(amps_grid, state.w02, state.law))],
@@ -329,4 +329,46 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         tangential_sign_source="physics", skipped_same_side=0,
         warnings=list(notes), details=details, extra_events=events)
     res.warnings += implausible(res, mean_a_n, config.g)
+    res.warnings += radius_warnings(details["radius"])
     return res
+
+
+#: A given radius is contradicted by the data when it is this many standard errors from the
+#: estimate, and this far relatively (a tape measure's error, and the sensor model's).
+RADIUS_Z = 4.0
+RADIUS_REL = 0.02
+
+
+def radius_figures(given: float | None, fitted: float, se: float,
+                   prior: tuple[float, float] | None) -> dict:
+    """What the result says of the radius: the one given, the fitted one and its standard
+    error (m), the data's own estimate (the prior taken out) and whether it contradicts the
+    given radius.
+
+    The fit's r is the precision-weighted mean of the data's estimate and the prior's centre
+    (to first order): 1/se^2 = 1/se_d^2 + 1/sd^2, r = (r_d/se_d^2 + c/sd^2) se^2, so
+    r_d = (r/se^2 - c/sd^2) se_d^2. Where the prior holds r (the data tell it worse than
+    the prior), there is no data estimate (None).
+    """
+    data, se_data = fitted, se
+    if prior is not None and se > 0:
+        c, sd = prior
+        p_data = 1.0 / se ** 2 - 1.0 / sd ** 2
+        if p_data > 1.0 / sd ** 2:
+            data = (fitted / se ** 2 - c / sd ** 2) / p_data
+            se_data = 1.0 / math.sqrt(p_data)
+        else:
+            data, se_data = None, None
+    off = (given is not None and data is not None and abs(data - given) > RADIUS_Z * se_data
+           and abs(data - given) > RADIUS_REL * given)
+    return {"given_m": given, "estimate_m": fitted, "se_m": se, "data_estimate_m": data,
+            "data_se_m": se_data, "contradicted": bool(off)}
+
+
+def radius_warnings(fig: dict) -> list[str]:
+    """A warning when the data contradict the radius given (:func:`radius_figures`)."""
+    if not fig["contradicted"]:
+        return []
+    return [f"the data put the sensor at r = {fig['data_estimate_m']:.4g} m from the pivot "
+            f"(standard error {fig['data_se_m']:.2g} m), not the {fig['given_m']:g} m given: "
+            f"the results use {fig['estimate_m']:.4g} m"]

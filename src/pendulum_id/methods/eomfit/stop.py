@@ -5,6 +5,7 @@ the noise that reaches the slow swing; the refit once the stop is known."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -264,8 +265,7 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
         rests.append(RestBlock(float(t[after].mean()), yt, yn, float(after.sum()),
                                math.atan2(yt, yn)))
     win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
-    new = FitState(win, state.w02, state.sensor, state.law, state.radius, state.g, rests,
-                   state.sigma)
+    new = replace(state, windows=win, rests=rests)
     new, rep = fit(new, F.samples, max_iter=15)
     rep.se_local = rep.se_local * noise_scale
     rep.se_global = rep.se_global * noise_scale

@@ -96,6 +96,7 @@ class PaperMethod(Method):
         self._length_eq: float | None = None     # from the first periods (_derive_sign)
         # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
         self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
+        self._last_turn_a_t: float | None = None     # a_t at the last turning point (offset)
         self.warnings: list[str] = list(self.meta.get("notes", []))
         self._a_n_sum, self._a_n_count = 0.0, 0          # the mean a_n (plausibility)
         self._state = "waiting"             # waiting (for release) | swinging | stopped
@@ -236,16 +237,28 @@ class PaperMethod(Method):
         if len(m) < 2 or (len(m) < SIGN_MINIMA and not final):
             return
         weak = True
-        if c.radius is not None:
+        offset_rule = c.side_rule == "offset"
+        if c.radius is not None or offset_rule:
             span = len(m) - 1 if len(m) < SIGN_MINIMA else SIGN_MINIMA - 1
             half = (m[span].t - m[0].t) / span
             amp = float(physics.turning_point_amplitude(m[0].a_n, c.g))
             t0 = 2.0 * half / float(physics.period_amplitude_factor(amp))
             length = float(physics.equivalent_length(2.0 * math.pi / t0, c.g))
             self._length_eq = length
-            self.sign = physics.tangential_sign(c.radius, length)
-            self.sign_source = "physics"
-            weak = abs(1.0 - c.radius / length) < 0.05
+            ratio = c.radius / length if c.radius is not None else None
+            if offset_rule and self.release is not None:
+                # the offset rule reads the polarity from the data (a radius given wrong
+                # must not flip the sides): sin(A) (1 - r/L_eq) against the sides the
+                # release tells, the offset of a_t taken out
+                k = self._polarity_from_release(m, half)
+                if k is not None:
+                    ratio = 1.0 - k / c.g
+            elif offset_rule and ratio is None:
+                ratio = self._radius_ratio(m)
+            if ratio is not None:
+                self.sign = physics.tangential_sign(ratio, 1.0)
+                self.sign_source = "physics"
+                weak = abs(1.0 - ratio) < 0.05
         if weak and self.release is not None and m[0].a_t != 0.0:
             side0 = -1.0 if self.release.static_angle > 0 else 1.0
             self.sign = int(side0 * math.copysign(1.0, m[0].a_t))
@@ -258,6 +271,35 @@ class PaperMethod(Method):
         elif weak:
             self.warnings.append("sensor close to the centre of oscillation: a_t carries "
                                  "little signal and the side of each amplitude is uncertain")
+
+    def _polarity_from_release(self, minima, half: float) -> float | None:
+        """g (1 - r/L_eq) from a_t at the first turning points after the release: they
+        alternate from the side opposite the held arm, and a_t there is
+        offset + g (1 - r/L_eq) sin(phi) (eq. 3); a line through (sin(phi), a_t). None with
+        fewer than three."""
+        side = -1.0 if self.release.static_angle > 0 else 1.0
+        xs, ys = [], []
+        for e in minima:
+            if e.t - self.release.t < 0.5 * half:
+                continue                    # the release itself, seen through the filter
+            amp = float(physics.turning_point_amplitude(e.a_n, self.config.g))
+            xs.append(side * math.sin(amp))
+            ys.append(float(e.a_t))
+            side = -side
+        if len(xs) < 3 or np.ptp(xs) == 0:
+            return None
+        return float(np.polyfit(xs, ys, 1)[0])
+
+    def _radius_ratio(self, minima) -> float | None:
+        """r/L_eq from the first swings' extremes of a_n: at the bottom a_n = g + 2 (r/L_eq)
+        g (1 - cos A) (eq. 2 with the energy), at the turning points g cos A (eq. 3); None
+        where the swing is too small to tell (below 5 deg)."""
+        lo = np.array([e.a_n for e in minima])
+        hi = [b.a_n for b in self.bottom_passages if minima[0].t < b.t < minima[-1].t]
+        depth = self.config.g - float(np.mean(lo))
+        if not hi or depth < self.config.g * (1.0 - math.cos(math.radians(5.0))):
+            return None
+        return (float(np.mean(hi)) - self.config.g) / (2.0 * depth)
 
     def _turning_point(self, ext) -> None:
         tps = self.identifier.turning_points
@@ -279,9 +321,11 @@ class PaperMethod(Method):
             return
         amp = side * float(physics.turning_point_amplitude(ext.a_n, self.config.g))  # eq. 3
         tp = TurningPoint(ext.t, amp)
-        if offset:                  # a_t there less what the swing gives: the offset
-            self._offsets.append(float(ext.a_t) - float(physics.tangential_at_turn(
-                amp, c.radius, self._length_eq, c.g)))
+        if offset and self._last_turn_a_t is not None:
+            # two turning points on either side: g sin(A) (1 - r/L_eq) cancels in the mean
+            # of their a_t (eq. 3 with A and -A), the offset stays; no radius needed
+            self._offsets.append(0.5 * (float(ext.a_t) + self._last_turn_a_t))
+        self._last_turn_a_t = float(ext.a_t) if c.side_rule == "offset" and not held else None
         self.identifier.add(tp)
         self.predictor.turning_point(tp, self.identifier.moving_average())
 
