@@ -64,3 +64,40 @@ def test_cli_warns_of_a_radius_the_data_contradict(tmp_path, capsys):
     doc = json.loads(out.read_text())
     assert any("not the 0.3 m given" in w for w in doc["warnings"])
     assert doc["radius"]["data_estimate_m"] == pytest.approx(0.42, rel=0.005)
+
+
+def test_every_amplitude_under_strong_sensor_errors():
+    # gains 1.03/0.97, 3 deg misalignment, biases and drifts to 0.08 m/s^2: below about 10 deg
+    # they read as degrees, and the chain used to be cut there (44 of 65 amplitudes)
+    rec, truth = sim(duration=50.0, scale_t=0.03, scale_n=-0.03, misalignment_deg=3.0,
+                     bias_t=0.08, bias_n=-0.06, bias_drift_t=0.05, bias_drift_n=-0.05,
+                     viscous=0.05)
+    res = analyze(rec, radius=0.42)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.06
+    assert s["periods"]["found_fraction"] == 1.0
+    assert s["angle"]["rms_deg"] < 0.06
+    assert not res.warnings
+    sensor = res.details["sensor"]
+    assert sensor["gain_t"] == pytest.approx(1.03, abs=0.01)
+    assert sensor["gain_n"] == pytest.approx(0.97, abs=0.01)
+
+
+def test_a_part_without_amplitudes_is_reported():
+    import math
+
+    import numpy as np
+
+    from pendulum_id.methods.eomfit.method import unmeasured_warnings
+    t0 = np.arange(0.0, 40.0, 0.625)
+    amp = np.radians(20.0) * (-1.0) ** np.arange(len(t0))
+    assert unmeasured_warnings(t0, amp, 40.5, False, 1.25) == []
+    cut = unmeasured_warnings(t0[:30], amp[:30], 40.5, False, 1.25)
+    assert len(cut) == 1 and "the amplitudes end at 18.12 s at 20.0 deg" in cut[0]
+    assert unmeasured_warnings(t0[:30], amp[:30], 40.5, True, 1.25) == []   # it stopped
+    small = amp * math.radians(1.0) / abs(amp[0])
+    assert unmeasured_warnings(t0[:30], small[:30], 40.5, False, 1.25) == []  # faded
+    holes = unmeasured_warnings(np.r_[t0[:10], t0[20:]], np.r_[amp[:10], amp[20:]], 40.5,
+                                False, 1.25)
+    assert len(holes) == 1 and "from 5.62 s to 12.50 s" in holes[0]

@@ -50,6 +50,9 @@ RAW_AROUND_RELEASE = 0.05
 LAW_TOLERANCE = math.radians(0.005)
 #: At most this many rounds of identifying the damping law and fitting with it.
 LAW_ROUNDS = 4
+#: A chain trimmed where its last window still swings this much (rad) is carried on once the
+#: sensor model is fitted (:func:`extend_tail`).
+EXTEND_ABOVE = math.radians(1.0)
 #: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
 WINDOW = 0.75
 
@@ -282,8 +285,21 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             break
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
         state, rep = fit(state, samples, max_iter=6, fit_sensor=False)
+    n_chain = len(state.windows)
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30)
+    if len(state.windows) < n_chain and abs(state.windows.amp[-1]) > EXTEND_ABOVE:
+        # the swing was still large where the trim cut: the windows after it looked like
+        # noise only through a sensor model not yet fitted (biases and gains of a few
+        # percent read as degrees at 10 deg and less). With the sensor model known, the
+        # chain goes on from the last window by the motion, and the trim looks again.
+        state.sigma = residual_sigma(rep, samples, state)   # the noise, the sensor known
+        state = extend_tail(state, float(t[-1]), n_chain - len(state.windows))
+        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
+        state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
+        state, rep = mend_chain(state, rep, samples, release_t, None)
+        state = trim_tail(state, rep)
+        state, rep = fit(state, samples, max_iter=30)
     state.sigma = residual_sigma(rep, samples, state)
     inside = (float(t[0]), float(t[-1]))
     damping = None
@@ -412,6 +428,25 @@ def reseed_tail(state: FitState, t_end: float,
     hold[:k + 1] = w.hold_back[:k + 1]
     pad = np.zeros(n, np.int64)
     win = Windows(np.array(ts), np.array(amps), pad, pad, hold)   # ranges set by the caller
+    return replace(state, windows=win)
+
+
+def extend_tail(state: FitState, t_end: float, limit: int) -> FitState:
+    """The windows, followed by at most ``limit`` turning points the motion predicts from the
+    last one, up to ``t_end`` (ranges set by the caller)."""
+    w = state.windows
+    ts, amps = list(w.t0), list(w.amp)
+    for tn, an in follow_motion(state, ts[-1], amps[-1], limit):
+        if tn + 0.5 * (tn - ts[-1]) > t_end:
+            break
+        ts.append(tn)
+        amps.append(an)
+    n = len(ts) - len(w)
+    if n <= 0:
+        return state
+    pad = np.zeros(n, np.int64)
+    win = Windows(np.array(ts), np.array(amps), np.r_[w.start, pad], np.r_[w.stop, pad],
+                  np.r_[w.hold_back, np.zeros(n, bool)])
     return replace(state, windows=win)
 
 

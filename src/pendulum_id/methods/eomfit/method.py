@@ -329,8 +329,37 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         tangential_sign_source="physics", skipped_same_side=0,
         warnings=list(notes), details=details, extra_events=events)
     res.warnings += implausible(res, mean_a_n, config.g)
+    res.warnings += unmeasured_warnings(t0, amp, float(t[-1]) if len(t) else t_end,
+                                        stop is not None, period0)
     res.warnings += radius_warnings(details["radius"])
     return res
+
+
+#: The amplitudes end while the swing is still this large (rad) with this many periods of
+#: recording left and no stop: a part of the recording yields no amplitudes.
+UNMEASURED_AMPLITUDE = math.radians(2.0)
+UNMEASURED_PERIODS = 3.0
+
+
+def unmeasured_warnings(t0: np.ndarray, amp: np.ndarray, t_last: float, stopped: bool,
+                        period: float) -> list[str]:
+    """A warning where a part of the recording yields no amplitudes: runs of more than two
+    half periods between measured turning points, and an end of the amplitudes before the
+    end of the data while the swing was still large and did not stop."""
+    out = []
+    if not len(t0):
+        return out
+    holes = np.flatnonzero(np.diff(t0) > 1.5 * period)
+    if len(holes):
+        k = int(holes[0])
+        out.append(f"{len(holes)} stretch(es) of the swing yield no amplitudes (the first "
+                   f"from {t0[k]:.2f} s to {t0[k + 1]:.2f} s)")
+    left = t_last - float(t0[-1])
+    if not stopped and abs(amp[-1]) >= UNMEASURED_AMPLITUDE and left > UNMEASURED_PERIODS * period:
+        out.append(f"the amplitudes end at {t0[-1]:.2f} s at {math.degrees(abs(amp[-1])):.1f} "
+                   f"deg, {left:.1f} s before the end of the data: the swing after it is "
+                   "not measured")
+    return out
 
 
 #: A given radius is contradicted by the data when it is this many standard errors from the
