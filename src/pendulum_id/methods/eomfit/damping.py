@@ -7,8 +7,10 @@ the coefficients of the law,
 
 where G_x(A) is the loss per unit coefficient, computed by integrating the equation of motion
 (:mod:`motion`) through the half swing. Every combination of viscous (b), quadratic (c) and dry
-(mu) damping is fitted by non-negative least squares; the law with the lowest BIC is the one
-reported.
+(mu) damping is fitted by non-negative least squares, then by Gauss-Newton on the loss itself
+(:func:`half_swing_loss`): air drag at large angles takes degrees a half swing, where the loss
+is no longer linear in c, and the linear fit reads it as viscous + quadratic. The law with the
+lowest BIC is the one reported.
 """
 
 from __future__ import annotations
@@ -30,6 +32,41 @@ from pendulum_id.methods.eomfit.motion import (
 TERMS = ("viscous", "quadratic", "dry")
 #: Unit coefficients for the finite differences: small enough to stay linear.
 _UNIT = {"viscous": 1e-3, "quadratic": 1e-3, "dry": 1e-3}
+#: Gauss-Newton steps on the exact loss per candidate law (a fixed budget), and the relative
+#: change of the coefficients that ends them sooner.
+GN_STEPS = 6
+GN_TOL = 1e-5
+
+
+def _law(terms, coef) -> DampingLaw:
+    return DampingLaw(**{TERMS[i]: float(c) for i, c in zip(terms, coef)})
+
+
+def refine_law(a: np.ndarray, loss: np.ndarray, w: np.ndarray, w02: float, terms,
+               coef: np.ndarray) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """The coefficients of law ``terms`` fitted to the observed ``loss`` at amplitudes ``a``
+    (weights ``w``) through the exact loss per half swing, from ``coef``: (coefficients,
+    weighted residual sum of squares, Jacobian at the solution); None where a coefficient
+    leaves the positive (the smaller law, fitted on its own)."""
+    coef = np.array(coef, float)
+    sw = np.sqrt(w)
+    J = np.zeros((len(a), len(terms)))
+    for _ in range(GN_STEPS):
+        pred = half_swing_loss(a, w02, _law(terms, coef))
+        J = np.empty((len(a), len(terms)))
+        for j in range(len(terms)):
+            h = max(1e-4 * coef[j], 1e-7)
+            c2 = coef.copy()
+            c2[j] += h
+            J[:, j] = (half_swing_loss(a, w02, _law(terms, c2)) - pred) / h
+        step = np.linalg.lstsq(J * sw[:, None], (loss - pred) * sw, rcond=None)[0]
+        coef = coef + step
+        if np.any(coef <= 0):
+            return None
+        if np.all(np.abs(step) <= GN_TOL * np.abs(coef)):
+            break
+    pred = half_swing_loss(a, w02, _law(terms, coef))
+    return coef, float((w * (loss - pred) ** 2).sum()), J
 
 
 @dataclass
@@ -117,20 +154,24 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
                 coef, rnorm = nnls(Gs, loss * sw)
                 if np.any(coef <= 0):
                     continue            # a term at its bound is the smaller law, counted there
-                rss = rnorm ** 2
+                exact = refine_law(a[:-1][pair], loss, w, w02, terms, coef)
+                if exact is None:
+                    continue
+                coef, rss, J = exact
             name = "+".join(TERMS[i] for i in terms) or "none"
             bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
             if best is None or bic[name] < best[0]:
-                best = (bic[name], terms, coef, rss)
-    _, terms, coef, rss = best
+                best = (bic[name], terms, coef, rss, J if p else None)
+    _, terms, coef, rss, J = best
     kw = {TERMS[i]: float(c) for i, c in zip(terms, coef)}
     se_out = {}
     if terms:
-        Gs = G[:, terms] * sw[:, None]
+        Js = J * sw[:, None]
         dof = max(n - len(terms), 1)
-        cov = np.linalg.inv(Gs.T @ Gs) * rss / dof
+        cov = np.linalg.inv(Js.T @ Js) * rss / dof
         se_out = {TERMS[i]: float(math.sqrt(max(cov[j, j], 0.0))) for j, i in enumerate(terms)}
-    resid = loss - (G[:, terms] @ coef if terms else 0.0)
+    pred = half_swing_loss(a[:-1][pair], w02, DampingLaw(**kw))
+    resid = loss - pred
     return DampingFit(DampingLaw(**kw), tuple(TERMS[i] for i in terms), se_out, bic,
                       float(np.sqrt(np.mean(resid ** 2))))
 
