@@ -4,6 +4,7 @@ tolerances against the simulator's truth."""
 
 import dataclasses
 import json
+import math
 import re
 
 import pytest
@@ -101,3 +102,14 @@ def test_a_part_without_amplitudes_is_reported():
     holes = unmeasured_warnings(np.r_[t0[:10], t0[20:]], np.r_[amp[:10], amp[20:]], 40.5,
                                 False, 1.25)
     assert len(holes) == 1 and "from 5.62 s to 12.50 s" in holes[0]
+
+
+def test_dry_friction_stops_where_the_arm_sticks():
+    # dry friction alone: the last half swing creeps to the same side and sticks there; the
+    # stop is the end of that creep, not the turning point before it (0.6 s early)
+    rec, truth = sim(duration=36.0, viscous=0.0, dry=0.05, phi0_deg=10.0, seed=3)
+    assert truth.stop_t is not None and truth.stop_t < 33.0
+    res = analyze(rec, radius=0.42)
+    assert res.stop is not None
+    assert res.stop.t == pytest.approx(truth.stop_t, abs=0.05)
+    assert res.stop.angle == pytest.approx(truth.stop_angle, abs=math.radians(0.02))

@@ -172,9 +172,8 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     An arm that turns at less than twice the sticking angle theta_s = mu/omega0^2 (but beyond
     it) does not swing through the bottom again: it creeps to 2 theta_s - |A| on the same side
     and sticks there. During that creep its readings are nearly those of an arm at rest (a_t
-    about g theta_s either way), so the data can hardly tell the two apart. Here the swing
-    stops at the last turning point it reached through the bottom (the simulator's truth
-    counts such a creep in).
+    about g theta_s either way), so the data can hardly tell the two apart; the law tells
+    it, and the stop is where the creep ends, the arm's last turning point.
     """
     state = F.state
     w, S = state.windows, F.samples
@@ -217,10 +216,8 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
         cost = swing_cost[i, s_c] + rest
         c = int(np.argmin(cost))
         if cost[c] < best[0]:
-            e = c                           # a creep to the same side is no swing
-            while e > 0 and A[i, e] * A[i, e - 1] > 0:
-                e -= 1
-            best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
+            # where the arm sticks, a creep to the same side included: its end is the stop
+            best = (float(cost[c]), float(T[i, c]), float(A[i, c]))
         if not natural[i] and swing_cost[i, -1] < best[0]:
             best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
     return best[1], best[2]
