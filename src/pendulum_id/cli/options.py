@@ -68,8 +68,10 @@ def add_analysis_options(p: argparse.ArgumentParser) -> None:
     """The analysis settings (every command that analyses)."""
     g = p.add_argument_group("analysis")
     g.add_argument("--radius", type=float, metavar="M",
-                   help="distance of the sensor from the pivot (m); needed for the angular "
-                        "velocity at the bottom (eq. 2) and to derive the a_t polarity")
+                   help="distance of the sensor from the pivot (m); the improved method "
+                        "estimates it from specific-force data (and warns when the one given "
+                        "disagrees); the paper's method and gravity-free data need it for the "
+                        "angular velocity at the bottom (eq. 2) and to derive the a_t polarity")
     g.add_argument("--method", choices=METHODS,
                    help="identification method: improved (default; the equation-of-motion fit "
                         "for accelerometers with gravity, the free-swing analysis for "
