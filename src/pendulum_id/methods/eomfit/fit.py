@@ -50,6 +50,8 @@ N_GLOBAL = len(GLOBALS)
 #: wide enough for any real mount, but they keep degenerate directions finite.
 PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
             "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
+#: Accumulations a fit may spend per iteration, on average (:func:`fit`).
+EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
 GROUP = 1000                  # windows integrated together (bounds the grids' memory)
 
@@ -526,7 +528,12 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     cost = _cost_of(state, acc)
     converged = False
     it = 0
+    # bounded work: at most EVALS_PER_ITER accumulations per iteration on average (a step
+    # refused raises the damping and costs one more); past that the fit stops, unconverged
+    budget = EVALS_PER_ITER * max_iter
     for it in range(1, max_iter + 1):
+        if budget <= 0:
+            break
         c0, U, C, gl, V, gg, _, wcost = acc
         c_rest, rest = _rest_terms(state)
         theta = state.global_vector()
@@ -557,6 +564,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 lam *= 10
                 continue
             acc_new = _accumulate(trial, samples)
+            budget -= 1
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:

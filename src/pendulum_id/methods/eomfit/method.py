@@ -127,14 +127,21 @@ class EomFitMethod(Method):
         return self._result
 
 
+#: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
+COARSE_RATE = 50.0
+
+
 def coarse_config(config: AnalysisConfig) -> AnalysisConfig:
     """The paper's method as the coarse pass: the same settings, but smoothed harder so a noisy
-    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz), and the side
-    of each turning point told from a_t less its offset (``side_rule="offset"``)."""
+    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz), decimated to
+    about COARSE_RATE whatever the sample rate (the paper's 10 leaves 7.7 Hz of a 77 Hz
+    logger, a few samples a period of a short pendulum), and the side of each turning point
+    told from a_t less its offset (``side_rule="offset"``)."""
     r = 0.022
     q = r * (2.0 * math.pi * 8.0 / config.sample_rate) ** 2
+    decimation = max(1, int(round(config.sample_rate / COARSE_RATE)))
     return replace(config, method="paper", kalman=KalmanConfig(q_t=q, q_n=q, r_t=r, r_n=r),
-                   side_rule="offset")
+                   side_rule="offset", decimation=decimation)
 
 
 def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,

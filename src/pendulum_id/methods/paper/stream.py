@@ -237,6 +237,8 @@ class PaperMethod(Method):
         if len(m) < 2 or (len(m) < SIGN_MINIMA and not final):
             return
         weak = True
+        half = None
+        from_release = False        # the polarity read from the release, its offset out
         offset_rule = c.side_rule == "offset"
         if c.radius is not None or offset_rule:
             span = len(m) - 1 if len(m) < SIGN_MINIMA else SIGN_MINIMA - 1
@@ -253,15 +255,21 @@ class PaperMethod(Method):
                 k = self._polarity_from_release(m, half)
                 if k is not None:
                     ratio = 1.0 - k / c.g
+                    from_release = True
             elif offset_rule and ratio is None:
                 ratio = self._radius_ratio(m)
             if ratio is not None:
                 self.sign = physics.tangential_sign(ratio, 1.0)
                 self.sign_source = "physics"
                 weak = abs(1.0 - ratio) < 0.05
-        if weak and self.release is not None and m[0].a_t != 0.0:
+        # the first minimum of the swing, not the release itself seen through the filter
+        first = next((e for e in m if e.t - self.release.t >= 0.5 * half), m[0]) \
+            if self.release is not None and half is not None else m[0]
+        if weak and from_release:
+            pass                    # the best the data tell: a_t less its offset
+        elif weak and self.release is not None and first.a_t != 0.0:
             side0 = -1.0 if self.release.static_angle > 0 else 1.0
-            self.sign = int(side0 * math.copysign(1.0, m[0].a_t))
+            self.sign = int(side0 * math.copysign(1.0, first.a_t))
             self.sign_source = "release"
         elif self.sign is None:
             self.sign = -1
@@ -314,6 +322,10 @@ class PaperMethod(Method):
             side = -1.0 if self.release.static_angle > 0 else 1.0   # away from the held arm
         elif offset and self._offsets:
             side = 1.0 if self.sign * (ext.a_t - float(np.median(self._offsets))) >= 0 else -1.0
+        elif offset and tps:
+            # no offset known yet (it comes from two turning points): the other side; a
+            # misaligned mount's offset of a_t can outweigh the swing's g sin(A) (1 - r/L_eq)
+            side = -1.0 if tps[-1].angle > 0 else 1.0
         else:
             side = 1.0 if self.sign * ext.a_t >= 0 else -1.0
         if tps and (tps[-1].angle > 0) == (side > 0):
