@@ -168,7 +168,7 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
     if terms:
         Js = J * sw[:, None]
         dof = max(n - len(terms), 1)
-        cov = np.linalg.inv(Js.T @ Js) * rss / dof
+        cov = np.linalg.pinv(Js.T @ Js) * rss / dof
         se_out = {TERMS[i]: float(math.sqrt(max(cov[j, j], 0.0))) for j, i in enumerate(terms)}
     pred = half_swing_loss(a[:-1][pair], w02, DampingLaw(**kw))
     resid = loss - pred

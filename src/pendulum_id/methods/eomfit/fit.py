@@ -508,6 +508,16 @@ def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
                    radius=float(theta[-1]), rests=rests)
 
 
+def _inv(a: np.ndarray) -> np.ndarray:
+    """The inverse of a matrix (or a stack of them); the pseudo-inverse where one is singular
+    (a direction the data do not hold at all: no crash, but no variance for it either, so the
+    standard errors there understate)."""
+    try:
+        return np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(a)
+
+
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
         fit_w02: bool = True, tol: float = 1e-7) -> tuple[FitState, FitReport]:
     """Levenberg-Marquardt over the windows' A_k, t_k and the globals.
@@ -546,7 +556,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         improved = False
         for _ in range(8):
             Ud = U + lam * np.einsum("kii->ki", U)[..., None] * np.eye(2) + 1e-12 * np.eye(2)
-            Ui = np.linalg.inv(Ud)
+            Ui = _inv(Ud)
             S = V + lam * np.diag(np.diag(V)) - np.einsum("kia,kij,kjb->ab", C, Ui, C)
             rhs = gg - np.einsum("kia,kij,kj->a", C, Ui, gl)
             for (u, c, gr, v, g2) in rest:
@@ -556,7 +566,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             dG = np.zeros(N_GLOBAL)
             if free.any():
                 Sf = S[np.ix_(free, free)]
-                dG[free] = np.linalg.solve(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free])
+                dG[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free],
+                                           rcond=None)[0]
             dL = np.einsum("kij,kj->ki", Ui, gl - np.einsum("kia,a->ki", C, dG))
             drest = [(gr - c @ dG) / (u * (1 + lam) + 1e-12) for (u, c, gr, v, g2) in rest]
             trial = _apply_step(state, dL[:, 0], dL[:, 1], dG, drest)
@@ -587,13 +598,13 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     V = V + np.diag(P)
     for (u, c, gr, v, g2) in rest:
         V = V + v
-    Ui = np.linalg.inv(U + 1e-12 * np.eye(2))
+    Ui = _inv(U + 1e-12 * np.eye(2))
     S = V - np.einsum("kia,kij,kjb->ab", C, Ui, C)
     for (u, c, gr, v, g2) in rest:
         S = S - np.outer(c, c) / (u + 1e-12)
     cov_g = np.zeros((N_GLOBAL, N_GLOBAL))
     if free.any():
-        cov_g[np.ix_(free, free)] = np.linalg.inv(S[np.ix_(free, free)])
+        cov_g[np.ix_(free, free)] = _inv(S[np.ix_(free, free)])
     # local covariance including the globals' uncertainty
     UiC = np.einsum("kij,kjb->kib", Ui, C)
     cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)
