@@ -91,6 +91,9 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
 #: Prior width of a radius the user gave, relative (a tape measure's 4 mm on 0.42 m): where the
 #: data tell r better they decide, and a given radius they contradict is reported.
 RADIUS_PRIOR = 0.01
+#: The first estimate (the extremes of a_n, good to a few percent under gain errors) this far
+#: from a given radius, relatively, releases the radius from the given one.
+RADIUS_SEED_OFF = 0.1
 #: Prior width of the radius where none is given, relative to the first estimate: the data
 #: alone decide.
 RADIUS_PRIOR_FREE = 0.3
@@ -272,8 +275,13 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         raise NoSwingError("the swing is too small to tell the sensor's distance from the "
                            "pivot: give --radius M")
     r_seed = r0 if r0 is not None else radius
-    prior = (radius, RADIUS_PRIOR * radius) if radius is not None \
-        else (r_seed, RADIUS_PRIOR_FREE * r_seed)
+    # a radius given is the prior's centre, unless the extremes of a_n already put the sensor
+    # far from it (more than RADIUS_SEED_OFF): then the data alone decide (a prior 1 % wide
+    # at a radius 30 % off would pull the estimate by percents), and the result says so
+    if radius is not None and (r0 is None or abs(r0 - radius) <= RADIUS_SEED_OFF * radius):
+        prior = (radius, RADIUS_PRIOR * radius)
+    else:
+        prior = (r_seed, RADIUS_PRIOR_FREE * r_seed)
     state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, r_seed,
                      g, rests, sigma, radius_prior=prior)
     state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
