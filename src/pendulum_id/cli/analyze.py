@@ -53,8 +53,8 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
             print(format_summary(result))
         else:
             print(format_tables(result))
-    for w in result.warnings:           # what the data contradict, also where a script looks
-        print(f"pendulum-id: warning: {w}", file=sys.stderr)
+        for w in result.warnings:       # what the data contradict, also where a script looks
+            print(f"pendulum-id: warning: {w}", file=sys.stderr)
     return result
 
 

@@ -32,6 +32,7 @@ from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
     data_end,
     fit_recording,
+    long_gaps,
     model_release,
     predict_next,
     propagate,
@@ -336,8 +337,9 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         tangential_sign_source="physics", skipped_same_side=0,
         warnings=list(notes), details=details, extra_events=events)
     res.warnings += implausible(res, mean_a_n, config.g)
-    res.warnings += unmeasured_warnings(t0, amp, float(t[-1]) if len(t) else t_end,
-                                        stop is not None, period0)
+    gaps = long_gaps(F.samples.t, period0, 1.0)
+    res.warnings += unmeasured_warnings(t0, amp, data_end(F, float(t0[-1])) if len(t0)
+                                        else t_end, stop is not None, period0, gaps)
     res.warnings += radius_warnings(details["radius"])
     return res
 
@@ -349,14 +351,16 @@ UNMEASURED_PERIODS = 3.0
 
 
 def unmeasured_warnings(t0: np.ndarray, amp: np.ndarray, t_last: float, stopped: bool,
-                        period: float) -> list[str]:
+                        period: float, gaps: Sequence[tuple[float, float]] = ()) -> list[str]:
     """A warning where a part of the recording yields no amplitudes: runs of more than two
-    half periods between measured turning points, and an end of the amplitudes before the
-    end of the data while the swing was still large and did not stop."""
+    half periods between measured turning points (but for ``gaps`` in the data, (start,
+    end) each), and an end of the amplitudes before the end of the data ``t_last`` while
+    the swing was still large and did not stop."""
     out = []
     if not len(t0):
         return out
-    holes = np.flatnonzero(np.diff(t0) > 1.5 * period)
+    holes = [k for k in np.flatnonzero(np.diff(t0) > 1.5 * period)
+             if not any(s < t0[k + 1] and e > t0[k] for s, e in gaps)]
     if len(holes):
         k = int(holes[0])
         out.append(f"{len(holes)} stretch(es) of the swing yield no amplitudes (the first "
