@@ -68,6 +68,9 @@ class ImprovedFit:
     t_last: float
     release_t: float | None
     damping: DampingFit | None = None
+    #: The radius the fit estimated, its standard error and the prior it had (before a
+    #: radius the data agree with is held at the one given).
+    radius_fit: tuple[float, float, tuple[float, float] | None] | None = None
 
 
 def coarse_omega0(coarse) -> float:
@@ -340,7 +343,18 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             state, rep = mend_chain(state, rep, samples, release_t, window)
     else:
         state, rep = mend_chain(state, rep, samples, release_t, None)
-    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
+    # the radius as the data tell it (with the prior it had), before it may be held
+    radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
+    if radius is not None and state.radius_prior is not None \
+            and state.radius_prior[0] == radius \
+            and abs(state.radius - radius) <= max(4.0 * radius_fit[1], 0.02 * radius):
+        # the data agree with the radius given: it is held there. Free, r moves along the
+        # weakest direction of the fit with the a_n gain and offset and the scale of the
+        # amplitudes (a change of 0.04 % in r shifted a 40 deg release by 0.1 deg)
+        state = replace(state, radius=radius, radius_prior=None)
+        state, rep = fit(state, samples, max_iter=10)
+    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping,
+                       radius_fit)
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,

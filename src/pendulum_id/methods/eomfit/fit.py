@@ -398,8 +398,13 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         yw_t, yw_n = preds[2][:2]
         s = sensor.s(samples.t[idx])
         Jl = np.empty(idx.shape + (2, 2))
-        Jl[..., 0, 0] = (ya_t - y_t) / eps_a
-        Jl[..., 1, 0] = (ya_n - y_n) / eps_a
+        # a step of phi'' (the release, dry friction) that the difference moves across a
+        # sample makes the quotient ~ step/eps_a: no derivative, and it would claim an
+        # amplitude known to 1e-6 deg. A smooth swing's d y/dA is at most a few times
+        # g + r omega0^2 (eq. 2-3 differentiated): the quotient is held to ten times that
+        bound = 10.0 * (state.g + state.radius * w02) * float(np.abs(m).max())
+        Jl[..., 0, 0] = np.clip((ya_t - y_t) / eps_a, -bound, bound)
+        Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
         Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
         Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
         Jg = np.zeros(idx.shape + (2, N_GLOBAL))

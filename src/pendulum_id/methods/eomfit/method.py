@@ -288,8 +288,9 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
                                     for a in amps_grid],
         },
         "damping": (F.damping.to_dict() if F.damping else None),
-        "radius": radius_figures(config.radius, float(state.radius), float(se_g["r"]),
-                                 state.radius_prior),
+        "radius": dict(radius_figures(config.radius, *F.radius_fit), used_m=float(state.radius))
+        if F.radius_fit else radius_figures(config.radius, float(state.radius),
+                                            float(se_g["r"]), state.radius_prior),
         "delta_at_amplitude": [{"amplitude_deg": math.degrees(a), "delta_per_s": float(d)}
                                for a, d in zip(amps_grid,
                                                delta_at(amps_grid, state.w02, state.law))],

@@ -36,6 +36,11 @@ from pendulum_id.methods.eomfit.motion import (
 )
 
 
+#: A last creep to the same side shorter than this (rad) is not told from sticking at the turn
+#: before it (about what the last fitted amplitudes resolve).
+CREEP_VISIBLE = math.radians(0.05)
+
+
 def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
     """The last window with a swing in it, and the stop (time, angle) if the swing stopped.
 
@@ -173,7 +178,9 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     it) does not swing through the bottom again: it creeps to 2 theta_s - |A| on the same side
     and sticks there. During that creep its readings are nearly those of an arm at rest (a_t
     about g theta_s either way), so the data can hardly tell the two apart; the law tells
-    it, and the stop is where the creep ends, the arm's last turning point.
+    it, and the stop is where the creep ends, the arm's last turning point, unless the creep
+    is shorter than CREEP_VISIBLE (a turn just past the sticking angle in the model may be
+    one just inside it in truth).
     """
     state = F.state
     w, S = state.windows, F.samples
@@ -216,8 +223,14 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
         cost = swing_cost[i, s_c] + rest
         c = int(np.argmin(cost))
         if cost[c] < best[0]:
-            # where the arm sticks, a creep to the same side included: its end is the stop
-            best = (float(cost[c]), float(T[i, c]), float(A[i, c]))
+            # where the arm sticks, a creep to the same side included: its end is the stop;
+            # but a creep shorter than CREEP_VISIBLE is the law's guess, not the data's (a
+            # turn a little inside the sticking angle sticks there)
+            e = c
+            if c > 0 and A[i, c] * A[i, c - 1] > 0 \
+                    and abs(A[i, c - 1]) - abs(A[i, c]) < CREEP_VISIBLE:
+                e = c - 1
+            best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
         if not natural[i] and swing_cost[i, -1] < best[0]:
             best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
     return best[1], best[2]
@@ -266,4 +279,5 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
     new, rep = fit(new, F.samples, max_iter=15)
     rep.se_local = rep.se_local * noise_scale
     rep.se_global = rep.se_global * noise_scale
-    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping)
+    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping,
+                       F.radius_fit)
