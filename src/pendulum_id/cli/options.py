@@ -71,8 +71,10 @@ def add_analysis_options(p: argparse.ArgumentParser) -> None:
     """The analysis settings (every command that analyses)."""
     g = p.add_argument_group("analysis")
     g.add_argument("--radius", type=float, metavar="M",
-                   help="distance of the sensor from the pivot (m); needed for the angular "
-                        "velocity at the bottom (eq. 2) and to derive the a_t polarity")
+                   help="distance of the sensor from the pivot (m); the improved method "
+                        "estimates it from specific-force data (and warns when the one given "
+                        "disagrees); the paper's method and gravity-free data need it for the "
+                        "angular velocity at the bottom (eq. 2) and to derive the a_t polarity")
     g.add_argument("--method", choices=METHODS,
                    help="identification method: improved (default; the equation-of-motion fit "
                         "for accelerometers with gravity, the free-swing analysis for "
@@ -186,10 +188,6 @@ def make_method(rec: Recording, args: argparse.Namespace, name: str,
     config = analysis_config(args, rec.sample_rate)
     if method is not None:
         config = dataclasses.replace(config, method=method)
-    kind = api.recording_kind(rec)
-    if kind == "specific_force" and config.method == "improved" and config.radius is None:
-        raise ParameterError(f"{name}: the improved method needs the sensor's distance from "
-                             "the pivot: give --radius M (or use --method paper)")
     return api.method_for(rec, config, given_options(args))
 
 

@@ -15,7 +15,7 @@ Steps (each in the module named):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -59,6 +59,9 @@ STAGES = {"first": (0.0, 0.02), "second": (0.02, 0.03), "repair": (0.03, 0.06),
           "full": (0.06, 0.1), "law": (0.1, 1.0)}
 #: The share of the law's span each of its rounds reports as.
 LAW_ROUND_SHARES = (0.45, 0.4, 0.1, 0.05)
+#: A chain trimmed where its last window still swings this much (rad) is carried on once the
+#: sensor model is fitted (:func:`extend_tail`).
+EXTEND_ABOVE = math.radians(1.0)
 #: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
 WINDOW = 0.75
 
@@ -74,6 +77,9 @@ class ImprovedFit:
     t_last: float
     release_t: float | None
     damping: DampingFit | None = None
+    #: The radius the fit estimated, its standard error and the prior it had (before a
+    #: radius the data agree with is held at the one given).
+    radius_fit: tuple[float, float, tuple[float, float] | None] | None = None
 
 
 def coarse_omega0(coarse) -> float:
@@ -92,6 +98,51 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
         return 0.0
     t, la = np.array(sel).T
     return min(float(np.polyfit(t, la, 1)[0]), 0.0)
+
+
+#: Prior width of a radius the user gave, relative (a tape measure's 4 mm on 0.42 m): where the
+#: data tell r better they decide, and a given radius they contradict is reported.
+RADIUS_PRIOR = 0.01
+#: The first estimate (the extremes of a_n, good to a few percent under gain errors) this far
+#: from a given radius, relatively, releases the radius from the given one.
+RADIUS_SEED_OFF = 0.1
+#: Prior width of the radius where none is given, relative to the first estimate: the data
+#: alone decide.
+RADIUS_PRIOR_FREE = 0.3
+
+
+def radius_from_extremes(tps, bottoms, omega0: float, g: float = physics.STANDARD_GRAVITY,
+                         min_amplitude: float = math.radians(3.0)) -> float | None:
+    """The sensor's radius r (m) from the extremes of a_n, or None where they do not tell it.
+
+    Between two turning points of amplitudes A1, A2 (a_n = g cos A there, eq. 3) the arm
+    passes the bottom with phi'^2 = 2 omega0^2 (1 - cos A) (energy), so a_n there is
+    g + 2 (r/L_eq) g (1 - cos A) (eq. 2): a line through the pairs, x = g (1 - cos A) (A from
+    the mean cosine of the two), y = a_n - g at the bottom, has the slope 2 r/L_eq whatever the
+    bias of a_n (its intercept takes that). ``tps`` and ``bottoms`` are the coarse pass's
+    turning points and bottom passages; L_eq = g/omega0^2.
+    """
+    ct = np.array([tp.t for tp in tps])
+    ca = np.abs(np.array([tp.angle for tp in tps]))
+    xs, ys = [], []
+    for b in bottoms:
+        j = int(np.searchsorted(ct, b.t))
+        if j < 1 or j >= len(ct):
+            continue
+        c = 0.5 * (math.cos(ca[j - 1]) + math.cos(ca[j]))
+        if min(ca[j - 1], ca[j]) < min_amplitude:
+            continue
+        xs.append(g * (1.0 - c))
+        ys.append(b.a_n - g)
+    if len(xs) < 4:
+        return None
+    x, y = np.array(xs), np.array(ys)
+    if np.ptp(x) > 0.2 * np.max(x):        # amplitudes decay enough to tell the intercept
+        slope = float(np.polyfit(x, y, 1)[0])
+    else:                                   # one amplitude: through the origin
+        slope = float((x @ y) / (x @ x))
+    r = 0.5 * slope * g / omega0 ** 2
+    return r if math.isfinite(r) and r > 0 else None
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -190,13 +241,15 @@ def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: flo
 
 
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
-                  radius: float, coarse, g: float = physics.STANDARD_GRAVITY,
+                  radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
                   law: DampingLaw | None = None,
                   progress: Progress | None = None) -> ImprovedFit:
     """Run steps 2-4 on cleaned samples, given the coarse (paper) result.
 
-    ``progress(done, total)``, if given, follows the fits (each stage a fixed share, from the
-    time the stages take on long recordings).
+    The radius is estimated with the sensor model, from :func:`radius_from_extremes` on;
+    ``radius`` (the user's, or None) is its prior's centre, RADIUS_PRIOR wide (without one,
+    the first estimate, RADIUS_PRIOR_FREE wide). ``progress(done, total)``, if given, follows
+    the fits (each stage a fixed share, from the time the stages take on long recordings).
     """
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
@@ -231,8 +284,20 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
     law_given = law
     law = law or DampingLaw(viscous=-delta)
-    state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, radius,
-                     g, rests, sigma)
+    r0 = radius_from_extremes(coarse.turning_points, coarse.bottom_passages, omega0, g)
+    if r0 is None and radius is None:
+        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
+                           "pivot: give --radius M")
+    r_seed = r0 if r0 is not None else radius
+    # a radius given is the prior's centre, unless the extremes of a_n already put the sensor
+    # far from it (more than RADIUS_SEED_OFF): then the data alone decide (a prior 1 % wide
+    # at a radius 30 % off would pull the estimate by percents), and the result says so
+    if radius is not None and (r0 is None or abs(r0 - radius) <= RADIUS_SEED_OFF * radius):
+        prior = (radius, RADIUS_PRIOR * radius)
+    else:
+        prior = (r_seed, RADIUS_PRIOR_FREE * r_seed)
+    state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, r_seed,
+                     g, rests, sigma, radius_prior=prior)
     state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
                      progress=span(progress, *STAGES["first"]))
     state.sigma = residual_sigma(rep, samples, state)
@@ -247,8 +312,21 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state, rep = fit(state, samples, max_iter=6, fit_sensor=False,
                          progress=span(progress, lo + (hi - lo) * i / 4,
                                        lo + (hi - lo) * (i + 1) / 4))
+    n_chain = len(state.windows)
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30, progress=span(progress, *STAGES["full"]))
+    if len(state.windows) < n_chain and abs(state.windows.amp[-1]) > EXTEND_ABOVE:
+        # the swing was still large where the trim cut: the windows after it looked like
+        # noise only through a sensor model not yet fitted (biases and gains of a few
+        # percent read as degrees at 10 deg and less). With the sensor model known, the
+        # chain goes on from the last window by the motion, and the trim looks again.
+        state.sigma = residual_sigma(rep, samples, state)   # the noise, the sensor known
+        state = extend_tail(state, float(t[-1]), n_chain - len(state.windows))
+        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
+        state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
+        state, rep = mend_chain(state, rep, samples, release_t, None)
+        state = trim_tail(state, rep)
+        state, rep = fit(state, samples, max_iter=30)
     state.sigma = residual_sigma(rep, samples, state)
     inside = (float(t[0]), float(t[-1]))
     damping = None
@@ -287,8 +365,19 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     else:
         state, rep = mend_chain(state, rep, samples, release_t, None,
                                 progress=span(progress, STAGES["law"][0], 1.0))
+    # the radius as the data tell it (with the prior it had), before it may be held
+    radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
+    if radius is not None and state.radius_prior is not None \
+            and state.radius_prior[0] == radius \
+            and abs(state.radius - radius) <= max(4.0 * radius_fit[1], 0.02 * radius):
+        # the data agree with the radius given: it is held there. Free, r moves along the
+        # weakest direction of the fit with the a_n gain and offset and the scale of the
+        # amplitudes (a change of 0.04 % in r shifted a 40 deg release by 0.1 deg)
+        state = replace(state, radius=radius, radius_prior=None)
+        state, rep = fit(state, samples, max_iter=10)
     report(progress, 1.0)
-    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping)
+    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping,
+                       radius_fit)
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
@@ -352,8 +441,7 @@ def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
     w = state.windows
     win = Windows(w.t0[:n], w.amp[:n], w.start[:n], w.stop[:n], w.hold_back[:n])
     rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
-    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma)
+    return replace(state, windows=win)
 
 
 def reseed_tail(state: FitState, t_end: float,
@@ -389,8 +477,26 @@ def reseed_tail(state: FitState, t_end: float,
     hold[:k + 1] = w.hold_back[:k + 1]
     pad = np.zeros(n, np.int64)
     win = Windows(np.array(ts), np.array(amps), pad, pad, hold)   # ranges set by the caller
-    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma)
+    return replace(state, windows=win)
+
+
+def extend_tail(state: FitState, t_end: float, limit: int) -> FitState:
+    """The windows, followed by at most ``limit`` turning points the motion predicts from the
+    last one, up to ``t_end`` (ranges set by the caller)."""
+    w = state.windows
+    ts, amps = list(w.t0), list(w.amp)
+    for tn, an in follow_motion(state, ts[-1], amps[-1], limit):
+        if tn + 0.5 * (tn - ts[-1]) > t_end:
+            break
+        ts.append(tn)
+        amps.append(an)
+    n = len(ts) - len(w)
+    if n <= 0:
+        return state
+    pad = np.zeros(n, np.int64)
+    win = Windows(np.array(ts), np.array(amps), np.r_[w.start, pad], np.r_[w.stop, pad],
+                  np.r_[w.hold_back, np.zeros(n, bool)])
+    return replace(state, windows=win)
 
 
 def within_data(state: FitState, t_first: float, t_last: float,
@@ -452,8 +558,7 @@ def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState
     pad = np.zeros(n, np.int64)
     win = Windows(np.r_[w.t0, ts[1:]], np.r_[w.amp, amps[1:]], np.r_[w.start, pad],
                   np.r_[w.stop, pad], np.r_[w.hold_back, np.zeros(n, bool)])
-    return FitState(win, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma)
+    return replace(state, windows=win)
 
 
 def follow_motion(state: FitState, t: float, amp: float, limit: int):
@@ -499,5 +604,4 @@ def repair_chain(state: FitState, rep: FitReport) -> tuple[FitState, int]:
             tn, an = predict_next(state, t0[k:k + 1], amp[k:k + 1])
             t_next[k], a_next[k] = tn[0], an[0]
     new = Windows(t0, amp, win.start, win.stop, win.hold_back)
-    return FitState(new, state.w02, state.sensor, state.law, state.radius, state.g,
-                    state.rests, state.sigma), n_bad
+    return replace(state, windows=new), n_bad

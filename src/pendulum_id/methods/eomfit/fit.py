@@ -9,7 +9,9 @@ model shared by the whole recording::
     y = M [f_t, f_n] + b + d * s(t)        M: gains and cross-talk (misalignment),
                                            b: offsets, d: their linear drift
 
-Unknowns: A_k and t_k of every window (local) and omega0^2, M, b, d (global). A Gauss-Newton
+Unknowns: A_k and t_k of every window (local) and omega0^2, M, b, d and the sensor's radius r
+(global; r is seen in a_n, where r phi'^2 grows against g cos(phi) with the amplitude, see
+docs/design.md §3). A Gauss-Newton
 (Levenberg-Marquardt) step solves the normal equations by the Schur complement over the local
 blocks, so a recording of thousands of windows costs little more than its samples. The damping
 law is held fixed here; :mod:`damping` identifies it from the amplitudes. Under strong dry
@@ -43,12 +45,14 @@ from pendulum_id.methods.eomfit.motion import (
 )
 
 #: Global parameters, in this order.
-GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n")
+GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n", "r")
 N_GLOBAL = len(GLOBALS)
 #: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
 #: wide enough for any real mount, but they keep degenerate directions finite.
 PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
             "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
+#: Accumulations a fit may spend per iteration, on average (:func:`fit`).
+EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
 GROUP = 1000                  # windows integrated together (bounds the grids' memory)
 
@@ -168,10 +172,12 @@ class FitState:
     g: float = STANDARD_GRAVITY
     rests: list[RestBlock] = field(default_factory=list)
     sigma: np.ndarray = field(default_factory=lambda: np.array([0.05, 0.05]))
+    #: Prior on the radius: (centre, standard deviation) in m; None holds r where it is.
+    radius_prior: tuple[float, float] | None = None
 
     def global_vector(self) -> np.ndarray:
-        """omega0^2 and the sensor model as one vector."""
-        return np.concatenate([[self.w02], self.sensor.vector()])
+        """omega0^2, the sensor model and the radius as one vector."""
+        return np.concatenate([[self.w02], self.sensor.vector(), [self.radius]])
 
 
 @dataclass
@@ -324,7 +330,10 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
             f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
                                           state.g)
         y_t, y_n = sensor.apply(f_t, f_n, t)
-        res.append((y_t, y_n, f_t, f_n, df_t, df_n))
+        # the measurement equations are linear in r: d f/d r = (f - g (sin phi, cos phi))/r
+        dr_t = (f_t - state.g * np.sin(phi)) / state.radius
+        dr_n = (f_n - state.g * np.cos(phi)) / state.radius
+        res.append((y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n))
     return res, swings
 
 
@@ -373,7 +382,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
-        y_t, y_n, f_t, f_n, df_t, df_n = preds[0]
+        y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n = preds[0]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
         rr = (w * r * r)
@@ -390,8 +399,13 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         yw_t, yw_n = preds[2][:2]
         s = sensor.s(samples.t[idx])
         Jl = np.empty(idx.shape + (2, 2))
-        Jl[..., 0, 0] = (ya_t - y_t) / eps_a
-        Jl[..., 1, 0] = (ya_n - y_n) / eps_a
+        # a step of phi'' (the release, dry friction) that the difference moves across a
+        # sample makes the quotient ~ step/eps_a: no derivative, and it would claim an
+        # amplitude known to 1e-6 deg. A smooth swing's d y/dA is at most a few times
+        # g + r omega0^2 (eq. 2-3 differentiated): the quotient is held to ten times that
+        bound = 10.0 * (state.g + state.radius * w02) * float(np.abs(m).max())
+        Jl[..., 0, 0] = np.clip((ya_t - y_t) / eps_a, -bound, bound)
+        Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
         Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
         Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
         Jg = np.zeros(idx.shape + (2, N_GLOBAL))
@@ -403,6 +417,8 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         Jg[..., 1, 6] = 1.0
         Jg[..., 0, 7] = s
         Jg[..., 1, 8] = s
+        Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
+        Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
         # the sums over samples and channels as matrix products: (k, m*2, .) per window
         k_ = len(sel)
         wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
@@ -446,10 +462,13 @@ def _rest_terms(state: FitState):
 def _prior(state: FitState, theta: np.ndarray):
     """Diagonal prior precision and the prior's pull on the globals."""
     P = np.zeros(N_GLOBAL)
-    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, state.radius])
     for i, name in enumerate(GLOBALS):
         if name in PRIOR_SD:
             P[i] = 1.0 / PRIOR_SD[name] ** 2
+    if state.radius_prior is not None:
+        ideal[-1] = state.radius_prior[0]
+        P[-1] = 1.0 / state.radius_prior[1] ** 2
     return P, -P * (theta - ideal), float((P * (theta - ideal) ** 2).sum())
 
 
@@ -491,8 +510,18 @@ def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
     sensor = SensorModel.from_vector(theta[1:], state.sensor.t_mid, state.sensor.t_half)
     rests = [RestBlock(rb.t, rb.y_t, rb.y_n, rb.count, rb.angle + da)
              for rb, da in zip(state.rests, drest)]
-    return FitState(new_win, float(theta[0]), sensor, state.law, state.radius, state.g,
-                    rests, state.sigma)
+    return replace(state, windows=new_win, w02=float(theta[0]), sensor=sensor,
+                   radius=float(theta[-1]), rests=rests)
+
+
+def _inv(a: np.ndarray) -> np.ndarray:
+    """The inverse of a matrix (or a stack of them); the pseudo-inverse where one is singular
+    (a direction the data do not hold at all: no crash, but no variance for it either, so the
+    standard errors there understate)."""
+    try:
+        return np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(a)
 
 
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
@@ -503,7 +532,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     Parameters
     ----------
     fit_sensor, fit_w02 : bool
-        Whether the sensor model and omega0^2 are estimated (else held where they are).
+        Whether the sensor model and omega0^2 are estimated (else held where they are). The
+        radius is estimated with the sensor model when ``state.radius_prior`` is set.
     progress : callable, optional
         ``progress(iteration, max_iter)`` after each iteration (and ``(1, 1)`` at the end).
     """
@@ -511,12 +541,18 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
     free[1:] = fit_sensor
+    free[-1] = fit_sensor and state.radius_prior is not None
     # every accumulation brings its normal equations: an accepted trial's serve the next step
     acc = _accumulate(state, samples)
     cost = _cost_of(state, acc)
     converged = False
     it = 0
+    # bounded work: at most EVALS_PER_ITER accumulations per iteration on average (a step
+    # refused raises the damping and costs one more); past that the fit stops, unconverged
+    budget = EVALS_PER_ITER * max_iter
     for it in range(1, max_iter + 1):
+        if budget <= 0:
+            break
         c0, U, C, gl, V, gg, _, wcost = acc
         c_rest, rest = _rest_terms(state)
         theta = state.global_vector()
@@ -529,7 +565,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         improved = False
         for trial_no in range(8):
             Ud = U + lam * np.einsum("kii->ki", U)[..., None] * np.eye(2) + 1e-12 * np.eye(2)
-            Ui = np.linalg.inv(Ud)
+            Ui = _inv(Ud)
             S = V + lam * np.diag(np.diag(V)) - np.einsum("kia,kij,kjb->ab", C, Ui, C)
             rhs = gg - np.einsum("kia,kij,kj->a", C, Ui, gl)
             for (u, c, gr, v, g2) in rest:
@@ -539,7 +575,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             dG = np.zeros(N_GLOBAL)
             if free.any():
                 Sf = S[np.ix_(free, free)]
-                dG[free] = np.linalg.solve(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free])
+                dG[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free],
+                                           rcond=None)[0]
             dL = np.einsum("kij,kj->ki", Ui, gl - np.einsum("kia,a->ki", C, dG))
             drest = [(gr - c @ dG) / (u * (1 + lam) + 1e-12) for (u, c, gr, v, g2) in rest]
             trial = _apply_step(state, dL[:, 0], dL[:, 1], dG, drest)
@@ -549,6 +586,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             acc_new = _accumulate(trial, samples)
             # each trial step is a pass over every window: a long fit moves on with them
             report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
+            budget -= 1
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
@@ -572,13 +610,13 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     V = V + np.diag(P)
     for (u, c, gr, v, g2) in rest:
         V = V + v
-    Ui = np.linalg.inv(U + 1e-12 * np.eye(2))
+    Ui = _inv(U + 1e-12 * np.eye(2))
     S = V - np.einsum("kia,kij,kjb->ab", C, Ui, C)
     for (u, c, gr, v, g2) in rest:
         S = S - np.outer(c, c) / (u + 1e-12)
     cov_g = np.zeros((N_GLOBAL, N_GLOBAL))
     if free.any():
-        cov_g[np.ix_(free, free)] = np.linalg.inv(S[np.ix_(free, free)])
+        cov_g[np.ix_(free, free)] = _inv(S[np.ix_(free, free)])
     # local covariance including the globals' uncertainty
     UiC = np.einsum("kij,kjb->kib", Ui, C)
     cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
-from pendulum_id.core.errors import NoSwingError, ParameterError
+from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.records import (
     MODE0,
@@ -33,6 +33,7 @@ from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
     data_end,
     fit_recording,
+    long_gaps,
     model_release,
     predict_next,
     propagate,
@@ -82,7 +83,8 @@ class EomFitMethod(Method):
     Parameters
     ----------
     config : AnalysisConfig
-        ``radius`` is required.
+        ``radius`` is optional: the fit estimates it (a given one that the data contradict
+        is reported in a warning with the estimate).
     source : str
         A name for the data, copied into the result.
     """
@@ -98,9 +100,6 @@ class EomFitMethod(Method):
 
     def __init__(self, config: AnalysisConfig, source: str = "",
                  meta: Mapping[str, Any] | None = None) -> None:
-        if config.radius is None:
-            raise ParameterError("the improved method needs the sensor's distance from the "
-                                 "pivot: give --radius M (or use --method paper)")
         super().__init__(config, source, meta)
         self.coarse = PaperMethod(coarse_config(config), source=source, meta=meta,
                                   keep_samples=True)
@@ -137,14 +136,21 @@ class EomFitMethod(Method):
         return self._result
 
 
+#: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
+COARSE_RATE = 50.0
+
+
 def coarse_config(config: AnalysisConfig) -> AnalysisConfig:
     """The paper's method as the coarse pass: the same settings, but smoothed harder so a noisy
-    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz), and the side
-    of each turning point told from a_t less its offset (``side_rule="offset"``)."""
+    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz), decimated to
+    about COARSE_RATE whatever the sample rate (the paper's 10 leaves 7.7 Hz of a 77 Hz
+    logger, a few samples a period of a short pendulum), and the side of each turning point
+    told from a_t less its offset (``side_rule="offset"``)."""
     r = 0.022
     q = r * (2.0 * math.pi * 8.0 / config.sample_rate) ** 2
+    decimation = max(1, int(round(config.sample_rate / COARSE_RATE)))
     return replace(config, method="paper", kalman=KalmanConfig(q_t=q, q_n=q, r_t=r, r_n=r),
-                   side_rule="offset")
+                   side_rule="offset", decimation=decimation)
 
 
 def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
@@ -286,12 +292,15 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
             "T0_s": period0, "T0_se_s": period0 * 0.5 * se_w02 / state.w02,
             "omega0_rad_s": w0, "omega0_se_rad_s": 0.5 * se_w02 / w0,
             "L_eq_m": L, "L_eq_se_m": state.g / state.w02 ** 2 * se_w02,
-            "tangential_sign": 1 if config.radius < L else -1,
+            "tangential_sign": 1 if state.radius < L else -1,
             "period_at_amplitude": [{"amplitude_deg": math.degrees(a),
                                      "period_s": float(period_at_amplitude(a, w0))}
                                     for a in amps_grid],
         },
         "damping": (F.damping.to_dict() if F.damping else None),
+        "radius": dict(radius_figures(config.radius, *F.radius_fit), used_m=float(state.radius))
+        if F.radius_fit else radius_figures(config.radius, float(state.radius),
+                                            float(se_g["r"]), state.radius_prior),
         "delta_at_amplitude": [{"amplitude_deg": math.degrees(a), "delta_per_s": float(d)}
                                for a, d in zip(amps_grid,
                                                delta_at(amps_grid, state.w02, state.law))],
@@ -339,4 +348,78 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         tangential_sign_source="physics", skipped_same_side=0,
         warnings=list(notes), details=details, extra_events=events)
     res.warnings += implausible(res, mean_a_n, config.g)
+    gaps = long_gaps(F.samples.t, period0, 1.0)
+    res.warnings += unmeasured_warnings(t0, amp, data_end(F, float(t0[-1])) if len(t0)
+                                        else t_end, stop is not None, period0, gaps)
+    res.warnings += radius_warnings(details["radius"])
     return res
+
+
+#: The amplitudes end while the swing is still this large (rad) with this many periods of
+#: recording left and no stop: a part of the recording yields no amplitudes.
+UNMEASURED_AMPLITUDE = math.radians(2.0)
+UNMEASURED_PERIODS = 3.0
+
+
+def unmeasured_warnings(t0: np.ndarray, amp: np.ndarray, t_last: float, stopped: bool,
+                        period: float, gaps: Sequence[tuple[float, float]] = ()) -> list[str]:
+    """A warning where a part of the recording yields no amplitudes: runs of more than two
+    half periods between measured turning points (but for ``gaps`` in the data, (start,
+    end) each), and an end of the amplitudes before the end of the data ``t_last`` while
+    the swing was still large and did not stop."""
+    out = []
+    if not len(t0):
+        return out
+    holes = [k for k in np.flatnonzero(np.diff(t0) > 1.5 * period)
+             if not any(s < t0[k + 1] and e > t0[k] for s, e in gaps)]
+    if len(holes):
+        k = int(holes[0])
+        out.append(f"{len(holes)} stretch(es) of the swing yield no amplitudes (the first "
+                   f"from {t0[k]:.2f} s to {t0[k + 1]:.2f} s)")
+    left = t_last - float(t0[-1])
+    if not stopped and abs(amp[-1]) >= UNMEASURED_AMPLITUDE and left > UNMEASURED_PERIODS * period:
+        out.append(f"the amplitudes end at {t0[-1]:.2f} s at {math.degrees(abs(amp[-1])):.1f} "
+                   f"deg, {left:.1f} s before the end of the data: the swing after it is "
+                   "not measured")
+    return out
+
+
+#: A given radius is contradicted by the data when it is this many standard errors from the
+#: estimate, and this far relatively (a tape measure's error, and the sensor model's).
+RADIUS_Z = 4.0
+RADIUS_REL = 0.02
+
+
+def radius_figures(given: float | None, fitted: float, se: float,
+                   prior: tuple[float, float] | None) -> dict:
+    """What the result says of the radius: the one given, the fitted one and its standard
+    error (m), the data's own estimate (the prior taken out) and whether it contradicts the
+    given radius.
+
+    The fit's r is the precision-weighted mean of the data's estimate and the prior's centre
+    (to first order): 1/se^2 = 1/se_d^2 + 1/sd^2, r = (r_d/se_d^2 + c/sd^2) se^2, so
+    r_d = (r/se^2 - c/sd^2) se_d^2. Where the prior holds r (the data tell it worse than
+    the prior), there is no data estimate (None).
+    """
+    data, se_data = fitted, se
+    if prior is not None and se > 0:
+        c, sd = prior
+        p_data = 1.0 / se ** 2 - 1.0 / sd ** 2
+        if p_data > 1.0 / sd ** 2:
+            data = (fitted / se ** 2 - c / sd ** 2) / p_data
+            se_data = 1.0 / math.sqrt(p_data)
+        else:
+            data, se_data = None, None
+    off = (given is not None and data is not None and abs(data - given) > RADIUS_Z * se_data
+           and abs(data - given) > RADIUS_REL * given)
+    return {"given_m": given, "estimate_m": fitted, "se_m": se, "data_estimate_m": data,
+            "data_se_m": se_data, "contradicted": bool(off)}
+
+
+def radius_warnings(fig: dict) -> list[str]:
+    """A warning when the data contradict the radius given (:func:`radius_figures`)."""
+    if not fig["contradicted"]:
+        return []
+    return [f"the data put the sensor at r = {fig['data_estimate_m']:.4g} m from the pivot "
+            f"(standard error {fig['data_se_m']:.2g} m), not the {fig['given_m']:g} m given: "
+            f"the results use {fig['estimate_m']:.4g} m"]

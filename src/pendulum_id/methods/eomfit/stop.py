@@ -5,6 +5,7 @@ the noise that reaches the slow swing; the refit once the stop is known."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -34,6 +35,11 @@ from pendulum_id.methods.eomfit.motion import (
     specific_force_and_rate,
     strong_dry,
 )
+
+
+#: A last creep to the same side shorter than this (rad) is not told from sticking at the turn
+#: before it (about what the last fitted amplitudes resolve).
+CREEP_VISIBLE = math.radians(0.05)
 
 
 def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
@@ -172,9 +178,10 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     An arm that turns at less than twice the sticking angle theta_s = mu/omega0^2 (but beyond
     it) does not swing through the bottom again: it creeps to 2 theta_s - |A| on the same side
     and sticks there. During that creep its readings are nearly those of an arm at rest (a_t
-    about g theta_s either way), so the data can hardly tell the two apart. Here the swing
-    stops at the last turning point it reached through the bottom (the simulator's truth
-    counts such a creep in).
+    about g theta_s either way), so the data can hardly tell the two apart; the law tells
+    it, and the stop is where the creep ends, the arm's last turning point, unless the creep
+    is shorter than CREEP_VISIBLE (a turn just past the sticking angle in the model may be
+    one just inside it in truth).
     """
     state = F.state
     w, S = state.windows, F.samples
@@ -217,9 +224,13 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
         cost = swing_cost[i, s_c] + rest
         c = int(np.argmin(cost))
         if cost[c] < best[0]:
-            e = c                           # a creep to the same side is no swing
-            while e > 0 and A[i, e] * A[i, e - 1] > 0:
-                e -= 1
+            # where the arm sticks, a creep to the same side included: its end is the stop;
+            # but a creep shorter than CREEP_VISIBLE is the law's guess, not the data's (a
+            # turn a little inside the sticking angle sticks there)
+            e = c
+            if c > 0 and A[i, c] * A[i, c - 1] > 0 \
+                    and abs(A[i, c - 1]) - abs(A[i, c]) < CREEP_VISIBLE:
+                e = c - 1
             best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
         if not natural[i] and swing_cost[i, -1] < best[0]:
             best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
@@ -266,9 +277,9 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
         rests.append(RestBlock(float(t[after].mean()), yt, yn, float(after.sum()),
                                math.atan2(yt, yn)))
     win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
-    new = FitState(win, state.w02, state.sensor, state.law, state.radius, state.g, rests,
-                   state.sigma)
+    new = replace(state, windows=win, rests=rests)
     new, rep = fit(new, F.samples, max_iter=15, progress=progress)
     rep.se_local = rep.se_local * noise_scale
     rep.se_global = rep.se_global * noise_scale
-    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping)
+    return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping,
+                       F.radius_fit)

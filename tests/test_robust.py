@@ -1,0 +1,115 @@
+"""The improved method on pendulums and sensors outside its scenario families (issue 12):
+the radius from the data, a radius given wrong, strong sensor errors. Short recordings,
+tolerances against the simulator's truth."""
+
+import dataclasses
+import json
+import math
+import re
+
+import pytest
+
+from pendulum_id import analyze
+from pendulum_id.sim.evaluate import score
+from pendulum_id.sim.simulate import paper_demo_config, simulate
+
+_SIMS: dict = {}
+
+
+def sim(duration: float = 30.0, **kw):
+    """The paper's pendulum (0.03 m/s^2 noise, seed 2016), simulated once per session."""
+    key = (duration, tuple(sorted(kw.items())))
+    if key not in _SIMS:
+        _SIMS[key] = simulate(dataclasses.replace(paper_demo_config(), duration=duration, **kw))
+    return _SIMS[key]
+
+
+@pytest.mark.parametrize("true_r,given", [(0.42, 0.46), (0.42, 0.35), (0.2, 0.25),
+                                          (0.42, None)])
+def test_radius_from_the_data(true_r, given):
+    rec, truth = sim(radius=true_r)
+    res = analyze(rec, radius=given)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.05
+    assert s["angle"]["rms_deg"] < 0.05
+    fig = res.details["radius"]
+    assert fig["estimate_m"] == pytest.approx(true_r, rel=0.002)
+    assert abs(fig["data_estimate_m"] - true_r) < 4 * fig["data_se_m"] + 1e-4
+    warned = [w for w in res.warnings if "the data put the sensor at r =" in w]
+    assert fig["contradicted"] == (given is not None) == bool(warned)
+    if warned:
+        assert f"not the {given:g} m given" in warned[0]
+
+
+def test_given_radius_the_data_agree_with_is_kept():
+    rec, truth = sim()
+    res = analyze(rec, radius=0.42)
+    fig = res.details["radius"]
+    assert not fig["contradicted"] and not res.warnings
+    assert fig["estimate_m"] == pytest.approx(0.42, abs=3 * fig["se_m"] + 1e-5)
+
+
+def test_cli_warns_of_a_radius_the_data_contradict(tmp_path, capsys):
+    from pendulum_id.cli import main
+    rec = tmp_path / "rec.csv"
+    assert main(["simulate", str(rec), "--duration", "20", "--noise", "0.03", "--seed", "4",
+                 "-q"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "o.json"
+    assert main(["analyze", str(rec), "--radius", "0.3", "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    found = re.search(r"pendulum-id: warning: the data put the sensor at r = ([0-9.]+) m", err)
+    assert found and float(found.group(1)) == pytest.approx(0.42, rel=0.005)
+    assert "not the 0.3 m given" in err
+    doc = json.loads(out.read_text())
+    assert any("not the 0.3 m given" in w for w in doc["warnings"])
+    assert doc["radius"]["data_estimate_m"] == pytest.approx(0.42, rel=0.005)
+
+
+def test_every_amplitude_under_strong_sensor_errors():
+    # gains 1.03/0.97, 3 deg misalignment, biases and drifts to 0.08 m/s^2: below about 10 deg
+    # they read as degrees, and the chain used to be cut there (44 of 65 amplitudes)
+    rec, truth = sim(duration=50.0, scale_t=0.03, scale_n=-0.03, misalignment_deg=3.0,
+                     bias_t=0.08, bias_n=-0.06, bias_drift_t=0.05, bias_drift_n=-0.05,
+                     viscous=0.05)
+    res = analyze(rec, radius=0.42)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.06
+    assert s["periods"]["found_fraction"] == 1.0
+    assert s["angle"]["rms_deg"] < 0.06
+    assert not res.warnings
+    sensor = res.details["sensor"]
+    assert sensor["gain_t"] == pytest.approx(1.03, abs=0.01)
+    assert sensor["gain_n"] == pytest.approx(0.97, abs=0.01)
+
+
+def test_a_part_without_amplitudes_is_reported():
+    import math
+
+    import numpy as np
+
+    from pendulum_id.methods.eomfit.method import unmeasured_warnings
+    t0 = np.arange(0.0, 40.0, 0.625)
+    amp = np.radians(20.0) * (-1.0) ** np.arange(len(t0))
+    assert unmeasured_warnings(t0, amp, 40.5, False, 1.25) == []
+    cut = unmeasured_warnings(t0[:30], amp[:30], 40.5, False, 1.25)
+    assert len(cut) == 1 and "the amplitudes end at 18.12 s at 20.0 deg" in cut[0]
+    assert unmeasured_warnings(t0[:30], amp[:30], 40.5, True, 1.25) == []   # it stopped
+    small = amp * math.radians(1.0) / abs(amp[0])
+    assert unmeasured_warnings(t0[:30], small[:30], 40.5, False, 1.25) == []  # faded
+    holes = unmeasured_warnings(np.r_[t0[:10], t0[20:]], np.r_[amp[:10], amp[20:]], 40.5,
+                                False, 1.25)
+    assert len(holes) == 1 and "from 5.62 s to 12.50 s" in holes[0]
+
+
+def test_dry_friction_stops_where_the_arm_sticks():
+    # dry friction alone: the last half swing creeps to the same side and sticks there; the
+    # stop is the end of that creep, not the turning point before it (0.6 s early)
+    rec, truth = sim(duration=36.0, viscous=0.0, dry=0.05, phi0_deg=10.0, seed=3)
+    assert truth.stop_t is not None and truth.stop_t < 33.0
+    res = analyze(rec, radius=0.42)
+    assert res.stop is not None
+    assert res.stop.t == pytest.approx(truth.stop_t, abs=0.05)
+    assert res.stop.angle == pytest.approx(truth.stop_angle, abs=math.radians(0.02))
