@@ -410,6 +410,10 @@ def test_tables_have_captions_units_and_only_the_methods_settings(near_centre, m
     assert summary["damping delta"] == [
         f"{head['delta_per_s']:.6f} ± {head['delta_se_per_s']:.2g}", "1/s"]
     if method == "improved":
+        rad = d["radius"]
+        assert summary["radius from the data"] == [
+            f"{rad['data_estimate_m']:.5f} ± {rad['data_se_m']:.2g}", "m"]
+        assert summary["radius used"] == [f"{rad['used_m']:.5f}", "m"]
         assert refs.captions["period-at-amplitude"].startswith("The period T(A)")
         assert refs.captions["delta-at-amplitude"].startswith("The damping delta(A)")
     settings = kv(refs, "settings")

@@ -41,7 +41,9 @@ KNOWN_KEYS = frozenset({
     # every method's figures (Result.figures)
     "damping_figures", "length_m", "g_m_s2", "g_se_m_s2", "g_from",
     # the headline figures with their standard errors (Result.headline), in the summary
-    "headline"})
+    "headline",
+    # the improved method's radius (given, estimated from the data, used), in the summary
+    "radius"})
 #: Rows shown of a long list before the rest is left out (the JSON output has them all).
 MAX_ROWS = 2000
 
@@ -216,6 +218,14 @@ def _summary(d: dict) -> str:
         rows = [r for r in rows if r[0] != "same-side extremes skipped"]
         rows += [("small-swing period T0", _pm(pm.get("T0_s"), pm.get("T0_se_s"), ".6f"), "s"),
                  ("damping law", fmt(dmp.get("law")), "")]
+        rad = d.get("radius") or {}
+        if rad:
+            rows += [("radius from the data", _pm(rad.get("data_estimate_m"),
+                                                   rad.get("data_se_m"), ".5f"), "m"),
+                     ("radius used", fmt(rad.get("used_m"), ".5f"), "m")]
+            if rad.get("contradicted"):
+                rows.append(("radius given (contradicted by the data)",
+                             fmt(rad.get("given_m"), ".4f"), "m"))
     elif head.get("T0_s") is not None:
         rows.append(("small-swing period T0", _pm(head["T0_s"], head.get("T0_se_s"), ".6f"),
                      "s"))
