@@ -49,22 +49,25 @@ def refine_law(a: np.ndarray, loss: np.ndarray, w: np.ndarray, w02: float, terms
     leaves the positive (the smaller law, fitted on its own)."""
     coef = np.array(coef, float)
     sw = np.sqrt(w)
-    J = np.zeros((len(a), len(terms)))
+    pred = half_swing_loss(a, w02, _law(terms, coef))
+    # the Jacobian once, at the linear solution, by forward differences; the steps reuse it
+    # (the coefficients move by little from there, and each step then costs one integration
+    # of the half swings instead of one per coefficient more)
+    J = np.empty((len(a), len(terms)))
+    for j in range(len(terms)):
+        h = max(1e-4 * coef[j], 1e-7)
+        c2 = coef.copy()
+        c2[j] += h
+        J[:, j] = (half_swing_loss(a, w02, _law(terms, c2)) - pred) / h
+    Jw = J * sw[:, None]
     for _ in range(GN_STEPS):
-        pred = half_swing_loss(a, w02, _law(terms, coef))
-        J = np.empty((len(a), len(terms)))
-        for j in range(len(terms)):
-            h = max(1e-4 * coef[j], 1e-7)
-            c2 = coef.copy()
-            c2[j] += h
-            J[:, j] = (half_swing_loss(a, w02, _law(terms, c2)) - pred) / h
-        step = np.linalg.lstsq(J * sw[:, None], (loss - pred) * sw, rcond=None)[0]
+        step = np.linalg.lstsq(Jw, (loss - pred) * sw, rcond=None)[0]
         coef = coef + step
         if np.any(coef <= 0):
             return None
+        pred = half_swing_loss(a, w02, _law(terms, coef))
         if np.all(np.abs(step) <= GN_TOL * np.abs(coef)):
             break
-    pred = half_swing_loss(a, w02, _law(terms, coef))
     return coef, float((w * (loss - pred) ** 2).sum()), J
 
 
