@@ -51,7 +51,7 @@ from pendulum_id.core.errors import (
 )
 from pendulum_id.core.serialize import jsonable
 from pendulum_id.core.validation import check_int
-from pendulum_id.io.readers import _EXPORT_META
+from pendulum_id.io.readers import EXPORT_META
 from pendulum_id.io.sinks import atomic_write
 
 __all__ = ["COLUMNS", "EXECUTORS", "BatchSummary", "Settings", "TaskOutput", "content_hash",
@@ -296,7 +296,7 @@ def _in_folder(folder: Path, skip: Path | None) -> Iterator[Path]:
             continue
         if p.is_dir():
             yield from ([p] if _is_export(p) else _in_folder(p, skip))
-        elif p.suffix.lower() in RECORDING_SUFFIXES and p.name.lower() not in _EXPORT_META:
+        elif p.suffix.lower() in RECORDING_SUFFIXES and p.name.lower() not in EXPORT_META:
             yield p
 
 

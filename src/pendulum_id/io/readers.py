@@ -103,18 +103,23 @@ def _read_text(path: Path, name: str) -> str:
 
 
 #: Files of a phyphox export that hold no measurements.
-_EXPORT_META = {"time.csv", "device.csv", "segments.csv"}
+EXPORT_META = {"time.csv", "device.csv", "segments.csv"}
 #: The largest member of a zip export that is read (bytes).
 MAX_EXPORT_MEMBER = 1 << 30
 
 
-def _is_zip(path: Path) -> bool:
-    """Whether ``path`` is a zip archive (phyphox's default export)."""
+def _starts_with(path: Path, magic: bytes) -> bool:
+    """Whether the file ``path`` begins with the bytes ``magic`` (False if unreadable)."""
     try:
         with path.open("rb") as fh:
-            return fh.read(4) == b"PK\x03\x04"
+            return fh.read(len(magic)) == magic
     except OSError:
         return False
+
+
+def _is_zip(path: Path) -> bool:
+    """Whether ``path`` is a zip archive (phyphox's default export)."""
+    return _starts_with(path, b"PK\x03\x04")
 
 
 def _decode(raw: bytes, name: str) -> str:
@@ -156,7 +161,7 @@ def _read_export(path: Path, name: str) -> tuple[str, str, list[float]]:
     for member, read in members.items():
         base = member.replace("\\", "/").rsplit("/", 1)[-1].lower()
         try:
-            if base in _EXPORT_META or chosen is not None:
+            if base in EXPORT_META or chosen is not None:
                 continue
             text = _decode(read(), where + member)
         except (OSError, RuntimeError, ValueError) as e:
@@ -533,11 +538,7 @@ def _columns(table, keys: list[str]) -> np.ndarray | None:
 
 def _is_parquet(path: Path) -> bool:
     """Whether ``path`` is a Parquet file (its magic ``PAR1``)."""
-    try:
-        with path.open("rb") as fh:
-            return fh.read(4) == b"PAR1"
-    except OSError:
-        return False
+    return _starts_with(path, b"PAR1")
 
 
 def _is_npz(path: Path) -> bool:

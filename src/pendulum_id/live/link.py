@@ -48,6 +48,40 @@ def _serial_module():
     return serial
 
 
+def open_with_backoff(link, open_once: Callable[[], None],
+                      retry_on: tuple[type[BaseException], ...], deadline: float,
+                      gave_up: Callable[[str], str], clock: Callable[[], float],
+                      wait: Callable[[float], object]) -> None:
+    """Call ``open_once`` until it returns, retrying on ``retry_on`` with a backoff from
+    BACKOFF_FIRST, times BACKOFF_FACTOR, up to BACKOFF_MAX, until ``deadline`` (a ``clock()``
+    value). Serves every link: ``link`` has ``url``, ``attempts`` and ``last_error`` (kept
+    up to date), ``on_wait`` (told before each retry) and ``cancel`` (an Event or None).
+
+    Raises
+    ------
+    LinkError
+        ``gave_up(last error)`` at the deadline, or cancelled.
+    """
+    delay = BACKOFF_FIRST
+    while True:
+        try:
+            open_once()
+            return
+        except retry_on as exc:
+            link.attempts += 1
+            link.last_error = str(exc) or type(exc).__name__
+        left = deadline - clock()
+        if left <= 0:
+            raise LinkError(gave_up(link.last_error))
+        if link.cancel is not None and link.cancel.is_set():
+            raise LinkError(f"{link.url}: not opened (cancelled): {link.last_error}")
+        pause = min(delay, left)
+        if link.on_wait is not None:
+            link.on_wait(f"waiting for {link.url} ({link.last_error}); retry in {pause:.2f} s")
+        wait(pause)
+        delay = min(delay * BACKOFF_FACTOR, BACKOFF_MAX)
+
+
 class Link:
     """A serial-like link opened by URL, with reconnection.
 
@@ -125,27 +159,10 @@ class Link:
         serial = _serial_module()
         if deadline is None:
             deadline = self._clock() + self.reconnect_timeout
-        delay = BACKOFF_FIRST
-        while True:
-            try:
-                self._open_once()
-                return
-            except (serial.SerialException, OSError) as exc:
-                self.attempts += 1
-                self.last_error = str(exc) or type(exc).__name__
-            left = deadline - self._clock()
-            if left <= 0:
-                raise LinkError(f"{self.url}: cannot open: {self.last_error}")
-            if self.cancel is not None and self.cancel.is_set():
-                raise LinkError(f"{self.url}: not opened (cancelled): {self.last_error}")
-            wait = min(delay, left)
-            if self.on_wait is not None:
-                self.on_wait(f"waiting for {self.url} ({self.last_error}); retry in {wait:.2f} s")
-            if self.cancel is not None:
-                self.cancel.wait(wait)
-            else:
-                self._sleep(wait)
-            delay = min(delay * BACKOFF_FACTOR, BACKOFF_MAX)
+        open_with_backoff(self, self._open_once, (serial.SerialException, OSError), deadline,
+                          lambda error: f"{self.url}: cannot open: {error}",
+                          self._clock, self.cancel.wait if self.cancel is not None
+                          else self._sleep)
 
     def reconnect(self, deadline: float | None = None) -> None:
         """After a drop: close, then reopen with backoff until ``deadline`` (default now +

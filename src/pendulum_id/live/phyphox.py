@@ -60,14 +60,7 @@ import numpy as np
 from pendulum_id.core.errors import InputError
 from pendulum_id.core.recording import Recording
 from pendulum_id.io.kinds import apply_kind, orient_normal, parse_axes
-from pendulum_id.live.link import (
-    BACKOFF_FACTOR,
-    BACKOFF_FIRST,
-    BACKOFF_MAX,
-    LinkDropped,
-    LinkError,
-    LinkLost,
-)
+from pendulum_id.live.link import LinkDropped, LinkError, LinkLost, open_with_backoff
 from pendulum_id.live.protocol import Block, DecoderStats, SourceStats
 
 __all__ = ["SENSOR_KINDS", "BufferChoice", "choose_buffers", "PhyphoxDecoder", "PhyphoxLink",
@@ -575,25 +568,10 @@ class PhyphoxLink:
         """
         if deadline is None:
             deadline = self._clock() + self.reconnect_timeout
-        delay = BACKOFF_FIRST
-        while True:
-            try:
-                self._open_once()
-                return
-            except LinkDropped as exc:
-                self.attempts += 1
-                self.last_error = str(exc)
-            left = deadline - self._clock()
-            if left <= 0:
-                raise LinkError(f"{self.url}: no answer from phyphox within "
-                                f"{self.reconnect_timeout:g} s: {self.last_error}")
-            if self.cancel.is_set():
-                raise LinkError(f"{self.url}: not opened (cancelled): {self.last_error}")
-            wait = min(delay, left)
-            if self.on_wait is not None:
-                self.on_wait(f"waiting for {self.url} ({self.last_error}); retry in {wait:.2f} s")
-            self.cancel.wait(wait)
-            delay = min(delay * BACKOFF_FACTOR, BACKOFF_MAX)
+        open_with_backoff(self, self._open_once, (LinkDropped,), deadline,
+                          lambda error: f"{self.url}: no answer from phyphox within "
+                                        f"{self.reconnect_timeout:g} s: {error}",
+                          self._clock, self.cancel.wait)
 
     def reconnect(self, deadline: float | None = None) -> None:
         """After a failed poll: wait for the phone again (the buffers stay chosen).
