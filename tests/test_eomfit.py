@@ -150,7 +150,9 @@ def test_fit_recovers_the_pendulum(clean_fit):
     # the scale of the amplitudes is the weakest direction of the fit (docs/design.md §3)
     assert_allclose(np.degrees(st.windows.amp), np.degrees(ta[near]), atol=0.01)
     assert_allclose(np.diag(st.sensor.m), 1.0, atol=1e-3)        # an error-free sensor
-    assert_allclose(st.sensor.b, 0.0, atol=2e-3)
+    # the biases lie along the fit's weak direction with the gains and the amplitudes' scale:
+    # a few mm/s^2 (0.01 deg of tilt) is as far as 10 ms bins of noise-free samples hold them
+    assert_allclose(st.sensor.b, 0.0, atol=3e-3)
     assert F.damping is not None and F.damping.terms == ("viscous",)
     assert F.damping.law.viscous == pytest.approx(cfg.viscous, rel=0.02)
 

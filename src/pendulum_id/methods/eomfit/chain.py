@@ -100,10 +100,38 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
     return min(float(np.polyfit(t, la, 1)[0]), 0.0)
 
 
+def coarse_law(tps, omega0: float, delta: float,
+               min_amplitude: float = math.radians(5.0)) -> DampingLaw:
+    """A first damping law from the coarse amplitudes of at least ``min_amplitude``: the law
+    of :func:`~pendulum_id.methods.eomfit.damping.fit_damping` over their half swings, or
+    the exponential decay ``delta`` (1/s, <= 0) where they are too few.
+
+    The coarse amplitudes carry the coarse pass's errors (a scale of a few percent, noise),
+    but the shape of their decay is the law's: air drag at large angles takes degrees a half
+    swing at 60 deg and tenths at 20, which no exponential follows, and the chain's windows
+    are predicted one from the other by this law until the fitted amplitudes tell it better.
+    Every law here has a viscous term (some is in every pivot), as the exponential decay
+    has, where the coarse amplitudes are too few.
+    """
+    ct = np.array([tp.t for tp in tps])
+    ca = np.array([tp.angle for tp in tps])
+    period = 2.0 * math.pi / omega0
+    big = np.abs(ca) >= min_amplitude
+    # a half swing: the next turning point, on the other side, half a period later
+    pair = (big[:-1] & big[1:] & (ca[:-1] * ca[1:] < 0)
+            & (np.diff(ct) > 0.3 * period) & (np.diff(ct) < 0.7 * period))
+    if pair.sum() >= 6:
+        use = np.r_[pair, False] | np.r_[False, pair]
+        law = fit_damping(ca, omega0 ** 2, None, use, require=("viscous",)).law
+        if law.viscous > 0:
+            return law
+    return DampingLaw(viscous=-delta)
+
+
 #: Prior width of a radius the user gave, relative (a tape measure's 4 mm on 0.42 m): where the
 #: data tell r better they decide, and a given radius they contradict is reported.
 RADIUS_PRIOR = 0.01
-#: The first estimate (the extremes of a_n, good to a few percent under gain errors) this far
+#: The first estimate (the extremes of a_n, within about 1 % where the swing decays) this far
 #: from a given radius, relatively, releases the radius from the given one.
 RADIUS_SEED_OFF = 0.1
 #: Prior width of the radius where none is given, relative to the first estimate: the data
@@ -111,38 +139,78 @@ RADIUS_SEED_OFF = 0.1
 RADIUS_PRIOR_FREE = 0.3
 
 
-def radius_from_extremes(tps, bottoms, omega0: float, g: float = physics.STANDARD_GRAVITY,
+def extreme_value(t: np.ndarray, y: np.ndarray, t_c: float, half: float) -> float | None:
+    """The extreme value of ``y`` near ``t_c``: a quartic fitted to the samples within
+    ``half`` of it, its maximum or minimum (by the sign of its curvature) over the middle 40 %
+    (None with too few samples). The quartic follows a_n's extremes, which are flat but not
+    parabolic over a fifth of a period."""
+    i0, i1 = np.searchsorted(t, [t_c - half, t_c + half])
+    if i1 - i0 < 9:
+        return None
+    c = np.polyfit((t[i0:i1] - t_c) / half, y[i0:i1], 4)
+    v = np.polyval(c, np.linspace(-0.4, 0.4, 81))
+    return float(v.max() if c[2] < 0 else v.min())
+
+
+def radius_from_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
+                         g: float = physics.STANDARD_GRAVITY,
                          min_amplitude: float = math.radians(3.0)) -> float | None:
     """The sensor's radius r (m) from the extremes of a_n, or None where they do not tell it.
 
-    Between two turning points of amplitudes A1, A2 (a_n = g cos A there, eq. 3) the arm
-    passes the bottom with phi'^2 = 2 omega0^2 (1 - cos A) (energy), so a_n there is
-    g + 2 (r/L_eq) g (1 - cos A) (eq. 2): a line through the pairs, x = g (1 - cos A) (A from
-    the mean cosine of the two), y = a_n - g at the bottom, has the slope 2 r/L_eq whatever the
-    bias of a_n (its intercept takes that). ``tps`` and ``bottoms`` are the coarse pass's
-    turning points and bottom passages; L_eq = g/omega0^2.
+    At a turning point of amplitude A, phi' = 0 and a_n = g cos A (eq. 3); at the bottom
+    between two of them the energy gives phi'^2 = 2 omega0^2 (1 - cos A), so a_n there is
+    g + 2 (r/L_eq) (g - g cos A) (eq. 2, L_eq = g/omega0^2). With x = g - a_n at the turning
+    points (the mean of the two either side, which takes out the damping between them to first
+    order) and y = a_n - g at the bottom between, y = (2 r/L_eq) x: no amplitude enters, only
+    a_n itself. A gain k and a bias b of the a_n channel scale x and y alike and add a
+    constant (k and b leave the slope), a bias drifting in time adds a term in t: the slope
+    comes from a line through (x, y) with an intercept and, where the swing decays enough
+    to tell them apart (the slope then known to 1 %), a term in t.
+
+    ``t, a_n``: the samples; ``tps``: the coarse pass's turning points (times and angles: the
+    angles only choose the swings of ``min_amplitude`` and more).
     """
+    period = 2.0 * math.pi / omega0
+    half = 0.1 * period
     ct = np.array([tp.t for tp in tps])
     ca = np.abs(np.array([tp.angle for tp in tps]))
-    xs, ys = [], []
-    for b in bottoms:
-        j = int(np.searchsorted(ct, b.t))
-        if j < 1 or j >= len(ct):
+    turn = [extreme_value(t, a_n, x, half) for x in ct]
+    xs, ys, ts = [], [], []
+    for j in range(len(ct) - 1):
+        if turn[j] is None or turn[j + 1] is None or min(ca[j], ca[j + 1]) < min_amplitude \
+                or not 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
             continue
-        c = 0.5 * (math.cos(ca[j - 1]) + math.cos(ca[j]))
-        if min(ca[j - 1], ca[j]) < min_amplitude:
+        bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
+        if bottom is None:
             continue
-        xs.append(g * (1.0 - c))
-        ys.append(b.a_n - g)
+        xs.append(g - 0.5 * (turn[j] + turn[j + 1]))
+        ys.append(bottom - g)
+        ts.append(0.5 * (ct[j] + ct[j + 1]))
     if len(xs) < 4:
         return None
-    x, y = np.array(xs), np.array(ys)
+    x, y, tt = np.array(xs), np.array(ys), np.array(ts)
     if np.ptp(x) > 0.2 * np.max(x):        # amplitudes decay enough to tell the intercept
-        slope = float(np.polyfit(x, y, 1)[0])
+        slope = _slope(np.column_stack([x, np.ones_like(x)]), y)
+        if len(x) >= 8:
+            tt = (tt - tt.mean()) / max(float(np.ptp(tt)), 1e-9)
+            with_t = _slope(np.column_stack([x, np.ones_like(x), tt]), y, with_se=True)
+            if with_t[1] < 0.01 * abs(with_t[0]):
+                slope = with_t[0]
     else:                                   # one amplitude: through the origin
         slope = float((x @ y) / (x @ x))
     r = 0.5 * slope * g / omega0 ** 2
     return r if math.isfinite(r) and r > 0 else None
+
+
+def _slope(X: np.ndarray, y: np.ndarray, with_se: bool = False):
+    """The first coefficient of the least-squares line y ~ X (and its standard error)."""
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    if not with_se:
+        return float(coef[0])
+    dof = max(len(y) - X.shape[1], 1)
+    s2 = float(((y - X @ coef) ** 2).sum()) / dof
+    cov = s2 * np.linalg.pinv(X.T @ X)
+    return float(coef[0]), float(math.sqrt(max(cov[0, 0], 0.0)))
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -283,8 +351,13 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     sigma = np.maximum(sigma, 1e-3)
     t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
     law_given = law
+    # the windows are fitted under the coarse exponential decay until the law is identified
+    # from them (a first law from the coarse amplitudes would bend them to itself, see
+    # :func:`coarse_law`), but the chain is checked against that first law: its turning
+    # points follow one another by it where no exponential would (air drag at large angles)
+    ahead = law or coarse_law(tps, omega0, delta)
     law = law or DampingLaw(viscous=-delta)
-    r0 = radius_from_extremes(coarse.turning_points, coarse.bottom_passages, omega0, g)
+    r0 = radius_from_extremes(t, a_n, coarse.turning_points, omega0, g)
     if r0 is None and radius is None:
         raise NoSwingError("the swing is too small to tell the sensor's distance from the "
                            "pivot: give --radius M")
@@ -304,10 +377,12 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     state, rep = fit(state, samples, max_iter=3, fit_sensor=False,
                      progress=span(progress, *STAGES["second"]))
     lo, hi = STAGES["repair"]
+    last_bad = None
     for i in range(4):                      # mend the chain where a window went astray
-        state, n_bad = repair_chain(state, rep)
-        if not n_bad:
-            break
+        repaired, n_bad = repair_chain(state, rep, ahead)
+        if not n_bad or (last_bad is not None and n_bad >= last_bad):
+            break                           # none astray, or the repairs do not take
+        state, last_bad = repaired, n_bad
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
         state, rep = fit(state, samples, max_iter=6, fit_sensor=False,
                          progress=span(progress, lo + (hi - lo) * i / 4,
@@ -385,12 +460,13 @@ def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: flo
                progress: Progress | None = None) -> tuple[FitState, FitReport]:
     """Windows that went astray in the last fit (:func:`repair_chain`) restarted where the
     window before predicts them, and the fit again (``progress``: each round its share)."""
+    last_bad = None
     for i in range(rounds):
         repaired, n_bad = repair_chain(state, rep)
         report(progress, i + 0.3, rounds)   # the repair predicts every window: slow too
-        if not n_bad:
-            break
-        state = repaired
+        if not n_bad or (last_bad is not None and n_bad >= last_bad):
+            break                           # none astray, or the repairs do not take
+        state, last_bad = repaired, n_bad
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
         state, rep = fit(state, samples, max_iter=10,
@@ -579,29 +655,35 @@ def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
     return t0 + fwd.tau_turn, fwd.phi_turn
 
 
-def repair_chain(state: FitState, rep: FitReport) -> tuple[FitState, int]:
+def repair_chain(state: FitState, rep: FitReport,
+                 law: DampingLaw | None = None) -> tuple[FitState, int]:
     """Replace windows that disagree with the motion predicted from the window before.
 
-    A window is kept when its fit is good (residual RMS within 1.6 sigma on both channels)
-    and its turning point lies where the previous one predicts it (within a tenth of a half
-    period, and 0.3 deg or 10 % of the amplitude); otherwise it restarts from the prediction.
+    A window is kept when its turning point lies where the previous one predicts it (within
+    a tenth of a half period, and 0.3 deg or 10 % of the amplitude); otherwise it restarts
+    from the prediction. A window that fits badly where the motion predicts it is no
+    window gone astray: the model (a damping law not yet identified) does not fit it, and
+    restarting it (and every window after it, from its prediction) would only carry that
+    error down the chain.
+
+    ``law``: the damping law the predictions follow (the state's if None).
     """
     win = state.windows
     t0, amp = win.t0.copy(), win.amp.copy()
-    t_next, a_next = predict_next(state, t0, amp)
-    fit_ok = (rep.rms_window <= 1.6 * state.sigma / np.sqrt(3.0)).all(axis=1)
+    ahead = state if law is None else replace(state, law=law)
+    t_next, a_next = predict_next(ahead, t0, amp)
     n_bad = 0
     for k in range(1, len(t0)):
         tp, ap = t_next[k - 1], a_next[k - 1]
         if not (np.isfinite(tp) and np.isfinite(ap)):
-            continue
+            break                           # the motion sticks there: no swing after it
         half = tp - t0[k - 1]
         ok = (abs(t0[k] - tp) < 0.1 * half
-              and abs(amp[k] - ap) < max(math.radians(0.3), 0.1 * abs(ap)) and fit_ok[k])
+              and abs(amp[k] - ap) < max(math.radians(0.3), 0.1 * abs(ap)))
         if not ok:
             n_bad += 1
             t0[k], amp[k] = tp, ap
-            tn, an = predict_next(state, t0[k:k + 1], amp[k:k + 1])
+            tn, an = predict_next(ahead, t0[k:k + 1], amp[k:k + 1])
             t_next[k], a_next[k] = tn[0], an[0]
     new = Windows(t0, amp, win.start, win.stop, win.hold_back)
     return replace(state, windows=new), n_bad
