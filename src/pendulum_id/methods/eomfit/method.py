@@ -1,11 +1,18 @@
 """The equation-of-motion method as a :class:`~pendulum_id.methods.base.Method`: one paper-method
-pass (the coarse pass) over the stream, then the joint fit and the result."""
+pass (the coarse pass) over the stream, then the joint fit and the result.
+
+While the samples stream, provisional identifications (the same fit over the recent samples,
+:class:`Provisional`) parameterise an extended Kalman filter of the angle
+(:class:`~pendulum_id.methods.eomfit.track.AngleTracker`), which gives the running course."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import replace
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -31,27 +38,33 @@ from pendulum_id.core.records import (
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
+    ImprovedFit,
+    coarse_decay,
+    coarse_omega0,
     data_end,
     fit_recording,
     long_gaps,
     model_release,
     predict_next,
     propagate,
+    radius_from_extremes,
     significant,
     within_data,
 )
 from pendulum_id.methods.eomfit.damping import delta_at
 from pendulum_id.methods.eomfit.estimate import angle_course
-from pendulum_id.methods.eomfit.fit import GLOBALS
-from pendulum_id.methods.eomfit.motion import period_at_amplitude
+from pendulum_id.methods.eomfit.fit import GLOBALS, FitState
+from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.stop import (
     find_stop,
     refit_after_stop,
     slow_noise_ratio,
 )
+from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
 from pendulum_id.methods.paper.stream import PaperMethod
 
-__all__ = ["EomFitMethod", "coarse_config", "fit_result"]
+__all__ = ["EomFitMethod", "Provisional", "coarse_config", "fit_result",
+           "provisional_identification"]
 
 #: The share of :func:`fit_result`'s work the fit takes (the rest: the refit after a stop).
 FIT_SHARE = 0.92
@@ -72,13 +85,162 @@ def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
     return float(np.mean(values)), float(math.sqrt(float(((g * se) ** 2).sum())))
 
 
+#: Turning points of the coarse pass after the release before the first provisional
+#: identification (about three periods).
+FIRST_IDENTIFICATION = 6
+#: Coarse turning points after the release (a period) from which the filter runs with the
+#: coarse pass's parameters (:func:`coarse_parameters`) until the first identification, and
+#: the process noise it then has (relative to omega0^2; more lets the filter slip to the
+#: time-reversed swing, which the measurement equations tell from the true one by the
+#: damping only).
+COARSE_TRACK = 3
+COARSE_PROCESS_NOISE = 5e-4
+#: Later ones each time the coarse turning points double, at most this many apart.
+REIDENTIFY_EVERY = 48
+#: A provisional identification fits the cleaned samples of the last SPAN_S seconds.
+SPAN_S = 60.0
+#: The filter's last outputs kept for the rows of the next block (a decimated row's run of
+#: samples may begin in the block before).
+KEEP_OUT = 256
+#: The tracker stops (the coarse rows again, until the next identification) at a gap in the
+#: samples longer than this many small-swing periods: the phase is lost.
+LOST_GAP_PERIODS = 2.0
+
+
+@dataclass
+class Provisional:
+    """A provisional identification over the recent samples: the fit, where the tracker may
+    start (a turning point the fit measured: time and angle), the samples' span, and the
+    CPU time it took (s)."""
+
+    fit: ImprovedFit
+    t_start: float
+    phi_start: float
+    span: tuple[float, float]
+    cpu_s: float
+
+    @property
+    def state(self) -> FitState:
+        """The fitted state (the tracker's parameters)."""
+        return self.fit.state
+
+
+def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+                               coarse: Result, config: AnalysisConfig) -> Provisional:
+    """The improved method's fit (:func:`~pendulum_id.methods.eomfit.chain.fit_recording`)
+    over the samples ``t, a_t, a_n`` with the coarse pass's result so far, restricted to
+    their span (its turning points, periods and bottom passages there; its release if it is
+    in the span).
+
+    Raises
+    ------
+    NoSwingError
+        Where the samples give no fit.
+    """
+    c0 = time.process_time()
+    t_lo = float(t[0])
+    release = coarse.release if coarse.release is not None and coarse.release.t >= t_lo else None
+    snap = replace(coarse, release=release, course=Course(),
+                   turning_points=[tp for tp in coarse.turning_points if tp.t >= t_lo],
+                   periods=[p for p in coarse.periods if p.t >= t_lo],
+                   bottom_passages=[b for b in coarse.bottom_passages if b.t >= t_lo])
+    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g)
+    win = F.state.windows
+    ok = np.flatnonzero(significant(F.state, F.report)
+                        & within_data(F.state, F.t_first, F.t_last, F.samples))
+    if not len(ok):
+        raise NoSwingError("no turning point measured in the provisional fit")
+    # the last window whose turning point has a period of samples after it (the last ones
+    # have their swing cut by the end of the data), else the last measured
+    period = 2.0 * math.pi / math.sqrt(F.state.w02)
+    inner = ok[win.t0[ok] <= F.t_last - 0.5 * period]
+    k = int(inner[-1] if len(inner) else ok[-1])
+    return Provisional(F, float(win.t0[k]), float(win.amp[k]), (t_lo, float(t[-1])),
+                       time.process_time() - c0)
+
+
+def coarse_parameters(coarse: Result, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+                      config: AnalysisConfig) -> TrackerParameters | None:
+    """The filter's parameters from the coarse pass's result so far, before any fit: omega0
+    from its periods, viscous damping from its amplitudes, the radius given (else from the
+    extremes of a_n), an ideal sensor, the noise of the recent samples ``t, a_t, a_n`` (the
+    spread of their second differences). None where they tell no period or radius."""
+    try:
+        omega0 = coarse_omega0(coarse)
+    except NoSwingError:
+        return None
+    if not (math.isfinite(omega0) and omega0 > 0) or len(t) < 10:
+        return None
+    radius = config.radius if config.radius is not None else radius_from_extremes(
+        coarse.turning_points, coarse.bottom_passages, omega0, config.g)
+    if radius is None:
+        return None
+    # white noise of sd s has second differences of sd s sqrt(6) (a slow swing: ~nothing)
+    sd = [max(1.4826 * float(np.median(np.abs(np.diff(x, 2)))) / math.sqrt(6.0), 1e-3)
+          for x in (a_t, a_n)]
+    return TrackerParameters.ideal_sensor(omega0 ** 2, -coarse_decay(coarse.turning_points),
+                                          radius, config.g, (sd[0], sd[1]))
+
+
+class _Worker:
+    """One daemon thread running jobs in order (the provisional identifications of every
+    method in the process: they queue instead of competing for the cores)."""
+
+    _lock = threading.Lock()
+    _queue: queue.Queue | None = None
+
+    @classmethod
+    def submit(cls, fn: Callable[[], Any]) -> "_Job":
+        job = _Job(fn)
+        with cls._lock:
+            if cls._queue is None:
+                cls._queue = queue.Queue()
+                threading.Thread(target=cls._loop, args=(cls._queue,), daemon=True,
+                                 name="pendulum-id provisional fits").start()
+            cls._queue.put(job)
+        return job
+
+    @staticmethod
+    def _loop(jobs: queue.Queue) -> None:
+        while True:
+            jobs.get().run()
+
+
+class _Job:
+    """A call to make once (in the worker or at once): its value or its exception."""
+
+    def __init__(self, fn: Callable[[], Any]) -> None:
+        self.fn = fn
+        self.done = threading.Event()
+        self.value: Any = None
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        try:
+            self.value = self.fn()
+        except Exception as exc:        # noqa: BLE001 - a failed fit leaves the course as it was
+            self.error = exc
+        finally:
+            self.fn = None
+            self.done.set()
+
+
 class EomFitMethod(Method):
     """The equation of motion fitted around every turning point, with a sensor model and a
     damping law shared by the whole recording (docs/design.md, the improved method).
 
     While the samples stream, one paper-method pass (the coarse pass, smoothed harder and with
-    the side of a turning point told from a_t less its offset) gives the provisional course and
-    keeps the cleaned samples; :meth:`finish` fits the model to them.
+    the side of a turning point told from a_t less its offset) finds the turning points and
+    keeps the cleaned samples; :meth:`finish` fits the model to them. The running course:
+    once the coarse pass has :data:`FIRST_IDENTIFICATION` turning points after the release, a
+    provisional identification (the same fit over the last :data:`SPAN_S` s,
+    :func:`provisional_identification`) parameterises an extended Kalman filter of the angle
+    (:class:`~pendulum_id.methods.eomfit.track.AngleTracker`) that follows every cleaned
+    sample; the rows :meth:`feed` returns (at the coarse pass's row times, one per decimated
+    sample) are the filter's. Before the first identification, after a long gap and at rest
+    they are the coarse pass's. The identification is made again each time the coarse
+    turning points double (at most :data:`REIDENTIFY_EVERY` apart); the filter keeps its
+    state across them.
 
     Parameters
     ----------
@@ -87,6 +249,18 @@ class EomFitMethod(Method):
         is reported in a warning with the estimate).
     source : str
         A name for the data, copied into the result.
+
+    Attributes
+    ----------
+    background : bool
+        Make the provisional identifications in a worker thread (default), so that
+        :meth:`feed` does not wait the second one takes; False: at once in :meth:`feed`
+        (the same rows whatever the timing: tests).
+    tracking : bool
+        Follow the stream with provisional identifications and the filter (default); False:
+        the coarse pass's rows only (:meth:`run` sets it: a batch run needs no running course).
+    provisionals : list of Provisional
+        The provisional identifications applied so far.
     """
 
     name = "improved"
@@ -103,22 +277,213 @@ class EomFitMethod(Method):
         super().__init__(config, source, meta)
         self.coarse = PaperMethod(coarse_config(config), source=source, meta=meta,
                                   keep_samples=True)
-        self.course = self.coarse.course    # the provisional course, until finish
         self._t_first: float | None = None
         self._t_last: float | None = None
         self._result: Result | None = None
+        self.background = True
+        self.tracking = True
+        self.provisionals: list[Provisional] = []
+        self.failures: list[str] = []          # why provisional identifications failed
+        self.tracker: AngleTracker | None = None
+        self._job: _Job | None = None
+        self._next_at = FIRST_IDENTIFICATION   # coarse turning points due for the next
+        self._blocks_seen = 0                  # cleaned blocks of the coarse pass tracked
+        self._last_out: np.ndarray | None = None   # (4, n): the last t, phi, om, eps
+        self._t_cleaned: float | None = None   # the last cleaned sample's time
+        self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
+
+    def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+            progress: Progress | None = None) -> Result:
+        """Batch use (see :meth:`Method.run`): the fit at the end only, no running course."""
+        self.tracking = False
+        return super().run(t, a_t, a_n, progress=progress)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
-        """Process one block: the coarse pass's course rows (provisional)."""
+        """Process one block: the running course rows (the filter's once identified, else
+        the coarse pass's; provisional: :meth:`finish` gives the fit's course)."""
         if len(t):
             if self._t_first is None:
                 self._t_first = float(t[0])
             self._t_last = float(t[-1])
-        return self.coarse.feed(t, a_t, a_n)
+        rows = self.coarse.feed(t, a_t, a_n)
+        return self._running(rows)
+
+    def _running(self, coarse_rows: Course) -> Course:
+        """The rows of the block from the coarse pass's ``coarse_rows`` and its new cleaned
+        samples (through the filter where there is one), added to :attr:`course`."""
+        blocks = self.coarse.cleaned_blocks(self._blocks_seen)
+        self._blocks_seen += len(blocks)
+        if not self.tracking:
+            self.course.extend(coarse_rows)
+            return coarse_rows
+        t_before = self._t_cleaned
+        for b in blocks:
+            if len(b[0]):
+                self._t_cleaned = float(b[0][-1])
+        self._apply_identification(t_before)
+        rows = np.array(coarse_rows.rows, dtype=float).reshape(-1, 5)
+        if self.tracker is not None and blocks:
+            self._track(blocks, rows)
+        self._schedule()
+        out = Course.from_rows(rows)
+        self.course.extend(out)
+        return out
+
+    def _track(self, blocks: list, rows: np.ndarray) -> None:
+        """Filter the new cleaned ``blocks``; the filter's angle, rate and acceleration in
+        ``rows`` (in place, interpolated to their times) but where the coarse pass holds the
+        arm at rest."""
+        tr = self.tracker
+        t = np.concatenate([b[0] for b in blocks])
+        if not len(t):
+            return
+        period = tr.params.period0
+        if t[0] - tr.t > LOST_GAP_PERIODS * period:
+            self._lose()                # the phase is lost: the coarse rows until refitted
+            return
+        a_t = np.concatenate([b[1] for b in blocks])
+        a_n = np.concatenate([b[2] for b in blocks])
+        out = np.vstack([t, *tr.update(t, a_t, a_n)])
+        if self._last_out is not None:  # the samples before: a row's run of decimated
+            out = np.hstack([self._last_out, out])      # samples may begin there
+        self._last_out = out[:, -KEEP_OUT:]
+        t, phi, om, eps = out
+        if not len(rows):
+            return
+        swing = (rows[:, 4] != REST) & (rows[:, 4] != STOPPED) & (rows[:, 0] >= t[0])
+        if not swing.any():
+            return
+        rt = rows[swing, 0]
+        amp = abs(tr.turns[-1].angle) if tr.turns else abs(tr.start[1])
+        rows[swing, 1] = np.interp(rt, t, phi)
+        rows[swing, 2] = np.interp(rt, t, om)
+        rows[swing, 3] = np.interp(rt, t, eps)
+        rows[swing, 4] = MODE1 if amp >= math.radians(self.config.mode1_threshold_deg) \
+            else MODE2
+
+    def _lose(self) -> None:
+        self.tracker = None
+        self._last_out = None
+        self._turn_params = None
+        self._next_at = self._turning_points() + FIRST_IDENTIFICATION
+
+    def _turning_points(self) -> int:
+        """The coarse pass's turning points after the release."""
+        tps = self.coarse.identifier.turning_points
+        rel = self.coarse.release
+        return len(tps) if rel is None else sum(1 for tp in tps if tp.t > rel.t)
+
+    def _schedule(self) -> None:
+        """Start a provisional identification when the coarse turning points reach the count
+        due (and none is under way)."""
+        if self._job is not None or self.coarse.stop is not None:
+            return
+        n = self._turning_points()
+        if self.tracker is None and not self.provisionals and n >= COARSE_TRACK:
+            self._coarse_track()
+        if n < self._next_at:
+            return
+        self._next_at = min(2 * n, n + REIDENTIFY_EVERY)
+        try:
+            coarse = self.coarse.result()
+        except NoSwingError:
+            return
+        t, a_t, a_n = self._recent(SPAN_S)
+        if len(t) < 10:
+            return
+        config = self.config
+        job = lambda: provisional_identification(t, a_t, a_n, coarse, config)  # noqa: E731
+        if self.background:
+            self._job = _Worker.submit(job)
+        else:
+            self._job = _Job(job)
+            self._job.run()
+            self._apply_identification(self._t_cleaned)
+
+    def _coarse_track(self) -> None:
+        """Start the filter with the coarse pass's parameters (:func:`coarse_parameters`) at
+        its last turning point, brought up to the samples so far."""
+        try:
+            coarse = self.coarse.result()
+        except NoSwingError:
+            return
+        t, a_t, a_n = self._recent(SPAN_S)
+        params = coarse_parameters(coarse, t, a_t, a_n, self.config)
+        if params is None:
+            return
+        last = coarse.turning_points[-1]
+        tracker = AngleTracker(params, last.t, last.angle, 0.0, sd_phi0=math.radians(2.0),
+                               process_noise=COARSE_PROCESS_NOISE * params.w02)
+        sel = t > last.t
+        if sel.any():
+            out = np.vstack([t[sel], *tracker.update(t[sel], a_t[sel], a_n[sel])])
+            self._last_out = out[:, -KEEP_OUT:]
+        self.tracker = tracker
+
+    def _recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The cleaned samples of the last ``seconds`` (copies)."""
+        blocks = self.coarse.cleaned_blocks()
+        if not blocks:
+            return np.empty(0), np.empty(0), np.empty(0)
+        t_end = float(blocks[-1][0][-1]) if len(blocks[-1][0]) else -math.inf
+        first = len(blocks)
+        while first > 0 and (not len(blocks[first - 1][0])
+                             or blocks[first - 1][0][-1] >= t_end - seconds):
+            first -= 1
+        t, a_t, a_n = (np.concatenate([b[i] for b in blocks[first:]]) for i in range(3))
+        k = int(np.searchsorted(t, t_end - seconds))
+        return t[k:], a_t[k:], a_n[k:]
+
+    def _apply_identification(self, t_before: float | None) -> None:
+        """A provisional identification that has finished: the filter takes its parameters
+        (started at its turning point and brought up to the samples up to ``t_before``, the
+        first time or after a long gap)."""
+        job = self._job
+        if job is None or not job.done.is_set():
+            return
+        self._job = None
+        if job.error is not None:
+            self.failures.append(f"{type(job.error).__name__}: {job.error}")
+            return
+        prov: Provisional = job.value
+        self.provisionals.append(prov)
+        self._turn_params = None
+        if self.tracker is not None:
+            self.tracker.set_parameters(prov.state)
+            return
+        tracker = AngleTracker(prov.state, prov.t_start, prov.phi_start, 0.0)
+        self._last_out = None
+        if t_before is None:
+            return
+        t, a_t, a_n = self._recent(max(0.0, t_before - prov.t_start) + 1.0)
+        sel = (t > prov.t_start) & (t <= t_before)
+        if sel.any():
+            out = np.vstack([t[sel], *tracker.update(t[sel], a_t[sel], a_n[sel])])
+            self._last_out = out[:, -KEEP_OUT:]
+        self.tracker = tracker
 
     def status(self) -> Status:
-        """The coarse pass's snapshot (the fit runs at the end)."""
-        return self.coarse.status()
+        """The coarse pass's snapshot; once the filter runs, the amplitude (the last turning
+        point it passed), T, omega1 and delta (the identified motion at that amplitude) and
+        the course's model from that turning point are the filter's."""
+        st = self.coarse.status()
+        tr = self.tracker
+        if tr is None or not tr.turns or st.state == "stopped":
+            return st
+        turn = tr.turns[-1]
+        if self._turn_params is None or self._turn_params[0] != turn.angle:
+            w02 = tr.params.w02
+            T = float(period_at_amplitude(abs(turn.angle), math.sqrt(w02)))
+            pr = tr.params
+            law = DampingLaw(pr.viscous, pr.quadratic, pr.dry)
+            delta = float(delta_at(np.array([turn.angle]), w02, law)[0])
+            self._turn_params = (turn.angle, 2.0 * math.pi / T, delta)
+        _, omega1, delta = self._turn_params
+        deg = math.degrees(turn.angle)
+        return replace(st, amplitude_deg=deg, amplitude_t=turn.t,
+                       period_s=2.0 * math.pi / omega1, omega1_rad_s=omega1,
+                       delta_per_s=delta, course_turn_t=turn.t, course_turn_deg=deg,
+                       course_omega1_rad_s=omega1, course_delta_per_s=delta)
 
     def finish(self, progress: Progress | None = None) -> Result:
         """Finish the coarse pass and fit the model to the cleaned samples (``progress``
@@ -126,7 +491,11 @@ class EomFitMethod(Method):
         if self._result is None:
             if self._t_first is None:
                 raise NoSwingError("no samples")
+            n_rows = len(self.coarse.course)
             coarse = self.coarse.finish()
+            flushed = Course.from_rows(np.asarray(self.coarse.course.rows)[n_rows:])
+            self._job = None                # a provisional fit under way is not waited for
+            self._running(flushed)
             t, a_t, a_n = self.coarse.cleaned_samples()
             self._result = fit_result(t, a_t, a_n, coarse, self.coarse.cleaner.report,
                                       self.config, self.source, self._t_first, self._t_last,

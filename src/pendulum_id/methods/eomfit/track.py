@@ -78,6 +78,15 @@ class TrackerParameters:
                    (float(s.d[0]), float(s.d[1])), float(s.t_mid), float(s.t_half),
                    (float(state.sigma[0]), float(state.sigma[1])))
 
+    @classmethod
+    def ideal_sensor(cls, w02: float, viscous: float, radius: float, g: float,
+                     sigma: tuple[float, float]) -> "TrackerParameters":
+        """A first guess before any fit (from the coarse pass): viscous damping only and an
+        ideal sensor (M = I, no offsets)."""
+        return cls(float(w02), float(viscous), 0.0, 0.0, float(radius), float(g),
+                   (1.0, 0.0, 0.0, 1.0), (0.0, 0.0), (0.0, 0.0), 0.0, 1.0,
+                   (float(sigma[0]), float(sigma[1])))
+
     @property
     def period0(self) -> float:
         """The small-swing period 2 pi/omega0 (s)."""
@@ -121,20 +130,22 @@ class AngleTracker:
         self.t = float(t0)
         self.phi = float(phi0)
         self.omega = float(omega0)
-        self._q_given = process_noise
-        self.set_parameters(params)
+        self.start = (self.t, self.phi, self.omega)     # the initial state
+        self.set_parameters(params, process_noise)
         if sd_omega0 is None:
             sd_omega0 = sd_phi0 * math.sqrt(self.params.w02)
         self.p11, self.p12, self.p22 = sd_phi0 ** 2, 0.0, sd_omega0 ** 2
         self.turns: list[TrackedTurn] = []
         self.samples = 0
 
-    def set_parameters(self, params: TrackerParameters | FitState) -> None:
-        """Use a new identification from now on; the state and its covariance stay."""
+    def set_parameters(self, params: TrackerParameters | FitState,
+                       process_noise: float | None = None) -> None:
+        """Use a new identification from now on (and ``process_noise``, see the class; the
+        default for these parameters if None); the state and its covariance stay."""
         if isinstance(params, FitState):
             params = TrackerParameters.from_fit(params)
         self.params = params
-        self.q = (self._q_given if self._q_given is not None
+        self.q = (process_noise if process_noise is not None
                   else PROCESS_NOISE * params.w02) ** 2
         self._h_max = MAX_STEP_PERIODS * params.period0
 

@@ -128,6 +128,18 @@ class PaperMethod(Method):
         return tuple(np.concatenate([b[i] for b in self._kept]) if self._kept
                      else np.empty(0) for i in range(3))
 
+    def cleaned_blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The blocks of cleaned samples (t, a_t, a_n), in order, from block ``start`` on
+        (``keep_samples=True``): a method following the stream takes the new ones only."""
+        if self._kept is None:
+            raise RuntimeError("cleaned_blocks needs PaperMethod(keep_samples=True)")
+        return self._kept[start:]
+
+    @property
+    def cleaned_block_count(self) -> int:
+        """How many blocks of cleaned samples are kept (see :meth:`cleaned_blocks`)."""
+        return len(self._kept) if self._kept is not None else 0
+
     def finish(self, progress: Progress | None = None) -> Result:
         """End of the stream: flush the stages and return the result (``progress``: see
         :meth:`Method.finish`; the flush is quick, so it is only told the end)."""
