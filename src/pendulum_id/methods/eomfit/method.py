@@ -214,9 +214,16 @@ class _Job:
         self.done = threading.Event()
         self.value: Any = None
         self.error: BaseException | None = None
+        self.cancelled = False
+
+    def cancel(self) -> None:
+        """Do not make the call if it has not started (it then fails as cancelled)."""
+        self.cancelled = True
 
     def run(self) -> None:
         try:
+            if self.cancelled:
+                raise RuntimeError("cancelled")
             self.value = self.fn()
         except Exception as exc:        # noqa: BLE001 - a failed fit leaves the course as it was
             self.error = exc
@@ -290,12 +297,13 @@ class EomFitMethod(Method):
         self._blocks_seen = 0                  # cleaned blocks of the coarse pass tracked
         self._last_out: np.ndarray | None = None   # (4, n): the last t, phi, om, eps
         self._t_cleaned: float | None = None   # the last cleaned sample's time
+        self._finishing = False
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
         """Batch use (see :meth:`Method.run`): the fit at the end only, no running course."""
-        self.tracking = False
+        self.tracking = True
         return super().run(t, a_t, a_n, progress=progress)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
@@ -376,7 +384,8 @@ class EomFitMethod(Method):
     def _schedule(self) -> None:
         """Start a provisional identification when the coarse turning points reach the count
         due (and none is under way)."""
-        if self._job is not None or self.coarse.stop is not None:
+        if self._job is not None or self.coarse.stop is not None or self._result is not None \
+                or self._finishing:
             return
         n = self._turning_points()
         if self.tracker is None and not self.provisionals and n >= COARSE_TRACK:
@@ -491,10 +500,14 @@ class EomFitMethod(Method):
         if self._result is None:
             if self._t_first is None:
                 raise NoSwingError("no samples")
+            self._finishing = True          # no more provisional fits
             n_rows = len(self.coarse.course)
             coarse = self.coarse.finish()
             flushed = Course.from_rows(np.asarray(self.coarse.course.rows)[n_rows:])
-            self._job = None                # a provisional fit under way is not waited for
+            if self._job is not None:       # a provisional fit queued is not made; one
+                self._job.cancel()          # under way is waited for: two fits at once
+                self._job.done.wait()       # share the BLAS threads, and change the last
+                self._job = None            # digits of the final one
             self._running(flushed)
             t, a_t, a_n = self.coarse.cleaned_samples()
             self._result = fit_result(t, a_t, a_n, coarse, self.coarse.cleaner.report,
