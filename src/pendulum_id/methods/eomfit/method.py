@@ -182,6 +182,23 @@ def coarse_parameters(coarse: Result, t: np.ndarray, a_t: np.ndarray, a_n: np.nd
                                           radius, config.g, (sd[0], sd[1]))
 
 
+def ghost_omega1(t_turn: float, amplitude: float, delta: float, omega1: float, t: float,
+                 phi: float) -> float:
+    """The omega1 that takes the damped cosine A exp(delta tau) cos(omega1 tau) from the
+    turning point (``t_turn``, ``amplitude``) through (``t``, ``phi``), on the half swing
+    after the turn: acos(phi / (A exp(delta tau))) / tau. ``omega1`` (the identified one)
+    where the phase is below 0.05 rad or past pi, the angle outside the envelope, or the
+    result more than 10 % from it."""
+    tau = t - t_turn
+    if tau <= 0.0 or not 0.05 <= omega1 * tau <= math.pi or amplitude == 0.0:
+        return omega1
+    x = phi / (amplitude * math.exp(delta * tau))
+    if not -1.0 < x < 1.0:
+        return omega1
+    w = math.acos(x) / tau
+    return w if abs(w / omega1 - 1.0) <= 0.1 else omega1
+
+
 class _Worker:
     """One daemon thread running jobs in order (the provisional identifications of every
     method in the process: they queue instead of competing for the cores)."""
@@ -298,6 +315,7 @@ class EomFitMethod(Method):
         self._last_out: np.ndarray | None = None   # (4, n): the last t, phi, om, eps
         self._t_cleaned: float | None = None   # the last cleaned sample's time
         self._finishing = False
+        self._last_row: tuple[float, float] | None = None     # t, phi of the newest row
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
@@ -368,6 +386,8 @@ class EomFitMethod(Method):
         rows[swing, 3] = np.interp(rt, t, eps)
         rows[swing, 4] = MODE1 if amp >= math.radians(self.config.mode1_threshold_deg) \
             else MODE2
+        k = int(np.flatnonzero(swing)[-1])
+        self._last_row = (float(rows[k, 0]), float(rows[k, 1]))
 
     def _lose(self) -> None:
         self.tracker = None
@@ -474,25 +494,33 @@ class EomFitMethod(Method):
     def status(self) -> Status:
         """The coarse pass's snapshot; once the filter runs, the amplitude (the last turning
         point it passed), T, omega1 and delta (the identified motion at that amplitude) and
-        the course's model from that turning point are the filter's."""
+        the course's model from that turning point.
+
+        The model, phi = A exp(delta tau) cos(omega1 tau), is the paper's damped cosine; the
+        motion at a large amplitude is no cosine (0.1 deg off at 40 deg), so its omega1
+        (``course_omega1_rad_s``) is the one that takes the cosine through the newest row
+        (:func:`ghost_omega1`), the identified one where that is undefined.
+        """
         st = self.coarse.status()
         tr = self.tracker
         if tr is None or not tr.turns or st.state == "stopped":
             return st
         turn = tr.turns[-1]
         if self._turn_params is None or self._turn_params[0] != turn.angle:
-            w02 = tr.params.w02
-            T = float(period_at_amplitude(abs(turn.angle), math.sqrt(w02)))
             pr = tr.params
+            T = float(period_at_amplitude(abs(turn.angle), math.sqrt(pr.w02)))
             law = DampingLaw(pr.viscous, pr.quadratic, pr.dry)
-            delta = float(delta_at(np.array([turn.angle]), w02, law)[0])
+            delta = float(delta_at(np.array([turn.angle]), pr.w02, law)[0])
             self._turn_params = (turn.angle, 2.0 * math.pi / T, delta)
         _, omega1, delta = self._turn_params
+        course_omega1 = omega1
+        if self._last_row is not None:
+            course_omega1 = ghost_omega1(turn.t, turn.angle, delta, omega1, *self._last_row)
         deg = math.degrees(turn.angle)
         return replace(st, amplitude_deg=deg, amplitude_t=turn.t,
                        period_s=2.0 * math.pi / omega1, omega1_rad_s=omega1,
                        delta_per_s=delta, course_turn_t=turn.t, course_turn_deg=deg,
-                       course_omega1_rad_s=omega1, course_delta_per_s=delta)
+                       course_omega1_rad_s=course_omega1, course_delta_per_s=delta)
 
     def finish(self, progress: Progress | None = None) -> Result:
         """Finish the coarse pass and fit the model to the cleaned samples (``progress``
