@@ -1,0 +1,188 @@
+"""The angle tracker (methods/eomfit/track.py) and the improved method's running course
+against the simulator's truth (issue 13)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.methods.eomfit.method import (
+    EomFitMethod,
+    coarse_config,
+    provisional_identification,
+)
+from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
+from pendulum_id.methods.paper.stream import PaperMethod
+from pendulum_id.sim.simulate import paper_demo_config, simulate
+
+DEG = math.pi / 180.0
+
+
+@pytest.fixture(scope="module")
+def paper20():
+    """The paper's pendulum (L_eq 0.388 m, r 0.42 m, 501 Hz, 0.03 m/s^2 noise), 20 s."""
+    cfg = dataclasses.replace(paper_demo_config(), duration=20.0, seed=7)
+    rec, truth = simulate(cfg)
+    return cfg, rec, truth
+
+
+def true_parameters(cfg) -> TrackerParameters:
+    return TrackerParameters.ideal_sensor(cfg.g / cfg.length_eq, cfg.viscous, cfg.radius, cfg.g,
+                                          (cfg.noise, cfg.noise))
+
+
+def start_at(truth, t: float) -> int:
+    return int(np.searchsorted(truth.t, t))
+
+
+def rms_deg(x) -> float:
+    return math.degrees(float(np.sqrt(np.mean(np.square(x)))))
+
+
+def test_true_parameters_follow_the_angle_to_the_noise_floor(paper20):
+    cfg, rec, truth = paper20
+    i = start_at(truth, cfg.hold + 1.0)
+    tr = AngleTracker(true_parameters(cfg), truth.t[i], truth.phi[i] + 0.5 * DEG,
+                      truth.omega[i])
+    phi, om, eps = tr.update(rec.t[i + 1:], rec.a_t[i + 1:], rec.a_n[i + 1:])
+    settled = rec.t[i + 1:] > rec.t[i] + 2.0
+    err = (phi - truth.phi[i + 1:])[settled]
+    assert rms_deg(err) < 0.05                       # noise 0.03 m/s^2: ~0.03 deg
+    assert math.degrees(np.abs(err).max()) < 0.2
+    assert rms_deg((om - truth.omega[i + 1:])[settled]) < 0.2   # rad/s -> "deg/s" scale
+    assert_allclose(eps[settled], truth.epsilon[i + 1:][settled], atol=0.05)
+    # every turning point it passed, with its time and angle
+    ref = truth.turning_points
+    turns = np.array([(x.t, x.angle) for x in tr.turns])
+    k = np.abs(ref[:, 0][None, :] - turns[:, 0][:, None]).argmin(axis=1)
+    assert len(turns) == np.sum(ref[:, 0] > truth.t[i]) and len(set(k)) == len(k)
+    assert rms_deg(turns[:, 1] - ref[k, 1]) < 0.05
+    assert np.sqrt(np.mean((turns[:, 0] - ref[k, 0]) ** 2)) < 0.003
+
+
+def test_streaming_in_blocks_gives_the_batch_rows(paper20):
+    cfg, rec, truth = paper20
+    i = start_at(truth, cfg.hold + 1.0)
+    args = (true_parameters(cfg), truth.t[i], truth.phi[i], truth.omega[i])
+    whole = AngleTracker(*args)
+    batch = whole.update(rec.t[i + 1:], rec.a_t[i + 1:], rec.a_n[i + 1:])
+    tr = AngleTracker(*args)
+    parts, j, rng = [], i + 1, np.random.default_rng(4)
+    while j < len(rec):
+        n = int(rng.integers(1, 400))
+        parts.append(tr.update(rec.t[j:j + n], rec.a_t[j:j + n], rec.a_n[j:j + n]))
+        j += n
+    for q in range(3):
+        assert_array_equal(np.concatenate([p[q] for p in parts]), batch[q])
+    assert tr.turns == whole.turns and (tr.p11, tr.p12, tr.p22) == (whole.p11, whole.p12,
+                                                                    whole.p22)
+
+
+def test_a_gap_in_the_samples_is_crossed_by_the_motion(paper20):
+    cfg, rec, truth = paper20
+    i = start_at(truth, cfg.hold + 1.0)
+    gap = (rec.t > 9.0) & (rec.t < 9.4)              # a third of a period lost
+    keep = ~gap
+    keep[:i + 1] = False
+    tr = AngleTracker(true_parameters(cfg), truth.t[i], truth.phi[i], truth.omega[i])
+    phi, _, _ = tr.update(rec.t[keep], rec.a_t[keep], rec.a_n[keep])
+    t = rec.t[keep]
+    err = phi - truth.phi[keep]
+    first = int(np.searchsorted(t, 9.4))
+    assert math.degrees(abs(err[first])) < 0.15      # the first sample after the gap
+    assert rms_deg(err[t > 9.6]) < 0.05
+
+
+def test_parameters_from_a_provisional_fit(paper20):
+    """The filter with the parameters a fit of the first 8 s gives, over the 12 s after."""
+    cfg, rec, truth = paper20
+    coarse = PaperMethod(coarse_config(AnalysisConfig(sample_rate=rec.sample_rate,
+                                                      radius=cfg.radius)), keep_samples=True)
+    n = start_at(truth, 8.0)
+    coarse.feed(rec.t[:n], rec.a_t[:n], rec.a_n[:n])
+    t, a_t, a_n = coarse.cleaned_samples()
+    prov = provisional_identification(t, a_t, a_n, coarse.result(),
+                                      AnalysisConfig(sample_rate=rec.sample_rate,
+                                                     radius=cfg.radius))
+    assert prov.state.w02 == pytest.approx(cfg.g / cfg.length_eq, rel=1e-3)
+    assert 6.0 < prov.t_start < 8.0
+    k = start_at(truth, prov.t_start)
+    assert math.degrees(abs(prov.phi_start - truth.phi[k])) < 0.1
+    tr = AngleTracker(prov.state, prov.t_start, prov.phi_start, 0.0)
+    sel = rec.t > prov.t_start
+    phi, _, _ = tr.update(rec.t[sel], rec.a_t[sel], rec.a_n[sel])
+    assert rms_deg(phi - truth.phi[sel]) < 0.06
+
+
+def test_new_parameters_keep_the_state(paper20):
+    """A filter running on parameters 1 % off (period and radius): new, true ones from a
+    moment on keep its state and covariance, and its error falls to the noise floor."""
+    cfg, rec, truth = paper20
+    i = start_at(truth, cfg.hold + 1.0)
+    off = dataclasses.replace(true_parameters(cfg), w02=1.01 * cfg.g / cfg.length_eq,
+                              radius=1.01 * cfg.radius)
+    tr = AngleTracker(off, truth.t[i], truth.phi[i], truth.omega[i])
+    m = start_at(truth, 10.0)
+    phi1, _, _ = tr.update(rec.t[i + 1:m], rec.a_t[i + 1:m], rec.a_n[i + 1:m])
+    before = rms_deg((phi1 - truth.phi[i + 1:m])[rec.t[i + 1:m] > 6.0])
+    state = (tr.t, tr.phi, tr.omega, tr.p11, tr.p12, tr.p22, list(tr.turns))
+    tr.set_parameters(true_parameters(cfg))
+    assert (tr.t, tr.phi, tr.omega, tr.p11, tr.p12, tr.p22, tr.turns) == state
+    assert tr.params.w02 == cfg.g / cfg.length_eq
+    phi2, _, _ = tr.update(rec.t[m:], rec.a_t[m:], rec.a_n[m:])
+    after = rms_deg((phi2 - truth.phi[m:])[rec.t[m:] > 12.0])
+    assert after < 0.05 and after < 0.5 * before
+
+
+def test_the_improved_method_streams_the_tracked_course(paper20):
+    """EomFitMethod fed 20 samples at a time (a live link's frames): once identified (6
+    turning points after the release), its rows follow the true angle (issue 13: <= 0.3 deg
+    RMS as written, <= 0.1 deg a period on), and status() gives each amplitude within one
+    period of its turning point within 0.1 deg RMS; the coarse rows before. finish() is the
+    batch fit."""
+    cfg, rec, truth = paper20
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius)
+    m = EomFitMethod(config)
+    m.background = False                # the same rows whatever the timing
+    rows, seen = [], {}
+    for j in range(0, len(rec), 20):
+        rows.append(m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20]).rows)
+        st = m.status()
+        if st.amplitude_t is not None:
+            seen.setdefault(round(st.amplitude_t, 9), (st.amplitude_deg, float(rec.t[j + 19]
+                                                       if j + 19 < len(rec) else rec.t[-1])))
+    rows = np.concatenate(rows)
+    assert len(m.provisionals) >= 2 and not m.failures
+    assert_array_equal(rows, m.course.rows)
+    t_id = m.provisionals[0].span[1]
+    assert t_id < cfg.hold + 5.0                    # 6 turning points: 3 periods
+    period = 2 * math.pi / math.sqrt(cfg.g / cfg.length_eq)
+    err = rows[:, 1] - np.interp(rows[:, 0], truth.t, truth.phi)
+    swinging = np.isin(rows[:, 4], (1, 2))
+    assert rms_deg(err[swinging & (rows[:, 0] > t_id)]) < 0.1
+    assert rms_deg(err[swinging & (rows[:, 0] > t_id + period)]) < 0.06
+    # amplitudes: from the tracker, each reported within a period of its turning point
+    ref = truth.turning_points
+    tracked = {k: v for k, v in seen.items() if k > t_id}
+    assert len(tracked) >= 0.9 * np.sum(ref[:, 0] > t_id + 0.5 * period)
+    at = np.array(list(tracked))
+    deg = np.array([v[0] for v in tracked.values()])
+    reported = np.array([v[1] for v in tracked.values()])
+    k = np.abs(ref[:, 0][None, :] - at[:, None]).argmin(axis=1)
+    assert np.all(reported - ref[k, 0] < period)
+    assert rms_deg(np.radians(deg) - ref[k, 1]) < 0.1
+    # the ghost of the last status starts on the last row
+    st = m.status()
+    tau = rows[-1, 0] - st.course_turn_t
+    ghost = st.course_turn_deg * math.exp(st.course_delta_per_s * tau) * math.cos(
+        st.course_omega1_rad_s * tau)
+    assert ghost == pytest.approx(math.degrees(rows[-1, 1]), abs=0.01)
+    # the end: the batch result, unchanged by the tracking
+    res = m.finish()
+    batch = EomFitMethod(config).run(rec.t, rec.a_t, rec.a_n)
+    assert res.to_dict() == batch.to_dict()
