@@ -34,6 +34,17 @@ What it measures (the paper's method; the improved one where it says so):
    analysed live by this process for the run's duration: CPU share, latency, and whether the
    analysis keeps up (the newest sample's age stays bounded).
 
+4. **Running accuracy of the improved method** (``--parts running``, issue 13): the rows
+   ``feed`` returns (the angle tracker's, parameterised by provisional identifications) fed
+   frame by frame (40 ms), against the simulator's truth, for the paper's pendulum (130 s,
+   501 Hz) and the crane (scenario ``crane``, 240 s, 200 Hz): the rows as written (each in
+   the call that delivers its last sample), the rows from one period after the first
+   identification on, the amplitudes ``status()`` reports (error, and how long after the
+   turning point), the CPU of each identification, and the tracker's own cost per sample
+   (sensors per core at 500 Hz). The identifications are applied at once here
+   (``background = False``: the same figures on every run); live they land in a worker
+   thread their CPU time later.
+
 Results: a Markdown table, printed and written to ``benchmarks/out/live_results.md``.
 """
 
@@ -279,6 +290,93 @@ def breakdown(duration: float, sensors: int = 100) -> dict:
             "analyzer_us_per_frame": t_an / (len(rec) / FRAME) * 1e6}
 
 
+# ----------------------------------------------------------------------------- running accuracy
+
+def running(name: str) -> dict:
+    """The improved method's running course on scenario ``name`` ("paper": the paper's
+    pendulum, 130 s; "crane") fed in 40 ms frames, against the truth (see the docstring)."""
+    from pendulum_id import AnalysisConfig
+    from pendulum_id.methods.eomfit.method import EomFitMethod
+    from pendulum_id.methods.eomfit.track import AngleTracker
+    from pendulum_id.sim.scenarios import scenario
+    from pendulum_id.sim.simulate import paper_demo_config, simulate
+    cfg = paper_demo_config() if name == "paper" else scenario(name, rate=200.0)
+    rec, truth = simulate(cfg)
+    m = EomFitMethod(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius))
+    m.background = False
+    frame = max(1, int(round(0.04 * rec.sample_rate)))
+    rows, seen, walls = [], {}, []
+    c0 = time.process_time()
+    for i in range(0, len(rec), frame):
+        w0 = time.perf_counter()
+        rows.append(m.feed(rec.t[i:i + frame], rec.a_t[i:i + frame], rec.a_n[i:i + frame]).rows)
+        st = m.status()
+        walls.append(time.perf_counter() - w0)
+        if st.amplitude_t is not None:
+            seen.setdefault(round(st.amplitude_t, 9),
+                            (st.amplitude_deg, float(rec.t[min(i + frame, len(rec)) - 1])))
+    cpu = time.process_time() - c0
+    rows = np.concatenate(rows)
+    period = 2 * np.pi / np.sqrt(cfg.g / cfg.length_eq)
+    t_track = m.provisionals[0].span[1] if m.provisionals else np.inf
+    t_rows = float(rows[np.isin(rows[:, 4], (1, 2)) & ~np.isnan(rows[:, 1])
+                        & (rows[:, 0] > cfg.hold + 2.2 * period), 0][0])
+    err = np.degrees(rows[:, 1] - np.interp(rows[:, 0], truth.t, truth.phi))
+    swinging = np.isin(rows[:, 4], (1, 2)) & np.isfinite(err)
+
+    def rms(sel):
+        return float(np.sqrt(np.mean(err[sel] ** 2))) if sel.any() else float("nan")
+    ref = truth.turning_points
+    amp = {k: v for k, v in seen.items() if k > t_track}
+    at = np.array(list(amp))
+    k = np.abs(ref[:, 0][None, :] - at[:, None]).argmin(axis=1) if len(at) else []
+    a_err = (np.array([v[0] for v in amp.values()]) - np.degrees(ref[k, 1])) if len(at) else []
+    delay = (np.array([v[1] for v in amp.values()]) - ref[k, 0]) if len(at) else []
+    # the tracker alone over the recording (its cost per sample)
+    prov = m.provisionals[-1]
+    tr = AngleTracker(prov.state, prov.t_start, prov.phi_start, 0.0)
+    c1 = time.process_time()
+    tr.update(rec.t, rec.a_t, rec.a_n)
+    us = (time.process_time() - c1) / len(rec) * 1e6
+    ident = [p.cpu_s for p in m.provisionals]
+    return {"name": name, "duration": float(rec.t[-1] - rec.t[0]), "rate": rec.sample_rate,
+            "first_identified_t": t_track, "release_t": cfg.hold, "period_s": float(period),
+            "rms_all_deg": rms(swinging),
+            "rms_coarse_deg": rms(swinging & (rows[:, 0] <= t_track)),
+            "rms_after_mode0_deg": rms(swinging & (rows[:, 0] >= t_rows)),
+            "rms_written_deg": rms(swinging & (rows[:, 0] > t_track)),
+            "rms_period_on_deg": rms(swinging & (rows[:, 0] > t_track + period)),
+            "max_written_deg": float(np.abs(err[swinging & (rows[:, 0] > t_track)]).max()),
+            "amplitudes": len(at), "true_amplitudes": int(np.sum(ref[:, 0] > t_track)),
+            "amp_rms_deg": float(np.sqrt(np.mean(np.square(a_err)))) if len(at) else None,
+            "amp_delay_max_s": float(np.max(delay)) if len(at) else None,
+            "identifications": len(ident), "ident_cpu_s": ident, "failures": m.failures,
+            "feed_cpu_s": cpu, "feed_wall_max_s": max(walls),
+            "feed_us_per_sample_wo_ident": (cpu - sum(ident)) / len(rec) * 1e6,
+            "tracker_us_per_sample": us, "tracker_sensors_per_core_500hz": 1e6 / (us * 500)}
+
+
+def _running_lines(runs: list[dict]) -> list[str]:
+    lines = ["## Running accuracy of the improved method (angle tracker, issue 13)", "",
+             "| recording | first identified s | rows RMS before it deg | all rows after mode 0 "
+             "RMS deg | rows as "
+             "written RMS / max deg | from a period on RMS deg | amplitudes: count / RMS deg "
+             "/ latest report after turn s | identifications: count, CPU s each | tracker "
+             "µs/sample (sensors per core at 500 Hz) |",
+             "|---|---:|---:|---:|---:|---:|---:|---|---:|"]
+    for r in runs:
+        lines.append(
+            f"| {r['name']} ({r['duration']:.0f} s, {r['rate']:.0f} Hz) | "
+            f"{r['first_identified_t']:.1f} | {r['rms_coarse_deg']:.2f} | "
+            f"{r['rms_after_mode0_deg']:.3f} | "
+            f"{r['rms_written_deg']:.3f} / {r['max_written_deg']:.2f} | "
+            f"{r['rms_period_on_deg']:.3f} | {r['amplitudes']} of {r['true_amplitudes']} / "
+            f"{r['amp_rms_deg']:.3f} / {r['amp_delay_max_s']:.3f} | {r['identifications']}, "
+            f"{', '.join(f'{x:.2f}' for x in r['ident_cpu_s'])} | "
+            f"{r['tracker_us_per_sample']:.2f} ({r['tracker_sensors_per_core_500hz']:.0f}) |")
+    return lines + [""]
+
+
 # ----------------------------------------------------------------------------- report
 
 def _env() -> str:
@@ -295,7 +393,8 @@ def _env() -> str:
             f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs ({cpu})")
 
 
-def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | None) -> str:
+def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | None,
+           runs: list[dict] = ()) -> str:
     lines = ["# pendulum-id live: real-time figures", "", _env(), "",
              "20 samples per frame (one frame every 40 ms per sensor), 500 Hz, angle file "
              "flushed after every batch (the CLI default). `paper`: the paper's method, its "
@@ -306,6 +405,8 @@ def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | N
         lines += _latency_lines(lats)
     if caps:
         lines += _capacity_lines(caps, br)
+    if runs:
+        lines += _running_lines(runs)
     return "\n".join(lines + _follow_lines(follows))
 
 
@@ -375,7 +476,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--follow", default=None, metavar="N,N",
                     help="sensor counts for the real-time follow runs (default 50,200,1000)")
-    ap.add_argument("--parts", default="latency,capacity,follow",
+    ap.add_argument("--parts", default="latency,capacity,follow,running",
                     help="which parts to run (default: %(default)s)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--_sender", nargs=4, help=argparse.SUPPRESS)
@@ -413,15 +514,20 @@ def main() -> int:
             caps.append(capacity(tmp, n, cap_s, batch, method=method))
         if "capacity" in parts:
             br = breakdown(cap_s)
+        runs = []
+        for name in ("paper", "crane") if "running" in parts else ():
+            print(f"running accuracy: {name} ...", flush=True)
+            runs.append(running(name))
         for n in follow if "follow" in parts else ():
             print(f"follow: {n} sensors, {cap_s:g} s real time ...", flush=True)
             follows.append(realtime(tmp, n, cap_s))
-    text = report(lats, caps, follows, br)
+    text = report(lats, caps, follows, br, runs)
     print()
     print(text)
     (args.out / "live_results.md").write_text(text + "\n")
     (args.out / "live_results.json").write_text(json.dumps(
-        {"latency": lats, "capacity": caps, "follow": follows, "breakdown": br}, indent=1))
+        {"latency": lats, "capacity": caps, "follow": follows, "breakdown": br,
+         "running": runs}, indent=1))
     return 0
 
 

@@ -99,9 +99,15 @@ COARSE_PROCESS_NOISE = 5e-4
 REIDENTIFY_EVERY = 48
 #: A provisional identification fits the cleaned samples of the last SPAN_S seconds.
 SPAN_S = 60.0
+#: Amplitudes (rad) at which status() takes the law's delta, interpolated between them.
+DELTA_GRID = np.radians([0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0,
+                         60.0, 75.0, 90.0])
 #: The filter's last outputs kept for the rows of the next block (a decimated row's run of
 #: samples may begin in the block before).
 KEEP_OUT = 256
+#: A provisional identification whose radius is this far (relative) from the one before is
+#: not taken.
+RADIUS_JUMP = 0.02
 #: The tracker stops (the coarse rows again, until the next identification) at a gap in the
 #: samples longer than this many small-swing periods: the phase is lost.
 LOST_GAP_PERIODS = 2.0
@@ -316,6 +322,7 @@ class EomFitMethod(Method):
         self._t_cleaned: float | None = None   # the last cleaned sample's time
         self._finishing = False
         self._last_row: tuple[float, float] | None = None     # t, phi of the newest row
+        self._delta_table: tuple | None = None      # parameters, amplitudes, delta there
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
@@ -374,8 +381,9 @@ class EomFitMethod(Method):
             out = np.hstack([self._last_out, out])      # samples may begin there
         self._last_out = out[:, -KEEP_OUT:]
         t, phi, om, eps = out
-        if not len(rows):
-            return
+        if not len(rows) or (not self.provisionals and not any(
+                x.t > tr.start[0] + 0.25 * period for x in tr.turns[-1:])):
+            return          # on the coarse parameters: the coarse rows until it settles
         swing = (rows[:, 4] != REST) & (rows[:, 4] != STOPPED) & (rows[:, 0] >= t[0])
         if not swing.any():
             return
@@ -475,6 +483,15 @@ class EomFitMethod(Method):
             self.failures.append(f"{type(job.error).__name__}: {job.error}")
             return
         prov: Provisional = job.value
+        if self.provisionals:
+            old = self.provisionals[-1].state
+            if abs(prov.state.radius / old.radius - 1.0) > RADIUS_JUMP:
+                # small swings tell the radius poorly (the fit may release its prior): the
+                # parameters of the identification before stay
+                self.failures.append(f"provisional fit at {prov.span[1]:.1f} s moved the "
+                                     f"radius from {old.radius:.4g} to "
+                                     f"{prov.state.radius:.4g} m: not taken")
+                return
         self.provisionals.append(prov)
         self._turn_params = None
         if self.tracker is not None:
@@ -509,8 +526,12 @@ class EomFitMethod(Method):
         if self._turn_params is None or self._turn_params[0] != turn.angle:
             pr = tr.params
             T = float(period_at_amplitude(abs(turn.angle), math.sqrt(pr.w02)))
-            law = DampingLaw(pr.viscous, pr.quadratic, pr.dry)
-            delta = float(delta_at(np.array([turn.angle]), pr.w02, law)[0])
+            if self._delta_table is None or self._delta_table[0] is not pr:
+                # delta at a grid of amplitudes, once per identification (delta_at
+                # integrates half swings: 15 ms a call)
+                law = DampingLaw(pr.viscous, pr.quadratic, pr.dry)
+                self._delta_table = (pr, DELTA_GRID, delta_at(DELTA_GRID, pr.w02, law))
+            delta = float(np.interp(abs(turn.angle), *self._delta_table[1:]))
             self._turn_params = (turn.angle, 2.0 * math.pi / T, delta)
         _, omega1, delta = self._turn_params
         course_omega1 = omega1
