@@ -178,7 +178,7 @@ def coarse_parameters(coarse: Result, t: np.ndarray, a_t: np.ndarray, a_n: np.nd
     if not (math.isfinite(omega0) and omega0 > 0) or len(t) < 10:
         return None
     radius = config.radius if config.radius is not None else radius_from_extremes(
-        coarse.turning_points, coarse.bottom_passages, omega0, config.g)
+        t, a_n, coarse.turning_points, omega0, config.g)
     if radius is None:
         return None
     # white noise of sd s has second differences of sd s sqrt(6) (a slow swing: ~nothing)
