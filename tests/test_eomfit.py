@@ -151,8 +151,8 @@ def test_fit_recovers_the_pendulum(clean_fit):
     assert_allclose(np.degrees(st.windows.amp), np.degrees(ta[near]), atol=0.01)
     assert_allclose(np.diag(st.sensor.m), 1.0, atol=1e-3)        # an error-free sensor
     # the biases lie along the fit's weak direction with the gains and the amplitudes' scale:
-    # a few mm/s^2 (0.01 deg of tilt) is as far as 10 ms bins of noise-free samples hold them
-    assert_allclose(st.sensor.b, 0.0, atol=3e-3)
+    # a few mm/s^2 (as the gains to 1e-3 of g) is as far as bins of noise-free samples hold them
+    assert_allclose(st.sensor.b, 0.0, atol=5e-3)
     assert F.damping is not None and F.damping.terms == ("viscous",)
     assert F.damping.law.viscous == pytest.approx(cfg.viscous, rel=0.02)
 

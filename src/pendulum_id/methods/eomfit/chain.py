@@ -62,6 +62,10 @@ LAW_ROUND_SHARES = (0.45, 0.4, 0.1, 0.05)
 #: A chain trimmed where its last window still swings this much (rad) is carried on once the
 #: sensor model is fitted (:func:`extend_tail`).
 EXTEND_ABOVE = math.radians(1.0)
+#: The fits that place the windows (before the sensor model is fitted, and the mends of the
+#: chain) end once a step gains less than this (chi^2, :func:`fit.fit`): placing a window
+#: needs no more, the fits after them go on.
+PLACE_CHI2 = 0.05
 #: Half-width of a window, in periods: the turning point's own swing and the neighbours'.
 WINDOW = 0.75
 
@@ -372,9 +376,9 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, r_seed,
                      g, rests, sigma, radius_prior=prior)
     state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
-                     progress=span(progress, *STAGES["first"]))
+                     chi2_tol=PLACE_CHI2, progress=span(progress, *STAGES["first"]))
     state.sigma = residual_sigma(rep, samples, state)
-    state, rep = fit(state, samples, max_iter=3, fit_sensor=False,
+    state, rep = fit(state, samples, max_iter=3, fit_sensor=False, chi2_tol=PLACE_CHI2,
                      progress=span(progress, *STAGES["second"]))
     lo, hi = STAGES["repair"]
     last_bad = None
@@ -384,7 +388,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             break                           # none astray, or the repairs do not take
         state, last_bad = repaired, n_bad
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
-        state, rep = fit(state, samples, max_iter=6, fit_sensor=False,
+        state, rep = fit(state, samples, max_iter=6, fit_sensor=False, chi2_tol=PLACE_CHI2,
                          progress=span(progress, lo + (hi - lo) * i / 4,
                                        lo + (hi - lo) * (i + 1) / 4))
     n_chain = len(state.windows)
@@ -398,7 +402,8 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state.sigma = residual_sigma(rep, samples, state)   # the noise, the sensor known
         state = extend_tail(state, float(t[-1]), n_chain - len(state.windows))
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
-        state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False)
+        state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
+                         chi2_tol=PLACE_CHI2)
         state, rep = mend_chain(state, rep, samples, release_t, None)
         state = trim_tail(state, rep)
         state, rep = fit(state, samples, max_iter=30)
@@ -469,7 +474,7 @@ def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: flo
         state, last_bad = repaired, n_bad
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
-        state, rep = fit(state, samples, max_iter=10,
+        state, rep = fit(state, samples, max_iter=10, chi2_tol=PLACE_CHI2,
                          progress=span(progress, (i + 0.3) / rounds, (i + 1) / rounds))
     report(progress, 1.0)
     return state, rep

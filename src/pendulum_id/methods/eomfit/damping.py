@@ -10,7 +10,7 @@ where G_x(A) is the loss per unit coefficient, computed by integrating the equat
 (mu) damping is fitted by non-negative least squares, then by Gauss-Newton on the loss itself
 (:func:`half_swing_loss`): air drag at large angles takes degrees a half swing, where the loss
 is no longer linear in c, and the linear fit reads it as viscous + quadratic. The law with the
-lowest BIC is the one reported, where it beats every law of fewer terms by BIC_STRONG.
+lowest BIC is the one reported.
 """
 
 from __future__ import annotations
@@ -35,9 +35,6 @@ _UNIT = {"viscous": 1e-3, "quadratic": 1e-3, "dry": 1e-3}
 #: change of the coefficients that ends them sooner.
 GN_STEPS = 6
 GN_TOL = 1e-5
-#: A law with more terms is taken where its BIC is lower than every smaller law's by this
-#: much ("strong evidence" on the usual scale of BIC differences).
-BIC_STRONG = 2.0
 
 
 def _law(terms, coef) -> DampingLaw:
@@ -155,7 +152,6 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
     sw = np.sqrt(w)
     n = len(loss)
     best = None
-    best_of: dict[int, tuple] = {}
     bic = {}
     for p in range(0, 4):
         for terms in itertools.combinations(range(3), p):
@@ -175,15 +171,8 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
                 coef, rss, J = exact
             name = "+".join(TERMS[i] for i in terms) or "none"
             bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
-            if p not in best_of or bic[name] < best_of[p][0]:
-                best_of[p] = (bic[name], terms, coef, rss, J if p else None)
-    # a law with more terms only where the data call for it strongly: its BIC lower than
-    # that of every smaller law by BIC_STRONG (the losses' errors are not only noise: a
-    # term more always takes up some of the model's own error, and the smaller law is the
-    # one that extrapolates, below the amplitudes fitted)
-    for p in sorted(best_of):
-        if best is None or best_of[p][0] < best[0] - BIC_STRONG:
-            best = best_of[p]
+            if best is None or bic[name] < best[0]:
+                best = (bic[name], terms, coef, rss, J if p else None)
     _, terms, coef, rss, J = best
     kw = {TERMS[i]: float(c) for i, c in zip(terms, coef)}
     se_out = {}

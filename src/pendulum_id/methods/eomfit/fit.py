@@ -525,7 +525,7 @@ def _inv(a: np.ndarray) -> np.ndarray:
 
 
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
-        fit_w02: bool = True, tol: float = 1e-7,
+        fit_w02: bool = True, tol: float = 1e-7, chi2_tol: float = 0.0,
         progress: Progress | None = None) -> tuple[FitState, FitReport]:
     """Levenberg-Marquardt over the windows' A_k, t_k and the globals.
 
@@ -534,10 +534,18 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     fit_sensor, fit_w02 : bool
         Whether the sensor model and omega0^2 are estimated (else held where they are). The
         radius is estimated with the sensor model when ``state.radius_prior`` is set.
+    tol, chi2_tol : float
+        The fit has converged when a step lowers the cost (a chi-square: residuals over
+        their noise) by less than ``tol`` of it or by less than ``chi2_tol``. A step that
+        gains 0.05 moves the parameters by about a tenth of their standard errors, enough
+        for a fit that only places the windows; the last fits go on to ``tol`` (the
+        amplitudes' scale moves along the fit's weakest direction, where the cost barely
+        changes).
     progress : callable, optional
         ``progress(iteration, max_iter)`` after each iteration (and ``(1, 1)`` at the end).
     """
     lam = 1e-4
+    drop = math.inf
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
     free[1:] = fit_sensor
@@ -594,12 +602,13 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
+                drop = cost - c_new
                 state, cost, acc = trial, c_new, acc_new
                 lam = max(lam / 3.0, 1e-9)
                 improved = True
                 break
             lam *= 5.0
-        if not improved or rel < tol:
+        if not improved or rel < tol or drop < chi2_tol:
             converged = True
             break
         report(progress, it, max_iter)

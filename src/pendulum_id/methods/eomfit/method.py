@@ -328,7 +328,7 @@ class EomFitMethod(Method):
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
         """Batch use (see :meth:`Method.run`): the fit at the end only, no running course."""
-        self.tracking = True
+        self.tracking = False
         return super().run(t, a_t, a_n, progress=progress)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:

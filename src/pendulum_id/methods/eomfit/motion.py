@@ -134,8 +134,15 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
         # phi' changing sign is the next turning point
         crossed = active & (s * wn < 0) & ~np.isfinite(tau_turn)
         if crossed.any():
+            # phi' is nearly linear through its zero (its own derivative phi'' changes by
+            # -omega0^2 cos(phi) phi' = 0 there): the turn's time by linear interpolation,
+            # its angle from the cubic Hermite of phi over the step (phi is stationary there:
+            # a straight line is h^2 phi''/8 off, 5e-4 of the amplitude at 100 steps a period)
             frac = w[crossed] / (w[crossed] - wn[crossed])
-            pt = p[crossed] + frac * (pn[crossed] - p[crossed])
+            f2, f3 = frac * frac, frac * frac * frac
+            dtc = dt[crossed]
+            pt = ((2 * f3 - 3 * f2 + 1) * p[crossed] + (f3 - 2 * f2 + frac) * dtc * w[crossed]
+                  + (-2 * f3 + 3 * f2) * pn[crossed] + (f3 - f2) * dtc * wn[crossed])
             tau_turn[crossed] = (j - 1 + frac) * h
             phi_turn[crossed] = pt
             stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= law.dry)
@@ -228,5 +235,6 @@ def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDA
 
 
 def grid_step(omega0: float) -> float:
-    """Integration step: 1/200 of the small-amplitude period (RK4 error below 1e-6 rad)."""
-    return 2.0 * math.pi / omega0 / 200.0
+    """Integration step: 1/100 of the small-amplitude period (RK4 error over a half swing
+    below 1e-6 of the amplitude, the cubic Hermite between the steps as close)."""
+    return 2.0 * math.pi / omega0 / 100.0

@@ -40,6 +40,13 @@ from pendulum_id.methods.eomfit.motion import (
 #: A last creep to the same side shorter than this (rad) is not told from sticking at the turn
 #: before it (about what the last fitted amplitudes resolve).
 CREEP_VISIBLE = math.radians(0.05)
+#: Nor is one that fits the data after it better by less than this (chi^2): whether the arm
+#: creeps at all turns on its last amplitude against the sticking angle, both known to a few
+#: hundredths of a degree there, and the data must call for the creep.
+CREEP_EVIDENCE = 6.0
+#: The least uncertainty (rad) of the angle a chain of turning points followed by the law
+#: sticks at (the law's own, and the chain's amplitude there).
+HELD_ANGLE_SD = math.radians(0.02)
 
 
 def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float | None]:
@@ -180,7 +187,8 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     and sticks there. During that creep its readings are nearly those of an arm at rest (a_t
     about g theta_s either way), so the data can hardly tell the two apart; the law tells
     it, and the stop is where the creep ends, the arm's last turning point, unless the creep
-    is shorter than CREEP_VISIBLE (a turn just past the sticking angle in the model may be
+    is shorter than CREEP_VISIBLE or fits the data better by less than CREEP_EVIDENCE than
+    sticking at the turn before (a turn just past the sticking angle in the model may be
     one just inside it in truth).
     """
     state = F.state
@@ -213,13 +221,24 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     W, Zt, Zt2, Zn, Zn2 = (tail_sum(x) for x in (cnt, cnt * z_t, cnt * z_t ** 2, cnt * z_n,
                                                  cnt * z_n ** 2))
     M = state.sensor.m
+    # how well the law tells the angle a chain sticks at: the sticking angle mu/omega0^2 to
+    # its standard error, at least HELD_ANGLE_SD; as a_t
+    se_mu = (F.damping.se.get("dry", 0.0) if F.damping is not None else 0.0)
+    sd_t = max(se_mu / state.w02, HELD_ANGLE_SD) * state.g * abs(M[0, 0])
     best = (math.inf, None, None)
     for i in range(m):
         s_c = np.searchsorted(ts, T[i, :L[i]], side="left")
         a = A[i, :L[i]]
         df_t, df_n = state.g * np.sin(a), state.g * (np.cos(a) - 1.0)
         c_t, c_n = M[0, 0] * df_t + M[0, 1] * df_n, M[1, 0] * df_t + M[1, 1] * df_n
-        rest = ((Zt2[s_c] - 2 * c_t * Zt[s_c] + c_t ** 2 * W[s_c]) / state.sigma[0] ** 2
+        # a_t at rest k: the chain's own (c_t) to within what the law tells the angle the
+        # arm holds (sd_t), else what the samples after the sticking point say: a chain's
+        # angle a few hundredths of a degree off would otherwise buy a creep that ends nearer
+        # the data's (a_n barely moves with the angle: the chain's)
+        p_d, p_c = W[s_c] / state.sigma[0] ** 2, 1.0 / sd_t ** 2
+        k = (Zt[s_c] / state.sigma[0] ** 2 + c_t * p_c) / (p_d + p_c)
+        rest = ((Zt2[s_c] - 2 * k * Zt[s_c] + k ** 2 * W[s_c]) / state.sigma[0] ** 2
+                + (k - c_t) ** 2 * p_c
                 + (Zn2[s_c] - 2 * c_n * Zn[s_c] + c_n ** 2 * W[s_c]) / state.sigma[1] ** 2)
         cost = swing_cost[i, s_c] + rest
         c = int(np.argmin(cost))
@@ -229,7 +248,8 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
             # turn a little inside the sticking angle sticks there)
             e = c
             if c > 0 and A[i, c] * A[i, c - 1] > 0 \
-                    and abs(A[i, c - 1]) - abs(A[i, c]) < CREEP_VISIBLE:
+                    and (abs(A[i, c - 1]) - abs(A[i, c]) < CREEP_VISIBLE
+                         or cost[c - 1] - cost[c] < CREEP_EVIDENCE):
                 e = c - 1
             best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
         if not natural[i] and swing_cost[i, -1] < best[0]:
