@@ -61,6 +61,7 @@ from pendulum_id.methods.eomfit.stop import (
     slow_noise_ratio,
 )
 from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
+from pendulum_id.methods.eomfit.uncertainty import refine_law, set_joint_errors
 from pendulum_id.methods.paper.stream import PaperMethod
 
 __all__ = ["EomFitMethod", "Provisional", "coarse_config", "fit_result",
@@ -68,6 +69,9 @@ __all__ = ["EomFitMethod", "Provisional", "coarse_config", "fit_result",
 
 #: The share of :func:`fit_result`'s work the fit takes (the rest: the refit after a stop).
 FIT_SHARE = 0.92
+#: The share of the fit's work before the damping law is refined by the windows
+#: (:func:`uncertainty.refine_law`).
+REFINE_FROM = 0.9
 
 
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
@@ -596,19 +600,19 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     samples' ``mean_a_n``). ``progress(done, total)`` follows the fits.
     """
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g,
-                      progress=span(progress, 0.0, FIT_SHARE))
-    state, rep = F.state, F.report
+                      progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
+    F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = slow_noise_ratio(F)
-    rep.se_local = rep.se_local * noise_scale
-    rep.se_global = rep.se_global * noise_scale
+    set_joint_errors(F, noise_scale)
+    state, rep = F.state, F.report
     win = state.windows
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
     inside = within_data(F.state, F.t_first, F.t_last, F.samples)
     last, stop_t, stop_angle = find_stop(F, sig & inside)
     if stop_t is not None:
-        F = refit_after_stop(F, stop_t, t, a_t, a_n, noise_scale,
-                             progress=span(progress, FIT_SHARE, 1.0))
+        F = refit_after_stop(F, stop_t, t, a_t, a_n, progress=span(progress, FIT_SHARE, 1.0))
+        set_joint_errors(F, noise_scale)
         state, rep = F.state, F.report
         win = state.windows
         sig = significant(state, rep)

@@ -260,10 +260,11 @@ def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
 
 
 def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
-                     noise_scale: float, progress: Progress | None = None) -> ImprovedFit:
+                     progress: Progress | None = None) -> ImprovedFit:
     """The swing stopped at ``stop_t``: drop the windows after it, let the rest that follows
     calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit
-    (``progress`` follows the fit).
+    (``progress`` follows the fit). The standard errors are the fit's own
+    (:func:`uncertainty.set_joint_errors` makes them honest).
     """
     state = F.state
     w = state.windows
@@ -279,7 +280,5 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
     win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
     new = replace(state, windows=win, rests=rests)
     new, rep = fit(new, F.samples, max_iter=15, progress=progress)
-    rep.se_local = rep.se_local * noise_scale
-    rep.se_global = rep.se_global * noise_scale
     return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping,
                        F.radius_fit)

@@ -1,0 +1,223 @@
+"""Standard errors of the windows' amplitudes and times with everything they trade with free.
+
+The covariance :func:`fit.fit` reports is that of its own unknowns (A_k, t_k, omega0^2, the
+sensor model, the radius where it is free) with the damping law held, and it counts a sample
+once for every window that holds it. Both make the amplitudes' standard errors far too small
+(docs/design.md §3, "Standard errors"):
+
+- the damping law: a decay per swing that depends on the amplitude (air drag: a loss of
+  c A^2 a half swing, a relative loss of c A) tells c A, not c and A apart. A law held fixed
+  pins the scale of every amplitude through it, so the fit's covariance puts no variance
+  along the direction (A_k (1 + s), c / (1 + s), the gains along) that the data hold only
+  by the pendulum's nonlinearity. The law's coefficients are globals here;
+- a radius held at the value given (:func:`chain.fit_recording`) is known as well as its
+  prior (the given value, RADIUS_PRIOR wide) and the data make it: free here, with that prior;
+- windows overlap (each reaches half a window past its neighbours' turning points): the
+  sums over the windows count each sample about m times, so the information they give on
+  the globals is counted m times over. It enters here once.
+
+With the locals eliminated (Schur complement over the 2 x 2 blocks U_k, cross terms C_k),
+the globals' information is
+
+    S = (V - sum_k C_k U_k^-1 C_k^T) / m + prior + rests,   cov_G = S^-1
+
+and a window's (A_k, t_k) covariance U_k^-1 + U_k^-1 C_k cov_G C_k^T U_k^-1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from pendulum_id.core.progress import Progress, span
+from pendulum_id.methods.eomfit.chain import ImprovedFit
+from pendulum_id.methods.eomfit.fit import (
+    N_GLOBAL,
+    FitState,
+    Samples,
+    _accumulate,
+    _chunk_arrays,
+    _groups,
+    _inv,
+    _predict,
+    _prior,
+    _rest_terms,
+    fit,
+    integrate_variants,
+)
+from pendulum_id.methods.eomfit.motion import DampingLaw
+
+#: Relative step of a damping coefficient for its derivatives.
+LAW_STEP = 1e-3
+#: A joint step changes a damping coefficient by at most this factor.
+LAW_STEP_LIMIT = 1.5
+#: At most this many joint steps of the damping law (:func:`refine_law`).
+LAW_REFINE_ROUNDS = 2
+
+
+def overlap(state: FitState, samples: Samples) -> float:
+    """How many windows hold a sample, on average over the samples any window holds (each
+    sample weighted by its count of raw samples)."""
+    win = state.windows
+    if not len(win):
+        return 1.0
+    cum = np.concatenate([[0.0], np.cumsum(samples.count)])
+    counted = float((cum[win.stop] - cum[win.start]).sum())
+    cover = np.zeros(len(samples.t) + 1)
+    np.add.at(cover, win.start, 1.0)
+    np.add.at(cover, win.stop, -1.0)
+    held = np.cumsum(cover)[:-1] > 0
+    covered = float(samples.count[held].sum())
+    return max(counted / covered, 1.0) if covered > 0 else 1.0
+
+
+def _with_law(state: FitState, term: str, step: float) -> FitState:
+    return replace(state, law=replace(state.law, **{term: getattr(state.law, term) + step}))
+
+
+def law_normal(state: FitState, samples: Samples, terms: tuple[str, ...],
+               steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J_L^T W J_L (n, n) and J_L^T W r (n,) over the windows, J_L the readings' derivatives
+    by the damping coefficients ``terms`` (forward differences of ``steps``), r the
+    residuals."""
+    n = len(terms)
+    gram, grad = np.zeros((n, n)), np.zeros(n)
+    win = state.windows
+    wt_c = 1.0 / state.sigma ** 2
+    shifted = [_with_law(state, term, h) for term, h in zip(terms, steps)]
+    for lo, hi, blocks in _groups(win):
+        variants = [(win.amp[lo:hi], state.w02)]
+        hold, t0 = win.hold_back[lo:hi], win.t0[lo:hi]
+        swings = [integrate_variants(s, variants, hold) for s in [state] + shifted]
+        for sel in blocks:
+            idx, mask = _chunk_arrays(samples, win, sel)
+            rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
+            y = [_predict(s, samples, idx, rows, t0, variants, hold, s.sensor, sw)[0][0][:2]
+                 for s, sw in zip([state] + shifted, swings)]
+            r = np.stack([samples.y_t[idx] - y[0][0], samples.y_n[idx] - y[0][1]], axis=-1)
+            J = np.stack([np.stack([(yj[0] - y[0][0]) / h, (yj[1] - y[0][1]) / h], axis=-1)
+                          for yj, h in zip(y[1:], steps)], axis=-1)            # (k, m, 2, n)
+            w = (mask * samples.count[idx])[..., None] * wt_c                  # (k, m, 2)
+            J = np.where(np.isfinite(J), J, 0.0)
+            gram += np.einsum("kmci,kmc,kmcj->ij", J, w, J)
+            grad += np.einsum("kmci,kmc,kmc->i", J, w, np.where(np.isfinite(r), r, 0.0))
+    return gram, grad
+
+
+def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
+                 radius_sd: float | None = None, once: bool = True):
+    """The normal equations of the fit with the damping coefficients ``terms`` among the
+    globals (after them, in that order), the locals eliminated.
+
+    The law's cross terms with the fit's unknowns come from the change of the fit's gradient
+    with each coefficient: the gradient is J^T W r and dr/dL = -J_L, so
+    J^T W J_L = -d(J^T W r)/dL (Gauss-Newton, as the fit's own normal equations). A radius
+    held (no prior) is free with a prior ``radius_sd`` wide where that is given; with ``once``
+    the windows' information counts each sample once (:func:`overlap`).
+
+    Returns S (G, G) and its right-hand side (G,) over the globals, which of them are free,
+    and U_k^-1 (K, 2, 2) and the cross terms C_k (K, 2, G) of the windows.
+    """
+    _, U, C, gl, V, gg, _, _ = _accumulate(state, samples)
+    n = len(terms)
+    G = N_GLOBAL + n
+    steps = np.array([LAW_STEP * getattr(state.law, t) for t in terms])
+    Cx = np.zeros(C.shape[:2] + (G,))
+    Vx = np.zeros((G, G))
+    gx = np.zeros(G)
+    Cx[..., :N_GLOBAL], Vx[:N_GLOBAL, :N_GLOBAL], gx[:N_GLOBAL] = C, V, gg
+    for j, (term, h) in enumerate(zip(terms, steps)):
+        _, _, _, gl_j, _, gg_j, _, _ = _accumulate(_with_law(state, term, h), samples)
+        Cx[..., N_GLOBAL + j] = -(gl_j - gl) / h
+        Vx[:N_GLOBAL, N_GLOBAL + j] = Vx[N_GLOBAL + j, :N_GLOBAL] = -(gg_j - gg) / h
+    if n:
+        Vx[N_GLOBAL:, N_GLOBAL:], gx[N_GLOBAL:] = law_normal(state, samples, terms, steps)
+    Ui = _inv(U + 1e-12 * np.eye(2))
+    m = overlap(state, samples) if once else 1.0
+    S = (Vx - np.einsum("kia,kij,kjb->ab", Cx, Ui, Cx)) / m
+    rhs = (gx - np.einsum("kia,kij,kj->a", Cx, Ui, gl)) / m
+    held = replace(state, radius_prior=(state.radius, radius_sd)) \
+        if state.radius_prior is None and radius_sd else state
+    P, pull, _ = _prior(held, held.global_vector())
+    S[:N_GLOBAL, :N_GLOBAL] += np.diag(P)
+    rhs[:N_GLOBAL] += pull
+    for (u, c, gr, v, g2) in _rest_terms(state)[1]:
+        S[:N_GLOBAL, :N_GLOBAL] += v - np.outer(c, c) / (u + 1e-12)
+        rhs[:N_GLOBAL] += g2 - c * gr / (u + 1e-12)
+    free = np.ones(G, bool)
+    free[N_GLOBAL - 1] = held.radius_prior is not None
+    return S, rhs, free, Ui, Cx
+
+
+def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
+                 radius_sd: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Standard errors of (A_k, t_k) (K, 2) and of the globals (N_GLOBAL,) at ``state``, a
+    converged fit, with the damping coefficients ``terms`` free, a held radius free with a
+    prior ``radius_sd`` wide, and each sample counted once (see the module's notes)."""
+    terms = tuple(t for t in terms if getattr(state.law, t) > 0)
+    S, _, free, Ui, Cx = joint_system(state, samples, terms, radius_sd)
+    G = S.shape[0]
+    cov_g = np.zeros((G, G))
+    cov_g[np.ix_(free, free)] = _inv(S[np.ix_(free, free)])
+    UiC = np.einsum("kij,kjb->kib", Ui, Cx)
+    cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)
+    se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
+    se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))[:N_GLOBAL]
+    return se_local, se_global
+
+
+def law_step(state: FitState, samples: Samples, terms: tuple[str, ...]) -> DampingLaw:
+    """The damping law one Gauss-Newton step of the joint fit (windows, globals and the
+    coefficients ``terms``) moves to, each coefficient within a factor LAW_STEP_LIMIT."""
+    terms = tuple(t for t in terms if getattr(state.law, t) > 0)
+    if not terms:
+        return state.law
+    S, rhs, free, _, _ = joint_system(state, samples, terms, once=False)
+    step = np.zeros(len(rhs))
+    Sf = S[np.ix_(free, free)]
+    step[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free], rcond=None)[0]
+    new = {}
+    for term, d in zip(terms, step[N_GLOBAL:]):
+        v = getattr(state.law, term)
+        new[term] = float(np.clip(v + d, v / LAW_STEP_LIMIT, v * LAW_STEP_LIMIT))
+    return replace(state.law, **new)
+
+
+def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
+               progress: Progress | None = None) -> ImprovedFit:
+    """The damping law refined by the joint fit of the windows (:func:`law_step`, then the
+    windows and globals fitted again under it), while that lowers the fit's cost.
+
+    The law identified from the amplitudes (:func:`damping.fit_damping`) and the windows fitted
+    under it agree along a whole valley: a decay per swing that depends on the amplitude tells
+    c A, not c and A apart, so the rounds of law and fit stop wherever the valley takes them
+    (1 % on every amplitude of a 50 deg release under air drag, where the data held the scale
+    to 0.05 %). The samples themselves, through the pendulum's nonlinearity, tell where in the
+    valley the swing is.
+    """
+    if F.damping is None or not F.damping.terms:
+        return F
+    state, rep = F.state, F.report
+    for i in range(rounds):
+        law = law_step(state, F.samples, F.damping.terms)
+        trial, trial_rep = fit(replace(state, law=law), F.samples, max_iter=15,
+                               progress=span(progress, i / rounds, (i + 1) / rounds))
+        if not trial_rep.cost < rep.cost:
+            break
+        state, rep = trial, trial_rep
+    if state is F.state:
+        return F
+    return replace(F, state=state, report=rep, damping=replace(F.damping, law=state.law))
+
+
+def set_joint_errors(F: ImprovedFit, noise_scale: float = 1.0) -> None:
+    """Put :func:`joint_errors` into ``F.report`` (in place), times ``noise_scale`` (how much of
+    the residual noise reaches the slow swing, :func:`stop.slow_noise_ratio`): the damping law's
+    terms free, a radius held at the value given free within its prior."""
+    prior = F.radius_fit[2] if F.radius_fit else None
+    terms = F.damping.terms if F.damping else ()
+    se_local, se_global = joint_errors(F.state, F.samples, terms,
+                                       prior[1] if prior is not None else None)
+    F.report.se_local = se_local * noise_scale
+    F.report.se_global = se_global * noise_scale
