@@ -624,3 +624,53 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))
     report(progress, 1.0)
     return state, FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
+
+
+def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = (),
+                    steps: np.ndarray = ()):
+    """The residuals and Jacobians of the fit at ``state``, block by block of windows, as
+    :func:`_accumulate` forms them (its normal equations come from the same products), and
+    the readings' derivatives by the damping law: forward differences to each of ``laws``
+    over its ``steps``. Yields (windows, weights (k, m, 2), residuals (k, m, 2), J_local
+    (k, m, 2, 2), J_global (k, m, 2, N_GLOBAL), J_law (k, m, 2, len(laws)))."""
+    win = state.windows
+    wt_c = 1.0 / state.sigma ** 2
+    eps_a, eps_w = 1e-6, 1e-7 * state.w02
+    m = state.sensor.m
+    shifted = [replace(state, law=law) for law in laws]
+    for lo, hi, sel, variants, swings in _blocks(state, True, eps_a, eps_w):
+        idx, mask = _chunk_arrays(samples, win, sel)
+        rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
+        t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
+        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, state.sensor, swings)
+        y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n = preds[0]
+        r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)
+        w = (mask * samples.count[idx])[..., None] * wt_c
+        ya_t, ya_n = preds[1][:2]
+        yw_t, yw_n = preds[2][:2]
+        s = state.sensor.s(samples.t[idx])
+        Jl = np.empty(idx.shape + (2, 2))
+        bound = 10.0 * (state.g + state.radius * state.w02) * float(np.abs(m).max())
+        Jl[..., 0, 0] = np.clip((ya_t - y_t) / eps_a, -bound, bound)
+        Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
+        Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
+        Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
+        Jg = np.zeros(idx.shape + (2, N_GLOBAL))
+        Jg[..., 0, 0] = (yw_t - y_t) / eps_w
+        Jg[..., 1, 0] = (yw_n - y_n) / eps_w
+        Jg[..., 0, 1], Jg[..., 0, 2] = f_t, f_n
+        Jg[..., 1, 3], Jg[..., 1, 4] = f_t, f_n
+        Jg[..., 0, 5] = 1.0
+        Jg[..., 1, 6] = 1.0
+        Jg[..., 0, 7] = s
+        Jg[..., 1, 8] = s
+        Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
+        Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
+        JL = np.zeros(idx.shape + (2, len(shifted)))
+        for j, (st, h) in enumerate(zip(shifted, steps)):
+            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor)[0][0]
+            JL[..., 0, j], JL[..., 1, j] = (y[0] - y_t) / h, (y[1] - y_n) / h
+        bad = ~np.isfinite(r).all(axis=-1)
+        w = np.where(bad[..., None], 0.0, w)
+        yield (sel, w, np.where(np.isfinite(r), r, 0.0),
+               *(np.where(np.isfinite(J), J, 0.0) for J in (Jl, Jg, JL)))

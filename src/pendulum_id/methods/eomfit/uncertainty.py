@@ -36,15 +36,11 @@ from pendulum_id.methods.eomfit.fit import (
     N_GLOBAL,
     FitState,
     Samples,
-    _accumulate,
-    _chunk_arrays,
-    _groups,
     _inv,
-    _predict,
     _prior,
     _rest_terms,
     fit,
-    integrate_variants,
+    jacobian_blocks,
 )
 from pendulum_id.methods.eomfit.motion import DampingLaw
 
@@ -72,67 +68,32 @@ def overlap(state: FitState, samples: Samples) -> float:
     return max(counted / covered, 1.0) if covered > 0 else 1.0
 
 
-def _with_law(state: FitState, term: str, step: float) -> FitState:
-    return replace(state, law=replace(state.law, **{term: getattr(state.law, term) + step}))
-
-
-def law_normal(state: FitState, samples: Samples, terms: tuple[str, ...],
-               steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """J_L^T W J_L (n, n) and J_L^T W r (n,) over the windows, J_L the readings' derivatives
-    by the damping coefficients ``terms`` (forward differences of ``steps``), r the
-    residuals."""
-    n = len(terms)
-    gram, grad = np.zeros((n, n)), np.zeros(n)
-    win = state.windows
-    wt_c = 1.0 / state.sigma ** 2
-    shifted = [_with_law(state, term, h) for term, h in zip(terms, steps)]
-    for lo, hi, blocks in _groups(win):
-        variants = [(win.amp[lo:hi], state.w02)]
-        hold, t0 = win.hold_back[lo:hi], win.t0[lo:hi]
-        swings = [integrate_variants(s, variants, hold) for s in [state] + shifted]
-        for sel in blocks:
-            idx, mask = _chunk_arrays(samples, win, sel)
-            rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
-            y = [_predict(s, samples, idx, rows, t0, variants, hold, s.sensor, sw)[0][0][:2]
-                 for s, sw in zip([state] + shifted, swings)]
-            r = np.stack([samples.y_t[idx] - y[0][0], samples.y_n[idx] - y[0][1]], axis=-1)
-            J = np.stack([np.stack([(yj[0] - y[0][0]) / h, (yj[1] - y[0][1]) / h], axis=-1)
-                          for yj, h in zip(y[1:], steps)], axis=-1)            # (k, m, 2, n)
-            w = (mask * samples.count[idx])[..., None] * wt_c                  # (k, m, 2)
-            J = np.where(np.isfinite(J), J, 0.0)
-            gram += np.einsum("kmci,kmc,kmcj->ij", J, w, J)
-            grad += np.einsum("kmci,kmc,kmc->i", J, w, np.where(np.isfinite(r), r, 0.0))
-    return gram, grad
-
-
 def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
                  radius_sd: float | None = None, once: bool = True):
     """The normal equations of the fit with the damping coefficients ``terms`` among the
     globals (after them, in that order), the locals eliminated.
 
-    The law's cross terms with the fit's unknowns come from the change of the fit's gradient
-    with each coefficient: the gradient is J^T W r and dr/dL = -J_L, so
-    J^T W J_L = -d(J^T W r)/dL (Gauss-Newton, as the fit's own normal equations). A radius
-    held (no prior) is free with a prior ``radius_sd`` wide where that is given; with ``once``
-    the windows' information counts each sample once (:func:`overlap`).
+    Gauss-Newton as the fit's own (:func:`fit.jacobian_blocks`), the law's derivatives by
+    forward differences (a step of LAW_STEP of each coefficient). A radius held (no prior)
+    is free with a prior ``radius_sd`` wide where that is given; with ``once`` the windows'
+    information counts each sample once (:func:`overlap`).
 
     Returns S (G, G) and its right-hand side (G,) over the globals, which of them are free,
     and U_k^-1 (K, 2, 2) and the cross terms C_k (K, 2, G) of the windows.
     """
-    _, U, C, gl, V, gg, _, _ = _accumulate(state, samples)
-    n = len(terms)
+    K, n = len(state.windows), len(terms)
     G = N_GLOBAL + n
     steps = np.array([LAW_STEP * getattr(state.law, t) for t in terms])
-    Cx = np.zeros(C.shape[:2] + (G,))
-    Vx = np.zeros((G, G))
-    gx = np.zeros(G)
-    Cx[..., :N_GLOBAL], Vx[:N_GLOBAL, :N_GLOBAL], gx[:N_GLOBAL] = C, V, gg
-    for j, (term, h) in enumerate(zip(terms, steps)):
-        _, _, _, gl_j, _, gg_j, _, _ = _accumulate(_with_law(state, term, h), samples)
-        Cx[..., N_GLOBAL + j] = -(gl_j - gl) / h
-        Vx[:N_GLOBAL, N_GLOBAL + j] = Vx[N_GLOBAL + j, :N_GLOBAL] = -(gg_j - gg) / h
-    if n:
-        Vx[N_GLOBAL:, N_GLOBAL:], gx[N_GLOBAL:] = law_normal(state, samples, terms, steps)
+    laws = [replace(state.law, **{t: getattr(state.law, t) + h}) for t, h in zip(terms, steps)]
+    U, Cx, gl = np.zeros((K, 2, 2)), np.zeros((K, 2, G)), np.zeros((K, 2))
+    Vx, gx = np.zeros((G, G)), np.zeros(G)
+    for sel, w, r, Jl, Jg, JL in jacobian_blocks(state, samples, laws, steps):
+        Jx = np.concatenate([Jg, JL], axis=-1)                          # (k, m, 2, G)
+        U[sel] = np.einsum("kmci,kmc,kmcj->kij", Jl, w, Jl)
+        Cx[sel] = np.einsum("kmci,kmc,kmcj->kij", Jl, w, Jx)
+        gl[sel] = np.einsum("kmci,kmc,kmc->ki", Jl, w, r)
+        Vx += np.einsum("kmci,kmc,kmcj->ij", Jx, w, Jx)
+        gx += np.einsum("kmci,kmc,kmc->i", Jx, w, r)
     Ui = _inv(U + 1e-12 * np.eye(2))
     m = overlap(state, samples) if once else 1.0
     S = (Vx - np.einsum("kia,kij,kjb->ab", Cx, Ui, Cx)) / m
