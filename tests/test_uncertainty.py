@@ -3,8 +3,9 @@ periods against the simulator's truth, over their reported standard errors (z-sc
 an RMS near 1 on seeded short scenarios.
 
 Before the law was refined by the windows and its coefficients were free in the covariance
-(`methods/eomfit/uncertainty.py`), the air-drag cases here had amplitude z RMS of 5-20 (a
-shared scale error of about 1 % along the law's valley, standard errors of 0.05 %).
+(`methods/eomfit/uncertainty.py`), the air-drag cases here had amplitude z RMS of 15.8
+(air-dry-50deg) and 6.3 (air-75deg), 8.8 pooled: a shared scale error of about 1 % along the
+law's valley, standard errors of 0.05 %.
 """
 
 import dataclasses
