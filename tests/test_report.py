@@ -231,7 +231,7 @@ def test_report_command_on_a_simulated_recording(sim, results, capsys, method):
     assert fit["windows (one per turning point)"][0] == str(d["fit"]["windows"])
     amplitudes = refs.tables["data-amplitudes"]
     assert amplitudes[0][2:] == ["SE [deg]", "SE of t [s]"]
-    assert [float(row[2]) for row in amplitudes[1:]] == pytest.approx(amp_se, rel=2e-3)
+    assert [row[2] for row in amplitudes[1:]] == [format(x, ".3g") for x in amp_se]
     assert "data-bottom_passages" not in refs.tables      # the improved method has none
 
 

@@ -591,7 +591,9 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             if trial.w02 <= 0:
                 lam *= 10
                 continue
-            acc_new = _accumulate(trial, samples)
+            with np.errstate(invalid="ignore", over="ignore"):
+                # a trial far off (a swing thrown over the top) costs NaN: refused below
+                acc_new = _accumulate(trial, samples)
             # each trial step is a pass over every window: a long fit moves on with them
             report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             budget -= 1

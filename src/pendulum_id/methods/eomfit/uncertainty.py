@@ -162,8 +162,10 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
     state, rep = F.state, F.report
     for i in range(rounds):
         law = law_step(state, F.samples, F.damping.terms)
-        trial, trial_rep = fit(replace(state, law=law), F.samples, max_iter=15,
-                               progress=span(progress, i / rounds, (i + 1) / rounds))
+        # a step too far can throw a swing over the top (NaN): its cost is then refused
+        with np.errstate(invalid="ignore", over="ignore"):
+            trial, trial_rep = fit(replace(state, law=law), F.samples, max_iter=15,
+                                   progress=span(progress, i / rounds, (i + 1) / rounds))
         if not trial_rep.cost < rep.cost:
             break
         state, rep = trial, trial_rep
