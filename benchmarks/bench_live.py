@@ -398,9 +398,10 @@ def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | N
     lines = ["# pendulum-id live: real-time figures", "", _env(), "",
              "20 samples per frame (one frame every 40 ms per sensor), 500 Hz, angle file "
              "flushed after every batch (the CLI default). `paper`: the paper's method, its "
-             "course final as it is written. `improved`: streams the provisional course (the "
-             "paper's method, smoothed) and fits the whole run at the end; its end-of-run "
-             "fit is shown apart (CPU s per sensor).", ""]
+             "course final as it is written. `improved`: streams its running course (the angle "
+             "tracker on provisional identifications, the paper's method smoothed before the "
+             "first) and fits the whole run at the end; its end-of-run fit is shown apart "
+             "(CPU s per sensor).", ""]
     if lats:
         lines += _latency_lines(lats)
     if caps:
