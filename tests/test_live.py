@@ -609,8 +609,17 @@ def test_acceptance_live_over_tcp_equals_analyze(q500, children, tmp_path, metho
     assert_same_identification(doc, q500[method]["json"], tol=1e-9)
     t = angle_times(tmp_path / "live.csv")
     assert len(t) == len(q500["rec"]) // 10 and np.all(np.diff(t) > 0)
+    final = tmp_path / "live.final.csv"
     if method == "paper":
         assert (tmp_path / "live.csv").read_text() == q500["angle"]
+        assert not final.exists()               # its course is final as it is written
+    else:
+        # the final course beside the running rows: the fit over the whole run, as analyze's
+        # (to the last digit printed, 1e-5 deg: the fits agree to 1e-9, not bit for bit)
+        assert doc["sources"][0]["angle_final_out"] == "live.final.csv"
+        assert_allclose(np.loadtxt(final, delimiter=",", skiprows=1),
+                        np.loadtxt(io.StringIO(q500[method]["angle"]), delimiter=",",
+                                   skiprows=1), rtol=0, atol=1.5e-5)
     assert_array_equal(np.loadtxt(tmp_path / "raw.csv", delimiter=",", skiprows=1),
                        np.loadtxt(q500["path"], delimiter=",", skiprows=1))
     lk = doc["link"]

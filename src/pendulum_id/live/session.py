@@ -78,7 +78,7 @@ from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
 from pendulum_id.core.validation import check_int, check_nonnegative
 from pendulum_id.io.readers import default_calibration
-from pendulum_id.io.sinks import ANGLE_HEADER, format_angle_rows
+from pendulum_id.io.sinks import ANGLE_HEADER, format_angle_rows, write_angle_csv
 from pendulum_id.live.link import Link, LinkDropped, LinkLost
 from pendulum_id.live.phyphox import AxisFinder, PhyphoxDecoder
 from pendulum_id.live.protocol import Block, Decoder, TextDecoder
@@ -116,6 +116,13 @@ def _derived_path(path: str, index: int, source: str) -> str:
 MAX_SOURCES = 64
 
 
+def final_angle_path(path: str) -> str:
+    """Where the final course of a whole-run method goes beside the running angle file
+    ``path``: ``stem.final.suffix``."""
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}.final{p.suffix or '.csv'}"))
+
+
 def _open_out(path: str, header: str) -> IO[str]:
     try:
         fh = open(path, "w", encoding="utf-8", newline="\n")
@@ -134,6 +141,7 @@ class _Track:
         self.index = index
         self.analyzer: Method | None = None
         self.angle_path: str | None = None
+        self.final_path: str | None = None      # the final course (a whole-run method)
         self.raw_path: str | None = None
         self.angle_fh: IO[str] | None = None
         self.raw_fh: IO[str] | None = None
@@ -573,13 +581,25 @@ class LiveSession:
                 self._notify(tr, rest)
         self.flush(now)
         self.close()
+        for tr in self.tracks.values():
+            # a method that identifies from the whole run: its final course beside the rows
+            # as they were written (written whole, atomically: the running file is kept)
+            if tr.result is not None and tr.angle_path and tr.analyzer is not None \
+                    and tr.analyzer.whole_run:
+                tr.final_path = final_angle_path(tr.angle_path)
+                try:
+                    write_angle_csv(tr.result.course, tr.final_path)
+                except OSError as exc:
+                    tr.error = f"{tr.final_path}: cannot write: {exc.strerror or exc}"
+                    tr.final_path = None
         per_source = self.decoder.source_stats()
         sources = []
         for tr in self.tracks.values():
             ss = per_source.get(tr.source)
             entry: dict[str, Any] = {"address": tr.source,
                                      "link": ss.to_dict() if ss is not None else None,
-                                     "angle_out": tr.angle_path, "raw_out": tr.raw_path,
+                                     "angle_out": tr.angle_path,
+                                     "angle_final_out": tr.final_path, "raw_out": tr.raw_path,
                                      "rows": tr.rows_written}
             if tr.index > 0:
                 entry["result"] = tr.result.to_dict() if tr.result is not None else None
