@@ -13,7 +13,8 @@ from scipy.special import ellipk
 
 from pendulum_id import AnalysisConfig
 from pendulum_id.methods import PaperMethod
-from pendulum_id.methods.eomfit.chain import fit_recording
+from pendulum_id.core.records import TurningPoint
+from pendulum_id.methods.eomfit.chain import fit_recording, radius_from_extremes
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping, half_swing_loss
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.method import coarse_config
@@ -114,6 +115,27 @@ def test_fit_damping_recovers_each_law(law, terms):
     assert fit.terms == terms
     for name in terms:
         assert getattr(fit.law, name) == pytest.approx(getattr(law, name), rel=0.03)
+
+
+def test_a_law_required_to_have_a_term_the_decay_denies_is_no_law():
+    """Amplitudes that grow (a swing driven, or windows gone astray) hold no law with a
+    viscous term: with one required the fit says so (no law), it does not fail."""
+    amps = np.radians(10.0) * 1.01 ** np.arange(12) * (-1.0) ** np.arange(12)
+    fit = fit_damping(amps, W0 ** 2, require=("viscous",))
+    assert fit.terms == () and fit.law == DampingLaw()
+    assert math.isnan(fit.rms_residual)
+
+
+def test_the_radius_from_the_extremes_of_a_n_alone():
+    """radius_from_extremes on a noise-free swing with a gain, a bias and a drift on a_n:
+    the slope of the bottoms' a_n against the turning points' leaves them out."""
+    cfg = SimulationConfig(duration=60.0, noise=0.0, seed=3, viscous=0.02, scale_n=0.03,
+                           bias_n=0.08, bias_drift_n=0.05)
+    rec, truth = simulate(cfg)
+    w0 = math.sqrt(cfg.g / cfg.length_eq)
+    tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
+    r = radius_from_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
+    assert r == pytest.approx(cfg.radius, rel=3e-3)
 
 
 def test_delta_at_is_the_exponential_rate_of_a_viscous_swing():

@@ -429,6 +429,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
                                                   state.w02) < LAW_TOLERANCE:
                 break                       # the law stands: no need to fit again
+            before = (replace(state), rep, damping)
             damping = new
             state.law = damping.law
             state.sensor, state.windows = sensor0, windows0
@@ -439,9 +440,17 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             window = 0.5 if strong_dry(state.law, state.w02) else None
             state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02),
                                         release_t, window)
-            state, rep = fit(state, samples, max_iter=15, progress=span(stage, 0.0, 0.5))
-            state, rep = mend_chain(state, rep, samples, release_t, window,
-                                    progress=span(stage, 0.5, 1.0))
+            try:
+                with np.errstate(invalid="ignore", over="ignore"):
+                    state, rep = fit(state, samples, max_iter=15,
+                                     progress=span(stage, 0.0, 0.5))
+                    state, rep = mend_chain(state, rep, samples, release_t, window,
+                                            progress=span(stage, 0.5, 1.0))
+            except np.linalg.LinAlgError:
+                # a law from windows gone astray (air drag of 2/rad) throws the swings over
+                # the top: no fit under it; the one before stands
+                state, rep, damping = before
+                break
     else:
         state, rep = mend_chain(state, rep, samples, release_t, None,
                                 progress=span(progress, STAGES["law"][0], 1.0))

@@ -173,6 +173,8 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
             bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
             if best is None or bic[name] < best[0]:
                 best = (bic[name], terms, coef, rss, J if p else None)
+    if best is None:                # no candidate law with the terms required held
+        return DampingFit(DampingLaw(), (), {}, bic, math.nan)
     _, terms, coef, rss, J = best
     kw = {TERMS[i]: float(c) for i, c in zip(terms, coef)}
     se_out = {}

@@ -164,8 +164,11 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
         law = law_step(state, F.samples, F.damping.terms)
         # a step too far can throw a swing over the top (NaN): its cost is then refused
         with np.errstate(invalid="ignore", over="ignore"):
-            trial, trial_rep = fit(replace(state, law=law), F.samples, max_iter=15,
-                                   progress=span(progress, i / rounds, (i + 1) / rounds))
+            try:
+                trial, trial_rep = fit(replace(state, law=law), F.samples, max_iter=15,
+                                       progress=span(progress, i / rounds, (i + 1) / rounds))
+            except np.linalg.LinAlgError:
+                break                   # the step threw the fit off the data: not taken
         if not trial_rep.cost < rep.cost:
             break
         state, rep = trial, trial_rep
