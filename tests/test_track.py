@@ -65,6 +65,19 @@ def test_true_parameters_follow_the_angle_to_the_noise_floor(paper20):
     assert np.sqrt(np.mean((turns[:, 0] - ref[k, 0]) ** 2)) < 0.003
 
 
+def test_a_filter_a_turn_off_reads_the_angle_in_the_half_open_circle(paper20):
+    """The readings are 2 pi periodic in phi: a state a whole turn off (a filter that went
+    over the top) follows the same swing, and the angle it gives is in (-180, 180] deg."""
+    cfg, rec, truth = paper20
+    i = start_at(truth, cfg.hold + 1.0)
+    tr = AngleTracker(true_parameters(cfg), truth.t[i], truth.phi[i] + 2.0 * math.pi,
+                      truth.omega[i])
+    phi, _, _ = tr.update(rec.t[i + 1:], rec.a_t[i + 1:], rec.a_n[i + 1:])
+    assert np.all(np.abs(phi) <= math.pi)
+    settled = rec.t[i + 1:] > rec.t[i] + 2.0
+    assert rms_deg((phi - truth.phi[i + 1:])[settled]) < 0.05
+
+
 def test_streaming_in_blocks_gives_the_batch_rows(paper20):
     cfg, rec, truth = paper20
     i = start_at(truth, cfg.hold + 1.0)

@@ -115,6 +115,9 @@ RADIUS_JUMP = 0.02
 #: The tracker stops (the coarse rows again, until the next identification) at a gap in the
 #: samples longer than this many small-swing periods: the phase is lost.
 LOST_GAP_PERIODS = 2.0
+#: The filter's angle may exceed the largest the coarse pass saw by this much (rad); beyond,
+#: it went astray (over the top, on parameters not yet identified) and is dropped.
+ANGLE_MARGIN = math.radians(10.0)
 
 
 @dataclass
@@ -381,6 +384,9 @@ class EomFitMethod(Method):
         a_t = np.concatenate([b[1] for b in blocks])
         a_n = np.concatenate([b[2] for b in blocks])
         out = np.vstack([t, *tr.update(t, a_t, a_n)])
+        if np.max(np.abs(out[1])) > self._angle_limit():
+            self._lose()                # the filter went astray (over the top): the coarse
+            return                      # rows until the next identification
         if self._last_out is not None:  # the samples before: a row's run of decimated
             out = np.hstack([self._last_out, out])      # samples may begin there
         self._last_out = out[:, -KEEP_OUT:]
@@ -400,6 +406,15 @@ class EomFitMethod(Method):
             else MODE2
         k = int(np.flatnonzero(swing)[-1])
         self._last_row = (float(rows[k, 0]), float(rows[k, 1]))
+
+    def _angle_limit(self) -> float:
+        """The largest angle (rad) the filter may report: the largest the coarse pass saw
+        (its turning points, the held arm) and ANGLE_MARGIN more."""
+        angles = [abs(tp.angle) for tp in self.coarse.identifier.turning_points]
+        rel = self.coarse.release
+        if rel is not None:
+            angles.append(abs(rel.static_angle))
+        return min(max(angles, default=0.0) + ANGLE_MARGIN, math.pi)
 
     def _lose(self) -> None:
         self.tracker = None

@@ -255,6 +255,10 @@ class AngleTracker:
             k22 = a21 * i12 + a22 * i22
             p = p + k11 * v_t + k12 * v_n
             w = w + k21 * v_t + k22 * v_n
+            if not -math.pi < p <= math.pi:
+                # the readings are 2 pi periodic in phi (eq. 1-3): a filter that slipped a
+                # turn reads the same swing, the angle is told in (-180, 180] deg
+                p = math.remainder(p, 2.0 * math.pi)
             p11 = p11 - (k11 * a11 + k12 * a12)
             p12 = p12 - (k11 * a21 + k12 * a22)
             p22 = p22 - (k21 * a21 + k22 * a22)
