@@ -620,6 +620,14 @@ def test_acceptance_live_over_tcp_equals_analyze(q500, children, tmp_path, metho
         assert_allclose(np.loadtxt(final, delimiter=",", skiprows=1),
                         np.loadtxt(io.StringIO(q500[method]["angle"]), delimiter=",",
                                    skiprows=1), rtol=0, atol=1.5e-5)
+        # the rows as they were written: the running course, near the truth once the swing
+        # is identified (issue 13: the first identification comes at the sixth turning point;
+        # when it lands depends on the worker thread, about 0.1 deg here, 0.3 the target)
+        rows = np.loadtxt(tmp_path / "live.csv", delimiter=",", skiprows=1)
+        truth = q500["truth"]
+        late = np.isfinite(rows[:, 1]) & (rows[:, 0] > 10.0)
+        err = rows[late, 1] - np.degrees(np.interp(rows[late, 0], truth.t, truth.phi))
+        assert late.sum() > 0.6 * len(rows) and np.sqrt(np.mean(err ** 2)) < 0.3
     assert_array_equal(np.loadtxt(tmp_path / "raw.csv", delimiter=",", skiprows=1),
                        np.loadtxt(q500["path"], delimiter=",", skiprows=1))
     lk = doc["link"]
