@@ -113,3 +113,25 @@ def test_dry_friction_stops_where_the_arm_sticks():
     assert res.stop is not None
     assert res.stop.t == pytest.approx(truth.stop_t, abs=0.05)
     assert res.stop.angle == pytest.approx(truth.stop_angle, abs=math.radians(0.02))
+
+
+def test_a_law_that_throws_the_fit_off_is_not_used_and_said():
+    """A recording of the random sweep (benchmarks/bench_sweep.py, #37: dry friction at 43 deg,
+    148 Hz, vibration at 17.5 Hz, a sensor 4 % off) where the chain goes astray and the law
+    identified from it (air drag of 2/rad) throws every swing over the top: the analysis
+    used to stop on a LinAlgError; the law is not used, and the result says so."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=-42.8473235567491, length_eq=0.7865129930796415, radius=0.7484969425933675,
+        viscous=0.002, dry=0.004882802653707586, hold=2.743243018056667, duration=30.0,
+        rate=147.91520760794427, noise=0.018459996941185802, bias_t=0.005102340030562799,
+        bias_n=0.08803117891803777, bias_drift_t=0.06519873519540567,
+        bias_drift_n=0.0718408860526247, scale_t=0.013793483662866146,
+        scale_n=-0.04027016124369477, misalignment_deg=0.18061838341201675,
+        vibration=0.21150448573817443, vibration_hz=17.52254576484001,
+        jitter=9.139194183311237e-05, loss=0.02550633481998218, loss_burst=20.55235700939136,
+        spikes=0.0003049682089150311, spike_size=21.743404644036186, quantize=True,
+        seed=516195469)
+    rec, _ = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    assert any("threw the fit off the data and was not used" in w for w in res.warnings)

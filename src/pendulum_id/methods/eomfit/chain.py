@@ -15,7 +15,7 @@ Steps (each in the module named):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -84,6 +84,8 @@ class ImprovedFit:
     #: The radius the fit estimated, its standard error and the prior it had (before a
     #: radius the data agree with is held at the one given).
     radius_fit: tuple[float, float, tuple[float, float] | None] | None = None
+    #: What the fit has to say of itself for the result's warnings.
+    notes: list[str] = field(default_factory=list)
 
 
 def coarse_omega0(coarse) -> float:
@@ -410,6 +412,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     state.sigma = residual_sigma(rep, samples, state)
     inside = (float(t[0]), float(t[-1]))
     damping = None
+    notes: list[str] = []
     if law_given is None:
         # the damping law from the amplitudes, then the fit again with it, until the law
         # stands: the first law comes from windows below 5 deg that still follow the coarse
@@ -450,6 +453,9 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                 # a law from windows gone astray (air drag of 2/rad) throws the swings over
                 # the top: no fit under it; the one before stands
                 state, rep, damping = before
+                notes.append(f"the damping law identified from the amplitudes ({new.name}) "
+                             "threw the fit off the data and was not used: the amplitudes "
+                             "may be those of windows gone astray")
                 break
     else:
         state, rep = mend_chain(state, rep, samples, release_t, None,
@@ -466,7 +472,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state, rep = fit(state, samples, max_iter=10)
     report(progress, 1.0)
     return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping,
-                       radius_fit)
+                       radius_fit, notes)
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,

@@ -616,6 +616,7 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     """
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g,
                       progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
+    fit_notes = list(F.notes)
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = slow_noise_ratio(F)
     set_joint_errors(F, noise_scale)
@@ -802,6 +803,7 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     res.warnings += unmeasured_warnings(t0, amp, data_end(F, float(t0[-1])) if len(t0)
                                         else t_end, stop is not None, period0, gaps)
     res.warnings += radius_warnings(details["radius"])
+    res.warnings += fit_notes
     return res
 
 
