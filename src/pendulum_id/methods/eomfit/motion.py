@@ -90,6 +90,37 @@ def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
             w + dt / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w))
 
 
+def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
+    """:func:`_rk4_step` for fixed ``w02`` and ``dt`` arrays, their factors computed once
+    (the integration's cost is the numpy calls per step, not the elements): the same
+    operations in the same order, so the same numbers."""
+    nw, hdt, d6 = -w02, 0.5 * dt, dt / 6.0
+    b2, c, mu = 2.0 * law.viscous, law.quadratic, law.dry
+
+    def acc(p, w, s):
+        a = nw * np.sin(p)
+        if b2:
+            a = a - b2 * w
+        if c:
+            a = a - c * w * np.abs(w)
+        if mu:
+            a = a - mu * s
+        return a
+
+    def step(p, w, s):
+        k1w = acc(p, w, s)
+        p2, w2 = p + hdt * w, w + hdt * k1w
+        k2w = acc(p2, w2, s)
+        p3, w3 = p + hdt * w2, w + hdt * k2w
+        k3w = acc(p3, w3, s)
+        p4, w4 = p + dt * w3, w + dt * k3w
+        k4w = acc(p4, w4, s)
+        return (p + d6 * (w + 2 * w2 + 2 * w3 + w4),
+                w + d6 * (k1w + 2 * k2w + 2 * k3w + k4w))
+
+    return step
+
+
 def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
                           h: float, n: int, hold: np.ndarray | None = None) -> HalfSwings:
     """Integrate K half swings from (A_k, 0) for ``n`` steps of ``h`` in time ``direction``.
@@ -129,8 +160,9 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     held |= stuck0
     tau_turn[stuck0] = 0.0
     phi_turn[stuck0] = A[stuck0]
+    step = _stepper(law, w02, dt)
     for j in range(1, n + 1):
-        pn, wn = _rk4_step(p, w, dt, w02, s, law)
+        pn, wn = step(p, w, s)
         # phi' changing sign is the next turning point
         crossed = active & (s * wn < 0) & ~np.isfinite(tau_turn)
         if crossed.any():
