@@ -356,6 +356,41 @@ def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float):
             yield lo, hi, sel, variants, swings
 
 
+def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w: float):
+    """J_local (..., 2, 2) and J_global (..., 2, N_GLOBAL) of the readings at times ``t``
+    from :func:`_predict`'s ``preds`` for the :func:`_variants` (amplitudes + eps_a,
+    omega0^2 + eps_w)."""
+    y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n = preds[0]
+    ya_t, ya_n = preds[1][:2]
+    yw_t, yw_n = preds[2][:2]
+    m = state.sensor.m
+    s = state.sensor.s(t)
+    # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0; under
+    # dry friction the bin means keep it smooth across the steps of a_t)
+    Jl = np.empty(t.shape + (2, 2))
+    # a step of phi'' (the release, dry friction) that the difference moves across a
+    # sample makes the quotient ~ step/eps_a: no derivative, and it would claim an
+    # amplitude known to 1e-6 deg. A smooth swing's d y/dA is at most a few times
+    # g + r omega0^2 (eq. 2-3 differentiated): the quotient is held to ten times that
+    bound = 10.0 * (state.g + state.radius * state.w02) * float(np.abs(m).max())
+    Jl[..., 0, 0] = np.clip((ya_t - y_t) / eps_a, -bound, bound)
+    Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
+    Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
+    Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
+    Jg = np.zeros(t.shape + (2, N_GLOBAL))
+    Jg[..., 0, 0] = (yw_t - y_t) / eps_w
+    Jg[..., 1, 0] = (yw_n - y_n) / eps_w
+    Jg[..., 0, 1], Jg[..., 0, 2] = f_t, f_n
+    Jg[..., 1, 3], Jg[..., 1, 4] = f_t, f_n
+    Jg[..., 0, 5] = 1.0
+    Jg[..., 1, 6] = 1.0
+    Jg[..., 0, 7] = s
+    Jg[..., 1, 8] = s
+    Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
+    Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
+    return Jl, Jg
+
+
 # --------------------------------------------------------------------------- normal equations
 
 def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
@@ -376,13 +411,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
     wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
-    m = sensor.m
     for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
-        y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n = preds[0]
+        y_t, y_n = preds[0][:2]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
         rr = (w * r * r)
@@ -393,32 +427,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
                            / cnt[:, None])
         if not want_jac:
             continue
-        # local: d/dA by a finite difference, d/dt0 analytic (the model moves with t0; under
-        # dry friction the bin means keep it smooth across the steps of a_t)
-        ya_t, ya_n = preds[1][:2]
-        yw_t, yw_n = preds[2][:2]
-        s = sensor.s(samples.t[idx])
-        Jl = np.empty(idx.shape + (2, 2))
-        # a step of phi'' (the release, dry friction) that the difference moves across a
-        # sample makes the quotient ~ step/eps_a: no derivative, and it would claim an
-        # amplitude known to 1e-6 deg. A smooth swing's d y/dA is at most a few times
-        # g + r omega0^2 (eq. 2-3 differentiated): the quotient is held to ten times that
-        bound = 10.0 * (state.g + state.radius * w02) * float(np.abs(m).max())
-        Jl[..., 0, 0] = np.clip((ya_t - y_t) / eps_a, -bound, bound)
-        Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
-        Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
-        Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
-        Jg = np.zeros(idx.shape + (2, N_GLOBAL))
-        Jg[..., 0, 0] = (yw_t - y_t) / eps_w
-        Jg[..., 1, 0] = (yw_n - y_n) / eps_w
-        Jg[..., 0, 1], Jg[..., 0, 2] = f_t, f_n
-        Jg[..., 1, 3], Jg[..., 1, 4] = f_t, f_n
-        Jg[..., 0, 5] = 1.0
-        Jg[..., 1, 6] = 1.0
-        Jg[..., 0, 7] = s
-        Jg[..., 1, 8] = s
-        Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
-        Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
+        Jl, Jg = _jacobians(state, samples.t[idx], preds, eps_a, eps_w)
         # the sums over samples and channels as matrix products: (k, m*2, .) per window
         k_ = len(sel)
         wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
@@ -647,36 +656,16 @@ def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = 
     win = state.windows
     wt_c = 1.0 / state.sigma ** 2
     eps_a, eps_w = 1e-6, 1e-7 * state.w02
-    m = state.sensor.m
     shifted = [replace(state, law=law) for law in laws]
     for lo, hi, sel, variants, swings in _blocks(state, True, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, state.sensor, swings)
-        y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n = preds[0]
+        y_t, y_n = preds[0][:2]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)
         w = (mask * samples.count[idx])[..., None] * wt_c
-        ya_t, ya_n = preds[1][:2]
-        yw_t, yw_n = preds[2][:2]
-        s = state.sensor.s(samples.t[idx])
-        Jl = np.empty(idx.shape + (2, 2))
-        bound = 10.0 * (state.g + state.radius * state.w02) * float(np.abs(m).max())
-        Jl[..., 0, 0] = np.clip((ya_t - y_t) / eps_a, -bound, bound)
-        Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
-        Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
-        Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
-        Jg = np.zeros(idx.shape + (2, N_GLOBAL))
-        Jg[..., 0, 0] = (yw_t - y_t) / eps_w
-        Jg[..., 1, 0] = (yw_n - y_n) / eps_w
-        Jg[..., 0, 1], Jg[..., 0, 2] = f_t, f_n
-        Jg[..., 1, 3], Jg[..., 1, 4] = f_t, f_n
-        Jg[..., 0, 5] = 1.0
-        Jg[..., 1, 6] = 1.0
-        Jg[..., 0, 7] = s
-        Jg[..., 1, 8] = s
-        Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
-        Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
+        Jl, Jg = _jacobians(state, samples.t[idx], preds, eps_a, eps_w)
         JL = np.zeros(idx.shape + (2, len(shifted)))
         for j, (st, h) in enumerate(zip(shifted, steps)):
             y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor)[0][0]
