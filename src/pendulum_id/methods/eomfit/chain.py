@@ -382,17 +382,10 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     state.sigma = residual_sigma(rep, samples, state)
     state, rep = fit(state, samples, max_iter=3, fit_sensor=False, chi2_tol=PLACE_CHI2,
                      progress=span(progress, *STAGES["second"]))
-    lo, hi = STAGES["repair"]
-    last_bad = None
-    for i in range(4):                      # mend the chain where a window went astray
-        repaired, n_bad = repair_chain(state, rep, ahead)
-        if not n_bad or (last_bad is not None and n_bad >= last_bad):
-            break                           # none astray, or the repairs do not take
-        state, last_bad = repaired, n_bad
-        state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
-        state, rep = fit(state, samples, max_iter=6, fit_sensor=False, chi2_tol=PLACE_CHI2,
-                         progress=span(progress, lo + (hi - lo) * i / 4,
-                                       lo + (hi - lo) * (i + 1) / 4))
+    # mend the chain where a window went astray (the sensor model not yet fitted)
+    state, rep = mend_chain(state, rep, samples, release_t, None, rounds=4, law=ahead,
+                            max_iter=6, fit_sensor=False,
+                            progress=span(progress, *STAGES["repair"]))
     n_chain = len(state.windows)
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30, progress=span(progress, *STAGES["full"]))
@@ -476,20 +469,24 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
-               window: float | None, rounds: int = 2,
+               window: float | None, rounds: int = 2, law: DampingLaw | None = None,
+               max_iter: int = 10, fit_sensor: bool = True,
                progress: Progress | None = None) -> tuple[FitState, FitReport]:
-    """Windows that went astray in the last fit (:func:`repair_chain`) restarted where the
-    window before predicts them, and the fit again (``progress``: each round its share)."""
+    """Windows that went astray in the last fit (:func:`repair_chain`, predicting by
+    ``law``, the state's if None) restarted where the window before predicts them, and the
+    fit again (at most ``max_iter`` iterations, the sensor model held unless
+    ``fit_sensor``), at most ``rounds`` times (``progress``: each round its share)."""
     last_bad = None
     for i in range(rounds):
-        repaired, n_bad = repair_chain(state, rep)
+        repaired, n_bad = repair_chain(state, rep, law)
         report(progress, i + 0.3, rounds)   # the repair predicts every window: slow too
         if not n_bad or (last_bad is not None and n_bad >= last_bad):
             break                           # none astray, or the repairs do not take
         state, last_bad = repaired, n_bad
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
-        state, rep = fit(state, samples, max_iter=10, chi2_tol=PLACE_CHI2,
+        state, rep = fit(state, samples, max_iter=max_iter, fit_sensor=fit_sensor,
+                         chi2_tol=PLACE_CHI2,
                          progress=span(progress, (i + 0.3) / rounds, (i + 1) / rounds))
     report(progress, 1.0)
     return state, rep
