@@ -331,6 +331,7 @@ class EomFitMethod(Method):
         self._last_row: tuple[float, float] | None = None     # t, phi of the newest row
         self._delta_table: tuple | None = None      # parameters, amplitudes, delta there
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
+        self._angle_seen = (0, 0.0)     # coarse turning points looked at, the largest angle
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
@@ -410,11 +411,14 @@ class EomFitMethod(Method):
     def _angle_limit(self) -> float:
         """The largest angle (rad) the filter may report: the largest the coarse pass saw
         (its turning points, the held arm) and ANGLE_MARGIN more."""
-        angles = [abs(tp.angle) for tp in self.coarse.identifier.turning_points]
+        tps = self.coarse.identifier.turning_points
+        n, largest = self._angle_seen
+        largest = max([largest, *(abs(tp.angle) for tp in tps[n:])])   # the new ones only
+        self._angle_seen = (len(tps), largest)
         rel = self.coarse.release
         if rel is not None:
-            angles.append(abs(rel.static_angle))
-        return min(max(angles, default=0.0) + ANGLE_MARGIN, math.pi)
+            largest = max(largest, abs(rel.static_angle))
+        return min(largest + ANGLE_MARGIN, math.pi)
 
     def _lose(self) -> None:
         self.tracker = None
