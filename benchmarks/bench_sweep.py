@@ -3,6 +3,7 @@
 Run by hand (it is no test: it takes minutes, and its figures are the method's, not a gate)::
 
     .venv/bin/python benchmarks/bench_sweep.py [--n 200] [--seed 0] [--quick] [--out FILE.md]
+                                               [--workers N]
 
 Each scenario is drawn at random from wide ranges: release 3-85 deg either side, L_eq 0.1-10 m
 (log-uniform), r/L_eq 0.5-1.3, damping viscous / air drag / dry friction or a mix of them,
@@ -199,17 +200,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="seed of the draw (default 0)")
     p.add_argument("--quick", action="store_true", help="30 s recordings instead of 130 s")
     p.add_argument("--out", help="also write the table to this Markdown file")
+    p.add_argument("--workers", type=int, default=1,
+                   help="scenarios run at once in worker processes (default 1: the times are "
+                        "then those of one core; more share the machine's cores)")
     args = p.parse_args(argv)
     duration = 30.0 if args.quick else 130.0
     rows = []
-    for i in range(args.n):
-        row = run_one(i, args.seed, duration)
+    if args.workers > 1:
+        from concurrent.futures import ProcessPoolExecutor
+        pool = ProcessPoolExecutor(args.workers)
+        results = pool.map(run_one, range(args.n), [args.seed] * args.n,
+                           [duration] * args.n)
+    else:
+        pool = None
+        results = (run_one(i, args.seed, duration) for i in range(args.n))
+    for row in results:
         rows.append(row)
         done = ("crash: " + row["crash"]) if "crash" in row else (
             ("refused: " + row["refused"]) if "refused" in row else
             f"amp {row['amp_rms']:.3f} deg, angle {row['angle_rms']:.3f} deg, "
             f"{row['time']:.1f} s")
         print(f"{describe(row)} -> {done}", file=sys.stderr, flush=True)
+    if pool is not None:
+        pool.shutdown()
     table = summary(rows)
     print(table)
     if args.out:

@@ -181,18 +181,20 @@ def test_status_is_a_typed_snapshot(short):
 def test_one_coarse_pass_and_one_cleaning_per_analysis(short, monkeypatch):
     from pendulum_id.methods.paper import clean, stream
     counts = {"paper": 0, "clean": 0}
-    init, process = stream.PaperMethod.__init__, clean.Cleaner.process
+    passes = set()                      # the coarse passes that processed samples
+    run, process = stream.PaperMethod._process, clean.Cleaner.process
 
-    def counted_init(self, *a, **k):
-        counts["paper"] += 1
-        init(self, *a, **k)
+    def counted_run(self, *a, **k):
+        passes.add(id(self))
+        return run(self, *a, **k)
 
     def counted_process(self, *a, **k):
         counts["clean"] += 1
         return process(self, *a, **k)
-    monkeypatch.setattr(stream.PaperMethod, "__init__", counted_init)
+    monkeypatch.setattr(stream.PaperMethod, "_process", counted_run)
     monkeypatch.setattr(clean.Cleaner, "process", counted_process)
     res = analyze(short[0], radius=RADIUS)
+    counts["paper"] = len(passes)
     assert res.method == "improved" and len(res.turning_points) > 40
     assert counts == {"paper": 1, "clean": 1}
 

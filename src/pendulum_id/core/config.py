@@ -82,6 +82,12 @@ class AnalysisConfig:
     length : float or None
         A measured length (m): the pivot-to-centre distance of a simple pendulum, or L_eq.
         With it the result holds g = L (2 pi / T0)^2 (``g_m_s2``) and its standard error.
+    stop_noise_min, stop_window_min : float
+        The stop detector's floor on the noise level (m/s^2) and its shortest window (s):
+        the swing has stopped when, over a window of a period and at least
+        ``stop_window_min``, neither channel varies more than ``stop_factor`` times its noise
+        (at least ``stop_noise_min``). The improved method's coarse pass sets them from the
+        recording's spectrum.
     """
 
     sample_rate: float
@@ -98,6 +104,8 @@ class AnalysisConfig:
     hysteresis_min: float = 0.05
     rest_tolerance: float = 0.3
     stop_factor: float = 1.5
+    stop_noise_min: float = 0.005
+    stop_window_min: float = 1.0
     side_rule: str = "sign"
     length: float | None = None
 
@@ -111,6 +119,8 @@ class AnalysisConfig:
         check_int("decimation", self.decimation)
         check_option("decimation_mode", self.decimation_mode, ("pick", "mean"))
         check_option("side_rule", self.side_rule, ("sign", "offset"))
+        check_positive("stop_noise_min", self.stop_noise_min)
+        check_positive("stop_window_min", self.stop_window_min)
         if self.length is not None:
             check_positive("length", self.length)
 

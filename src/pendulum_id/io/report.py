@@ -549,7 +549,8 @@ SETTING_UNITS = {
     "kalman.q_t": "(m/s²)² per sample", "kalman.q_n": "(m/s²)² per sample",
     "kalman.r_t": "(m/s²)²", "kalman.r_n": "(m/s²)²", "kalman.p0": "(m/s²)²",
     "spike_threshold": "m/s²", "range_g": "g", "hysteresis_min": "m/s²",
-    "rest_tolerance": "m/s²", "stop_factor": "× noise level", "side_rule": "", "length": "m",
+    "rest_tolerance": "m/s²", "stop_factor": "× noise level", "stop_noise_min": "m/s²",
+    "stop_window_min": "s", "side_rule": "", "length": "m",
 }
 
 

@@ -22,6 +22,8 @@ import numpy as np
 from pendulum_id.core import physics
 from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
+from pendulum_id.core.records import TurningPoint
+from pendulum_id.methods.eomfit.coarse import smoother_delay
 from pendulum_id.methods.eomfit.damping import DampingFit, fit_damping, half_swing_loss
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
@@ -140,6 +142,9 @@ RADIUS_PRIOR = 0.01
 #: The first estimate (the extremes of a_n, within about 1 % where the swing decays) this far
 #: from a given radius, relatively, releases the radius from the given one.
 RADIUS_SEED_OFF = 0.1
+#: The slope of :func:`a_n_extremes` seeds the radius where its standard error is at most
+#: this (relative); else :func:`radius_from_shape` does.
+SLOPE_SE_SEED = 0.1
 #: Prior width of the radius where none is given, relative to the first estimate: the data
 #: alone decide.
 RADIUS_PRIOR_FREE = 0.3
@@ -158,65 +163,175 @@ def extreme_value(t: np.ndarray, y: np.ndarray, t_c: float, half: float) -> floa
     return float(v.max() if c[2] < 0 else v.min())
 
 
-def radius_from_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
-                         g: float = physics.STANDARD_GRAVITY,
-                         min_amplitude: float = math.radians(3.0)) -> float | None:
-    """The sensor's radius r (m) from the extremes of a_n, or None where they do not tell it.
+@dataclass(frozen=True)
+class Extremes:
+    """What the extremes of a_n tell (:func:`a_n_extremes`).
 
-    At a turning point of amplitude A, phi' = 0 and a_n = g cos A (eq. 3); at the bottom
-    between two of them the energy gives phi'^2 = 2 omega0^2 (1 - cos A), so a_n there is
-    g + 2 (r/L_eq) (g - g cos A) (eq. 2, L_eq = g/omega0^2). With x = g - a_n at the turning
-    points (the mean of the two either side, which takes out the damping between them to first
-    order) and y = a_n - g at the bottom between, y = (2 r/L_eq) x: no amplitude enters, only
-    a_n itself. A gain k and a bias b of the a_n channel scale x and y alike and add a
-    constant (k and b leave the slope), a bias drifting in time adds a term in t: the slope
-    comes from a line through (x, y) with an intercept and, where the swing decays enough
-    to tell them apart (the slope then known to 1 %), a term in t.
+    Attributes
+    ----------
+    turn : list of float or None
+        a_n at each coarse turning point (a quartic's extreme; None where too few samples).
+    pairs : ndarray
+        One row per swing between two turning points: the time of its bottom, a_n at its
+        turning points (their mean) and at its bottom.
+    slope : float or None
+        2 r/L_eq: a_n's rise at the bottom over its dip at the turning points (None where
+        the swings are too few or too small to tell it), and ``slope_se`` its standard error.
+    """
 
-    ``t, a_n``: the samples; ``tps``: the coarse pass's turning points (times and angles: the
-    angles only choose the swings of ``min_amplitude`` and more).
+    turn: list
+    pairs: np.ndarray
+    slope: float | None
+    slope_se: float = math.inf
+
+    def gravity(self, slope: float) -> tuple[float, float, float] | None:
+        """a_n of the arm hanging still, G + dG (t - t_mid) (m/s^2, as (G, dG, t_mid)), from
+        the swings and 2 r/L_eq = ``slope``: at a turning point a_n = G cos A, at the bottom
+        after it G + slope G (1 - cos A) (eq. 2, 3), so G = a_n(turn) + (a_n(bottom) -
+        a_n(turn)) / (1 + slope), whatever the amplitude; a line in t through them (a bias
+        that drifts). None without a swing."""
+        if not len(self.pairs) or not slope > -1.0:
+            return None
+        tb, turn, bottom = self.pairs.T
+        G = turn + (bottom - turn) / (1.0 + slope)
+        t_mid = float(tb.mean())
+        if len(G) < 3 or np.ptp(tb) <= 0.0:
+            return float(np.median(G)), 0.0, t_mid
+        coef, _ = _line(np.column_stack([np.ones_like(tb), tb - t_mid]), G)
+        return float(coef[0]), float(coef[1]), t_mid
+
+
+def a_n_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
+                 g: float = physics.STANDARD_GRAVITY,
+                 min_depth: float = 0.02) -> Extremes:
+    """The extremes of a_n at the coarse turning points and at the bottoms between them, and
+    the line through them.
+
+    At a turning point of amplitude A, phi' = 0 and a_n = G cos A (eq. 3, G = g times a_n's
+    gain, plus its bias); at the bottom between two of them the energy gives phi'^2 =
+    2 omega0^2 (1 - cos A), so a_n there is G + 2 (r/L_eq) (G - G cos A) (eq. 2, L_eq =
+    g/omega0^2). With x = g - a_n at the turning points (the mean of the two either side,
+    which takes out the damping between them to first order) and y = a_n - g at the bottom
+    between, y = s x + (G - g)(1 + s) with s = 2 r/L_eq: no amplitude enters, only a_n
+    itself. The line through (x, y) has s for its slope; a bias drifting in time adds a term
+    in t, fitted where the swing decays enough to tell them apart (the slope then known to
+    1 %). Where the amplitudes hardly change, the line goes through the origin (G = g).
+
+    ``t, a_n``: the samples; ``tps``: the coarse pass's turning points (their times); the
+    swings whose a_n rises less than ``min_depth`` (m/s^2) from turn to bottom are left out.
     """
     period = 2.0 * math.pi / omega0
     half = 0.1 * period
     ct = np.array([tp.t for tp in tps])
-    ca = np.abs(np.array([tp.angle for tp in tps]))
     turn = [extreme_value(t, a_n, x, half) for x in ct]
-    xs, ys, ts = [], [], []
+    rows = []
     for j in range(len(ct) - 1):
-        if turn[j] is None or turn[j + 1] is None or min(ca[j], ca[j + 1]) < min_amplitude \
+        if turn[j] is None or turn[j + 1] is None \
+                or not 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
+            continue
+        bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
+        if bottom is None or bottom - max(turn[j], turn[j + 1]) < min_depth:
+            continue
+        rows.append((0.5 * (ct[j] + ct[j + 1]), 0.5 * (turn[j] + turn[j + 1]), bottom))
+    pairs = np.array(rows).reshape(-1, 3)
+    if len(rows) < 4:
+        return Extremes(turn, pairs, None)
+    tt, x, y = pairs[:, 0], g - pairs[:, 1], pairs[:, 2] - g
+    depth = x + y                              # (1 + s) G (1 - cos A): the swing's size
+    if np.ptp(depth) > 0.2 * np.max(depth):    # amplitudes decay enough to tell the intercept
+        X = np.column_stack([x, np.ones_like(x)])
+        if len(x) >= 8:
+            Xt = np.column_stack([X, (tt - tt.mean()) / max(float(np.ptp(tt)), 1e-9)])
+            with_t = _line(Xt, y)
+            if with_t[1][0] < 0.01 * abs(with_t[0][0]):
+                X = Xt
+    else:                                   # one amplitude: through the origin
+        X = x[:, None]
+    coef, se = _line(X, y)
+    slope, slope_se = float(coef[0]), float(se[0])
+    if not math.isfinite(slope):
+        return Extremes(turn, pairs, None)
+    return Extremes(turn, pairs, slope, slope_se)
+
+
+def _line(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares coefficients of y ~ X and their standard errors."""
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    dof = max(len(y) - X.shape[1], 1)
+    s2 = float(((y - X @ coef) ** 2).sum()) / dof
+    cov = s2 * np.linalg.pinv(X.T @ X)
+    return coef, np.sqrt(np.maximum(np.diag(cov), 0.0))
+
+
+def radius_from_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
+                         g: float = physics.STANDARD_GRAVITY) -> float | None:
+    """The sensor's radius r (m) from the extremes of a_n (:func:`a_n_extremes`: r =
+    s L_eq / 2 with L_eq = g/omega0^2), or None where they do not tell it."""
+    slope = a_n_extremes(t, a_n, tps, omega0, g).slope
+    r = None if slope is None else 0.5 * slope * g / omega0 ** 2
+    return r if r is not None and math.isfinite(r) and r > 0 else None
+
+
+def reread_amplitudes(tps, ext: Extremes, slope: float) -> list:
+    """The coarse turning points with their amplitudes read again from a_n's extremes
+    (:func:`a_n_extremes`): A = arccos(a_n / G) (eq. 3) with G, a_n of the arm hanging
+    still, from the swings and 2 r/L_eq = ``slope`` (:meth:`Extremes.gravity`). The coarse
+    pass reads them through its filter, which makes the dips shallower, and against g, so
+    that a gain or a bias of a few percent on a_n reads as degrees at 10 deg and less. The
+    side stays the coarse pass's; without G, or an extreme, a turning point keeps its
+    amplitude."""
+    grav = ext.gravity(slope)
+    if grav is None:
+        return list(tps)
+    G, dG, t_mid = grav
+    out = []
+    for tp, v in zip(tps, ext.turn):
+        if v is None:
+            out.append(tp)
+            continue
+        c = min(1.0, max(-1.0, v / (G + dG * (tp.t - t_mid))))
+        out.append(TurningPoint(tp.t, math.copysign(math.acos(c), tp.angle)))
+    return out
+
+
+def radius_from_shape(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
+                      g: float = physics.STANDARD_GRAVITY) -> float | None:
+    """The sensor's radius r (m) from the shape of each swing, where the extremes of a_n
+    alone do not tell it (:func:`a_n_extremes`: a swing that hardly decays, a bias that
+    drifts): a_t swings by R = g u sin A either side of its offset (eq. 3 at the turning
+    points, u = 1 - r/L_eq), a_n rises by D = g (1 - cos A)(3 - 2 u) from a turning point to
+    the bottom (eq. 2 with the energy). With kappa = R^2 / (2 g D) and c = (1 + cos A)/2,
+    u^2 c + 2 kappa u - 3 kappa = 0, whose root of the sign of u (a_t's swing against the
+    coarse sides) gives r = L_eq (1 - u); the median over the swings. The channels' gains
+    (a few percent) enter kappa, and u by half as much: a seed for the fit, not an estimate.
+    None with fewer than four swings that tell it."""
+    period = 2.0 * math.pi / omega0
+    half = 0.1 * period
+    ct = np.array([tp.t for tp in tps])
+    side = np.array([math.copysign(1.0, tp.angle) for tp in tps])
+    turn_n = [extreme_value(t, a_n, x, half) for x in ct]
+    turn_t = [extreme_value(t, a_t, x, half) for x in ct]
+    us = []
+    for j in range(len(ct) - 1):
+        if None in (turn_n[j], turn_n[j + 1], turn_t[j], turn_t[j + 1]) \
+                or side[j] * side[j + 1] >= 0 \
                 or not 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
             continue
         bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
         if bottom is None:
             continue
-        xs.append(g - 0.5 * (turn[j] + turn[j + 1]))
-        ys.append(bottom - g)
-        ts.append(0.5 * (ct[j] + ct[j + 1]))
-    if len(xs) < 4:
+        D = bottom - 0.5 * (turn_n[j] + turn_n[j + 1])
+        swing = 0.5 * (turn_t[j] - turn_t[j + 1]) * side[j]          # g u sin A
+        if D <= 0.0:
+            continue
+        kappa = swing ** 2 / (2.0 * g * D)
+        c = 0.5 * (1.0 + min(1.0, 0.5 * (turn_n[j] + turn_n[j + 1]) / g))
+        root = math.sqrt(kappa * kappa + 3.0 * kappa * c)
+        us.append((-kappa + root) / c if swing > 0 else (-kappa - root) / c)
+    if len(us) < 4:
         return None
-    x, y, tt = np.array(xs), np.array(ys), np.array(ts)
-    if np.ptp(x) > 0.2 * np.max(x):        # amplitudes decay enough to tell the intercept
-        slope = _slope(np.column_stack([x, np.ones_like(x)]), y)
-        if len(x) >= 8:
-            tt = (tt - tt.mean()) / max(float(np.ptp(tt)), 1e-9)
-            with_t = _slope(np.column_stack([x, np.ones_like(x), tt]), y, with_se=True)
-            if with_t[1] < 0.01 * abs(with_t[0]):
-                slope = with_t[0]
-    else:                                   # one amplitude: through the origin
-        slope = float((x @ y) / (x @ x))
-    r = 0.5 * slope * g / omega0 ** 2
-    return r if math.isfinite(r) and r > 0 else None
-
-
-def _slope(X: np.ndarray, y: np.ndarray, with_se: bool = False):
-    """The first coefficient of the least-squares line y ~ X (and its standard error)."""
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    if not with_se:
-        return float(coef[0])
-    dof = max(len(y) - X.shape[1], 1)
-    s2 = float(((y - X @ coef) ** 2).sum()) / dof
-    cov = s2 * np.linalg.pinv(X.T @ X)
-    return float(coef[0]), float(math.sqrt(max(cov[0, 0], 0.0)))
+    r = (1.0 - float(np.median(us))) * g / omega0 ** 2
+    return r if r > 0 else None
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -331,11 +446,26 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     if not (math.isfinite(omega0) and omega0 > 0):
         raise NoSwingError("the turning points found give no period a pendulum could have")
     release_t = coarse.release.t if coarse.release else None
+    # the coarse turning points where they are in the samples (the coarse filter delays
+    # them), their amplitudes read again from a_n's extremes
+    lag = smoother_delay(coarse.config.kalman.q_n, coarse.config.kalman.r_n,
+                         coarse.config.sample_rate, 2.0 * omega0)
+    shifted = [TurningPoint(tp.t - lag, tp.angle) for tp in coarse.turning_points]
+    extremes = a_n_extremes(t, a_n, shifted, omega0, g)
+    r0 = None if extremes.slope is None else 0.5 * extremes.slope * g / omega0 ** 2
+    if r0 is None or not r0 > 0 or extremes.slope_se > SLOPE_SE_SEED * extremes.slope:
+        # the extremes of a_n alone do not tell it: from the shape of the swings
+        r_shape = radius_from_shape(t, a_t, a_n, shifted, omega0, g)
+        r0 = r_shape if r_shape is not None else (r0 if r0 is not None and r0 > 0 else None)
+    if r0 is None and radius is None:
+        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
+                           "pivot: give --radius M")
+    r_seed = r0 if r0 is not None else radius
+    coarse_tps = reread_amplitudes(shifted, extremes, 2.0 * r_seed * omega0 ** 2 / g)
     # coarse turning points from the first one after the release (the first comes half a
     # period after it: anything much earlier is the release itself seen through the filter)
     quarter = 0.25 * 2.0 * math.pi / omega0
-    tps = [tp for tp in coarse.turning_points
-           if release_t is None or tp.t > release_t + quarter]
+    tps = [tp for tp in coarse_tps if release_t is None or tp.t > release_t + quarter]
     if not tps:
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
@@ -363,11 +493,6 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     # points follow one another by it where no exponential would (air drag at large angles)
     ahead = law or coarse_law(tps, omega0, delta)
     law = law or DampingLaw(viscous=-delta)
-    r0 = radius_from_extremes(t, a_n, coarse.turning_points, omega0, g)
-    if r0 is None and radius is None:
-        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
-                           "pivot: give --radius M")
-    r_seed = r0 if r0 is not None else radius
     # a radius given is the prior's centre, unless the extremes of a_n already put the sensor
     # far from it (more than RADIUS_SEED_OFF): then the data alone decide (a prior 1 % wide
     # at a radius 30 % off would pull the estimate by percents), and the result says so

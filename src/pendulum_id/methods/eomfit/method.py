@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from pendulum_id.core.config import AnalysisConfig, KalmanConfig
+from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.records import (
@@ -51,6 +51,7 @@ from pendulum_id.methods.eomfit.chain import (
     significant,
     within_data,
 )
+from pendulum_id.methods.eomfit.coarse import coarse_config, swing_tuning
 from pendulum_id.methods.eomfit.damping import delta_at
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.fit import GLOBALS, FitState
@@ -335,8 +336,17 @@ class EomFitMethod(Method):
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
-        """Batch use (see :meth:`Method.run`): the fit at the end only, no running course."""
+        """Batch use (see :meth:`Method.run`): the fit at the end only, no running course.
+
+        The coarse pass is tuned to the recording before it starts (:func:`swing_tuning` of
+        the raw samples), so :meth:`finish` rarely needs to run it again."""
         self.tracking = False
+        if self._t_first is None:
+            tuned = coarse_config(self.config, swing_tuning(t, a_t, a_n,
+                                                            self.config.sample_rate))
+            if tuned != self.coarse.config:
+                self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
+                                          keep_samples=True)
         return super().run(t, a_t, a_n, progress=progress)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
@@ -574,7 +584,10 @@ class EomFitMethod(Method):
                 raise NoSwingError("no samples")
             self._finishing = True          # no more provisional fits
             n_rows = len(self.coarse.course)
-            coarse = self.coarse.finish()
+            try:
+                coarse: Result | NoSwingError = self.coarse.finish()
+            except NoSwingError as e:     # the pass tuned to the samples may see more
+                coarse = e
             flushed = Course.from_rows(np.asarray(self.coarse.course.rows)[n_rows:])
             if self._job is not None:       # a provisional fit queued is not made; one
                 self._job.cancel()          # under way is waited for: two fits at once
@@ -582,29 +595,31 @@ class EomFitMethod(Method):
                 self._job = None            # digits of the final one
             self._running(flushed)
             t, a_t, a_n = self.coarse.cleaned_samples()
+            coarse, notes = self._tuned_coarse(coarse, t, a_t, a_n)
             self._result = fit_result(t, a_t, a_n, coarse, self.coarse.cleaner.report,
                                       self.config, self.source, self._t_first, self._t_last,
-                                      notes=self.coarse.warnings,
-                                      mean_a_n=self.coarse.mean_a_n, progress=progress)
+                                      notes=notes, mean_a_n=self.coarse.mean_a_n,
+                                      progress=progress)
         report(progress, 1.0)
         return self._result
 
+    def _tuned_coarse(self, coarse: Result | NoSwingError, t: np.ndarray, a_t: np.ndarray,
+                      a_n: np.ndarray) -> tuple[Result, list[str]]:
+        """The coarse result for the fit and its notes: the coarse pass's own (``coarse``, or
+        why it found no swing) where it ran with the settings the cleaned samples ``t, a_t,
+        a_n`` call for (:func:`swing_tuning`), else the coarse pass again over them with
+        those settings (a live stream starts before the pendulum's frequency is known)."""
+        tuned = coarse_config(self.config, swing_tuning(t, a_t, a_n, self.config.sample_rate))
+        if tuned == self.coarse.config:
+            if isinstance(coarse, NoSwingError):
+                raise coarse
+            return coarse, self.coarse.warnings
+        again = PaperMethod(tuned, source=self.source, meta=self.meta)
+        block = again.run_block
+        for i in range(0, len(t), block):
+            again.feed_cleaned(t[i:i + block], a_t[i:i + block], a_n[i:i + block])
+        return again.finish(), again.warnings
 
-#: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
-COARSE_RATE = 50.0
-
-
-def coarse_config(config: AnalysisConfig) -> AnalysisConfig:
-    """The paper's method as the coarse pass: the same settings, but smoothed harder so a noisy
-    or vibrating sensor still gives clean turning points (bandwidth about 8 Hz), decimated to
-    about COARSE_RATE whatever the sample rate (the paper's 10 leaves 7.7 Hz of a 77 Hz
-    logger, a few samples a period of a short pendulum), and the side of each turning point
-    told from a_t less its offset (``side_rule="offset"``)."""
-    r = 0.022
-    q = r * (2.0 * math.pi * 8.0 / config.sample_rate) ** 2
-    decimation = max(1, int(round(config.sample_rate / COARSE_RATE)))
-    return replace(config, method="paper", kalman=KalmanConfig(q_t=q, q_n=q, r_t=r, r_n=r),
-                   side_rule="offset", decimation=decimation)
 
 
 def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,

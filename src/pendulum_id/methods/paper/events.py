@@ -160,6 +160,8 @@ class ReleaseDetector:
         self._t0: float | None = None
         self._rest_sum = None               # (n, sum a_t, sum a_n, t of rest start)
         self.gave_up = False
+        #: (a_t, a_n): the means of the rest the release left (m/s^2), once released
+        self.rest_mean: tuple[float, float] | None = None
 
     def update(self, t: float, a_t: float, a_n: float) -> Release | None:
         """Feed one sample; returns the release when this sample is the first one after it."""
@@ -200,13 +202,21 @@ class ReleaseDetector:
                              | (np.abs(a_n[i:] - mn) > self.tolerance))
         if len(off):
             k = int(off[0])
+            self.rest_mean = (float(mt[k]), float(mn[k]))
             return i + k, Release(float(t[i + k]),
                                   float(physics.static_angle(mt[k], mn[k])), t_rest)  # eq. 1
         self._rest_sum = (n + len(ct) - 1, float(ct[-1]), float(cn[-1]), t_rest)
         return len(t), None
 
     def _search(self, t: float, a_t: float, a_n: float) -> bool:
-        """No rest yet: keep ``window`` seconds of samples; True when they are a rest."""
+        """No rest yet: keep ``window`` seconds of samples; True when they are a rest. The
+        patience counts the time the samples cover, not the gaps between them longer than a
+        fifth of ``window`` (a logger that lost the first half second has not shown that the
+        arm moves)."""
+        if self._buf:
+            step = t - self._buf[-1][0]
+            if step > 0.2 * self.window:
+                self._t0 += step
         self._buf.append((t, a_t, a_n))
         while self._buf[0][0] < t - self.window:
             self._buf.popleft()

@@ -67,7 +67,8 @@ class PaperMethod(Method):
     kinds = ("specific_force",)
     options = frozenset({"tangential_sign", "mode1_threshold_deg", "decimation",
                          "decimation_mode", "kalman", "spike_threshold", "range_g",
-                         "hysteresis_min", "rest_tolerance", "stop_factor", "side_rule"})
+                         "hysteresis_min", "rest_tolerance", "stop_factor", "stop_noise_min",
+                         "stop_window_min", "side_rule"})
     summary = ("the paper's method: Kalman filter, decimation, turning points from the minima "
                "of a_n, eq. 3-6")
 
@@ -85,7 +86,8 @@ class PaperMethod(Method):
         self.decimator = Decimator(c.decimation, c.decimation_mode)
         self.extrema = ExtremumDetector(h_min=c.hysteresis_min)
         self.release_detector = ReleaseDetector(tolerance=c.rest_tolerance)
-        self.stop_detector = StopDetector(factor=c.stop_factor)
+        self.stop_detector = StopDetector(min_window=c.stop_window_min, factor=c.stop_factor,
+                                          noise_floor=c.stop_noise_min)
         self.identifier = Identifier(damping="paper")
         self.predictor = Predictor(threshold=math.radians(c.mode1_threshold_deg))
         self.release: Release | None = None
@@ -95,6 +97,7 @@ class PaperMethod(Method):
         self.sign_source = "user" if c.tangential_sign is not None else None
         self.skipped_same_side = 0
         self._length_eq: float | None = None     # from the first periods (_derive_sign)
+        self._side_gain: float | None = None     # g |1 - r/L_eq| (_derive_sign)
         # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
         self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
         self._last_turn_a_t: float | None = None     # a_t at the last turning point (offset)
@@ -112,6 +115,11 @@ class PaperMethod(Method):
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
         """Process one block of samples; returns the angle course rows it produced."""
         return self._process(*self._clean(*self.cleaner.process(t, a_t, a_n)))
+
+    def feed_cleaned(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
+        """Process one block of samples that were cleaned already (by another pass's
+        :attr:`cleaner`): :meth:`feed` without the cleaning."""
+        return self._process(*self._clean(t, a_t, a_n))
 
     def _clean(self, t, a_t, a_n):
         if len(t):
@@ -261,7 +269,7 @@ class PaperMethod(Method):
         if c.radius is not None or offset_rule:
             span = len(m) - 1 if len(m) < SIGN_MINIMA else SIGN_MINIMA - 1
             half = (m[span].t - m[0].t) / span
-            amp = float(physics.turning_point_amplitude(m[0].a_n, c.g))
+            amp = self._amplitude(m[0].a_n)
             t0 = 2.0 * half / float(physics.period_amplitude_factor(amp))
             length = float(physics.equivalent_length(2.0 * math.pi / t0, c.g))
             self._length_eq = length
@@ -277,6 +285,7 @@ class PaperMethod(Method):
             elif offset_rule and ratio is None:
                 ratio = self._radius_ratio(m)
             if ratio is not None:
+                self._side_gain = c.g * abs(1.0 - ratio)
                 self.sign = physics.tangential_sign(ratio, 1.0)
                 self.sign_source = "physics"
                 weak = abs(1.0 - ratio) < 0.05
@@ -308,7 +317,7 @@ class PaperMethod(Method):
         for e in minima:
             if e.t - self.release.t < 0.5 * half:
                 continue                    # the release itself, seen through the filter
-            amp = float(physics.turning_point_amplitude(e.a_n, self.config.g))
+            amp = self._amplitude(e.a_n)
             xs.append(side * math.sin(amp))
             ys.append(float(e.a_t))
             side = -side
@@ -338,6 +347,8 @@ class PaperMethod(Method):
             offset = False          # a_t of the held arm is g sin(phi0): no offset there
         elif offset and not tps and self.release is not None:
             side = -1.0 if self.release.static_angle > 0 else 1.0   # away from the held arm
+        elif offset and self._offsets and tps and self._side_weak(ext):
+            side = self._side_by_time(ext, tps[-1])     # a_t tells nothing: by the period
         elif offset and self._offsets:
             side = 1.0 if self.sign * (ext.a_t - float(np.median(self._offsets))) >= 0 else -1.0
         elif offset and tps:
@@ -349,7 +360,7 @@ class PaperMethod(Method):
         if tps and (tps[-1].angle > 0) == (side > 0):
             self.skipped_same_side += 1     # the paper's rule: opposite side after an extreme
             return
-        amp = side * float(physics.turning_point_amplitude(ext.a_n, self.config.g))  # eq. 3
+        amp = side * self._amplitude(ext.a_n)
         tp = TurningPoint(ext.t, amp)
         if offset and self._last_turn_a_t is not None:
             # two turning points on either side: g sin(A) (1 - r/L_eq) cancels in the mean
@@ -358,6 +369,38 @@ class PaperMethod(Method):
         self._last_turn_a_t = float(ext.a_t) if c.side_rule == "offset" and not held else None
         self.identifier.add(tp)
         self.predictor.turning_point(tp, self.identifier.moving_average())
+
+    def _side_weak(self, ext) -> bool:
+        """Whether a_t at this minimum of a_n cannot tell its side: g sin(A) |1 - r/L_eq|
+        (eq. 3, the offset out) is below twice the hysteresis that tells an extreme of a_n
+        from noise (twice: A is read from a_n, and a bias of a_n reads as a larger A). The
+        sensor then sits near the centre of oscillation, or the swing has faded, and the side
+        comes from the time since the last turning point (side_rule "offset")."""
+        if self._side_gain is None:
+            return False
+        signal = self._side_gain * math.sin(self._amplitude(ext.a_n))
+        return signal < 2.0 * self.config.hysteresis_min
+
+    def _side_by_time(self, ext, last: TurningPoint) -> float:
+        """The side of a turning point at ``ext`` from the time since the ``last`` one: the
+        other side after an odd number of half periods, the same after an even number (a
+        minimum of a_n missed, or noise: the paper's rule then skips it)."""
+        params = self.identifier.moving_average()
+        period = params.period if params is not None else (
+            2.0 * math.pi * math.sqrt(self._length_eq / self.config.g))
+        halves = max(0, int(round(2.0 * (ext.t - last.t) / period)))
+        side = 1.0 if last.angle > 0 else -1.0
+        return -side if halves % 2 else side
+
+    def _amplitude(self, a_n: float) -> float:
+        """The amplitude of a turning point from a_n there: arccos(a_n / g) (eq. 3). With
+        side_rule "offset", g is the norm of the rest before the release where there is one:
+        a gain of a few percent on a_n reads as degrees at 10 deg and less, and the norm at
+        rest carries the same gain (and no misalignment)."""
+        g = self.config.g
+        if self.config.side_rule == "offset" and self.release_detector.rest_mean is not None:
+            g = math.hypot(*self.release_detector.rest_mean)
+        return float(physics.turning_point_amplitude(a_n, g))                         # eq. 3
 
     def _maximum(self, ext) -> None:
         tps = self.identifier.turning_points

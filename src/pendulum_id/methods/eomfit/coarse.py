@@ -1,0 +1,215 @@
+"""The coarse pass of the improved method: the paper's stages, tuned to the pendulum.
+
+The coarse pass (:class:`~pendulum_id.methods.paper.stream.PaperMethod` with the settings of
+:func:`coarse_config`) gives the joint fit its seeds: the release, the turning points (the
+minima of a_n, their times to a fraction of a period, their amplitudes to a degree or so)
+and the stop. Its Kalman filter is a first-order smoother; by default its cutoff is 8 Hz,
+which suits a short pendulum but lets through vibration at 15-25 Hz that, on a long pendulum
+or a small swing, outweighs the swing's own a_n (g (1 - cos A) (1 + 2 r/L_eq): 0.16 m/s^2 at
+6 deg). :func:`swing_tuning` reads the swing's frequency and what the filter would let
+through besides it from one spectrum of the samples, and :func:`coarse_config` sets the
+cutoff a few times above the swing's frequency, the hysteresis of the turning points above
+what is left of noise and vibration, and the stop's noise floor and window to match.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pendulum_id.core.config import AnalysisConfig, KalmanConfig
+
+#: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
+COARSE_RATE = 50.0
+#: The Kalman filter's measurement variance in the coarse pass (its process variance sets
+#: the cutoff: q = r (2 pi f_c / f_s)^2).
+COARSE_R = 0.022
+#: The cutoff (Hz) without a tuning, and its upper limit.
+CUTOFF_MAX = 8.0
+#: The cutoff is the first of these many times the swing's frequency (a_n swings at twice
+#: it; at 6 its second harmonic, four times, is still passed at 0.8) at which the hysteresis
+#: is at most SWING_SHARE of a_n's swing through the filter (else the one with the best
+#: ratio of the two), and at least CUTOFF_MIN Hz: a lower cutoff delays the turning points
+#: (at 2, by a tenth of a period), so it is taken only where the noise calls for it.
+CUTOFFS_PER_SWING, SWING_SHARE, CUTOFF_MIN = (6.0, 4.0, 3.0, 2.0), 0.25, 0.2
+#: The hysteresis of the minima and maxima of a_n: this many standard deviations of what the
+#: filter lets through besides the swing, and at least HYSTERESIS_FLOOR (m/s^2); the paper's
+#: coarse pass used 0.05 whatever the sensor.
+HYSTERESIS_SIGMAS, HYSTERESIS_FLOOR = 6.0, 0.004
+#: The swing frequencies looked for (Hz): an L_eq of 280 m to 2.8 cm.
+SWING_BAND = (0.03, 3.0)
+#: A sample this many times the median deviation off its neighbours' median is a spike.
+SPIKE_SPREADS = 20.0
+#: At most this many seconds of samples (from the start) enter the spectrum.
+SPECTRUM_SPAN = 600.0
+
+
+@dataclass(frozen=True)
+class SwingTuning:
+    """What one spectrum of the samples tells the coarse pass (:func:`swing_tuning`).
+
+    Attributes
+    ----------
+    frequency : float
+        The swing's frequency (Hz): the peak of a_t's spectrum at f and a_n's at 2 f.
+    cutoff : float
+        The coarse filter's cutoff (Hz) for it.
+    residual : float
+        The standard deviation (m/s^2) of a_n through that filter, the swing taken out: the
+        noise and the vibration the event detection sees. (Not of a_t: a_t steps at the
+        release, and a step's spectrum is no noise.)
+    """
+
+    frequency: float
+    cutoff: float
+    residual: float
+
+
+def _grid(x: float, steps: int = 4) -> float:
+    """``x`` rounded to the nearest of 2**(k/steps): tunings from slightly different samples
+    (the raw ones and the cleaned ones) give the same settings."""
+    return float(2.0 ** (round(steps * math.log2(x)) / steps))
+
+
+def smoother_gain(cutoff: float, sample_rate: float) -> float:
+    """The steady gain k of the coarse Kalman filter (x += k (z - x)) for ``cutoff`` Hz, from
+    q = r (2 pi f_c / f_s)^2: k = (-q + sqrt(q^2 + 4 q r)) / (2 r) (the steady Riccati
+    solution of the random-walk filter, docs/design.md §3 step 2)."""
+    q = COARSE_R * (2.0 * math.pi * cutoff / sample_rate) ** 2
+    p = 0.5 * (-q + math.sqrt(q * q + 4.0 * q * COARSE_R))      # the steady variance
+    return (p + q) / (p + q + COARSE_R)
+
+
+def smoother_delay(q: float, r: float, sample_rate: float, omega: float) -> float:
+    """The delay (s) of the coarse Kalman filter's steady recursion x += k (z - x), with k
+    from its variances ``q, r`` (the steady Riccati solution, as in :func:`smoother_gain`),
+    for a swing at ``omega`` (rad/s): its phase lag arctan((1 - k) sin w / (1 - (1 - k) cos w))
+    (w = omega / f_s) over omega. The minima of a_n come this late out of the filter."""
+    p = 0.5 * (-q + math.sqrt(q * q + 4.0 * q * r))
+    k = (p + q) / (p + q + r)
+    w = omega / sample_rate
+    c = 1.0 - k
+    return math.atan2(c * math.sin(w), 1.0 - c * math.cos(w)) / omega
+
+
+def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+                 sample_rate: float) -> SwingTuning | None:
+    """The swing's frequency and the coarse filter's residual, from the spectra of the first
+    SPECTRUM_SPAN seconds of ``t, a_t, a_n`` (non-finite samples left out); None where the
+    samples are too few or show no swing in SWING_BAND.
+
+    The samples are put on a grid at ``sample_rate`` (linear interpolation over losses), a
+    line taken out and a Hann window applied. The swing's frequency f maximises the share of
+    a_t's power at f plus the share of a_n's at 2 f (eq. 3: a_t follows sin(phi), a_n
+    cos(phi) and phi'^2), so a sensor at the centre of oscillation (a_t nearly flat) or a
+    channel of noise alone still tells it. The residual is what the first-order filter of
+    :func:`coarse_config` passes of the spectrum above 5 f (noise and vibration) and of the
+    noise floor below it, for a_n.
+    """
+    ok = np.isfinite(t) & np.isfinite(a_t) & np.isfinite(a_n)
+    t, a_t, a_n = t[ok], a_t[ok], a_n[ok]
+    if len(t) < 64 or not t[-1] > t[0]:
+        return None
+    keep = t <= t[0] + SPECTRUM_SPAN
+    t, a_t, a_n = t[keep], a_t[keep], a_n[keep]
+    n = int((t[-1] - t[0]) * sample_rate) + 1
+    if n < 64:
+        return None
+    grid = t[0] + np.arange(n) / sample_rate
+    w = np.hanning(n)
+    nfft = 1 << int(math.ceil(math.log2(4 * n)))       # zero-padded: the peak to 1/4 bin
+    freq = np.fft.rfftfreq(nfft, 1.0 / sample_rate)
+    power = []
+    for a in (a_t, a_n):
+        x = np.interp(grid, t, _despiked(a))
+        x = x - np.polyval(np.polyfit(grid - grid[0], x, 1), grid - grid[0])
+        power.append(np.abs(np.fft.rfft(x * w, nfft)) ** 2 * (2.0 / (nfft * float(w @ w))))
+    p_t, p_n = power
+    # the shares from the spectra of the first differences: a_t steps at the release (by
+    # g sin(phi0) r/L_eq), and a step's 1/f^2 would outweigh the swing at the lowest
+    # frequencies; a difference makes it flat
+    whiten = (2.0 * np.sin(math.pi * freq / sample_rate)) ** 2
+    lo, hi = SWING_BAND[0], min(SWING_BAND[1], 0.2 * sample_rate)
+    band = (freq >= lo) & (freq <= hi)
+    band2 = (freq >= 2 * lo) & (freq <= 2 * hi)
+    if band.sum() < 3:
+        return None
+    f = freq[band]
+    d_t, d_n = p_t * whiten, p_n * whiten
+    share_t = d_t[band] / max(float(d_t[band].sum()), 1e-300)
+    share_n = np.interp(2.0 * f, freq, d_n) / max(float(d_n[band2].sum()), 1e-300)
+    score = share_t + share_n
+    k = int(np.argmax(score))
+    if score[k] <= 0.0:
+        return None
+    f_swing = float(f[k])
+    above = freq >= 5.0 * f_swing
+    floor = float(np.median(p_n[above])) if above.any() else 0.0
+    line = (freq >= 1.5 * f_swing) & (freq <= 2.5 * f_swing)
+    swing_n = 2.0 * math.sqrt(2.0 * float(p_n[line].sum()))   # a_n's swing, peak to peak
+    best = None
+    for per_swing in CUTOFFS_PER_SWING:
+        cutoff = min(CUTOFF_MAX, max(CUTOFF_MIN, _grid(per_swing * f_swing)))
+        h2 = smoother_response(freq, cutoff, sample_rate)
+        residual = math.sqrt(max(float(h2[above] @ p_n[above]) + floor * float(h2[~above].sum()),
+                                 0.0))
+        passed = math.sqrt(float(np.interp(2.0 * f_swing, freq, h2))) * swing_n
+        snr = passed / max(residual, 1e-12)
+        if best is None or snr > best[0]:
+            best = (snr, cutoff, residual)
+        if HYSTERESIS_SIGMAS * residual <= SWING_SHARE * passed:
+            best = (snr, cutoff, residual)
+            break
+    return SwingTuning(f_swing, best[1], best[2])
+
+
+def smoother_response(freq: np.ndarray, cutoff: float, sample_rate: float) -> np.ndarray:
+    """|H(f)|^2 of the coarse Kalman filter's steady recursion x += k (z - x) at ``freq``
+    (Hz): k^2 / (1 + (1 - k)^2 - 2 (1 - k) cos(2 pi f / f_s))."""
+    gain = smoother_gain(cutoff, sample_rate)
+    c = 1.0 - gain
+    return gain ** 2 / (1.0 + c * c - 2.0 * c * np.cos(2.0 * math.pi * freq / sample_rate))
+
+
+def _despiked(x: np.ndarray) -> np.ndarray:
+    """``x`` with each sample far off the median of it and its two neighbours (more than
+    SPIKE_SPREADS times the spread of those differences, by their median) replaced by that
+    median: a spike of one sample (broadband, it would read as noise) is gone, and nothing
+    else changes (a median of three everywhere would alias a vibration near a third of the
+    sample rate to low frequencies)."""
+    if len(x) < 3:
+        return x
+    mid = np.concatenate([x[:1], np.median(np.vstack([x[:-2], x[1:-1], x[2:]]), axis=0),
+                          x[-1:]])
+    dev = np.abs(x - mid)
+    spread = float(np.median(dev))
+    return np.where(dev > SPIKE_SPREADS * max(spread, 1e-12), mid, x)
+
+
+def coarse_config(config: AnalysisConfig, tuning: SwingTuning | None = None) -> AnalysisConfig:
+    """The paper's method as the coarse pass: the same settings, but smoothed harder so a noisy
+    or vibrating sensor still gives clean turning points, decimated to about COARSE_RATE
+    whatever the sample rate (the paper's 10 leaves 7.7 Hz of a 77 Hz logger, a few samples
+    a period of a short pendulum), and the side of each turning point told from a_t less its
+    offset (``side_rule="offset"``).
+
+    Without ``tuning`` the filter's cutoff is CUTOFF_MAX (8 Hz) and the hysteresis the
+    paper's 0.05 m/s^2; with one (:func:`swing_tuning`), the cutoff is the tuning's, the
+    hysteresis HYSTERESIS_SIGMAS times the residual (at least HYSTERESIS_FLOOR), and the
+    stop detector's noise floor the residual, its window at least a period.
+    """
+    cutoff = CUTOFF_MAX if tuning is None else tuning.cutoff
+    q = COARSE_R * (2.0 * math.pi * cutoff / config.sample_rate) ** 2
+    decimation = max(1, int(round(config.sample_rate / COARSE_RATE)))
+    out = replace(config, method="paper",
+                  kalman=KalmanConfig(q_t=q, q_n=q, r_t=COARSE_R, r_n=COARSE_R),
+                  side_rule="offset", decimation=decimation)
+    if tuning is None:
+        return out
+    res = tuning.residual
+    return replace(out,
+                   hysteresis_min=_grid(max(HYSTERESIS_FLOOR, HYSTERESIS_SIGMAS * res)),
+                   stop_noise_min=_grid(max(out.stop_noise_min, res)),
+                   stop_window_min=max(out.stop_window_min, _grid(1.0 / tuning.frequency)))

@@ -1,0 +1,191 @@
+"""The improved method's coarse pass tuned to the pendulum (methods/eomfit/coarse.py) and the
+seeds it gives the fit (chain.a_n_extremes, reread_amplitudes, radius_from_shape): the swing's
+frequency from one spectrum, the filter's response and delay against their closed forms, and
+recordings the untuned coarse pass refused (vibration beside a slow swing at a low rate, a
+sensor at the centre of oscillation, samples lost before the release, a swing that hardly
+decays with no radius given)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from scipy.signal import freqz
+
+from pendulum_id import analyze
+from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.core.records import TurningPoint
+from pendulum_id.methods.eomfit.chain import a_n_extremes, radius_from_shape, reread_amplitudes
+from pendulum_id.methods.eomfit.coarse import (
+    COARSE_R,
+    coarse_config,
+    smoother_delay,
+    smoother_gain,
+    smoother_response,
+    swing_tuning,
+)
+from pendulum_id.methods.paper.events import ReleaseDetector
+from pendulum_id.methods.paper.kalman import scalar_kalman
+from pendulum_id.sim.simulate import SimulationConfig, simulate
+
+G = 9.80665
+
+
+def frequency(cfg: SimulationConfig) -> float:
+    return math.sqrt(cfg.g / cfg.length_eq) / (2.0 * math.pi)
+
+
+# -- the filter ---------------------------------------------------------------------------------
+
+def test_the_smoother_gain_is_the_kalman_filters_steady_gain():
+    q = COARSE_R * (2 * math.pi * 3.0 / 200.0) ** 2
+    # the filter's gain after many steps: a step of 1 from 0 moves it by k at the last sample
+    z = np.r_[np.zeros(2000), 1.0]
+    k = scalar_kalman(z, q, COARSE_R, x0=0.0, p0=COARSE_R)[-1]
+    assert smoother_gain(3.0, 200.0) == pytest.approx(k, rel=1e-12)
+
+
+def test_the_response_and_delay_are_those_of_the_recursion():
+    fs, fc = 250.0, 2.0
+    k = smoother_gain(fc, fs)
+    f = np.array([0.1, 0.8, 5.0, 40.0])
+    w, h = freqz([k], [1.0, k - 1.0], worN=2 * math.pi * f / fs)
+    assert_allclose(smoother_response(f, fc, fs), np.abs(h) ** 2, rtol=1e-12)
+    q = COARSE_R * (2 * math.pi * fc / fs) ** 2
+    for fi, hi in zip(f, h):
+        omega = 2 * math.pi * fi
+        assert smoother_delay(q, COARSE_R, fs, omega) == pytest.approx(
+            -np.angle(hi) / omega, rel=1e-12)
+
+
+# -- the tuning -------------------------------------------------------------------------------
+
+SLOW_VIBRATING = SimulationConfig(      # 5.9 deg of a 4.1 m pendulum, 55 Hz, vibration 19 Hz
+    phi0_deg=5.9, length_eq=4.11, radius=4.35, viscous=0.012, quadratic=0.094, hold=0.6,
+    duration=30.0, rate=55.3, noise=0.006, vibration=0.17, vibration_hz=18.7, seed=7)
+AT_CENTRE = SimulationConfig(           # r = L_eq: a_t carries no swing
+    phi0_deg=60.0, length_eq=1.31, radius=1.30, viscous=0.0, quadratic=0.09, dry=0.002,
+    hold=0.56, duration=30.0, rate=269.0, noise=0.012, vibration=0.17, vibration_hz=61.0,
+    seed=8)
+
+
+@pytest.mark.parametrize("cfg", [SLOW_VIBRATING, AT_CENTRE], ids=["slow-vibrating", "at-centre"])
+def test_the_swing_frequency_from_one_spectrum(cfg):
+    rec, _ = simulate(cfg)
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    assert tune.frequency == pytest.approx(frequency(cfg), rel=0.03)
+    # the cutoff a few times the swing's, well below the vibration
+    assert 2 * tune.frequency <= tune.cutoff <= 6.5 * tune.frequency < cfg.vibration_hz / 3
+
+
+def test_the_residual_is_the_noise_through_the_filter():
+    """White noise of 0.05 m/s^2 beside a swing: the residual is sigma sqrt(k / (2 - k)),
+    the first-order recursion's output deviation, within 10 %."""
+    cfg = dataclasses.replace(SLOW_VIBRATING, vibration=0.0, noise=0.05, rate=500.0)
+    rec, _ = simulate(cfg)
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    k = smoother_gain(tune.cutoff, rec.sample_rate)
+    assert tune.residual == pytest.approx(0.05 * math.sqrt(k / (2 - k)), rel=0.1)
+
+
+def test_no_tuning_without_samples_or_swing():
+    t = np.arange(30) / 50.0
+    assert swing_tuning(t, np.zeros(30), np.full(30, G), 50.0) is None
+
+
+def test_the_coarse_configuration_from_the_tuning():
+    rec, _ = simulate(SLOW_VIBRATING)
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    c = coarse_config(AnalysisConfig(sample_rate=rec.sample_rate), tune)
+    q = COARSE_R * (2 * math.pi * tune.cutoff / rec.sample_rate) ** 2
+    assert c.kalman.q_n == pytest.approx(q, rel=1e-15) and c.side_rule == "offset"
+    assert c.hysteresis_min == pytest.approx(6 * tune.residual, rel=0.1)     # the 2^(1/4) grid
+    assert c.stop_window_min >= 0.9 / tune.frequency
+    assert coarse_config(AnalysisConfig(sample_rate=500.0)).hysteresis_min == 0.05
+
+
+# -- the release after lost samples -----------------------------------------------------------
+
+def test_a_rest_after_lost_samples_is_still_a_rest():
+    """The first half second of the rest lost but 0.16 s: the patience (1 s) counts the time
+    the samples cover, so the rest after the gap is seen and its end is the release."""
+    t = np.r_[np.arange(0.0, 0.16, 0.02), np.arange(0.64, 3.0, 0.02)]
+    a_t = np.where(t < 2.0, -6.0, -1.0)
+    a_n = np.full_like(t, 7.8)
+    det = ReleaseDetector()
+    k, rel = det.scan(t, a_t, a_n)
+    assert rel is not None and rel.t == pytest.approx(2.0, abs=0.021)
+    assert det.rest_mean == pytest.approx((-6.0, 7.8))
+
+
+# -- the seeds from a_n's extremes ------------------------------------------------------------
+
+def test_the_amplitudes_read_again_through_the_gain_and_bias_of_a_n():
+    """A gain of 3 % and a bias of 0.08 m/s^2 on a_n read as 0 deg at the coarse pass's
+    10 deg (a_n above g); read against G = a_n hanging still, from the swings, they are the
+    truth within 0.1 deg (0.06 measured: the damping between a turning point and the bottom
+    after it is taken out to first order only)."""
+    cfg = SimulationConfig(phi0_deg=-14.0, duration=40.0, noise=0.0, seed=3, viscous=0.02,
+                           scale_n=0.03, bias_n=0.08)
+    rec, truth = simulate(cfg)
+    w0 = math.sqrt(cfg.g / cfg.length_eq)
+    tps = [TurningPoint(float(t), math.copysign(0.0, a)) for t, a in truth.turning_points]
+    ext = a_n_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
+    slope = 2 * cfg.radius / cfg.length_eq
+    G0, dG, _ = ext.gravity(slope)
+    assert G0 == pytest.approx(1.03 * cfg.g + 0.08, abs=2e-3) and abs(dG) < 1e-4
+    again = reread_amplitudes(tps, ext, slope)
+    assert_allclose(np.degrees([tp.angle for tp in again]),
+                    np.degrees(truth.turning_points[:, 1]), atol=0.1)
+
+
+def test_the_radius_from_the_shape_of_the_swings():
+    """A swing that hardly decays, with a drifting bias: the line through a_n's extremes
+    cannot tell r, the shape of each swing (a_t's swing against a_n's) does, within 2 %."""
+    cfg = SimulationConfig(phi0_deg=-9.0, length_eq=4.8, radius=2.6, viscous=0.005,
+                           duration=40.0, noise=0.0, seed=4, bias_drift_n=-0.08,
+                           scale_n=0.016, scale_t=0.023, misalignment_deg=-2.4)
+    rec, truth = simulate(cfg)
+    w0 = math.sqrt(cfg.g / cfg.length_eq)
+    tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
+    assert radius_from_shape(rec.t, rec.a_t, rec.a_n, tps, w0, cfg.g) == pytest.approx(
+        cfg.radius, rel=0.02)
+
+
+# -- recordings the untuned coarse pass refused -----------------------------------------------
+
+REFUSED = {
+    "slow-vibrating": (SLOW_VIBRATING, SLOW_VIBRATING.radius),
+    "at-centre-no-radius": (AT_CENTRE, None),
+    "lost-before-release": (SimulationConfig(
+        phi0_deg=-40.5, length_eq=1.77, radius=1.24, viscous=0.098, quadratic=0.17,
+        hold=2.4, duration=30.0, rate=139.0, noise=0.054, vibration=0.08, vibration_hz=23.0,
+        loss=0.015, loss_burst=30.0, scale_t=-0.035, scale_n=0.031, bias_t=0.08,
+        bias_n=0.06, seed=9), None),
+    "hardly-decaying-no-radius": (SimulationConfig(
+        phi0_deg=-8.9, length_eq=4.78, radius=2.61, viscous=0.0055, quadratic=0.085,
+        hold=2.8, duration=30.0, rate=180.0, noise=0.045, vibration=0.15, vibration_hz=63.0,
+        scale_t=0.023, scale_n=0.016, bias_t=-0.055, bias_n=0.03, bias_drift_n=-0.08,
+        misalignment_deg=-2.4, seed=10), None),
+}
+
+
+@pytest.mark.parametrize("name", list(REFUSED))
+def test_recordings_the_untuned_coarse_pass_refused(name):
+    cfg, radius = REFUSED[name]
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=radius)
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    err = []
+    for tp in res.turning_points:
+        k = int(np.argmin(np.abs(tt - tp.t)))
+        assert abs(tt[k] - tp.t) < 0.05 * (tt[1] - tt[0]) * 2, (tp, tt[k])
+        err.append(math.degrees(tp.angle - ta[k]))
+    big = np.abs(ta[tt < truth.t[-1] - 1.0]) >= math.radians(3.0)
+    assert len(res.turning_points) >= big.sum() - 1
+    assert np.sqrt(np.mean(np.square(err))) < 0.3
+    if radius is None:
+        assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.03)
