@@ -18,7 +18,12 @@ from scipy.signal import freqz
 from pendulum_id import analyze
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.records import TurningPoint
-from pendulum_id.methods.eomfit.chain import a_n_extremes, radius_from_shape, reread_amplitudes
+from pendulum_id.methods.eomfit.chain import (
+    a_n_extremes,
+    radius_from_shape,
+    radius_seed,
+    reread_amplitudes,
+)
 from pendulum_id.methods.eomfit.coarse import (
     COARSE_R,
     coarse_config,
@@ -153,6 +158,32 @@ def test_the_radius_from_the_shape_of_the_swings():
     tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
     assert radius_from_shape(rec.t, rec.a_t, rec.a_n, tps, w0, cfg.g) == pytest.approx(
         cfg.radius, rel=0.02)
+
+
+def test_the_radius_seed_from_the_shape_where_the_line_slides():
+    """A bias of a_n drifting by 0.054 m/s^2 over 30 s while a sensor at the centre of
+    oscillation swings from 11.5 deg: the line through a_n's extremes puts r/L_eq at 1.6
+    (its standard error says 4 %), the shape of the swings at 1.02 (the truth); the seed is
+    the shape's, and the analysis with no radius given finds r within 1 %."""
+    cfg = SimulationConfig(phi0_deg=-11.5, length_eq=0.589, radius=0.599, viscous=0.0063,
+                           quadratic=0.113, hold=1.37, duration=30.0, rate=81.0, noise=0.0106,
+                           vibration=0.133, vibration_hz=19.8, scale_t=0.0078, scale_n=0.0205,
+                           bias_t=-0.014, bias_n=0.06, bias_drift_t=-0.055,
+                           bias_drift_n=-0.054, misalignment_deg=-3.78, seed=11)
+    rec, truth = simulate(cfg)
+    w0 = math.sqrt(cfg.g / cfg.length_eq)
+    tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
+    ext = a_n_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
+    r_line = 0.5 * ext.slope * cfg.g / w0 ** 2
+    assert abs(r_line / cfg.radius - 1) > 0.3 and ext.slope_se < 0.05 * ext.slope
+    r_shape = radius_from_shape(rec.t, rec.a_t, rec.a_n, tps, w0, cfg.g)
+    assert radius_seed(ext, r_shape, w0, cfg.g) == pytest.approx(cfg.radius, rel=0.02)
+    res = analyze(rec)
+    assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    for tp in res.turning_points:          # every side right: a_t tells none of them
+        k = int(np.argmin(np.abs(tt - tp.t)))
+        assert tp.angle * ta[k] > 0 and abs(tp.angle - ta[k]) < math.radians(0.3), (tp, ta[k])
 
 
 # -- recordings the untuned coarse pass refused -----------------------------------------------

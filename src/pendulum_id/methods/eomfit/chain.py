@@ -143,8 +143,10 @@ RADIUS_PRIOR = 0.01
 #: from a given radius, relatively, releases the radius from the given one.
 RADIUS_SEED_OFF = 0.1
 #: The slope of :func:`a_n_extremes` seeds the radius where its standard error is at most
-#: this (relative); else :func:`radius_from_shape` does.
+#: this (relative) ...
 SLOPE_SE_SEED = 0.1
+#: ... and where it agrees with the shape of the swings to this (relative).
+SEED_AGREE = 0.15
 #: Prior width of the radius where none is given, relative to the first estimate: the data
 #: alone decide.
 RADIUS_PRIOR_FREE = 0.3
@@ -334,6 +336,22 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, tps, omeg
     return r if r > 0 else None
 
 
+def radius_seed(ext: Extremes, r_shape: float | None, omega0: float,
+                g: float = physics.STANDARD_GRAVITY) -> float | None:
+    """The radius the fit starts from: the line through a_n's extremes (:func:`a_n_extremes`,
+    within 1 % where it holds) where the shape of the swings (:func:`radius_from_shape`,
+    within several percent, but no bias or drift of a_n enters it) agrees with it to
+    SEED_AGREE, or it alone tells r; else the shape's. The line's own standard error misses
+    a drift of a_n's bias that the decay of the swing hides (the line then slides by tens of
+    percent)."""
+    r_line = None if ext.slope is None else 0.5 * ext.slope * g / omega0 ** 2
+    if r_line is not None and not (r_line > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
+        r_line = None
+    if r_shape is None or (r_line is not None and abs(r_line / r_shape - 1.0) <= SEED_AGREE):
+        return r_line
+    return r_shape
+
+
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
                 min_amplitude: float = math.radians(0.05),
                 gaps: list[tuple[float, float]] = ()) -> tuple[np.ndarray, np.ndarray]:
@@ -452,11 +470,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                          coarse.config.sample_rate, 2.0 * omega0)
     shifted = [TurningPoint(tp.t - lag, tp.angle) for tp in coarse.turning_points]
     extremes = a_n_extremes(t, a_n, shifted, omega0, g)
-    r0 = None if extremes.slope is None else 0.5 * extremes.slope * g / omega0 ** 2
-    if r0 is None or not r0 > 0 or extremes.slope_se > SLOPE_SE_SEED * extremes.slope:
-        # the extremes of a_n alone do not tell it: from the shape of the swings
-        r_shape = radius_from_shape(t, a_t, a_n, shifted, omega0, g)
-        r0 = r_shape if r_shape is not None else (r0 if r0 is not None and r0 > 0 else None)
+    r0 = radius_seed(extremes, radius_from_shape(t, a_t, a_n, shifted, omega0, g), omega0, g)
     if r0 is None and radius is None:
         raise NoSwingError("the swing is too small to tell the sensor's distance from the "
                            "pivot: give --radius M")
