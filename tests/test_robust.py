@@ -115,11 +115,37 @@ def test_dry_friction_stops_where_the_arm_sticks():
     assert res.stop.angle == pytest.approx(truth.stop_angle, abs=math.radians(0.02))
 
 
-def test_a_law_that_throws_the_fit_off_is_not_used_and_said():
-    """A recording of the random sweep (benchmarks/bench_sweep.py, #37: dry friction at 43 deg,
-    148 Hz, vibration at 17.5 Hz, a sensor 4 % off) where the chain goes astray and the law
-    identified from it (air drag of 2/rad) throws every swing over the top: the analysis
-    used to stop on a LinAlgError; the law is not used, and the result says so."""
+def test_a_law_that_throws_the_fit_off_is_not_used_and_said(monkeypatch):
+    """A law identified from windows gone astray (air drag of 2/rad: bench_sweep's #37 once
+    gave it, before the coarse pass was tuned to the pendulum) throws every swing over the
+    top and the fit under it fails (a LinAlgError, once the analysis's end): the law is not
+    used, the law before it stands, and the result says so."""
+    from pendulum_id.methods.eomfit import chain
+    from pendulum_id.methods.eomfit.damping import DampingFit, DampingLaw
+    real, calls = chain.fit_damping, []
+
+    def astray(*a, **k):
+        calls.append(1)
+        if len(calls) == 3:             # the second law round (the first call: the coarse
+            # law of the chain's checks): the absurd law
+            return DampingFit(DampingLaw(quadratic=2.0), ("quadratic",), {}, {}, 0.0)
+        return real(*a, **k)
+    monkeypatch.setattr(chain, "fit_damping", astray)
+    rec, truth = sim(duration=30.0, noise=0.03, seed=5)
+    res = analyze(rec, radius=0.42)
+    assert len(calls) >= 3
+    assert any("(quadratic) threw the fit off the data and was not used" in w
+               for w in res.warnings)
+    assert res.details["damping"]["quadratic_per_rad"] < 0.1
+    assert score(res, truth)["amplitudes"]["rms_deg"] < 0.1
+
+
+def test_the_sweep_case_whose_chain_went_astray():
+    """bench_sweep's #37 (dry friction at 43 deg, 148 Hz, vibration at 17.5 Hz, a sensor 4 %
+    off): the untuned coarse pass let the chain go astray, the law from it (air drag of
+    2/rad) threw the fit off, and the amplitudes were 30 deg off. Now every amplitude is
+    found within 0.5 deg (0.34 deg RMS measured: the scale of the amplitudes against the a_n
+    gain, weakly held by 30 s of a swing that hardly decays)."""
     from pendulum_id.sim.simulate import SimulationConfig
     cfg = SimulationConfig(
         phi0_deg=-42.8473235567491, length_eq=0.7865129930796415, radius=0.7484969425933675,
@@ -132,6 +158,7 @@ def test_a_law_that_throws_the_fit_off_is_not_used_and_said():
         jitter=9.139194183311237e-05, loss=0.02550633481998218, loss_burst=20.55235700939136,
         spikes=0.0003049682089150311, spike_size=21.743404644036186, quantize=True,
         seed=516195469)
-    rec, _ = simulate(cfg)
+    rec, truth = simulate(cfg)
     res = analyze(rec, radius=cfg.radius)
-    assert any("threw the fit off the data and was not used" in w for w in res.warnings)
+    amp = score(res, truth)["amplitudes"]
+    assert amp["found_fraction"] == 1.0 and amp["rms_deg"] < 0.5
