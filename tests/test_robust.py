@@ -7,6 +7,7 @@ import json
 import math
 import re
 
+import numpy as np
 import pytest
 
 from pendulum_id import analyze
@@ -162,3 +163,22 @@ def test_the_sweep_case_whose_chain_went_astray():
     res = analyze(rec, radius=cfg.radius)
     amp = score(res, truth)["amplitudes"]
     assert amp["found_fraction"] == 1.0 and amp["rms_deg"] < 0.5
+
+
+def test_the_swing_goes_on_through_a_gap_longer_than_a_period():
+    """1.6 s of samples lost (a period is 1.26 s) in the middle of a 30 s swing: the three
+    windows in the gap are not measured, but they do not end the swing as three faded ones
+    would (bench_sweep #117 stopped at the gap, with 26 of its 30 amplitudes unmeasured);
+    every amplitude outside it is found, and none is made up in it."""
+    from pendulum_id.core.recording import Recording
+    rec, truth = sim(duration=30.0, noise=0.03, seed=5)
+    keep = (rec.t < 10.0) | (rec.t > 11.6)
+    rec = Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    res = analyze(rec, radius=0.42)
+    tt = truth.turning_points[:, 0]
+    outside = (tt > truth.release_t + 0.3) & ((tt < 10.0 - 0.4) | (tt > 11.6 + 0.4))
+    found = [tp.t for tp in res.turning_points]
+    assert max(found) > 28.0
+    assert all(np.min(np.abs(np.array(found) - x)) < 0.05 for x in tt[outside])
+    assert score(res, truth)["amplitudes"]["rms_deg"] < 0.05
+    assert not any(10.0 - 0.3 < x < 11.6 + 0.3 for x in found)     # none made up in the gap

@@ -644,7 +644,10 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     w0 = math.sqrt(state.w02)
     sig = significant(state, rep)
     inside = within_data(F.state, F.t_first, F.t_last, F.samples)
-    last, stop_t, stop_angle = find_stop(F, sig & inside)
+    # the windows in a gap of the data are not measured, but the swing goes on through them:
+    # they do not end it as faded ones do
+    in_gap = within_data(F.state, F.t_first, F.t_last) & ~inside
+    last, stop_t, stop_angle = find_stop(F, (sig & inside) | in_gap)
     if stop_t is not None:
         F = refit_after_stop(F, stop_t, t, a_t, a_n, progress=span(progress, FIT_SHARE, 1.0))
         set_joint_errors(F, noise_scale)
