@@ -25,6 +25,7 @@ from pendulum_id.methods.eomfit.motion import (
     integrate_half_swings,
     period_at_amplitude,
 )
+from pendulum_id.methods.eomfit.motion import ellipk as motion_ellipk
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 W0 = math.sqrt(9.80665 / 0.388)          # the paper's pendulum
@@ -40,6 +41,20 @@ def test_period_at_amplitude_is_the_elliptic_integral():
     a = math.radians(40.0)
     assert float(period_at_amplitude(a, W0)) * W0 / (2 * math.pi) == pytest.approx(
         1 + a ** 2 / 16 + 11 * a ** 4 / 3072, rel=2e-4)
+
+
+def test_ellipk_by_the_agm_is_scipys():
+    m = np.concatenate([np.linspace(0.0, 1.0, 2001), 1.0 - np.logspace(-15, -1, 57),
+                        np.sin(np.linspace(0.0, 3.0, 301) / 2) ** 2, -np.logspace(-6, 2, 33)])
+    assert_allclose(motion_ellipk(m), ellipk(m), rtol=1e-15, atol=0)
+    # known values: K(0) = pi/2, K(1/2) = Gamma(1/4)^2 / (4 sqrt(pi)), K(1) = inf
+    assert motion_ellipk(0.0) == math.pi / 2
+    assert float(motion_ellipk(0.5)) == pytest.approx(
+        math.gamma(0.25) ** 2 / (4 * math.sqrt(math.pi)), rel=1e-15)
+    assert motion_ellipk(1.0) == math.inf
+    assert np.isnan(motion_ellipk(np.array([1.5, np.nan]))).all()
+    # an entry's K does not depend on what else the array holds
+    assert all(motion_ellipk(x) == k for x, k in zip(m[::50], motion_ellipk(m)[::50]))
 
 
 @pytest.mark.parametrize("amp_deg", [5.0, 40.0, 80.0])

@@ -92,9 +92,9 @@ def coarse_omega0(coarse) -> float:
     """omega0 from the coarse periods: T(A) = 4 K(sin^2(A/2))/omega0 solved for omega0."""
     if not coarse.periods:
         raise NoSwingError("no period found")
-    vals = [float(period_at_amplitude(0.5 * (abs(p.amplitude1) + abs(p.amplitude2)), 1.0))
-            / p.period for p in coarse.periods]
-    return float(np.median(vals))
+    amp = np.array([0.5 * (abs(p.amplitude1) + abs(p.amplitude2)) for p in coarse.periods])
+    period = np.array([p.period for p in coarse.periods])
+    return float(np.median(period_at_amplitude(amp, 1.0) / period))
 
 
 def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:

@@ -51,12 +51,37 @@ def strong_dry(law: DampingLaw, w02: float) -> bool:
     return 2.0 * law.dry / w02 > math.radians(0.05)
 
 
+#: The arithmetic-geometric mean of :func:`ellipk` stops once its two means agree to this
+#: (relative): the next mean is then within (a - b)^2 / (8 a) of the limit, below round-off.
+AGM_TOL = 1e-9
+#: At most this many of its iterations (it converges quadratically: 3 for m = 0.3, 5 for
+#: m = 0.995, the largest amplitude the fit integrates, 7 for the largest m below 1).
+AGM_MAX_ITER = 40
+
+
+def ellipk(m) -> np.ndarray:
+    """The complete elliptic integral of the first kind, K(m) = pi / (2 AGM(1, sqrt(1 - m))).
+
+    ``m`` = k^2 <= 1 (K(1) = inf, NaN above 1), as ``scipy.special.ellipk``, within a few
+    units of round-off of it: numpy alone, where scipy.special costs 0.3 s and more to import.
+    """
+    m = np.asarray(m, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.ones_like(m)
+        b = np.sqrt(1.0 - m)
+        for _ in range(AGM_MAX_ITER):
+            # each entry stops on its own (the same m, the same K, whatever the array holds
+            # besides); NaN never compares greater, so a NaN m stops at once
+            going = np.abs(a - b) > AGM_TOL * a
+            if not going.any():
+                break
+            a, b = np.where(going, 0.5 * (a + b), a), np.where(going, np.sqrt(a * b), b)
+        # 2 AGM = a + b at convergence; AGM(1, 0) = 0: K(1) = inf
+        return np.where(m == 1.0, np.inf, np.pi / (a + b))
+
+
 def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
     """Undamped period of the pendulum at amplitude ``amplitude`` (rad): 4 K(sin^2(A/2))/omega0."""
-    # scipy.special (0.3 s and more to import, with scipy's array-API layer) at the first call:
-    # the paper's method, simulate and --help never call it
-    from scipy.special import ellipk
-
     m = np.sin(np.asarray(amplitude, dtype=float) / 2.0) ** 2
     return 4.0 * ellipk(m) / omega0
 
