@@ -16,6 +16,7 @@ from pendulum_id.methods import PaperMethod
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.chain import fit_recording, radius_from_extremes
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping, half_swing_loss
+from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.method import coarse_config
 from pendulum_id.methods.eomfit.motion import (
@@ -130,6 +131,23 @@ def test_fit_damping_recovers_each_law(law, terms):
     assert fit.terms == terms
     for name in terms:
         assert getattr(fit.law, name) == pytest.approx(getattr(law, name), rel=0.03)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_nnls_by_its_supports_is_scipys(seed):
+    """Random problems of 1-4 columns, most with some coefficient held at zero: the same
+    solution and residual as scipy.optimize.nnls."""
+    from scipy.optimize import nnls as scipy_nnls
+
+    rng = np.random.default_rng(seed)
+    n, p = int(rng.integers(4, 200)), int(rng.integers(1, 5))
+    A = rng.normal(size=(n, p)) * rng.uniform(0.1, 10.0, p)
+    b = A @ rng.normal(size=p) + rng.normal(scale=rng.uniform(0.0, 2.0), size=n)
+    x, rnorm = damping_nnls(A, b)
+    x_ref, r_ref = scipy_nnls(A, b)
+    assert np.all(x >= 0)
+    assert_allclose(x, x_ref, rtol=1e-12, atol=1e-13 * float(np.abs(x_ref).max(initial=1.0)))
+    assert rnorm == pytest.approx(r_ref, rel=1e-13, abs=1e-13 * float(np.linalg.norm(b)))
 
 
 def test_a_law_required_to_have_a_term_the_decay_denies_is_no_law():

@@ -71,6 +71,36 @@ def refine_law(a: np.ndarray, loss: np.ndarray, w: np.ndarray, w02: float, terms
     return coef, float((w * (loss - pred) ** 2).sum()), J
 
 
+def nnls(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Non-negative least squares, min ||A x - b|| over x >= 0, for a few columns: exact by
+    trying every support.
+
+    The optimum is the plain least-squares solution on its own support (the columns where it
+    is positive): the unconstrained solution when it has no negative coefficient, else the
+    best, by residual, of the least-squares solutions on the subsets of the columns that have
+    none (x = 0 among them). 2^p small problems: for the damping law's p <= 3 columns quicker
+    than importing scipy.optimize (0.2 s and more) for its ``nnls``, whose (x, ||A x - b||)
+    this returns.
+    """
+    A = np.asarray(A, dtype=float)
+    b = np.asarray(b, dtype=float)
+    p = A.shape[1]
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    if np.all(x >= 0):
+        return x, float(np.linalg.norm(A @ x - b))
+    best, best_r = np.zeros(p), float(np.linalg.norm(b))
+    for size in range(p - 1, 0, -1):
+        for cols in itertools.combinations(range(p), size):
+            xs = np.linalg.lstsq(A[:, cols], b, rcond=None)[0]
+            if np.any(xs < 0):
+                continue
+            r = float(np.linalg.norm(A[:, cols] @ xs - b))
+            if r < best_r:
+                best, best_r = np.zeros(p), r
+                best[list(cols)] = xs
+    return best, best_r
+
+
 @dataclass
 class DampingFit:
     """The identified law, its coefficients' standard errors and how the candidates fared."""
@@ -132,11 +162,6 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
     require : tuple of str, optional
         Terms (of ``TERMS``) every candidate law has.
     """
-    # scipy.optimize (0.4 s and more to import) here, not with the module: ``import
-    # pendulum_id`` and the commands that fit nothing (the paper's method, simulate, --help)
-    # do without it
-    from scipy.optimize import nnls
-
     a = np.abs(np.asarray(amplitudes, dtype=float))
     pair = np.ones(max(len(a) - 1, 0), bool) if use is None else \
         np.asarray(use[:-1], bool) & np.asarray(use[1:], bool)
