@@ -15,7 +15,13 @@ from pendulum_id import AnalysisConfig
 from pendulum_id.methods import PaperMethod
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.chain import fit_recording, radius_from_extremes
-from pendulum_id.methods.eomfit.damping import delta_at, fit_damping, half_swing_loss
+from pendulum_id.methods.eomfit.damping import (
+    delta_at,
+    fit_damping,
+    half_swing_loss,
+    half_swing_losses,
+    refine_laws,
+)
 from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.method import coarse_config
@@ -25,6 +31,7 @@ from pendulum_id.methods.eomfit.motion import (
     grid_step,
     integrate_half_swings,
     period_at_amplitude,
+    stack_laws,
 )
 from pendulum_id.methods.eomfit.motion import ellipk as motion_ellipk
 from pendulum_id.sim.simulate import SimulationConfig, simulate
@@ -97,6 +104,47 @@ def test_backward_in_time_mirrors_forward():
     bw = integrate_half_swings(np.array([A]), -1, W0 ** 2, DampingLaw(), h, 120)
     assert_allclose(bw.phi, fw.phi, atol=1e-12)          # undamped: time-reversible
     assert_allclose(bw.omega, -fw.omega, atol=1e-12)
+
+
+def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():
+    """stack_laws: one integration of several laws gives every half swing the numbers it has
+    under its own law alone, dry friction's sticks and turns included, both directions."""
+    laws = [DampingLaw(), DampingLaw(viscous=0.02), DampingLaw(quadratic=0.1, dry=0.05),
+            DampingLaw(dry=0.3), DampingLaw(viscous=0.01, quadratic=0.05, dry=0.02)]
+    A = np.radians([-60.0, -20.0, 0.4, 5.0, 45.0, 0.01])
+    direction = np.array([1.0, -1.0, 1.0, -1.0, 1.0, 1.0])
+    hold = np.array([False, True, False, False, False, False])
+    h = grid_step(W0)
+    k = len(A)
+    hs = integrate_half_swings(np.tile(A, len(laws)), np.tile(direction, len(laws)), W0 ** 2,
+                               stack_laws(laws, k), h, 120, hold=np.tile(hold, len(laws)))
+    assert hs.held.any() and not hs.held.all()
+    for i, law in enumerate(laws):
+        one = integrate_half_swings(A, direction, W0 ** 2, law, h, 120, hold=hold)
+        rows = slice(i * k, (i + 1) * k)
+        for name in ("phi", "omega", "tau_turn", "phi_turn", "held", "s0"):
+            np.testing.assert_array_equal(getattr(hs, name)[rows], getattr(one, name))
+    losses = half_swing_losses(np.abs(A), W0 ** 2, laws)
+    for i, law in enumerate(laws):
+        np.testing.assert_array_equal(losses[i], half_swing_loss(np.abs(A), W0 ** 2, law))
+
+
+def test_candidate_laws_refined_together_are_each_refined_alone():
+    rng = np.random.default_rng(3)
+    a = np.radians(np.linspace(50.0, 2.0, 60))
+    loss = half_swing_loss(a, W0 ** 2, DampingLaw(viscous=0.01, quadratic=0.1, dry=0.01))
+    loss = loss + rng.normal(0.0, 1e-5, len(a))
+    w = rng.uniform(0.5, 2.0, len(a))
+    candidates = [((0,), [0.03]), ((1,), [0.2]), ((0, 1), [0.01, 0.1]), ((0, 2), [0.01, 0.01]),
+                  ((0, 1, 2), [0.01, 0.1, 0.01]), ((2,), [1e-4])]
+    together = refine_laws(a, loss, w, W0 ** 2, candidates)
+    assert any(r is None for r in together) and any(r is not None for r in together)
+    for (terms, coef), got in zip(candidates, together):
+        alone = refine_laws(a, loss, w, W0 ** 2, [(terms, coef)])[0]
+        assert (got is None) == (alone is None)
+        if got is not None:
+            for x, y in zip(got, alone):
+                np.testing.assert_array_equal(x, y)
 
 
 def test_dry_friction_loses_two_mu_over_omega0_squared_a_half_swing():

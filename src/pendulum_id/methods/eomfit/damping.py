@@ -26,6 +26,7 @@ from pendulum_id.methods.eomfit.motion import (
     grid_step,
     integrate_half_swings,
     period_at_amplitude,
+    stack_laws,
 )
 
 TERMS = ("viscous", "quadratic", "dry")
@@ -46,29 +47,64 @@ def refine_law(a: np.ndarray, loss: np.ndarray, w: np.ndarray, w02: float, terms
     """The coefficients of law ``terms`` fitted to the observed ``loss`` at amplitudes ``a``
     (weights ``w``) through the exact loss per half swing, from ``coef``: (coefficients,
     weighted residual sum of squares, Jacobian at the solution); None where a coefficient
-    leaves the positive (the smaller law, fitted on its own)."""
-    coef = np.array(coef, float)
+    leaves the positive (the smaller law, fitted on its own). :func:`refine_laws` for one."""
+    return refine_laws(a, loss, w, w02, [(terms, coef)])[0]
+
+
+def refine_laws(a: np.ndarray, loss: np.ndarray, w: np.ndarray, w02: float,
+                candidates: list) -> list:
+    """:func:`refine_law` for each (terms, coef) of ``candidates``, their Gauss-Newton steps in
+    lock step: each round integrates the half swings of every candidate still going in one
+    call (:func:`half_swing_losses`; the cost is per step of the integration, not per half
+    swing), and each candidate's numbers are those it has on its own."""
     sw = np.sqrt(w)
-    pred = half_swing_loss(a, w02, _law(terms, coef))
+    coefs = [np.array(coef, float) for _, coef in candidates]
     # the Jacobian once, at the linear solution, by forward differences; the steps reuse it
     # (the coefficients move by little from there, and each step then costs one integration
     # of the half swings instead of one per coefficient more)
-    J = np.empty((len(a), len(terms)))
-    for j in range(len(terms)):
-        h = max(1e-4 * coef[j], 1e-7)
-        c2 = coef.copy()
-        c2[j] += h
-        J[:, j] = (half_swing_loss(a, w02, _law(terms, c2)) - pred) / h
-    Jw = J * sw[:, None]
+    laws, hs = [], []
+    for (terms, _), coef in zip(candidates, coefs):
+        laws.append(_law(terms, coef))
+        for j in range(len(terms)):
+            h = max(1e-4 * coef[j], 1e-7)
+            c2 = coef.copy()
+            c2[j] += h
+            laws.append(_law(terms, c2))
+            hs.append(h)
+    losses = iter(half_swing_losses(a, w02, laws))
+    steps = iter(hs)
+    preds, Js = [], []
+    for terms, _ in candidates:
+        pred = next(losses)
+        J = np.empty((len(a), len(terms)))
+        for j in range(len(terms)):
+            J[:, j] = (next(losses) - pred) / next(steps)
+        preds.append(pred)
+        Js.append(J)
+    Jws = [J * sw[:, None] for J in Js]
+    out: list = [None] * len(candidates)
+    going = list(range(len(candidates)))
     for _ in range(GN_STEPS):
-        step = np.linalg.lstsq(Jw, (loss - pred) * sw, rcond=None)[0]
-        coef = coef + step
-        if np.any(coef <= 0):
-            return None
-        pred = half_swing_loss(a, w02, _law(terms, coef))
-        if np.all(np.abs(step) <= GN_TOL * np.abs(coef)):
+        moved = []
+        for i in going:
+            step = np.linalg.lstsq(Jws[i], (loss - preds[i]) * sw, rcond=None)[0]
+            coefs[i] = coefs[i] + step
+            if not np.any(coefs[i] <= 0):       # else None: the smaller law, fitted on its own
+                moved.append((i, step))
+        if not moved:
+            going = []
             break
-    return coef, float((w * (loss - pred) ** 2).sum()), J
+        new = half_swing_losses(a, w02, [_law(candidates[i][0], coefs[i]) for i, _ in moved])
+        going = []
+        for (i, step), pred in zip(moved, new):
+            preds[i] = pred
+            if np.all(np.abs(step) <= GN_TOL * np.abs(coefs[i])):
+                out[i] = (coefs[i], float((w * (loss - pred) ** 2).sum()), Js[i])
+            else:
+                going.append(i)
+    for i in going:                             # the steps spent, not converged
+        out[i] = (coefs[i], float((w * (loss - preds[i]) ** 2).sum()), Js[i])
+    return out
 
 
 def nnls(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
@@ -126,24 +162,29 @@ class DampingFit:
 
 def half_swing_loss(amplitude: np.ndarray, w02: float, law: DampingLaw) -> np.ndarray:
     """|A| - |A_next| over one half swing from each amplitude (rad) under ``law``."""
+    return half_swing_losses(amplitude, w02, [law])[0]
+
+
+def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw]) -> np.ndarray:
+    """:func:`half_swing_loss` under each of ``laws`` (len(laws), n), the half swings of all
+    integrated in one call (:func:`motion.stack_laws`: the same numbers as one by one)."""
     amplitude = np.asarray(amplitude, dtype=float)
     w0 = math.sqrt(w02)
     h = grid_step(w0) / 2.0
     big = float(np.max(np.abs(amplitude))) if len(amplitude) else 0.0
     n = int(math.ceil(0.6 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
-    hs = integrate_half_swings(amplitude, 1, w02, law, h, n)
+    k = len(amplitude)
+    hs = integrate_half_swings(np.tile(amplitude, len(laws)), 1, w02, stack_laws(laws, k), h, n)
     nxt = np.where(np.isfinite(hs.phi_turn), np.abs(hs.phi_turn), 0.0)
-    return np.abs(amplitude) - nxt
+    return np.abs(amplitude) - nxt.reshape(len(laws), k)
 
 
 def loss_basis(amplitude: np.ndarray, w02: float) -> np.ndarray:
     """G (n, 3): the loss per unit of each coefficient at each amplitude."""
-    base = half_swing_loss(amplitude, w02, DampingLaw())
-    cols = []
-    for term in TERMS:
-        law = DampingLaw(**{term: _UNIT[term]})
-        cols.append((half_swing_loss(amplitude, w02, law) - base) / _UNIT[term])
-    return np.column_stack(cols)
+    losses = half_swing_losses(amplitude, w02, [DampingLaw()] + [DampingLaw(**{term: _UNIT[term]})
+                                                                  for term in TERMS])
+    return np.column_stack([(losses[1 + i] - losses[0]) / _UNIT[term]
+                            for i, term in enumerate(TERMS)])
 
 
 def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None,
@@ -178,26 +219,36 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
     n = len(loss)
     best = None
     bic = {}
+    # the linear fit of every candidate law, then their exact fits together (refine_laws)
+    candidates = []
     for p in range(0, 4):
         for terms in itertools.combinations(range(3), p):
             if any(TERMS.index(r) not in terms for r in require):
                 continue
             if p == 0:
-                coef = np.zeros(0)
-                rss = float((w * loss ** 2).sum())
-            else:
-                Gs = G[:, terms] * sw[:, None]
-                coef, rnorm = nnls(Gs, loss * sw)
-                if np.any(coef <= 0):
-                    continue            # a term at its bound is the smaller law, counted there
-                exact = refine_law(a[:-1][pair], loss, w, w02, terms, coef)
-                if exact is None:
-                    continue
-                coef, rss, J = exact
-            name = "+".join(TERMS[i] for i in terms) or "none"
-            bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
-            if best is None or bic[name] < best[0]:
-                best = (bic[name], terms, coef, rss, J if p else None)
+                candidates.append((terms, np.zeros(0)))
+                continue
+            Gs = G[:, terms] * sw[:, None]
+            coef, rnorm = nnls(Gs, loss * sw)
+            if np.any(coef <= 0):
+                continue                # a term at its bound is the smaller law, counted there
+            candidates.append((terms, coef))
+    fitted = [c for c in candidates if c[0]]
+    exact_fits = dict(zip([terms for terms, _ in fitted],
+                          refine_laws(a[:-1][pair], loss, w, w02, fitted) if fitted else []))
+    for terms, coef in candidates:
+        p = len(terms)
+        if p == 0:
+            rss = float((w * loss ** 2).sum())
+        else:
+            exact = exact_fits[terms]
+            if exact is None:
+                continue
+            coef, rss, J = exact
+        name = "+".join(TERMS[i] for i in terms) or "none"
+        bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
+        if best is None or bic[name] < best[0]:
+            best = (bic[name], terms, coef, rss, J if p else None)
     if best is None:                # no candidate law with the terms required held
         return DampingFit(DampingLaw(), (), {}, bic, math.nan)
     _, terms, coef, rss, J = best

@@ -27,7 +27,11 @@ from pendulum_id.core.physics import STANDARD_GRAVITY, specific_force
 
 @dataclass(frozen=True)
 class DampingLaw:
-    """Damping coefficients: viscous b (1/s), quadratic c (1/rad), dry mu (rad/s^2)."""
+    """Damping coefficients: viscous b (1/s), quadratic c (1/rad), dry mu (rad/s^2).
+
+    For :func:`integrate_half_swings` the coefficients may be arrays, one entry per half
+    swing (:func:`stack_laws`); everything else takes numbers.
+    """
 
     viscous: float = 0.0
     quadratic: float = 0.0
@@ -36,13 +40,33 @@ class DampingLaw:
     def acceleration(self, phi, omega, w02, s):
         """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction)."""
         a = -w02 * np.sin(phi)
-        if self.viscous:
+        if np.any(self.viscous):
             a = a - (2.0 * self.viscous) * omega
-        if self.quadratic:
+        if np.any(self.quadratic):
             a = a - self.quadratic * omega * np.abs(omega)
-        if self.dry:
+        if np.any(self.dry):
             a = a - self.dry * s
         return a
+
+
+def stack_laws(laws: list[DampingLaw], k: int) -> DampingLaw:
+    """Several laws as one for :func:`integrate_half_swings`: coefficient arrays of
+    ``len(laws) * k`` entries, half swings i*k .. (i+1)*k - 1 under ``laws[i]`` (one law is
+    returned as it is).
+
+    A half swing integrates to the same numbers as under its own law alone: a term that some
+    other half swing's law has enters with the coefficient 0, which adds exactly 0.
+    """
+    if len(laws) == 1:
+        return laws[0]
+    return DampingLaw(*(np.repeat(np.array([getattr(law, f) for law in laws], float), k)
+                        for f in ("viscous", "quadratic", "dry")))
+
+
+def _law_rows(law: DampingLaw, idx: np.ndarray) -> DampingLaw:
+    """The law of the half swings ``idx`` (a law of numbers as it is)."""
+    return DampingLaw(*(v[idx] if np.ndim(v) else v
+                        for v in (law.viscous, law.quadratic, law.dry)))
 
 
 def strong_dry(law: DampingLaw, w02: float) -> bool:
@@ -121,14 +145,15 @@ def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
     operations in the same order, so the same numbers."""
     nw, hdt, d6 = -w02, 0.5 * dt, dt / 6.0
     b2, c, mu = 2.0 * law.viscous, law.quadratic, law.dry
+    use_b2, use_c, use_mu = bool(np.any(b2)), bool(np.any(c)), bool(np.any(mu))
 
     def acc(p, w, s):
         a = nw * np.sin(p)
-        if b2:
+        if use_b2:
             a = a - b2 * w
-        if c:
+        if use_c:
             a = a - c * w * np.abs(w)
-        if mu:
+        if use_mu:
             a = a - mu * s
         return a
 
@@ -159,6 +184,9 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     w02 : float or ndarray (K,)
         omega0^2 (per half swing). Integrating many variants in one call costs little more
         than one: the work is per step, not per element.
+    law : DampingLaw
+        The damping law; its coefficients may be arrays (K,), a law per half swing
+        (:func:`stack_laws`).
     hold : ndarray of bool (K,), optional
         Hold each half swing at its next turning point whatever the friction (the arm held
         before release).
@@ -179,8 +207,9 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     tau_turn = np.full(K, np.inf)
     phi_turn = np.full(K, np.nan)
     held = np.zeros(K, bool)
+    dry = np.broadcast_to(np.asarray(law.dry, dtype=float), (K,))
     # stuck at the start already: dry friction holds the arm at A
-    stuck0 = (w02 * np.abs(np.sin(A)) <= law.dry) & (direction > 0)
+    stuck0 = (w02 * np.abs(np.sin(A)) <= dry) & (direction > 0)
     active = ~stuck0
     held |= stuck0
     tau_turn[stuck0] = 0.0
@@ -202,7 +231,7 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
                   + (-2 * f3 + 3 * f2) * pn[crossed] + (f3 - f2) * dtc * wn[crossed])
             tau_turn[crossed] = (j - 1 + frac) * h
             phi_turn[crossed] = pt
-            stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= law.dry)
+            stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= dry[crossed])
             idx = np.flatnonzero(crossed)
             sidx = idx[stick]
             held[sidx] = True
@@ -210,12 +239,14 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             pn[sidx], wn[sidx] = pt[stick], 0.0
             go = idx[~stick]
             s[go] *= -1.0
-            if law.dry:
+            slip = dry[go] != 0
+            if slip.any():
                 # dry friction steps phi'' at the turn: the rest of the step from the turning
                 # point (pt, 0) with the new sign, not on with the old one
-                rest = (1.0 - frac[~stick]) * dt[go]
-                pn[go], wn[go] = _rk4_step(pt[~stick], np.zeros(len(go)), rest, w02[go],
-                                           s[go], law)
+                gs = go[slip]
+                rest = (1.0 - frac[~stick][slip]) * dt[gs]
+                pn[gs], wn[gs] = _rk4_step(pt[~stick][slip], np.zeros(len(gs)), rest, w02[gs],
+                                           s[gs], _law_rows(law, gs))
         pn[~active] = phi_turn[~active]        # held where it turned
         wn[~active] = 0.0
         p, w = pn, wn
