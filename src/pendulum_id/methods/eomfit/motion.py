@@ -140,33 +140,53 @@ def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
 
 
 def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
-    """:func:`_rk4_step` for fixed ``w02`` and ``dt`` arrays, their factors computed once
-    (the integration's cost is the numpy calls per step, not the elements): the same
-    operations in the same order, so the same numbers."""
+    """:func:`_rk4_step` for fixed ``w02`` and ``dt`` arrays, in as few numpy calls as it takes
+    (the integration's cost is the calls per step, not the elements): the same operations in
+    the same order, so the same numbers.
+
+    The returned ``step(cur, nxt, s)`` takes the state in ``cur`` (3, K) = (phi, phi', -),
+    puts phi'' there, and the state one step on in ``nxt[:2]``. Each stage is held as
+    (phi, phi', phi'') in one (3, K) array, so its rows 0-1 are the stage's state and rows
+    1-2 its derivative (phi', phi''): the stages and the final sum run on both at once.
+    """
     nw, hdt, d6 = -w02, 0.5 * dt, dt / 6.0
     b2, c, mu = 2.0 * law.viscous, law.quadratic, law.dry
     use_b2, use_c, use_mu = bool(np.any(b2)), bool(np.any(c)), bool(np.any(mu))
+    K = len(w02)
+    z2, z3, z4 = np.empty((3, K)), np.empty((3, K)), np.empty((3, K))
+    t1, t2 = np.empty((2, K)), np.empty((2, K))
 
-    def acc(p, w, s):
-        a = nw * np.sin(p)
+    def acc(z, s):
+        # z[2] = phi'' at (z[0], z[1]): -omega0^2 sin(phi) - 2 b phi' - c phi' |phi'| - mu s
+        a, p, w = z[2], z[0], z[1]
+        np.multiply(nw, np.sin(p), out=a)
         if use_b2:
-            a = a - b2 * w
+            np.subtract(a, b2 * w, out=a)
         if use_c:
-            a = a - c * w * np.abs(w)
+            np.subtract(a, c * w * np.abs(w), out=a)
         if use_mu:
-            a = a - mu * s
-        return a
+            np.subtract(a, mu * s, out=a)
 
-    def step(p, w, s):
-        k1w = acc(p, w, s)
-        p2, w2 = p + hdt * w, w + hdt * k1w
-        k2w = acc(p2, w2, s)
-        p3, w3 = p + hdt * w2, w + hdt * k2w
-        k3w = acc(p3, w3, s)
-        p4, w4 = p + dt * w3, w + dt * k3w
-        k4w = acc(p4, w4, s)
-        return (p + d6 * (w + 2 * w2 + 2 * w3 + w4),
-                w + d6 * (k1w + 2 * k2w + 2 * k3w + k4w))
+    def stage(z, y, f, k, s):
+        # z[:2] = y + f k, then its phi''
+        np.multiply(f, k, out=t1)
+        np.add(y, t1, out=z[:2])
+        acc(z, s)
+
+    def step(cur, nxt, s):
+        y = cur[:2]
+        acc(cur, s)
+        stage(z2, y, hdt, cur[1:], s)
+        stage(z3, y, hdt, z2[1:], s)
+        stage(z4, y, dt, z3[1:], s)
+        # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), k_i = (phi', phi'') of stage i
+        np.multiply(2, z2[1:], out=t1)
+        np.add(cur[1:], t1, out=t1)
+        np.multiply(2, z3[1:], out=t2)
+        np.add(t1, t2, out=t1)
+        np.add(t1, z4[1:], out=t1)
+        np.multiply(d6, t1, out=t1)
+        np.add(y, t1, out=nxt[:2])
 
     return step
 
@@ -201,8 +221,9 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     s0 = s.copy()
     phi = np.empty((K, n + 1))
     om = np.empty((K, n + 1))
-    p, w = A.copy(), np.zeros(K)
-    phi[:, 0], om[:, 0] = p, w
+    cur, nxt = np.empty((3, K)), np.empty((3, K))     # (phi, phi', phi'') now and a step on
+    cur[0], cur[1] = A, 0.0
+    phi[:, 0], om[:, 0] = cur[0], cur[1]
     dt = direction * h
     tau_turn = np.full(K, np.inf)
     phi_turn = np.full(K, np.nan)
@@ -214,11 +235,15 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     held |= stuck0
     tau_turn[stuck0] = 0.0
     phi_turn[stuck0] = A[stuck0]
+    # active and not at its next turning point yet (no finite tau_turn)
+    pending = active.copy()
+    any_held = bool(held.any())
     step = _stepper(law, w02, dt)
     for j in range(1, n + 1):
-        pn, wn = step(p, w, s)
+        step(cur, nxt, s)
+        p, w, pn, wn = cur[0], cur[1], nxt[0], nxt[1]
         # phi' changing sign is the next turning point
-        crossed = active & (s * wn < 0) & ~np.isfinite(tau_turn)
+        crossed = pending & (s * wn < 0)
         if crossed.any():
             # phi' is nearly linear through its zero (its own derivative phi'' changes by
             # -omega0^2 cos(phi) phi' = 0 there): the turn's time by linear interpolation,
@@ -236,6 +261,9 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             sidx = idx[stick]
             held[sidx] = True
             active[sidx] = False
+            any_held = any_held or bool(len(sidx))
+            # (a turn at a time that is no number, a state gone to inf, stays pending)
+            pending[idx] = active[idx] & ~np.isfinite(tau_turn[idx])
             pn[sidx], wn[sidx] = pt[stick], 0.0
             go = idx[~stick]
             s[go] *= -1.0
@@ -247,10 +275,11 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
                 rest = (1.0 - frac[~stick][slip]) * dt[gs]
                 pn[gs], wn[gs] = _rk4_step(pt[~stick][slip], np.zeros(len(gs)), rest, w02[gs],
                                            s[gs], _law_rows(law, gs))
-        pn[~active] = phi_turn[~active]        # held where it turned
-        wn[~active] = 0.0
-        p, w = pn, wn
-        phi[:, j], om[:, j] = p, w
+        if any_held:
+            np.copyto(pn, phi_turn, where=~active)     # held where it turned
+            np.copyto(wn, 0.0, where=~active)
+        phi[:, j], om[:, j] = pn, wn
+        cur, nxt = nxt, cur
     return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held)
 
 
