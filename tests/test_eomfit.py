@@ -31,6 +31,7 @@ from pendulum_id.methods.eomfit.motion import (
     grid_step,
     integrate_half_swings,
     period_at_amplitude,
+    specific_force_and_rate,
     stack_laws,
 )
 from pendulum_id.methods.eomfit.motion import ellipk as motion_ellipk
@@ -104,6 +105,30 @@ def test_backward_in_time_mirrors_forward():
     bw = integrate_half_swings(np.array([A]), -1, W0 ** 2, DampingLaw(), h, 120)
     assert_allclose(bw.phi, fw.phi, atol=1e-12)          # undamped: time-reversible
     assert_allclose(bw.omega, -fw.omega, atol=1e-12)
+
+
+@pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
+                                 DampingLaw(viscous=0.01, dry=0.05)])
+def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law):
+    """The grid's phi'' from the integration (no dry friction) and sin/cos of phi handed on
+    to the measurement equations give the numbers computed afresh, held half swings too."""
+    from dataclasses import replace
+
+    A = np.radians([-40.0, 25.0, 3.0, 0.02])
+    direction = np.array([1.0, -1.0, 1.0, 1.0])
+    hs = integrate_half_swings(A, direction, W0 ** 2, law, grid_step(W0), 110,
+                               hold=np.array([False, True, False, False]))
+    tau = np.linspace(0.0, 1.1, 300)[None, :].repeat(len(A), axis=0)
+    fresh = evaluate(replace(hs, acc=None), tau, law)
+    *course, sp, cp = evaluate(hs, tau, law, trig=True)
+    for x, y in zip(course, fresh):
+        np.testing.assert_array_equal(x, y)
+    assert hs.held[1]
+    np.testing.assert_array_equal(sp, np.sin(course[0]))
+    np.testing.assert_array_equal(cp, np.cos(course[0]))
+    for x, y in zip(specific_force_and_rate(*course, 0.42, trig=(sp, cp)),
+                    specific_force_and_rate(*course, 0.42)):
+        np.testing.assert_array_equal(x, y)
 
 
 def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():

@@ -229,9 +229,11 @@ def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray) -
 
 
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
-                           variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None):
+                           variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None,
+                           trig: bool = False):
     """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
-    integrated together: both halves of every window of every variant in one call."""
+    integrated together: both halves of every window of every variant in one call. With
+    ``trig`` each variant's course ends with sin(phi) and cos(phi) (:func:`motion.evaluate`)."""
     law = state.law
     K = len(t0)
     V = len(variants)
@@ -240,7 +242,7 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     tau = t - t0[rows]
     ahead = tau >= 0
     # each sample from the half swing it lies on: forward after the turning point, else back
-    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K))
+    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig)
             for v in range(V)]
     return outs, swings
 
@@ -284,7 +286,7 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
 
 
 def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: float,
-                      g: float = STANDARD_GRAVITY):
+                      g: float = STANDARD_GRAVITY, trig: tuple | None = None):
     """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
 
     Dry friction steps phi'' by 2 mu at every turning point (and a stick sets it to 0): the
@@ -297,13 +299,15 @@ def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: fl
 
     ``phi``, ``om``, ``acc``, ``jerk`` are the course at the bin times, ``course_lo`` and
     ``course_hi`` at t - s/2 and t + s/2. A single sample (span 0) has its value at its time.
+    ``trig``: (sin phi, cos phi) where the caller has them.
     """
+    sp, cp = (np.sin(phi), np.cos(phi)) if trig is None else trig
     single = span <= 0.0
     s = np.where(single, 1.0, span)
     f_t = np.where(single, radius * acc, radius * (course_hi[1] - course_lo[1]) / s) \
-        + g * np.sin(phi)
+        + g * sp
     df_t = np.where(single, radius * jerk, radius * (course_hi[2] - course_lo[2]) / s) \
-        + g * np.cos(phi) * om
+        + g * cp * om
     return f_t, df_t
 
 
@@ -317,22 +321,23 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     (:func:`binned_tangential`).
     """
     t = samples.t[idx]
-    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings)
+    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True)
     binned = samples.span is not None and strong_dry(state.law, state.w02)
     if binned:
         span = samples.span[idx]
         lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings)
         hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
     res = []
-    for v, (phi, om, acc, jerk) in enumerate(outs):
-        f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+    for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
+        f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,
+                                                       trig=(sp, cp))
         if binned:
             f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
-                                          state.g)
+                                          state.g, trig=(sp, cp))
         y_t, y_n = sensor.apply(f_t, f_n, t)
         # the measurement equations are linear in r: d f/d r = (f - g (sin phi, cos phi))/r
-        dr_t = (f_t - state.g * np.sin(phi)) / state.radius
-        dr_n = (f_n - state.g * np.cos(phi)) / state.radius
+        dr_t = (f_t - state.g * sp) / state.radius
+        dr_n = (f_n - state.g * cp) / state.radius
         res.append((y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n))
     return res, swings
 

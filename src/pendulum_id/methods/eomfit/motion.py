@@ -37,9 +37,10 @@ class DampingLaw:
     quadratic: float = 0.0
     dry: float = 0.0
 
-    def acceleration(self, phi, omega, w02, s):
-        """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction)."""
-        a = -w02 * np.sin(phi)
+    def acceleration(self, phi, omega, w02, s, sin_phi=None):
+        """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction);
+        ``sin_phi``: sin(phi) where the caller has it already."""
+        a = -w02 * (np.sin(phi) if sin_phi is None else sin_phi)
         if np.any(self.viscous):
             a = a - (2.0 * self.viscous) * omega
         if np.any(self.quadratic):
@@ -123,6 +124,9 @@ class HalfSwings:
     tau_turn: np.ndarray     # (K,) |tau| of the next turning point (inf if not reached)
     phi_turn: np.ndarray     # (K,) angle at that turning point
     held: np.ndarray         # (K,) held there (dry friction or before release)
+    #: (K, n+1) phi'' at the grid points as the integration had it (with the sign of phi' it
+    #: had there): without dry friction the law's phi'' there whatever the sign
+    acc: np.ndarray | None = None
 
 
 def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
@@ -188,7 +192,7 @@ def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
         np.multiply(d6, t1, out=t1)
         np.add(y, t1, out=nxt[:2])
 
-    return step
+    return step, acc
 
 
 def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
@@ -221,6 +225,7 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     s0 = s.copy()
     phi = np.empty((K, n + 1))
     om = np.empty((K, n + 1))
+    acc = np.empty((K, n + 1))
     cur, nxt = np.empty((3, K)), np.empty((3, K))     # (phi, phi', phi'') now and a step on
     cur[0], cur[1] = A, 0.0
     phi[:, 0], om[:, 0] = cur[0], cur[1]
@@ -238,9 +243,10 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     # active and not at its next turning point yet (no finite tau_turn)
     pending = active.copy()
     any_held = bool(held.any())
-    step = _stepper(law, w02, dt)
+    step, node_acc = _stepper(law, w02, dt)
     for j in range(1, n + 1):
         step(cur, nxt, s)
+        acc[:, j - 1] = cur[2]
         p, w, pn, wn = cur[0], cur[1], nxt[0], nxt[1]
         # phi' changing sign is the next turning point
         crossed = pending & (s * wn < 0)
@@ -280,16 +286,20 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             np.copyto(wn, 0.0, where=~active)
         phi[:, j], om[:, j] = pn, wn
         cur, nxt = nxt, cur
-    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held)
+    node_acc(cur, s)
+    acc[:, n] = cur[2]
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc)
 
 
 def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
-             rows: np.ndarray | None = None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+             rows: np.ndarray | None = None, trig: bool = False) -> tuple[np.ndarray, ...]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
 
-    ``tau`` is (K, m), one row per half swing, when ``rows`` is None; else any shape, with
-    ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used.
+    ``law`` is the one the half swings were integrated under (a law of numbers). ``tau`` is
+    (K, m), one row per half swing, when ``rows`` is None; else any shape, with
+    ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used. With
+    ``trig``, sin(phi) and cos(phi) follow (for :func:`specific_force_and_rate`: each costs
+    more than the rest of the arithmetic here together).
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
@@ -305,8 +315,13 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     beyond = np.abs(tau) >= hs.tau_turn[rows]
     s0 = hs.s0[rows]
     sign = np.where(beyond, -s0, s0)
-    a0 = law.acceleration(p0, w0, w02, sign)
-    a1 = law.acceleration(p1, w1, w02, sign)
+    if hs.acc is not None and not law.dry:
+        # the integration's own phi'' at the grid points: the same numbers (without dry
+        # friction the sign does not enter)
+        a0, a1 = hs.acc[rows, j], hs.acc[rows, j + 1]
+    else:
+        a0 = law.acceleration(p0, w0, w02, sign)
+        a1 = law.acceleration(p1, w1, w02, sign)
     if law.dry:
         # the step holding the next turning point: phi'' steps there, so interpolate between
         # the grid point and the turn itself (phi_turn, phi' = 0) on either side of it
@@ -329,8 +344,9 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
     om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
-    acc = law.acceleration(phi, om, w02, sign)
-    jerk = (-w02 * np.cos(phi) * om - 2.0 * law.viscous * acc
+    sp, cp = np.sin(phi), np.cos(phi)
+    acc = law.acceleration(phi, om, w02, sign, sin_phi=sp)
+    jerk = (-w02 * cp * om - 2.0 * law.viscous * acc
             - 2.0 * law.quadratic * np.abs(om) * acc)
     held = beyond & hs.held[rows]
     if held.any():
@@ -338,14 +354,26 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
         om = np.where(held, 0.0, om)
         acc = np.where(held, 0.0, acc)
         jerk = np.where(held, 0.0, jerk)
+        if trig:
+            sp[held], cp[held] = np.sin(phi[held]), np.cos(phi[held])
+    if trig:
+        return phi, om, acc, jerk, sp, cp
     return phi, om, acc, jerk
 
 
-def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY):
+def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY,
+                            trig: tuple[np.ndarray, np.ndarray] | None = None):
     """a_t, a_n (the measurement equations, :func:`physics.specific_force`) and their time
-    derivatives, from phi and its derivatives."""
-    f_t, f_n = specific_force(phi, om, acc, radius, g)
-    sp, cp = np.sin(phi), np.cos(phi)
+    derivatives, from phi and its derivatives; ``trig``: (sin phi, cos phi) where the caller
+    has them (:func:`evaluate`), else computed here."""
+    if trig is None:
+        f_t, f_n = specific_force(phi, om, acc, radius, g)
+        sp, cp = np.sin(phi), np.cos(phi)
+    else:
+        # physics.specific_force's a_t = r phi'' + g sin(phi), a_n = r phi'^2 + g cos(phi)
+        # (docs/design.md §2), the same operations on the sine and cosine given
+        sp, cp = trig
+        f_t, f_n = radius * acc + g * sp, radius * om**2 + g * cp
     df_t = radius * jerk + g * cp * om
     df_n = 2.0 * radius * om * acc - g * sp * om
     return f_t, f_n, df_t, df_n
