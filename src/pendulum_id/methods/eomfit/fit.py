@@ -441,9 +441,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         U[sel] = wJl @ Jl2
         C[sel] = wJl @ Jg2
         gl[sel] = (wJl @ r2)[..., 0]
-        wJg = (Jg * w[..., None]).reshape(-1, N_GLOBAL).T                     # (G, k*m*2)
-        V += wJg @ Jg.reshape(-1, N_GLOBAL)
-        gg += wJg @ r.reshape(-1)
+        # the globals' sums window by window, then over the windows: one product over all
+        # k*m*2 rows is large enough for OpenBLAS to spread over threads, whose spinning
+        # after it slowed everything else on a busy 2-core machine by as much again
+        wJg = (Jg * w[..., None]).reshape(k_, -1, N_GLOBAL).transpose(0, 2, 1)  # (k, G, m*2)
+        V += (wJg @ Jg2).sum(axis=0)
+        gg += (wJg @ r2)[..., 0].sum(axis=0)
     return cost, U, C, gl, V, gg, rms, wcost
 
 
