@@ -308,17 +308,25 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     s = u - j
     if rows is None:
         rows = np.arange(hs.phi.shape[0])[:, None]
-    p0, p1 = hs.phi[rows, j], hs.phi[rows, j + 1]
-    w0, w1 = hs.omega[rows, j], hs.omega[rows, j + 1]
-    dt = hs.direction[rows] * h
-    w02 = hs.w02[rows]
-    beyond = np.abs(tau) >= hs.tau_turn[rows]
-    s0 = hs.s0[rows]
+    # the grids' entries (rows, j) and (rows, j + 1) by one flat index into each (take on a
+    # flat index is several times quicker than indexing by the two arrays)
+    at_j = rows * (n + 1) + j
+
+    def grid(a):
+        flat = a.reshape(-1)
+        return flat.take(at_j), flat.take(at_j + 1)
+
+    p0, p1 = grid(hs.phi)
+    w0, w1 = grid(hs.omega)
+    dt = hs.direction.take(rows) * h
+    w02 = hs.w02.take(rows)
+    beyond = np.abs(tau) >= hs.tau_turn.take(rows)
+    s0 = hs.s0.take(rows)
     sign = np.where(beyond, -s0, s0)
     if hs.acc is not None and not law.dry:
         # the integration's own phi'' at the grid points: the same numbers (without dry
         # friction the sign does not enter)
-        a0, a1 = hs.acc[rows, j], hs.acc[rows, j + 1]
+        a0, a1 = grid(hs.acc)
     else:
         a0 = law.acceleration(p0, w0, w02, sign)
         a1 = law.acceleration(p1, w1, w02, sign)
@@ -348,9 +356,9 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     acc = law.acceleration(phi, om, w02, sign, sin_phi=sp)
     jerk = (-w02 * cp * om - 2.0 * law.viscous * acc
             - 2.0 * law.quadratic * np.abs(om) * acc)
-    held = beyond & hs.held[rows]
+    held = beyond & hs.held.take(rows)
     if held.any():
-        phi = np.where(held, hs.phi_turn[rows], phi)
+        phi = np.where(held, hs.phi_turn.take(rows), phi)
         om = np.where(held, 0.0, om)
         acc = np.where(held, 0.0, acc)
         jerk = np.where(held, 0.0, jerk)
