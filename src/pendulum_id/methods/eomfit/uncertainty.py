@@ -89,11 +89,17 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
     Vx, gx = np.zeros((G, G)), np.zeros(G)
     for sel, w, r, Jl, Jg, JL in jacobian_blocks(state, samples, laws, steps):
         Jx = np.concatenate([Jg, JL], axis=-1)                          # (k, m, 2, G)
-        U[sel] = np.einsum("kmci,kmc,kmcj->kij", Jl, w, Jl)
-        Cx[sel] = np.einsum("kmci,kmc,kmcj->kij", Jl, w, Jx)
-        gl[sel] = np.einsum("kmci,kmc,kmc->ki", Jl, w, r)
-        Vx += np.einsum("kmci,kmc,kmcj->ij", Jx, w, Jx)
-        gx += np.einsum("kmci,kmc,kmc->i", Jx, w, r)
+        # the sums over samples and channels as matrix products per window, as
+        # fit._accumulate forms them (the three-operand einsums took 9 times as long)
+        k = len(sel)
+        Jl2, Jx2, r2 = Jl.reshape(k, -1, 2), Jx.reshape(k, -1, G), r.reshape(k, -1, 1)
+        wJl = (Jl * w[..., None]).reshape(k, -1, 2).transpose(0, 2, 1)   # (k, 2, m*2)
+        wJx = (Jx * w[..., None]).reshape(k, -1, G).transpose(0, 2, 1)   # (k, G, m*2)
+        U[sel] = wJl @ Jl2
+        Cx[sel] = wJl @ Jx2
+        gl[sel] = (wJl @ r2)[..., 0]
+        Vx += (wJx @ Jx2).sum(axis=0)
+        gx += (wJx @ r2)[..., 0].sum(axis=0)
     Ui = _inv(U + 1e-12 * np.eye(2))
     m = overlap(state, samples) if once else 1.0
     S = (Vx - np.einsum("kia,kij,kjb->ab", Cx, Ui, Cx)) / m
