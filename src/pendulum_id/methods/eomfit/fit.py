@@ -665,6 +665,7 @@ def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = 
     wt_c = 1.0 / state.sigma ** 2
     eps_a, eps_w = 1e-6, 1e-7 * state.w02
     shifted = [replace(state, law=law) for law in laws]
+    group, shifted_swings = None, []
     for lo, hi, sel, variants, swings in _blocks(state, True, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
@@ -675,8 +676,13 @@ def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = 
         w = (mask * samples.count[idx])[..., None] * wt_c
         Jl, Jg = _jacobians(state, samples.t[idx], preds, eps_a, eps_w)
         JL = np.zeros(idx.shape + (2, len(shifted)))
-        for j, (st, h) in enumerate(zip(shifted, steps)):
-            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor)[0][0]
+        if group != lo:
+            # the half swings of the group under each shifted law, once for all its blocks
+            # (as _blocks integrates the group's own)
+            group = lo
+            shifted_swings = [integrate_variants(st, variants[:1], hold) for st in shifted]
+        for j, (st, h, sw) in enumerate(zip(shifted, steps, shifted_swings)):
+            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor, sw)[0][0]
             JL[..., 0, j], JL[..., 1, j] = (y[0] - y_t) / h, (y[1] - y_n) / h
         bad = ~np.isfinite(r).all(axis=-1)
         w = np.where(bad[..., None], 0.0, w)
