@@ -41,6 +41,7 @@ from pendulum_id.methods.eomfit.motion import (
     integrate_half_swings,
     period_at_amplitude,
     specific_force_and_rate,
+    specific_force_given_trig,
     strong_dry,
 )
 
@@ -312,10 +313,12 @@ def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: fl
 
 
 def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, sensor,
-             swings: HalfSwings | None = None):
+             swings: HalfSwings | None = None, full: bool = True):
     """Model readings at the samples ``idx`` of windows ``rows`` for each (amplitudes,
     omega0^2) variant; ``swings`` (integrated for those variants) is reused when given.
-    Returns the readings and the half swings.
+    Returns, per variant, (y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n) for the first with
+    ``full`` and (y_t, y_n) for the others (the finite differences need no more), and the
+    half swings.
 
     Under strong dry friction (:func:`motion.strong_dry`) a_t is the mean over each bin
     (:func:`binned_tangential`).
@@ -329,6 +332,13 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
         hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
     res = []
     for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
+        if v > 0 or not full:
+            f_t, f_n = specific_force_given_trig(om, acc, sp, cp, state.radius, state.g)
+            if binned:
+                f_t, _ = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
+                                           state.g, trig=(sp, cp))
+            res.append(sensor.apply(f_t, f_n, t))
+            continue
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,
                                                        trig=(sp, cp))
         if binned:
@@ -420,7 +430,8 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
-        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
+        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings,
+                            full=want_jac)
         y_t, y_n = preds[0][:2]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
@@ -682,7 +693,8 @@ def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = 
             group = lo
             shifted_swings = [integrate_variants(st, variants[:1], hold) for st in shifted]
         for j, (st, h, sw) in enumerate(zip(shifted, steps, shifted_swings)):
-            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor, sw)[0][0]
+            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor, sw,
+                         full=False)[0][0]
             JL[..., 0, j], JL[..., 1, j] = (y[0] - y_t) / h, (y[1] - y_n) / h
         bad = ~np.isfinite(r).all(axis=-1)
         w = np.where(bad[..., None], 0.0, w)

@@ -378,13 +378,18 @@ def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDA
         f_t, f_n = specific_force(phi, om, acc, radius, g)
         sp, cp = np.sin(phi), np.cos(phi)
     else:
-        # physics.specific_force's a_t = r phi'' + g sin(phi), a_n = r phi'^2 + g cos(phi)
-        # (docs/design.md §2), the same operations on the sine and cosine given
         sp, cp = trig
-        f_t, f_n = radius * acc + g * sp, radius * om**2 + g * cp
+        f_t, f_n = specific_force_given_trig(om, acc, sp, cp, radius, g)
     df_t = radius * jerk + g * cp * om
     df_n = 2.0 * radius * om * acc - g * sp * om
     return f_t, f_n, df_t, df_n
+
+
+def specific_force_given_trig(om, acc, sin_phi, cos_phi, radius: float,
+                              g: float = STANDARD_GRAVITY):
+    """:func:`physics.specific_force`, a_t = r phi'' + g sin(phi), a_n = r phi'^2 + g cos(phi)
+    (docs/design.md §2), from sin(phi) and cos(phi) the caller has: the same operations."""
+    return radius * acc + g * sin_phi, radius * om**2 + g * cos_phi
 
 
 def grid_step(omega0: float) -> float:
