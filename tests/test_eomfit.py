@@ -15,7 +15,14 @@ from pendulum_id import AnalysisConfig
 from pendulum_id.methods import PaperMethod
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.chain import fit_recording, radius_from_extremes
-from pendulum_id.methods.eomfit.damping import delta_at, fit_damping, half_swing_loss
+from pendulum_id.methods.eomfit.damping import (
+    delta_at,
+    fit_damping,
+    half_swing_loss,
+    half_swing_losses,
+    refine_laws,
+)
+from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course
 from pendulum_id.methods.eomfit.method import coarse_config
 from pendulum_id.methods.eomfit.motion import (
@@ -24,7 +31,10 @@ from pendulum_id.methods.eomfit.motion import (
     grid_step,
     integrate_half_swings,
     period_at_amplitude,
+    specific_force_and_rate,
+    stack_laws,
 )
+from pendulum_id.methods.eomfit.motion import ellipk as motion_ellipk
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 W0 = math.sqrt(9.80665 / 0.388)          # the paper's pendulum
@@ -40,6 +50,20 @@ def test_period_at_amplitude_is_the_elliptic_integral():
     a = math.radians(40.0)
     assert float(period_at_amplitude(a, W0)) * W0 / (2 * math.pi) == pytest.approx(
         1 + a ** 2 / 16 + 11 * a ** 4 / 3072, rel=2e-4)
+
+
+def test_ellipk_by_the_agm_is_scipys():
+    m = np.concatenate([np.linspace(0.0, 1.0, 2001), 1.0 - np.logspace(-15, -1, 57),
+                        np.sin(np.linspace(0.0, 3.0, 301) / 2) ** 2, -np.logspace(-6, 2, 33)])
+    assert_allclose(motion_ellipk(m), ellipk(m), rtol=1e-15, atol=0)
+    # known values: K(0) = pi/2, K(1/2) = Gamma(1/4)^2 / (4 sqrt(pi)), K(1) = inf
+    assert motion_ellipk(0.0) == math.pi / 2
+    assert float(motion_ellipk(0.5)) == pytest.approx(
+        math.gamma(0.25) ** 2 / (4 * math.sqrt(math.pi)), rel=1e-15)
+    assert motion_ellipk(1.0) == math.inf
+    assert np.isnan(motion_ellipk(np.array([1.5, np.nan]))).all()
+    # an entry's K does not depend on what else the array holds
+    assert all(motion_ellipk(x) == k for x, k in zip(m[::50], motion_ellipk(m)[::50]))
 
 
 @pytest.mark.parametrize("amp_deg", [5.0, 40.0, 80.0])
@@ -83,6 +107,71 @@ def test_backward_in_time_mirrors_forward():
     assert_allclose(bw.omega, -fw.omega, atol=1e-12)
 
 
+@pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
+                                 DampingLaw(viscous=0.01, dry=0.05)])
+def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law):
+    """The grid's phi'' from the integration (no dry friction) and sin/cos of phi handed on
+    to the measurement equations give the numbers computed afresh, held half swings too."""
+    from dataclasses import replace
+
+    A = np.radians([-40.0, 25.0, 3.0, 0.02])
+    direction = np.array([1.0, -1.0, 1.0, 1.0])
+    hs = integrate_half_swings(A, direction, W0 ** 2, law, grid_step(W0), 110,
+                               hold=np.array([False, True, False, False]))
+    tau = np.linspace(0.0, 1.1, 300)[None, :].repeat(len(A), axis=0)
+    fresh = evaluate(replace(hs, acc=None), tau, law)
+    *course, sp, cp = evaluate(hs, tau, law, trig=True)
+    for x, y in zip(course, fresh):
+        np.testing.assert_array_equal(x, y)
+    assert hs.held[1]
+    np.testing.assert_array_equal(sp, np.sin(course[0]))
+    np.testing.assert_array_equal(cp, np.cos(course[0]))
+    for x, y in zip(specific_force_and_rate(*course, 0.42, trig=(sp, cp)),
+                    specific_force_and_rate(*course, 0.42)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():
+    """stack_laws: one integration of several laws gives every half swing the numbers it has
+    under its own law alone, dry friction's sticks and turns included, both directions."""
+    laws = [DampingLaw(), DampingLaw(viscous=0.02), DampingLaw(quadratic=0.1, dry=0.05),
+            DampingLaw(dry=0.3), DampingLaw(viscous=0.01, quadratic=0.05, dry=0.02)]
+    A = np.radians([-60.0, -20.0, 0.4, 5.0, 45.0, 0.01])
+    direction = np.array([1.0, -1.0, 1.0, -1.0, 1.0, 1.0])
+    hold = np.array([False, True, False, False, False, False])
+    h = grid_step(W0)
+    k = len(A)
+    hs = integrate_half_swings(np.tile(A, len(laws)), np.tile(direction, len(laws)), W0 ** 2,
+                               stack_laws(laws, k), h, 120, hold=np.tile(hold, len(laws)))
+    assert hs.held.any() and not hs.held.all()
+    for i, law in enumerate(laws):
+        one = integrate_half_swings(A, direction, W0 ** 2, law, h, 120, hold=hold)
+        rows = slice(i * k, (i + 1) * k)
+        for name in ("phi", "omega", "tau_turn", "phi_turn", "held", "s0"):
+            np.testing.assert_array_equal(getattr(hs, name)[rows], getattr(one, name))
+    losses = half_swing_losses(np.abs(A), W0 ** 2, laws)
+    for i, law in enumerate(laws):
+        np.testing.assert_array_equal(losses[i], half_swing_loss(np.abs(A), W0 ** 2, law))
+
+
+def test_candidate_laws_refined_together_are_each_refined_alone():
+    rng = np.random.default_rng(3)
+    a = np.radians(np.linspace(50.0, 2.0, 60))
+    loss = half_swing_loss(a, W0 ** 2, DampingLaw(viscous=0.01, quadratic=0.1, dry=0.01))
+    loss = loss + rng.normal(0.0, 1e-5, len(a))
+    w = rng.uniform(0.5, 2.0, len(a))
+    candidates = [((0,), [0.03]), ((1,), [0.2]), ((0, 1), [0.01, 0.1]), ((0, 2), [0.01, 0.01]),
+                  ((0, 1, 2), [0.01, 0.1, 0.01]), ((2,), [1e-4])]
+    together = refine_laws(a, loss, w, W0 ** 2, candidates)
+    assert any(r is None for r in together) and any(r is not None for r in together)
+    for (terms, coef), got in zip(candidates, together):
+        alone = refine_laws(a, loss, w, W0 ** 2, [(terms, coef)])[0]
+        assert (got is None) == (alone is None)
+        if got is not None:
+            for x, y in zip(got, alone):
+                np.testing.assert_array_equal(x, y)
+
+
 def test_dry_friction_loses_two_mu_over_omega0_squared_a_half_swing():
     mu = 0.05
     A = np.radians([0.5, 1.0, 2.0])                      # small: sin(phi) = phi
@@ -115,6 +204,23 @@ def test_fit_damping_recovers_each_law(law, terms):
     assert fit.terms == terms
     for name in terms:
         assert getattr(fit.law, name) == pytest.approx(getattr(law, name), rel=0.03)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_nnls_by_its_supports_is_scipys(seed):
+    """Random problems of 1-4 columns, most with some coefficient held at zero: the same
+    solution and residual as scipy.optimize.nnls."""
+    from scipy.optimize import nnls as scipy_nnls
+
+    rng = np.random.default_rng(seed)
+    n, p = int(rng.integers(4, 200)), int(rng.integers(1, 5))
+    A = rng.normal(size=(n, p)) * rng.uniform(0.1, 10.0, p)
+    b = A @ rng.normal(size=p) + rng.normal(scale=rng.uniform(0.0, 2.0), size=n)
+    x, rnorm = damping_nnls(A, b)
+    x_ref, r_ref = scipy_nnls(A, b)
+    assert np.all(x >= 0)
+    assert_allclose(x, x_ref, rtol=1e-12, atol=1e-13 * float(np.abs(x_ref).max(initial=1.0)))
+    assert rnorm == pytest.approx(r_ref, rel=1e-13, abs=1e-13 * float(np.linalg.norm(b)))
 
 
 def test_a_law_required_to_have_a_term_the_decay_denies_is_no_law():

@@ -41,6 +41,7 @@ from pendulum_id.methods.eomfit.motion import (
     integrate_half_swings,
     period_at_amplitude,
     specific_force_and_rate,
+    specific_force_given_trig,
     strong_dry,
 )
 
@@ -229,9 +230,11 @@ def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray) -
 
 
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
-                           variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None):
+                           variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None,
+                           trig: bool = False):
     """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
-    integrated together: both halves of every window of every variant in one call."""
+    integrated together: both halves of every window of every variant in one call. With
+    ``trig`` each variant's course ends with sin(phi) and cos(phi) (:func:`motion.evaluate`)."""
     law = state.law
     K = len(t0)
     V = len(variants)
@@ -240,7 +243,7 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     tau = t - t0[rows]
     ahead = tau >= 0
     # each sample from the half swing it lies on: forward after the turning point, else back
-    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K))
+    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig)
             for v in range(V)]
     return outs, swings
 
@@ -284,7 +287,7 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
 
 
 def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: float,
-                      g: float = STANDARD_GRAVITY):
+                      g: float = STANDARD_GRAVITY, trig: tuple | None = None):
     """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
 
     Dry friction steps phi'' by 2 mu at every turning point (and a stick sets it to 0): the
@@ -297,42 +300,54 @@ def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: fl
 
     ``phi``, ``om``, ``acc``, ``jerk`` are the course at the bin times, ``course_lo`` and
     ``course_hi`` at t - s/2 and t + s/2. A single sample (span 0) has its value at its time.
+    ``trig``: (sin phi, cos phi) where the caller has them.
     """
+    sp, cp = (np.sin(phi), np.cos(phi)) if trig is None else trig
     single = span <= 0.0
     s = np.where(single, 1.0, span)
     f_t = np.where(single, radius * acc, radius * (course_hi[1] - course_lo[1]) / s) \
-        + g * np.sin(phi)
+        + g * sp
     df_t = np.where(single, radius * jerk, radius * (course_hi[2] - course_lo[2]) / s) \
-        + g * np.cos(phi) * om
+        + g * cp * om
     return f_t, df_t
 
 
 def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, sensor,
-             swings: HalfSwings | None = None):
+             swings: HalfSwings | None = None, full: bool = True):
     """Model readings at the samples ``idx`` of windows ``rows`` for each (amplitudes,
     omega0^2) variant; ``swings`` (integrated for those variants) is reused when given.
-    Returns the readings and the half swings.
+    Returns, per variant, (y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n) for the first with
+    ``full`` and (y_t, y_n) for the others (the finite differences need no more), and the
+    half swings.
 
     Under strong dry friction (:func:`motion.strong_dry`) a_t is the mean over each bin
     (:func:`binned_tangential`).
     """
     t = samples.t[idx]
-    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings)
+    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True)
     binned = samples.span is not None and strong_dry(state.law, state.w02)
     if binned:
         span = samples.span[idx]
         lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings)
         hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
     res = []
-    for v, (phi, om, acc, jerk) in enumerate(outs):
-        f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+    for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
+        if v > 0 or not full:
+            f_t, f_n = specific_force_given_trig(om, acc, sp, cp, state.radius, state.g)
+            if binned:
+                f_t, _ = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
+                                           state.g, trig=(sp, cp))
+            res.append(sensor.apply(f_t, f_n, t))
+            continue
+        f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,
+                                                       trig=(sp, cp))
         if binned:
             f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
-                                          state.g)
+                                          state.g, trig=(sp, cp))
         y_t, y_n = sensor.apply(f_t, f_n, t)
         # the measurement equations are linear in r: d f/d r = (f - g (sin phi, cos phi))/r
-        dr_t = (f_t - state.g * np.sin(phi)) / state.radius
-        dr_n = (f_n - state.g * np.cos(phi)) / state.radius
+        dr_t = (f_t - state.g * sp) / state.radius
+        dr_n = (f_n - state.g * cp) / state.radius
         res.append((y_t, y_n, f_t, f_n, df_t, df_n, dr_t, dr_n))
     return res, swings
 
@@ -415,7 +430,8 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
-        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings)
+        preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings,
+                            full=want_jac)
         y_t, y_n = preds[0][:2]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
@@ -436,9 +452,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
         U[sel] = wJl @ Jl2
         C[sel] = wJl @ Jg2
         gl[sel] = (wJl @ r2)[..., 0]
-        wJg = (Jg * w[..., None]).reshape(-1, N_GLOBAL).T                     # (G, k*m*2)
-        V += wJg @ Jg.reshape(-1, N_GLOBAL)
-        gg += wJg @ r.reshape(-1)
+        # the globals' sums window by window, then over the windows: one product over all
+        # k*m*2 rows is large enough for OpenBLAS to spread over threads, whose spinning
+        # after it slowed everything else on a busy 2-core machine by as much again
+        wJg = (Jg * w[..., None]).reshape(k_, -1, N_GLOBAL).transpose(0, 2, 1)  # (k, G, m*2)
+        V += (wJg @ Jg2).sum(axis=0)
+        gg += (wJg @ r2)[..., 0].sum(axis=0)
     return cost, U, C, gl, V, gg, rms, wcost
 
 
@@ -657,6 +676,7 @@ def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = 
     wt_c = 1.0 / state.sigma ** 2
     eps_a, eps_w = 1e-6, 1e-7 * state.w02
     shifted = [replace(state, law=law) for law in laws]
+    group, shifted_swings = None, []
     for lo, hi, sel, variants, swings in _blocks(state, True, eps_a, eps_w):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
@@ -667,8 +687,14 @@ def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = 
         w = (mask * samples.count[idx])[..., None] * wt_c
         Jl, Jg = _jacobians(state, samples.t[idx], preds, eps_a, eps_w)
         JL = np.zeros(idx.shape + (2, len(shifted)))
-        for j, (st, h) in enumerate(zip(shifted, steps)):
-            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor)[0][0]
+        if group != lo:
+            # the half swings of the group under each shifted law, once for all its blocks
+            # (as _blocks integrates the group's own)
+            group = lo
+            shifted_swings = [integrate_variants(st, variants[:1], hold) for st in shifted]
+        for j, (st, h, sw) in enumerate(zip(shifted, steps, shifted_swings)):
+            y = _predict(st, samples, idx, rows, t0, variants[:1], hold, st.sensor, sw,
+                         full=False)[0][0]
             JL[..., 0, j], JL[..., 1, j] = (y[0] - y_t) / h, (y[1] - y_n) / h
         bad = ~np.isfinite(r).all(axis=-1)
         w = np.where(bad[..., None], 0.0, w)

@@ -27,22 +27,47 @@ from pendulum_id.core.physics import STANDARD_GRAVITY, specific_force
 
 @dataclass(frozen=True)
 class DampingLaw:
-    """Damping coefficients: viscous b (1/s), quadratic c (1/rad), dry mu (rad/s^2)."""
+    """Damping coefficients: viscous b (1/s), quadratic c (1/rad), dry mu (rad/s^2).
+
+    For :func:`integrate_half_swings` the coefficients may be arrays, one entry per half
+    swing (:func:`stack_laws`); everything else takes numbers.
+    """
 
     viscous: float = 0.0
     quadratic: float = 0.0
     dry: float = 0.0
 
-    def acceleration(self, phi, omega, w02, s):
-        """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction)."""
-        a = -w02 * np.sin(phi)
-        if self.viscous:
+    def acceleration(self, phi, omega, w02, s, sin_phi=None):
+        """phi'' for state (phi, omega) moving with sign ``s`` of omega (dry friction);
+        ``sin_phi``: sin(phi) where the caller has it already."""
+        a = -w02 * (np.sin(phi) if sin_phi is None else sin_phi)
+        if np.any(self.viscous):
             a = a - (2.0 * self.viscous) * omega
-        if self.quadratic:
+        if np.any(self.quadratic):
             a = a - self.quadratic * omega * np.abs(omega)
-        if self.dry:
+        if np.any(self.dry):
             a = a - self.dry * s
         return a
+
+
+def stack_laws(laws: list[DampingLaw], k: int) -> DampingLaw:
+    """Several laws as one for :func:`integrate_half_swings`: coefficient arrays of
+    ``len(laws) * k`` entries, half swings i*k .. (i+1)*k - 1 under ``laws[i]`` (one law is
+    returned as it is).
+
+    A half swing integrates to the same numbers as under its own law alone: a term that some
+    other half swing's law has enters with the coefficient 0, which adds exactly 0.
+    """
+    if len(laws) == 1:
+        return laws[0]
+    return DampingLaw(*(np.repeat(np.array([getattr(law, f) for law in laws], float), k)
+                        for f in ("viscous", "quadratic", "dry")))
+
+
+def _law_rows(law: DampingLaw, idx: np.ndarray) -> DampingLaw:
+    """The law of the half swings ``idx`` (a law of numbers as it is)."""
+    return DampingLaw(*(v[idx] if np.ndim(v) else v
+                        for v in (law.viscous, law.quadratic, law.dry)))
 
 
 def strong_dry(law: DampingLaw, w02: float) -> bool:
@@ -51,12 +76,37 @@ def strong_dry(law: DampingLaw, w02: float) -> bool:
     return 2.0 * law.dry / w02 > math.radians(0.05)
 
 
+#: The arithmetic-geometric mean of :func:`ellipk` stops once its two means agree to this
+#: (relative): the next mean is then within (a - b)^2 / (8 a) of the limit, below round-off.
+AGM_TOL = 1e-9
+#: At most this many of its iterations (it converges quadratically: 3 for m = 0.3, 5 for
+#: m = 0.995, the largest amplitude the fit integrates, 7 for the largest m below 1).
+AGM_MAX_ITER = 40
+
+
+def ellipk(m) -> np.ndarray:
+    """The complete elliptic integral of the first kind, K(m) = pi / (2 AGM(1, sqrt(1 - m))).
+
+    ``m`` = k^2 <= 1 (K(1) = inf, NaN above 1), as ``scipy.special.ellipk``, within a few
+    units of round-off of it: numpy alone, where scipy.special costs 0.3 s and more to import.
+    """
+    m = np.asarray(m, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.ones_like(m)
+        b = np.sqrt(1.0 - m)
+        for _ in range(AGM_MAX_ITER):
+            # each entry stops on its own (the same m, the same K, whatever the array holds
+            # besides); NaN never compares greater, so a NaN m stops at once
+            going = np.abs(a - b) > AGM_TOL * a
+            if not going.any():
+                break
+            a, b = np.where(going, 0.5 * (a + b), a), np.where(going, np.sqrt(a * b), b)
+        # 2 AGM = a + b at convergence; AGM(1, 0) = 0: K(1) = inf
+        return np.where(m == 1.0, np.inf, np.pi / (a + b))
+
+
 def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
     """Undamped period of the pendulum at amplitude ``amplitude`` (rad): 4 K(sin^2(A/2))/omega0."""
-    # scipy.special (0.3 s and more to import, with scipy's array-API layer) at the first call:
-    # the paper's method, simulate and --help never call it
-    from scipy.special import ellipk
-
     m = np.sin(np.asarray(amplitude, dtype=float) / 2.0) ** 2
     return 4.0 * ellipk(m) / omega0
 
@@ -74,6 +124,9 @@ class HalfSwings:
     tau_turn: np.ndarray     # (K,) |tau| of the next turning point (inf if not reached)
     phi_turn: np.ndarray     # (K,) angle at that turning point
     held: np.ndarray         # (K,) held there (dry friction or before release)
+    #: (K, n+1) phi'' at the grid points as the integration had it (with the sign of phi' it
+    #: had there): without dry friction the law's phi'' there whatever the sign
+    acc: np.ndarray | None = None
 
 
 def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
@@ -91,34 +144,55 @@ def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
 
 
 def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
-    """:func:`_rk4_step` for fixed ``w02`` and ``dt`` arrays, their factors computed once
-    (the integration's cost is the numpy calls per step, not the elements): the same
-    operations in the same order, so the same numbers."""
+    """:func:`_rk4_step` for fixed ``w02`` and ``dt`` arrays, in as few numpy calls as it takes
+    (the integration's cost is the calls per step, not the elements): the same operations in
+    the same order, so the same numbers.
+
+    The returned ``step(cur, nxt, s)`` takes the state in ``cur`` (3, K) = (phi, phi', -),
+    puts phi'' there, and the state one step on in ``nxt[:2]``. Each stage is held as
+    (phi, phi', phi'') in one (3, K) array, so its rows 0-1 are the stage's state and rows
+    1-2 its derivative (phi', phi''): the stages and the final sum run on both at once.
+    """
     nw, hdt, d6 = -w02, 0.5 * dt, dt / 6.0
     b2, c, mu = 2.0 * law.viscous, law.quadratic, law.dry
+    use_b2, use_c, use_mu = bool(np.any(b2)), bool(np.any(c)), bool(np.any(mu))
+    K = len(w02)
+    z2, z3, z4 = np.empty((3, K)), np.empty((3, K)), np.empty((3, K))
+    t1, t2 = np.empty((2, K)), np.empty((2, K))
 
-    def acc(p, w, s):
-        a = nw * np.sin(p)
-        if b2:
-            a = a - b2 * w
-        if c:
-            a = a - c * w * np.abs(w)
-        if mu:
-            a = a - mu * s
-        return a
+    def acc(z, s):
+        # z[2] = phi'' at (z[0], z[1]): -omega0^2 sin(phi) - 2 b phi' - c phi' |phi'| - mu s
+        a, p, w = z[2], z[0], z[1]
+        np.multiply(nw, np.sin(p), out=a)
+        if use_b2:
+            np.subtract(a, b2 * w, out=a)
+        if use_c:
+            np.subtract(a, c * w * np.abs(w), out=a)
+        if use_mu:
+            np.subtract(a, mu * s, out=a)
 
-    def step(p, w, s):
-        k1w = acc(p, w, s)
-        p2, w2 = p + hdt * w, w + hdt * k1w
-        k2w = acc(p2, w2, s)
-        p3, w3 = p + hdt * w2, w + hdt * k2w
-        k3w = acc(p3, w3, s)
-        p4, w4 = p + dt * w3, w + dt * k3w
-        k4w = acc(p4, w4, s)
-        return (p + d6 * (w + 2 * w2 + 2 * w3 + w4),
-                w + d6 * (k1w + 2 * k2w + 2 * k3w + k4w))
+    def stage(z, y, f, k, s):
+        # z[:2] = y + f k, then its phi''
+        np.multiply(f, k, out=t1)
+        np.add(y, t1, out=z[:2])
+        acc(z, s)
 
-    return step
+    def step(cur, nxt, s):
+        y = cur[:2]
+        acc(cur, s)
+        stage(z2, y, hdt, cur[1:], s)
+        stage(z3, y, hdt, z2[1:], s)
+        stage(z4, y, dt, z3[1:], s)
+        # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), k_i = (phi', phi'') of stage i
+        np.multiply(2, z2[1:], out=t1)
+        np.add(cur[1:], t1, out=t1)
+        np.multiply(2, z3[1:], out=t2)
+        np.add(t1, t2, out=t1)
+        np.add(t1, z4[1:], out=t1)
+        np.multiply(d6, t1, out=t1)
+        np.add(y, t1, out=nxt[:2])
+
+    return step, acc
 
 
 def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
@@ -134,6 +208,9 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     w02 : float or ndarray (K,)
         omega0^2 (per half swing). Integrating many variants in one call costs little more
         than one: the work is per step, not per element.
+    law : DampingLaw
+        The damping law; its coefficients may be arrays (K,), a law per half swing
+        (:func:`stack_laws`).
     hold : ndarray of bool (K,), optional
         Hold each half swing at its next turning point whatever the friction (the arm held
         before release).
@@ -148,23 +225,31 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     s0 = s.copy()
     phi = np.empty((K, n + 1))
     om = np.empty((K, n + 1))
-    p, w = A.copy(), np.zeros(K)
-    phi[:, 0], om[:, 0] = p, w
+    acc = np.empty((K, n + 1))
+    cur, nxt = np.empty((3, K)), np.empty((3, K))     # (phi, phi', phi'') now and a step on
+    cur[0], cur[1] = A, 0.0
+    phi[:, 0], om[:, 0] = cur[0], cur[1]
     dt = direction * h
     tau_turn = np.full(K, np.inf)
     phi_turn = np.full(K, np.nan)
     held = np.zeros(K, bool)
+    dry = np.broadcast_to(np.asarray(law.dry, dtype=float), (K,))
     # stuck at the start already: dry friction holds the arm at A
-    stuck0 = (w02 * np.abs(np.sin(A)) <= law.dry) & (direction > 0)
+    stuck0 = (w02 * np.abs(np.sin(A)) <= dry) & (direction > 0)
     active = ~stuck0
     held |= stuck0
     tau_turn[stuck0] = 0.0
     phi_turn[stuck0] = A[stuck0]
-    step = _stepper(law, w02, dt)
+    # active and not at its next turning point yet (no finite tau_turn)
+    pending = active.copy()
+    any_held = bool(held.any())
+    step, node_acc = _stepper(law, w02, dt)
     for j in range(1, n + 1):
-        pn, wn = step(p, w, s)
+        step(cur, nxt, s)
+        acc[:, j - 1] = cur[2]
+        p, w, pn, wn = cur[0], cur[1], nxt[0], nxt[1]
         # phi' changing sign is the next turning point
-        crossed = active & (s * wn < 0) & ~np.isfinite(tau_turn)
+        crossed = pending & (s * wn < 0)
         if crossed.any():
             # phi' is nearly linear through its zero (its own derivative phi'' changes by
             # -omega0^2 cos(phi) phi' = 0 there): the turn's time by linear interpolation,
@@ -177,34 +262,44 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
                   + (-2 * f3 + 3 * f2) * pn[crossed] + (f3 - f2) * dtc * wn[crossed])
             tau_turn[crossed] = (j - 1 + frac) * h
             phi_turn[crossed] = pt
-            stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= law.dry)
+            stick = hold[crossed] | (w02[crossed] * np.abs(np.sin(pt)) <= dry[crossed])
             idx = np.flatnonzero(crossed)
             sidx = idx[stick]
             held[sidx] = True
             active[sidx] = False
+            any_held = any_held or bool(len(sidx))
+            # (a turn at a time that is no number, a state gone to inf, stays pending)
+            pending[idx] = active[idx] & ~np.isfinite(tau_turn[idx])
             pn[sidx], wn[sidx] = pt[stick], 0.0
             go = idx[~stick]
             s[go] *= -1.0
-            if law.dry:
+            slip = dry[go] != 0
+            if slip.any():
                 # dry friction steps phi'' at the turn: the rest of the step from the turning
                 # point (pt, 0) with the new sign, not on with the old one
-                rest = (1.0 - frac[~stick]) * dt[go]
-                pn[go], wn[go] = _rk4_step(pt[~stick], np.zeros(len(go)), rest, w02[go],
-                                           s[go], law)
-        pn[~active] = phi_turn[~active]        # held where it turned
-        wn[~active] = 0.0
-        p, w = pn, wn
-        phi[:, j], om[:, j] = p, w
-    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held)
+                gs = go[slip]
+                rest = (1.0 - frac[~stick][slip]) * dt[gs]
+                pn[gs], wn[gs] = _rk4_step(pt[~stick][slip], np.zeros(len(gs)), rest, w02[gs],
+                                           s[gs], _law_rows(law, gs))
+        if any_held:
+            np.copyto(pn, phi_turn, where=~active)     # held where it turned
+            np.copyto(wn, 0.0, where=~active)
+        phi[:, j], om[:, j] = pn, wn
+        cur, nxt = nxt, cur
+    node_acc(cur, s)
+    acc[:, n] = cur[2]
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc)
 
 
 def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
-             rows: np.ndarray | None = None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+             rows: np.ndarray | None = None, trig: bool = False) -> tuple[np.ndarray, ...]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
 
-    ``tau`` is (K, m), one row per half swing, when ``rows`` is None; else any shape, with
-    ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used.
+    ``law`` is the one the half swings were integrated under (a law of numbers). ``tau`` is
+    (K, m), one row per half swing, when ``rows`` is None; else any shape, with
+    ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used. With
+    ``trig``, sin(phi) and cos(phi) follow (for :func:`specific_force_and_rate`: each costs
+    more than the rest of the arithmetic here together).
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
@@ -213,15 +308,28 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     s = u - j
     if rows is None:
         rows = np.arange(hs.phi.shape[0])[:, None]
-    p0, p1 = hs.phi[rows, j], hs.phi[rows, j + 1]
-    w0, w1 = hs.omega[rows, j], hs.omega[rows, j + 1]
-    dt = hs.direction[rows] * h
-    w02 = hs.w02[rows]
-    beyond = np.abs(tau) >= hs.tau_turn[rows]
-    s0 = hs.s0[rows]
+    # the grids' entries (rows, j) and (rows, j + 1) by one flat index into each (take on a
+    # flat index is several times quicker than indexing by the two arrays)
+    at_j = rows * (n + 1) + j
+
+    def grid(a):
+        flat = a.reshape(-1)
+        return flat.take(at_j), flat.take(at_j + 1)
+
+    p0, p1 = grid(hs.phi)
+    w0, w1 = grid(hs.omega)
+    dt = hs.direction.take(rows) * h
+    w02 = hs.w02.take(rows)
+    beyond = np.abs(tau) >= hs.tau_turn.take(rows)
+    s0 = hs.s0.take(rows)
     sign = np.where(beyond, -s0, s0)
-    a0 = law.acceleration(p0, w0, w02, sign)
-    a1 = law.acceleration(p1, w1, w02, sign)
+    if hs.acc is not None and not law.dry:
+        # the integration's own phi'' at the grid points: the same numbers (without dry
+        # friction the sign does not enter)
+        a0, a1 = grid(hs.acc)
+    else:
+        a0 = law.acceleration(p0, w0, w02, sign)
+        a1 = law.acceleration(p1, w1, w02, sign)
     if law.dry:
         # the step holding the next turning point: phi'' steps there, so interpolate between
         # the grid point and the turn itself (phi_turn, phi' = 0) on either side of it
@@ -244,26 +352,44 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
     om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
-    acc = law.acceleration(phi, om, w02, sign)
-    jerk = (-w02 * np.cos(phi) * om - 2.0 * law.viscous * acc
+    sp, cp = np.sin(phi), np.cos(phi)
+    acc = law.acceleration(phi, om, w02, sign, sin_phi=sp)
+    jerk = (-w02 * cp * om - 2.0 * law.viscous * acc
             - 2.0 * law.quadratic * np.abs(om) * acc)
-    held = beyond & hs.held[rows]
+    held = beyond & hs.held.take(rows)
     if held.any():
-        phi = np.where(held, hs.phi_turn[rows], phi)
+        phi = np.where(held, hs.phi_turn.take(rows), phi)
         om = np.where(held, 0.0, om)
         acc = np.where(held, 0.0, acc)
         jerk = np.where(held, 0.0, jerk)
+        if trig:
+            sp[held], cp[held] = np.sin(phi[held]), np.cos(phi[held])
+    if trig:
+        return phi, om, acc, jerk, sp, cp
     return phi, om, acc, jerk
 
 
-def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY):
+def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY,
+                            trig: tuple[np.ndarray, np.ndarray] | None = None):
     """a_t, a_n (the measurement equations, :func:`physics.specific_force`) and their time
-    derivatives, from phi and its derivatives."""
-    f_t, f_n = specific_force(phi, om, acc, radius, g)
-    sp, cp = np.sin(phi), np.cos(phi)
+    derivatives, from phi and its derivatives; ``trig``: (sin phi, cos phi) where the caller
+    has them (:func:`evaluate`), else computed here."""
+    if trig is None:
+        f_t, f_n = specific_force(phi, om, acc, radius, g)
+        sp, cp = np.sin(phi), np.cos(phi)
+    else:
+        sp, cp = trig
+        f_t, f_n = specific_force_given_trig(om, acc, sp, cp, radius, g)
     df_t = radius * jerk + g * cp * om
     df_n = 2.0 * radius * om * acc - g * sp * om
     return f_t, f_n, df_t, df_n
+
+
+def specific_force_given_trig(om, acc, sin_phi, cos_phi, radius: float,
+                              g: float = STANDARD_GRAVITY):
+    """:func:`physics.specific_force`, a_t = r phi'' + g sin(phi), a_n = r phi'^2 + g cos(phi)
+    (docs/design.md §2), from sin(phi) and cos(phi) the caller has: the same operations."""
+    return radius * acc + g * sin_phi, radius * om**2 + g * cos_phi
 
 
 def grid_step(omega0: float) -> float:
