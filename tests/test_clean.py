@@ -92,3 +92,20 @@ def test_time_must_increase_even_across_blocks():
 def test_clean_config_validation():
     with pytest.raises(ParameterError, match="sample_rate must be a positive number, got -5"):
         CleanConfig(-5)
+
+
+def test_a_spike_on_a_fast_signal_is_still_a_spike():
+    """a_n of a swing at 80 deg on a 73 Hz logger moves by 2 m/s^2 from sample to sample: a
+    spike of 7 m/s^2 there is one (the neighbours' own difference no longer hides it); a
+    step (a release) and the fast signal itself are not."""
+    from pendulum_id.methods.paper.clean import isolated_spikes
+    x = np.linspace(0.0, 20.0, 11)             # 2 m/s^2 a sample
+    spiked = x.copy()
+    spiked[5] += 7.0
+    assert np.flatnonzero(isolated_spikes(spiked, 2.0)).tolist() == [5]
+    assert not isolated_spikes(x, 2.0).any()
+    step = np.r_[np.zeros(5), np.full(6, 6.0)]
+    assert not isolated_spikes(step, 2.0).any()
+    small = x.copy()
+    small[5] += 3.0                            # within threshold + the neighbours' spread
+    assert not isolated_spikes(small, 2.0).any()

@@ -182,3 +182,19 @@ def test_the_swing_goes_on_through_a_gap_longer_than_a_period():
     assert all(np.min(np.abs(np.array(found) - x)) < 0.05 for x in tt[outside])
     assert score(res, truth)["amplitudes"]["rms_deg"] < 0.05
     assert not any(10.0 - 0.3 < x < 11.6 + 0.3 for x in found)     # none made up in the gap
+
+
+def test_spikes_on_a_fast_swing_at_a_low_rate():
+    """An 84 deg release on a 73 Hz logger with a spike on one sample in a thousand
+    (bench_sweep #132): a_n moves by 2 m/s^2 a sample there, spikes on it passed the cleaning
+    and pulled every amplitude 0.6 deg out; now they are taken out, and the amplitudes are
+    within 0.1 deg RMS."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=-83.6, length_eq=0.3414, radius=0.2271, viscous=0.0068,
+                           hold=1.0, duration=30.0, rate=73.33, noise=0.0065, spikes=0.0009,
+                           spike_size=15.0, seed=132)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    assert res.cleaning.spikes >= 0.8 * truth.spiked.sum()
+    amp = score(res, truth)["amplitudes"]
+    assert amp["found_fraction"] == 1.0 and amp["rms_deg"] < 0.1

@@ -49,8 +49,11 @@ from pendulum_id.methods.eomfit.motion import (
 GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n", "r")
 N_GLOBAL = len(GLOBALS)
 #: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
-#: wide enough for any real mount, but they keep degenerate directions finite.
-PRIOR_SD = {"m_tt": 0.02, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.02,
+#: wide enough for any real mount, but they keep degenerate directions finite. The gains'
+#: 0.05 is an uncalibrated MEMS sensor's (+-5 %): at 0.02, where vibration made the data
+#: weak, a gain 4 % off was held near 1 and the amplitudes' scale took the rest (0.34 deg at
+#: 43 deg, bench_sweep #37; 0.28 at 0.05).
+PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
             "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
 #: Accumulations a fit may spend per iteration, on average (:func:`fit`).
 EVALS_PER_ITER = 3

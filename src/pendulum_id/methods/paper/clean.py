@@ -57,17 +57,22 @@ def isolated_spikes(x: np.ndarray, threshold: float) -> np.ndarray:
     ``threshold``.
 
     Sample i is a spike when it differs from both neighbours by more than ``threshold`` in
-    the same direction while the neighbours differ from each other by less than half of it.
-    The first and last samples are never marked (they lack a neighbour).
+    the same direction, and from the line between them by more than ``threshold`` and the
+    neighbours' own difference: where the signal itself moves fast (a_n of a swing at 80 deg
+    on a 70 Hz logger changes by 2 m/s^2 from sample to sample), a spike on it is still one;
+    a step (a release) is not, one neighbour stays with it. The first and last samples are
+    never marked (they lack a neighbour).
     """
     mask = np.zeros(x.shape, dtype=bool)
     if x.shape[-1] < 3:
         return mask
     d_left = x[..., 1:-1] - x[..., :-2]
     d_right = x[..., 1:-1] - x[..., 2:]
+    spread = np.abs(x[..., 2:] - x[..., :-2])
+    off_line = np.abs(0.5 * (d_left + d_right))     # from the line between the neighbours
     mask[..., 1:-1] = ((np.abs(d_left) > threshold) & (np.abs(d_right) > threshold)
                        & (np.sign(d_left) == np.sign(d_right))
-                       & (np.abs(x[..., 2:] - x[..., :-2]) < threshold / 2))
+                       & (off_line > threshold + spread))
     return mask
 
 
