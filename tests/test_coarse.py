@@ -177,7 +177,8 @@ def test_the_radius_seed_from_the_shape_where_the_line_slides():
     r_line = 0.5 * ext.slope * cfg.g / w0 ** 2
     assert abs(r_line / cfg.radius - 1) > 0.3 and ext.slope_se < 0.05 * ext.slope
     r_shape = radius_from_shape(rec.t, rec.a_t, rec.a_n, tps, w0, cfg.g)
-    assert radius_seed(ext, r_shape, w0, cfg.g) == pytest.approx(cfg.radius, rel=0.02)
+    r0, precise = radius_seed(ext, r_shape, w0, cfg.g)
+    assert r0 == pytest.approx(cfg.radius, rel=0.02) and not precise
     res = analyze(rec)
     assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
     tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]

@@ -147,6 +147,12 @@ RADIUS_SEED_OFF = 0.1
 SLOPE_SE_SEED = 0.1
 #: ... and where it agrees with the shape of the swings to this (relative).
 SEED_AGREE = 0.15
+#: The line through a_n's extremes takes the swings whose a_n rises by this share of the
+#: largest rise and more (:func:`a_n_extremes`).
+DEPTH_SHARE = 0.2
+#: A coarse turning point whose a_n swings by this many times the coarse hysteresis is one
+#: the chain may take (:func:`reliable_turns`).
+RELIABLE_SWING = 8.0
 #: Prior width of the radius where none is given, relative to the first estimate: the data
 #: alone decide.
 RADIUS_PRIOR_FREE = 0.3
@@ -236,7 +242,13 @@ def a_n_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
             continue
         rows.append((0.5 * (ct[j] + ct[j + 1]), 0.5 * (turn[j] + turn[j + 1]), bottom))
     pairs = np.array(rows).reshape(-1, 3)
-    if len(rows) < 4:
+    if len(rows):
+        # the swings of a fifth of the largest's rise and more: the extremes of faded ones
+        # carry noise that x and y share, and noise in x flattens the line (1.19 for 1.83
+        # with the tail of a swing stopped by dry friction in)
+        rise = pairs[:, 2] - pairs[:, 1]
+        pairs = pairs[rise >= DEPTH_SHARE * rise.max()]
+    if len(pairs) < 4:
         return Extremes(turn, pairs, None)
     tt, x, y = pairs[:, 0], g - pairs[:, 1], pairs[:, 2] - g
     depth = x + y                              # (1 + s) G (1 - cos A): the swing's size
@@ -337,19 +349,34 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, tps, omeg
 
 
 def radius_seed(ext: Extremes, r_shape: float | None, omega0: float,
-                g: float = physics.STANDARD_GRAVITY) -> float | None:
-    """The radius the fit starts from: the line through a_n's extremes (:func:`a_n_extremes`,
-    within 1 % where it holds) where the shape of the swings (:func:`radius_from_shape`,
-    within several percent, but no bias or drift of a_n enters it) agrees with it to
-    SEED_AGREE, or it alone tells r; else the shape's. The line's own standard error misses
-    a drift of a_n's bias that the decay of the swing hides (the line then slides by tens of
-    percent)."""
+                g: float = physics.STANDARD_GRAVITY) -> tuple[float | None, bool]:
+    """The radius the fit starts from, and whether it is a precise one: the line through
+    a_n's extremes (:func:`a_n_extremes`, within 1 % where it holds: precise) where the shape
+    of the swings (:func:`radius_from_shape`, within several percent, but no bias or drift
+    of a_n enters it) agrees with it to SEED_AGREE, or it alone tells r; else the shape's.
+    The line's own standard error misses a drift of a_n's bias that the decay of the swing
+    hides (the line then slides by tens of percent)."""
     r_line = None if ext.slope is None else 0.5 * ext.slope * g / omega0 ** 2
     if r_line is not None and not (r_line > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
         r_line = None
     if r_shape is None or (r_line is not None and abs(r_line / r_shape - 1.0) <= SEED_AGREE):
-        return r_line
-    return r_shape
+        return r_line, r_line is not None
+    return r_shape, False
+
+
+def reliable_turns(tps, hysteresis: float, ratio: float,
+                   g: float = physics.STANDARD_GRAVITY, keep: int = 3) -> list:
+    """The coarse turning points the chain may follow: the first ``keep``, and those whose
+    a_n swings by RELIABLE_SWING times the coarse pass's ``hysteresis`` or more (a_n rises by
+    g (1 - cos A)(1 + 2 r/L_eq) from a turning point to the bottom, ``ratio`` = r/L_eq).
+    Below that the coarse pass finds minima of a_n that noise moves by a good part of a
+    half period, and the chain is better predicted by the motion than taken from them."""
+    out = []
+    for i, tp in enumerate(tps):
+        swing = g * (1.0 - math.cos(tp.angle)) * (1.0 + 2.0 * ratio)
+        if i < keep or swing >= RELIABLE_SWING * hysteresis:
+            out.append(tp)
+    return out
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -470,11 +497,16 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                          coarse.config.sample_rate, 2.0 * omega0)
     shifted = [TurningPoint(tp.t - lag, tp.angle) for tp in coarse.turning_points]
     extremes = a_n_extremes(t, a_n, shifted, omega0, g)
-    r0 = radius_seed(extremes, radius_from_shape(t, a_t, a_n, shifted, omega0, g), omega0, g)
+    r0, precise = radius_seed(extremes, radius_from_shape(t, a_t, a_n, shifted, omega0, g),
+                              omega0, g)
     if r0 is None and radius is None:
         raise NoSwingError("the swing is too small to tell the sensor's distance from the "
                            "pivot: give --radius M")
-    r_seed = r0 if r0 is not None else radius
+    # the fit starts from the seed where it is a precise one (or no radius is given), else
+    # from the radius given where the seed agrees with it (RADIUS_SEED_OFF)
+    r_seed = r0 if r0 is not None and (precise or radius is None
+                                       or abs(r0 - radius) > RADIUS_SEED_OFF * radius) \
+        else radius
     coarse_tps = reread_amplitudes(shifted, extremes, 2.0 * r_seed * omega0 ** 2 / g)
     # coarse turning points from the first one after the release (the first comes half a
     # period after it: anything much earlier is the release itself seen through the filter)
@@ -490,7 +522,8 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         if release_t is not None else None
     samples = bin_samples(t, a_t, a_n, width, raw)
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
-    t0, amp = build_chain(tps, omega0, delta, float(t[-1]), gaps=gaps)
+    t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
+                                         / g, g), omega0, delta, float(t[-1]), gaps=gaps)
     t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
                           else float(t[0]))
     start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
