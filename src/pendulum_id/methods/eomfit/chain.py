@@ -145,8 +145,10 @@ RADIUS_SEED_OFF = 0.1
 #: The slope of :func:`a_n_extremes` seeds the radius where its standard error is at most
 #: this (relative) ...
 SLOPE_SE_SEED = 0.1
-#: ... and where it agrees with the shape of the swings to this (relative).
-SEED_AGREE = 0.15
+#: ... and where it agrees with the shape of the swings to this (relative). Over the 200
+#: scenarios of bench_sweep.py (130 s) the line alone was off by 1.8 % (median), 39 % (95th
+#: percentile); the shape by 0.9 % and 4.4 %.
+SEED_AGREE = 0.03
 #: The line through a_n's extremes takes the swings whose a_n rises by this share of the
 #: largest rise and more (:func:`a_n_extremes`).
 DEPTH_SHARE = 0.2
