@@ -147,11 +147,16 @@ RADIUS_SEED_OFF = 0.1
 SLOPE_SE_SEED = 0.1
 #: ... and where it agrees with the shape of the swings to this (relative). Over the 200
 #: scenarios of bench_sweep.py (130 s) the line alone was off by 1.8 % (median), 39 % (95th
-#: percentile); the shape by 0.9 % and 4.4 %.
-SEED_AGREE = 0.03
+#: percentile); the shape by 0.9 % and 4.4 %. But the fit does not always end better from
+#: the better seed: at 3 % the sweep lost one scenario (#75, 50 Hz, the radius found 26 %
+#: off from a seed 3 % off) where 15 % lost another (#110: the line 11 % off).
+SEED_AGREE = 0.15
 #: The line through a_n's extremes takes the swings whose a_n rises by this share of the
 #: largest rise and more (:func:`a_n_extremes`).
 DEPTH_SHARE = 0.2
+#: A law round whose fit moves the amplitudes by more than this (relative, the median) is
+#: not taken (:func:`law_round_holds`).
+LAW_MOVE = 0.05
 #: A coarse turning point whose a_n swings by this many times the coarse hysteresis is one
 #: the chain may take (:func:`reliable_turns`).
 RELIABLE_SWING = 8.0
@@ -379,6 +384,24 @@ def reliable_turns(tps, hysteresis: float, ratio: float,
         if i < keep or swing >= RELIABLE_SWING * hysteresis:
             out.append(tp)
     return out
+
+
+def law_round_holds(before: np.ndarray, after: np.ndarray, sig: np.ndarray) -> bool:
+    """Whether a law round's fit kept the amplitudes a swing can have: each window's within
+    LAW_MOVE (relative) of where the rounds started, at the median over the significant
+    ones, and none over the top. A law moves the amplitudes by a percent or so (it shapes
+    the decay within each window, each window's amplitude is its own); one from windows gone
+    astray throws them by tens of percent, or over 180 deg. The chains are compared over
+    the windows both have (a law may end the swing at another window: dry friction)."""
+    if not np.all(np.isfinite(after)) or np.any(np.abs(after) > math.pi):
+        return False
+    n = min(len(before), len(after), len(sig))
+    before, after = before[:n], after[:n]
+    use = sig[:n] & (np.abs(before) > 0)
+    if not use.any():
+        return True
+    move = np.abs(np.abs(after[use]) / np.abs(before[use]) - 1.0)
+    return bool(np.median(move) <= LAW_MOVE)
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -617,8 +640,13 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                     state, rep = mend_chain(state, rep, samples, release_t, window,
                                             progress=span(stage, 0.5, 1.0))
             except np.linalg.LinAlgError:
+                thrown = True
+            else:
+                thrown = not law_round_holds(windows0.amp, state.windows.amp, sig)
+            if thrown:
                 # a law from windows gone astray (air drag of 2/rad) throws the swings over
-                # the top: no fit under it; the one before stands
+                # the top: no fit under it (a LinAlgError), or amplitudes no swing has; the
+                # one before stands
                 state, rep, damping = before
                 notes.append(f"the damping law identified from the amplitudes ({new.name}) "
                              "threw the fit off the data and was not used: the amplitudes "
