@@ -200,13 +200,12 @@ def test_spikes_on_a_fast_swing_at_a_low_rate():
     assert amp["found_fraction"] == 1.0 and amp["rms_deg"] < 0.1
 
 
-def test_a_law_round_that_moves_the_amplitudes_by_tens_of_percent_is_not_taken():
-    """The guard's rule on its own: a round that moves the significant amplitudes by 1 % at
-    the median holds; by 20 %, or any over 180 deg, or not finite, it does not."""
+def test_a_law_round_that_throws_the_amplitudes_over_the_top_is_not_taken():
+    """The guard's rule on its own: amplitudes of a swing hold (a round may move them by
+    tens of percent: the right law after the coarse exponential decay at 85 deg); one over
+    180 deg, or not finite, does not."""
     from pendulum_id.methods.eomfit.chain import law_round_holds
-    before = np.radians([40.0, -39.0, 38.0, -37.0, 0.01])
-    sig = np.array([True, True, True, True, False])
-    assert law_round_holds(before, before * 1.01, sig)
-    assert law_round_holds(before, np.r_[before[:4] * 1.01, 3.5], sig) is False
-    assert not law_round_holds(before, before * 1.2, sig)
-    assert not law_round_holds(before, np.r_[before[:4], np.nan], sig)
+    amp = np.radians([40.0, -39.0, 38.0, -37.0, 0.01])
+    assert law_round_holds(amp) and law_round_holds(amp * 1.3)
+    assert not law_round_holds(np.r_[amp[:4], math.radians(621.0)])
+    assert not law_round_holds(np.r_[amp[:4], np.nan])

@@ -154,9 +154,6 @@ SEED_AGREE = 0.15
 #: The line through a_n's extremes takes the swings whose a_n rises by this share of the
 #: largest rise and more (:func:`a_n_extremes`).
 DEPTH_SHARE = 0.2
-#: A law round whose fit moves the amplitudes by more than this (relative, the median) is
-#: not taken (:func:`law_round_holds`).
-LAW_MOVE = 0.05
 #: A coarse turning point whose a_n swings by this many times the coarse hysteresis is one
 #: the chain may take (:func:`reliable_turns`).
 RELIABLE_SWING = 8.0
@@ -386,22 +383,13 @@ def reliable_turns(tps, hysteresis: float, ratio: float,
     return out
 
 
-def law_round_holds(before: np.ndarray, after: np.ndarray, sig: np.ndarray) -> bool:
-    """Whether a law round's fit kept the amplitudes a swing can have: each window's within
-    LAW_MOVE (relative) of where the rounds started, at the median over the significant
-    ones, and none over the top. A law moves the amplitudes by a percent or so (it shapes
-    the decay within each window, each window's amplitude is its own); one from windows gone
-    astray throws them by tens of percent, or over 180 deg. The chains are compared over
-    the windows both have (a law may end the swing at another window: dry friction)."""
-    if not np.all(np.isfinite(after)) or np.any(np.abs(after) > math.pi):
-        return False
-    n = min(len(before), len(after), len(sig))
-    before, after = before[:n], after[:n]
-    use = sig[:n] & (np.abs(before) > 0)
-    if not use.any():
-        return True
-    move = np.abs(np.abs(after[use]) / np.abs(before[use]) - 1.0)
-    return bool(np.median(move) <= LAW_MOVE)
+def law_round_holds(after: np.ndarray) -> bool:
+    """Whether a law round's fit kept amplitudes a swing can have: finite, and none over the
+    top (180 deg). A law from windows gone astray throws them there (621 deg in bench_sweep
+    #75). A bound on how far a round may move them would refuse the right law too: under air
+    drag at 85 deg the first law round moves the amplitudes fitted under the coarse
+    exponential decay by more than 5 %."""
+    return bool(np.all(np.isfinite(after)) and not np.any(np.abs(after) > math.pi))
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
@@ -642,7 +630,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             except np.linalg.LinAlgError:
                 thrown = True
             else:
-                thrown = not law_round_holds(windows0.amp, state.windows.amp, sig)
+                thrown = not law_round_holds(state.windows.amp)
             if thrown:
                 # a law from windows gone astray (air drag of 2/rad) throws the swings over
                 # the top: no fit under it (a LinAlgError), or amplitudes no swing has; the
