@@ -221,3 +221,13 @@ def test_recordings_the_untuned_coarse_pass_refused(name):
     assert np.sqrt(np.mean(np.square(err))) < 0.3
     if radius is None:
         assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.03)
+
+
+def test_the_spectrum_finds_a_swing_after_minutes_at_rest():
+    """A log that rests for 12 minutes before the release (longer than the spectrum's span):
+    the span starts where a_t varies most, and the swing's frequency is found."""
+    cfg = SimulationConfig(phi0_deg=-20.0, length_eq=2.4, radius=2.3, viscous=0.002,
+                           hold=720.0, duration=900.0, rate=50.0, noise=0.02, seed=13)
+    rec, _ = simulate(cfg)
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    assert tune.frequency == pytest.approx(frequency(cfg), rel=0.03)

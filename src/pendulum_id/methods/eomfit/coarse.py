@@ -42,7 +42,7 @@ HYSTERESIS_SIGMAS, HYSTERESIS_FLOOR = 6.0, 0.004
 SWING_BAND = (0.03, 3.0)
 #: A sample this many times the median deviation off its neighbours' median is a spike.
 SPIKE_SPREADS = 20.0
-#: At most this many seconds of samples (from the start) enter the spectrum.
+#: At most this many seconds of samples enter the spectrum (:func:`_liveliest_start`).
 SPECTRUM_SPAN = 600.0
 
 
@@ -96,9 +96,10 @@ def smoother_delay(q: float, r: float, sample_rate: float, omega: float) -> floa
 
 def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
                  sample_rate: float) -> SwingTuning | None:
-    """The swing's frequency and the coarse filter's residual, from the spectra of the first
-    SPECTRUM_SPAN seconds of ``t, a_t, a_n`` (non-finite samples left out); None where the
-    samples are too few or show no swing in SWING_BAND.
+    """The swing's frequency and the coarse filter's residual, from the spectra of
+    SPECTRUM_SPAN seconds of ``t, a_t, a_n`` (non-finite samples left out; the first, or
+    in a longer recording those from where a_t varies most); None where the samples are too
+    few or show no swing in SWING_BAND.
 
     The samples are put on a grid at ``sample_rate`` (linear interpolation over losses), a
     line taken out and a Hann window applied. The swing's frequency f maximises the share of
@@ -112,7 +113,8 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     t, a_t, a_n = t[ok], a_t[ok], a_n[ok]
     if len(t) < 64 or not t[-1] > t[0]:
         return None
-    keep = t <= t[0] + SPECTRUM_SPAN
+    start = _liveliest_start(t, a_t)
+    keep = (t >= start) & (t <= start + SPECTRUM_SPAN)
     t, a_t, a_n = t[keep], a_t[keep], a_n[keep]
     n = int((t[-1] - t[0]) * sample_rate) + 1
     if n < 64:
@@ -171,6 +173,22 @@ def smoother_response(freq: np.ndarray, cutoff: float, sample_rate: float) -> np
     gain = smoother_gain(cutoff, sample_rate)
     c = 1.0 - gain
     return gain ** 2 / (1.0 + c * c - 2.0 * c * np.cos(2.0 * math.pi * freq / sample_rate))
+
+
+def _liveliest_start(t: np.ndarray, a_t: np.ndarray) -> float:
+    """Where the SPECTRUM_SPAN seconds of the spectrum start: the recording's start, or, in
+    a longer one, the start of the tenth of that span in which a_t varies most (its
+    interquartile range): a log that rests for minutes before the release, or after a stop,
+    still has its swing in the spectrum."""
+    if t[-1] - t[0] <= SPECTRUM_SPAN:
+        return float(t[0])
+    piece = SPECTRUM_SPAN / 10.0
+    k = np.floor((t - t[0]) / piece).astype(int)
+    bounds = np.flatnonzero(np.diff(k)) + 1
+    spreads = [float(np.subtract(*np.percentile(x, [75, 25]))) if len(x) > 4 else 0.0
+               for x in np.split(a_t, bounds)]
+    first = int(np.argmax(spreads))
+    return float(t[0] + int(k[np.r_[0, bounds][first]]) * piece)
 
 
 def _despiked(x: np.ndarray) -> np.ndarray:
