@@ -156,7 +156,8 @@ def test_the_radius_from_the_shape_of_the_swings():
     rec, truth = simulate(cfg)
     w0 = math.sqrt(cfg.g / cfg.length_eq)
     tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
-    assert radius_from_shape(rec.t, rec.a_t, rec.a_n, tps, w0, cfg.g) == pytest.approx(
+    ext = a_n_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
+    assert radius_from_shape(rec.t, rec.a_t, tps, w0, ext, cfg.g) == pytest.approx(
         cfg.radius, rel=0.02)
 
 
@@ -176,7 +177,7 @@ def test_the_radius_seed_from_the_shape_where_the_line_slides():
     ext = a_n_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
     r_line = 0.5 * ext.slope * cfg.g / w0 ** 2
     assert abs(r_line / cfg.radius - 1) > 0.3 and ext.slope_se < 0.05 * ext.slope
-    r_shape = radius_from_shape(rec.t, rec.a_t, rec.a_n, tps, w0, cfg.g)
+    r_shape = radius_from_shape(rec.t, rec.a_t, tps, w0, ext, cfg.g)
     r0, precise = radius_seed(ext, r_shape, w0, cfg.g)
     assert r0 == pytest.approx(cfg.radius, rel=0.02) and not precise
     res = analyze(rec)

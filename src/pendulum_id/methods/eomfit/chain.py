@@ -183,6 +183,9 @@ class Extremes:
     ----------
     turn : list of float or None
         a_n at each coarse turning point (a quartic's extreme; None where too few samples).
+    bottom : list of float or None
+        a_n at the bottom after each coarse turning point but the last (None where it or the
+        turning points either side were not read, or they are not half a period apart).
     pairs : ndarray
         One row per swing between two turning points: the time of its bottom, a_n at its
         turning points (their mean) and at its bottom.
@@ -192,6 +195,7 @@ class Extremes:
     """
 
     turn: list
+    bottom: list
     pairs: np.ndarray
     slope: float | None
     slope_se: float = math.inf
@@ -236,12 +240,14 @@ def a_n_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
     half = 0.1 * period
     ct = np.array([tp.t for tp in tps])
     turn = [extreme_value(t, a_n, x, half) for x in ct]
+    bottoms: list[float | None] = []
     rows = []
     for j in range(len(ct) - 1):
-        if turn[j] is None or turn[j + 1] is None \
-                or not 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
-            continue
-        bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
+        bottom = None
+        if turn[j] is not None and turn[j + 1] is not None \
+                and 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
+            bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
+        bottoms.append(bottom)
         if bottom is None or bottom - max(turn[j], turn[j + 1]) < min_depth:
             continue
         rows.append((0.5 * (ct[j] + ct[j + 1]), 0.5 * (turn[j] + turn[j + 1]), bottom))
@@ -253,7 +259,7 @@ def a_n_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
         rise = pairs[:, 2] - pairs[:, 1]
         pairs = pairs[rise >= DEPTH_SHARE * rise.max()]
     if len(pairs) < 4:
-        return Extremes(turn, pairs, None)
+        return Extremes(turn, bottoms, pairs, None)
     tt, x, y = pairs[:, 0], g - pairs[:, 1], pairs[:, 2] - g
     depth = x + y                              # (1 + s) G (1 - cos A): the swing's size
     if np.ptp(depth) > 0.2 * np.max(depth):    # amplitudes decay enough to tell the intercept
@@ -268,8 +274,8 @@ def a_n_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
     coef, se = _line(X, y)
     slope, slope_se = float(coef[0]), float(se[0])
     if not math.isfinite(slope):
-        return Extremes(turn, pairs, None)
-    return Extremes(turn, pairs, slope, slope_se)
+        return Extremes(turn, bottoms, pairs, None)
+    return Extremes(turn, bottoms, pairs, slope, slope_se)
 
 
 def _line(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -312,7 +318,7 @@ def reread_amplitudes(tps, ext: Extremes, slope: float) -> list:
     return out
 
 
-def radius_from_shape(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
+def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: Extremes,
                       g: float = physics.STANDARD_GRAVITY) -> float | None:
     """The sensor's radius r (m) from the shape of each swing, where the extremes of a_n
     alone do not tell it (:func:`a_n_extremes`: a swing that hardly decays, a bias that
@@ -322,21 +328,19 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, tps, omeg
     u^2 c + 2 kappa u - 3 kappa = 0, whose root of the sign of u (a_t's swing against the
     coarse sides) gives r = L_eq (1 - u); the median over the swings. The channels' gains
     (a few percent) enter kappa, and u by half as much: a seed for the fit, not an estimate.
-    None with fewer than four swings that tell it."""
+    a_n's extremes are those of ``ext`` (:func:`a_n_extremes` over the same ``tps``). None
+    with fewer than four swings that tell it."""
     period = 2.0 * math.pi / omega0
     half = 0.1 * period
     ct = np.array([tp.t for tp in tps])
     side = np.array([math.copysign(1.0, tp.angle) for tp in tps])
-    turn_n = [extreme_value(t, a_n, x, half) for x in ct]
+    turn_n = ext.turn
     turn_t = [extreme_value(t, a_t, x, half) for x in ct]
     us = []
     for j in range(len(ct) - 1):
-        if None in (turn_n[j], turn_n[j + 1], turn_t[j], turn_t[j + 1]) \
-                or side[j] * side[j + 1] >= 0 \
-                or not 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
-            continue
-        bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
-        if bottom is None:
+        bottom = ext.bottom[j]      # None where a_n's turns were not read or half a period apart
+        if bottom is None or turn_t[j] is None or turn_t[j + 1] is None \
+                or side[j] * side[j + 1] >= 0:
             continue
         D = bottom - 0.5 * (turn_n[j] + turn_n[j + 1])
         swing = 0.5 * (turn_t[j] - turn_t[j + 1]) * side[j]          # g u sin A
@@ -510,8 +514,8 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                          coarse.config.sample_rate, 2.0 * omega0)
     shifted = [TurningPoint(tp.t - lag, tp.angle) for tp in coarse.turning_points]
     extremes = a_n_extremes(t, a_n, shifted, omega0, g)
-    r0, precise = radius_seed(extremes, radius_from_shape(t, a_t, a_n, shifted, omega0, g),
-                              omega0, g)
+    r_shape = radius_from_shape(t, a_t, shifted, omega0, extremes, g)
+    r0, precise = radius_seed(extremes, r_shape, omega0, g)
     if r0 is None and radius is None:
         raise NoSwingError("the swing is too small to tell the sensor's distance from the "
                            "pivot: give --radius M")

@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
+from pendulum_id.methods.paper.kalman import steady_gain
 
 #: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
 COARSE_RATE = 50.0
@@ -73,22 +74,25 @@ def _grid(x: float, steps: int = 4) -> float:
     return float(2.0 ** (round(steps * math.log2(x)) / steps))
 
 
+def process_variance(cutoff: float, sample_rate: float) -> float:
+    """The coarse Kalman filter's process variance for ``cutoff`` Hz: q = r (2 pi f_c / f_s)^2
+    (r = COARSE_R)."""
+    return COARSE_R * (2.0 * math.pi * cutoff / sample_rate) ** 2
+
+
 def smoother_gain(cutoff: float, sample_rate: float) -> float:
-    """The steady gain k of the coarse Kalman filter (x += k (z - x)) for ``cutoff`` Hz, from
-    q = r (2 pi f_c / f_s)^2: k = (-q + sqrt(q^2 + 4 q r)) / (2 r) (the steady Riccati
-    solution of the random-walk filter, docs/design.md §3 step 2)."""
-    q = COARSE_R * (2.0 * math.pi * cutoff / sample_rate) ** 2
-    p = 0.5 * (-q + math.sqrt(q * q + 4.0 * q * COARSE_R))      # the steady variance
-    return (p + q) / (p + q + COARSE_R)
+    """The steady gain k of the coarse Kalman filter (x += k (z - x)) for ``cutoff`` Hz
+    (:func:`~pendulum_id.methods.paper.kalman.steady_gain` of :func:`process_variance`,
+    docs/design.md §3 step 2)."""
+    return steady_gain(process_variance(cutoff, sample_rate), COARSE_R)
 
 
 def smoother_delay(q: float, r: float, sample_rate: float, omega: float) -> float:
     """The delay (s) of the coarse Kalman filter's steady recursion x += k (z - x), with k
-    from its variances ``q, r`` (the steady Riccati solution, as in :func:`smoother_gain`),
-    for a swing at ``omega`` (rad/s): its phase lag arctan((1 - k) sin w / (1 - (1 - k) cos w))
-    (w = omega / f_s) over omega. The minima of a_n come this late out of the filter."""
-    p = 0.5 * (-q + math.sqrt(q * q + 4.0 * q * r))
-    k = (p + q) / (p + q + r)
+    the steady gain of its variances ``q, r``, for a swing at ``omega`` (rad/s): its phase
+    lag arctan((1 - k) sin w / (1 - (1 - k) cos w)) (w = omega / f_s) over omega. The minima
+    of a_n come this late out of the filter."""
+    k = steady_gain(q, r)
     w = omega / sample_rate
     c = 1.0 - k
     return math.atan2(c * math.sin(w), 1.0 - c * math.cos(w)) / omega
@@ -219,7 +223,7 @@ def coarse_config(config: AnalysisConfig, tuning: SwingTuning | None = None) -> 
     stop detector's noise floor the residual, its window at least a period.
     """
     cutoff = CUTOFF_MAX if tuning is None else tuning.cutoff
-    q = COARSE_R * (2.0 * math.pi * cutoff / config.sample_rate) ** 2
+    q = process_variance(cutoff, config.sample_rate)
     decimation = max(1, int(round(config.sample_rate / COARSE_RATE)))
     out = replace(config, method="paper",
                   kalman=KalmanConfig(q_t=q, q_n=q, r_t=COARSE_R, r_n=COARSE_R),

@@ -342,8 +342,7 @@ class EomFitMethod(Method):
         the raw samples), so :meth:`finish` rarely needs to run it again."""
         self.tracking = False
         if self._t_first is None:
-            tuned = coarse_config(self.config, swing_tuning(t, a_t, a_n,
-                                                            self.config.sample_rate))
+            tuned = self._tuned_config(t, a_t, a_n)
             if tuned != self.coarse.config:
                 self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
                                           keep_samples=True)
@@ -603,13 +602,18 @@ class EomFitMethod(Method):
         report(progress, 1.0)
         return self._result
 
+    def _tuned_config(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> AnalysisConfig:
+        """The coarse pass's settings tuned to the samples ``t, a_t, a_n``
+        (:func:`coarse_config` of their :func:`swing_tuning`)."""
+        return coarse_config(self.config, swing_tuning(t, a_t, a_n, self.config.sample_rate))
+
     def _tuned_coarse(self, coarse: Result | NoSwingError, t: np.ndarray, a_t: np.ndarray,
                       a_n: np.ndarray) -> tuple[Result, list[str]]:
         """The coarse result for the fit and its notes: the coarse pass's own (``coarse``, or
         why it found no swing) where it ran with the settings the cleaned samples ``t, a_t,
         a_n`` call for (:func:`swing_tuning`), else the coarse pass again over them with
         those settings (a live stream starts before the pendulum's frequency is known)."""
-        tuned = coarse_config(self.config, swing_tuning(t, a_t, a_n, self.config.sample_rate))
+        tuned = self._tuned_config(t, a_t, a_n)
         if tuned == self.coarse.config:
             if isinstance(coarse, NoSwingError):
                 raise coarse

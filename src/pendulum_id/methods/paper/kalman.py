@@ -15,6 +15,7 @@ filtering an hour of 500 Hz data.
 
 from __future__ import annotations
 
+import math
 from itertools import accumulate
 
 import numpy as np
@@ -53,6 +54,14 @@ def scalar_kalman(z: np.ndarray, q: float, r: float, x0: float | None = None,
         p *= 1.0 - k
         out[i] = x
     return out
+
+
+def steady_gain(q: float, r: float) -> float:
+    """The gain k the random-walk filter converges to (``q``, ``r``: its process and
+    measurement variances): the steady variance P solves P^2 + q P - q r = 0 (the recurrence
+    p += q; p *= r / (p + r) at its fixed point), and k = (P + q) / (P + q + r)."""
+    p = 0.5 * (-q + math.sqrt(q * q + 4.0 * q * r))
+    return (p + q) / (p + q + r)
 
 
 #: Samples per block of :func:`first_order_recursion`, and the samples before a block it
