@@ -174,6 +174,10 @@ def test_config_validation():
         AnalysisConfig(sample_rate=500.0, tangential_sign=2)
     with pytest.raises(ParameterError, match="side_rule must be one of 'sign', 'offset', got 'x'"):
         AnalysisConfig(sample_rate=500.0, side_rule="x")
+    with pytest.raises(ParameterError, match="stop_noise_min must be a positive number, got 0"):
+        AnalysisConfig(sample_rate=500.0, stop_noise_min=0)
+    with pytest.raises(ParameterError, match="stop_window_min must be a positive number, got nan"):
+        AnalysisConfig(sample_rate=500.0, stop_window_min=float("nan"))
 
 
 def test_side_from_a_t_less_its_offset():
