@@ -203,17 +203,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=1,
                    help="scenarios run at once in worker processes (default 1: the times are "
                         "then those of one core; more share the machine's cores)")
+    p.add_argument("--only", help="comma-separated scenario numbers to run (of the --n drawn), "
+                   "e.g. the worst ones of an earlier sweep")
     args = p.parse_args(argv)
     duration = 30.0 if args.quick else 130.0
+    ids = list(range(args.n)) if not args.only else [int(x) for x in args.only.split(",")]
     rows = []
     if args.workers > 1:
         from concurrent.futures import ProcessPoolExecutor
         pool = ProcessPoolExecutor(args.workers)
-        results = pool.map(run_one, range(args.n), [args.seed] * args.n,
-                           [duration] * args.n)
+        results = pool.map(run_one, ids, [args.seed] * len(ids), [duration] * len(ids))
     else:
         pool = None
-        results = (run_one(i, args.seed, duration) for i in range(args.n))
+        results = (run_one(i, args.seed, duration) for i in ids)
     for row in results:
         rows.append(row)
         done = ("crash: " + row["crash"]) if "crash" in row else (

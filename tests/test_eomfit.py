@@ -4,6 +4,7 @@ pendulum's parameters, the angle estimate between the turning points."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from scipy.special import ellipk
 from pendulum_id import AnalysisConfig
 from pendulum_id.methods import PaperMethod
 from pendulum_id.core.records import TurningPoint
-from pendulum_id.methods.eomfit.chain import fit_recording, radius_from_extremes
+from pendulum_id.methods.eomfit.chain import fit_recording, propagate, radius_from_extremes
 from pendulum_id.methods.eomfit.damping import (
     delta_at,
     fit_damping,
@@ -24,6 +25,7 @@ from pendulum_id.methods.eomfit.damping import (
 )
 from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course
+from pendulum_id.methods.eomfit.fit import Windows, in_order
 from pendulum_id.methods.eomfit.method import coarse_config
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
@@ -296,3 +298,48 @@ def test_angle_course_between_the_turning_points(clean_fit):
     # the equation of motion holds along the estimate
     expect = -F.state.w02 * np.sin(phi) - 2 * F.state.law.viscous * om
     assert_allclose(eps[after], expect[after], atol=1e-6)
+
+
+def test_in_order_keeps_the_windows_after_every_one_before():
+    t0 = np.array([1.0, 2.0, -80.0, 3.0, 2.5, 4.0])
+    assert in_order(t0).tolist() == [True, True, False, True, False, True]
+    assert in_order(np.array([])).tolist() == []
+
+
+def _window_subset(state, keep):
+    w = state.windows
+    return dataclasses.replace(state, windows=Windows(w.t0[keep], w.amp[keep], w.start[keep],
+                                                      w.stop[keep], w.hold_back[keep]))
+
+
+def test_a_window_the_fit_threw_out_of_order_takes_no_part_in_the_course(clean_fit):
+    """A window after the stop barely depends on its turning time, and a fit step once threw
+    such windows 80 s before the release (bench_sweep #47): the course then held one value
+    from their place in the order on, for 20 s of swing."""
+    cfg, truth, rec, F = clean_fit
+    w = F.state.windows
+    thrown = w.t0.copy()
+    thrown[-3:] = -80.0
+    state = dataclasses.replace(F.state, windows=Windows(thrown, w.amp, w.start, w.stop,
+                                                         w.hold_back))
+    phi, om, eps = angle_course(state, rec.t, F.release_t, None, None, None)
+    ref = angle_course(_window_subset(F.state, np.arange(len(w)) < len(w) - 3), rec.t,
+                       F.release_t, None, None, None)
+    assert_allclose(phi, ref[0], atol=1e-12)
+    assert_allclose(om, ref[1], atol=1e-12)
+
+
+def test_the_course_past_the_last_window_is_the_motion_carried_on(clean_fit):
+    """Past the last fitted window (a swing faded into the noise before it stuck, bench_sweep
+    #124: 8 s of it) the course is the identified motion carried on, not the last window's
+    course held at the end of its grid."""
+    cfg, truth, rec, F = clean_fit
+    K = len(F.state.windows)
+    short = _window_subset(F.state, np.arange(K) < K - 8)
+    t_cut = float(F.state.windows.t0[K - 8])
+    span = (rec.t > t_cut) & (rec.t < float(F.state.windows.t0[-1]))
+    phi, _, _ = angle_course(propagate(short, float(rec.t[-1])), rec.t, F.release_t, None,
+                             None, None)
+    assert np.sqrt(np.mean(np.degrees(phi - truth.phi)[span] ** 2)) < 0.01
+    held, _, _ = angle_course(short, rec.t, F.release_t, None, None, None)
+    assert np.sqrt(np.mean(np.degrees(held - truth.phi)[span] ** 2)) > 1.0   # the old way

@@ -34,6 +34,7 @@ from pendulum_id.methods.eomfit.fit import (
     _grid,
     bin_samples,
     fit,
+    ordered,
 )
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
@@ -826,8 +827,9 @@ def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState
 
     Past the last window the data held no swing the fit could see (it faded into the noise);
     the course there is the identified motion carried on, not the last window's course frozen
-    at the end of its grid.
+    at the end of its grid. Windows out of order (:func:`fit.ordered`) are left out.
     """
+    state = ordered(state)
     w = state.windows
     if not len(w):
         return state

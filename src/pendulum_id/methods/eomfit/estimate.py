@@ -13,7 +13,12 @@ import math
 
 import numpy as np
 
-from pendulum_id.methods.eomfit.fit import FitState, integrate_variants, window_course
+from pendulum_id.methods.eomfit.fit import (
+    FitState,
+    integrate_variants,
+    ordered,
+    window_course,
+)
 
 CHUNK = 100_000            # samples per block (bounds the memory of the temporaries)
 
@@ -29,6 +34,7 @@ def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
     swings integrated once.
     """
     t = np.asarray(t, dtype=float)
+    state = ordered(state)
     win = state.windows
     K = len(win)
     if len(t) > CHUNK and K:

@@ -207,6 +207,29 @@ def _grid(state: FitState, amp: np.ndarray, w02: float) -> tuple[float, int]:
     return h, n
 
 
+def in_order(t0: np.ndarray) -> np.ndarray:
+    """The windows whose turning time comes after every one before it.
+
+    A window after the swing stopped (or faded) hardly depends on its turning time, and the
+    fit may carry it anywhere; such a window holds no swing and takes no part in the course.
+    """
+    t0 = np.asarray(t0, dtype=float)
+    if not len(t0):
+        return np.zeros(0, bool)
+    before = np.maximum.accumulate(np.r_[-np.inf, t0[:-1]])
+    return t0 > before
+
+
+def ordered(state: FitState) -> FitState:
+    """``state`` with only the windows :func:`in_order`."""
+    w = state.windows
+    keep = in_order(w.t0)
+    if keep.all():
+        return state
+    return replace(state, windows=Windows(w.t0[keep], w.amp[keep], w.start[keep],
+                                          w.stop[keep], w.hold_back[keep]))
+
+
 def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
                   amp: np.ndarray, hold_back: np.ndarray, w02: float,
                   swings: tuple[HalfSwings, HalfSwings] | None = None):

@@ -743,7 +743,7 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
 
     # the angle at every sample
     end = data_end(F, float(win.t0[-1])) if len(win) else float(t[-1])
-    phi, om, eps = angle_course(state if stop else propagate(state, end), t,
+    phi, om, eps = angle_course(propagate(state, stop.t if stop else end), t,
                                 release.t if release else None, rest_angle,
                                 stop.t if stop else None, stop.angle if stop else None)
     kk = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, max(len(t0) - 1, 0))

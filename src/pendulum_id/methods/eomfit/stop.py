@@ -27,6 +27,7 @@ from pendulum_id.methods.eomfit.fit import (
     _grid,
     binned_tangential,
     fit,
+    in_order,
 )
 from pendulum_id.methods.eomfit.motion import (
     evaluate,
@@ -288,7 +289,7 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
     """
     state = F.state
     w = state.windows
-    keep = w.t0 <= stop_t + 1e-9
+    keep = (w.t0 <= stop_t + 1e-9) & in_order(w.t0)
     if keep.sum() < 3:
         return F
     after = t > stop_t + 0.3
