@@ -195,6 +195,7 @@ class FitReport:
     se_global: np.ndarray         # (N_GLOBAL,)
     sigma: np.ndarray             # residual std per channel (per raw sample)
     rms_window: np.ndarray        # (K, 2) residual RMS per window and channel
+    se_own: np.ndarray | None = None   # (K, 2): se_local's part from each window's own samples
 
 
 # --------------------------------------------------------------------------- the window model

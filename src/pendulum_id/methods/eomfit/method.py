@@ -54,8 +54,9 @@ from pendulum_id.methods.eomfit.chain import (
 from pendulum_id.methods.eomfit.coarse import coarse_config, swing_tuning
 from pendulum_id.methods.eomfit.damping import delta_at
 from pendulum_id.methods.eomfit.estimate import angle_course
-from pendulum_id.methods.eomfit.fit import GLOBALS, FitState
+from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, Windows
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
+from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
     find_stop,
     refit_after_stop,
@@ -76,18 +77,20 @@ REFINE_FROM = 0.9
 
 
 def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
-             se: np.ndarray) -> tuple[float | None, float | None]:
+             variance: Callable[[np.ndarray], float],
+             n_turns: int) -> tuple[float | None, float | None]:
     """Mean of per-period values and its standard error by linear propagation.
 
-    ``grads`` gives, per value, the window indices it depends on and the derivatives.
+    ``grads`` gives, per value, the turning points it depends on and the derivatives;
+    ``variance(g)`` is the variance of sum_j g[j] x_j over the ``n_turns`` turning points.
     """
     if not len(values):
         return None, None
     n = len(values)
-    g = np.zeros(len(se))
+    g = np.zeros(n_turns)
     for (ix, d) in grads:
         np.add.at(g, ix, d / n)
-    return float(np.mean(values)), float(math.sqrt(float(((g * se) ** 2).sum())))
+    return float(np.mean(values)), float(math.sqrt(variance(g)))
 
 
 #: Turning points of the coarse pass after the release before the first provisional
@@ -667,7 +670,15 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         use &= win.t0 <= stop_t + 1e-9      # after the stop there is no swing to measure
     k_idx = np.flatnonzero(use)
     t0, amp = win.t0[k_idx], win.amp[k_idx]
-    se_a, se_t = rep.se_local[k_idx, 0], rep.se_local[k_idx, 1]
+    # smoothed along the swing by the identified motion (smooth.py); the windows' models
+    # follow, so the course between the turning points is theirs
+    sm = smooth_turns(state, k_idx, t0, amp, rep.se_own[k_idx], rep.se_local[k_idx])
+    t0, amp, se_t, se_a = sm.t0, sm.amp, sm.se_t, sm.se_a
+    T0, A0 = win.t0.copy(), win.amp.copy()
+    T0[k_idx], A0[k_idx] = t0, amp
+    state = replace(state, windows=Windows(T0, A0, win.start, win.stop, win.hold_back))
+    win = state.windows
+    zero = np.zeros(len(t0))
     tps = [TurningPoint(float(a), float(b)) for a, b in zip(t0, amp)]
     if len(tps) < 3:
         raise NoSwingError(f"only {len(tps)} turning point{'s' if len(tps) != 1 else ''} "
@@ -714,9 +725,9 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         if not sel:
             sel = [i for i, p in enumerate(periods) if side == "average" or p.side == side]
         Tm, Tse = _mean_se(np.array([periods[i].period for i in sel]),
-                           [grads_T[i] for i in sel], se_t)
+                           [grads_T[i] for i in sel], lambda g: sm.variance(g, zero), len(t0))
         dm, dse = _mean_se(np.array([periods[i].delta for i in sel]),
-                           [grads_d[i] for i in sel], se_a)
+                           [grads_d[i] for i in sel], lambda g: sm.variance(zero, g), len(t0))
         table2["period_s"][side], table2["se"]["period_s"][side] = Tm, Tse
         table2["delta_per_s"][side], table2["se"]["delta_per_s"][side] = dm, dse
         table2["omega1_rad_s"][side] = 2 * math.pi / Tm if Tm else None
@@ -801,8 +812,8 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         "uncertainties": {
             "amplitudes_se_deg": [math.degrees(x) for x in se_a],
             "turning_times_se_s": [float(x) for x in se_t],
-            "periods_se_s": [float(math.hypot(se_t[i], se_t[i + 2]))
-                             for i in range(len(k_idx) - 2) if k_idx[i + 2] - k_idx[i] == 2],
+            "periods_se_s": [float(x) for x in sm.time_difference_se(
+                [i for i in range(len(k_idx) - 2) if k_idx[i + 2] - k_idx[i] == 2], 2)],
             "table2": table2["se"],
         },
         "fit": {"windows": int(len(win)), "used": int(use.sum()), "iterations": rep.iterations,

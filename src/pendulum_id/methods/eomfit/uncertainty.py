@@ -118,10 +118,12 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
 
 
 def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
-                 radius_sd: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 radius_sd: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Standard errors of (A_k, t_k) (K, 2) and of the globals (N_GLOBAL,) at ``state``, a
     converged fit, with the damping coefficients ``terms`` free, a held radius free with a
-    prior ``radius_sd`` wide, and each sample counted once (see the module's notes)."""
+    prior ``radius_sd`` wide, and each sample counted once (see the module's notes); and the
+    part of the first from each window's own samples, the globals held (K, 2)."""
     terms = tuple(t for t in terms if getattr(state.law, t) > 0)
     S, _, free, Ui, Cx = joint_system(state, samples, terms, radius_sd)
     G = S.shape[0]
@@ -131,7 +133,8 @@ def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
     cov_l = Ui + np.einsum("kia,ab,kjb->kij", UiC, cov_g, UiC)
     se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))[:N_GLOBAL]
-    return se_local, se_global
+    se_own = np.sqrt(np.clip(np.einsum("kii->ki", Ui), 0, None))
+    return se_local, se_global, se_own
 
 
 def law_step(state: FitState, samples: Samples, terms: tuple[str, ...]) -> DampingLaw:
@@ -189,7 +192,8 @@ def set_joint_errors(F: ImprovedFit, noise_scale: float = 1.0) -> None:
     terms free, a radius held at the value given free within its prior."""
     prior = F.radius_fit[2] if F.radius_fit else None
     terms = F.damping.terms if F.damping else ()
-    se_local, se_global = joint_errors(F.state, F.samples, terms,
-                                       prior[1] if prior is not None else None)
+    se_local, se_global, se_own = joint_errors(F.state, F.samples, terms,
+                                               prior[1] if prior is not None else None)
     F.report.se_local = se_local * noise_scale
     F.report.se_global = se_global * noise_scale
+    F.report.se_own = se_own * noise_scale
