@@ -162,6 +162,13 @@ FIGURES = (("amp_rms", "amplitude RMS [deg]", 1.0, ".3f"),
            ("time", "time per 130 s of recording [s]", 1.0, ".2f"))
 
 
+def scenario_z(row: dict, name: str) -> float:
+    """The RMS of one scenario's z-scores of figure ``name`` (NaN without any)."""
+    z = np.asarray(row.get("z", {}).get(name, []), float)
+    z = z[np.isfinite(z)]
+    return float(np.sqrt(np.mean(z ** 2))) if len(z) else math.nan
+
+
 def summary(rows: list[dict]) -> str:
     """The Markdown table of the sweep."""
     lines = ["| figure | n | median | 95 % | worst | worst scenario |",
@@ -178,12 +185,24 @@ def summary(rows: list[dict]) -> str:
         lines.append(f"| {label} | {len(x)} | {format(np.median(x), fmt)} | "
                      f"{format(p95, fmt)} | {format(x[worst_i], fmt)} | "
                      f"{describe(vals[worst_i][1])} |")
+    # the z-scores pooled over every scenario (the median column), and per scenario: the
+    # median, 95th percentile and worst of the scenarios' own z RMS
     for name in ("amplitudes", "periods", "delta"):
+        per = [(scenario_z(r, name), r) for r in rows if "z" in r]
+        per = [(v, r) for v, r in per if math.isfinite(v)]
         z = np.concatenate([np.asarray(r["z"][name], float) for r in rows if "z" in r]
                            or [np.zeros(0)])
         z = z[np.isfinite(z)]
         rms = float(np.sqrt(np.mean(z ** 2))) if len(z) else math.nan
-        lines.append(f"| z-score RMS, {name} (target 0.7-1.5) | {len(z)} | {rms:.2f} | | | |")
+        if per and name != "delta":
+            x = np.array([v for v, _ in per])
+            k = int(np.argmax(x))
+            lines.append(f"| z-score RMS, {name} (target 0.7-1.5): pooled; per scenario "
+                         f"median / 95 % / worst | {len(z)} | {rms:.2f} | "
+                         f"{np.median(x):.2f} / {np.percentile(x, 95):.2f} | {x[k]:.2f} | "
+                         f"{describe(per[k][1])} |")
+        else:
+            lines.append(f"| z-score RMS, {name} (target 0.7-1.5) | {len(z)} | {rms:.2f} | | | |")
     bad = [r for r in rows if "crash" in r or "refused" in r]
     lines.append("")
     lines.append(f"{len(rows)} scenarios, {sum('crash' in r for r in rows)} crashes, "
@@ -221,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
         done = ("crash: " + row["crash"]) if "crash" in row else (
             ("refused: " + row["refused"]) if "refused" in row else
             f"amp {row['amp_rms']:.3f} deg, angle {row['angle_rms']:.3f} deg, "
-            f"{row['time']:.1f} s")
+            f"{row['time']:.1f} s, z {scenario_z(row, 'amplitudes'):.2f} / "
+            f"{scenario_z(row, 'periods'):.2f} / {scenario_z(row, 'delta'):.2f}")
         print(f"{describe(row)} -> {done}", file=sys.stderr, flush=True)
     if pool is not None:
         pool.shutdown()

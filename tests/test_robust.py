@@ -209,3 +209,35 @@ def test_a_law_round_that_throws_the_amplitudes_over_the_top_is_not_taken():
     assert law_round_holds(amp) and law_round_holds(amp * 1.3)
     assert not law_round_holds(np.r_[amp[:4], math.radians(621.0)])
     assert not law_round_holds(np.r_[amp[:4], np.nan])
+
+
+def test_a_repair_that_makes_the_chain_fit_worse_is_not_taken():
+    """bench_sweep #110 (dry friction at 25 deg, 84 Hz, vibration at 17.9 Hz, the radius
+    given 47 % short): a repair of the chain, restarted from predictions of a period gone
+    25 % long, made the windows beat against the swing; the fit followed them, put the
+    sensor at the centre of oscillation (a_t read as noise) and the swing 'stopped' at
+    26.9 s with 21 % of the amplitudes found and the angle 10 deg off. A repair that raises
+    the chain's chi^2 is not taken: every amplitude, within 0.15 deg RMS."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=25.298916886968616, length_eq=0.4978457511366067, radius=0.6123055710783137,
+        viscous=0.002, dry=0.010245949713686605, hold=1.7382625094761726, duration=130.0,
+        rate=84.21892510004814, noise=0.009711114534122808, bias_t=-0.052104092372148664,
+        bias_n=0.038123797219097005, bias_drift_t=0.08786743697038496,
+        bias_drift_n=0.07477143910743195, scale_t=0.022662443077765465,
+        scale_n=0.007986903108589391, misalignment_deg=-3.002113651366373,
+        vibration=0.23699792562691394, vibration_hz=17.903002756909707,
+        jitter=0.0009775314718030077, loss=0.02282038524703315, loss_burst=2.4861988992709145,
+        spikes=0.0001703271550696376, spike_size=9.83517956771987, quantize=True,
+        seed=1724298117)
+    from pendulum_id.core.recording import Recording
+    rec, truth = simulate(cfg)
+    t = np.round(rec.t / 1e-4) * 1e-4              # the logger's 0.1 ms time stamps
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    rec = Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    res = analyze(rec, radius=0.32305211024687885)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.15
+    assert res.details["period_model"]["L_eq_m"] == pytest.approx(cfg.length_eq, rel=0.005)
+    assert any("not the 0.323052 m given" in w for w in res.warnings)

@@ -3,6 +3,7 @@ the smoother against the least-squares solution it must equal, the motion map ag
 equation of motion step by step, and the smoothing on a chain that follows the law and on
 one that does not."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -28,7 +29,8 @@ def state_for(law: DampingLaw, w02: float = 9.80665 / 0.42) -> FitState:
 
 def test_the_smoother_is_the_least_squares_solution_of_the_linear_model():
     """For a linear Gaussian model the RTS smoother's states are the generalised least-squares
-    solution over all of them, and its covariances the inverse of that problem's normal matrix."""
+    solution over all of them (the prior on the first among the equations), and its
+    covariances the inverse of that problem's normal matrix."""
     rng = np.random.default_rng(1)
     n = 7
     J = np.array([[[1.0, 0.3], [0.0, 0.9]]] * (n - 1)) + 0.01 * rng.normal(size=(n - 1, 2, 2))
@@ -36,7 +38,9 @@ def test_the_smoother_is_the_least_squares_solution_of_the_linear_model():
     r = rng.uniform(0.5, 2.0, size=(n, 2))
     q = np.array([[0.3, 0.05], [0.05, 0.2]])
     z = rng.normal(size=(n, 2))
-    xs, Ps, Cs, _ = _rts(z, r, J, off, q[None, None] * np.ones((1, n - 1, 1, 1)))
+    x0, p0 = np.array([0.4, -0.2]), np.array([3.0, 0.7])       # the prior on the first state
+    xs, Ps, Cs, _ = _rts(z, r, J, off, q[None, None] * np.ones((1, n - 1, 1, 1)), x0,
+                         np.diag(p0))
     # the same problem as one least-squares system over all states: measurements and moves
     A = np.zeros((2 * n + 2 * (n - 1), 2 * n))
     b = np.zeros(len(A))
@@ -49,6 +53,9 @@ def test_the_smoother_is_the_least_squares_solution_of_the_linear_model():
         A[rows, 2 * j + 2:2 * j + 4] = L.T
         A[rows, 2 * j:2 * j + 2] = -L.T @ J[j]
         b[rows] = L.T @ off[j]
+    prior = np.zeros((2, 2 * n))
+    prior[:, :2] = np.eye(2) / np.sqrt(p0)[:, None]
+    A, b = np.vstack([A, prior]), np.r_[b, x0 / np.sqrt(p0)]
     N = A.T @ A
     x = np.linalg.solve(N, A.T @ b).reshape(n, 2)
     cov = np.linalg.inv(N)
@@ -149,3 +156,66 @@ def test_the_common_part_of_the_errors_is_kept_and_a_stick_ends_the_smoothing():
     assert sm2.q_share is not None
     assert np.array_equal(sm2.amp[m:], a[m:]) and np.array_equal(sm2.t0[m:], t[m:])
     assert not np.array_equal(sm2.amp[:m], a[:m])
+
+
+# -- the share of the residual noise that reaches the slow swing (stop.slow_noise_ratio) -----
+
+def _noise_fit(y_t: np.ndarray, y_n: np.ndarray, t: np.ndarray, count: np.ndarray):
+    """A fit with no windows (the model reads (0, g): the arm at rest), over samples
+    ``y_t``, ``y_n``: the residuals are the samples less the rest's readings."""
+    from pendulum_id.methods.eomfit.chain import ImprovedFit
+    from pendulum_id.methods.eomfit.fit import FitReport, Samples
+    state = state_for(DampingLaw(viscous=0.01))
+    res_t, res_n = y_t, y_n - state.g
+    state = dataclasses.replace(state, sigma=np.array([np.std(res_t * np.sqrt(count)),
+                                                       np.std(res_n * np.sqrt(count))]))
+    rep = FitReport(0, 0.0, True, np.zeros((0, 2)), np.zeros(10), state.sigma, np.zeros((0, 2)))
+    return ImprovedFit(state, rep, Samples(t, y_t, y_n, count.astype(float)), t[0], t[-1], None)
+
+
+def test_white_noise_reaches_the_slow_swing_whole():
+    from pendulum_id.methods.eomfit.stop import slow_noise_ratio
+    rng = np.random.default_rng(11)
+    raw = 0.05 * rng.normal(size=(2, 120 * 500))          # 500 Hz, in bins of 5 samples
+    y = raw.reshape(2, -1, 5).mean(axis=2)
+    t = (np.arange(y.shape[1]) + 0.5) * 0.01
+    F = _noise_fit(y[0], 9.80665 + y[1], t, np.full(len(t), 5))
+    assert slow_noise_ratio(F) == pytest.approx(1.0, abs=0.1)
+
+
+def test_a_vibration_far_above_the_swing_does_not_reach_it():
+    """A 20 Hz vibration of 0.25 m/s^2 beside 0.03 m/s^2 of white noise on a 63.5 Hz logger
+    (bench_sweep #117): the slow swing sees the white noise only, 0.03 / 0.18 of the samples'
+    residual level (fixed 0.1 s block means read 0.84)."""
+    from pendulum_id.methods.eomfit.stop import slow_noise_ratio
+    rng = np.random.default_rng(12)
+    t = np.arange(int(130 * 63.5)) / 63.5
+    vib = 0.25 * np.sin(2 * math.pi * 19.95 * t[None, :] + np.array([[0.3], [1.9]]))
+    y = vib + 0.03 * rng.normal(size=(2, len(t)))
+    F = _noise_fit(y[0], 9.80665 + y[1], t, np.ones(len(t)))
+    expect = 0.03 / np.mean(F.state.sigma)
+    assert slow_noise_ratio(F) == pytest.approx(expect, rel=0.15)
+
+
+def test_the_motion_s_own_uncertainty_reaches_the_periods():
+    """A chain that follows the motion closely tells its periods as well as omega0 is known:
+    with omega0^2 uncertain (its standard error in the state), the periods' errors over 30
+    draws of the true omega0^2 stand for their standard errors (without omega0^2 in the
+    state, the z-scores' RMS is 2.5)."""
+    law = DampingLaw(viscous=0.01, quadratic=0.03)
+    fitted = state_for(law)
+    sd_w02 = 3e-5 * fitted.w02
+    sd = np.array([math.radians(0.02), 2e-4])
+    own = np.tile(sd, (80, 1))
+    z_with = []
+    for seed in range(30):
+        rng = np.random.default_rng(100 + seed)
+        truth = state_for(law, fitted.w02 + sd_w02 * rng.normal())
+        t, a = _chain(truth, math.radians(30.0), 80)
+        za, zt = a + sd[0] * rng.normal(size=len(a)), t + sd[1] * rng.normal(size=len(t))
+        k = np.arange(len(t))
+        sm = smooth_turns(fitted, k, zt, za, own, own, {"w02": sd_w02})
+        j = np.array([10, 40, 70])
+        err = (sm.t0[j + 2] - sm.t0[j]) - (t[j + 2] - t[j])
+        z_with.append(err / sm.time_difference_se(j, 2))
+    assert 0.6 < np.sqrt(np.mean(np.square(z_with))) < 1.5

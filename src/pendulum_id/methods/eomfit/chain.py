@@ -663,6 +663,14 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                        radius_fit, notes)
 
 
+#: A repair of the chain after which its chi^2 is higher by more than this share is not
+#: taken. Windows in a faded tail restarted on the predicted chain fit the noise a little
+#: worse than where it had carried them (3 %, and rightly restarted); restarted from
+#: predictions of a period gone 25 % long (bench_sweep #110: a radius given 47 % short,
+#: vibration), every window of the chain fitted 2.7 times worse, beating against the swing.
+MEND_WORSE = 0.10
+
+
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
                window: float | None, rounds: int = 2, law: DampingLaw | None = None,
                max_iter: int = 10, fit_sensor: bool = True,
@@ -677,12 +685,18 @@ def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: flo
         report(progress, i + 0.3, rounds)   # the repair predicts every window: slow too
         if not n_bad or (last_bad is not None and n_bad >= last_bad):
             break                           # none astray, or the repairs do not take
+        before = (state, rep)
         state, last_bad = repaired, n_bad
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t,
                                     window)
         state, rep = fit(state, samples, max_iter=max_iter, fit_sensor=fit_sensor,
                          chi2_tol=PLACE_CHI2,
                          progress=span(progress, (i + 0.3) / rounds, (i + 1) / rounds))
+        if rep.cost > (1.0 + MEND_WORSE) * before[1].cost:
+            # restarted from predictions that do not hold (omega0 or the law gone astray),
+            # the chain fits clearly worse than before the repair: it is not taken
+            state, rep = before
+            break
     report(progress, 1.0)
     return state, rep
 

@@ -672,7 +672,11 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     t0, amp = win.t0[k_idx], win.amp[k_idx]
     # smoothed along the swing by the identified motion (smooth.py); the windows' models
     # follow, so the course between the turning points is theirs
-    sm = smooth_turns(state, k_idx, t0, amp, rep.se_own[k_idx], rep.se_local[k_idx])
+    motion_sd = {"w02": float(rep.se_global[0])}
+    if F.damping is not None:
+        motion_sd.update({term: F.damping.se.get(term) for term in F.damping.terms})
+    sm = smooth_turns(state, k_idx, t0, amp, rep.se_own[k_idx], rep.se_local[k_idx],
+                      motion_sd)
     t0, amp, se_t, se_a = sm.t0, sm.amp, sm.se_t, sm.se_a
     T0, A0 = win.t0.copy(), win.amp.copy()
     T0[k_idx], A0[k_idx] = t0, amp

@@ -17,7 +17,8 @@ from the globals (sensor model, omega0, the law) is common to its neighbours and
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -61,14 +62,16 @@ class SmoothedTurns:
         rest = float(((g[m:, 0] * self.se_t[m:]) ** 2 + (g[m:, 1] * self.se_a[m:]) ** 2).sum())
         if not m:
             return rest
-        gm = g[:m]
+        d = self.P.shape[-1]
+        gm = np.zeros((m, d))
+        gm[:, :2] = g[:m]
         own = float(np.einsum("ja,jab,jb->", gm, self.P, gm))
-        h = np.zeros(2)                 # sum over j < k of (C_j ... C_{k-1})^T g_j
+        h = np.zeros(d)                 # sum over j < k of (C_j ... C_{k-1})^T g_j
         cross = 0.0
         for k in range(1, m):
             h = self.C[k - 1].T @ (h + gm[k - 1])
             cross += float(h @ self.P[k] @ gm[k])
-        common = float(((gm * self.common).sum(axis=0) ** 2).sum())
+        common = float(((gm[:, :2] * self.common).sum(axis=0) ** 2).sum())
         return own + 2.0 * cross + common + rest
 
     def time_difference_se(self, j: np.ndarray, lag: int) -> np.ndarray:
@@ -79,7 +82,7 @@ class SmoothedTurns:
         inside = k < self.linked
         if inside.any():
             jj, kk = j[inside], k[inside]
-            G = np.tile(np.eye(2), (len(jj), 1, 1))
+            G = np.tile(np.eye(self.P.shape[-1]), (len(jj), 1, 1))
             for s in range(lag):                        # C_j C_{j+1} ... C_{k-1}
                 G = G @ self.C[jj + s]
             cov = (G @ self.P[kk])[:, 0, 0]
@@ -89,43 +92,71 @@ class SmoothedTurns:
         return out
 
 
-def motion_map(state: FitState, t0: np.ndarray, amp: np.ndarray, steps: np.ndarray):
+def _with(state: FitState, name: str, value: float) -> FitState:
+    """``state`` with omega0^2 (``name`` "w02") or one damping coefficient set to ``value``."""
+    if name == "w02":
+        return replace(state, w02=value)
+    return replace(state, law=replace(state.law, **{name: value}))
+
+
+def _value(state: FitState, name: str) -> float:
+    return float(state.w02 if name == "w02" else getattr(state.law, name))
+
+
+def motion_map(state: FitState, t0: np.ndarray, amp: np.ndarray, steps: np.ndarray,
+               params: tuple[str, ...] = ()):
     """The turning point ``steps`` half swings after each (t0, amp) by the equation of motion,
-    and the map's Jacobian d(t, A)/d(t0, amp): t, A (n,), J (n, 2, 2). NaN where a chain
-    sticks (dry friction) or fails."""
+    and the map's Jacobian d(t, A)/d(t0, amp, params): t, A (n,), J (n, 2, 2 + p), ``params``
+    among "w02" (omega0^2) and the damping law's coefficients. NaN where a chain sticks (dry
+    friction) or fails."""
     t, a = np.array(t0, float), np.array(amp, float)
-    J = np.tile(np.eye(2), (len(t), 1, 1))
+    p = len(params)
+    d = 2 + p
+    J = np.tile(np.eye(d), (len(t), 1, 1))
+    shifted = [(_with(state, q, _value(state, q) * (1 + 1e-6)), _value(state, q) * 1e-6)
+               for q in params]
     for s in range(int(steps.max()) if len(steps) else 0):
         go = np.flatnonzero(steps > s)
         h = np.maximum(np.abs(a[go]) * 1e-4, 1e-7)
         n = len(go)
         with np.errstate(invalid="ignore", over="ignore"):
             tn, an = predict_next(state, np.r_[t[go], t[go]], np.r_[a[go], a[go] + h])
-        step = np.zeros((n, 2, 2))
-        step[:, 0, 0] = 1.0
+            moved = [predict_next(st, t[go], a[go]) for st, _ in shifted]
+        step = np.tile(np.eye(d), (n, 1, 1))
         step[:, 0, 1] = (tn[n:] - tn[:n]) / h            # d tau / dA
         step[:, 1, 1] = (an[n:] - an[:n]) / h            # dF / dA
+        for i, ((tq, aq), (_, dq)) in enumerate(zip(moved, shifted)):
+            step[:, 0, 2 + i] = (tq - tn[:n]) / dq        # d tau / d param
+            step[:, 1, 2 + i] = (aq - an[:n]) / dq        # dF / d param
         J[go] = step @ J[go]
         # held by dry friction at this turning point (as in stop.follow_chains)
         stuck = ~(tn[:n] > t[go]) | (state.law.dry >= state.w02 * np.abs(np.sin(a[go])))
         t[go], a[go] = np.where(stuck, np.nan, tn[:n]), np.where(stuck, np.nan, an[:n])
-    return t, a, J
+    return t, a, J[:, :2, :]
 
 
 def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.ndarray,
-                 se_own: np.ndarray, se_all: np.ndarray) -> SmoothedTurns:
+                 se_own: np.ndarray, se_all: np.ndarray,
+                 param_sd: dict[str, float] | None = None) -> SmoothedTurns:
     """The measured turning points (``t0``, ``amp``) of windows ``k_idx``, smoothed.
 
     ``se_own`` (n, 2): the standard errors of (A, t) from each window's own samples;
-    ``se_all`` (n, 2): with the globals' share. The sequence is smoothed up to the first
+    ``se_all`` (n, 2): with the globals' share. ``param_sd``: the standard errors of the
+    motion's parameters ("w02" and the damping law's coefficients): they join the state
+    (constant, with that prior), so what the smoothed turning points take from the motion
+    carries the motion's own uncertainty (a period from turning points that follow the
+    motion closely is as uncertain as omega0). The sequence is smoothed up to the first
     turning point the motion cannot carry on (a stick); the rest stays as measured.
     """
     n = len(t0)
     same = SmoothedTurns(t0, amp, se_all[:, 1], se_all[:, 0], None)
     if n < 4:
         return same
+    params = tuple(q for q, sd in (param_sd or {}).items()
+                   if sd is not None and sd > 0 and math.isfinite(sd) and _value(state, q) > 0)
+    d = 2 + len(params)
     steps = np.diff(k_idx)
-    ft, fa, J = motion_map(state, t0[:-1], amp[:-1], steps)
+    ft, fa, J = motion_map(state, t0[:-1], amp[:-1], steps, params)
     bad = ~(np.isfinite(ft) & np.isfinite(fa) & np.isfinite(J).all(axis=(1, 2)))
     m = int(np.argmax(bad)) + 1 if bad.any() else n          # windows [0, m) are linked
     if m < 4:
@@ -134,45 +165,59 @@ def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.nda
     own = np.column_stack([se_own[:m, 1], se_own[:m, 0]]) ** 2          # var of (t, A)
     common = np.sqrt(np.clip(np.column_stack([se_all[:m, 1], se_all[:m, 0]]) ** 2 - own,
                              0.0, None))
-    J = J[:m - 1]
-    offset = np.column_stack([ft[:m - 1], fa[:m - 1]]) - np.einsum("jab,jb->ja", J, z[:-1])
+    # x = (t, A, the parameters' deviations); x_{j+1} = f(z_j) + J (x_j - (z_j, 0))
+    F = np.tile(np.eye(d), (m - 1, 1, 1))
+    F[:, :2, :] = J[:m - 1]
+    offset = np.zeros((m - 1, d))
+    offset[:, :2] = np.column_stack([ft[:m - 1], fa[:m - 1]]) \
+        - np.einsum("jab,jb->ja", J[:m - 1, :, :2], z[:-1])
+    x0 = np.r_[z[0], np.zeros(d - 2)]
+    # the first turning point's prior: none to speak of (its measurement tells it)
+    P0 = np.diag(np.r_[1e6 * own[0], [param_sd[q] ** 2 for q in params]])
     base = np.median(own, axis=0)
-    Q = Q_GRID[:, None, None, None] * (base[None, None, :, None] * np.eye(2)) \
-        * steps[None, :m - 1, None, None]                                  # (q, j, 2, 2)
-    xs, Ps, Cs, ll = _rts(z, own, J, offset, Q)
+    Q = np.zeros((len(Q_GRID), m - 1, d, d))
+    Q[:, :, 0, 0] = Q_GRID[:, None] * base[0] * steps[None, :m - 1]
+    Q[:, :, 1, 1] = Q_GRID[:, None] * base[1] * steps[None, :m - 1]
+    xs, Ps, Cs, ll = _rts(z, own, F, offset, Q, x0, P0)
     best = int(np.argmax(ll))
     x = xs[best]
-    se = np.sqrt(np.einsum("jii->ji", Ps[best]) + common ** 2)
+    se = np.sqrt(np.einsum("jii->ji", Ps[best][:, :2, :2]) + common ** 2)
     return SmoothedTurns(np.r_[x[:, 0], t0[m:]], np.r_[x[:, 1], amp[m:]],
                          np.r_[se[:, 0], se_all[m:, 1]], np.r_[se[:, 1], se_all[m:, 0]],
                          float(Q_GRID[best]), m, Ps[best], Cs[best], common)
 
 
-def _rts(z: np.ndarray, r: np.ndarray, J: np.ndarray, offset: np.ndarray, Q: np.ndarray):
-    """Kalman filter and RTS smoother of x_{j+1} = offset_j + J_j x_j + w (cov Q[:, j]),
-    z_j = x_j + v (diagonal variances r_j), for every process noise of Q at once.
-    Returns the smoothed states (q, n, 2), covariances (q, n, 2, 2), the smoother's gains
-    (q, n - 1, 2, 2) and the log-likelihoods (q,)."""
-    nq, n = Q.shape[0], len(z)
-    I2 = np.eye(2)
-    xf, Pf = np.zeros((nq, n, 2)), np.zeros((nq, n, 2, 2))
-    xp, Pp = np.zeros((nq, n, 2)), np.zeros((nq, n, 2, 2))
+def _rts(z: np.ndarray, r: np.ndarray, F: np.ndarray, offset: np.ndarray, Q: np.ndarray,
+         x0: np.ndarray, P0: np.ndarray):
+    """Kalman filter and RTS smoother of x_{j+1} = offset_j + F_j x_j + w (cov Q[:, j]),
+    z_j = (x_j)_{0,1} + v (diagonal variances r_j), x_0 ~ N(x0, P0), for every process
+    noise of Q at once. Returns the smoothed states (q, n, d), covariances (q, n, d, d), the
+    smoother's gains (q, n - 1, d, d) and the log-likelihoods (q,)."""
+    nq, n, d = Q.shape[0], len(z), len(x0)
+    xf, Pf = np.zeros((nq, n, d)), np.zeros((nq, n, d, d))
+    xp, Pp = np.zeros((nq, n, d)), np.zeros((nq, n, d, d))
     ll = np.zeros(nq)
-    xf[:, 0], Pf[:, 0] = z[0], np.diag(r[0])
-    for j in range(1, n):
-        xp[:, j] = offset[j - 1] + xf[:, j - 1] @ J[j - 1].T
-        Pp[:, j] = J[j - 1] @ Pf[:, j - 1] @ J[j - 1].T + Q[:, j - 1]
-        S = Pp[:, j] + np.diag(r[j])
+
+    def update(x, P, j):
+        S = P[:, :2, :2] + np.diag(r[j])
         Si = np.linalg.inv(S)
-        v = z[j] - xp[:, j]
-        ll -= 0.5 * (np.einsum("qa,qab,qb->q", v, Si, v) + np.log(np.linalg.det(S)))
-        K = Pp[:, j] @ Si
-        xf[:, j] = xp[:, j] + np.einsum("qab,qb->qa", K, v)
-        Pf[:, j] = (I2 - K) @ Pp[:, j]
+        v = z[j] - x[:, :2]
+        K = P[:, :, :2] @ Si                                       # (q, d, 2)
+        return (x + np.einsum("qab,qb->qa", K, v), P - K @ P[:, :2, :],
+                -0.5 * (np.einsum("qa,qab,qb->q", v, Si, v) + np.log(np.linalg.det(S))))
+
+    x = np.broadcast_to(x0, (nq, d)).copy()
+    P = np.broadcast_to(P0, (nq, d, d)).copy()
+    xf[:, 0], Pf[:, 0], _ = update(x, P, 0)
+    for j in range(1, n):
+        xp[:, j] = offset[j - 1] + xf[:, j - 1] @ F[j - 1].T
+        Pp[:, j] = F[j - 1] @ Pf[:, j - 1] @ F[j - 1].T + Q[:, j - 1]
+        xf[:, j], Pf[:, j], l = update(xp[:, j], Pp[:, j], j)
+        ll += l
     xs, Ps = xf.copy(), Pf.copy()
-    Cs = np.zeros((nq, n - 1, 2, 2))
+    Cs = np.zeros((nq, n - 1, d, d))
     for j in range(n - 2, -1, -1):
-        C = Cs[:, j] = Pf[:, j] @ J[j].T @ np.linalg.inv(Pp[:, j + 1])
+        C = Cs[:, j] = Pf[:, j] @ F[j].T @ np.linalg.inv(Pp[:, j + 1])
         xs[:, j] = xf[:, j] + np.einsum("qab,qb->qa", C, xs[:, j + 1] - xp[:, j + 1])
         Ps[:, j] = Pf[:, j] + C @ (Ps[:, j + 1] - Pp[:, j + 1]) @ np.swapaxes(C, -1, -2)
     return xs, Ps, Cs, ll

@@ -258,25 +258,42 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     return best[1], best[2]
 
 
-def slow_noise_ratio(F: ImprovedFit, block: float = 0.1) -> float:
-    """How much of the residual noise reaches the slow swing: the white-noise level seen in
-    residual means over ``block`` s, over the level of the samples themselves.
+def slow_noise_ratio(F: ImprovedFit, band: tuple[float, float] = (0.2, 4.0),
+                     resolution: float = 0.2) -> float:
+    """How much of the residual noise reaches the slow swing: the residuals' spectral level
+    in ``band`` (times the swing frequency f0), as the variance of white noise of that
+    level, over the samples' own residual variance (1 for white noise).
 
     Vibration well above the swing frequency raises the sample noise but averages out of
     the fit; standard errors computed from the sample noise would overstate the uncertainty
-    by this factor (about 1 for white noise).
+    by this factor. The spectrum is Welch's (Hann windows of 1 / (``resolution`` f0), half
+    overlapping) over the residuals of the samples in their order, each scaled to one raw
+    sample's noise (a bin of k samples by sqrt(k)); block means over a fixed 0.1 s took a
+    20 Hz vibration on a 63 Hz logger for noise of the swing (0.84 where the spectrum says
+    0.3, and every standard error 2.5 times too wide).
     """
     S, state = F.samples, F.state
     y_t, y_n = model_readings(state, S.t)
-    idx = np.floor((S.t - S.t[0]) / block).astype(np.int64)
-    _, idx = np.unique(idx, return_inverse=True)     # occupied blocks only (a clock jump)
+    n = len(S.t)
+    dt = float(np.median(np.diff(S.t))) if n > 1 else 0.0
+    f0 = math.sqrt(state.w02) / (2.0 * math.pi)
+    if n < 16 or dt <= 0:
+        return 1.0
+    seg = int(min(n, 2 ** math.ceil(math.log2(1.0 / (resolution * f0 * dt)))))
+    f = np.fft.rfftfreq(seg, dt)
+    sel = (f >= band[0] * f0) & (f <= band[1] * f0)
+    if not sel.any():
+        return 1.0
+    win = np.hanning(seg)
+    starts = range(0, n - seg + 1, max(seg // 2, 1))
     ratios = []
     for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
-        n = np.bincount(idx, weights=S.count)
-        m = np.bincount(idx, weights=S.count * r)
-        ok = n > 0
-        z = m[ok] / n[ok] * np.sqrt(n[ok])          # white noise: std sig
-        ratios.append(float(np.sqrt(np.median(z ** 2) / 0.4549)) / sig)  # median of chi2(1)
+        x = r * np.sqrt(S.count)
+        power = np.mean([np.abs(np.fft.rfft((x[i:i + seg] - x[i:i + seg].mean()) * win)) ** 2
+                         for i in starts], axis=0)
+        # one-sided density: 2 |X|^2 dt / sum(w^2); white noise of variance v has 2 v dt
+        level = float(np.mean(power[sel])) / float(np.sum(win ** 2))
+        ratios.append(math.sqrt(level) / sig)
     return float(np.clip(np.mean(ratios), 0.1, 10.0))
 
 
