@@ -864,7 +864,7 @@ def follow_motion(state: FitState, t: float, amp: float, limit: int):
 def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
     """The next turning point (time, angle) after each (t0, amp), by the equation of motion."""
     h, n = _grid(state, amp, state.w02)
-    fwd = integrate_half_swings(amp, 1, state.w02, state.law, h, n)
+    fwd = integrate_half_swings(amp, 1, state.w02, state.law, h, n, until_turn=True)
     return t0 + fwd.tau_turn, fwd.phi_turn
 
 

@@ -174,7 +174,8 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
     big = float(np.max(np.abs(amplitude))) if len(amplitude) else 0.0
     n = int(math.ceil(0.6 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
     k = len(amplitude)
-    hs = integrate_half_swings(np.tile(amplitude, len(laws)), 1, w02, stack_laws(laws, k), h, n)
+    hs = integrate_half_swings(np.tile(amplitude, len(laws)), 1, w02, stack_laws(laws, k), h, n,
+                               until_turn=True)
     nxt = np.where(np.isfinite(hs.phi_turn), np.abs(hs.phi_turn), 0.0)
     return np.abs(amplitude) - nxt.reshape(len(laws), k)
 

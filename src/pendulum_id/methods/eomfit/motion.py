@@ -196,7 +196,8 @@ def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
 
 
 def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
-                          h: float, n: int, hold: np.ndarray | None = None) -> HalfSwings:
+                          h: float, n: int, hold: np.ndarray | None = None,
+                          until_turn: bool = False) -> HalfSwings:
     """Integrate K half swings from (A_k, 0) for ``n`` steps of ``h`` in time ``direction``.
 
     Parameters
@@ -214,6 +215,10 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     hold : ndarray of bool (K,), optional
         Hold each half swing at its next turning point whatever the friction (the arm held
         before release).
+    until_turn : bool
+        Stop at the step where the last of them reaches its next turning point (or sticks):
+        ``tau_turn`` and ``phi_turn`` as after all ``n`` steps (a turn, once found, stays), the
+        grids ending there (for callers that want the turning points only).
     """
     A = np.asarray(amplitude, dtype=float)
     K = len(A)
@@ -286,6 +291,10 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             np.copyto(wn, 0.0, where=~active)
         phi[:, j], om[:, j] = pn, wn
         cur, nxt = nxt, cur
+        if until_turn and not pending.any():
+            phi, om, acc = phi[:, :j + 1], om[:, :j + 1], acc[:, :j + 1]
+            n = j
+            break
     node_acc(cur, s)
     acc[:, n] = cur[2]
     return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc)
