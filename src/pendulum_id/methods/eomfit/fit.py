@@ -242,16 +242,25 @@ def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarr
     return out, swings
 
 
-def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray) -> HalfSwings:
+def variants_grid(state: FitState, variants: list) -> tuple[float, int]:
+    """The integration grid (step, steps) of :func:`integrate_variants` for ``variants``:
+    the step of the largest omega0^2, the steps to cover the largest amplitude's swing."""
+    amps = np.concatenate([np.ravel(a) for a, _ in variants])
+    return _grid(state, amps, max(float(np.max(w)) for _, w in variants))
+
+
+def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray,
+                       grid: tuple[float, int] | None = None) -> HalfSwings:
     """Both half swings of K windows for each (amplitudes, omega0^2) variant, in one call:
-    rows v*K + k forward and (V + v)*K + k backward in time."""
+    rows v*K + k forward and (V + v)*K + k backward in time. ``grid``: (step, steps), by
+    default :func:`variants_grid` of the variants (a half swing's numbers depend on it)."""
     K = len(hold_back)
     V = len(variants)
     amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
     w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
     direction = np.repeat([1.0, -1.0], V * K)
     hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
-    h, n = _grid(state, amps, float(np.max(w02s)))
+    h, n = _grid(state, amps, float(np.max(w02s))) if grid is None else grid
     return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
 
 
@@ -385,14 +394,18 @@ def _variants(amp: np.ndarray, w02: float, want_jac: bool, eps_a: float, eps_w: 
     return [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
 
 
-def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float):
+def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
+            jac_grid: bool = False):
     """The accumulation's blocks with the half swings of their group: yields (first window
     of the group, one past its last, the block's windows, the group's :func:`_variants` and
-    their half swings)."""
+    their half swings). ``jac_grid``: the half swings on the grid the variants with the
+    Jacobian's take (:func:`variants_grid`), also without ``want_jac``."""
     win = state.windows
     for lo, hi, blocks in _groups(win):
         variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
-        swings = integrate_variants(state, variants, win.hold_back[lo:hi])
+        grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
+            if jac_grid else None
+        swings = integrate_variants(state, variants, win.hold_back[lo:hi], grid)
         for sel in blocks:
             yield lo, hi, sel, variants, swings
 
@@ -434,9 +447,12 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
 
 # --------------------------------------------------------------------------- normal equations
 
-def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
+def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
+                jac_grid: bool = False):
     """Cost and, with ``want_jac``, the blocks of the normal equations over all windows; and
-    each window's residual RMS per channel and own cost."""
+    each window's residual RMS per channel and own cost. ``jac_grid`` (without ``want_jac``):
+    the half swings on the grid ``want_jac`` takes, so the cost, RMS and window costs are
+    those of the full accumulation, bit for bit (:func:`_blocks`)."""
     win = state.windows
     K = len(win)
     sensor = state.sensor
@@ -452,7 +468,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
     wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
-    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w):
+    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid):
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
@@ -645,20 +661,25 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             if trial.w02 <= 0:
                 lam *= 10
                 continue
+            # the trial's cost alone (about half the trials are refused); its normal
+            # equations once it is taken: the same numbers as in one accumulation
             with np.errstate(invalid="ignore", over="ignore"):
                 # a trial far off (a swing thrown over the top) costs NaN: refused below
-                acc_new = _accumulate(trial, samples)
+                acc_new = _accumulate(trial, samples, want_jac=False, jac_grid=True)
             # each trial step is a pass over every window: a long fit moves on with them
             report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             budget -= 1
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
-                    trial, acc_new = better, _accumulate(better, samples)
+                    trial = better
+                    acc_new = _accumulate(better, samples, want_jac=False, jac_grid=True)
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
                 drop = cost - c_new
+                with np.errstate(invalid="ignore", over="ignore"):
+                    acc_new = _accumulate(trial, samples)
                 state, cost, acc = trial, c_new, acc_new
                 lam = max(lam / 3.0, 1e-9)
                 improved = True
