@@ -394,18 +394,43 @@ def _variants(amp: np.ndarray, w02: float, want_jac: bool, eps_a: float, eps_w: 
     return [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
 
 
+def _joined(model: HalfSwings, rest: HalfSwings) -> HalfSwings:
+    """The half swings of the model (one variant: rows k forward, K + k backward) and of
+    further variants (:func:`integrate_variants`' layout) as if all had been integrated in one
+    call (on the same grid the same numbers: each half swing is integrated on its own)."""
+    K = len(model.s0) // 2
+    V = len(rest.s0) // (2 * K)
+
+    def rows(a, b):
+        return np.concatenate([a[:K], b[:V * K], a[K:], b[V * K:]])
+
+    return HalfSwings(*(rows(getattr(model, f), getattr(rest, f))
+                        for f in ("phi", "omega")), model.h,
+                      *(rows(getattr(model, f), getattr(rest, f))
+                        for f in ("direction", "w02", "s0", "tau_turn", "phi_turn", "held",
+                                  "acc")))
+
+
 def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
-            jac_grid: bool = False):
+            jac_grid: bool = False, model: list[HalfSwings] | None = None):
     """The accumulation's blocks with the half swings of their group: yields (first window
     of the group, one past its last, the block's windows, the group's :func:`_variants` and
     their half swings). ``jac_grid``: the half swings on the grid the variants with the
-    Jacobian's take (:func:`variants_grid`), also without ``want_jac``."""
+    Jacobian's take (:func:`variants_grid`), also without ``want_jac``. ``model``: each
+    group's half swings of the model (the first variant) integrated so already (with
+    ``jac_grid``, no ``want_jac``): with ``want_jac`` only the differences are integrated."""
     win = state.windows
-    for lo, hi, blocks in _groups(win):
+    for g, (lo, hi, blocks) in enumerate(_groups(win)):
         variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
+        hold = win.hold_back[lo:hi]
         grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
-            if jac_grid else None
-        swings = integrate_variants(state, variants, win.hold_back[lo:hi], grid)
+            if jac_grid or model is not None else None
+        if model is not None and want_jac:
+            swings = _joined(model[g], integrate_variants(state, variants[1:], hold, grid))
+        elif model is not None:
+            swings = model[g]
+        else:
+            swings = integrate_variants(state, variants, hold, grid)
         for sel in blocks:
             yield lo, hi, sel, variants, swings
 
@@ -448,11 +473,16 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
 # --------------------------------------------------------------------------- normal equations
 
 def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
-                jac_grid: bool = False):
+                jac_grid: bool = False, model: list[HalfSwings] | None = None,
+                keep: list[HalfSwings] | None = None):
     """Cost and, with ``want_jac``, the blocks of the normal equations over all windows; and
-    each window's residual RMS per channel and own cost. ``jac_grid`` (without ``want_jac``):
-    the half swings on the grid ``want_jac`` takes, so the cost, RMS and window costs are
-    those of the full accumulation, bit for bit (:func:`_blocks`)."""
+    each window's residual RMS per channel and own cost.
+
+    ``jac_grid`` (without ``want_jac``): the half swings on the grid ``want_jac`` takes, so
+    the cost, RMS and window costs are those of the full accumulation, bit for bit. ``keep``:
+    a list that each group's half swings are appended to, to pass as ``model`` to the full
+    accumulation of the same state, which then integrates the differences only
+    (:func:`_blocks`)."""
     win = state.windows
     K = len(win)
     sensor = state.sensor
@@ -468,7 +498,10 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
-    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid):
+    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid,
+                                                 model):
+        if keep is not None and (not keep or keep[-1] is not swings):
+            keep.append(swings)
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
@@ -663,23 +696,26 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 continue
             # the trial's cost alone (about half the trials are refused); its normal
             # equations once it is taken: the same numbers as in one accumulation
+            model: list[HalfSwings] = []
             with np.errstate(invalid="ignore", over="ignore"):
                 # a trial far off (a swing thrown over the top) costs NaN: refused below
-                acc_new = _accumulate(trial, samples, want_jac=False, jac_grid=True)
+                acc_new = _accumulate(trial, samples, want_jac=False, jac_grid=True,
+                                      keep=model)
             # each trial step is a pass over every window: a long fit moves on with them
             report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             budget -= 1
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
-                    trial = better
-                    acc_new = _accumulate(better, samples, want_jac=False, jac_grid=True)
+                    trial, model = better, []
+                    acc_new = _accumulate(better, samples, want_jac=False, jac_grid=True,
+                                          keep=model)
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
                 drop = cost - c_new
                 with np.errstate(invalid="ignore", over="ignore"):
-                    acc_new = _accumulate(trial, samples)
+                    acc_new = _accumulate(trial, samples, model=model)
                 state, cost, acc = trial, c_new, acc_new
                 lam = max(lam / 3.0, 1e-9)
                 improved = True
