@@ -32,6 +32,7 @@ from pendulum_id.methods.eomfit.motion import (
     evaluate,
     grid_step,
     integrate_half_swings,
+    next_turn,
     period_at_amplitude,
     specific_force_and_rate,
     stack_laws,
@@ -154,6 +155,26 @@ def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():
     losses = half_swing_losses(np.abs(A), W0 ** 2, laws)
     for i, law in enumerate(laws):
         np.testing.assert_array_equal(losses[i], half_swing_loss(np.abs(A), W0 ** 2, law))
+
+
+@pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
+                                 DampingLaw(viscous=0.002, dry=0.3), DampingLaw(dry=3.0),
+                                 DampingLaw(viscous=0.01, quadratic=0.05, dry=0.02)])
+def test_next_turn_and_the_integration_stopped_at_the_turns_give_its_turns_to_the_bit(law):
+    """next_turn (one half swing on floats) and until_turn (the integration stopped once all
+    have turned) give the turning points of the whole integration, sticks and swings that do
+    not turn within the steps included."""
+    A = np.radians([-80.0, -20.0, 0.4, 5.0, 45.0, 0.01, 1e-4])
+    h = grid_step(W0)
+    for n in (30, 120):
+        whole = integrate_half_swings(A, 1, W0 ** 2, law, h, n)
+        early = integrate_half_swings(A, 1, W0 ** 2, law, h, n, until_turn=True)
+        np.testing.assert_array_equal(early.tau_turn, whole.tau_turn)
+        np.testing.assert_array_equal(early.phi_turn, whole.phi_turn)
+        assert early.phi.shape[1] <= whole.phi.shape[1]
+        for k, a in enumerate(A):
+            np.testing.assert_array_equal(next_turn(a, W0 ** 2, law, h, n),
+                                          (whole.tau_turn[k], whole.phi_turn[k]))
 
 
 def test_candidate_laws_refined_together_are_each_refined_alone():

@@ -39,6 +39,7 @@ from pendulum_id.methods.eomfit.fit import (
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     integrate_half_swings,
+    next_turn,
     period_at_amplitude,
     strong_dry,
 )
@@ -864,6 +865,9 @@ def follow_motion(state: FitState, t: float, amp: float, limit: int):
 def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
     """The next turning point (time, angle) after each (t0, amp), by the equation of motion."""
     h, n = _grid(state, amp, state.w02)
+    if len(amp) == 1:                   # the repairs and the chains predict one at a time
+        tau, phi = next_turn(amp[0], state.w02, state.law, h, n)
+        return t0 + tau, np.array([phi])
     fwd = integrate_half_swings(amp, 1, state.w02, state.law, h, n, until_turn=True)
     return t0 + fwd.tau_turn, fwd.phi_turn
 

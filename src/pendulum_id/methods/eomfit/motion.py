@@ -300,6 +300,77 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc)
 
 
+def next_turn(amplitude: float, w02: float, law: DampingLaw, h: float,
+              n: int) -> tuple[float, float]:
+    """|tau| and angle of the next turning point of one half swing forward in time from
+    (``amplitude``, 0): :func:`integrate_half_swings` of it alone (``until_turn``), the same
+    operations in the same order on Python floats, so the same numbers (math.sin is the
+    C library's sine, as numpy's), without numpy's cost per call, which is all of the work
+    for one half swing (the repairs of the chain predict window by window).
+
+    (inf, NaN) where it does not turn within ``n`` steps; a turn at a time that is no number,
+    or a state the Python floats refuse (inf into math.sin), is left to
+    :func:`integrate_half_swings`.
+    """
+    try:
+        return _next_turn(float(amplitude), float(w02), law, float(h), n)
+    except (ValueError, OverflowError, ZeroDivisionError, _NoNumber):
+        hs = integrate_half_swings(np.array([amplitude], float), 1, w02, law, h, n,
+                                   until_turn=True)
+        return float(hs.tau_turn[0]), float(hs.phi_turn[0])
+
+
+class _NoNumber(Exception):
+    """A turning point at a time that is no number (:func:`_next_turn`)."""
+
+
+def _next_turn(A: float, w02: float, law: DampingLaw, h: float, n: int) -> tuple[float, float]:
+    """:func:`next_turn` on floats (raises where the arrays are needed)."""
+    dry = float(law.dry)
+    if w02 * abs(math.sin(A)) <= dry:
+        return 0.0, A                   # stuck at the start already
+    b2, c, mu = 2.0 * float(law.viscous), float(law.quadratic), dry
+    nw, dt = -w02, 1.0 * h
+    hdt, d6 = 0.5 * dt, dt / 6.0
+    s = -1.0 if A >= 0 else 1.0
+
+    def acc(p, w):
+        # as _stepper's acc: -omega0^2 sin(phi) - 2 b phi' - c phi' |phi'| - mu s
+        a = nw * math.sin(p)
+        if b2:
+            a = a - b2 * w
+        if c:
+            a = a - c * w * abs(w)
+        if mu:
+            a = a - mu * s
+        return a
+
+    p, w = A, 0.0
+    for j in range(1, n + 1):
+        # _stepper's step: the stages, then y + dt/6 (k1 + 2 k2 + 2 k3 + k4)
+        a1 = acc(p, w)
+        p2, w2 = p + hdt * w, w + hdt * a1
+        a2 = acc(p2, w2)
+        p3, w3 = p + hdt * w2, w + hdt * a2
+        a3 = acc(p3, w3)
+        p4, w4 = p + dt * w3, w + dt * a3
+        a4 = acc(p4, w4)
+        pn = p + d6 * (((w + 2 * w2) + 2 * w3) + w4)
+        wn = w + d6 * (((a1 + 2 * a2) + 2 * a3) + a4)
+        if s * wn < 0:
+            # as in integrate_half_swings: the turn's time linear, its angle cubic Hermite
+            frac = w / (w - wn)
+            f2, f3 = frac * frac, frac * frac * frac
+            pt = ((2 * f3 - 3 * f2 + 1) * p + (f3 - 2 * f2 + frac) * dt * w
+                  + (-2 * f3 + 3 * f2) * pn + (f3 - f2) * dt * wn)
+            tau = (j - 1 + frac) * h
+            if not math.isfinite(tau):
+                raise _NoNumber
+            return tau, pt
+        p, w = pn, wn
+    return math.inf, math.nan
+
+
 def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
              rows: np.ndarray | None = None, trig: bool = False) -> tuple[np.ndarray, ...]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
