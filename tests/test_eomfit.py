@@ -113,8 +113,9 @@ def test_backward_in_time_mirrors_forward():
 @pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
                                  DampingLaw(viscous=0.01, dry=0.05)])
 def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law):
-    """The grid's phi'' from the integration (no dry friction) and sin/cos of phi handed on
-    to the measurement equations give the numbers computed afresh, held half swings too."""
+    """The grid's phi'' from the integration (no dry friction; with it, at either sign) and
+    sin/cos of phi handed on to the measurement equations give the numbers computed afresh,
+    held half swings too."""
     from dataclasses import replace
 
     A = np.radians([-40.0, 25.0, 3.0, 0.02])
@@ -122,7 +123,8 @@ def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law)
     hs = integrate_half_swings(A, direction, W0 ** 2, law, grid_step(W0), 110,
                                hold=np.array([False, True, False, False]))
     tau = np.linspace(0.0, 1.1, 300)[None, :].repeat(len(A), axis=0)
-    fresh = evaluate(replace(hs, acc=None), tau, law)
+    assert (hs.acc_sign is not None) == bool(law.dry)
+    fresh = evaluate(replace(hs, acc=None, acc_sign=None), tau, law)
     *course, sp, cp = evaluate(hs, tau, law, trig=True)
     for x, y in zip(course, fresh):
         np.testing.assert_array_equal(x, y)

@@ -404,11 +404,14 @@ def _joined(model: HalfSwings, rest: HalfSwings) -> HalfSwings:
     def rows(a, b):
         return np.concatenate([a[:K], b[:V * K], a[K:], b[V * K:]])
 
+    signs = None
+    if model.acc_sign is not None:
+        signs = tuple(rows(a, b) for a, b in zip(model.acc_sign, rest.acc_sign))
     return HalfSwings(*(rows(getattr(model, f), getattr(rest, f))
                         for f in ("phi", "omega")), model.h,
                       *(rows(getattr(model, f), getattr(rest, f))
                         for f in ("direction", "w02", "s0", "tau_turn", "phi_turn", "held",
-                                  "acc")))
+                                  "acc")), signs)
 
 
 def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,

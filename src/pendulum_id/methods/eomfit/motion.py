@@ -127,6 +127,10 @@ class HalfSwings:
     #: (K, n+1) phi'' at the grid points as the integration had it (with the sign of phi' it
     #: had there): without dry friction the law's phi'' there whatever the sign
     acc: np.ndarray | None = None
+    #: Under dry friction (a law of numbers), phi'' at the grid points with the sign of phi'
+    #: before the turn (s0) and after it (-s0): (K, n+1) each, the law's numbers there for
+    #: :func:`evaluate`, whose samples take the sign of their own side of the turn
+    acc_sign: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
@@ -297,7 +301,14 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             break
     node_acc(cur, s)
     acc[:, n] = cur[2]
-    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc)
+    acc_sign = None
+    if not until_turn and np.ndim(law.dry) == 0 and law.dry:
+        # evaluate's phi'' at the grid points, for either sign, once here (its samples
+        # outnumber the grid points several times, and it evaluates a grid often)
+        sp, w02_k, s0_k = np.sin(phi), w02[:, None], s0[:, None]
+        acc_sign = (law.acceleration(phi, om, w02_k, s0_k, sin_phi=sp),
+                    law.acceleration(phi, om, w02_k, -s0_k, sin_phi=sp))
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc, acc_sign)
 
 
 def next_turn(amplitude: float, w02: float, law: DampingLaw, h: float,
@@ -407,6 +418,11 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
         # the integration's own phi'' at the grid points: the same numbers (without dry
         # friction the sign does not enter)
         a0, a1 = grid(hs.acc)
+    elif hs.acc_sign is not None:
+        # the law's phi'' at the grid points with the sample's sign, computed there already
+        before_turn, after_turn = grid(hs.acc_sign[0]), grid(hs.acc_sign[1])
+        a0 = np.where(beyond, after_turn[0], before_turn[0])
+        a1 = np.where(beyond, after_turn[1], before_turn[1])
     else:
         a0 = law.acceleration(p0, w0, w02, sign)
         a1 = law.acceleration(p1, w1, w02, sign)
@@ -417,7 +433,10 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
         cell = np.floor(tt / h) == j
         if cell.any():
             pt = hs.phi_turn[rows]
-            at = law.acceleration(pt, 0.0, w02, sign)
+            # phi'' at the turn, wanted in the turn's own step only
+            at = np.zeros(cell.shape)
+            at[cell] = law.acceleration(np.broadcast_to(pt, cell.shape)[cell], 0.0,
+                                        np.broadcast_to(w02, cell.shape)[cell], sign[cell])
             lo, hi = j * h, (j + 1) * h
             before = u * h < tt
             start = np.where(cell & ~before, tt, lo)
