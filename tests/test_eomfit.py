@@ -113,9 +113,9 @@ def test_backward_in_time_mirrors_forward():
 @pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
                                  DampingLaw(viscous=0.01, dry=0.05)])
 def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law):
-    """The grid's phi'' from the integration (no dry friction; with it, at either sign) and
-    sin/cos of phi handed on to the measurement equations give the numbers computed afresh,
-    held half swings too."""
+    """The grid's phi'' from the integration (no dry friction; with it, at either sign),
+    sin/cos of phi handed on to the measurement equations and the lower derivatives alone
+    give the numbers computed afresh, held half swings too."""
     from dataclasses import replace
 
     A = np.radians([-40.0, 25.0, 3.0, 0.02])
@@ -128,6 +128,11 @@ def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law)
     *course, sp, cp = evaluate(hs, tau, law, trig=True)
     for x, y in zip(course, fresh):
         np.testing.assert_array_equal(x, y)
+    for order in (1, 2):                # the lower derivatives alone: the same numbers
+        part = evaluate(hs, tau, law, order=order)
+        assert len(part) == order + 1
+        for x, y in zip(part, course):
+            np.testing.assert_array_equal(x, y)
     assert hs.held[1]
     np.testing.assert_array_equal(sp, np.sin(course[0]))
     np.testing.assert_array_equal(cp, np.cos(course[0]))

@@ -266,10 +266,11 @@ def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray,
 
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
                            variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None,
-                           trig: bool = False):
+                           trig: bool = False, orders: list[int] | None = None):
     """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
     integrated together: both halves of every window of every variant in one call. With
-    ``trig`` each variant's course ends with sin(phi) and cos(phi) (:func:`motion.evaluate`)."""
+    ``trig`` each variant's course ends with sin(phi) and cos(phi); ``orders``: per variant,
+    the highest derivative of phi wanted (:func:`motion.evaluate`; all by default)."""
     law = state.law
     K = len(t0)
     V = len(variants)
@@ -278,7 +279,8 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     tau = t - t0[rows]
     ahead = tau >= 0
     # each sample from the half swing it lies on: forward after the turning point, else back
-    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig)
+    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig,
+                     3 if orders is None else orders[v])
             for v in range(V)]
     return outs, swings
 
@@ -322,7 +324,8 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
 
 
 def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: float,
-                      g: float = STANDARD_GRAVITY, trig: tuple | None = None):
+                      g: float = STANDARD_GRAVITY, trig: tuple | None = None,
+                      rate: bool = True):
     """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
 
     Dry friction steps phi'' by 2 mu at every turning point (and a stick sets it to 0): the
@@ -335,13 +338,16 @@ def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: fl
 
     ``phi``, ``om``, ``acc``, ``jerk`` are the course at the bin times, ``course_lo`` and
     ``course_hi`` at t - s/2 and t + s/2. A single sample (span 0) has its value at its time.
-    ``trig``: (sin phi, cos phi) where the caller has them.
+    ``trig``: (sin phi, cos phi) where the caller has them. Without ``rate``, d<a_t>/dt is
+    None (and the courses at the bins' edges need phi and phi' only).
     """
     sp, cp = (np.sin(phi), np.cos(phi)) if trig is None else trig
     single = span <= 0.0
     s = np.where(single, 1.0, span)
     f_t = np.where(single, radius * acc, radius * (course_hi[1] - course_lo[1]) / s) \
         + g * sp
+    if not rate:
+        return f_t, None
     df_t = np.where(single, radius * jerk, radius * (course_hi[2] - course_lo[2]) / s) \
         + g * cp * om
     return f_t, df_t
@@ -363,15 +369,19 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     binned = samples.span is not None and strong_dry(state.law, state.w02)
     if binned:
         span = samples.span[idx]
-        lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings)
-        hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
+        # at the bins' edges phi' (a bin's mean of phi'') and, for the model's rate, phi''
+        orders = [2 if v == 0 and full else 1 for v in range(len(variants))]
+        lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings,
+                                       orders=orders)
+        hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings,
+                                       orders=orders)
     res = []
     for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
         if v > 0 or not full:
             f_t, f_n = specific_force_given_trig(om, acc, sp, cp, state.radius, state.g)
             if binned:
                 f_t, _ = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
-                                           state.g, trig=(sp, cp))
+                                           state.g, trig=(sp, cp), rate=False)
             res.append(sensor.apply(f_t, f_n, t))
             continue
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,

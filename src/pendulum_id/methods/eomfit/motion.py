@@ -383,14 +383,18 @@ def _next_turn(A: float, w02: float, law: DampingLaw, h: float, n: int) -> tuple
 
 
 def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
-             rows: np.ndarray | None = None, trig: bool = False) -> tuple[np.ndarray, ...]:
+             rows: np.ndarray | None = None, trig: bool = False,
+             order: int = 3) -> tuple[np.ndarray, ...]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
 
     ``law`` is the one the half swings were integrated under (a law of numbers). ``tau`` is
     (K, m), one row per half swing, when ``rows`` is None; else any shape, with
     ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used. With
     ``trig``, sin(phi) and cos(phi) follow (for :func:`specific_force_and_rate`: each costs
-    more than the rest of the arithmetic here together).
+    more than the rest of the arithmetic here together). ``order`` below 3 (without
+    ``trig``): phi and its derivatives up to that one only, the same numbers (phi'' takes
+    sin(phi), the third derivative cos(phi) too; the bins' edges of
+    :func:`fit.binned_tangential` want no more).
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
@@ -451,21 +455,23 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
     om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
-    sp, cp = np.sin(phi), np.cos(phi)
-    acc = law.acceleration(phi, om, w02, sign, sin_phi=sp)
+    order = 3 if trig else order
+    sp = np.sin(phi) if order >= 2 else None
+    cp = np.cos(phi) if order >= 3 else None
+    acc = law.acceleration(phi, om, w02, sign, sin_phi=sp) if order >= 2 else None
     jerk = (-w02 * cp * om - 2.0 * law.viscous * acc
-            - 2.0 * law.quadratic * np.abs(om) * acc)
+            - 2.0 * law.quadratic * np.abs(om) * acc) if order >= 3 else None
     held = beyond & hs.held.take(rows)
     if held.any():
         phi = np.where(held, hs.phi_turn.take(rows), phi)
         om = np.where(held, 0.0, om)
-        acc = np.where(held, 0.0, acc)
-        jerk = np.where(held, 0.0, jerk)
+        acc = None if acc is None else np.where(held, 0.0, acc)
+        jerk = None if jerk is None else np.where(held, 0.0, jerk)
         if trig:
             sp[held], cp[held] = np.sin(phi[held]), np.cos(phi[held])
     if trig:
         return phi, om, acc, jerk, sp, cp
-    return phi, om, acc, jerk
+    return (phi, om, acc, jerk)[:order + 1]
 
 
 def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY,
