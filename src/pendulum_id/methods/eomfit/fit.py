@@ -365,7 +365,9 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     (:func:`binned_tangential`).
     """
     t = samples.t[idx]
-    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True)
+    # the third derivative (the readings' rate) for the model's Jacobian only
+    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True,
+                                          orders=[3 if full else 2] + [2] * (len(variants) - 1))
     binned = samples.span is not None and strong_dry(state.law, state.w02)
     if binned:
         span = samples.span[idx]

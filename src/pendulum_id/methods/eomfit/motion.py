@@ -391,10 +391,10 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     (K, m), one row per half swing, when ``rows`` is None; else any shape, with
     ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used. With
     ``trig``, sin(phi) and cos(phi) follow (for :func:`specific_force_and_rate`: each costs
-    more than the rest of the arithmetic here together). ``order`` below 3 (without
-    ``trig``): phi and its derivatives up to that one only, the same numbers (phi'' takes
-    sin(phi), the third derivative cos(phi) too; the bins' edges of
-    :func:`fit.binned_tangential` want no more).
+    more than the rest of the arithmetic here together). ``order`` below 3: phi and its
+    derivatives up to that one only, the same numbers (phi'' takes sin(phi), the third
+    derivative cos(phi) too; the bins' edges of :func:`fit.binned_tangential` want no
+    more); with ``trig`` (at least 2) the third derivative is None.
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
@@ -455,9 +455,9 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
     om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
-    order = 3 if trig else order
+    order = max(order, 2) if trig else order
     sp = np.sin(phi) if order >= 2 else None
-    cp = np.cos(phi) if order >= 3 else None
+    cp = np.cos(phi) if order >= 3 or trig else None
     acc = law.acceleration(phi, om, w02, sign, sin_phi=sp) if order >= 2 else None
     jerk = (-w02 * cp * om - 2.0 * law.viscous * acc
             - 2.0 * law.quadratic * np.abs(om) * acc) if order >= 3 else None
