@@ -32,6 +32,7 @@ from pendulum_id.methods.eomfit.motion import (
     evaluate,
     grid_step,
     integrate_half_swings,
+    next_turn,
     period_at_amplitude,
     specific_force_and_rate,
     stack_laws,
@@ -112,8 +113,9 @@ def test_backward_in_time_mirrors_forward():
 @pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
                                  DampingLaw(viscous=0.01, dry=0.05)])
 def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law):
-    """The grid's phi'' from the integration (no dry friction) and sin/cos of phi handed on
-    to the measurement equations give the numbers computed afresh, held half swings too."""
+    """The grid's phi'' from the integration (no dry friction; with it, at either sign),
+    sin/cos of phi handed on to the measurement equations and the lower derivatives alone
+    give the numbers computed afresh, held half swings too."""
     from dataclasses import replace
 
     A = np.radians([-40.0, 25.0, 3.0, 0.02])
@@ -121,10 +123,16 @@ def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law)
     hs = integrate_half_swings(A, direction, W0 ** 2, law, grid_step(W0), 110,
                                hold=np.array([False, True, False, False]))
     tau = np.linspace(0.0, 1.1, 300)[None, :].repeat(len(A), axis=0)
-    fresh = evaluate(replace(hs, acc=None), tau, law)
+    assert (hs.acc_sign is not None) == bool(law.dry)
+    fresh = evaluate(replace(hs, acc=None, acc_sign=None), tau, law)
     *course, sp, cp = evaluate(hs, tau, law, trig=True)
     for x, y in zip(course, fresh):
         np.testing.assert_array_equal(x, y)
+    for order in (1, 2):                # the lower derivatives alone: the same numbers
+        part = evaluate(hs, tau, law, order=order)
+        assert len(part) == order + 1
+        for x, y in zip(part, course):
+            np.testing.assert_array_equal(x, y)
     assert hs.held[1]
     np.testing.assert_array_equal(sp, np.sin(course[0]))
     np.testing.assert_array_equal(cp, np.cos(course[0]))
@@ -154,6 +162,26 @@ def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():
     losses = half_swing_losses(np.abs(A), W0 ** 2, laws)
     for i, law in enumerate(laws):
         np.testing.assert_array_equal(losses[i], half_swing_loss(np.abs(A), W0 ** 2, law))
+
+
+@pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
+                                 DampingLaw(viscous=0.002, dry=0.3), DampingLaw(dry=3.0),
+                                 DampingLaw(viscous=0.01, quadratic=0.05, dry=0.02)])
+def test_next_turn_and_the_integration_stopped_at_the_turns_give_its_turns_to_the_bit(law):
+    """next_turn (one half swing on floats) and until_turn (the integration stopped once all
+    have turned) give the turning points of the whole integration, sticks and swings that do
+    not turn within the steps included."""
+    A = np.radians([-80.0, -20.0, 0.4, 5.0, 45.0, 0.01, 1e-4])
+    h = grid_step(W0)
+    for n in (30, 120):
+        whole = integrate_half_swings(A, 1, W0 ** 2, law, h, n)
+        early = integrate_half_swings(A, 1, W0 ** 2, law, h, n, until_turn=True)
+        np.testing.assert_array_equal(early.tau_turn, whole.tau_turn)
+        np.testing.assert_array_equal(early.phi_turn, whole.phi_turn)
+        assert early.phi.shape[1] <= whole.phi.shape[1]
+        for k, a in enumerate(A):
+            np.testing.assert_array_equal(next_turn(a, W0 ** 2, law, h, n),
+                                          (whole.tau_turn[k], whole.phi_turn[k]))
 
 
 def test_candidate_laws_refined_together_are_each_refined_alone():
@@ -264,6 +292,28 @@ def clean_fit():
     res = coarse.finish()
     t, a_t, a_n = coarse.cleaned_samples()
     return cfg, truth, rec, fit_recording(t, a_t, a_n, rec.sample_rate, cfg.radius, res)
+
+
+@pytest.mark.parametrize("law", [None, DampingLaw(viscous=0.02, dry=0.5)])
+def test_a_trials_cost_then_its_normal_equations_are_one_accumulation_to_the_bit(clean_fit,
+                                                                                 law):
+    """fit's trials: the cost alone on the full accumulation's grid, then (once taken) the
+    normal equations reusing the half swings it was computed on, give the numbers of one
+    accumulation with the Jacobian, strong dry friction's bin means included."""
+    from pendulum_id.methods.eomfit.fit import _accumulate
+    from pendulum_id.methods.eomfit.motion import strong_dry
+
+    _, _, _, F = clean_fit
+    state = F.state if law is None else dataclasses.replace(F.state, law=law)
+    assert law is None or strong_dry(state.law, state.w02)
+    whole = _accumulate(state, F.samples)
+    model = []
+    cost = _accumulate(state, F.samples, want_jac=False, jac_grid=True, keep=model)
+    assert model and cost[0] == whole[0]
+    np.testing.assert_array_equal(cost[-1], whole[-1])
+    np.testing.assert_array_equal(cost[-2], whole[-2])
+    for x, y in zip(_accumulate(state, F.samples, model=model), whole):
+        np.testing.assert_array_equal(x, y)
 
 
 def test_fit_recovers_the_pendulum(clean_fit):

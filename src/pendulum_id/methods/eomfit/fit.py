@@ -243,25 +243,35 @@ def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarr
     return out, swings
 
 
-def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray) -> HalfSwings:
+def variants_grid(state: FitState, variants: list) -> tuple[float, int]:
+    """The integration grid (step, steps) of :func:`integrate_variants` for ``variants``:
+    the step of the largest omega0^2, the steps to cover the largest amplitude's swing."""
+    amps = np.concatenate([np.ravel(a) for a, _ in variants])
+    return _grid(state, amps, max(float(np.max(w)) for _, w in variants))
+
+
+def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray,
+                       grid: tuple[float, int] | None = None) -> HalfSwings:
     """Both half swings of K windows for each (amplitudes, omega0^2) variant, in one call:
-    rows v*K + k forward and (V + v)*K + k backward in time."""
+    rows v*K + k forward and (V + v)*K + k backward in time. ``grid``: (step, steps), by
+    default :func:`variants_grid` of the variants (a half swing's numbers depend on it)."""
     K = len(hold_back)
     V = len(variants)
     amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
     w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
     direction = np.repeat([1.0, -1.0], V * K)
     hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
-    h, n = _grid(state, amps, float(np.max(w02s)))
+    h, n = _grid(state, amps, float(np.max(w02s))) if grid is None else grid
     return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
 
 
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
                            variants: list, hold_back: np.ndarray, swings: HalfSwings | None = None,
-                           trig: bool = False):
+                           trig: bool = False, orders: list[int] | None = None):
     """:func:`window_course` for several (amplitudes, omega0^2) variants of the same windows,
     integrated together: both halves of every window of every variant in one call. With
-    ``trig`` each variant's course ends with sin(phi) and cos(phi) (:func:`motion.evaluate`)."""
+    ``trig`` each variant's course ends with sin(phi) and cos(phi); ``orders``: per variant,
+    the highest derivative of phi wanted (:func:`motion.evaluate`; all by default)."""
     law = state.law
     K = len(t0)
     V = len(variants)
@@ -270,7 +280,8 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     tau = t - t0[rows]
     ahead = tau >= 0
     # each sample from the half swing it lies on: forward after the turning point, else back
-    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig)
+    outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig,
+                     3 if orders is None else orders[v])
             for v in range(V)]
     return outs, swings
 
@@ -314,7 +325,8 @@ def _chunk_arrays(samples: Samples, win: Windows, sel: np.ndarray):
 
 
 def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: float,
-                      g: float = STANDARD_GRAVITY, trig: tuple | None = None):
+                      g: float = STANDARD_GRAVITY, trig: tuple | None = None,
+                      rate: bool = True):
     """a_t averaged over the bins, and its time derivative, for a phi'' that steps.
 
     Dry friction steps phi'' by 2 mu at every turning point (and a stick sets it to 0): the
@@ -327,13 +339,16 @@ def binned_tangential(phi, om, acc, jerk, course_lo, course_hi, span, radius: fl
 
     ``phi``, ``om``, ``acc``, ``jerk`` are the course at the bin times, ``course_lo`` and
     ``course_hi`` at t - s/2 and t + s/2. A single sample (span 0) has its value at its time.
-    ``trig``: (sin phi, cos phi) where the caller has them.
+    ``trig``: (sin phi, cos phi) where the caller has them. Without ``rate``, d<a_t>/dt is
+    None (and the courses at the bins' edges need phi and phi' only).
     """
     sp, cp = (np.sin(phi), np.cos(phi)) if trig is None else trig
     single = span <= 0.0
     s = np.where(single, 1.0, span)
     f_t = np.where(single, radius * acc, radius * (course_hi[1] - course_lo[1]) / s) \
         + g * sp
+    if not rate:
+        return f_t, None
     df_t = np.where(single, radius * jerk, radius * (course_hi[2] - course_lo[2]) / s) \
         + g * cp * om
     return f_t, df_t
@@ -351,19 +366,25 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     (:func:`binned_tangential`).
     """
     t = samples.t[idx]
-    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True)
+    # the third derivative (the readings' rate) for the model's Jacobian only
+    outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True,
+                                          orders=[3 if full else 2] + [2] * (len(variants) - 1))
     binned = samples.span is not None and strong_dry(state.law, state.w02)
     if binned:
         span = samples.span[idx]
-        lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings)
-        hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings)
+        # at the bins' edges phi' (a bin's mean of phi'') and, for the model's rate, phi''
+        orders = [2 if v == 0 and full else 1 for v in range(len(variants))]
+        lo, _ = window_course_variants(state, t - 0.5 * span, rows, t0, variants, hold, swings,
+                                       orders=orders)
+        hi, _ = window_course_variants(state, t + 0.5 * span, rows, t0, variants, hold, swings,
+                                       orders=orders)
     res = []
     for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
         if v > 0 or not full:
             f_t, f_n = specific_force_given_trig(om, acc, sp, cp, state.radius, state.g)
             if binned:
                 f_t, _ = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
-                                           state.g, trig=(sp, cp))
+                                           state.g, trig=(sp, cp), rate=False)
             res.append(sensor.apply(f_t, f_n, t))
             continue
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,
@@ -386,14 +407,46 @@ def _variants(amp: np.ndarray, w02: float, want_jac: bool, eps_a: float, eps_w: 
     return [(amp, w02), (amp + eps_a, w02), (amp, w02 + eps_w)]
 
 
-def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float):
+def _joined(model: HalfSwings, rest: HalfSwings) -> HalfSwings:
+    """The half swings of the model (one variant: rows k forward, K + k backward) and of
+    further variants (:func:`integrate_variants`' layout) as if all had been integrated in one
+    call (on the same grid the same numbers: each half swing is integrated on its own)."""
+    K = len(model.s0) // 2
+    V = len(rest.s0) // (2 * K)
+
+    def rows(a, b):
+        return np.concatenate([a[:K], b[:V * K], a[K:], b[V * K:]])
+
+    signs = None
+    if model.acc_sign is not None:
+        signs = tuple(rows(a, b) for a, b in zip(model.acc_sign, rest.acc_sign))
+    return HalfSwings(*(rows(getattr(model, f), getattr(rest, f))
+                        for f in ("phi", "omega")), model.h,
+                      *(rows(getattr(model, f), getattr(rest, f))
+                        for f in ("direction", "w02", "s0", "tau_turn", "phi_turn", "held",
+                                  "acc")), signs)
+
+
+def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
+            jac_grid: bool = False, model: list[HalfSwings] | None = None):
     """The accumulation's blocks with the half swings of their group: yields (first window
     of the group, one past its last, the block's windows, the group's :func:`_variants` and
-    their half swings)."""
+    their half swings). ``jac_grid``: the half swings on the grid the variants with the
+    Jacobian's take (:func:`variants_grid`), also without ``want_jac``. ``model``: each
+    group's half swings of the model (the first variant) integrated so already (with
+    ``jac_grid``, no ``want_jac``): with ``want_jac`` only the differences are integrated."""
     win = state.windows
-    for lo, hi, blocks in _groups(win):
+    for g, (lo, hi, blocks) in enumerate(_groups(win)):
         variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
-        swings = integrate_variants(state, variants, win.hold_back[lo:hi])
+        hold = win.hold_back[lo:hi]
+        grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
+            if jac_grid or model is not None else None
+        if model is not None and want_jac:
+            swings = _joined(model[g], integrate_variants(state, variants[1:], hold, grid))
+        elif model is not None:
+            swings = model[g]
+        else:
+            swings = integrate_variants(state, variants, hold, grid)
         for sel in blocks:
             yield lo, hi, sel, variants, swings
 
@@ -435,9 +488,17 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
 
 # --------------------------------------------------------------------------- normal equations
 
-def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
+def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
+                jac_grid: bool = False, model: list[HalfSwings] | None = None,
+                keep: list[HalfSwings] | None = None):
     """Cost and, with ``want_jac``, the blocks of the normal equations over all windows; and
-    each window's residual RMS per channel and own cost."""
+    each window's residual RMS per channel and own cost.
+
+    ``jac_grid`` (without ``want_jac``): the half swings on the grid ``want_jac`` takes, so
+    the cost, RMS and window costs are those of the full accumulation, bit for bit. ``keep``:
+    a list that each group's half swings are appended to, to pass as ``model`` to the full
+    accumulation of the same state, which then integrates the differences only
+    (:func:`_blocks`)."""
     win = state.windows
     K = len(win)
     sensor = state.sensor
@@ -453,7 +514,10 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True):
     wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
-    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w):
+    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid,
+                                                 model):
+        if keep is not None and (not keep or keep[-1] is not swings):
+            keep.append(swings)
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
@@ -646,20 +710,28 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             if trial.w02 <= 0:
                 lam *= 10
                 continue
+            # the trial's cost alone (about half the trials are refused); its normal
+            # equations once it is taken: the same numbers as in one accumulation
+            model: list[HalfSwings] = []
             with np.errstate(invalid="ignore", over="ignore"):
                 # a trial far off (a swing thrown over the top) costs NaN: refused below
-                acc_new = _accumulate(trial, samples)
+                acc_new = _accumulate(trial, samples, want_jac=False, jac_grid=True,
+                                      keep=model)
             # each trial step is a pass over every window: a long fit moves on with them
             report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             budget -= 1
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
-                    trial, acc_new = better, _accumulate(better, samples)
+                    trial, model = better, []
+                    acc_new = _accumulate(better, samples, want_jac=False, jac_grid=True,
+                                          keep=model)
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
                 drop = cost - c_new
+                with np.errstate(invalid="ignore", over="ignore"):
+                    acc_new = _accumulate(trial, samples, model=model)
                 state, cost, acc = trial, c_new, acc_new
                 lam = max(lam / 3.0, 1e-9)
                 improved = True

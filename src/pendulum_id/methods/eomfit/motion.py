@@ -127,6 +127,10 @@ class HalfSwings:
     #: (K, n+1) phi'' at the grid points as the integration had it (with the sign of phi' it
     #: had there): without dry friction the law's phi'' there whatever the sign
     acc: np.ndarray | None = None
+    #: Under dry friction (a law of numbers), phi'' at the grid points with the sign of phi'
+    #: before the turn (s0) and after it (-s0): (K, n+1) each, the law's numbers there for
+    #: :func:`evaluate`, whose samples take the sign of their own side of the turn
+    acc_sign: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
@@ -196,7 +200,8 @@ def _stepper(law: DampingLaw, w02: np.ndarray, dt: np.ndarray):
 
 
 def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw,
-                          h: float, n: int, hold: np.ndarray | None = None) -> HalfSwings:
+                          h: float, n: int, hold: np.ndarray | None = None,
+                          until_turn: bool = False) -> HalfSwings:
     """Integrate K half swings from (A_k, 0) for ``n`` steps of ``h`` in time ``direction``.
 
     Parameters
@@ -214,6 +219,10 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     hold : ndarray of bool (K,), optional
         Hold each half swing at its next turning point whatever the friction (the arm held
         before release).
+    until_turn : bool
+        Stop at the step where the last of them reaches its next turning point (or sticks):
+        ``tau_turn`` and ``phi_turn`` as after all ``n`` steps (a turn, once found, stays), the
+        grids ending there (for callers that want the turning points only).
     """
     A = np.asarray(amplitude, dtype=float)
     K = len(A)
@@ -286,20 +295,106 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             np.copyto(wn, 0.0, where=~active)
         phi[:, j], om[:, j] = pn, wn
         cur, nxt = nxt, cur
+        if until_turn and not pending.any():
+            phi, om, acc = phi[:, :j + 1], om[:, :j + 1], acc[:, :j + 1]
+            n = j
+            break
     node_acc(cur, s)
     acc[:, n] = cur[2]
-    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc)
+    acc_sign = None
+    if not until_turn and np.ndim(law.dry) == 0 and law.dry:
+        # evaluate's phi'' at the grid points, for either sign, once here (its samples
+        # outnumber the grid points several times, and it evaluates a grid often)
+        sp, w02_k, s0_k = np.sin(phi), w02[:, None], s0[:, None]
+        acc_sign = (law.acceleration(phi, om, w02_k, s0_k, sin_phi=sp),
+                    law.acceleration(phi, om, w02_k, -s0_k, sin_phi=sp))
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc, acc_sign)
+
+
+def next_turn(amplitude: float, w02: float, law: DampingLaw, h: float,
+              n: int) -> tuple[float, float]:
+    """|tau| and angle of the next turning point of one half swing forward in time from
+    (``amplitude``, 0): :func:`integrate_half_swings` of it alone (``until_turn``), the same
+    operations in the same order on Python floats, so the same numbers (math.sin is the
+    C library's sine, as numpy's), without numpy's cost per call, which is all of the work
+    for one half swing (the repairs of the chain predict window by window).
+
+    (inf, NaN) where it does not turn within ``n`` steps; a turn at a time that is no number,
+    or a state the Python floats refuse (inf into math.sin), is left to
+    :func:`integrate_half_swings`.
+    """
+    try:
+        return _next_turn(float(amplitude), float(w02), law, float(h), n)
+    except (ValueError, OverflowError, ZeroDivisionError, _NoNumber):
+        hs = integrate_half_swings(np.array([amplitude], float), 1, w02, law, h, n,
+                                   until_turn=True)
+        return float(hs.tau_turn[0]), float(hs.phi_turn[0])
+
+
+class _NoNumber(Exception):
+    """A turning point at a time that is no number (:func:`_next_turn`)."""
+
+
+def _next_turn(A: float, w02: float, law: DampingLaw, h: float, n: int) -> tuple[float, float]:
+    """:func:`next_turn` on floats (raises where the arrays are needed)."""
+    dry = float(law.dry)
+    if w02 * abs(math.sin(A)) <= dry:
+        return 0.0, A                   # stuck at the start already
+    b2, c, mu = 2.0 * float(law.viscous), float(law.quadratic), dry
+    nw, dt = -w02, 1.0 * h
+    hdt, d6 = 0.5 * dt, dt / 6.0
+    s = -1.0 if A >= 0 else 1.0
+
+    def acc(p, w):
+        # as _stepper's acc: -omega0^2 sin(phi) - 2 b phi' - c phi' |phi'| - mu s
+        a = nw * math.sin(p)
+        if b2:
+            a = a - b2 * w
+        if c:
+            a = a - c * w * abs(w)
+        if mu:
+            a = a - mu * s
+        return a
+
+    p, w = A, 0.0
+    for j in range(1, n + 1):
+        # _stepper's step: the stages, then y + dt/6 (k1 + 2 k2 + 2 k3 + k4)
+        a1 = acc(p, w)
+        p2, w2 = p + hdt * w, w + hdt * a1
+        a2 = acc(p2, w2)
+        p3, w3 = p + hdt * w2, w + hdt * a2
+        a3 = acc(p3, w3)
+        p4, w4 = p + dt * w3, w + dt * a3
+        a4 = acc(p4, w4)
+        pn = p + d6 * (((w + 2 * w2) + 2 * w3) + w4)
+        wn = w + d6 * (((a1 + 2 * a2) + 2 * a3) + a4)
+        if s * wn < 0:
+            # as in integrate_half_swings: the turn's time linear, its angle cubic Hermite
+            frac = w / (w - wn)
+            f2, f3 = frac * frac, frac * frac * frac
+            pt = ((2 * f3 - 3 * f2 + 1) * p + (f3 - 2 * f2 + frac) * dt * w
+                  + (-2 * f3 + 3 * f2) * pn + (f3 - f2) * dt * wn)
+            tau = (j - 1 + frac) * h
+            if not math.isfinite(tau):
+                raise _NoNumber
+            return tau, pt
+        p, w = pn, wn
+    return math.inf, math.nan
 
 
 def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
-             rows: np.ndarray | None = None, trig: bool = False) -> tuple[np.ndarray, ...]:
+             rows: np.ndarray | None = None, trig: bool = False,
+             order: int = 3) -> tuple[np.ndarray, ...]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
 
     ``law`` is the one the half swings were integrated under (a law of numbers). ``tau`` is
     (K, m), one row per half swing, when ``rows`` is None; else any shape, with
     ``rows`` (same shape) naming the half swing of each entry. Only |tau| is used. With
     ``trig``, sin(phi) and cos(phi) follow (for :func:`specific_force_and_rate`: each costs
-    more than the rest of the arithmetic here together).
+    more than the rest of the arithmetic here together). ``order`` below 3: phi and its
+    derivatives up to that one only, the same numbers (phi'' takes sin(phi), the third
+    derivative cos(phi) too; the bins' edges of :func:`fit.binned_tangential` want no
+    more); with ``trig`` (at least 2) the third derivative is None.
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
@@ -327,6 +422,11 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
         # the integration's own phi'' at the grid points: the same numbers (without dry
         # friction the sign does not enter)
         a0, a1 = grid(hs.acc)
+    elif hs.acc_sign is not None:
+        # the law's phi'' at the grid points with the sample's sign, computed there already
+        before_turn, after_turn = grid(hs.acc_sign[0]), grid(hs.acc_sign[1])
+        a0 = np.where(beyond, after_turn[0], before_turn[0])
+        a1 = np.where(beyond, after_turn[1], before_turn[1])
     else:
         a0 = law.acceleration(p0, w0, w02, sign)
         a1 = law.acceleration(p1, w1, w02, sign)
@@ -337,7 +437,10 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
         cell = np.floor(tt / h) == j
         if cell.any():
             pt = hs.phi_turn[rows]
-            at = law.acceleration(pt, 0.0, w02, sign)
+            # phi'' at the turn, wanted in the turn's own step only
+            at = np.zeros(cell.shape)
+            at[cell] = law.acceleration(np.broadcast_to(pt, cell.shape)[cell], 0.0,
+                                        np.broadcast_to(w02, cell.shape)[cell], sign[cell])
             lo, hi = j * h, (j + 1) * h
             before = u * h < tt
             start = np.where(cell & ~before, tt, lo)
@@ -352,21 +455,23 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
     om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
-    sp, cp = np.sin(phi), np.cos(phi)
-    acc = law.acceleration(phi, om, w02, sign, sin_phi=sp)
+    order = max(order, 2) if trig else order
+    sp = np.sin(phi) if order >= 2 else None
+    cp = np.cos(phi) if order >= 3 or trig else None
+    acc = law.acceleration(phi, om, w02, sign, sin_phi=sp) if order >= 2 else None
     jerk = (-w02 * cp * om - 2.0 * law.viscous * acc
-            - 2.0 * law.quadratic * np.abs(om) * acc)
+            - 2.0 * law.quadratic * np.abs(om) * acc) if order >= 3 else None
     held = beyond & hs.held.take(rows)
     if held.any():
         phi = np.where(held, hs.phi_turn.take(rows), phi)
         om = np.where(held, 0.0, om)
-        acc = np.where(held, 0.0, acc)
-        jerk = np.where(held, 0.0, jerk)
+        acc = None if acc is None else np.where(held, 0.0, acc)
+        jerk = None if jerk is None else np.where(held, 0.0, jerk)
         if trig:
             sp[held], cp[held] = np.sin(phi[held]), np.cos(phi[held])
     if trig:
         return phi, om, acc, jerk, sp, cp
-    return phi, om, acc, jerk
+    return (phi, om, acc, jerk)[:order + 1]
 
 
 def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDARD_GRAVITY,
