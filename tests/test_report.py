@@ -99,12 +99,14 @@ def sim(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def results(sim):
-    """``results(method)``: the analysis of the recording by that method (computed once)."""
+    """``results(method)``: the analysis of the recording's file by that method, as the
+    report command reads it (computed once; the samples as written, so the standard errors
+    agree to their last printed digit)."""
     cache: dict = {}
 
     def get(method: str):
         if method not in cache:
-            cache[method] = analyze(sim[1], radius=0.42, method=method)
+            cache[method] = analyze(str(sim[0] / "rec.csv"), radius=0.42, method=method)
         return cache[method]
     return get
 
