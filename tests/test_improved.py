@@ -202,6 +202,11 @@ def test_period_model_and_uncertainties(case):
     assert 0.1 < ratio < 3.0, ratio
     for side in ("left", "right", "average"):
         assert d["uncertainties"]["table2"]["period_s"][side] > 0
+    # every turning point smoothed along the swing, the law followed closely (a process
+    # noise of 0.3 at most of a window's own variance: 0.003-0.3 measured)
+    fit = res.details["fit"]
+    assert fit["smoothed"] == len(res.turning_points)
+    assert 0.0 <= fit["smoothing_process_noise"] <= 0.3
 
 
 def test_damping_law_identified():

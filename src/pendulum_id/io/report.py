@@ -535,9 +535,13 @@ def _uncertainties(d: dict) -> str:
         frows = [("windows (one per turning point)", fmt(fit.get("windows")), ""),
                  ("windows used as measurements", fmt(fit.get("used")), ""),
                  ("iterations", fmt(fit.get("iterations")), ""),
-                 ("converged", fmt(fit.get("converged")), "")]
+                 ("converged", fmt(fit.get("converged")), ""),
+                 ("turning points smoothed along the swing", fmt(fit.get("smoothed")), ""),
+                 ("smoother's process noise (share of a window's own variance)",
+                  fmt(fit.get("smoothing_process_noise")), "")]
         frows += [(k, _cell(v), "") for k, v in fit.items()
-                  if k not in {"windows", "used", "iterations", "converged"}]
+                  if k not in {"windows", "used", "iterations", "converged", "smoothed",
+                               "smoothing_process_noise"}]
         out.append("<h3>The fit</h3>" + _kv_table(frows, "fit"))
     return "".join(out)
 

@@ -821,7 +821,11 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
             "table2": table2["se"],
         },
         "fit": {"windows": int(len(win)), "used": int(use.sum()), "iterations": rep.iterations,
-                "converged": bool(rep.converged)},
+                "converged": bool(rep.converged),
+                # the turning points smoothed along the swing (smooth.py), and the process
+                # noise per half swing the sequence called for (a share of the windows' own
+                # variance; large where the law does not follow the amplitudes)
+                "smoothed": int(sm.linked), "smoothing_process_noise": sm.q_share},
     }
     events = []
     for ts in cleaning.spike_t:
