@@ -666,10 +666,13 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
 
 #: A repair of the chain after which its chi^2 is higher by more than this share is not
 #: taken. Windows in a faded tail restarted on the predicted chain fit the noise a little
-#: worse than where it had carried them (3 %, and rightly restarted); restarted from
-#: predictions of a period gone 25 % long (bench_sweep #110: a radius given 47 % short,
-#: vibration), every window of the chain fitted 2.7 times worse, beating against the swing.
-MEND_WORSE = 0.10
+#: worse than where it had carried them (3 %, and rightly restarted); before the sensor
+#: model is fitted, a repair that the fits after it complete may cost 40 % (bench_sweep
+#: #124: refused, the stop came 5 s late); restarted from predictions that beat against the
+#: swing (#110: a radius given 47 % short, vibration, omega0 still 5 % off), every window of
+#: the chain fitted 2.7 times worse, and the fit after it put the sensor at the centre of
+#: oscillation. Twice the chi^2 is no repair.
+MEND_WORSE = 1.0
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
@@ -694,8 +697,8 @@ def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: flo
                          chi2_tol=PLACE_CHI2,
                          progress=span(progress, (i + 0.3) / rounds, (i + 1) / rounds))
         if rep.cost > (1.0 + MEND_WORSE) * before[1].cost:
-            # restarted from predictions that do not hold (omega0 or the law gone astray),
-            # the chain fits clearly worse than before the repair: it is not taken
+            # restarted from predictions that do not hold (omega0 or the law astray), the
+            # chain fits far worse than before the repair: it is not taken
             state, rep = before
             break
     report(progress, 1.0)
