@@ -3,7 +3,7 @@
 Run by hand (it is no test: it takes minutes, and its figures are the method's, not a gate)::
 
     .venv/bin/python benchmarks/bench_sweep.py [--n 200] [--seed 0] [--quick] [--out FILE.md]
-                                               [--workers N]
+                                               [--workers N] [--only 3,17,110]
 
 Each scenario is drawn at random from wide ranges: release 3-85 deg either side, L_eq 0.1-10 m
 (log-uniform), r/L_eq 0.5-1.3, damping viscous / air drag / dry friction or a mix of them,
@@ -14,7 +14,10 @@ simulates 30 s instead of 130 s.
 
 Prints, per figure, the median, the 95th percentile, the worst and the scenario of the worst;
 the crashes and refusals (with their messages); and the RMS of the z-scores (error divided
-by the reported standard error) of the amplitudes, periods and delta. Times are scaled to
+by the reported standard error) of the amplitudes, periods and delta, pooled over every
+scenario and, per scenario, its median, 95th percentile and worst (each scenario's line on
+stderr ends with its own three). ``--only`` runs the scenarios named (of those ``--n``
+draws), e.g. the worst of an earlier sweep. Times are scaled to
 130 s of recording (the fit works on 10 ms bins, so above 100 Hz the rate matters little) and
 are wall times on whatever the machine is doing besides.
 """
