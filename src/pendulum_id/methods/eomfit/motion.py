@@ -76,6 +76,13 @@ def strong_dry(law: DampingLaw, w02: float) -> bool:
     return 2.0 * law.dry / w02 > math.radians(0.05)
 
 
+def held_by_friction(law: DampingLaw, w02: float, amp: np.ndarray) -> np.ndarray:
+    """Whether dry friction holds the arm at a turning point of amplitude ``amp`` (rad): the
+    pull back, omega0^2 |sin A|, no more than the friction mu. A chain of turning points
+    followed by the motion ends there."""
+    return law.dry >= w02 * np.abs(np.sin(amp))
+
+
 #: The arithmetic-geometric mean of :func:`ellipk` stops once its two means agree to this
 #: (relative): the next mean is then within (a - b)^2 / (8 a) of the limit, below round-off.
 AGM_TOL = 1e-9

@@ -24,6 +24,7 @@ import numpy as np
 
 from pendulum_id.methods.eomfit.chain import predict_next
 from pendulum_id.methods.eomfit.fit import FitState
+from pendulum_id.methods.eomfit.motion import held_by_friction
 
 #: The process noise per half swing tried, as a share of the windows' median own variance.
 Q_GRID = np.array([0.0, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 3.0, 10.0, 100.0])
@@ -34,9 +35,10 @@ class SmoothedTurns:
     """Turning times and amplitudes after smoothing, their standard errors (the own part
     smoothed, the common part kept), and the process-noise share chosen (None: not smoothed).
 
-    The first ``linked`` turning points are smoothed; ``P`` (linked, 2, 2) and ``C``
-    (linked - 1, 2, 2) are the smoother's covariances of (t, A) and gains, ``common``
-    (linked, 2) the standard errors' common part; the rest keep their standard errors.
+    The first ``linked`` turning points are smoothed; ``P`` (linked, d, d) and ``C``
+    (linked - 1, d, d) are the smoother's covariances and gains of its state (t, A and the
+    motion's parameters), ``common`` (linked, 2) the standard errors' common part of (t, A);
+    the rest keep their standard errors.
     """
 
     t0: np.ndarray
@@ -129,8 +131,7 @@ def motion_map(state: FitState, t0: np.ndarray, amp: np.ndarray, steps: np.ndarr
             step[:, 0, 2 + i] = (tq - tn[:n]) / dq        # d tau / d param
             step[:, 1, 2 + i] = (aq - an[:n]) / dq        # dF / d param
         J[go] = step @ J[go]
-        # held by dry friction at this turning point (as in stop.follow_chains)
-        stuck = ~(tn[:n] > t[go]) | (state.law.dry >= state.w02 * np.abs(np.sin(a[go])))
+        stuck = ~(tn[:n] > t[go]) | held_by_friction(state.law, state.w02, a[go])
         t[go], a[go] = np.where(stuck, np.nan, tn[:n]), np.where(stuck, np.nan, an[:n])
     return t, a, J[:, :2, :]
 

@@ -31,6 +31,7 @@ from pendulum_id.methods.eomfit.fit import (
 )
 from pendulum_id.methods.eomfit.motion import (
     evaluate,
+    held_by_friction,
     integrate_half_swings,
     period_at_amplitude,
     specific_force_and_rate,
@@ -116,7 +117,7 @@ def follow_chains(state: FitState, t0: float, amps: np.ndarray, n: int, t_last: 
         i = np.flatnonzero(alive)
         if not len(i):
             break
-        stuck = state.law.dry >= state.w02 * np.abs(np.sin(A[i, j]))
+        stuck = held_by_friction(state.law, state.w02, A[i, j])
         natural[i[stuck]] = True
         alive[i[stuck]] = False
         i = i[~stuck]
