@@ -25,10 +25,10 @@ from pendulum_id.core.progress import Progress
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.result import Result
 from pendulum_id.io.kinds import apply_kind, orient_normal
-from pendulum_id.io.readers import read_recording
+from pendulum_id.io.readers import BlockReader, open_blocks, read_recording
 from pendulum_id.methods import Method, make_method
 
-__all__ = ["analyze", "load", "method_for", "recording_kind", "time_window"]
+__all__ = ["analyze", "load", "method_for", "open_stream", "recording_kind", "time_window"]
 
 #: the AnalysisConfig fields ``analyze`` takes as options
 _OPTIONS = {f.name for f in fields(AnalysisConfig)} - {"sample_rate", "radius", "method"}
@@ -119,6 +119,36 @@ def load(source: str | os.PathLike | Recording | Any, *, rate: float | None = No
     if kind or gravity or axes:
         rec = apply_kind(rec, kind, axes, gravity)
     return orient_normal(rec)
+
+
+#: Files this large and more are read block by block where they can be (:func:`open_stream`):
+#: about half an hour at 500 Hz; a smaller file costs less read whole than read twice.
+STREAM_MIN_BYTES = 32 << 20
+
+
+def open_stream(source: str | os.PathLike, *, rate: float | None = None,
+                columns: str | None = None, calibration: Any = None, fmt: str | None = None,
+                kind: str | None = None, gravity: str | None = None,
+                axes: str | None = None, t_start: float | None = None,
+                t_end: float | None = None,
+                min_bytes: int = STREAM_MIN_BYTES) -> BlockReader | None:
+    """A reader of the file ``source`` block by block, for an analysis whose memory does not
+    grow with the recording (:meth:`~pendulum_id.methods.base.Method.run_blocks`), or None
+    where :func:`load` is to read it whole.
+
+    It streams a plain delimited file of ``min_bytes`` and more read as :func:`load` reads it
+    with no ``kind``, ``gravity``, ``axes``, ``t_start`` or ``t_end`` (see
+    :func:`~pendulum_id.io.readers.open_blocks`); the samples are the ones :func:`load`
+    gives, and so is the result. The parameters are :func:`load`'s.
+    """
+    if kind or gravity or axes or t_start is not None or t_end is not None:
+        return None
+    try:
+        if os.path.getsize(source) < min_bytes:
+            return None
+    except OSError:
+        return None                     # load names the file
+    return open_blocks(source, rate=rate, columns=columns, calibration=calibration, fmt=fmt)
 
 
 def time_window(rec: Recording, t_start: float | None, t_end: float | None) -> Recording:

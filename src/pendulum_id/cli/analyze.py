@@ -14,11 +14,13 @@ from pendulum_id.cli.options import (
     add_simulation_options,
     read_input,
     run_method,
+    streamed_input,
 )
 from pendulum_id.cli.progress import command_bar
 from pendulum_id.core.errors import ParameterError
 from pendulum_id.core.progress import span
 from pendulum_id.core.recording import Recording
+from pendulum_id.io.readers import BlockReader
 from pendulum_id.io.plots import stage_plots
 from pendulum_id.io.sinks import StagedOutputs, angle_writer, format_tables, json_writer
 from pendulum_id.methods import methods_for
@@ -38,16 +40,19 @@ from pendulum_id.sim.simulate import (
 ANALYSIS_SHARE = 0.9
 
 
-def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
-    """Analyse ``rec`` with the options of ``args`` and write every output asked for (all of
-    them, or none); print the tables unless ``--quiet``."""
+def run_analysis(rec: Recording, args: argparse.Namespace, name: str,
+                 blocks: BlockReader | None = None):
+    """Analyse ``rec`` with the options of ``args`` (read from ``blocks`` where given, ``rec``
+    its head) and write every output asked for (all of them, or none); print the tables
+    unless ``--quiet``."""
     if "axes" in rec.meta and not args.quiet:
         ax = rec.meta["axes"]
         print(f"detected: format {rec.meta.get('format')}, kind {api.recording_kind(rec)} "
               f"({rec.meta.get('kind_source')}), tangential {ax['tangential_label']}, "
               f"radial {ax.get('radial_label', '-')} ({ax['source']})")
     with command_bar(args, f"{args.command} {name}") as bar:
-        result = run_method(rec, args, name, progress=span(bar.follow, 0.0, ANALYSIS_SHARE))
+        result = run_method(rec, args, name, progress=span(bar.follow, 0.0, ANALYSIS_SHARE),
+                            blocks=blocks)
         with StagedOutputs() as out:          # all the outputs, or none of them
             if args.json:
                 out.add(args.json, json_writer(result.to_dict()))
@@ -69,8 +74,13 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str):
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    """``pendulum-id analyze REC``: read, analyse, write the outputs asked for."""
-    run_analysis(read_input(args), args, args.recording)
+    """``pendulum-id analyze REC``: read, analyse, write the outputs asked for (a long plain
+    file block by block, :func:`streamed_input`)."""
+    blocks = streamed_input(args)
+    if blocks is not None:
+        run_analysis(blocks.head, args, args.recording, blocks=blocks)
+    else:
+        run_analysis(read_input(args), args, args.recording)
     return 0
 
 

@@ -24,7 +24,7 @@ from pendulum_id.core.errors import NoSwingError, ParameterError
 from pendulum_id.core.progress import Progress
 from pendulum_id.core.recording import Recording
 from pendulum_id.core.validation import check_nonnegative
-from pendulum_id.io.readers import FORMATS, XYZ_FORMATS
+from pendulum_id.io.readers import FORMATS, XYZ_FORMATS, BlockReader
 from pendulum_id.methods import KINDS, Method
 from pendulum_id.sim.simulate import SimulationConfig
 
@@ -191,12 +191,24 @@ def make_method(rec: Recording, args: argparse.Namespace, name: str,
     return api.method_for(rec, config, given_options(args))
 
 
+def streamed_input(args: argparse.Namespace) -> BlockReader | None:
+    """``args.recording`` as a reader of its blocks (:func:`pendulum_id.api.open_stream`: a
+    long plain file, read as :func:`read_input` reads it), or None to read it whole. Plots
+    draw the samples, so with ``--plots`` it is read whole."""
+    if getattr(args, "plots", None):
+        return None
+    return api.open_stream(args.recording, **reading_options(args))
+
+
 def run_method(rec: Recording, args: argparse.Namespace, name: str, method: str | None = None,
-               progress: Progress | None = None):
-    """Analyse ``rec`` as the options say; a missing swing names the recording.
+               progress: Progress | None = None, blocks: BlockReader | None = None):
+    """Analyse ``rec`` as the options say (read block by block from ``blocks`` where given;
+    ``rec`` is then its head); a missing swing names the recording.
     ``progress(done, total)`` follows the analysis."""
     m = make_method(rec, args, name, method)
     try:
+        if blocks is not None:
+            return m.run_blocks(blocks.blocks, blocks.rows, progress=progress)
         return m.run(rec.t, rec.a_t, rec.a_n, progress=progress)
     except NoSwingError as exc:
         raise NoSwingError(f"no swing found in {name}: {exc}") from None

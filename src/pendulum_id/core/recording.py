@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,3 +65,49 @@ class Recording:
         src = self.meta.get("source", "?")
         return (f"Recording({len(self)} samples, {self.sample_rate:.3f} Hz, "
                 f"{self.duration:.2f} s, source={src!r})")
+
+
+class StepMedian:
+    """np.median of a recording's time steps, given block by block in bounded memory: the
+    distinct steps are counted (a logger's stamps take few), or, past :attr:`max_values`
+    distinct ones (jittered stamps), the steps are kept."""
+
+    max_values = 100_000
+
+    def __init__(self) -> None:
+        self._counts: dict[float, int] | None = {}
+        self._kept: list[np.ndarray] = []
+
+    def add(self, steps: np.ndarray) -> None:
+        """Count the steps of one block (in any order)."""
+        if self._counts is None:
+            self._kept.append(np.asarray(steps, dtype=float))
+            return
+        values, counts = np.unique(steps, return_counts=True)
+        for x, k in zip(values.tolist(), counts.tolist()):
+            self._counts[x] = self._counts.get(x, 0) + k
+        if len(self._counts) > self.max_values:
+            self._kept = [np.repeat(np.array(list(self._counts)), list(self._counts.values()))]
+            self._counts = None
+
+    def value(self) -> float:
+        """The median of every step added (nan if none), as ``np.median`` gives it."""
+        if self._counts is None:
+            return float(np.median(np.concatenate(self._kept)))
+        if not self._counts:
+            return math.nan
+        values = np.array(sorted(self._counts))
+        ends = np.cumsum([self._counts[x] for x in values.tolist()])
+        n = int(ends[-1])
+        lo = values[int(np.searchsorted(ends, (n - 1) // 2, side="right"))]
+        hi = values[int(np.searchsorted(ends, n // 2, side="right"))]
+        return float(np.mean(np.array([lo, hi])))
+
+
+def median_step(t: np.ndarray, block: int = 1 << 20) -> float:
+    """``np.median(np.diff(t))`` without the memory of the whole difference (see
+    :class:`StepMedian`)."""
+    m = StepMedian()
+    for i in range(0, max(len(t) - 1, 0), block):
+        m.add(np.diff(t[i:i + block + 1]))
+    return m.value()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -27,11 +28,17 @@ from pendulum_id.core.validation import check_option
 
 
 class Course:
-    """The angle course, one row per processed sample: t, phi, omega, epsilon (rad), mode."""
+    """The angle course, one row per processed sample: t, phi, omega, epsilon (rad), mode.
+
+    Rows are held (appended block by block), or computed on demand from a function of the
+    row range (:meth:`computed`): a long recording's course then costs no memory until it is
+    read, and :meth:`blocks` reads it a block at a time (the writers do).
+    """
 
     def __init__(self) -> None:
         self._parts: list[np.ndarray] = []
         self._cache: np.ndarray | None = np.empty((0, 5))
+        self._source: tuple[int, Callable[[int, int], np.ndarray]] | None = None
 
     @classmethod
     def from_rows(cls, rows: np.ndarray) -> "Course":
@@ -40,8 +47,19 @@ class Course:
         c._cache = rows
         return c
 
+    @classmethod
+    def computed(cls, n: int, rows_of: Callable[[int, int], np.ndarray]) -> "Course":
+        """A course of ``n`` rows that ``rows_of(i, j)`` gives as an (j - i, 5) array, called
+        for each block read (the same rows whatever the blocks)."""
+        c = cls()
+        c._cache = None
+        c._source = (int(n), rows_of)
+        return c
+
     def extend(self, other: "Course") -> None:
         """Append the rows of ``other``."""
+        if self._source is not None:
+            self._cache, self._source = self.rows, None
         if self._cache is not None and len(self._cache):
             self._parts.append(self._cache)
         self._cache = None
@@ -49,13 +67,35 @@ class Course:
 
     @property
     def rows(self) -> np.ndarray:
-        """All rows as one (n, 5) array: t, phi, omega, epsilon (rad), mode."""
+        """All rows as one (n, 5) array: t, phi, omega, epsilon (rad), mode (a computed
+        course is computed whole, and kept)."""
+        if self._source is not None:
+            n, _ = self._source
+            rows = np.empty((n, 5))
+            for i, block in zip(range(0, n, BLOCK_ROWS), self.blocks()):
+                rows[i:i + len(block)] = block
+            self._cache, self._source = rows, None
         if self._cache is None:
             self._cache = np.vstack(self._parts) if self._parts else np.empty((0, 5))
             self._parts = []
         return self._cache
 
+    def blocks(self, size: int = 0) -> Iterator[np.ndarray]:
+        """The rows in order, ``size`` at a time (default :data:`BLOCK_ROWS`): a computed
+        course is computed block by block and not kept."""
+        size = size or BLOCK_ROWS
+        if self._source is None:
+            rows = self.rows
+            for i in range(0, len(rows), size):
+                yield rows[i:i + size]
+            return
+        n, rows_of = self._source
+        for i in range(0, n, size):
+            yield rows_of(i, min(i + size, n))
+
     def __len__(self) -> int:
+        if self._source is not None:
+            return self._source[0]
         return len(self.rows)
 
     t = property(lambda self: self.rows[:, 0])
@@ -63,6 +103,10 @@ class Course:
     omega = property(lambda self: self.rows[:, 2])
     epsilon = property(lambda self: self.rows[:, 3])
     mode = property(lambda self: self.rows[:, 4].astype(int))
+
+
+#: Rows of a course read at a time (:meth:`Course.blocks`).
+BLOCK_ROWS = 100_000
 
 
 def _deg(x: float | None) -> float | None:

@@ -39,7 +39,7 @@ import sys
 import tomllib
 import warnings
 import zipfile
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import repeat
 from pathlib import Path
@@ -55,7 +55,7 @@ from pendulum_id.core.physics import (
     STANDARD_GRAVITY,
     counts_to_acceleration,
 )
-from pendulum_id.core.recording import Recording
+from pendulum_id.core.recording import Recording, StepMedian
 from pendulum_id.core.validation import check_rate, shorten
 from pendulum_id.io.kinds import (  # phone, IMU formats
     parse_pauses,
@@ -427,23 +427,12 @@ def _columnar_csv():
     return pyarrow.csv
 
 
-def _columnar_table(path: Path, name: str,
-                    columns: str | Sequence[str] | None) -> _Table | None:
-    """The table of a plain delimited file read by pyarrow, or None to read it carefully.
-
-    Tried on files of :data:`COLUMNAR_MIN_BYTES` and more (any once pyarrow is loaded).
-    Plain means: the header found (by the same rules as :func:`_open_table`) in the first
-    :data:`HEAD_BYTES`, a delimiter (not whitespace), no phone format, every data line a row of
-    numbers in the used columns, no blank or comment line among them, every value finite. Any
-    doubt gives None, and the careful reader then reads the file (and names the bad line, so
-    the messages are the careful reader's). pyarrow splits exactly at the delimiter (quoting
-    off) and parses correctly rounded doubles, so the values are the careful reader's bit for
-    bit (``tests/test_readers.py`` checks both).
-    """
-    csv = _columnar_csv() if USE_COLUMNAR and _worth_columnar(path) else None
-    if csv is None:
-        return None
-    import pyarrow
+def _plain_header(path: Path, name: str, columns: str | Sequence[str] | None
+                  ) -> tuple[int, str, list[str], dict[str, int | None], int] | None:
+    """The header of a plain delimited file, for the columnar reader: (its line index, the
+    delimiter, the column names, the used columns, the byte offset of the first data line);
+    None for anything else (a phone format, no header in :data:`HEAD_BYTES`, whitespace
+    delimited, ...), which the careful reader then reads."""
     try:
         with path.open("rb") as fh:
             head = fh.read(HEAD_BYTES)
@@ -475,6 +464,50 @@ def _columnar_table(path: Path, name: str,
         cols = _find_columns(names, columns, name)
     except InputError:
         return None
+    return h, delimiter, names, cols, body
+
+
+def _csv_options(h: int, delimiter: str, keys: list[str], want: list[str],
+                 block_size: int | None = None) -> dict[str, Any]:
+    """pyarrow's CSV options for a plain file: the data from line ``h + 1`` on, split exactly
+    at ``delimiter`` (no quoting), the columns ``want`` of ``keys`` as doubles, no nulls;
+    with ``block_size``, in blocks of that many bytes parsed on one thread."""
+    import pyarrow
+    import pyarrow.csv as csv
+    read = {"skip_rows": h + 1, "column_names": keys}
+    if block_size:
+        read.update(block_size=block_size, use_threads=False)
+    return {
+        "read_options": csv.ReadOptions(**read),
+        "parse_options": csv.ParseOptions(delimiter=delimiter, quote_char=False,
+                                          double_quote=False, escape_char=False,
+                                          newlines_in_values=False, ignore_empty_lines=False),
+        "convert_options": csv.ConvertOptions(
+            column_types={k: pyarrow.float64() for k in want}, include_columns=want,
+            null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False)}
+
+
+def _columnar_table(path: Path, name: str,
+                    columns: str | Sequence[str] | None) -> _Table | None:
+    """The table of a plain delimited file read by pyarrow, or None to read it carefully.
+
+    Tried on files of :data:`COLUMNAR_MIN_BYTES` and more (any once pyarrow is loaded).
+    Plain means: the header found (by the same rules as :func:`_open_table`) in the first
+    :data:`HEAD_BYTES`, a delimiter (not whitespace), no phone format, every data line a row of
+    numbers in the used columns, no blank or comment line among them, every value finite. Any
+    doubt gives None, and the careful reader then reads the file (and names the bad line, so
+    the messages are the careful reader's). pyarrow splits exactly at the delimiter (quoting
+    off) and parses correctly rounded doubles, so the values are the careful reader's bit for
+    bit (``tests/test_readers.py`` checks both).
+    """
+    csv = _columnar_csv() if USE_COLUMNAR and _worth_columnar(path) else None
+    if csv is None:
+        return None
+    import pyarrow
+    plain = _plain_header(path, name, columns)
+    if plain is None:
+        return None
+    h, delimiter, names, cols, body = plain
     used = [i for i in cols.values() if i is not None]
     source: Any = str(path)
     if len(set(used)) < len(names):
@@ -494,15 +527,7 @@ def _columnar_table(path: Path, name: str,
     keys = [f"c{j}" for j in range(len(names))]
     want = [keys[j] for j in sorted(set(used))]
     try:
-        table = csv.read_csv(
-            source,
-            read_options=csv.ReadOptions(skip_rows=h + 1, column_names=keys),
-            parse_options=csv.ParseOptions(delimiter=delimiter, quote_char=False,
-                                           double_quote=False, escape_char=False,
-                                           newlines_in_values=False, ignore_empty_lines=False),
-            convert_options=csv.ConvertOptions(
-                column_types={k: pyarrow.float64() for k in want}, include_columns=want,
-                null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False))
+        table = csv.read_csv(source, **_csv_options(h, delimiter, keys, want))
     except (pyarrow.ArrowException, OSError, ValueError):
         return None                      # ragged, not a number, empty field, ...
     values = _columns(table, [keys[j] for j in used])
@@ -532,6 +557,164 @@ def _columns(table, keys: list[str]) -> np.ndarray | None:
             values[pos:pos + len(chunk), c] = chunk.to_numpy(zero_copy_only=False)
             pos += len(chunk)
     return values
+
+
+# ----------------------------------------------------------------------------- block by block
+
+#: Bytes of a plain file parsed at a time by :class:`BlockReader` (about 70 000 rows of 3
+#: columns), on one thread: pyarrow reads blocks ahead, and holds more of them the larger
+#: they are (at 16 MB, 0.6 GB on a 10-hour file; at 2 MB, 0.1 GB).
+STREAM_BLOCK_BYTES = 2 << 20
+
+
+@dataclass
+class BlockReader:
+    """A plain delimited file read a block of rows at a time: the samples
+    :func:`read_recording` gives, never all in memory at once (see :func:`open_blocks`).
+
+    Attributes
+    ----------
+    head : Recording
+        The first rows, with the ``meta`` :func:`read_recording` gives the whole file, and
+        the whole file's ``sample_rate``.
+    rows : int
+        The number of samples.
+    """
+
+    head: Recording
+    rows: int
+    _path: Path
+    _table: _Table
+    _csv: dict[str, Any]
+    _keys: list[str]
+    _fmt: str
+    _cal: dict[str, Any] | None
+    _t_scale: float | None
+
+    @property
+    def sample_rate(self) -> float:
+        """The nominal rate (Hz): the one given, else 1/median(step) over the whole file."""
+        return self.head.sample_rate
+
+    def blocks(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(t, a_t, a_n) of each block in file order (the file is read again at each call)."""
+        start = 0
+        for values in _value_blocks(self._path, self._csv, self._keys):
+            a_t, a_n = FORMATS[self._fmt].convert(self._table, values, self._cal)
+            if self._t_scale is None:
+                t = (start + np.arange(len(values))) / self.sample_rate
+            else:
+                t = _stamps(values, self._t_scale)
+            start += len(values)
+            yield np.ascontiguousarray(t), np.ascontiguousarray(a_t), np.ascontiguousarray(a_n)
+
+
+def _stamps(values: np.ndarray, t_scale: float) -> np.ndarray:
+    """The time column (first of ``values``) in seconds, as :func:`_recording` has it."""
+    return values[:, 0] * t_scale if t_scale != 1.0 else values[:, 0]
+
+
+def _value_blocks(path: Path, options: dict[str, Any], keys: list[str]) -> Iterator[np.ndarray]:
+    """The columns ``keys`` of a plain file as (rows, len(keys)) arrays, block by block."""
+    import pyarrow
+    import pyarrow.csv as csv
+    pool = pyarrow.default_memory_pool()
+    for batch in csv.open_csv(str(path), **options):
+        if not batch.num_rows:
+            continue
+        values = np.empty((batch.num_rows, len(keys)), order="F")
+        for c, key in enumerate(keys):
+            column = batch.column(key)
+            if column.null_count:
+                raise ValueError(f"a null value in column {key}")
+            values[:, c] = column.to_numpy(zero_copy_only=False)
+        del batch
+        pool.release_unused()       # the pool keeps what it parsed in, block after block
+        yield values
+
+
+def open_blocks(path: str | Path, *, rate: float | None = None,
+                columns: str | Sequence[str] | None = None,
+                calibration: str | Path | Mapping[str, Any] | None = None,
+                fmt: str | None = None, g: float = STANDARD_GRAVITY) -> BlockReader | None:
+    """A :class:`BlockReader` of a plain delimited file, or None where the file is to be read
+    whole by :func:`read_recording` (which then gives its repairs and messages).
+
+    Plain: what the columnar reader reads (:func:`_columnar_table`: a header, a delimiter,
+    numbers in every row), every column used, every value finite, time stamps that strictly
+    increase (nothing for :func:`~pendulum_id.io.timing.repair_time` to repair), and a
+    normal axis the right way up for specific force (more than half of a_n above -g/2, so
+    :func:`~pendulum_id.io.kinds.orient_normal` leaves it). The file is read once here to
+    check it and find the rate (1/median of the steps, as :func:`read_recording`); each
+    :meth:`BlockReader.blocks` reads it again. The parameters are :func:`read_recording`'s.
+    """
+    path = Path(path)
+    name = str(path)
+    if not USE_COLUMNAR or _columnar_csv() is None or (fmt is not None and fmt not in FORMATS):
+        return None
+    if rate is not None:
+        rate = check_rate("rate", rate)
+    cal = None
+    if calibration is not None:
+        if fmt == "text":
+            return None
+        cal, fmt = load_calibration(calibration), "counts"
+    if not path.is_file() or _is_npz(path) or _is_parquet(path) or _is_zip(path):
+        return None
+    plain = _plain_header(path, name, columns)
+    if plain is None:
+        return None
+    h, delimiter, names, cols, _ = plain
+    used = [i for i in cols.values() if i is not None]
+    if len(set(used)) < len(names) or (cols["t"] is None and rate is None):
+        return None
+    import pyarrow
+    keys = [f"c{j}" for j in range(len(names))]
+    options = _csv_options(h, delimiter, keys, [keys[j] for j in sorted(set(used))],
+                           STREAM_BLOCK_BYTES)
+    keys = [keys[j] for j in used]
+    t_scale = time_scale(names[cols["t"]], name) if cols["t"] is not None else None
+    table = _Table(name, delimiter, names, cols, [], np.arange(0), np.arange(0), "")
+    n, above, last = 0, 0, -math.inf
+    steps = StepMedian()
+    head = None
+    try:
+        for values in _value_blocks(path, options, keys):
+            if not np.isfinite(values).all():
+                return None
+            if head is None:
+                head = values[:HEAD_ROWS].copy()
+                if fmt is None:
+                    fmt = next(f for f, form in FORMATS.items() if form.is_format(table, head))
+            _, a_n = FORMATS[fmt].convert(table, values, cal)
+            above += int(np.count_nonzero(a_n > -0.5 * g))
+            if t_scale is not None:
+                t = _stamps(values, t_scale)
+                step = np.diff(t, prepend=last) if n else np.diff(t)
+                if not (step > 0).all():
+                    return None          # repair_time's work: the careful path
+                if rate is None:
+                    steps.add(step)
+                last = float(t[-1])
+            n += len(values)
+    except (pyarrow.ArrowException, OSError, ValueError, InputError):
+        return None                      # the careful reader names what and where
+    if head is None or n < 2 or above < n // 2 + 1:
+        return None                      # no rows, or a_n inverted (or at the edge of it)
+    if rate is None:
+        rate = 1.0 / steps.value()
+    meta = {
+        "source": name,
+        "format": fmt,
+        "columns": {role: None if i is None else names[i] for role, i in cols.items()},
+        "delimiter": delimiter,
+        "calibration": (cal or default_calibration()) if fmt == "counts" else None,
+        "timing": {"repeated_stamps": 0, "out_of_order": 0},
+    }
+    a_t, a_n = FORMATS[fmt].convert(table, head, cal)
+    t = np.arange(len(head)) / rate if t_scale is None else _stamps(head, t_scale)
+    return BlockReader(Recording(t, a_t, a_n, rate, meta), n, path, table, options, keys, fmt,
+                       cal, t_scale)
 
 
 # ----------------------------------------------------------------------------- binary tables

@@ -144,9 +144,8 @@ def angle_writer(course: Course) -> Callable[[IO[str]], None]:
     """
     def write(fh: IO[str]) -> None:
         fh.write(ANGLE_HEADER + "\n")
-        rows = course.rows
-        for start in range(0, len(rows), 100_000):
-            fh.write(format_angle_rows(rows[start:start + 100_000]))
+        for rows in course.blocks():        # a computed course block by block
+            fh.write(format_angle_rows(rows))
     return write
 
 

@@ -15,7 +15,7 @@ The registry maps each kind of data (``Recording.meta["kind"]``) to the methods 
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, fields
 from typing import Any, ClassVar
 
@@ -144,6 +144,34 @@ class Method:
         for i in range(0, max(n, 1), block):
             self.feed(t[i:i + block], a_t[i:i + block], a_n[i:i + block])
             report(feeding, min(i + block, n), max(n, 1))
+        result = self.finish(progress=span(progress, 1.0 - self.finish_share, 1.0))
+        report(progress, 1.0)
+        return result
+
+    def run_blocks(self, blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray,
+                                                             np.ndarray]]],
+                   rows: int, progress: Progress | None = None) -> Result:
+        """Batch use over samples read block by block (a recording longer than memory
+        holds, :class:`~pendulum_id.io.readers.BlockReader`): :meth:`run`'s result without
+        the arrays.
+
+        Parameters
+        ----------
+        blocks : callable
+            ``blocks()`` gives the (t, a_t, a_n) blocks in order, from the start at each
+            call (a method may read them more than once).
+        rows : int
+            How many samples they hold (for ``progress``).
+        progress : callable, optional
+            As in :meth:`run`.
+        """
+        feeding = span(progress, 0.0, 1.0 - self.finish_share)
+        done, block = 0, self.run_block
+        for t, a_t, a_n in blocks():
+            for i in range(0, len(t), block):
+                self.feed(t[i:i + block], a_t[i:i + block], a_n[i:i + block])
+            done += len(t)
+            report(feeding, min(done, rows), max(rows, 1))
         result = self.finish(progress=span(progress, 1.0 - self.finish_share, 1.0))
         report(progress, 1.0)
         return result

@@ -15,6 +15,7 @@ what is left of noise and vibration, and the stop's noise floor and window to ma
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -184,15 +185,70 @@ def _liveliest_start(t: np.ndarray, a_t: np.ndarray) -> float:
     a longer one, the start of the tenth of that span in which a_t varies most (its
     interquartile range): a log that rests for minutes before the release, or after a stop,
     still has its swing in the spectrum."""
-    if t[-1] - t[0] <= SPECTRUM_SPAN:
-        return float(t[0])
+    return liveliest_start([(t, a_t)])
+
+
+def liveliest_start(blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> float:
+    """:func:`_liveliest_start` of samples ``(t, a_t)`` given block by block (the same
+    number; a piece's samples are held until it ends, never the recording)."""
     piece = SPECTRUM_SPAN / 10.0
-    k = np.floor((t - t[0]) / piece).astype(int)
-    bounds = np.flatnonzero(np.diff(k)) + 1
-    spreads = [float(np.subtract(*np.percentile(x, [75, 25]))) if len(x) > 4 else 0.0
-               for x in np.split(a_t, bounds)]
-    first = int(np.argmax(spreads))
-    return float(t[0] + int(k[np.r_[0, bounds][first]]) * piece)
+    t_first = t_last = None
+    best, best_k = -1.0, 0
+    k_open, open_parts = None, []           # the piece still receiving samples
+
+    def close() -> None:
+        nonlocal best, best_k
+        x = np.concatenate(open_parts) if len(open_parts) > 1 else open_parts[0]
+        spread = float(np.subtract(*np.percentile(x, [75, 25]))) if len(x) > 4 else 0.0
+        if spread > best:                   # the first of equal ones, as argmax
+            best, best_k = spread, k_open
+    for t, a_t in blocks:
+        if not len(t):
+            continue
+        if t_first is None:
+            t_first = float(t[0])
+        t_last = float(t[-1])
+        k = np.floor((t - t_first) / piece).astype(int)
+        bounds = np.flatnonzero(np.diff(k)) + 1
+        for i, x in zip(np.r_[0, bounds], np.split(a_t, bounds)):
+            if k_open is not None and int(k[i]) != k_open:
+                close()
+                open_parts = []
+            k_open = int(k[i])
+            open_parts.append(x)
+    if t_first is None:
+        raise ValueError("no samples")
+    if t_last - t_first <= SPECTRUM_SPAN:
+        return t_first
+    close()
+    return float(t_first + best_k * piece)
+
+
+def swing_tuning_blocks(blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray,
+                                                            np.ndarray]]],
+                        sample_rate: float) -> SwingTuning | None:
+    """:func:`swing_tuning` of samples read block by block: ``blocks()`` gives the blocks
+    (t, a_t, a_n) from the start at each call. Two reads: where the spectrum starts, then its
+    SPECTRUM_SPAN seconds, the only samples held; the same result as over the arrays."""
+    def finite(block):
+        t, a_t, a_n = block
+        ok = np.isfinite(t) & np.isfinite(a_t) & np.isfinite(a_n)
+        return (t, a_t, a_n) if ok.all() else (t[ok], a_t[ok], a_n[ok])
+    try:
+        start = liveliest_start((b[0], b[1]) for b in map(finite, blocks()))
+    except ValueError:
+        return None
+    parts = []
+    for t, a_t, a_n in map(finite, blocks()):
+        if len(t) and t[0] > start + SPECTRUM_SPAN:
+            break
+        keep = (t >= start) & (t <= start + SPECTRUM_SPAN)
+        if keep.any():
+            parts.append((t[keep], a_t[keep], a_n[keep]))
+    if not parts:
+        return None
+    return swing_tuning(*(np.concatenate([p[i] for p in parts]) for i in range(3)),
+                        sample_rate)
 
 
 def _despiked(x: np.ndarray) -> np.ndarray:

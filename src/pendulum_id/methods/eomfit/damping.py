@@ -174,10 +174,21 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
     big = float(np.max(np.abs(amplitude))) if len(amplitude) else 0.0
     n = int(math.ceil(0.6 * float(period_at_amplitude(min(big, 3.0), w0)) / h)) + 2
     k = len(amplitude)
-    hs = integrate_half_swings(np.tile(amplitude, len(laws)), 1, w02, stack_laws(laws, k), h, n,
-                               until_turn=True)
-    nxt = np.where(np.isfinite(hs.phi_turn), np.abs(hs.phi_turn), 0.0)
-    return np.abs(amplitude) - nxt.reshape(len(laws), k)
+    out = np.empty((len(laws), k))
+    # at most HALF_SWINGS_AT_ONCE half swings a call: the memory of a long recording's
+    # thousands of amplitudes stays that of a call (each half swing's numbers are its own)
+    block = max(1, HALF_SWINGS_AT_ONCE // max(len(laws), 1))
+    for i in range(0, k, block):
+        a = amplitude[i:i + block]
+        hs = integrate_half_swings(np.tile(a, len(laws)), 1, w02, stack_laws(laws, len(a)), h,
+                                   n, until_turn=True)
+        nxt = np.where(np.isfinite(hs.phi_turn), np.abs(hs.phi_turn), 0.0)
+        out[:, i:i + block] = np.abs(a) - nxt.reshape(len(laws), len(a))
+    return out
+
+
+#: Half swings :func:`half_swing_losses` integrates in one call.
+HALF_SWINGS_AT_ONCE = 20_000
 
 
 def loss_basis(amplitude: np.ndarray, w02: float) -> np.ndarray:

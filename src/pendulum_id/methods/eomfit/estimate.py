@@ -10,11 +10,14 @@ Before the release the arm is at its resting angle; after a stop, at the angle i
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
 from pendulum_id.methods.eomfit.fit import (
     FitState,
+    Windows,
     integrate_variants,
     ordered,
     window_course,
@@ -72,3 +75,28 @@ def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
         after = t >= stop_t
         phi[after], om[after], eps[after] = stop_angle, 0.0, 0.0
     return phi, om, eps
+
+
+def angle_course_at(state: FitState, release_t: float | None, rest_angle: float | None,
+                    stop_t: float | None, stop_angle: float | None
+                    ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`angle_course` as a function of the times, for a course read block by block:
+    each call integrates only the windows its times reach (the same numbers as the whole
+    course at once), so the course of a long recording needs no memory of its length."""
+    state = ordered(state)
+    t0 = state.windows.t0
+    K = len(t0)
+
+    def at(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.asarray(t, dtype=float)
+        if not K or not len(t):
+            return angle_course(state, t, release_t, rest_angle, stop_t, stop_angle)
+        # the window at or before the first time, to the one after the last time's
+        k0 = max(int(np.searchsorted(t0, t[0], side="right")) - 1, 0)
+        k1 = min(int(np.searchsorted(t0, t[-1], side="right")) + 1, K)
+        w = state.windows
+        sub = Windows(w.t0[k0:k1], w.amp[k0:k1], w.start[k0:k1], w.stop[k0:k1],
+                      w.hold_back[k0:k1])
+        return angle_course(replace(state, windows=sub), t, release_t, rest_angle, stop_t,
+                            stop_angle)
+    return at

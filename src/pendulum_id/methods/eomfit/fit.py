@@ -33,6 +33,7 @@ import numpy as np
 
 from pendulum_id.core.physics import STANDARD_GRAVITY
 from pendulum_id.core.progress import Progress, report
+from pendulum_id.core.recording import median_step
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwings,
@@ -84,7 +85,41 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
     ``raw`` = (start, end) stay one by one (count 1, span 0): a step of phi'' there (the
     release) falls between samples, which no smooth model of a bin matches.
     """
-    idx = np.floor((t - t[0]) / width).astype(np.int64)
+    interval = median_step(t) if len(t) > 1 else width
+    parts = []
+    # block by block, each block ending where a bin does (a bin's sums are made in one
+    # bincount, in sample order, whatever the blocks): the memory of a block, not of the
+    # recording. t increases, so the bins are runs of samples
+    i = 0
+    while i < len(t):
+        j = min(i + BIN_BLOCK, len(t))
+        if j < len(t):
+            last = math.floor((t[j - 1] - t[0]) / width)
+            j = i + int(np.searchsorted(np.floor((t[i:j] - t[0]) / width), last, side="left"))
+            if j == i:              # one bin longer than a block
+                j = min(i + BIN_BLOCK, len(t))
+                j = i + int(np.searchsorted(np.floor((t[i:] - t[0]) / width),
+                                            math.floor((t[j - 1] - t[0]) / width) + 1,
+                                            side="left"))
+        parts.append(_bins(t[i:j], a_t[i:j], a_n[i:j], t[0], width, raw, interval))
+        i = j
+    mean = [np.concatenate([p[k] for p in parts]) for k in range(3)]
+    cnt = np.concatenate([p[3] for p in parts])
+    span = np.concatenate([p[4] for p in parts])
+    order = np.argsort(mean[0], kind="stable")
+    mean, cnt, span = [m[order] for m in mean], cnt[order], span[order]
+    return Samples(mean[0], mean[1], mean[2], cnt, span)
+
+
+#: Samples binned at a time by :func:`bin_samples`.
+BIN_BLOCK = 1 << 20
+
+
+def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width: float,
+          raw: tuple[float, float] | None, interval: float):
+    """The bins of one block of :func:`bin_samples` (whole bins): mean t, a_t, a_n, count and
+    span, in the order of their bins (the samples kept one by one after them)."""
+    idx = np.floor((t - t_first) / width).astype(np.int64)
     single = np.zeros(len(t), bool) if raw is None else (t >= raw[0]) & (t < raw[1])
     if single.any():
         idx[single] = idx.max() + 1 + np.arange(int(single.sum()))    # bins of their own
@@ -93,11 +128,8 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
     _, idx = np.unique(idx, return_inverse=True)
     cnt = np.bincount(idx).astype(float)
     mean = [np.bincount(idx, weights=x) / cnt for x in (t, a_t, a_n)]
-    interval = float(np.median(np.diff(t))) if len(t) > 1 else width
     span = np.where(np.bincount(idx, weights=single) > 0, 0.0, cnt * interval)
-    order = np.argsort(mean[0], kind="stable")
-    mean, cnt, span = [m[order] for m in mean], cnt[order], span[order]
-    return Samples(mean[0], mean[1], mean[2], cnt, span)
+    return mean[0], mean[1], mean[2], cnt, span
 
 
 @dataclass

@@ -11,8 +11,9 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -51,9 +52,13 @@ from pendulum_id.methods.eomfit.chain import (
     significant,
     within_data,
 )
-from pendulum_id.methods.eomfit.coarse import coarse_config, swing_tuning
+from pendulum_id.methods.eomfit.coarse import (
+    coarse_config,
+    swing_tuning,
+    swing_tuning_blocks,
+)
 from pendulum_id.methods.eomfit.damping import delta_at
-from pendulum_id.methods.eomfit.estimate import angle_course
+from pendulum_id.methods.eomfit.estimate import angle_course_at
 from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, Windows
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
@@ -349,7 +354,23 @@ class EomFitMethod(Method):
             if tuned != self.coarse.config:
                 self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
                                           keep_samples=True)
+            self.coarse.keep_course = False     # the fit makes the course
         return super().run(t, a_t, a_n, progress=progress)
+
+    def run_blocks(self, blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray,
+                                                             np.ndarray]]],
+                   rows: int, progress: Progress | None = None) -> Result:
+        """Batch use over blocks (see :meth:`Method.run_blocks`): :meth:`run`'s result, the
+        coarse pass tuned from two reads of the blocks (:func:`swing_tuning_blocks`)."""
+        self.tracking = False
+        if self._t_first is None:
+            tuning = swing_tuning_blocks(blocks, self.config.sample_rate)
+            tuned = coarse_config(self.config, tuning)
+            if tuned != self.coarse.config:
+                self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
+                                          keep_samples=True)
+            self.coarse.keep_course = False     # the fit makes the course
+        return super().run_blocks(blocks, rows, progress=progress)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
         """Process one block: the running course rows (the filter's once identified, else
@@ -366,8 +387,7 @@ class EomFitMethod(Method):
         samples (through the filter where there is one), added to :attr:`course`."""
         blocks = self.coarse.cleaned_blocks(self._blocks_seen)
         self._blocks_seen += len(blocks)
-        if not self.tracking:
-            self.course.extend(coarse_rows)
+        if not self.tracking:           # a batch run: the course is the fit's, at the end
             return coarse_rows
         t_before = self._t_cleaned
         for b in blocks:
@@ -756,22 +776,17 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
         table1 = Table1(float(t0[j]), float(amp[j]), params_at(amp[j]))
     final = params_at(amp[-1]) if len(amp) else None
 
-    # the angle at every sample
+    # the angle at every sample, computed as the course is read (a long recording's course
+    # is written block by block and never held whole)
     end = data_end(F, float(win.t0[-1])) if len(win) else float(t[-1])
-    phi, om, eps = angle_course(propagate(state, stop.t if stop else end), t,
-                                release.t if release else None, rest_angle,
-                                stop.t if stop else None, stop.angle if stop else None)
-    kk = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, max(len(t0) - 1, 0))
-    env = np.abs(amp[kk]) if len(amp) else np.zeros(len(t))
-    mode = np.where(env >= thr, MODE1, MODE2)
-    t_release = release.t if release else F.t_first
+    at = angle_course_at(propagate(state, stop.t if stop else end),
+                         release.t if release else None, rest_angle,
+                         stop.t if stop else None, stop.angle if stop else None)
     period0 = 2 * math.pi / w0
-    mode = np.where(t < t_release + 2 * period0, MODE0, mode)
-    if release:
-        mode = np.where(t < release.t, REST, mode)
-    if stop:
-        mode = np.where(t >= stop.t, STOPPED, mode)
-    course = Course.from_rows(np.column_stack([t, phi, om, eps, mode]))
+    course = Course.computed(len(t), partial(_course_rows, t, at, t0, amp, thr,
+                                             release.t if release else F.t_first,
+                                             release.t if release else None,
+                                             stop.t if stop else None, period0))
 
     # what else the improved method knows
     se_g = dict(zip(GLOBALS, rep.se_global))
@@ -850,6 +865,26 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     res.warnings += radius_warnings(details["radius"])
     res.warnings += fit_notes
     return res
+
+
+def _course_rows(t: np.ndarray, at: Callable, t0: np.ndarray, amp: np.ndarray, thr: float,
+                 t_swing: float, t_release: float | None, t_stop: float | None,
+                 period0: float, i: int, j: int) -> np.ndarray:
+    """Rows ``i:j`` of the improved method's angle course (t, phi, omega, epsilon, mode) at
+    the samples ``t``: the angle from ``at`` (:func:`angle_course_at`); the mode from the
+    amplitude of the turning point before (``t0``, ``amp``) against ``thr``, mode 0 for two
+    periods from ``t_swing``, at rest before ``t_release`` and stopped from ``t_stop``."""
+    t = t[i:j]
+    phi, om, eps = at(t)
+    kk = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, max(len(t0) - 1, 0))
+    env = np.abs(amp[kk]) if len(amp) else np.zeros(len(t))
+    mode = np.where(env >= thr, MODE1, MODE2)
+    mode = np.where(t < t_swing + 2 * period0, MODE0, mode)
+    if t_release is not None:
+        mode = np.where(t < t_release, REST, mode)
+    if t_stop is not None:
+        mode = np.where(t >= t_stop, STOPPED, mode)
+    return np.column_stack([t, phi, om, eps, mode])
 
 
 #: The amplitudes end while the swing is still this large (rad) with this many periods of

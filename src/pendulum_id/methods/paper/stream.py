@@ -55,6 +55,13 @@ class PaperMethod(Method):
         Keep the cleaned samples (:meth:`cleaned_samples`) for a method that refines this
         one's result (the equation-of-motion fit).
 
+    Attributes
+    ----------
+    keep_course : bool
+        Keep the course rows in :attr:`course` (default); False: :meth:`feed` still returns
+        each block's rows, but the result's course is empty (a method that refines this one
+        and makes its own course, over a long recording).
+
     Examples
     --------
     >>> m = PaperMethod(AnalysisConfig(sample_rate=500.0, radius=0.42, method="paper"))
@@ -77,6 +84,8 @@ class PaperMethod(Method):
         super().__init__(config, source, meta)
         self._kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = (
             [] if keep_samples else None)
+        self.keep_course = True
+        self._joined = False                # the kept blocks joined into one
         c = config
         self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
         timing = self.meta.get("timing") or {}      # what the reader repaired (io.timing)
@@ -127,14 +136,26 @@ class PaperMethod(Method):
             self._a_n_count += len(a_n)
             if self._kept is not None:
                 self._kept.append((t, a_t, a_n))
+                self._joined = False
         return t, a_t, a_n
 
     def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``)."""
+        """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``).
+
+        The blocks are joined into one block, an axis at a time (the memory of one axis more
+        than the samples, not of all three), and kept so: the block count drops to 1."""
         if self._kept is None:
             raise RuntimeError("cleaned_samples needs PaperMethod(keep_samples=True)")
-        return tuple(np.concatenate([b[i] for b in self._kept]) if self._kept
-                     else np.empty(0) for i in range(3))
+        if not self._joined:
+            self._joined = True
+            axes = [list(b) for b in zip(*self._kept)] if self._kept else [[], [], []]
+            self._kept.clear()
+            joined = []
+            for parts in axes:
+                joined.append(np.concatenate(parts) if parts else np.empty(0))
+                parts.clear()           # this axis's blocks go before the next is joined
+            self._kept.append(tuple(joined))
+        return self._kept[0]
 
     def cleaned_blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The blocks of cleaned samples (t, a_t, a_n), in order, from block ``start`` on
@@ -184,7 +205,8 @@ class PaperMethod(Method):
         if len(dt):
             self._row_t = float(dt[-1])
         out = Course.from_rows(rows)
-        self.course.extend(out)
+        if self.keep_course:
+            self.course.extend(out)
         return out
 
     # -- the decimated stream, from sample i on; each returns where it got to ------------------
