@@ -690,3 +690,34 @@ def test_compare_reads_at_a_glance(tmp_path):
     assert int(rows["amplitudes >= 5 deg found"][1]) == int(rows["amplitudes >= 5 deg found"][2])
     rc, out, err = run_main(["compare", rec, "--radius", RADIUS, "--method", "paper"])
     assert rc == 2 and "--method paper: compare runs every method" in err
+
+
+def test_analyze_reads_a_long_plain_file_block_by_block_with_the_same_outputs(tmp_path,
+                                                                               monkeypatch):
+    """A plain file of api.STREAM_MIN_BYTES and more is analysed block by block
+    (Method.run_blocks): the JSON and the angle file are those of the whole read, byte for
+    byte; with --plots it is read whole."""
+    pytest.importorskip("pyarrow")
+    from pendulum_id import api
+    from pendulum_id.methods.base import Method
+    rec_path = tmp_path / "rec.csv"
+    assert run_main(["simulate", rec_path, "--duration", "30", "--seed", "4", "-q"])[0] == 0
+    calls = []
+    real = Method.run_blocks
+    monkeypatch.setattr(Method, "run_blocks",
+                        lambda self, *a, **k: calls.append(1) or real(self, *a, **k))
+    outs = {}
+    for label, threshold in (("whole", 1 << 40), ("blocks", 0)):
+        monkeypatch.setattr(api, "STREAM_MIN_BYTES", threshold)
+        js, ang = tmp_path / f"{label}.json", tmp_path / f"{label}.csv"
+        rc, out, err = run_main(["analyze", rec_path, "--radius", "0.42", "--json", js,
+                                 "--angle-out", ang, "-q"])
+        assert rc == 0, err
+        outs[label] = (js.read_bytes(), ang.read_bytes())
+        assert len(calls) == (label == "blocks")
+    assert outs["blocks"] == outs["whole"]
+    assert outs["whole"][1].count(b"\n") == rec_path.read_bytes().count(b"\n")  # each row
+    rc, _, err = run_main(["analyze", rec_path, "--radius", "0.42", "--method", "paper",
+                           "--plots", tmp_path / "plots", "-q"])
+    assert rc == 0, err
+    assert len(calls) == 1                                   # --plots: read whole

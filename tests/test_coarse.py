@@ -232,3 +232,31 @@ def test_the_spectrum_finds_a_swing_after_minutes_at_rest():
     rec, _ = simulate(cfg)
     tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
     assert tune.frequency == pytest.approx(frequency(cfg), rel=0.03)
+
+
+def test_the_tuning_from_blocks_is_the_tuning_from_the_arrays():
+    """liveliest_start and swing_tuning_blocks over blocks of any size: the numbers of
+    _liveliest_start and swing_tuning over the arrays, on a log that rests for 700 s before
+    its swing (the spectrum then starts where a_t varies most, not at the start)."""
+    from pendulum_id.methods.eomfit.coarse import (
+        _liveliest_start,
+        liveliest_start,
+        swing_tuning_blocks,
+    )
+    rng = np.random.default_rng(12)
+    rate = 50.0
+    t = np.arange(int(1500 * rate)) / rate
+    phi = np.where(t > 700.0, 0.4 * np.cos(2 * np.pi * 0.8 * (t - 700.0))
+                   * np.exp(-0.002 * (t - 700.0)), 0.0)
+    a_t = 9.81 * np.sin(phi) * 0.1 + rng.normal(0, 0.03, len(t))
+    a_n = 9.81 * np.cos(phi) + rng.normal(0, 0.03, len(t))
+    start = _liveliest_start(t, a_t)
+    assert 690.0 <= start <= 760.0                      # not the recording's start
+    whole = swing_tuning(t, a_t, a_n, rate)
+    assert whole is not None and whole.frequency == pytest.approx(0.8, rel=0.02)
+    for size in (997, 4096, 100_000):
+        def blocks(size=size):
+            for i in range(0, len(t), size):
+                yield t[i:i + size], a_t[i:i + size], a_n[i:i + size]
+        assert liveliest_start((b[0], b[1]) for b in blocks()) == start
+        assert swing_tuning_blocks(blocks, rate) == whole

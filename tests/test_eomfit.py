@@ -14,7 +14,9 @@ from scipy.special import ellipk
 
 from pendulum_id import AnalysisConfig
 from pendulum_id.methods import PaperMethod
+from pendulum_id.core import result as result_module
 from pendulum_id.core.records import TurningPoint
+from pendulum_id.core.result import Course
 from pendulum_id.methods.eomfit.chain import fit_recording, propagate, radius_from_extremes
 from pendulum_id.methods.eomfit.damping import (
     delta_at,
@@ -24,7 +26,7 @@ from pendulum_id.methods.eomfit.damping import (
     refine_laws,
 )
 from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
-from pendulum_id.methods.eomfit.estimate import angle_course
+from pendulum_id.methods.eomfit.estimate import angle_course, angle_course_at
 from pendulum_id.methods.eomfit.fit import Windows, in_order
 from pendulum_id.methods.eomfit.method import coarse_config
 from pendulum_id.methods.eomfit.motion import (
@@ -348,6 +350,27 @@ def test_angle_course_between_the_turning_points(clean_fit):
     # the equation of motion holds along the estimate
     expect = -F.state.w02 * np.sin(phi) - 2 * F.state.law.viscous * om
     assert_allclose(eps[after], expect[after], atol=1e-6)
+
+
+def test_the_course_block_by_block_is_the_course_at_once_to_the_bit(clean_fit, monkeypatch):
+    """angle_course_at (each block integrates only the windows it reaches), in blocks of any
+    size, and a Course computed from it: the numbers of angle_course over every sample."""
+    cfg, truth, rec, F = clean_fit
+    t = rec.t
+    whole = np.column_stack(angle_course(F.state, t, F.release_t, -0.5, t[-1] - 3.0, 0.01))
+    at = angle_course_at(F.state, F.release_t, -0.5, t[-1] - 3.0, 0.01)
+    rng = np.random.default_rng(8)
+    edges = np.unique(np.r_[0, rng.integers(1, len(t), 40), len(t)])
+    parts = np.vstack([np.column_stack(at(t[i:j])) for i, j in zip(edges[:-1], edges[1:])])
+    assert parts.tobytes() == whole.tobytes()
+    rows_of = lambda i, j: np.column_stack([t[i:j], *at(t[i:j]), np.zeros(j - i)])  # noqa: E731
+    monkeypatch.setattr(result_module, "BLOCK_ROWS", 777)
+    course = Course.computed(len(t), rows_of)
+    assert len(course) == len(t) and course._source is not None     # not computed by len
+    blocks = list(course.blocks())
+    assert len(blocks) == -(-len(t) // 777)
+    assert np.vstack(blocks)[:, 1:4].tobytes() == whole.tobytes()
+    assert course.rows[:, 1:4].tobytes() == whole.tobytes()
 
 
 def test_in_order_keeps_the_windows_after_every_one_before():

@@ -202,3 +202,29 @@ def test_side_from_a_t_less_its_offset():
         assert abs(tt[k] - tp.t) < 0.1, (tp, tt[k])
         if tp.angle != 0.0:         # eq. 3 reads 0 where noise lifts a_n above g
             assert tp.angle * ta[k] > 0, (tp, tt[k], ta[k])
+
+
+@pytest.mark.parametrize("method", ["paper", "improved"])
+def test_a_file_read_block_by_block_gives_the_whole_reads_result(method, tmp_path, monkeypatch):
+    """Method.run_blocks over a BlockReader (the file in blocks of 32 kB, fed in pieces of
+    the method's block) and Method.run over the whole recording: the same result."""
+    pytest.importorskip("pyarrow")
+    from pendulum_id.api import load, open_stream
+    from pendulum_id.io import readers
+    from pendulum_id.sim.simulate import csv_writer
+    cfg = dataclasses.replace(paper_demo_config(), duration=40.0, seed=6, spikes=0.001,
+                              loss=0.005)
+    rec, _ = simulate(cfg)
+    path = tmp_path / "rec.csv"
+    with path.open("w") as fh:
+        csv_writer(rec)(fh)
+    monkeypatch.setattr(readers, "STREAM_BLOCK_BYTES", 1 << 15)
+    blocks = open_stream(path, min_bytes=0)
+    assert blocks is not None and len(list(blocks.blocks())) > 10
+    whole = load(path)
+    config = AnalysisConfig(sample_rate=whole.sample_rate, radius=0.42, method=method)
+    a = make_method(config, source=str(path)).run(whole.t, whole.a_t, whole.a_n)
+    b = make_method(config, source=str(path)).run_blocks(blocks.blocks, blocks.rows)
+    assert b.to_dict() == a.to_dict()
+    assert_array_equal(b.course.rows, a.course.rows)
+    assert len(b.turning_points) > 50

@@ -15,6 +15,7 @@ from numpy.testing import assert_allclose
 
 from pendulum_id.core.errors import InputError, ParameterError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
+from pendulum_id.core.recording import Recording, StepMedian, median_step
 from pendulum_id.io import readers
 from pendulum_id.io.readers import (
     FORMATS,
@@ -736,3 +737,53 @@ def test_small_files_skip_the_columnar_reader_until_pyarrow_is_loaded(monkeypatc
     monkeypatch.setattr(readers, "COLUMNAR_MIN_BYTES", 1 << 20)
     monkeypatch.setitem(sys.modules, "pyarrow.csv", object())
     assert readers._worth_columnar(Path(name))               # loaded: any size
+
+
+# ----------------------------------------------------------------------------- block by block
+
+#: the files of _plain_files that open_blocks leaves to the whole read, and why
+NOT_STREAMED = {"extra.csv": "unread columns", "stamps.csv": "repeated stamps",
+                "back.csv": "time goes back"}
+
+
+def test_open_blocks_gives_read_recordings_samples_bit_for_bit(monkeypatch):
+    pytest.importorskip("pyarrow")
+    monkeypatch.setattr(readers, "STREAM_BLOCK_BYTES", 4096)    # many blocks
+    for name, text, kw in _plain_files(np.random.default_rng(3)):
+        write(text, name)
+        reader = readers.open_blocks(name, **kw)
+        if not readers.USE_COLUMNAR or name in NOT_STREAMED:
+            assert reader is None, name
+            continue
+        assert reader is not None, name
+        whole = read_recording(name, **kw)
+        blocks = list(reader.blocks())
+        assert len(blocks) > 3, name                            # read block by block
+        joined = Recording(*(np.concatenate([b[i] for b in blocks]) for i in range(3)),
+                           reader.sample_rate, reader.head.meta)
+        assert_same_recording(joined, whole)
+        assert reader.rows == len(whole)
+        assert_same_recording(reader.head, whole.slice(0, len(reader.head)))
+
+
+@pytest.mark.parametrize("text", BAD_FILES + [
+    "t,a_t,a_n\n" + "".join(f"{k / 500},0.1,-9.8\n" for k in range(60)),   # a_n inverted
+])
+def test_open_blocks_leaves_what_read_recording_repairs_or_rejects_to_it(text):
+    pytest.importorskip("pyarrow")
+    assert readers.open_blocks(write(text)) is None
+
+
+def test_median_step_is_numpys_median_of_the_steps():
+    rng = np.random.default_rng(4)
+    cases = [np.cumsum(rng.choice([0.002, 0.0021, 0.0019], size=10_001)),
+             np.cumsum(rng.uniform(0.001, 0.003, 30_000)),        # every step its own
+             np.arange(10) * 0.1, np.array([0.0, 1.0]), np.arange(7) / 3.0]
+    for t in cases:
+        assert median_step(t, block=999) == np.median(np.diff(t))
+    m = StepMedian()
+    m.max_values = 10                                    # past it: the steps are kept
+    for part in np.array_split(np.diff(cases[1]), 7):
+        m.add(part)
+    assert m.value() == np.median(np.diff(cases[1]))
+    assert math.isnan(StepMedian().value())

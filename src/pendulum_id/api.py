@@ -131,12 +131,13 @@ def open_stream(source: str | os.PathLike, *, rate: float | None = None,
                 kind: str | None = None, gravity: str | None = None,
                 axes: str | None = None, t_start: float | None = None,
                 t_end: float | None = None,
-                min_bytes: int = STREAM_MIN_BYTES) -> BlockReader | None:
+                min_bytes: int | None = None) -> BlockReader | None:
     """A reader of the file ``source`` block by block, for an analysis whose memory does not
     grow with the recording (:meth:`~pendulum_id.methods.base.Method.run_blocks`), or None
     where :func:`load` is to read it whole.
 
-    It streams a plain delimited file of ``min_bytes`` and more read as :func:`load` reads it
+    It streams a plain delimited file of ``min_bytes`` (default :data:`STREAM_MIN_BYTES`)
+    and more read as :func:`load` reads it
     with no ``kind``, ``gravity``, ``axes``, ``t_start`` or ``t_end`` (see
     :func:`~pendulum_id.io.readers.open_blocks`); the samples are the ones :func:`load`
     gives, and so is the result. The parameters are :func:`load`'s.
@@ -144,7 +145,7 @@ def open_stream(source: str | os.PathLike, *, rate: float | None = None,
     if kind or gravity or axes or t_start is not None or t_end is not None:
         return None
     try:
-        if os.path.getsize(source) < min_bytes:
+        if os.path.getsize(source) < (STREAM_MIN_BYTES if min_bytes is None else min_bytes):
             return None
     except OSError:
         return None                     # load names the file

@@ -40,7 +40,7 @@ import tomllib
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import repeat
 from pathlib import Path
 from typing import Any
@@ -583,13 +583,13 @@ class BlockReader:
 
     head: Recording
     rows: int
-    _path: Path
-    _table: _Table
-    _csv: dict[str, Any]
-    _keys: list[str]
-    _fmt: str
-    _cal: dict[str, Any] | None
-    _t_scale: float | None
+    _path: Path = field(repr=False)
+    _table: _Table = field(repr=False)
+    _csv: dict[str, Any] = field(repr=False)
+    _keys: list[str] = field(repr=False)
+    _fmt: str = field(repr=False)
+    _cal: dict[str, Any] | None = field(repr=False)
+    _t_scale: float | None = field(repr=False)
 
     @property
     def sample_rate(self) -> float:
@@ -673,7 +673,10 @@ def open_blocks(path: str | Path, *, rate: float | None = None,
     options = _csv_options(h, delimiter, keys, [keys[j] for j in sorted(set(used))],
                            STREAM_BLOCK_BYTES)
     keys = [keys[j] for j in used]
-    t_scale = time_scale(names[cols["t"]], name) if cols["t"] is not None else None
+    try:
+        t_scale = time_scale(names[cols["t"]], name) if cols["t"] is not None else None
+    except InputError:
+        return None                      # read_recording names the unit
     table = _Table(name, delimiter, names, cols, [], np.arange(0), np.arange(0), "")
     n, above, last = 0, 0, -math.inf
     steps = StepMedian()
@@ -686,6 +689,7 @@ def open_blocks(path: str | Path, *, rate: float | None = None,
                 head = values[:HEAD_ROWS].copy()
                 if fmt is None:
                     fmt = next(f for f, form in FORMATS.items() if form.is_format(table, head))
+            table.linenos = n + h + 2 + np.arange(len(values))   # plain: no blank lines
             _, a_n = FORMATS[fmt].convert(table, values, cal)
             above += int(np.count_nonzero(a_n > -0.5 * g))
             if t_scale is not None:

@@ -142,19 +142,25 @@ class PaperMethod(Method):
     def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``).
 
-        The blocks are joined into one block, an axis at a time (the memory of one axis more
-        than the samples, not of all three), and kept so: the block count drops to 1."""
+        The blocks are joined into one block, and kept so (the block count drops to 1): each
+        block is let go once copied, so the memory at the join is the samples' and one
+        block's, not twice the samples'."""
         if self._kept is None:
             raise RuntimeError("cleaned_samples needs PaperMethod(keep_samples=True)")
         if not self._joined:
             self._joined = True
-            axes = [list(b) for b in zip(*self._kept)] if self._kept else [[], [], []]
-            self._kept.clear()
-            joined = []
-            for parts in axes:
-                joined.append(np.concatenate(parts) if parts else np.empty(0))
-                parts.clear()           # this axis's blocks go before the next is joined
-            self._kept.append(tuple(joined))
+            n = sum(len(b[0]) for b in self._kept)
+            joined = tuple(np.empty(n, dtype=np.result_type(*[b[i] for b in self._kept]))
+                           if self._kept else np.empty(0) for i in range(3))
+            blocks, self._kept = deque(self._kept), []
+            at = 0
+            while blocks:
+                block = blocks.popleft()
+                for out, x in zip(joined, block):
+                    out[at:at + len(x)] = x
+                at += len(block[0])
+                del block
+            self._kept.append(joined)
         return self._kept[0]
 
     def cleaned_blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
