@@ -40,7 +40,8 @@ import tomllib
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from itertools import repeat
 from pathlib import Path
 from typing import Any
@@ -583,13 +584,13 @@ class BlockReader:
 
     head: Recording
     rows: int
-    _path: Path = field(repr=False)
-    _table: _Table = field(repr=False)
-    _csv: dict[str, Any] = field(repr=False)
-    _keys: list[str] = field(repr=False)
-    _fmt: str = field(repr=False)
-    _cal: dict[str, Any] | None = field(repr=False)
-    _t_scale: float | None = field(repr=False)
+    _path: Path = dc_field(repr=False)
+    _table: _Table = dc_field(repr=False)
+    _csv: dict[str, Any] = dc_field(repr=False)
+    _keys: list[str] = dc_field(repr=False)
+    _fmt: str = dc_field(repr=False)
+    _cal: dict[str, Any] | None = dc_field(repr=False)
+    _t_scale: float | None = dc_field(repr=False)
 
     @property
     def sample_rate(self) -> float:
