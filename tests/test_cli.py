@@ -401,13 +401,19 @@ def test_unreadable_directory_as_rec(capsys, tmp_path, outdir):
 def test_unreadable_permission_denied(capsys, tmp_path, outdir, monkeypatch):
     """Running as root, chmod does not block reading: fake the PermissionError."""
     rec = write(tmp_path / "locked.csv", "t,a_t,a_n\n" + GOOD_ROWS)
-    real = pathlib.Path.read_bytes
+    real, real_open = pathlib.Path.read_bytes, pathlib.Path.open
 
     def read_bytes(self):
         if self.name == "locked.csv":
             raise PermissionError(13, "Permission denied", str(self))
         return real(self)
+
+    def open_(self, *args, **kwargs):       # the columnar reader (pyarrow loaded) opens it
+        if self.name == "locked.csv":
+            raise PermissionError(13, "Permission denied", str(self))
+        return real_open(self, *args, **kwargs)
     monkeypatch.setattr(pathlib.Path, "read_bytes", read_bytes)
+    monkeypatch.setattr(pathlib.Path, "open", open_)
     analyze_error(capsys, outdir, rec, expected=[str(rec), "permission denied"])
 
 

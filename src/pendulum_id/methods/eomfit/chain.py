@@ -449,7 +449,9 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
 
 def long_gaps(t: np.ndarray, period: float, factor: float = 10.0) -> list[tuple[float, float]]:
     """(start, end) of every stretch of more than ``factor`` periods without a sample."""
-    i = np.flatnonzero(np.diff(t) > factor * period)
+    block = 1 << 20                     # a block at a time: the memory of a block
+    i = np.concatenate([j + np.flatnonzero(np.diff(t[j:j + block + 1]) > factor * period)
+                        for j in range(0, max(len(t) - 1, 1), block)])
     return [(float(t[k]), float(t[k + 1])) for k in i]
 
 

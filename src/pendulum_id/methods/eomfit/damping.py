@@ -188,7 +188,7 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
 
 
 #: Half swings :func:`half_swing_losses` integrates in one call.
-HALF_SWINGS_AT_ONCE = 20_000
+HALF_SWINGS_AT_ONCE = 5_000
 
 
 def loss_basis(amplitude: np.ndarray, w02: float) -> np.ndarray:

@@ -179,24 +179,28 @@ def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.nda
     Q = np.zeros((len(Q_GRID), m - 1, d, d))
     Q[:, :, 0, 0] = Q_GRID[:, None] * base[0] * steps[None, :m - 1]
     Q[:, :, 1, 1] = Q_GRID[:, None] * base[1] * steps[None, :m - 1]
-    xs, Ps, Cs, ll = _rts(z, own, F, offset, Q, x0, P0)
-    best = int(np.argmax(ll))
-    x = xs[best]
-    se = np.sqrt(np.einsum("jii->ji", Ps[best][:, :2, :2]) + common ** 2)
+    # the process noise of the largest likelihood (the filter alone, every one at once),
+    # then the smoother with it alone: the histories of one, not of all
+    best = int(np.argmax(_rts(z, own, F, offset, Q, x0, P0, smooth=False)))
+    xs, Ps, Cs, _ = _rts(z, own, F, offset, Q[best:best + 1], x0, P0)
+    x = xs[0]
+    se = np.sqrt(np.einsum("jii->ji", Ps[0][:, :2, :2]) + common ** 2)
     return SmoothedTurns(np.r_[x[:, 0], t0[m:]], np.r_[x[:, 1], amp[m:]],
                          np.r_[se[:, 0], se_all[m:, 1]], np.r_[se[:, 1], se_all[m:, 0]],
-                         float(Q_GRID[best]), m, Ps[best], Cs[best], common)
+                         float(Q_GRID[best]), m, Ps[0], Cs[0], common)
 
 
 def _rts(z: np.ndarray, r: np.ndarray, F: np.ndarray, offset: np.ndarray, Q: np.ndarray,
-         x0: np.ndarray, P0: np.ndarray):
+         x0: np.ndarray, P0: np.ndarray, smooth: bool = True):
     """Kalman filter and RTS smoother of x_{j+1} = offset_j + F_j x_j + w (cov Q[:, j]),
     z_j = (x_j)_{0,1} + v (diagonal variances r_j), x_0 ~ N(x0, P0), for every process
     noise of Q at once. Returns the smoothed states (q, n, d), covariances (q, n, d, d), the
-    smoother's gains (q, n - 1, d, d) and the log-likelihoods (q,)."""
+    smoother's gains (q, n - 1, d, d) and the log-likelihoods (q,); with ``smooth`` False
+    the log-likelihoods alone (the filter keeps no history)."""
     nq, n, d = Q.shape[0], len(z), len(x0)
-    xf, Pf = np.zeros((nq, n, d)), np.zeros((nq, n, d, d))
-    xp, Pp = np.zeros((nq, n, d)), np.zeros((nq, n, d, d))
+    keep = n if smooth else 1               # the filter's history, or its last step only
+    xf, Pf = np.zeros((nq, keep, d)), np.zeros((nq, keep, d, d))
+    xp, Pp = np.zeros((nq, keep, d)), np.zeros((nq, keep, d, d))
     ll = np.zeros(nq)
 
     def update(x, P, j):
@@ -211,10 +215,13 @@ def _rts(z: np.ndarray, r: np.ndarray, F: np.ndarray, offset: np.ndarray, Q: np.
     P = np.broadcast_to(P0, (nq, d, d)).copy()
     xf[:, 0], Pf[:, 0], _ = update(x, P, 0)
     for j in range(1, n):
-        xp[:, j] = offset[j - 1] + xf[:, j - 1] @ F[j - 1].T
-        Pp[:, j] = F[j - 1] @ Pf[:, j - 1] @ F[j - 1].T + Q[:, j - 1]
-        xf[:, j], Pf[:, j], l = update(xp[:, j], Pp[:, j], j)
+        i, h = (j, j - 1) if smooth else (0, 0)
+        xp[:, i] = offset[j - 1] + xf[:, h] @ F[j - 1].T
+        Pp[:, i] = F[j - 1] @ Pf[:, h] @ F[j - 1].T + Q[:, j - 1]
+        xf[:, i], Pf[:, i], l = update(xp[:, i], Pp[:, i], j)
         ll += l
+    if not smooth:
+        return ll
     xs, Ps = xf.copy(), Pf.copy()
     Cs = np.zeros((nq, n - 1, d, d))
     for j in range(n - 2, -1, -1):

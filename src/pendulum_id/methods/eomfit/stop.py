@@ -290,8 +290,10 @@ def slow_noise_ratio(F: ImprovedFit, band: tuple[float, float] = (0.2, 4.0),
     ratios = []
     for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
         x = r * np.sqrt(S.count)
-        power = np.mean([np.abs(np.fft.rfft((x[i:i + seg] - x[i:i + seg].mean()) * win)) ** 2
-                         for i in starts], axis=0)
+        power = np.zeros(len(f))            # the mean over the segments, summed in order
+        for i in starts:                    # (np.mean's numbers, a segment's memory)
+            power += np.abs(np.fft.rfft((x[i:i + seg] - x[i:i + seg].mean()) * win)) ** 2
+        power /= len(starts)
         # one-sided density: 2 |X|^2 dt / sum(w^2); white noise of variance v has 2 v dt
         level = float(np.mean(power[sel])) / float(np.sum(win ** 2))
         ratios.append(math.sqrt(level) / sig)

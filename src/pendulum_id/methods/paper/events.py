@@ -244,15 +244,17 @@ def robust_noise(x: np.ndarray):
     n = x.shape[-1]
     if n < 5:
         return math.inf if x.ndim == 1 else np.full(x.shape[:-1], math.inf)
-    d2 = np.abs(np.diff(x, 2, axis=-1))
+    d2 = np.diff(x, 2, axis=-1)
+    np.abs(d2, out=d2)
     # the median along the last axis: numpy's (the middle one, or the mean of the two
-    # middle ones), without its overhead
+    # middle ones), without its overhead, in place (a long recording's copy costs memory)
     h = (n - 2) // 2
     if (n - 2) % 2:
-        med = np.partition(d2, h, axis=-1)[..., h]
+        d2.partition(h, axis=-1)
+        med = d2[..., h]
     else:
-        part = np.partition(d2, (h - 1, h), axis=-1)
-        med = (part[..., h - 1] + part[..., h]) / 2.0
+        d2.partition((h - 1, h), axis=-1)
+        med = (d2[..., h - 1] + d2[..., h]) / 2.0
     noise = med / 0.6744897501960817 / math.sqrt(6.0)
     return float(noise) if x.ndim == 1 else noise
 
