@@ -115,10 +115,12 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     noise floor below it, for a_n.
     """
     ok = np.isfinite(t) & np.isfinite(a_t) & np.isfinite(a_n)
-    t, a_t, a_n = t[ok], a_t[ok], a_n[ok]
+    if not ok.all():
+        t, a_t, a_n = t[ok], a_t[ok], a_n[ok]
     if len(t) < 64 or not t[-1] > t[0]:
         return None
-    start = _liveliest_start(t, a_t)
+    block = 1 << 20             # the pieces' spreads a block at a time (a long recording)
+    start = liveliest_start((t[i:i + block], a_t[i:i + block]) for i in range(0, len(t), block))
     keep = (t >= start) & (t <= start + SPECTRUM_SPAN)
     t, a_t, a_n = t[keep], a_t[keep], a_n[keep]
     n = int((t[-1] - t[0]) * sample_rate) + 1

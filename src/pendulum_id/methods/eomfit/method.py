@@ -355,6 +355,7 @@ class EomFitMethod(Method):
                 self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
                                           keep_samples=True)
             self.coarse.keep_course = False     # the fit makes the course
+            self.coarse.reserve(len(t))
         return super().run(t, a_t, a_n, progress=progress)
 
     def run_blocks(self, blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray,
@@ -370,6 +371,7 @@ class EomFitMethod(Method):
                 self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
                                           keep_samples=True)
             self.coarse.keep_course = False     # the fit makes the course
+            self.coarse.reserve(rows)
         return super().run_blocks(blocks, rows, progress=progress)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
@@ -642,6 +644,7 @@ class EomFitMethod(Method):
                 raise coarse
             return coarse, self.coarse.warnings
         again = PaperMethod(tuned, source=self.source, meta=self.meta)
+        again.keep_course = self.coarse.keep_course     # a batch run needs no coarse course
         block = again.run_block
         for i in range(0, len(t), block):
             again.feed_cleaned(t[i:i + block], a_t[i:i + block], a_n[i:i + block])

@@ -86,6 +86,8 @@ class PaperMethod(Method):
             [] if keep_samples else None)
         self.keep_course = True
         self._joined = False                # the kept blocks joined into one
+        self._store: tuple[np.ndarray, ...] | None = None    # reserve(): the kept samples
+        self._stored = 0
         c = config
         self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
         timing = self.meta.get("timing") or {}      # what the reader repaired (io.timing)
@@ -135,9 +137,26 @@ class PaperMethod(Method):
             self._a_n_sum += float(np.sum(a_n))
             self._a_n_count += len(a_n)
             if self._kept is not None:
+                store, at = self._store, self._stored
+                if store is not None and at + len(t) <= len(store[0]):
+                    for out, x in zip(store, (t, a_t, a_n)):
+                        out[at:at + len(t)] = x
+                    t, a_t, a_n = (out[at:at + len(t)] for out in store)
+                    self._stored += len(t)
+                else:
+                    self._store = None      # more than reserved: joined at the end
                 self._kept.append((t, a_t, a_n))
                 self._joined = False
         return t, a_t, a_n
+
+    def reserve(self, n: int) -> None:
+        """Room for ``n`` cleaned samples (``keep_samples=True``, before the first block):
+        the blocks are kept in one array per axis as they come, so :meth:`cleaned_samples`
+        has nothing to join (a long recording's samples are then in memory once, not in
+        thousands of blocks and again joined)."""
+        if self._kept is not None and not self._kept and n > 0:
+            self._store = tuple(np.empty(int(n)) for _ in range(3))
+            self._stored = 0
 
     def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``).
@@ -147,6 +166,9 @@ class PaperMethod(Method):
         block's, not twice the samples'."""
         if self._kept is None:
             raise RuntimeError("cleaned_samples needs PaperMethod(keep_samples=True)")
+        if not self._joined and self._store is not None:
+            self._joined = True             # the blocks are in the reserved arrays
+            self._kept = [tuple(out[:self._stored] for out in self._store)]
         if not self._joined:
             self._joined = True
             n = sum(len(b[0]) for b in self._kept)
