@@ -60,6 +60,10 @@ PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
 EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
 GROUP = 1000                  # windows integrated together (bounds the grids' memory)
+#: The half swings a trial's accumulation keeps for the full one of the same state (the
+#: groups past it are integrated again there: the same numbers, and a long recording's
+#: memory does not grow with its windows).
+KEEP_BYTES = 64 << 20
 
 
 @dataclass
@@ -473,10 +477,11 @@ def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
         hold = win.hold_back[lo:hi]
         grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
             if jac_grid or model is not None else None
-        if model is not None and want_jac:
-            swings = _joined(model[g], integrate_variants(state, variants[1:], hold, grid))
-        elif model is not None:
-            swings = model[g]
+        kept = model[g] if model is not None else None     # None: not kept (KEEP_BYTES)
+        if kept is not None and want_jac:
+            swings = _joined(kept, integrate_variants(state, variants[1:], hold, grid))
+        elif kept is not None:
+            swings = kept
         else:
             swings = integrate_variants(state, variants, hold, grid)
         for sel in blocks:
@@ -528,9 +533,9 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
 
     ``jac_grid`` (without ``want_jac``): the half swings on the grid ``want_jac`` takes, so
     the cost, RMS and window costs are those of the full accumulation, bit for bit. ``keep``:
-    a list that each group's half swings are appended to, to pass as ``model`` to the full
-    accumulation of the same state, which then integrates the differences only
-    (:func:`_blocks`)."""
+    a list that each group's half swings are appended to (None past :data:`KEEP_BYTES`), to
+    pass as ``model`` to the full accumulation of the same state, which then integrates the
+    differences only (:func:`_blocks`)."""
     win = state.windows
     K = len(win)
     sensor = state.sensor
@@ -546,10 +551,18 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
+    kept_bytes, last = 0, None
     for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid,
                                                  model):
-        if keep is not None and (not keep or keep[-1] is not swings):
-            keep.append(swings)
+        if keep is not None and swings is not last:
+            size = swings.phi.nbytes + swings.omega.nbytes + (
+                swings.acc.nbytes if swings.acc is not None else 0)
+            if kept_bytes + size <= KEEP_BYTES:
+                keep.append(swings)
+                kept_bytes += size
+            else:
+                keep.append(None)       # integrated again by the full accumulation
+            last = swings
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
