@@ -59,7 +59,8 @@ PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
 #: Accumulations a fit may spend per iteration, on average (:func:`fit`).
 EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
-GROUP = 1000                  # windows integrated together (bounds the grids' memory)
+GROUP = 400                   # windows integrated together (bounds the grids' memory: the
+#                               same numbers and time at 250-1000 on the swinging hour)
 #: The half swings a trial's accumulation keeps for the full one of the same state (the
 #: groups past it are integrated again there: the same numbers, and a long recording's
 #: memory does not grow with its windows).
