@@ -3,7 +3,8 @@
 
 Run by hand with the project's venv (not part of the test suite)::
 
-    .venv/bin/python benchmarks/bench_analyze.py                 # everything (~1-2 min)
+    .venv/bin/python benchmarks/bench_analyze.py                 # 130 s and 1 h (~1-2 min)
+    .venv/bin/python benchmarks/bench_analyze.py --long          # + a swinging hour, 10 hours
     .venv/bin/python benchmarks/bench_analyze.py --profile       # + cProfile of analyze()
     .venv/bin/python benchmarks/bench_analyze.py --quick         # 130 s recording only
     .venv/bin/python benchmarks/bench_analyze.py --hour-only     # 1-hour recording only
@@ -66,14 +67,22 @@ class Spec:
     rate: str
     duration: str
     repeats: int
+    pendulum: tuple[str, ...] = tuple(PENDULUM)
 
     @property
     def sim_args(self) -> list[str]:
-        return PENDULUM + ["--rate", self.rate, "--duration", self.duration]
+        return list(self.pendulum) + ["--rate", self.rate, "--duration", self.duration]
 
 
 DEMO = Spec("demo_130s", "130 s @ 501.476 Hz (demo-like)", "501.476", "130", 3)
-HOUR = Spec("hour_3600s", "1 h @ 500 Hz", "500", "3600", 1)
+HOUR = Spec("hour_3600s", "1 h @ 500 Hz (rests after 3 min)", "500", "3600", 1)
+#: the hours that keep swinging (a crane's log, a long lab run): light damping
+SWINGING = ("--phi0-deg", "-30", "--length-eq", "0.388", "--radius", "0.42", "--noise", "0.03",
+            "--seed", "11")
+SWING_HOUR = Spec("swing_3600s", "1 h @ 500 Hz, swinging (viscous 0.0008)", "500", "3600", 1,
+                  SWINGING + ("--viscous", "0.0008"))
+TEN_HOURS = Spec("swing_36000s", "10 h @ 500 Hz, swinging (viscous 0.00008)", "500", "36000",
+                 1, SWINGING + ("--viscous", "0.00008"))
 
 
 @dataclass
@@ -326,6 +335,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, metavar="DIR",
                    help="where recordings, outputs and results.md go "
                         "(default: benchmarks/out/, git-ignored)")
+    p.add_argument("--long", action="store_true",
+                   help="also the hour that keeps swinging and 10 hours of it (simulate "
+                        "takes 1.5 min and 1.8 GB for the 10 hours, analyze about 10 min; no "
+                        "in-process breakdown of them)")
     p.add_argument("--profile", action="store_true",
                    help="print a cProfile top 15 (cumulative) of analyze() on the hour file")
     p.add_argument("--regenerate", action="store_true",
@@ -345,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     specs = [HOUR] if args.hour_only else [DEMO] if args.quick else [DEMO, HOUR]
+    specs += [SWING_HOUR, TEN_HOURS] if args.long else []
     results: list[FileResult] = []
     print(f"recordings in {out}:")
     for spec in specs:
@@ -359,7 +373,8 @@ def main(argv: list[str] | None = None) -> int:
             n = args.repeats if args.repeats is not None else (1 if args.quick else n)
         bench_cli(r, out, max(1, n))
 
-    target = results[-1]            # the hour file, or the 130 s one with --quick
+    # the hour file, or the 130 s one with --quick (not the long ones: read whole in process)
+    target = [r for r in results if r.spec not in (SWING_HOUR, TEN_HOURS)][-1]
     print(f"in-process breakdown on {target.path.name}:", flush=True)
     times, prof = breakdown(target.path, out, args.profile)
     text = report(results, (target.spec.name, times), prof)
