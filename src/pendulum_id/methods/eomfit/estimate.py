@@ -18,7 +18,6 @@ import numpy as np
 from pendulum_id.methods.eomfit.fit import (
     FitState,
     Windows,
-    integrate_variants,
     ordered,
     window_course,
 )
@@ -33,18 +32,20 @@ def angle_course(state: FitState, t: np.ndarray, release_t: float | None,
     """phi, phi', phi'' (rad, rad/s, rad/s^2) at times ``t`` from the fitted windows.
 
     ``swings``: the windows' half swings when already integrated (they do not depend on
-    ``t``); a long ``t`` is evaluated in blocks of :data:`CHUNK` samples, all from the half
-    swings integrated once.
+    ``t``); a long ``t`` is evaluated in blocks of :data:`CHUNK` samples, all from those half
+    swings, or (none given) each block from the windows it reaches
+    (:func:`angle_course_at`: the same numbers, in the memory of a block).
     """
     t = np.asarray(t, dtype=float)
     state = ordered(state)
     win = state.windows
     K = len(win)
     if len(t) > CHUNK and K:
-        if swings is None:
-            swings = integrate_variants(state, [(win.amp, state.w02)], win.hold_back)
-        parts = [angle_course(state, t[i:i + CHUNK], release_t, rest_angle, stop_t, stop_angle,
-                              swings)
+        at = angle_course_at(state, release_t, rest_angle, stop_t, stop_angle) \
+            if swings is None else None
+        parts = [at(t[i:i + CHUNK]) if at is not None else
+                 angle_course(state, t[i:i + CHUNK], release_t, rest_angle, stop_t,
+                              stop_angle, swings)
                  for i in range(0, len(t), CHUNK)]
         return tuple(np.concatenate([p[j] for p in parts]) for j in range(3))
     phi = np.zeros(len(t))
