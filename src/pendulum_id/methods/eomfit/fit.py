@@ -106,14 +106,18 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
                 j = i + int(np.searchsorted(np.floor((t[i:] - t[0]) / width),
                                             math.floor((t[j - 1] - t[0]) / width) + 1,
                                             side="left"))
-        parts.append(_bins(t[i:j], a_t[i:j], a_n[i:j], t[0], width, raw, interval))
+        # in time order within the block (the samples kept one by one come after its bins);
+        # the blocks follow one another in time, so the whole is in time order
+        part = _bins(t[i:j], a_t[i:j], a_n[i:j], t[0], width, raw, interval)
+        order = np.argsort(part[0], kind="stable")
+        parts.append([x[order] for x in part])
         i = j
-    mean = [np.concatenate([p[k] for p in parts]) for k in range(3)]
-    cnt = np.concatenate([p[3] for p in parts])
-    span = np.concatenate([p[4] for p in parts])
-    order = np.argsort(mean[0], kind="stable")
-    mean, cnt, span = [m[order] for m in mean], cnt[order], span[order]
-    return Samples(mean[0], mean[1], mean[2], cnt, span)
+    out = []
+    for k in range(5):                  # a field at a time, its blocks let go once joined
+        out.append(np.concatenate([p[k] for p in parts]))
+        for p in parts:
+            p[k] = None
+    return Samples(*out)
 
 
 #: Samples binned at a time by :func:`bin_samples`.
