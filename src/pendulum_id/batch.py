@@ -595,6 +595,7 @@ def run_batch(inputs: Sequence[str], out: str | os.PathLike, settings: Settings,
             (out / JSON_DIR).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"{out}: cannot write: {exc.strerror or exc}") from None
+        in_hand: tuple[TaskOutput, list[Path]] | None = None    # its JSON being written
         try:
             futures = {pool.submit(run_one, p, settings): p for p in todo}
             for fut in as_completed(list(futures)):
@@ -604,14 +605,16 @@ def run_batch(inputs: Sequence[str], out: str | os.PathLike, settings: Settings,
                     files = {None: name} | {k: name.removesuffix(".json") + f".run{k}.json"
                                             for k in res.run_json}
                     texts = {None: res.json_text} | res.run_json
-                    for k, fname in files.items():
-                        atomic_write(out / JSON_DIR / fname,
-                                     lambda fh, text=texts[k]: fh.write(text + "\n"))
                     for r in res.rows:
                         own = r["segment"] if r["segment"] in files else None
                         r["json"] = f"{JSON_DIR}/{files[own]}" if r["status"] == "ok" \
                             else None
+                    in_hand = (res, [out / JSON_DIR / f for f in files.values()])
+                    for k, fname in files.items():
+                        atomic_write(out / JSON_DIR / fname,
+                                     lambda fh, text=texts[k]: fh.write(text + "\n"))
                 table.extend(res.rows)
+                in_hand = None
                 status = res.rows[0]["status"]
                 setattr(summary, status, getattr(summary, status) + 1)
                 pending += 1
@@ -623,6 +626,9 @@ def run_batch(inputs: Sequence[str], out: str | os.PathLike, settings: Settings,
                 if progress is not None:
                     progress(1)
         finally:
+            if in_hand is not None and all(f.is_file() for f in in_hand[1]) \
+                    and not (table and table[-1] is in_hand[0].rows[-1]):
+                table.extend(in_hand[0].rows)       # interrupted once its JSON was written
             write_table(table_path, table)          # what finished, also when interrupted
     summary.elapsed_s = time.perf_counter() - t0
     return summary
