@@ -211,7 +211,9 @@ def test_sigterm_ends_the_batch_with_the_table_of_what_finished(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
-        if (out / "json").is_dir() and os.listdir(out / "json"):
+        # a JSON in place (not a temporary file still being written: ".NAME.XXXX.tmp")
+        if (out / "json").is_dir() and any(not f.startswith(".") and f.endswith(".json")
+                                            for f in os.listdir(out / "json")):
             break
         time.sleep(0.01)
     proc.send_signal(signal.SIGTERM)
