@@ -24,7 +24,12 @@ from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.coarse import smoother_delay
-from pendulum_id.methods.eomfit.damping import DampingFit, fit_damping, half_swing_loss
+from pendulum_id.methods.eomfit.damping import (
+    HALF_SWINGS_AT_ONCE,
+    DampingFit,
+    fit_damping,
+    half_swing_loss,
+)
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
     FitState,
@@ -887,8 +892,13 @@ def predict_next(state: FitState, t0: np.ndarray, amp: np.ndarray):
     if len(amp) == 1:                   # the repairs and the chains predict one at a time
         tau, phi = next_turn(amp[0], state.w02, state.law, h, n)
         return t0 + tau, np.array([phi])
-    fwd = integrate_half_swings(amp, 1, state.w02, state.law, h, n, until_turn=True)
-    return t0 + fwd.tau_turn, fwd.phi_turn
+    tau, phi = np.empty(len(amp)), np.empty(len(amp))
+    for i in range(0, len(amp), HALF_SWINGS_AT_ONCE):     # a long recording's in blocks
+        fwd = integrate_half_swings(amp[i:i + HALF_SWINGS_AT_ONCE], 1, state.w02, state.law,
+                                    h, n, until_turn=True)
+        tau[i:i + HALF_SWINGS_AT_ONCE] = fwd.tau_turn
+        phi[i:i + HALF_SWINGS_AT_ONCE] = fwd.phi_turn
+    return t0 + tau, phi
 
 
 def repair_chain(state: FitState, rep: FitReport,
