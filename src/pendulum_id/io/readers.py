@@ -623,12 +623,9 @@ def _value_blocks(path: Path, options: dict[str, Any], keys: list[str]) -> Itera
     for batch in csv.open_csv(str(path), **options):
         if not batch.num_rows:
             continue
-        values = np.empty((batch.num_rows, len(keys)), order="F")
-        for c, key in enumerate(keys):
-            column = batch.column(key)
-            if column.null_count:
-                raise ValueError(f"a null value in column {key}")
-            values[:, c] = column.to_numpy(zero_copy_only=False)
+        values = _columns(pyarrow.Table.from_batches([batch]), keys)     # no copy of batch
+        if values is None:
+            raise ValueError("a null value")
         del batch
         pool.release_unused()       # the pool keeps what it parsed in, block after block
         yield values
@@ -1108,7 +1105,7 @@ def _recording(table: _Table, name: str, rate: float | None, fmt: str | None,
         if len(values) < 2 and rate is None:
             raise InputError(f"{name}: only one data row: give --rate HZ")
         t_scale = time_scale(table.names[table.cols["t"]], name)
-        stamps = values[:, 0] * t_scale if t_scale != 1.0 else values[:, 0]
+        stamps = _stamps(values, t_scale)
         t, keep, timing = repair_time(stamps, name, table.linenos)
         if not keep.all():
             a_t, a_n = a_t[keep], a_n[keep]
