@@ -348,14 +348,9 @@ class EomFitMethod(Method):
 
         The coarse pass is tuned to the recording before it starts (:func:`swing_tuning` of
         the raw samples), so :meth:`finish` rarely needs to run it again."""
-        self.tracking = False
         if self._t_first is None:
-            tuned = self._tuned_config(t, a_t, a_n)
-            if tuned != self.coarse.config:
-                self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
-                                          keep_samples=True)
-            self.coarse.keep_course = False     # the fit makes the course
-            self.coarse.reserve(len(t))
+            self._batch_coarse(self._tuned_config(t, a_t, a_n), len(t))
+        self.tracking = False
         return super().run(t, a_t, a_n, progress=progress)
 
     def run_blocks(self, blocks: Callable[[], Iterable[tuple[np.ndarray, np.ndarray,
@@ -363,16 +358,20 @@ class EomFitMethod(Method):
                    rows: int, progress: Progress | None = None) -> Result:
         """Batch use over blocks (see :meth:`Method.run_blocks`): :meth:`run`'s result, the
         coarse pass tuned from two reads of the blocks (:func:`swing_tuning_blocks`)."""
-        self.tracking = False
         if self._t_first is None:
-            tuning = swing_tuning_blocks(blocks, self.config.sample_rate)
-            tuned = coarse_config(self.config, tuning)
-            if tuned != self.coarse.config:
-                self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
-                                          keep_samples=True)
-            self.coarse.keep_course = False     # the fit makes the course
-            self.coarse.reserve(rows)
+            self._batch_coarse(coarse_config(self.config, swing_tuning_blocks(
+                blocks, self.config.sample_rate)), rows)
+        self.tracking = False
         return super().run_blocks(blocks, rows, progress=progress)
+
+    def _batch_coarse(self, tuned: AnalysisConfig, rows: int) -> None:
+        """The coarse pass of a batch run: with the ``tuned`` settings, keeping no course (the
+        fit makes it), room reserved for the ``rows`` samples."""
+        if tuned != self.coarse.config:
+            self.coarse = PaperMethod(tuned, source=self.source, meta=self.meta,
+                                      keep_samples=True)
+        self.coarse.keep_course = False
+        self.coarse.reserve(rows)
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
         """Process one block: the running course rows (the filter's once identified, else
