@@ -3,6 +3,7 @@
 
     .venv/bin/python benchmarks/bench_live.py            # everything (~3-4 min)
     .venv/bin/python benchmarks/bench_live.py --quick    # shorter runs (~1 min)
+    .venv/bin/python benchmarks/bench_live.py --parts memory   # 10 sensor hours (~30 min)
 
 What it measures (the paper's method; the improved one where it says so):
 
@@ -44,6 +45,12 @@ What it measures (the paper's method; the improved one where it says so):
    (sensors per core at 500 Hz). The identifications are applied at once here
    (``background = False``: the same figures on every run); live they land in a worker
    thread their CPU time later.
+5. **A live session's memory over hours** (``--parts memory``, not in the default parts;
+   issue 13): ``emulate --serve --speed 0`` plays a simulated recording that swings all
+   along (10 h at 500 Hz; ``--memory-hours``) into ``live --port socket://`` with the
+   improved method; the live process's VmRSS against the sensor time its angle file
+   reached (after 1 h and after 10 h should be the same), then the peak of the end-of-run
+   fit over the whole run.
 
 Results: a Markdown table, printed and written to ``benchmarks/out/live_results.md``.
 """
@@ -153,7 +160,7 @@ def realtime(tmp: Path, sensors: int, duration: float, method: str = "paper",
         link = Link(f"socket://127.0.0.1:{port}", reconnect_timeout=5.0)
         link.open()
         arrival = {"t": None}
-        lat_arrival, lat_frames, ages, cb_seq = [], [], [], []
+        lat_arrival, ages, cb_seq = [], [], []
         raw_read = link.read
         dec = session.decoder
 
@@ -377,6 +384,99 @@ def _running_lines(runs: list[dict]) -> list[str]:
     return lines + [""]
 
 
+# ----------------------------------------------------------------------------- memory
+
+def _status_kb(pid: int, field: str) -> int | None:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _last_row_t(path: Path) -> float | None:
+    """The time of the last whole row of an angle file being written."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, f.seek(0, 2) - 400))
+            lines = f.read().split(b"\n")[:-1]
+        return float(lines[-1].split(b",")[0]) if lines else None
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def memory(tmp: Path, hours: float) -> dict:
+    """A live session's memory over ``hours`` of sensor time (``--parts memory``, issue 13):
+    ``pendulum-id emulate REC --serve --speed 0`` plays a simulated 500 Hz recording that
+    swings all along (``simulate --viscous 0.00008``, 30 deg) as fast as the link takes it to
+    ``pendulum-id live --port socket://...`` (the improved method, angle file written),
+    whose resident memory (VmRSS) is read every second against the sensor time its angle
+    file reached; then the end-of-run fit over the whole run (its peak, VmHWM)."""
+    exe = [sys.executable, "-m", "pendulum_id"]
+    rec = tmp / f"mem{hours:g}h.csv"
+    print(f"memory: simulating {hours:g} h ...", flush=True)
+    subprocess.run(exe + ["simulate", str(rec), "--duration", str(3600 * hours), "--rate",
+                          str(RATE), "--viscous", "0.00008", "--phi0-deg", "-30",
+                          "--noise", "0.03", "--seed", "11"], check=True,
+                   stdout=subprocess.DEVNULL)
+    emu = subprocess.Popen(exe + ["emulate", str(rec), "--serve", "127.0.0.1:0", "--speed",
+                                  "0", "--clients", "1"], stdout=subprocess.PIPE, text=True)
+    port = None
+    for line in emu.stdout:
+        if "listening on" in line:
+            port = line.rsplit(":", 1)[1].strip()
+            break
+    angle = tmp / "mem_angle.csv"
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    t0 = time.perf_counter()
+    live = subprocess.Popen(exe + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
+                                   str(RADIUS), "--json", str(tmp / "mem.json"),
+                                   "--angle-out", str(angle), "-q"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    marks = []
+    while live.poll() is None:
+        rss, hwm, t = _status_kb(live.pid, "VmRSS"), _status_kb(live.pid, "VmHWM"), \
+            _last_row_t(angle)
+        if rss is not None and t is not None:
+            marks.append((time.perf_counter() - t0, t, rss / 1e3, (hwm or 0) / 1e3))
+        time.sleep(1.0)
+    err = live.stderr.read()
+    emu.wait()
+    if live.returncode != 0:
+        raise RuntimeError(f"live failed ({live.returncode}): {err[-500:]}")
+    doc = json.loads((tmp / "mem.json").read_text())
+    # the stream is in at the first mark with the last row's time: the fit runs from there
+    end = next(i for i, m in enumerate(marks) if m[1] == marks[-1][1])
+    at = {}
+    for h in [0.1, 0.5] + list(range(1, int(hours) + 1)):
+        sel = [m for m in marks[:end] if m[1] >= 3600 * h - 60.0]
+        if sel:
+            at[h] = sel[0][2]
+    return {"hours": hours, "rss_mb_at_hours": at, "marks": marks,
+            "stream_s": marks[end][0], "total_s": time.perf_counter() - t0,
+            "hwm_stream_mb": marks[max(end - 1, 0)][3], "hwm_mb": max(m[3] for m in marks),
+            "amplitudes": len(doc.get("amplitudes", []))}
+
+
+def _memory_lines(mems: list[dict]) -> list[str]:
+    lines = ["## A live session's memory (improved method, one 500 Hz sensor, as fast as it "
+             "goes)", "",
+             "| sensor hours | RSS MB at sensor time (h: MB; the last a minute before) | "
+             "peak while streaming MB | "
+             "stream in s | peak with the end-of-run fit MB | total s | amplitudes |",
+             "|---:|---|---:|---:|---:|---:|---:|"]
+    for m in mems:
+        at = ", ".join(f"{h:g}: {v:.0f}" for h, v in m["rss_mb_at_hours"].items())
+        lines.append(f"| {m['hours']:g} | {at} | {m['hwm_stream_mb']:.0f} | "
+                     f"{m['stream_s']:.0f} | {m['hwm_mb']:.0f} | "
+                     f"{m['total_s']:.0f} | {m['amplitudes']} |")
+    return lines + [""]
+
+
 # ----------------------------------------------------------------------------- report
 
 def _env() -> str:
@@ -394,7 +494,7 @@ def _env() -> str:
 
 
 def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | None,
-           runs: list[dict] = ()) -> str:
+           runs: list[dict] = (), mems: list[dict] = ()) -> str:
     lines = ["# pendulum-id live: real-time figures", "", _env(), "",
              "20 samples per frame (one frame every 40 ms per sensor), 500 Hz, angle file "
              "flushed after every batch (the CLI default). `paper`: the paper's method, its "
@@ -408,6 +508,8 @@ def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | N
         lines += _capacity_lines(caps, br)
     if runs:
         lines += _running_lines(runs)
+    if mems:
+        lines += _memory_lines(mems)
     return "\n".join(lines + _follow_lines(follows))
 
 
@@ -479,6 +581,9 @@ def main() -> int:
                     help="sensor counts for the real-time follow runs (default 50,200,1000)")
     ap.add_argument("--parts", default="latency,capacity,follow,running",
                     help="which parts to run (default: %(default)s)")
+    ap.add_argument("--memory-hours", type=float, default=None, metavar="H",
+                    help="sensor hours of the memory part (--parts memory; default 10, "
+                         "--quick 1)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--_sender", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -522,13 +627,16 @@ def main() -> int:
         for n in follow if "follow" in parts else ():
             print(f"follow: {n} sensors, {cap_s:g} s real time ...", flush=True)
             follows.append(realtime(tmp, n, cap_s))
-    text = report(lats, caps, follows, br, runs)
+        mems = []
+        if "memory" in parts:
+            mems.append(memory(tmp, args.memory_hours or (1.0 if args.quick else 10.0)))
+    text = report(lats, caps, follows, br, runs, mems)
     print()
     print(text)
     (args.out / "live_results.md").write_text(text + "\n")
     (args.out / "live_results.json").write_text(json.dumps(
         {"latency": lats, "capacity": caps, "follow": follows, "breakdown": br,
-         "running": runs}, indent=1))
+         "running": runs, "memory": mems}, indent=1))
     return 0
 
 

@@ -199,3 +199,28 @@ def test_the_improved_method_streams_the_tracked_course(paper20):
     res = m.finish()
     batch = EomFitMethod(config).run(rec.t, rec.a_t, rec.a_n)
     assert res.to_dict() == batch.to_dict()
+
+
+def test_a_stream_holds_its_last_seconds_and_finishes_as_the_batch_fit(paper20):
+    """Fed frame by frame, the improved method keeps the cleaned samples of its last
+    seconds in memory (the older ones on disk, for the fit at the end: issue 13's flat
+    memory) and its coarse pass no course; its result is the batch fit's to the bit."""
+    cfg, rec, truth = paper20
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius)
+    m = EomFitMethod(config)
+    m.background = False
+    store = m.coarse.samples
+    store.memory_seconds = 4.0              # HELD_S is minutes: 4 s here, 20 s recorded
+    held = []
+    for j in range(0, len(rec), 20):
+        m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20])
+        held.append(sum(len(b[0]) for b in store.blocks(0)))
+        m.course.release(len(m.course))         # what a live session does once written
+    assert max(held) <= 4.0 * rec.sample_rate + 40
+    assert store._spilled >= len(rec) - 4.1 * rec.sample_rate
+    assert len(m.coarse.course) == 0
+    res = m.finish()
+    batch = EomFitMethod(config).run(rec.t, rec.a_t, rec.a_n)
+    assert res.to_dict() == batch.to_dict()
+    assert_array_equal(res.course.rows, batch.course.rows)
+    assert store._spilled == 0 and store._file is None     # read back, file deleted

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+import tempfile
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -111,3 +113,129 @@ def median_step(t: np.ndarray, block: int = 1 << 20) -> float:
     for i in range(0, max(len(t) - 1, 0), block):
         m.add(np.diff(t[i:i + block + 1]))
     return m.value()
+
+
+#: Rows read back at a time when a :class:`SampleStore` joins what it wrote to disk.
+READ_BACK_ROWS = 1 << 20
+
+
+class SampleStore:
+    """The samples (t, a_t, a_n) of a stream, block by block in order, for a method that
+    fits them all at the end.
+
+    All in memory by default. With ``memory_seconds``, the blocks that end more than that
+    before the newest sample are written to a temporary file (deleted when the store is
+    joined or collected), so a stream followed for hours holds minutes in memory;
+    :meth:`arrays` reads them back. With :meth:`reserve` (a batch run that knows its
+    length) the blocks go into one array per axis as they come, in memory.
+
+    Parameters
+    ----------
+    memory_seconds : float, optional
+        Keep the blocks of the last ``memory_seconds`` in memory (None: all of them).
+    """
+
+    def __init__(self, memory_seconds: float | None = None) -> None:
+        self.memory_seconds = memory_seconds
+        self._blocks: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque()
+        self._first = 0                 # the index of _blocks[0] among every block added
+        self._file: IO[bytes] | None = None
+        self._spilled = 0               # samples in the file (float64 rows t, a_t, a_n)
+        self._store: tuple[np.ndarray, ...] | None = None    # reserve(): the arrays
+        self._stored = 0
+        self._joined = True             # the blocks are one (or none)
+
+    def __len__(self) -> int:
+        return self._spilled + sum(len(b[0]) for b in self._blocks)
+
+    @property
+    def block_count(self) -> int:
+        """How many blocks were added (one once :meth:`arrays` joined them)."""
+        return self._first + len(self._blocks)
+
+    def reserve(self, n: int) -> None:
+        """Room for ``n`` samples (before the first block): the blocks are written into
+        one array per axis as they come, so :meth:`arrays` joins nothing (a long
+        recording's samples are then in memory once, not in thousands of blocks and again
+        joined). Nothing goes to disk then."""
+        if not self.block_count and n > 0:
+            self._store = tuple(np.empty(int(n)) for _ in range(3))
+            self._stored = 0
+
+    def append(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Add one block; returns it as held (views into the reserved arrays, if any)."""
+        store, at = self._store, self._stored
+        if store is not None and at + len(t) <= len(store[0]):
+            for out, x in zip(store, (t, a_t, a_n)):
+                out[at:at + len(t)] = x
+            t, a_t, a_n = (out[at:at + len(t)] for out in store)
+            self._stored += len(t)
+        else:
+            self._store = None          # more than reserved: joined at the end
+        self._blocks.append((t, a_t, a_n))
+        self._joined = len(self._blocks) == 1 and not self._spilled
+        if self.memory_seconds is not None and self._store is None and len(t):
+            self._spill(float(t[-1]) - self.memory_seconds)
+        return t, a_t, a_n
+
+    def _spill(self, before: float) -> None:
+        """Write the blocks that end before ``before`` to the file (never the newest)."""
+        blocks = self._blocks
+        while len(blocks) > 1 and (not len(blocks[0][0]) or blocks[0][0][-1] < before):
+            t, a_t, a_n = blocks.popleft()
+            self._first += 1
+            if not len(t):
+                continue
+            if self._file is None:
+                self._file = tempfile.TemporaryFile(prefix="pendulum-id-samples-")
+            rows = np.empty((len(t), 3))
+            rows[:, 0], rows[:, 1], rows[:, 2] = t, a_t, a_n
+            self._file.write(rows.tobytes())
+            self._spilled += len(t)
+            self._joined = False
+
+    def blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The blocks from block ``start`` on that are in memory (a method following the
+        stream takes each new one as it comes, before it can go to disk)."""
+        blocks = self._blocks
+        new = min(self.block_count - start, len(blocks))
+        return [blocks[i] for i in range(len(blocks) - new, len(blocks))] if new > 0 else []
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t, a_t, a_n): every sample added, joined into one block and kept so (the block
+        count drops to 1; the file is read back and deleted). Each block is let go once
+        copied, so the memory of the join is the samples' and one block's."""
+        if self._store is not None and not self._spilled:
+            self._store, store, n = None, self._store, self._stored
+            self._blocks = deque([tuple(out[:n] for out in store)])
+            self._first, self._joined = 0, True
+        if not self._joined:
+            n = len(self)
+            dtype = np.result_type(*(x for b in self._blocks for x in b)) \
+                if not self._spilled else np.float64
+            joined = tuple(np.empty(n, dtype=dtype) for _ in range(3))
+            at = 0
+            if self._file is not None:
+                self._file.seek(0)
+                while at < self._spilled:
+                    rows = np.empty((min(READ_BACK_ROWS, self._spilled - at), 3))
+                    if self._file.readinto(memoryview(rows).cast("B")) != rows.nbytes:
+                        raise OSError("the samples written to disk were not read back whole")
+                    for k in range(3):
+                        joined[k][at:at + len(rows)] = rows[:, k]
+                    at += len(rows)
+                self._file.close()
+                self._file, self._spilled = None, 0
+            blocks = self._blocks
+            while blocks:
+                block = blocks.popleft()
+                for out, x in zip(joined, block):
+                    out[at:at + len(x)] = x
+                at += len(block[0])
+                del block
+            self._blocks = deque([joined])
+            self._first, self._joined = 0, True
+        if not self._blocks:
+            return np.empty(0), np.empty(0), np.empty(0)
+        return self._blocks[0]

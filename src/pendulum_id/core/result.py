@@ -32,13 +32,15 @@ class Course:
 
     Rows are held (appended block by block), or computed on demand from a function of the
     row range (:meth:`computed`): a long recording's course then costs no memory until it is
-    read, and :meth:`blocks` reads it a block at a time (the writers do).
+    read, and :meth:`blocks` reads it a block at a time (the writers do). A live run lets
+    the rows it wrote go (:meth:`release`), so a course followed for hours holds minutes.
     """
 
     def __init__(self) -> None:
         self._parts: list[np.ndarray] = []
         self._cache: np.ndarray | None = np.empty((0, 5))
         self._source: tuple[int, Callable[[int, int], np.ndarray]] | None = None
+        self._released = 0              # the first rows, let go (release): counted only
 
     @classmethod
     def from_rows(cls, rows: np.ndarray) -> "Course":
@@ -59,7 +61,7 @@ class Course:
     def extend(self, other: "Course") -> None:
         """Append the rows of ``other``."""
         if self._source is not None:
-            self._cache, self._source = self.rows, None
+            self._cache, self._source = self._held(), None
         if self._cache is not None and len(self._cache):
             self._parts.append(self._cache)
         self._cache = None
@@ -68,7 +70,14 @@ class Course:
     @property
     def rows(self) -> np.ndarray:
         """All rows as one (n, 5) array: t, phi, omega, epsilon (rad), mode (a computed
-        course is computed whole, and kept)."""
+        course is computed whole, and kept). Refused once rows were released."""
+        if self._released:
+            raise RuntimeError(f"the first {self._released} rows of this course were "
+                               "released: read the rest with since()")
+        return self._held()
+
+    def _held(self) -> np.ndarray:
+        """The rows held (after those released) as one array."""
         if self._source is not None:
             n, _ = self._source
             rows = np.empty((n, 5))
@@ -85,7 +94,7 @@ class Course:
         course is computed block by block and not kept."""
         size = size or BLOCK_ROWS
         if self._source is None:
-            rows = self.rows
+            rows = self.rows        # (refused once rows were released)
             for i in range(0, len(rows), size):
                 yield rows[i:i + size]
             return
@@ -93,10 +102,29 @@ class Course:
         for i in range(0, n, size):
             yield rows_of(i, min(i + size, n))
 
+    def release(self, n: int) -> None:
+        """Let the rows before row ``n`` go (a live run that wrote them): ``len`` still
+        counts them and :meth:`since` gives the rows from ``n`` on; :attr:`rows` and
+        :meth:`blocks` are refused from then on."""
+        held = self._held()
+        k = int(n) - self._released
+        if not 0 <= k <= len(held):
+            raise ValueError(f"cannot release the rows before row {n}: rows "
+                             f"{self._released} to {self._released + len(held)} are held")
+        self._cache = held[k:].copy() if k else held    # a copy: the old block is let go
+        self._released = int(n)
+
+    def since(self, n: int) -> np.ndarray:
+        """The rows from row ``n`` on (``n`` no less than the rows released)."""
+        if n < self._released:
+            raise ValueError(f"row {n} of this course was released (rows before "
+                             f"{self._released})")
+        return self._held()[int(n) - self._released:]
+
     def __len__(self) -> int:
         if self._source is not None:
             return self._source[0]
-        return len(self.rows)
+        return self._released + len(self._held())
 
     t = property(lambda self: self.rows[:, 0])
     phi = property(lambda self: self.rows[:, 1])

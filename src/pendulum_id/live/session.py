@@ -393,8 +393,11 @@ class LiveSession:
         tr.samples += len(t)
         tr.last_t = float(t[-1])
         tr.rate_window.append((now, len(t)))
-        rows = tr.analyzer.feed(t, a_t, a_n).rows
+        an = tr.analyzer
+        rows = an.feed(t, a_t, a_n).rows
         self._write_rows(tr, rows)
+        if an.whole_run:            # provisional rows, written: let them go (the result's
+            an.course.release(len(an.course))   # course is the fit's)
         return rows
 
     def _analyse_phone(self, tr: _Track, blocks: list[Block], now: float,
@@ -575,7 +578,7 @@ class LiveSession:
             except Exception as exc:        # noqa: BLE001 - a method's bug must not lose
                 tr.error = f"analysis failed: {type(exc).__name__}: {exc}"   # the run's JSON
                 tr.failure = traceback.format_exc()
-            rest = an.course.rows[tr.rows_written:]
+            rest = an.course.since(tr.rows_written)
             self._write_rows(tr, rest)
             if len(rest):
                 self._notify(tr, rest)

@@ -142,9 +142,15 @@ def final_course(result: Any, streamed: Any = None,
     """
     rows = np.asarray(result.course.rows, dtype=float)
     if streamed is not None:
-        old = np.asarray(getattr(streamed, "rows", streamed), dtype=float)
-        if len(old) == len(rows) and (not len(rows) or np.array_equal(old[-1], rows[-1],
-                                                                        equal_nan=True)):
+        n = len(streamed)
+        try:
+            last = (streamed.since(max(n - 1, 0)) if hasattr(streamed, "since")
+                    else np.asarray(streamed, dtype=float)[max(n - 1, 0):])
+        except ValueError:      # the rows streamed were let go (Course.release): provisional
+            last = None
+        if last is not None and n == len(rows) and (
+                not n or np.array_equal(np.asarray(last, dtype=float)[-1], rows[-1],
+                                        equal_nan=True)):
             return None
     if rows.ndim != 2 or len(rows) == 0:
         return None

@@ -136,6 +136,8 @@ class Replay:
                 if len(rows):
                     self.rows_published += len(rows)
                     hub.publish(course_messages(rows.rows, analyzer_state(an)))
+                    if an.whole_run:    # provisional rows, sent: let them go
+                        an.course.release(len(an.course))
             await asyncio.sleep(self.tick)
         if self.config.method == "improved":
             hub.note("end of the recording: fitting the improved model to the whole of it…")
@@ -149,7 +151,7 @@ class Replay:
             summary = {"error": f"the analysis failed: {exc}"}
         # rows the end of the stream flushed (all of them for a method that analyses at the
         # end): in chunks, so the pages keep up with them (a page's queue is bounded)
-        rest = an.course.rows[self.rows_published:]
+        rest = an.course.since(self.rows_published)
         state = analyzer_state(an)
         for i in range(0, len(rest), FINAL_CHUNK):
             chunk = rest[i:i + FINAL_CHUNK]

@@ -112,6 +112,10 @@ COARSE_PROCESS_NOISE = 5e-4
 REIDENTIFY_EVERY = 48
 #: A provisional identification fits the cleaned samples of the last SPAN_S seconds.
 SPAN_S = 60.0
+#: The cleaned samples of the last HELD_S seconds are kept in memory for the provisional
+#: identifications (and a fit that takes up to two spans to land); the older ones wait on
+#: disk for the fit at the end, so a stream followed for hours holds minutes.
+HELD_S = 3.0 * SPAN_S
 #: Amplitudes (rad) at which status() takes the law's delta, interpolated between them.
 DELTA_GRID = np.radians([0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0,
                          60.0, 75.0, 90.0])
@@ -323,6 +327,8 @@ class EomFitMethod(Method):
         super().__init__(config, source, meta)
         self.coarse = PaperMethod(coarse_config(config), source=source, meta=meta,
                                   keep_samples=True)
+        self.coarse.samples.memory_seconds = HELD_S
+        self.coarse.keep_course = False     # feed returns its rows (finish keeps the last)
         self._t_first: float | None = None
         self._t_last: float | None = None
         self._result: Result | None = None
@@ -606,12 +612,12 @@ class EomFitMethod(Method):
             if self._t_first is None:
                 raise NoSwingError("no samples")
             self._finishing = True          # no more provisional fits
-            n_rows = len(self.coarse.course)
+            self.coarse.keep_course = self.tracking     # the rows its flush adds
             try:
                 coarse: Result | NoSwingError = self.coarse.finish()
             except NoSwingError as e:     # the pass tuned to the samples may see more
                 coarse = e
-            flushed = Course.from_rows(np.asarray(self.coarse.course.rows)[n_rows:])
+            flushed = Course.from_rows(np.asarray(self.coarse.course.rows))
             if self._job is not None:       # a provisional fit queued is not made; one
                 self._job.cancel()          # under way is waited for: two fits at once
                 self._job.done.wait()       # share the BLAS threads, and change the last
@@ -643,7 +649,7 @@ class EomFitMethod(Method):
                 raise coarse
             return coarse, self.coarse.warnings
         again = PaperMethod(tuned, source=self.source, meta=self.meta)
-        again.keep_course = self.coarse.keep_course     # a batch run needs no coarse course
+        again.keep_course = False           # the fit makes the course
         block = again.run_block
         for i in range(0, len(t), block):
             again.feed_cleaned(t[i:i + block], a_t[i:i + block], a_n[i:i + block])

@@ -19,6 +19,7 @@ from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report
+from pendulum_id.core.recording import SampleStore
 from pendulum_id.core.records import BottomPassage
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
@@ -82,12 +83,8 @@ class PaperMethod(Method):
     def __init__(self, config: AnalysisConfig, source: str = "",
                  meta: Mapping[str, Any] | None = None, keep_samples: bool = False) -> None:
         super().__init__(config, source, meta)
-        self._kept: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = (
-            [] if keep_samples else None)
+        self.samples: SampleStore | None = SampleStore() if keep_samples else None
         self.keep_course = True
-        self._joined = False                # the kept blocks joined into one
-        self._store: tuple[np.ndarray, ...] | None = None    # reserve(): the kept samples
-        self._stored = 0
         c = config
         self.cleaner = Cleaner(CleanConfig(c.sample_rate, c.range_g, c.spike_threshold, g=c.g))
         timing = self.meta.get("timing") or {}      # what the reader repaired (io.timing)
@@ -136,66 +133,35 @@ class PaperMethod(Method):
         if len(t):
             self._a_n_sum += float(np.sum(a_n))
             self._a_n_count += len(a_n)
-            if self._kept is not None:
-                store, at = self._store, self._stored
-                if store is not None and at + len(t) <= len(store[0]):
-                    for out, x in zip(store, (t, a_t, a_n)):
-                        out[at:at + len(t)] = x
-                    t, a_t, a_n = (out[at:at + len(t)] for out in store)
-                    self._stored += len(t)
-                else:
-                    self._store = None      # more than reserved: joined at the end
-                self._kept.append((t, a_t, a_n))
-                self._joined = False
+            if self.samples is not None:
+                t, a_t, a_n = self.samples.append(t, a_t, a_n)
         return t, a_t, a_n
 
     def reserve(self, n: int) -> None:
-        """Room for ``n`` cleaned samples (``keep_samples=True``, before the first block):
-        the blocks are kept in one array per axis as they come, so :meth:`cleaned_samples`
-        has nothing to join (a long recording's samples are then in memory once, not in
-        thousands of blocks and again joined)."""
-        if self._kept is not None and not self._kept and n > 0:
-            self._store = tuple(np.empty(int(n)) for _ in range(3))
-            self._stored = 0
+        """Room for ``n`` cleaned samples (``keep_samples=True``, before the first block;
+        :meth:`SampleStore.reserve`)."""
+        if self.samples is not None:
+            self.samples.reserve(n)
 
     def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``).
-
-        The blocks are joined into one block, and kept so (the block count drops to 1): each
-        block is let go once copied, so the memory at the join is the samples' and one
-        block's, not twice the samples'."""
-        if self._kept is None:
+        """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``), joined into
+        one block (:meth:`SampleStore.arrays`)."""
+        if self.samples is None:
             raise RuntimeError("cleaned_samples needs PaperMethod(keep_samples=True)")
-        if not self._joined and self._store is not None:
-            self._joined = True             # the blocks are in the reserved arrays
-            self._kept = [tuple(out[:self._stored] for out in self._store)]
-        if not self._joined:
-            self._joined = True
-            n = sum(len(b[0]) for b in self._kept)
-            joined = tuple(np.empty(n, dtype=np.result_type(*[b[i] for b in self._kept]))
-                           if self._kept else np.empty(0) for i in range(3))
-            blocks, self._kept = deque(self._kept), []
-            at = 0
-            while blocks:
-                block = blocks.popleft()
-                for out, x in zip(joined, block):
-                    out[at:at + len(x)] = x
-                at += len(block[0])
-                del block
-            self._kept.append(joined)
-        return self._kept[0]
+        return self.samples.arrays()
 
     def cleaned_blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The blocks of cleaned samples (t, a_t, a_n), in order, from block ``start`` on
-        (``keep_samples=True``): a method following the stream takes the new ones only."""
-        if self._kept is None:
+        (``keep_samples=True``): a method following the stream takes the new ones only
+        (those in memory: :meth:`SampleStore.blocks`)."""
+        if self.samples is None:
             raise RuntimeError("cleaned_blocks needs PaperMethod(keep_samples=True)")
-        return self._kept[start:]
+        return self.samples.blocks(start)
 
     @property
     def cleaned_block_count(self) -> int:
-        """How many blocks of cleaned samples are kept (see :meth:`cleaned_blocks`)."""
-        return len(self._kept) if self._kept is not None else 0
+        """How many blocks of cleaned samples were kept (see :meth:`cleaned_blocks`)."""
+        return self.samples.block_count if self.samples is not None else 0
 
     def finish(self, progress: Progress | None = None) -> Result:
         """End of the stream: flush the stages and return the result (``progress``: see
