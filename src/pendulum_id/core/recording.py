@@ -239,3 +239,10 @@ class SampleStore:
         if not self._blocks:
             return np.empty(0), np.empty(0), np.empty(0)
         return self._blocks[0]
+
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`arrays`, and the store lets them go (it is empty after): a caller that
+        then holds them alone may let them go in turn."""
+        out = self.arrays()
+        self._blocks, self._first, self._store = deque(), 0, None
+        return out

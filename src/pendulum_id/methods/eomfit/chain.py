@@ -500,17 +500,43 @@ def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: flo
     return start, stop, hold
 
 
+@dataclass
+class FitStart:
+    """What the fit takes from the cleaned samples (:func:`start_fit`): their bins, the
+    first state, and the seeds; the fit itself (:func:`fit_from`) works on the bins only, so
+    the samples' accelerations may go once it is made."""
+
+    state: FitState
+    samples: Samples
+    t_first: float
+    t_last: float
+    release_t: float | None
+    radius: float | None            # the one given (or None)
+    law_given: DampingLaw | None
+    ahead: DampingLaw               # the law the chain is checked against at first
+
+
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
                   radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
                   law: DampingLaw | None = None,
                   progress: Progress | None = None) -> ImprovedFit:
-    """Run steps 2-4 on cleaned samples, given the coarse (paper) result.
+    """Run steps 2-4 on cleaned samples, given the coarse (paper) result: :func:`fit_from`
+    of :func:`start_fit`.
 
     The radius is estimated with the sensor model, from :func:`radius_from_extremes` on;
     ``radius`` (the user's, or None) is its prior's centre, RADIUS_PRIOR wide (without one,
     the first estimate, RADIUS_PRIOR_FREE wide). ``progress(done, total)``, if given, follows
     the fits (each stage a fixed share, from the time the stages take on long recordings).
     """
+    return fit_from(start_fit(t, a_t, a_n, sample_rate, radius, coarse, g, law),
+                    progress=progress)
+
+
+def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
+              radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
+              law: DampingLaw | None = None) -> FitStart:
+    """The seeds from the coarse result and the cleaned samples, the samples binned and
+    their noise measured, the first state (see :func:`fit_recording`)."""
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
@@ -575,6 +601,17 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         prior = (r_seed, RADIUS_PRIOR_FREE * r_seed)
     state = FitState(wins, omega0 ** 2, SensorModel(t_mid=t_mid, t_half=t_half), law, r_seed,
                      g, rests, sigma, radius_prior=prior)
+    return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
+                    ahead)
+
+
+def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
+    """The fit from its start (:func:`start_fit`) over the bins: the windows placed, the
+    chain mended and trimmed, the sensor model, the damping law in rounds, the radius
+    (``progress``: see :func:`fit_recording`)."""
+    state, samples, release_t = start.state, start.samples, start.release_t
+    radius, law_given, ahead = start.radius, start.law_given, start.ahead
+    t_first, t_last = start.t_first, start.t_last
     state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
                      chi2_tol=PLACE_CHI2, progress=span(progress, *STAGES["first"]))
     state.sigma = residual_sigma(rep, samples, state)
@@ -593,7 +630,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         # percent read as degrees at 10 deg and less). With the sensor model known, the
         # chain goes on from the last window by the motion, and the trim looks again.
         state.sigma = residual_sigma(rep, samples, state)   # the noise, the sensor known
-        state = extend_tail(state, float(t[-1]), n_chain - len(state.windows))
+        state = extend_tail(state, t_last, n_chain - len(state.windows))
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
         state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
                          chi2_tol=PLACE_CHI2)
@@ -601,7 +638,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state = trim_tail(state, rep)
         state, rep = fit(state, samples, max_iter=30)
     state.sigma = residual_sigma(rep, samples, state)
-    inside = (float(t[0]), float(t[-1]))
+    inside = (t_first, t_last)
     damping = None
     notes: list[str] = []
     if law_given is None:
@@ -627,7 +664,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
             damping = new
             state.law = damping.law
             state.sensor, state.windows = sensor0, windows0
-            state = reseed_tail(state, float(t[-1]))
+            state = reseed_tail(state, t_last)
             # under dry friction the longer windows reach over steps of a_t that the fit
             # handles less well: the turning point's own swing only (when dry friction takes
             # more than 0.05 deg a half swing)
@@ -667,7 +704,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
         state = replace(state, radius=radius, radius_prior=None)
         state, rep = fit(state, samples, max_iter=10)
     report(progress, 1.0)
-    return ImprovedFit(state, rep, samples, float(t[0]), float(t[-1]), release_t, damping,
+    return ImprovedFit(state, rep, samples, t_first, t_last, release_t, damping,
                        radius_fit, notes)
 
 

@@ -79,6 +79,17 @@ class Samples:
     count: np.ndarray
     span: np.ndarray | None = None
 
+    def mean_after(self, t_from: float) -> tuple[float, float, float, float]:
+        """The mean time, y_t and y_n of the raw samples after ``t_from`` and their count
+        (a bin counts by its mean time; nan where there are none)."""
+        sel = self.t > t_from
+        w = self.count[sel]
+        n = float(w.sum())
+        if not n:
+            return math.nan, math.nan, math.nan, 0.0
+        return (float(np.dot(w, self.t[sel]) / n), float(np.dot(w, self.y_t[sel]) / n),
+                float(np.dot(w, self.y_n[sel]) / n), n)
+
 
 def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
                 raw: tuple[float, float] | None = None) -> Samples:

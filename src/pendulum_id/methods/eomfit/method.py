@@ -43,6 +43,8 @@ from pendulum_id.methods.eomfit.chain import (
     coarse_decay,
     coarse_omega0,
     data_end,
+    FitStart,
+    fit_from,
     fit_recording,
     long_gaps,
     model_release,
@@ -50,6 +52,7 @@ from pendulum_id.methods.eomfit.chain import (
     propagate,
     radius_from_extremes,
     significant,
+    start_fit,
     within_data,
 )
 from pendulum_id.methods.eomfit.coarse import (
@@ -64,6 +67,8 @@ from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
     find_stop,
+    REST_AFTER_STOP,
+    REST_MIN_SAMPLES,
     refit_after_stop,
     slow_noise_ratio,
 )
@@ -623,9 +628,12 @@ class EomFitMethod(Method):
                 self._job.done.wait()       # share the BLAS threads, and change the last
                 self._job = None            # digits of the final one
             self._running(flushed)
-            t, a_t, a_n = self.coarse.cleaned_samples()
+            t, a_t, a_n = self.coarse.samples.take()        # held here alone
             coarse, notes = self._tuned_coarse(coarse, t, a_t, a_n)
-            self._result = fit_result(t, a_t, a_n, coarse, self.coarse.cleaner.report,
+            c = self.config
+            start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g)
+            del a_t, a_n        # binned: a long recording's accelerations go before the fit
+            self._result = fit_result(t, start, coarse, self.coarse.cleaner.report,
                                       self.config, self.source, self._t_first, self._t_last,
                                       notes=notes, mean_a_n=self.coarse.mean_a_n,
                                       progress=progress)
@@ -657,19 +665,19 @@ class EomFitMethod(Method):
 
 
 
-def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
+def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
                cleaning: CleaningReport, config: AnalysisConfig, source: str,
                t_start: float, t_end: float, notes: Sequence[str] = (),
                mean_a_n: float | None = None, progress: Progress | None = None) -> Result:
-    """The joint fit over the cleaned samples ``t, a_t, a_n``, seeded by the coarse pass's
-    result, and the :class:`Result` from it (the paper's fields, and more).
+    """The joint fit over the cleaned samples at times ``t`` from its ``start``
+    (:func:`~pendulum_id.methods.eomfit.chain.start_fit`: their bins, seeded by the coarse
+    pass's result ``coarse``), and the :class:`Result` from it (the paper's fields, and more).
 
     ``notes``: what the coarse pass noted on the data (not its own result's checks, which
     :func:`~pendulum_id.methods.base.implausible` makes again on this result, with the
     samples' ``mean_a_n``). ``progress(done, total)`` follows the fits.
     """
-    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, coarse, config.g,
-                      progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
+    F = fit_from(start, progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
     fit_notes = list(F.notes)
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = slow_noise_ratio(F)
@@ -684,7 +692,7 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
     in_gap = within_data(F.state, F.t_first, F.t_last) & ~inside
     last, stop_t, stop_angle = find_stop(F, (sig & inside) | in_gap)
     if stop_t is not None:
-        F = refit_after_stop(F, stop_t, t, a_t, a_n, progress=span(progress, FIT_SHARE, 1.0))
+        F = refit_after_stop(F, stop_t, progress=span(progress, FIT_SHARE, 1.0))
         set_joint_errors(F, noise_scale)
         state, rep = F.state, F.report
         win = state.windows
@@ -729,9 +737,9 @@ def fit_result(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, coarse: Result,
                           coarse.release.rest_start)
     stop = None
     if stop_t is not None:
-        after = t > stop_t + 0.3
-        if after.sum() >= 50:           # the resting angle from the data, through the sensor model
-            ft, fn = state.sensor.invert(a_t[after].mean(), a_n[after].mean(), t[after].mean())
+        t_rest, yt, yn, count = F.samples.mean_after(stop_t + REST_AFTER_STOP)
+        if count >= REST_MIN_SAMPLES:   # the resting angle from the data, through the sensor model
+            ft, fn = state.sensor.invert(yt, yn, t_rest)
             stop_angle = float(math.atan2(ft, fn))                                 # eq. 1
         stop = Stop(stop_t, stop_angle if stop_angle is not None else 0.0)
 

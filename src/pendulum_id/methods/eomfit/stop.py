@@ -300,7 +300,13 @@ def slow_noise_ratio(F: ImprovedFit, band: tuple[float, float] = (0.2, 4.0),
     return float(np.clip(np.mean(ratios), 0.1, 10.0))
 
 
-def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
+#: The rest after a stop: the samples from REST_AFTER_STOP s after it, if there are at least
+#: REST_MIN_SAMPLES of them.
+REST_AFTER_STOP = 0.3
+REST_MIN_SAMPLES = 50
+
+
+def refit_after_stop(F: ImprovedFit, stop_t: float,
                      progress: Progress | None = None) -> ImprovedFit:
     """The swing stopped at ``stop_t``: drop the windows after it, let the rest that follows
     calibrate the sensor (a second resting angle fixes the a_n gain against its offset), refit
@@ -312,12 +318,10 @@ def refit_after_stop(F: ImprovedFit, stop_t: float, t, a_t, a_n,
     keep = (w.t0 <= stop_t + 1e-9) & in_order(w.t0)
     if keep.sum() < 3:
         return F
-    after = t > stop_t + 0.3
     rests = list(state.rests)
-    if after.sum() >= 50:
-        yt, yn = float(a_t[after].mean()), float(a_n[after].mean())
-        rests.append(RestBlock(float(t[after].mean()), yt, yn, float(after.sum()),
-                               math.atan2(yt, yn)))
+    t_rest, yt, yn, count = F.samples.mean_after(stop_t + REST_AFTER_STOP)
+    if count >= REST_MIN_SAMPLES:
+        rests.append(RestBlock(t_rest, yt, yn, count, math.atan2(yt, yn)))
     win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
     new = replace(state, windows=win, rests=rests)
     new, rep = fit(new, F.samples, max_iter=15, progress=progress)
