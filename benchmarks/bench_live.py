@@ -50,7 +50,13 @@ What it measures (the paper's method; the improved one where it says so):
    along (10 h at 500 Hz; ``--memory-hours``) into ``live --port socket://`` with the
    improved method; the live process's VmRSS against the sensor time its angle file
    reached (after 1 h and after 10 h should be the same), then the peak of the end-of-run
-   fit over the whole run.
+   fit over the whole run; and the live JSON against ``analyze`` of the raw file the
+   session kept (``--raw-out``).
+6. **The running course through the real parts** (``--parts link``, issue 13): a
+   paper-like and a crane-like recording no test tunes to, through ``emulate --serve`` +
+   ``live --port socket://`` (the angle file as written) and through ``replay --web`` read
+   on ``/ws``, against the simulator's truth, and the jump where the final course replaces
+   the running one at the end.
 
 Results: a Markdown table, printed and written to ``benchmarks/out/live_results.md``.
 """
@@ -384,6 +390,125 @@ def _running_lines(runs: list[dict]) -> list[str]:
     return lines + [""]
 
 
+# ----------------------------------------------------------------------------- the real link
+
+#: Recordings for ``--parts link``: seeds and settings no test tunes to (simulate options).
+LINK_CASES = {
+    "paper-like": ["--phi0-deg", "-35", "--length-eq", "0.388", "--radius", "0.42",
+                   "--viscous", "0.015", "--noise", "0.03", "--rate", "501", "--duration",
+                   "130", "--seed", "77"],
+    "crane-like": ["--phi0-deg", "12", "--length-eq", "2.4", "--radius", "2.3", "--viscous",
+                   "0.006", "--noise", "0.03", "--rate", "200", "--duration", "240",
+                   "--seed", "78"],
+}
+
+
+def _rms(x) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.mean(x ** 2))) if len(x) else float("nan")
+
+
+def _course_errors(t, phi_deg, mode, truth: dict, t_id: float, period: float) -> dict:
+    """Errors (deg) of course points against the truth: every swinging point, those after
+    ``t_id`` and those a period after it."""
+    t, phi, mode = (np.asarray(x, dtype=float) for x in (t, phi_deg, mode))
+    err = phi - np.interp(t, truth["samples"]["t"], truth["samples"]["phi_deg"])
+    swing = np.isin(mode, (1, 2)) & np.isfinite(err)
+    return {"points": int(swing.sum()), "rms_all_deg": _rms(err[swing]),
+            "rms_after_id_deg": _rms(err[swing & (t > t_id)]),
+            "rms_period_on_deg": _rms(err[swing & (t > t_id + period)]),
+            "max_after_id_deg": float(np.abs(err[swing & (t > t_id)]).max())
+            if (swing & (t > t_id)).any() else float("nan")}
+
+
+def link(tmp: Path, name: str, speed: float) -> dict:
+    """The improved method's running course through the real parts (``--parts link``,
+    issue 13), on a recording no test tunes to (:data:`LINK_CASES`): ``emulate --serve
+    --speed X`` into ``live --port socket://`` (its angle file: the rows as written), and
+    ``replay --web --speed X`` read by a WebSocket client on ``/ws`` (the data messages, and
+    the jump where the final course replaces the running one), both against the truth.
+    "After identification" counts from three periods after the release (the sixth coarse
+    turning point: the first provisional identification)."""
+    from websockets.sync.client import connect
+    exe = [sys.executable, "-m", "pendulum_id"]
+    rec, truth_path = tmp / f"link_{name}.csv", tmp / f"link_{name}_truth.json"
+    subprocess.run(exe + ["simulate", str(rec), "--truth", str(truth_path), *LINK_CASES[name]],
+                   check=True, stdout=subprocess.DEVNULL)
+    truth = json.loads(truth_path.read_text())
+    opts = dict(zip(LINK_CASES[name][::2], LINK_CASES[name][1::2]))
+    radius, L = float(opts["--radius"]), float(opts["--length-eq"])
+    period = 2 * np.pi * np.sqrt(L / 9.80665)
+    release = float(truth.get("release_t") or 0.0)
+    t_id = release + 3.0 * period
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    # 1. emulate + live
+    emu = subprocess.Popen(exe + ["emulate", str(rec), "--serve", "127.0.0.1:0", "--speed",
+                                  str(speed), "--clients", "1"], stdout=subprocess.PIPE,
+                           text=True)
+    port = next(line.rsplit(":", 1)[1].strip() for line in emu.stdout if "listening on" in line)
+    angle, out = tmp / f"link_{name}_angle.csv", tmp / f"link_{name}_live.json"
+    subprocess.run(exe + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
+                          str(radius), "--angle-out", str(angle), "--json", str(out), "-q"],
+                   check=True, env=env, stdout=subprocess.DEVNULL)
+    emu.wait()
+    rows = np.loadtxt(angle, delimiter=",", skiprows=1, ndmin=2)
+    live = _course_errors(rows[:, 0], rows[:, 1], rows[:, 4], truth, t_id, period)
+    doc = json.loads(out.read_text())
+    amp = np.array([[a["t"], a["angle_deg"]] for a in doc["amplitudes"]])
+    ref = np.array([[x["t"], x["angle_deg"]] for x in truth["turning_points"]])
+    k = np.abs(ref[:, 0][None, :] - amp[:, 0][:, None]).argmin(axis=1)
+    live["final_amp_rms_deg"] = _rms(amp[:, 1] - ref[k, 1])
+    # 2. replay --web, read on /ws
+    web = subprocess.Popen(exe + ["replay", str(rec), "--radius", str(radius), "--speed",
+                                  str(speed), "--web", "127.0.0.1:0", "-q"], env=env,
+                           stdout=subprocess.PIPE, text=True)
+    url = web.stdout.readline().strip()
+    data, final = [], None
+    with connect(url.replace("http://", "ws://").rstrip("/") + "/ws", open_timeout=10) as ws:
+        while True:
+            m = json.loads(ws.recv(timeout=120))
+            if m.get("event") == "course":
+                final = m
+            elif m.get("event") == "done":
+                break
+            elif "event" not in m and final is None:
+                data += [[x[0], x[1], x[2]] for x in m.get("trail", [])]
+                data.append([m["t"], m["phi_deg"], m["mode"]])
+    web.terminate()
+    web.wait(timeout=10)
+    d = np.array([[np.nan if v is None else v for v in x] for x in data], dtype=float)
+    ws_err = _course_errors(d[:, 0], d[:, 1], d[:, 2], truth, t_id, period)
+    jump = None
+    if final is not None and final["points"]:
+        p = np.array([[np.nan if v is None else v for v in x] for x in final["points"]],
+                     dtype=float)
+        last = d[np.isfinite(d[:, 1])][-1]
+        jump = float(abs(np.interp(last[0], p[:, 0], p[:, 1]) - last[1]))
+    return {"name": name, "speed": speed, "period_s": period, "t_id": t_id, "live": live,
+            "ws": ws_err, "end_jump_deg": jump}
+
+
+def _link_lines(links: list[dict]) -> list[str]:
+    lines = ["## The running course through the real parts (improved method)", "",
+             "`emulate --serve --speed X` into `live --port socket://` (the angle file as "
+             "written), and `replay --web --speed X` read on `/ws` (the data messages), "
+             "against the truth; after identification = from three periods after the "
+             "release.", "",
+             "| recording | speed | path | points | RMS all deg | RMS after identification "
+             "deg (max) | RMS a period on deg | final amplitudes RMS deg | jump at the end "
+             "deg |", "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for r in links:
+        for path, e in (("live angle file", r["live"]), ("/ws messages", r["ws"])):
+            fin = f"{r['live']['final_amp_rms_deg']:.3f}" if path.startswith("live") else ""
+            jump = f"{r['end_jump_deg']:.3f}" if path.startswith("/ws") and \
+                r["end_jump_deg"] is not None else ""
+            lines.append(f"| {r['name']} | {r['speed']:g} | {path} | {e['points']} | "
+                         f"{e['rms_all_deg']:.3f} | {e['rms_after_id_deg']:.3f} "
+                         f"({e['max_after_id_deg']:.2f}) | {e['rms_period_on_deg']:.3f} | "
+                         f"{fin} | {jump} |")
+    return lines + [""]
+
+
 # ----------------------------------------------------------------------------- memory
 
 def _status_kb(pid: int, field: str) -> int | None:
@@ -434,7 +559,8 @@ def memory(tmp: Path, hours: float) -> dict:
     t0 = time.perf_counter()
     live = subprocess.Popen(exe + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
                                    str(RADIUS), "--json", str(tmp / "mem.json"),
-                                   "--angle-out", str(angle), "-q"],
+                                   "--angle-out", str(angle), "--raw-out",
+                                   str(tmp / "mem_raw.csv"), "-q"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
     marks = []
@@ -449,6 +575,15 @@ def memory(tmp: Path, hours: float) -> dict:
     if live.returncode != 0:
         raise RuntimeError(f"live failed ({live.returncode}): {err[-500:]}")
     doc = json.loads((tmp / "mem.json").read_text())
+    # the end: the live JSON against analyze of the raw file it kept
+    print("memory: analyze of the raw file ...", flush=True)
+    subprocess.run(exe + ["analyze", str(tmp / "mem_raw.csv"), "--radius", str(RADIUS),
+                          "--json", str(tmp / "mem_analyze.json"), "-q"], check=True, env=env)
+    ref = json.loads((tmp / "mem_analyze.json").read_text())
+    amp_live = np.array([a["angle_deg"] for a in doc.get("amplitudes", [])])
+    amp_ref = np.array([a["angle_deg"] for a in ref.get("amplitudes", [])])
+    same_count = len(amp_live) == len(amp_ref)
+    T_live, T_ref = doc["period_s"]["average"], ref["period_s"]["average"]
     # the stream is in at the first mark with the last row's time: the fit runs from there
     end = next(i for i, m in enumerate(marks) if m[1] == marks[-1][1])
     at = {}
@@ -459,7 +594,10 @@ def memory(tmp: Path, hours: float) -> dict:
     return {"hours": hours, "rss_mb_at_hours": at, "marks": marks,
             "stream_s": marks[end][0], "total_s": time.perf_counter() - t0,
             "hwm_stream_mb": marks[max(end - 1, 0)][3], "hwm_mb": max(m[3] for m in marks),
-            "amplitudes": len(doc.get("amplitudes", []))}
+            "amplitudes": len(amp_live), "amplitudes_analyze": len(amp_ref),
+            "amp_max_diff_deg": float(np.max(np.abs(amp_live - amp_ref)))
+            if same_count and len(amp_ref) else None,
+            "T_rel_diff": abs(T_live - T_ref) / T_ref}
 
 
 def _memory_lines(mems: list[dict]) -> list[str]:
@@ -467,13 +605,16 @@ def _memory_lines(mems: list[dict]) -> list[str]:
              "goes)", "",
              "| sensor hours | RSS MB at sensor time (h: MB; the last a minute before) | "
              "peak while streaming MB | "
-             "stream in s | peak with the end-of-run fit MB | total s | amplitudes |",
-             "|---:|---|---:|---:|---:|---:|---:|"]
+             "stream in s | peak with the end-of-run fit MB | total s | amplitudes (live / "
+             "analyze of the raw file) | largest amplitude difference deg | T difference |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for m in mems:
         at = ", ".join(f"{h:g}: {v:.0f}" for h, v in m["rss_mb_at_hours"].items())
         lines.append(f"| {m['hours']:g} | {at} | {m['hwm_stream_mb']:.0f} | "
                      f"{m['stream_s']:.0f} | {m['hwm_mb']:.0f} | "
-                     f"{m['total_s']:.0f} | {m['amplitudes']} |")
+                     f"{m['total_s']:.0f} | {m['amplitudes']} / {m['amplitudes_analyze']} | "
+                     f"{m['amp_max_diff_deg'] if m['amp_max_diff_deg'] is not None else '-'}"
+                     f" | {m['T_rel_diff']:.2e} |")
     return lines + [""]
 
 
@@ -494,7 +635,7 @@ def _env() -> str:
 
 
 def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | None,
-           runs: list[dict] = (), mems: list[dict] = ()) -> str:
+           runs: list[dict] = (), mems: list[dict] = (), links: list[dict] = ()) -> str:
     lines = ["# pendulum-id live: real-time figures", "", _env(), "",
              "20 samples per frame (one frame every 40 ms per sensor), 500 Hz, angle file "
              "flushed after every batch (the CLI default). `paper`: the paper's method, its "
@@ -508,6 +649,8 @@ def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | N
         lines += _capacity_lines(caps, br)
     if runs:
         lines += _running_lines(runs)
+    if links:
+        lines += _link_lines(links)
     if mems:
         lines += _memory_lines(mems)
     return "\n".join(lines + _follow_lines(follows))
@@ -584,6 +727,8 @@ def main() -> int:
     ap.add_argument("--memory-hours", type=float, default=None, metavar="H",
                     help="sensor hours of the memory part (--parts memory; default 10, "
                          "--quick 1)")
+    ap.add_argument("--link-speed", type=float, default=20.0, metavar="X",
+                    help="playback speed of the link part (--parts link; default 20)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--_sender", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -627,16 +772,20 @@ def main() -> int:
         for n in follow if "follow" in parts else ():
             print(f"follow: {n} sensors, {cap_s:g} s real time ...", flush=True)
             follows.append(realtime(tmp, n, cap_s))
+        links = []
+        for name in LINK_CASES if "link" in parts else ():
+            print(f"link: {name}, speed {args.link_speed:g} ...", flush=True)
+            links.append(link(tmp, name, args.link_speed))
         mems = []
         if "memory" in parts:
             mems.append(memory(tmp, args.memory_hours or (1.0 if args.quick else 10.0)))
-    text = report(lats, caps, follows, br, runs, mems)
+    text = report(lats, caps, follows, br, runs, mems, links)
     print()
     print(text)
     (args.out / "live_results.md").write_text(text + "\n")
     (args.out / "live_results.json").write_text(json.dumps(
         {"latency": lats, "capacity": caps, "follow": follows, "breakdown": br,
-         "running": runs, "memory": mems}, indent=1))
+         "running": runs, "memory": mems, "link": links}, indent=1))
     return 0
 
 

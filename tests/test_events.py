@@ -7,10 +7,12 @@ import pytest
 
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
 from pendulum_id.methods.paper.events import (
+    DIFF_BLOCK,
     ExtremumDetector,
     ReleaseDetector,
     StopDetector,
     robust_noise,
+    second_difference,
 )
 
 
@@ -57,6 +59,16 @@ def test_stop_when_only_noise_is_left():
     stop = next(s for s in (det.update(*x, 1.25) for x in zip(t, a_t, a_n)) if s)
     assert 10.0 <= stop.t <= 10.3
     assert robust_noise(rng.normal(0, 0.03, 5000)) == pytest.approx(0.03, rel=0.05)
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 1000, DIFF_BLOCK + 1, DIFF_BLOCK + 2, DIFF_BLOCK + 3,
+                               2 * DIFF_BLOCK + 7])
+def test_second_difference_is_numpys_to_the_bit(n):
+    rng = np.random.default_rng(n)
+    x = 9.8 + rng.normal(0, 3, n) * rng.uniform(0.01, 100)
+    np.testing.assert_array_equal(second_difference(x), np.diff(x, 2))
+    rows = rng.normal(0, 1, (3, n))
+    np.testing.assert_array_equal(second_difference(rows), np.diff(rows, 2, axis=-1))
 
 
 def test_robust_noise_of_rows_is_that_of_each_row():

@@ -572,6 +572,8 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     # 60 deg), and a bin holding the step matches no smooth model of the bin
     raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
         if release_t is not None else None
+    # the noise first: its second differences and the bins are not held at once
+    sigma = np.maximum(np.array([robust_noise(a_t), robust_noise(a_n)]), 1e-3)
     samples = bin_samples(t, a_t, a_n, width, raw)
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
@@ -582,8 +584,6 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     keep = (stop - start) >= 8
     wins = Windows(t0[keep], amp[keep], start[keep], stop[keep], hold[keep])
     rests = []          # the rest before release is in the first window (held there)
-    sigma = np.array([robust_noise(a_t), robust_noise(a_n)])
-    sigma = np.maximum(sigma, 1e-3)
     t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
     law_given = law
     # the windows are fitted under the coarse exponential decay until the law is identified

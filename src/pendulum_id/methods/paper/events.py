@@ -233,6 +233,21 @@ class ReleaseDetector:
         return False
 
 
+#: Samples at a time of the first differences inside :func:`second_difference`.
+DIFF_BLOCK = 1 << 18
+
+
+def second_difference(x: np.ndarray) -> np.ndarray:
+    """``np.diff(x, 2, axis=-1)``, to the bit, without the whole first difference beside it
+    (a long recording's would double the memory)."""
+    n = x.shape[-1]
+    d2 = np.subtract(x[..., 2:], x[..., 1:-1])
+    for i in range(0, n - 2, DIFF_BLOCK):
+        j = min(i + DIFF_BLOCK, n - 2)
+        d2[..., i:j] -= x[..., i + 1:j + 1] - x[..., i:j]
+    return d2
+
+
 def robust_noise(x: np.ndarray):
     """White-noise standard deviation from the median absolute second difference (of each
     row, for a 2-D ``x``).
@@ -244,7 +259,7 @@ def robust_noise(x: np.ndarray):
     n = x.shape[-1]
     if n < 5:
         return math.inf if x.ndim == 1 else np.full(x.shape[:-1], math.inf)
-    d2 = np.diff(x, 2, axis=-1)
+    d2 = second_difference(x)
     np.abs(d2, out=d2)
     # the median along the last axis: numpy's (the middle one, or the mean of the two
     # middle ones), without its overhead, in place (a long recording's copy costs memory)
