@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from pendulum_id.core.recording import SampleStore
+from pendulum_id.core import recording
+from pendulum_id.core.recording import SPILL_ROWS, SampleStore
 from pendulum_id.core.result import Course
 
 
@@ -45,10 +46,10 @@ def test_store_holds_the_last_seconds_in_memory_and_the_rest_on_disk():
     for i, b in enumerate(blocks):
         store.append(*b)
         held = store.blocks(0)
-        # what is in memory: the newest block and those ending within the last 2 s
+        # what is in memory: the newest block, those ending within the last 2 s, and at
+        # most SPILL_ROWS older ones waiting to be written together
         assert held[-1][0] is b[0]
-        assert held[0][0][-1] >= b[0][-1] - seconds - 50 / rate
-        assert sum(len(x[0]) for x in held) <= (seconds + 0.1) * rate + 50
+        assert sum(len(x[0]) for x in held) <= seconds * rate + 50 + SPILL_ROWS
         assert store.blocks(i) == [store.blocks(0)[-1]]     # the new one, as it came
     assert store._spilled > 0.9 * len(store)
     assert_array_equal(store.arrays()[1], np.concatenate([b[1] for b in blocks]))
@@ -70,6 +71,49 @@ def test_store_with_room_reserved_writes_into_one_array_per_axis():
     for b in blocks:
         store.append(*b)
     assert_array_equal(store.arrays()[0], np.concatenate([b[0] for b in blocks]))
+
+
+class _FullDisk:
+    """A temporary file on a disk that fills up after ``room`` bytes."""
+
+    def __init__(self, room: int) -> None:
+        self.room, self.data = room, bytearray()
+
+    def write(self, b) -> int:
+        if len(self.data) + len(b) > self.room:
+            self.data += bytes(b)[:self.room - len(self.data)]      # a partial write
+            raise OSError(28, "No space left on device")
+        self.data += bytes(b)
+        return len(b)
+
+    def truncate(self, n: int) -> None:
+        del self.data[n:]
+
+    def seek(self, pos: int, whence: int = 0) -> int:
+        self.pos = pos if whence == 0 else len(self.data)
+        return self.pos
+
+    def readinto(self, view) -> int:
+        k = min(len(view), len(self.data) - self.pos)
+        view[:k] = self.data[self.pos:self.pos + k]
+        self.pos += k
+        return k
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_full_disk_keeps_the_samples_in_memory(monkeypatch):
+    disk = _FullDisk(room=3 * SPILL_ROWS * 24 + 100)
+    monkeypatch.setattr(recording.tempfile, "TemporaryFile", lambda **kw: disk)
+    blocks = _blocks(4, 3000)
+    store = SampleStore(memory_seconds=1.0)
+    for b in blocks:
+        store.append(*b)
+    assert store.disk_error == "OSError: [Errno 28] No space left on device"
+    assert store.memory_seconds is None and len(disk.data) == store._spilled * 24 > 0
+    for got, k in zip(store.arrays(), range(3)):
+        assert_array_equal(got, np.concatenate([b[k] for b in blocks]))
 
 
 def test_empty_store():

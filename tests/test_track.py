@@ -11,6 +11,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from pendulum_id.core.config import AnalysisConfig
+from pendulum_id.core.recording import SPILL_ROWS
 from pendulum_id.methods.eomfit.method import (
     EomFitMethod,
     coarse_config,
@@ -216,8 +217,8 @@ def test_a_stream_holds_its_last_seconds_and_finishes_as_the_batch_fit(paper20):
         m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20])
         held.append(sum(len(b[0]) for b in store.blocks(0)))
         m.course.release(len(m.course))         # what a live session does once written
-    assert max(held) <= 4.0 * rec.sample_rate + 40
-    assert store._spilled >= len(rec) - 4.1 * rec.sample_rate
+    assert max(held) <= 4.0 * rec.sample_rate + 40 + SPILL_ROWS
+    assert store._spilled >= len(rec) - 4.1 * rec.sample_rate - SPILL_ROWS
     assert len(m.coarse.course) == 0
     res = m.finish()
     batch = EomFitMethod(config).run(rec.t, rec.a_t, rec.a_n)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import tempfile
 from collections import deque
@@ -117,6 +118,8 @@ def median_step(t: np.ndarray, block: int = 1 << 20) -> float:
 
 #: Rows read back at a time when a :class:`SampleStore` joins what it wrote to disk.
 READ_BACK_ROWS = 1 << 20
+#: Samples a :class:`SampleStore` writes to disk at a time (about 8 s at 500 Hz).
+SPILL_ROWS = 4096
 
 
 class SampleStore:
@@ -144,6 +147,8 @@ class SampleStore:
         self._store: tuple[np.ndarray, ...] | None = None    # reserve(): the arrays
         self._stored = 0
         self._joined = True             # the blocks are one (or none)
+        #: Why the samples could not be written to disk (they stay in memory), or None.
+        self.disk_error: str | None = None
 
     def __len__(self) -> int:
         return self._spilled + sum(len(b[0]) for b in self._blocks)
@@ -180,20 +185,45 @@ class SampleStore:
         return t, a_t, a_n
 
     def _spill(self, before: float) -> None:
-        """Write the blocks that end before ``before`` to the file (never the newest)."""
-        blocks = self._blocks
-        while len(blocks) > 1 and (not len(blocks[0][0]) or blocks[0][0][-1] < before):
-            t, a_t, a_n = blocks.popleft()
-            self._first += 1
-            if not len(t):
-                continue
+        """Write the blocks that end before ``before`` (never the newest) to the file, once
+        they hold :data:`SPILL_ROWS` samples, in one write. Where the disk refuses (full,
+        not writable), the blocks stay in memory from then on and :attr:`disk_error` says
+        why: nothing is lost."""
+        blocks, k, rows = self._blocks, 0, 0
+        while k < len(blocks) - 1 and (not len(blocks[k][0]) or blocks[k][0][-1] < before):
+            rows += len(blocks[k][0])
+            k += 1
+        if rows < SPILL_ROWS:
+            return
+        out = np.empty((rows, 3))
+        at = 0
+        for b in itertools.islice(blocks, k):
+            for c in range(3):
+                out[at:at + len(b[0]), c] = b[c]
+            at += len(b[0])
+        data = memoryview(out).cast("B")
+        try:
             if self._file is None:
-                self._file = tempfile.TemporaryFile(prefix="pendulum-id-samples-")
-            rows = np.empty((len(t), 3))
-            rows[:, 0], rows[:, 1], rows[:, 2] = t, a_t, a_n
-            self._file.write(rows.tobytes())
-            self._spilled += len(t)
-            self._joined = False
+                self._file = tempfile.TemporaryFile(prefix="pendulum-id-samples-",
+                                                    buffering=0)
+            done = 0
+            while done < len(data):
+                done += self._file.write(data[done:])
+        except OSError as exc:
+            self.disk_error = f"{type(exc).__name__}: {exc}"
+            self.memory_seconds = None          # all in memory from now on
+            if self._file is not None:          # a partial write is cut off
+                try:
+                    self._file.truncate(self._spilled * out.itemsize * 3)
+                    self._file.seek(0, 2)
+                except OSError:
+                    pass
+            return
+        for _ in range(k):
+            blocks.popleft()
+        self._first += k
+        self._spilled += rows
+        self._joined = False
 
     def blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The blocks from block ``start`` on that are in memory (a method following the
@@ -220,8 +250,13 @@ class SampleStore:
                 self._file.seek(0)
                 while at < self._spilled:
                     rows = np.empty((min(READ_BACK_ROWS, self._spilled - at), 3))
-                    if self._file.readinto(memoryview(rows).cast("B")) != rows.nbytes:
-                        raise OSError("the samples written to disk were not read back whole")
+                    view, got = memoryview(rows).cast("B"), 0
+                    while got < len(view):
+                        k = self._file.readinto(view[got:])
+                        if not k:
+                            raise OSError("the samples written to disk were not read back "
+                                          "whole")
+                        got += k
                     for k in range(3):
                         joined[k][at:at + len(rows)] = rows[:, k]
                     at += len(rows)

@@ -628,8 +628,12 @@ class EomFitMethod(Method):
                 self._job.done.wait()       # share the BLAS threads, and change the last
                 self._job = None            # digits of the final one
             self._running(flushed)
+            disk_error = self.coarse.samples.disk_error
             t, a_t, a_n = self.coarse.samples.take()        # held here alone
             coarse, notes = self._tuned_coarse(coarse, t, a_t, a_n)
+            if disk_error:
+                notes = [*notes, f"the samples could not be written to disk ({disk_error}): "
+                         "they were kept in memory"]
             c = self.config
             start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g)
             del a_t, a_n        # binned: a long recording's accelerations go before the fit
