@@ -533,7 +533,7 @@ def _last_row_t(path: Path) -> float | None:
         return None
 
 
-def memory(tmp: Path, hours: float) -> dict:
+def memory(tmp: Path, hours: float, stream_only: bool = False) -> dict:
     """A live session's memory over ``hours`` of sensor time (``--parts memory``, issue 13):
     ``pendulum-id emulate REC --serve --speed 0`` plays a simulated 500 Hz recording that
     swings all along (``simulate --viscous 0.00008``, 30 deg) as fast as the link takes it to
@@ -569,9 +569,22 @@ def memory(tmp: Path, hours: float) -> dict:
             _last_row_t(angle)
         if rss is not None and t is not None:
             marks.append((time.perf_counter() - t0, t, rss / 1e3, (hwm or 0) / 1e3))
+            if stream_only and emu.poll() is not None and len(marks) > 3 \
+                    and marks[-3][1] == t:
+                live.kill()             # the stream is in: no end-of-run fit
         time.sleep(1.0)
     err = live.stderr.read()
     emu.wait()
+    end = next(i for i, m in enumerate(marks) if m[1] == marks[-1][1])
+    at = {}
+    for h in [0.1, 0.5] + list(range(1, int(hours) + 1)):
+        sel = [m for m in marks[:end] if m[1] >= 3600 * h - 60.0]
+        if sel:
+            at[h] = sel[0][2]
+    out = {"hours": hours, "rss_mb_at_hours": at, "marks": marks, "stream_s": marks[end][0],
+           "hwm_stream_mb": marks[max(end - 1, 0)][3]}
+    if stream_only:
+        return out
     if live.returncode != 0:
         raise RuntimeError(f"live failed ({live.returncode}): {err[-500:]}")
     doc = json.loads((tmp / "mem.json").read_text())
@@ -584,16 +597,7 @@ def memory(tmp: Path, hours: float) -> dict:
     amp_ref = np.array([a["angle_deg"] for a in ref.get("amplitudes", [])])
     same_count = len(amp_live) == len(amp_ref)
     T_live, T_ref = doc["period_s"]["average"], ref["period_s"]["average"]
-    # the stream is in at the first mark with the last row's time: the fit runs from there
-    end = next(i for i, m in enumerate(marks) if m[1] == marks[-1][1])
-    at = {}
-    for h in [0.1, 0.5] + list(range(1, int(hours) + 1)):
-        sel = [m for m in marks[:end] if m[1] >= 3600 * h - 60.0]
-        if sel:
-            at[h] = sel[0][2]
-    return {"hours": hours, "rss_mb_at_hours": at, "marks": marks,
-            "stream_s": marks[end][0], "total_s": time.perf_counter() - t0,
-            "hwm_stream_mb": marks[max(end - 1, 0)][3], "hwm_mb": max(m[3] for m in marks),
+    return {**out, "total_s": time.perf_counter() - t0, "hwm_mb": max(m[3] for m in marks),
             "amplitudes": len(amp_live), "amplitudes_analyze": len(amp_ref),
             "amp_max_diff_deg": float(np.max(np.abs(amp_live - amp_ref)))
             if same_count and len(amp_ref) else None,
@@ -610,11 +614,15 @@ def _memory_lines(mems: list[dict]) -> list[str]:
              "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for m in mems:
         at = ", ".join(f"{h:g}: {v:.0f}" for h, v in m["rss_mb_at_hours"].items())
+        if "total_s" not in m:          # --memory-stream-only
+            lines.append(f"| {m['hours']:g} | {at} | {m['hwm_stream_mb']:.0f} | "
+                         f"{m['stream_s']:.0f} | (not run) | | | | |")
+            continue
+        diff = "-" if m["amp_max_diff_deg"] is None else f"{m['amp_max_diff_deg']:.2g}"
         lines.append(f"| {m['hours']:g} | {at} | {m['hwm_stream_mb']:.0f} | "
                      f"{m['stream_s']:.0f} | {m['hwm_mb']:.0f} | "
                      f"{m['total_s']:.0f} | {m['amplitudes']} / {m['amplitudes_analyze']} | "
-                     f"{m['amp_max_diff_deg'] if m['amp_max_diff_deg'] is not None else '-'}"
-                     f" | {m['T_rel_diff']:.2e} |")
+                     f"{diff} | {m['T_rel_diff']:.2e} |")
     return lines + [""]
 
 
@@ -727,6 +735,9 @@ def main() -> int:
     ap.add_argument("--memory-hours", type=float, default=None, metavar="H",
                     help="sensor hours of the memory part (--parts memory; default 10, "
                          "--quick 1)")
+    ap.add_argument("--memory-stream-only", action="store_true",
+                    help="memory part: stop the session once the stream is in (no "
+                         "end-of-run fit, no comparison with analyze)")
     ap.add_argument("--link-speed", type=float, default=20.0, metavar="X",
                     help="playback speed of the link part (--parts link; default 20)")
     ap.add_argument("--out", type=Path, default=OUT)
@@ -778,7 +789,8 @@ def main() -> int:
             links.append(link(tmp, name, args.link_speed))
         mems = []
         if "memory" in parts:
-            mems.append(memory(tmp, args.memory_hours or (1.0 if args.quick else 10.0)))
+            mems.append(memory(tmp, args.memory_hours or (1.0 if args.quick else 10.0),
+                               args.memory_stream_only))
     text = report(lats, caps, follows, br, runs, mems, links)
     print()
     print(text)
