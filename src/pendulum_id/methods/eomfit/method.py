@@ -39,7 +39,6 @@ from pendulum_id.core.records import (
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
-    ImprovedFit,
     coarse_decay,
     coarse_omega0,
     data_end,
@@ -140,20 +139,16 @@ ANGLE_MARGIN = math.radians(10.0)
 
 @dataclass
 class Provisional:
-    """A provisional identification over the recent samples: the fit, where the tracker may
-    start (a turning point the fit measured: time and angle), the samples' span, and the
-    CPU time it took (s)."""
+    """A provisional identification over the recent samples: the fitted state (the
+    tracker's parameters), where the tracker may start (a turning point the fit measured:
+    time and angle), the samples' span, and the CPU time it took (s). The fit's bins are not
+    kept: a session of hours makes hundreds of these."""
 
-    fit: ImprovedFit
+    state: FitState
     t_start: float
     phi_start: float
     span: tuple[float, float]
     cpu_s: float
-
-    @property
-    def state(self) -> FitState:
-        """The fitted state (the tracker's parameters)."""
-        return self.fit.state
 
 
 def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
@@ -186,7 +181,7 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     period = 2.0 * math.pi / math.sqrt(F.state.w02)
     inner = ok[win.t0[ok] <= F.t_last - 0.5 * period]
     k = int(inner[-1] if len(inner) else ok[-1])
-    return Provisional(F, float(win.t0[k]), float(win.amp[k]), (t_lo, float(t[-1])),
+    return Provisional(F.state, float(win.t0[k]), float(win.amp[k]), (t_lo, float(t[-1])),
                        time.process_time() - c0)
 
 
