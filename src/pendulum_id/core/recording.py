@@ -146,7 +146,6 @@ class SampleStore:
         self._spilled = 0               # samples in the file (float64 rows t, a_t, a_n)
         self._store: tuple[np.ndarray, ...] | None = None    # reserve(): the arrays
         self._stored = 0
-        self._joined = True             # the blocks are one (or none)
         #: Why the samples could not be written to disk (they stay in memory), or None.
         self.disk_error: str | None = None
 
@@ -179,7 +178,6 @@ class SampleStore:
         else:
             self._store = None          # more than reserved: joined at the end
         self._blocks.append((t, a_t, a_n))
-        self._joined = len(self._blocks) == 1 and not self._spilled
         if self.memory_seconds is not None and self._store is None and len(t):
             self._spill(float(t[-1]) - self.memory_seconds)
         return t, a_t, a_n
@@ -223,7 +221,6 @@ class SampleStore:
             blocks.popleft()
         self._first += k
         self._spilled += rows
-        self._joined = False
 
     def blocks(self, start: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The blocks from block ``start`` on that are in memory (a method following the
@@ -239,8 +236,8 @@ class SampleStore:
         if self._store is not None and not self._spilled:
             self._store, store, n = None, self._store, self._stored
             self._blocks = deque([tuple(out[:n] for out in store)])
-            self._first, self._joined = 0, True
-        if not self._joined:
+            self._first = 0
+        if len(self._blocks) > 1 or self._spilled:       # not yet one block
             n = len(self)
             dtype = np.result_type(*(x for b in self._blocks for x in b)) \
                 if not self._spilled else np.float64
@@ -252,11 +249,11 @@ class SampleStore:
                     rows = np.empty((min(READ_BACK_ROWS, self._spilled - at), 3))
                     view, got = memoryview(rows).cast("B"), 0
                     while got < len(view):
-                        k = self._file.readinto(view[got:])
-                        if not k:
+                        step = self._file.readinto(view[got:])
+                        if not step:
                             raise OSError("the samples written to disk were not read back "
                                           "whole")
-                        got += k
+                        got += step
                     for k in range(3):
                         joined[k][at:at + len(rows)] = rows[:, k]
                     at += len(rows)
@@ -270,7 +267,7 @@ class SampleStore:
                 at += len(block[0])
                 del block
             self._blocks = deque([joined])
-            self._first, self._joined = 0, True
+            self._first = 0
         if not self._blocks:
             return np.empty(0), np.empty(0), np.empty(0)
         return self._blocks[0]

@@ -39,10 +39,10 @@ from pendulum_id.core.records import (
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit.chain import (
+    FitStart,
     coarse_decay,
     coarse_omega0,
     data_end,
-    FitStart,
     fit_from,
     fit_recording,
     long_gaps,
@@ -65,9 +65,9 @@ from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, Windows
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
-    find_stop,
     REST_AFTER_STOP,
     REST_MIN_SAMPLES,
+    find_stop,
     refit_after_stop,
     slow_noise_ratio,
 )
