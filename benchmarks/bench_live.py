@@ -403,6 +403,18 @@ LINK_CASES = {
 }
 
 
+CLI = [sys.executable, "-m", "pendulum_id"]
+
+
+def _serve(rec: Path, speed: float) -> tuple[subprocess.Popen, str]:
+    """``pendulum-id emulate REC --serve 127.0.0.1:0 --speed X`` for one client, and its port."""
+    emu = subprocess.Popen(CLI + ["emulate", str(rec), "--serve", "127.0.0.1:0", "--speed",
+                                  str(speed), "--clients", "1"], stdout=subprocess.PIPE,
+                           text=True)
+    port = next(line.rsplit(":", 1)[1].strip() for line in emu.stdout if "listening on" in line)
+    return emu, port
+
+
 def _rms(x) -> float:
     x = np.asarray(x, dtype=float)
     return float(np.sqrt(np.mean(x ** 2))) if len(x) else float("nan")
@@ -430,9 +442,8 @@ def link(tmp: Path, name: str, speed: float) -> dict:
     "After identification" counts from three periods after the release (the sixth coarse
     turning point: the first provisional identification)."""
     from websockets.sync.client import connect
-    exe = [sys.executable, "-m", "pendulum_id"]
     rec, truth_path = tmp / f"link_{name}.csv", tmp / f"link_{name}_truth.json"
-    subprocess.run(exe + ["simulate", str(rec), "--truth", str(truth_path), *LINK_CASES[name]],
+    subprocess.run(CLI + ["simulate", str(rec), "--truth", str(truth_path), *LINK_CASES[name]],
                    check=True, stdout=subprocess.DEVNULL)
     truth = json.loads(truth_path.read_text())
     opts = dict(zip(LINK_CASES[name][::2], LINK_CASES[name][1::2]))
@@ -442,12 +453,9 @@ def link(tmp: Path, name: str, speed: float) -> dict:
     t_id = release + 3.0 * period
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     # 1. emulate + live
-    emu = subprocess.Popen(exe + ["emulate", str(rec), "--serve", "127.0.0.1:0", "--speed",
-                                  str(speed), "--clients", "1"], stdout=subprocess.PIPE,
-                           text=True)
-    port = next(line.rsplit(":", 1)[1].strip() for line in emu.stdout if "listening on" in line)
+    emu, port = _serve(rec, speed)
     angle, out = tmp / f"link_{name}_angle.csv", tmp / f"link_{name}_live.json"
-    subprocess.run(exe + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
+    subprocess.run(CLI + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
                           str(radius), "--angle-out", str(angle), "--json", str(out), "-q"],
                    check=True, env=env, stdout=subprocess.DEVNULL)
     emu.wait()
@@ -459,7 +467,7 @@ def link(tmp: Path, name: str, speed: float) -> dict:
     k = np.abs(ref[:, 0][None, :] - amp[:, 0][:, None]).argmin(axis=1)
     live["final_amp_rms_deg"] = _rms(amp[:, 1] - ref[k, 1])
     # 2. replay --web, read on /ws
-    web = subprocess.Popen(exe + ["replay", str(rec), "--radius", str(radius), "--speed",
+    web = subprocess.Popen(CLI + ["replay", str(rec), "--radius", str(radius), "--speed",
                                   str(speed), "--web", "127.0.0.1:0", "-q"], env=env,
                            stdout=subprocess.PIPE, text=True)
     url = web.stdout.readline().strip()
@@ -540,24 +548,17 @@ def memory(tmp: Path, hours: float, stream_only: bool = False) -> dict:
     ``pendulum-id live --port socket://...`` (the improved method, angle file written),
     whose resident memory (VmRSS) is read every second against the sensor time its angle
     file reached; then the end-of-run fit over the whole run (its peak, VmHWM)."""
-    exe = [sys.executable, "-m", "pendulum_id"]
     rec = tmp / f"mem{hours:g}h.csv"
     print(f"memory: simulating {hours:g} h ...", flush=True)
-    subprocess.run(exe + ["simulate", str(rec), "--duration", str(3600 * hours), "--rate",
+    subprocess.run(CLI + ["simulate", str(rec), "--duration", str(3600 * hours), "--rate",
                           str(RATE), "--viscous", "0.00008", "--phi0-deg", "-30",
                           "--noise", "0.03", "--seed", "11"], check=True,
                    stdout=subprocess.DEVNULL)
-    emu = subprocess.Popen(exe + ["emulate", str(rec), "--serve", "127.0.0.1:0", "--speed",
-                                  "0", "--clients", "1"], stdout=subprocess.PIPE, text=True)
-    port = None
-    for line in emu.stdout:
-        if "listening on" in line:
-            port = line.rsplit(":", 1)[1].strip()
-            break
+    emu, port = _serve(rec, 0.0)
     angle = tmp / "mem_angle.csv"
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     t0 = time.perf_counter()
-    live = subprocess.Popen(exe + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
+    live = subprocess.Popen(CLI + ["live", "--port", f"socket://127.0.0.1:{port}", "--radius",
                                    str(RADIUS), "--json", str(tmp / "mem.json"),
                                    "--angle-out", str(angle), "--raw-out",
                                    str(tmp / "mem_raw.csv"), "-q"],
@@ -590,7 +591,7 @@ def memory(tmp: Path, hours: float, stream_only: bool = False) -> dict:
     doc = json.loads((tmp / "mem.json").read_text())
     # the end: the live JSON against analyze of the raw file it kept
     print("memory: analyze of the raw file ...", flush=True)
-    subprocess.run(exe + ["analyze", str(tmp / "mem_raw.csv"), "--radius", str(RADIUS),
+    subprocess.run(CLI + ["analyze", str(tmp / "mem_raw.csv"), "--radius", str(RADIUS),
                           "--json", str(tmp / "mem_analyze.json"), "-q"], check=True, env=env)
     ref = json.loads((tmp / "mem_analyze.json").read_text())
     amp_live = np.array([a["angle_deg"] for a in doc.get("amplitudes", [])])
