@@ -43,8 +43,8 @@ What it measures (the paper's method; the improved one where it says so):
    identification on, the amplitudes ``status()`` reports (error, and how long after the
    turning point), the CPU of each identification, and the tracker's own cost per sample
    (sensors per core at 500 Hz). The identifications are applied at once here
-   (``background = False``: the same figures on every run); live they land in a worker
-   thread their CPU time later.
+   (``background = False``: the same figures on every run); live they land from the worker
+   process their CPU time later.
 5. **A live session's memory over hours** (``--parts memory``, not in the default parts;
    issue 13): ``emulate --serve --speed 0`` plays a simulated recording that swings all
    along (10 h at 500 Hz; ``--memory-hours``) into ``live --port socket://`` with the

@@ -225,3 +225,39 @@ def test_a_stream_holds_its_last_seconds_and_finishes_as_the_batch_fit(paper20):
     assert res.to_dict() == batch.to_dict()
     assert_array_equal(res.course.rows, batch.course.rows)
     assert store._spilled == 0 and store._file is None     # read back, file deleted
+
+
+def test_a_provisional_fit_that_lands_late_is_not_taken_but_made_again(paper20, monkeypatch):
+    """A stream played faster than the fits go: the first provisional fit (3 periods of
+    samples) lands after more new samples than it saw. It is not taken (extrapolated over
+    many later swings it is worse than the coarse parameters), and one over the longer span
+    starts at once; that one, on time, is taken."""
+    import concurrent.futures as cf
+
+    from pendulum_id.methods.eomfit import background
+    cfg, rec, truth = paper20
+    m = EomFitMethod(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius))
+    calls = []
+
+    def deferred(fn, *args):
+        calls.append((fn, args, cf.Future()))
+        return background.Job(calls[-1][2])
+    monkeypatch.setattr(background, "submit", deferred)
+    landed = None
+    for j in range(0, len(rec), 20):
+        m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20])
+        fn, args, fut = calls[-1] if calls else (None, None, None)
+        if fut is not None and not fut.done():
+            span = args[0][-1] - args[0][0]
+            # the first lands when the stream is two of its spans on; the next at once
+            if len(calls) > 1 or rec.t[j] > args[0][-1] + 2.0 * span:
+                fut.set_result(fn(*args))
+                landed = landed or float(rec.t[j])
+    assert len(calls) >= 2 and landed is not None
+    first, second = calls[0][1][0], calls[1][1][0]
+    assert m.failures[0].startswith(f"provisional fit of {first[0]:.1f}-{first[-1]:.1f} s "
+                                    "landed") and "not taken, fitted again" in m.failures[0]
+    # made again over the samples up to the landing, and that one taken
+    assert second[0] == first[0] and second[-1] >= landed - 0.1
+    assert m.provisionals[0].span == (float(second[0]), float(second[-1]))
+    assert len(m.failures) == 1

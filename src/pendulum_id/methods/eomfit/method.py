@@ -8,8 +8,6 @@ While the samples stream, provisional identifications (the same fit over the rec
 from __future__ import annotations
 
 import math
-import queue
-import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -38,6 +36,7 @@ from pendulum_id.core.records import (
 )
 from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
+from pendulum_id.methods.eomfit import background
 from pendulum_id.methods.eomfit.chain import (
     FitStart,
     coarse_decay,
@@ -165,11 +164,7 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     """
     c0 = time.process_time()
     t_lo = float(t[0])
-    release = coarse.release if coarse.release is not None and coarse.release.t >= t_lo else None
-    snap = replace(coarse, release=release, course=Course(),
-                   turning_points=[tp for tp in coarse.turning_points if tp.t >= t_lo],
-                   periods=[p for p in coarse.periods if p.t >= t_lo],
-                   bottom_passages=[b for b in coarse.bottom_passages if b.t >= t_lo])
+    snap = coarse_since(coarse, t_lo)
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g)
     win = F.state.windows
     ok = np.flatnonzero(significant(F.state, F.report)
@@ -183,6 +178,18 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     k = int(inner[-1] if len(inner) else ok[-1])
     return Provisional(F.state, float(win.t0[k]), float(win.amp[k]), (t_lo, float(t[-1])),
                        time.process_time() - c0)
+
+
+def coarse_since(coarse: Result, t_lo: float) -> Result:
+    """The coarse pass's result restricted to the times from ``t_lo`` on: its turning
+    points, periods and bottom passages there, its release if it is there, no course (what a
+    provisional identification of the samples from ``t_lo`` uses; restricting twice is
+    restricting once)."""
+    release = coarse.release if coarse.release is not None and coarse.release.t >= t_lo else None
+    return replace(coarse, release=release, course=Course(),
+                   turning_points=[tp for tp in coarse.turning_points if tp.t >= t_lo],
+                   periods=[p for p in coarse.periods if p.t >= t_lo],
+                   bottom_passages=[b for b in coarse.bottom_passages if b.t >= t_lo])
 
 
 def coarse_parameters(coarse: Result, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
@@ -225,56 +232,6 @@ def ghost_omega1(t_turn: float, amplitude: float, delta: float, omega1: float, t
     return w if abs(w / omega1 - 1.0) <= 0.1 else omega1
 
 
-class _Worker:
-    """One daemon thread running jobs in order (the provisional identifications of every
-    method in the process: they queue instead of competing for the cores)."""
-
-    _lock = threading.Lock()
-    _queue: queue.Queue | None = None
-
-    @classmethod
-    def submit(cls, fn: Callable[[], Any]) -> "_Job":
-        job = _Job(fn)
-        with cls._lock:
-            if cls._queue is None:
-                cls._queue = queue.Queue()
-                threading.Thread(target=cls._loop, args=(cls._queue,), daemon=True,
-                                 name="pendulum-id provisional fits").start()
-            cls._queue.put(job)
-        return job
-
-    @staticmethod
-    def _loop(jobs: queue.Queue) -> None:
-        while True:
-            jobs.get().run()
-
-
-class _Job:
-    """A call to make once (in the worker or at once): its value or its exception."""
-
-    def __init__(self, fn: Callable[[], Any]) -> None:
-        self.fn = fn
-        self.done = threading.Event()
-        self.value: Any = None
-        self.error: BaseException | None = None
-        self.cancelled = False
-
-    def cancel(self) -> None:
-        """Do not make the call if it has not started (it then fails as cancelled)."""
-        self.cancelled = True
-
-    def run(self) -> None:
-        try:
-            if self.cancelled:
-                raise RuntimeError("cancelled")
-            self.value = self.fn()
-        except Exception as exc:        # noqa: BLE001 - a failed fit leaves the course as it was
-            self.error = exc
-        finally:
-            self.fn = None
-            self.done.set()
-
-
 class EomFitMethod(Method):
     """The equation of motion fitted around every turning point, with a sensor model and a
     damping law shared by the whole recording (docs/design.md, the improved method).
@@ -303,9 +260,10 @@ class EomFitMethod(Method):
     Attributes
     ----------
     background : bool
-        Make the provisional identifications in a worker thread (default), so that
-        :meth:`feed` does not wait the second one takes; False: at once in :meth:`feed`
-        (the same rows whatever the timing: tests).
+        Make the provisional identifications in the worker process (default,
+        :mod:`~pendulum_id.methods.eomfit.background`), so that :meth:`feed` does not wait
+        the second one takes; False: at once in :meth:`feed` (the same rows whatever the
+        timing: tests).
     tracking : bool
         Follow the stream with provisional identifications and the filter (default); False:
         the coarse pass's rows only (:meth:`run` sets it: a batch run needs no running course).
@@ -337,7 +295,7 @@ class EomFitMethod(Method):
         self.provisionals: list[Provisional] = []
         self.failures: list[str] = []          # why provisional identifications failed
         self.tracker: AngleTracker | None = None
-        self._job: _Job | None = None
+        self._job: background.Job | None = None
         self._next_at = FIRST_IDENTIFICATION   # coarse turning points due for the next
         self._blocks_seen = 0                  # cleaned blocks of the coarse pass tracked
         self._last_out: np.ndarray | None = None   # (4, n): the last t, phi, om, eps
@@ -347,6 +305,7 @@ class EomFitMethod(Method):
         self._delta_table: tuple | None = None      # parameters, amplitudes, delta there
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
         self._angle_seen = (0, 0.0)     # coarse turning points looked at, the largest angle
+        self._tp_count = (0, 0, -math.inf)  # turning points looked at, before the release, its t
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
@@ -466,10 +425,17 @@ class EomFitMethod(Method):
         self._next_at = self._turning_points() + FIRST_IDENTIFICATION
 
     def _turning_points(self) -> int:
-        """The coarse pass's turning points after the release."""
+        """The coarse pass's turning points after the release (counted once: the list
+        grows at its end only)."""
         tps = self.coarse.identifier.turning_points
         rel = self.coarse.release
-        return len(tps) if rel is None else sum(1 for tp in tps if tp.t > rel.t)
+        rel_t = -math.inf if rel is None else rel.t
+        seen, before, last_rel = self._tp_count
+        if rel_t != last_rel or len(tps) < seen:
+            seen, before = 0, 0
+        before += sum(1 for tp in tps[seen:] if tp.t <= rel_t)
+        self._tp_count = (len(tps), before, rel_t)
+        return len(tps) - before
 
     def _schedule(self) -> None:
         """Start a provisional identification when the coarse turning points reach the count
@@ -490,13 +456,11 @@ class EomFitMethod(Method):
         t, a_t, a_n = self._recent(SPAN_S)
         if len(t) < 10:
             return
-        config = self.config
-        job = lambda: provisional_identification(t, a_t, a_n, coarse, config)  # noqa: E731
+        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config)
         if self.background:
-            self._job = _Worker.submit(job)
+            self._job = background.submit(provisional_identification, *args)
         else:
-            self._job = _Job(job)
-            self._job.run()
+            self._job = background.run_here(provisional_identification, *args)
             self._apply_identification(self._t_cleaned)
 
     def _coarse_track(self) -> None:
@@ -538,13 +502,23 @@ class EomFitMethod(Method):
         (started at its turning point and brought up to the samples up to ``t_before``, the
         first time or after a long gap)."""
         job = self._job
-        if job is None or not job.done.is_set():
+        if job is None or not job.done():
             return
         self._job = None
         if job.error is not None:
             self.failures.append(f"{type(job.error).__name__}: {job.error}")
             return
         prov: Provisional = job.value
+        lag = (self._t_cleaned or prov.span[1]) - prov.span[1]
+        seen = prov.span[1] - prov.span[0]
+        if lag > seen and seen < SPAN_S - 1.0:
+            # it landed after more new samples than it saw (a stream played faster than the
+            # fits go): a fit of a few early swings, extrapolated over many later ones, is
+            # worse than none; one over the longer span now is due at once
+            self.failures.append(f"provisional fit of {prov.span[0]:.1f}-{prov.span[1]:.1f} s "
+                                 f"landed {lag:.1f} s later: not taken, fitted again")
+            self._next_at = self._turning_points()
+            return
         if self.provisionals:
             old = self.provisionals[-1].state
             if abs(prov.state.radius / old.radius - 1.0) > RADIUS_JUMP:
@@ -620,7 +594,7 @@ class EomFitMethod(Method):
             flushed = Course.from_rows(np.asarray(self.coarse.course.rows))
             if self._job is not None:       # a provisional fit queued is not made; one
                 self._job.cancel()          # under way is waited for: two fits at once
-                self._job.done.wait()       # share the BLAS threads, and change the last
+                self._job.wait()            # share the cores, and change the last
                 self._job = None            # digits of the final one
             self._running(flushed)
             disk_error = self.coarse.samples.disk_error
