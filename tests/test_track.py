@@ -261,3 +261,34 @@ def test_a_provisional_fit_that_lands_late_is_not_taken_but_made_again(paper20, 
     assert second[0] == first[0] and second[-1] >= landed - 0.1
     assert m.provisionals[0].span == (float(second[0]), float(second[-1]))
     assert len(m.failures) == 1
+
+
+def test_the_amplitude_history_joins_the_fits_turning_points_and_tells_the_law():
+    """Turning points of overlapping provisional fits, appended once each and joined where
+    they are a half swing apart: the damping law from the history is the viscous decay they
+    follow; a gap in the history pairs no amplitudes across it."""
+    from pendulum_id.methods.eomfit.damping import fit_damping
+    from pendulum_id.methods.eomfit.method import AmplitudeHistory
+    from pendulum_id.methods.eomfit.motion import DampingLaw
+    from pendulum_id.methods.eomfit.damping import half_swing_loss
+    w02, period = 4.0, math.pi
+    law = DampingLaw(viscous=0.01)
+    amp = [math.radians(12.0)]
+    for _ in range(299):
+        amp.append(-math.copysign(abs(amp[-1]) - float(half_swing_loss(np.array([amp[-1]]), w02,
+                                                                        law)[0]), amp[-1]))
+    t = 0.5 * period * np.arange(300)
+    turns = np.column_stack([t, amp, np.full(300, 1e-4)])
+    h = AmplitudeHistory()
+    h.add(turns[:120], period)
+    h.add(turns[80:200], period)            # overlaps: the new ones only
+    assert_array_equal(h.t, t[:200])
+    assert h.joined[1:].all() and not h.joined[0]
+    h.add(turns[230:], period)              # a gap of 30 half swings
+    a, se, use = h.arrays()
+    assert len(a) == 271 and use.sum() == 270 and not use[200]
+    assert not (use[:-1] & use[1:])[199:201].any()
+    fitted = fit_damping(a, w02, se, use)
+    assert fitted.terms == ("viscous",)
+    assert fitted.law.viscous == pytest.approx(0.01, rel=1e-3)
+    assert h.covers(t[250], 10.0, period) and not h.covers(t[5], 10.0, period)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
@@ -58,7 +58,7 @@ from pendulum_id.methods.eomfit.coarse import (
     swing_tuning,
     swing_tuning_blocks,
 )
-from pendulum_id.methods.eomfit.damping import delta_at
+from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
 from pendulum_id.methods.eomfit.estimate import angle_course_at
 from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, Windows
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
@@ -119,6 +119,11 @@ SPAN_S = 60.0
 #: identifications (and a fit that takes up to two spans to land); the older ones wait on
 #: disk for the fit at the end, so a stream followed for hours holds minutes.
 HELD_S = 3.0 * SPAN_S
+#: The amplitude history (:class:`AmplitudeHistory`) keeps the newest this many turning
+#: points; it gives the provisional fits their damping law once it reaches
+#: HISTORY_PERIODS periods before their span.
+HISTORY_TURNS = 2000
+HISTORY_PERIODS = 10.0
 #: Amplitudes (rad) at which status() takes the law's delta, interpolated between them.
 DELTA_GRID = np.radians([0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0,
                          60.0, 75.0, 90.0])
@@ -148,14 +153,70 @@ class Provisional:
     phi_start: float
     span: tuple[float, float]
     cpu_s: float
+    #: (k, 3): the turning points the fit measured, in order: time (s), angle (rad) and its
+    #: standard error (rad); the session's amplitude history (:class:`AmplitudeHistory`)
+    turns: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
+    #: the damping law was the history's (given to the fit), not the fit's own
+    law_from_history: bool = False
+
+
+class AmplitudeHistory:
+    """The amplitudes the provisional fits of a session measured, one after the other (the
+    newest :data:`HISTORY_TURNS`): the damping law from all of them
+    (:func:`~pendulum_id.methods.eomfit.damping.fit_damping`). A fit over the last
+    :data:`SPAN_S` s sees a narrow band of amplitudes, where viscous damping and dry
+    friction decay alike; extrapolated over the next minutes they part (a crane at 4 deg:
+    the wrong one takes the running angle 6 % low)."""
+
+    def __init__(self) -> None:
+        self.t = np.empty(0)
+        self.amp = np.empty(0)
+        self.se = np.empty(0)
+        self.joined = np.empty(0, bool)     # a half swing from the one before
+
+    def add(self, turns: np.ndarray, period: float) -> None:
+        """Append the ``turns`` (see :attr:`Provisional.turns`) after the last one held;
+        a half swing is counted where two follow each other within 0.75 ``period``."""
+        if len(self.t):
+            turns = turns[turns[:, 0] > self.t[-1] + 0.1 * period]
+        if not len(turns):
+            return
+        t = np.concatenate([self.t, turns[:, 0]])
+        gap = np.diff(t, prepend=-np.inf)
+        joined = (gap < 0.75 * period) & (gap > 0.25 * period)
+        sides = np.concatenate([self.amp, turns[:, 1]])
+        joined[1:] &= np.sign(sides[1:]) != np.sign(sides[:-1])
+        keep = slice(max(0, len(t) - HISTORY_TURNS), None)
+        self.t, self.amp = t[keep], sides[keep]
+        self.se = np.concatenate([self.se, turns[:, 2]])[keep]
+        self.joined = joined[keep]
+        self.joined[0] = False
+
+    def covers(self, t_from: float, periods: float, period: float) -> bool:
+        """Whether the history reaches back ``periods`` periods before ``t_from``."""
+        return len(self.t) > 0 and self.t[0] < t_from - periods * period
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Amplitudes, their standard errors and which are measured, as
+        :func:`~pendulum_id.methods.eomfit.damping.fit_damping` takes them (a break in the
+        history is an unmeasured amplitude between two measured ones)."""
+        n = len(self.t)
+        breaks = np.flatnonzero(~self.joined[1:]) + 1
+        amp = np.insert(self.amp, breaks, np.nan)
+        se = np.insert(self.se, breaks, np.nan)
+        use = np.insert(np.ones(n, bool), breaks, False)
+        return np.where(use, amp, 0.0), np.where(use, se, 1.0), use
 
 
 def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
-                               coarse: Result, config: AnalysisConfig) -> Provisional:
+                               coarse: Result, config: AnalysisConfig,
+                               history: tuple[np.ndarray, np.ndarray, np.ndarray, float]
+                               | None = None) -> Provisional:
     """The improved method's fit (:func:`~pendulum_id.methods.eomfit.chain.fit_recording`)
     over the samples ``t, a_t, a_n`` with the coarse pass's result so far, restricted to
     their span (its turning points, periods and bottom passages there; its release if it is
-    in the span).
+    in the span). ``history``: the session's amplitudes before (:meth:`AmplitudeHistory.arrays`
+    and omega0^2): the damping law is the one they give, where they give one.
 
     Raises
     ------
@@ -165,7 +226,12 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     c0 = time.process_time()
     t_lo = float(t[0])
     snap = coarse_since(coarse, t_lo)
-    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g)
+    law = None
+    if history is not None:
+        amp, se, use, w02 = history
+        fitted = fit_damping(amp, w02, se, use)
+        law = fitted.law if fitted.terms else None
+    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g, law=law)
     win = F.state.windows
     ok = np.flatnonzero(significant(F.state, F.report)
                         & within_data(F.state, F.t_first, F.t_last, F.samples))
@@ -176,8 +242,9 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     period = 2.0 * math.pi / math.sqrt(F.state.w02)
     inner = ok[win.t0[ok] <= F.t_last - 0.5 * period]
     k = int(inner[-1] if len(inner) else ok[-1])
+    turns = np.column_stack([win.t0[ok], win.amp[ok], F.report.se_local[ok, 0]])
     return Provisional(F.state, float(win.t0[k]), float(win.amp[k]), (t_lo, float(t[-1])),
-                       time.process_time() - c0)
+                       time.process_time() - c0, turns, law is not None)
 
 
 def coarse_since(coarse: Result, t_lo: float) -> Result:
@@ -293,6 +360,7 @@ class EomFitMethod(Method):
         self.background = True
         self.tracking = True
         self.provisionals: list[Provisional] = []
+        self.history = AmplitudeHistory()
         self.failures: list[str] = []          # why provisional identifications failed
         self.tracker: AngleTracker | None = None
         self._job: background.Job | None = None
@@ -456,7 +524,13 @@ class EomFitMethod(Method):
         t, a_t, a_n = self._recent(SPAN_S)
         if len(t) < 10:
             return
-        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config)
+        history = None
+        if self.provisionals:
+            last = self.provisionals[-1].state
+            period = 2.0 * math.pi / math.sqrt(last.w02)
+            if self.history.covers(float(t[0]), HISTORY_PERIODS, period):
+                history = (*self.history.arrays(), float(last.w02))
+        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config, history)
         if self.background:
             self._job = background.submit(provisional_identification, *args)
         else:
@@ -529,6 +603,7 @@ class EomFitMethod(Method):
                                      f"{prov.state.radius:.4g} m: not taken")
                 return
         self.provisionals.append(prov)
+        self.history.add(prov.turns, 2.0 * math.pi / math.sqrt(prov.state.w02))
         self._turn_params = None
         if self.tracker is not None:
             self.tracker.set_parameters(prov.state)
