@@ -292,3 +292,32 @@ def test_the_amplitude_history_joins_the_fits_turning_points_and_tells_the_law()
     assert fitted.terms == ("viscous",)
     assert fitted.law.viscous == pytest.approx(0.01, rel=1e-3)
     assert h.covers(t[250], 10.0, period) and not h.covers(t[5], 10.0, period)
+
+
+def test_a_provisional_fit_with_gains_no_sensor_has_is_not_taken(paper20, monkeypatch):
+    """A provisional fit of a weak span may slide along the trade of the gains with the
+    damping law (a tangential gain of 0.3): such a fit is not taken, the one before stays."""
+    from pendulum_id.methods.eomfit import method as M
+    cfg, rec, truth = paper20
+    real = M.provisional_identification
+    made = []
+
+    def skewed(*args):
+        prov = real(*args)
+        made.append(prov)
+        if len(made) == 2:          # the second: its gain thrown off
+            s = prov.state.sensor
+            m = s.m.copy()
+            m[0, 0] = 0.3
+            prov = dataclasses.replace(prov, state=dataclasses.replace(
+                prov.state, sensor=dataclasses.replace(s, m=m)))
+        return prov
+    monkeypatch.setattr(M, "provisional_identification", skewed)
+    m = EomFitMethod(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius))
+    m.background = False
+    for j in range(0, len(rec), 20):
+        m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20])
+    assert len(made) >= 3
+    assert any("gains 0.70 from the ideal sensor's: not taken" in f for f in m.failures)
+    assert all(p.state.sensor.m[0, 0] > 0.9 for p in m.provisionals)
+    assert made[1].span[1] not in [p.span[1] for p in m.provisionals]

@@ -124,6 +124,14 @@ HELD_S = 3.0 * SPAN_S
 #: HISTORY_PERIODS periods before their span.
 HISTORY_TURNS = 2000
 HISTORY_PERIODS = 10.0
+#: ... and if each of its law's coefficients is this many standard errors from zero: a
+#: history of a decay too slight tells a law that, held, bends the sensor's gains by tens of
+#: percent (a crane's first 40 s at 12 deg, bench_live-like 30-minute run).
+HISTORY_LAW_SIGNIFICANCE = 5.0
+#: A provisional fit whose sensor gains or cross-talk are this far from the ideal sensor's
+#: (1 and 0; four times the fit's prior width) is not taken: no mount is that far off, a
+#: fit of a weak span slid along a trade of the gains with the law.
+SENSOR_IMPLAUSIBLE = 0.2
 #: Amplitudes (rad) at which status() takes the law's delta, interpolated between them.
 DELTA_GRID = np.radians([0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0,
                          60.0, 75.0, 90.0])
@@ -230,7 +238,9 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     if history is not None:
         amp, se, use, w02 = history
         fitted = fit_damping(amp, w02, se, use)
-        law = fitted.law if fitted.terms else None
+        if fitted.terms and all(getattr(fitted.law, term) > HISTORY_LAW_SIGNIFICANCE
+                                * fitted.se.get(term, math.inf) for term in fitted.terms):
+            law = fitted.law        # else the history tells no law (a decay too slight yet)
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g, law=law)
     win = F.state.windows
     ok = np.flatnonzero(significant(F.state, F.report)
@@ -592,6 +602,11 @@ class EomFitMethod(Method):
             self.failures.append(f"provisional fit of {prov.span[0]:.1f}-{prov.span[1]:.1f} s "
                                  f"landed {lag:.1f} s later: not taken, fitted again")
             self._next_at = self._turning_points()
+            return
+        off = np.abs(prov.state.sensor.m - np.eye(2)).max()
+        if off > SENSOR_IMPLAUSIBLE:
+            self.failures.append(f"provisional fit at {prov.span[1]:.1f} s put the sensor's "
+                                 f"gains {off:.2f} from the ideal sensor's: not taken")
             return
         if self.provisionals:
             old = self.provisionals[-1].state
