@@ -229,7 +229,7 @@ def test_a_stream_holds_its_last_seconds_and_finishes_as_the_batch_fit(paper20):
 
 def test_a_provisional_fit_that_lands_late_is_not_taken_but_made_again(paper20, monkeypatch):
     """A stream played faster than the fits go: the first provisional fit (3 periods of
-    samples) lands after more new samples than it saw. It is not taken (extrapolated over
+    samples) lands after 2.2 times as many new samples as it saw. It is not taken (extrapolated over
     many later swings it is worse than the coarse parameters), and one over the longer span
     starts at once; that one, on time, is taken."""
     import concurrent.futures as cf
@@ -249,8 +249,8 @@ def test_a_provisional_fit_that_lands_late_is_not_taken_but_made_again(paper20, 
         fn, args, fut = calls[-1] if calls else (None, None, None)
         if fut is not None and not fut.done():
             span = args[0][-1] - args[0][0]
-            # the first lands when the stream is two of its spans on; the next at once
-            if len(calls) > 1 or rec.t[j] > args[0][-1] + 2.0 * span:
+            # the first lands when the stream is 2.2 of its spans on; the next at once
+            if len(calls) > 1 or rec.t[j] > args[0][-1] + 2.2 * span:
                 fut.set_result(fn(*args))
                 landed = landed or float(rec.t[j])
     assert len(calls) >= 2 and landed is not None

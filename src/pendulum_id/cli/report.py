@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
+import threading
 
 from pendulum_id.cli.options import (
     add_analysis_options,
@@ -57,6 +59,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
                     given=given_options(args))
     app = create_app(hub, replay, hosts=(host,))
     sock = bind_socket(host, port)
+    restore = None
+    if threading.current_thread() is threading.main_thread():
+        # SIGTERM stops the view as Ctrl-C does (the server raises it again once shut down):
+        # the process ends through its exit handlers, so the worker of the provisional fits
+        # is shut down with it
+        def on_term(signum, frame):
+            raise KeyboardInterrupt
+        restore = signal.signal(signal.SIGTERM, on_term)
     try:
         if args.quiet:
             print(url_of(sock), flush=True)
@@ -69,6 +79,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         pass
     finally:
         sock.close()
+        if restore is not None:
+            signal.signal(signal.SIGTERM, restore)
     return 0
 
 

@@ -119,6 +119,9 @@ SPAN_S = 60.0
 #: identifications (and a fit that takes up to two spans to land); the older ones wait on
 #: disk for the fit at the end, so a stream followed for hours holds minutes.
 HELD_S = 3.0 * SPAN_S
+#: A provisional fit over less than SPAN_S that lands after STALE_RATIO times as many
+#: seconds of new samples as it saw is not taken; one over the longer span starts at once.
+STALE_RATIO = 2.0
 #: The amplitude history (:class:`AmplitudeHistory`) keeps the newest this many turning
 #: points; it gives the provisional fits their damping law once it reaches
 #: HISTORY_PERIODS periods before their span.
@@ -629,10 +632,10 @@ class EomFitMethod(Method):
         prov: Provisional = job.value
         lag = (self._t_cleaned or prov.span[1]) - prov.span[1]
         seen = prov.span[1] - prov.span[0]
-        if lag > seen and seen < SPAN_S - 1.0:
-            # it landed after more new samples than it saw (a stream played faster than the
-            # fits go): a fit of a few early swings, extrapolated over many later ones, is
-            # worse than none; one over the longer span now is due at once
+        if lag > STALE_RATIO * seen and seen < SPAN_S - 1.0:
+            # it landed after many more new samples than it saw (a stream played faster than
+            # the fits go): a fit of a few early swings, extrapolated over many later ones,
+            # is worse than none; one over the longer span now is due at once
             self.failures.append(f"provisional fit of {prov.span[0]:.1f}-{prov.span[1]:.1f} s "
                                  f"landed {lag:.1f} s later: not taken, fitted again")
             self._next_at = self._turning_points()
