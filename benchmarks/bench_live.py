@@ -530,6 +530,20 @@ def _status_kb(pid: int, field: str) -> int | None:
     return None
 
 
+def _children_rss_kb(pid: int) -> int:
+    """VmRSS (kB) of the processes ``pid`` started (the provisional fits' worker, the
+    multiprocessing resource tracker), read from /proc."""
+    total = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            total += _status_kb(int(stat.parent.name), "VmRSS") or 0
+    return total
+
+
 def _last_row_t(path: Path) -> float | None:
     """The time of the last whole row of an angle file being written."""
     try:
@@ -569,7 +583,8 @@ def memory(tmp: Path, hours: float, stream_only: bool = False) -> dict:
         rss, hwm, t = _status_kb(live.pid, "VmRSS"), _status_kb(live.pid, "VmHWM"), \
             _last_row_t(angle)
         if rss is not None and t is not None:
-            marks.append((time.perf_counter() - t0, t, rss / 1e3, (hwm or 0) / 1e3))
+            marks.append((time.perf_counter() - t0, t, rss / 1e3, (hwm or 0) / 1e3,
+                          _children_rss_kb(live.pid) / 1e3))
             if stream_only and emu.poll() is not None and len(marks) > 3 \
                     and marks[-3][1] == t:
                 live.kill()             # the stream is in: no end-of-run fit
@@ -577,12 +592,13 @@ def memory(tmp: Path, hours: float, stream_only: bool = False) -> dict:
     err = live.stderr.read()
     emu.wait()
     end = next(i for i, m in enumerate(marks) if m[1] == marks[-1][1])
-    at = {}
+    at, workers = {}, {}
     for h in [0.1, 0.5] + list(range(1, int(hours) + 1)):
         sel = [m for m in marks[:end] if m[1] >= 3600 * h - 60.0]
         if sel:
-            at[h] = sel[0][2]
-    out = {"hours": hours, "rss_mb_at_hours": at, "marks": marks, "stream_s": marks[end][0],
+            at[h], workers[h] = sel[0][2], sel[0][4]
+    out = {"hours": hours, "rss_mb_at_hours": at, "worker_rss_mb_at_hours": workers,
+           "marks": marks, "stream_s": marks[end][0],
            "hwm_stream_mb": marks[max(end - 1, 0)][3]}
     if stream_only:
         return out
@@ -609,12 +625,15 @@ def _memory_lines(mems: list[dict]) -> list[str]:
     lines = ["## A live session's memory (improved method, one 500 Hz sensor, as fast as it "
              "goes)", "",
              "| sensor hours | RSS MB at sensor time (h: MB; the last a minute before) | "
+             "its worker processes' RSS MB | "
              "peak while streaming MB | "
              "stream in s | peak with the end-of-run fit MB | total s | amplitudes (live / "
              "analyze of the raw file) | largest amplitude difference deg | T difference |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for m in mems:
         at = ", ".join(f"{h:g}: {v:.0f}" for h, v in m["rss_mb_at_hours"].items())
+        at += " | " + ", ".join(f"{h:g}: {v:.0f}" for h, v in
+                                m.get("worker_rss_mb_at_hours", {}).items())
         if "total_s" not in m:          # --memory-stream-only
             lines.append(f"| {m['hours']:g} | {at} | {m['hwm_stream_mb']:.0f} | "
                          f"{m['stream_s']:.0f} | (not run) | | | | |")
