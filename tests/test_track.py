@@ -354,3 +354,31 @@ def test_the_sensor_prior_of_the_next_provisional_fit():
     assert_allclose(pull[1:9], -(theta[1:9] - centre) / sd ** 2)
     P0, _, _ = _prior(state, theta)             # without: the ideal sensor, PRIOR_SD wide
     assert_allclose(P0[1:9], [1.0 / PRIOR_SD[n] ** 2 for n in GLOBALS[1:9]])
+
+
+def test_a_long_session_keeps_the_first_and_newest_fits_and_turns(paper20, monkeypatch):
+    """Memory that does not grow with the session: the method keeps the first provisional
+    fit and the newest ones (all counted), the tracker its newest turning points; the rows are
+    those of an unbounded run."""
+    from pendulum_id.methods.eomfit import method as M
+    from pendulum_id.methods.eomfit import track as T
+    cfg, rec, truth = paper20
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius)
+
+    def stream():
+        m = EomFitMethod(config)
+        m.background = False
+        rows = [m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20]).rows
+                for j in range(0, len(rec), 20)]
+        return m, np.concatenate(rows)
+    full, rows = stream()
+    monkeypatch.setattr(M, "PROVISIONALS_KEPT", 1)
+    monkeypatch.setattr(T, "TURNS_KEPT", 3)
+    kept, rows_kept = stream()
+    assert full.provisionals_taken == kept.provisionals_taken == len(full.provisionals) >= 3
+    assert len(kept.provisionals) == 2
+    assert kept.provisionals[0].span == full.provisionals[0].span
+    assert kept.provisionals[-1].span == full.provisionals[-1].span
+    assert len(full.tracker.turns) > 6 >= len(kept.tracker.turns)
+    assert kept.tracker.turns == full.tracker.turns[-len(kept.tracker.turns):]
+    assert_array_equal(rows_kept, rows)

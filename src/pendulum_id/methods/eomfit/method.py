@@ -119,6 +119,9 @@ SPAN_S = 60.0
 #: identifications (and a fit that takes up to two spans to land); the older ones wait on
 #: disk for the fit at the end, so a stream followed for hours holds minutes.
 HELD_S = 3.0 * SPAN_S
+#: :attr:`EomFitMethod.provisionals` holds the first provisional fit taken and the newest
+#: PROVISIONALS_KEPT to 2 PROVISIONALS_KEPT (a session of hours takes hundreds).
+PROVISIONALS_KEPT = 20
 #: A provisional fit over less than SPAN_S that lands after STALE_RATIO times as many
 #: seconds of new samples as it saw is not taken; one over the longer span starts at once.
 STALE_RATIO = 2.0
@@ -379,7 +382,8 @@ class EomFitMethod(Method):
         Follow the stream with provisional identifications and the filter (default); False:
         the coarse pass's rows only (:meth:`run` sets it: a batch run needs no running course).
     provisionals : list of Provisional
-        The provisional identifications applied so far.
+        The provisional identifications applied: the first and the newest
+        (:data:`PROVISIONALS_KEPT`); :attr:`provisionals_taken` counts them all.
     """
 
     name = "improved"
@@ -404,6 +408,7 @@ class EomFitMethod(Method):
         self.background = True
         self.tracking = True
         self.provisionals: list[Provisional] = []
+        self.provisionals_taken = 0
         self.history = AmplitudeHistory()
         self.failures: list[str] = []          # why provisional identifications failed
         self.tracker: AngleTracker | None = None
@@ -655,6 +660,9 @@ class EomFitMethod(Method):
                                      f"{prov.state.radius:.4g} m: not taken")
                 return
         self.provisionals.append(prov)
+        self.provisionals_taken += 1
+        if len(self.provisionals) > 2 * PROVISIONALS_KEPT:     # the first and the newest
+            del self.provisionals[1:len(self.provisionals) - PROVISIONALS_KEPT]
         self.history.add(prov.turns, 2.0 * math.pi / math.sqrt(prov.state.w02))
         self._turn_params = None
         if self.tracker is not None:

@@ -44,6 +44,8 @@ MAX_STEP_PERIODS = 0.02
 PROCESS_NOISE = 2e-4
 #: Two turning points closer than this (in periods) are one (a jitter of phi' around zero).
 MIN_TURN_PERIODS = 0.25
+#: :attr:`AngleTracker.turns` keeps the newest TURNS_KEPT to 2 TURNS_KEPT turning points.
+TURNS_KEPT = 1000
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,8 @@ class AngleTracker:
         current time): phi, phi', phi'' (rad, rad/s, rad/s^2) after each sample.
 
         A sample at or before the current time is filtered without propagation. Turning
-        points passed are appended to :attr:`turns`.
+        points passed are appended to :attr:`turns` (the newest :data:`TURNS_KEPT` and more
+        are kept).
         """
         n = len(t)
         out_p, out_w, out_e = [0.0] * n, [0.0] * n, [0.0] * n
@@ -274,6 +277,8 @@ class AngleTracker:
         self.t, self.phi, self.omega = tk, p, w
         self.p11, self.p12, self.p22 = p11, p12, p22
         self.samples += n
+        if len(turns) > 2 * TURNS_KEPT:
+            del turns[:-TURNS_KEPT]
         return np.array(out_p), np.array(out_w), np.array(out_e)
 
     @property
