@@ -81,3 +81,17 @@ def test_the_worker_ends_when_its_parent_is_killed(tmp_path):
     else:
         os.kill(worker, 9)
         pytest.fail(f"worker {worker} still running after its parent was killed")
+
+
+def test_a_worker_that_cannot_take_calls_gives_way_to_a_thread(monkeypatch):
+    """A worker pool that refuses calls (shut down, or broken by a killed worker) is
+    replaced by a thread in this process: the call is still made."""
+    import concurrent.futures as cf
+    dead = cf.ThreadPoolExecutor(max_workers=1)
+    dead.shutdown()
+    monkeypatch.setattr(background, "_pool", dead)
+    job = background.submit(os.getpid)
+    job.wait()
+    assert job.value == os.getpid()
+    assert isinstance(background._pool, cf.ThreadPoolExecutor) and background._pool is not dead
+    background._pool.shutdown()
