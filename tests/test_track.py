@@ -323,37 +323,52 @@ def test_a_provisional_fit_with_gains_no_sensor_has_is_not_taken(paper20, monkey
     assert made[1].span[1] not in [p.span[1] for p in m.provisionals]
 
 
-def test_the_sensor_prior_of_the_next_provisional_fit():
-    """sensor_prior_from: the gains and cross-talk of the fit before, its offsets at the new
-    span's middle (its drift carried to its own span's end at most), SENSOR_PRIOR_INFLATE
-    times its standard errors wide within [SENSOR_PRIOR_FLOOR, PRIOR_SD]; the drift unknown.
-    The fit's prior then has that centre and those widths."""
+def test_the_sensor_model_the_next_provisional_fit_starts_from():
+    """sensor_seed_from: the gains and cross-talk of the fit before, its offsets at the new
+    span's middle (its drift carried to its own span's end at most), no drift, the new span's
+    middle and half length; start_fit starts there, under the ideal sensor's prior."""
     from pendulum_id.methods.eomfit import method as M
-    from pendulum_id.methods.eomfit.fit import GLOBALS, PRIOR_SD, FitState, SensorModel, _prior
-    from pendulum_id.methods.eomfit.fit import Windows
+    from pendulum_id.methods.eomfit.fit import FitState, SensorModel, Windows
     from pendulum_id.methods.eomfit.motion import DampingLaw
     m = np.array([[1.03, 0.05], [-0.05, 0.97]])
     sensor = SensorModel(m, np.array([0.08, -0.06]), np.array([0.01, -0.02]), t_mid=30.0,
                          t_half=30.0)
-    se = np.array([1e-4, 1e-3, 1e-3, 1e-3, 0.2, 1e-4, 2e-3, 1e-3, 1e-3, 1e-3])
     empty = Windows(*(np.empty(0) for _ in range(5)))
-    state = FitState(empty, 4.0, sensor, DampingLaw(), 2.3)
-    prov = M.Provisional(state, 0.0, 0.1, (0.0, 60.0), 0.5, se_global=se)
-    centre, sd = M.sensor_prior_from(prov, 40.0, 100.0)      # middle 70 s: past the end
-    assert_allclose(centre, [1.03, 0.05, -0.05, 0.97, 0.09, -0.08, 0.0, 0.0])
-    width = [max(2.0 * se[1 + i], M.SENSOR_PRIOR_FLOOR[i]) for i in range(6)]
-    width[3] = PRIOR_SD["m_nn"]             # 2 x 0.2 is wider than the first fit's prior
-    assert_allclose(sd, width + [PRIOR_SD["d_t"], PRIOR_SD["d_n"]])
+    prov = M.Provisional(FitState(empty, 4.0, sensor, DampingLaw(), 2.3), 0.0, 0.1,
+                         (0.0, 60.0), 0.5)
+    seed = M.sensor_seed_from(prov, 40.0, 100.0)         # middle 70 s: past the end
+    assert_array_equal(seed.m, m) and seed.m is not m
+    assert_allclose(seed.b, [0.09, -0.08])
+    assert_array_equal(seed.d, [0.0, 0.0])
+    assert (seed.t_mid, seed.t_half) == (70.0, 30.0)
     # middle 25 s: a sixth of the half span before the fit's middle
-    assert_allclose(M.sensor_prior_from(prov, 10.0, 40.0)[0][4:6],
+    assert_allclose(M.sensor_seed_from(prov, 10.0, 40.0).b,
                     [0.08 - 0.01 / 6.0, -0.06 + 0.02 / 6.0])
-    theta = state.global_vector()
-    P, pull, _ = _prior(dataclasses.replace(state, sensor_prior=(centre, sd)), theta)
-    assert GLOBALS[1:9] == ("m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n")
-    assert_allclose(P[1:9], 1.0 / sd ** 2)
-    assert_allclose(pull[1:9], -(theta[1:9] - centre) / sd ** 2)
-    P0, _, _ = _prior(state, theta)             # without: the ideal sensor, PRIOR_SD wide
-    assert_allclose(P0[1:9], [1.0 / PRIOR_SD[n] ** 2 for n in GLOBALS[1:9]])
+
+
+def test_a_provisional_fit_starts_from_the_sensor_of_the_one_before(paper20):
+    """Given the sensor model to start from, the fit starts there (the ideal sensor
+    otherwise) and ends at the same sensor within its errors: the seed moves where the
+    search starts, not what the data say."""
+    from pendulum_id.methods.eomfit.chain import start_fit
+    from pendulum_id.methods.eomfit.fit import SensorModel
+    from pendulum_id.methods.eomfit.method import coarse_since
+    cfg, rec, truth = paper20
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius)
+    coarse = PaperMethod(coarse_config(config)).run(rec.t, rec.a_t, rec.a_n)
+    seed = SensorModel(np.array([[1.01, 0.002], [-0.002, 0.99]]), np.array([0.01, -0.01]),
+                       np.zeros(2))
+    start = start_fit(rec.t, rec.a_t, rec.a_n, rec.sample_rate, cfg.radius, coarse, cfg.g,
+                      sensor=seed)
+    assert_array_equal(start.state.sensor.m, seed.m)
+    assert start.state.sensor.t_mid == pytest.approx(0.5 * (rec.t[0] + rec.t[-1]))
+    plain = start_fit(rec.t, rec.a_t, rec.a_n, rec.sample_rate, cfg.radius, coarse, cfg.g)
+    assert_array_equal(plain.state.sensor.m, np.eye(2))
+    a = provisional_identification(rec.t, rec.a_t, rec.a_n, coarse_since(coarse, 0.0), config,
+                                   None, seed)
+    b = provisional_identification(rec.t, rec.a_t, rec.a_n, coarse_since(coarse, 0.0), config)
+    assert_allclose(a.state.sensor.m, b.state.sensor.m, atol=3e-3)
+    assert_allclose(a.state.sensor.m, np.eye(2), atol=0.01)
 
 
 def test_a_long_session_keeps_the_first_and_newest_fits_and_turns(paper20, monkeypatch):

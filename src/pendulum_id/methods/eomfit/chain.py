@@ -520,7 +520,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                   radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
                   law: DampingLaw | None = None,
                   progress: Progress | None = None,
-                  sensor_prior: tuple[np.ndarray, np.ndarray] | None = None) -> ImprovedFit:
+                  sensor: SensorModel | None = None) -> ImprovedFit:
     """Run steps 2-4 on cleaned samples, given the coarse (paper) result: :func:`fit_from`
     of :func:`start_fit`.
 
@@ -528,21 +528,21 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     ``radius`` (the user's, or None) is its prior's centre, RADIUS_PRIOR wide (without one,
     the first estimate, RADIUS_PRIOR_FREE wide). ``progress(done, total)``, if given, follows
     the fits (each stage a fixed share, from the time the stages take on long recordings).
-    ``sensor_prior``: see :func:`start_fit`.
+    ``sensor``: see :func:`start_fit`.
     """
     return fit_from(start_fit(t, a_t, a_n, sample_rate, radius, coarse, g, law,
-                              sensor_prior=sensor_prior), progress=progress)
+                              sensor=sensor), progress=progress)
 
 
 def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
               radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
               law: DampingLaw | None = None,
-              sensor_prior: tuple[np.ndarray, np.ndarray] | None = None) -> FitStart:
+              sensor: SensorModel | None = None) -> FitStart:
     """The seeds from the coarse result and the cleaned samples, the samples binned and
-    their noise measured, the first state (see :func:`fit_recording`). ``sensor_prior``
-    (centre, standard deviations, :meth:`~fit.SensorModel.vector` order): what is known of
-    the sensor before these samples (a fit of the samples before); the sensor model starts
-    at its centre. None: the ideal sensor, :data:`~fit.PRIOR_SD` wide."""
+    their noise measured, the first state (see :func:`fit_recording`). ``sensor``: the
+    sensor model the fit starts from (a fit of the samples before, its ``t_mid`` and
+    ``t_half`` those of these samples); None: the ideal sensor. Its prior is the ideal
+    sensor's either way."""
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
@@ -605,13 +605,13 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         prior = (radius, RADIUS_PRIOR * radius)
     else:
         prior = (r_seed, RADIUS_PRIOR_FREE * r_seed)
-    sensor = SensorModel(t_mid=t_mid, t_half=t_half)
-    if sensor_prior is not None:
-        c = np.asarray(sensor_prior[0], dtype=float)
-        sensor = SensorModel(c[:4].reshape(2, 2).copy(), c[4:6].copy(), c[6:8].copy(), t_mid,
-                             t_half)
+    if sensor is None:
+        sensor = SensorModel(t_mid=t_mid, t_half=t_half)
+    else:
+        sensor = SensorModel(np.array(sensor.m, dtype=float), np.array(sensor.b, dtype=float),
+                             np.array(sensor.d, dtype=float), t_mid, t_half)
     state = FitState(wins, omega0 ** 2, sensor, law, r_seed, g, rests, sigma,
-                     radius_prior=prior, sensor_prior=sensor_prior)
+                     radius_prior=prior)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
                     ahead)
 

@@ -230,9 +230,6 @@ class FitState:
     sigma: np.ndarray = field(default_factory=lambda: np.array([0.05, 0.05]))
     #: Prior on the radius: (centre, standard deviation) in m; None holds r where it is.
     radius_prior: tuple[float, float] | None = None
-    #: Prior on the sensor model's parameters (:meth:`SensorModel.vector` order): (centre,
-    #: standard deviations), each (8,); None: the ideal sensor, :data:`PRIOR_SD` wide.
-    sensor_prior: tuple[np.ndarray, np.ndarray] | None = None
 
     def global_vector(self) -> np.ndarray:
         """omega0^2, the sensor model and the radius as one vector."""
@@ -649,10 +646,6 @@ def _prior(state: FitState, theta: np.ndarray):
     for i, name in enumerate(GLOBALS):
         if name in PRIOR_SD:
             P[i] = 1.0 / PRIOR_SD[name] ** 2
-    if state.sensor_prior is not None:
-        centre, sd = state.sensor_prior
-        ideal[1:9] = centre
-        P[1:9] = 1.0 / np.asarray(sd, dtype=float) ** 2
     if state.radius_prior is not None:
         ideal[-1] = state.radius_prior[0]
         P[-1] = 1.0 / state.radius_prior[1] ** 2

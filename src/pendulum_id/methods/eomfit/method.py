@@ -60,7 +60,7 @@ from pendulum_id.methods.eomfit.coarse import (
 )
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
 from pendulum_id.methods.eomfit.estimate import angle_course_at
-from pendulum_id.methods.eomfit.fit import GLOBALS, PRIOR_SD, FitState, Windows
+from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, SensorModel, Windows
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
@@ -138,11 +138,6 @@ HISTORY_LAW_SIGNIFICANCE = 5.0
 #: (1 and 0; four times the fit's prior width) is not taken: no mount is that far off, a
 #: fit of a weak span slid along a trade of the gains with the law.
 SENSOR_IMPLAUSIBLE = 0.2
-#: A provisional fit's sensor model is the next one's prior (:func:`sensor_prior_from`):
-#: this many times its standard errors wide, and at least SENSOR_PRIOR_FLOOR (gains,
-#: cross-talk, offsets in m/s^2, drifts: the drift carries over as unknown).
-SENSOR_PRIOR_INFLATE = 2.0
-SENSOR_PRIOR_FLOOR = np.array([0.003, 0.003, 0.003, 0.003, 0.005, 0.005, 0.0, 0.0])
 #: Amplitudes (rad) at which status() takes the law's delta, interpolated between them.
 DELTA_GRID = np.radians([0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0,
                          60.0, 75.0, 90.0])
@@ -233,14 +228,13 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
                                coarse: Result, config: AnalysisConfig,
                                history: tuple[np.ndarray, np.ndarray, np.ndarray, float]
                                | None = None,
-                               sensor_prior: tuple[np.ndarray, np.ndarray] | None = None
-                               ) -> Provisional:
+                               sensor: SensorModel | None = None) -> Provisional:
     """The improved method's fit (:func:`~pendulum_id.methods.eomfit.chain.fit_recording`)
     over the samples ``t, a_t, a_n`` with the coarse pass's result so far, restricted to
     their span (its turning points, periods and bottom passages there; its release if it is
     in the span). ``history``: the session's amplitudes before (:meth:`AmplitudeHistory.arrays`
     and omega0^2): the damping law is the one they give, where they give one.
-    ``sensor_prior``: what the fits before tell of the sensor (:func:`sensor_prior_from`).
+    ``sensor``: the sensor model to start from (:func:`sensor_seed_from` a fit before).
 
     Raises
     ------
@@ -258,7 +252,7 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
                                 * fitted.se.get(term, math.inf) for term in fitted.terms):
             law = fitted.law        # else the history tells no law (a decay too slight yet)
     F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g, law=law,
-                      sensor_prior=sensor_prior)
+                      sensor=sensor)
     win = F.state.windows
     ok = np.flatnonzero(significant(F.state, F.report)
                         & within_data(F.state, F.t_first, F.t_last, F.samples))
@@ -275,23 +269,16 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
                        np.asarray(F.report.se_global, dtype=float).copy())
 
 
-def sensor_prior_from(prov: Provisional, t_lo: float,
-                      t_hi: float) -> tuple[np.ndarray, np.ndarray]:
-    """The prior on the sensor model of a fit of the samples from ``t_lo`` to ``t_hi``
-    from the provisional fit ``prov`` before it: its gains and cross-talk, its offsets where
-    the new span's middle is (its drift carried no further than its own span's end), each
-    :data:`SENSOR_PRIOR_INFLATE` times its standard error wide and at least
-    :data:`SENSOR_PRIOR_FLOOR` (a sensor may change slowly; consecutive spans share samples);
-    the drift as unknown as for a first fit."""
+def sensor_seed_from(prov: Provisional, t_lo: float, t_hi: float) -> SensorModel:
+    """The sensor model a fit of the samples from ``t_lo`` to ``t_hi`` starts from, after
+    the provisional fit ``prov``: its gains and cross-talk, its offsets where the new span's
+    middle is (its drift carried no further than its own span's end), no drift; ``t_mid`` and
+    ``t_half`` of the new span."""
     s = prov.state.sensor
     t_mid = 0.5 * (t_lo + t_hi)
     x = min(max((t_mid - s.t_mid) / s.t_half, -1.0), 1.0)
-    centre = np.concatenate([s.m.ravel(), s.b + s.d * x, np.zeros(2)])
-    se = prov.se_global[1:9] if len(prov.se_global) >= 9 else np.full(8, np.inf)
-    sd = np.maximum(SENSOR_PRIOR_INFLATE * np.nan_to_num(se, nan=np.inf), SENSOR_PRIOR_FLOOR)
-    sd = np.minimum(sd, [PRIOR_SD[name] for name in GLOBALS[1:9]])
-    sd[6:] = [PRIOR_SD[name] for name in GLOBALS[7:9]]
-    return centre, sd
+    return SensorModel(s.m.copy(), s.b + s.d * x, np.zeros(2), t_mid,
+                       max(0.5 * (t_hi - t_lo), 1e-3))
 
 
 def coarse_since(coarse: Result, t_lo: float) -> Result:
@@ -579,10 +566,10 @@ class EomFitMethod(Method):
             period = 2.0 * math.pi / math.sqrt(last.w02)
             if self.history.covers(float(t[0]), HISTORY_PERIODS, period):
                 history = (*self.history.arrays(), float(last.w02))
-        prior = None
+        seed = None
         if self.provisionals:
-            prior = sensor_prior_from(self.provisionals[-1], float(t[0]), float(t[-1]))
-        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config, history, prior)
+            seed = sensor_seed_from(self.provisionals[-1], float(t[0]), float(t[-1]))
+        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config, history, seed)
         if self.background:
             self._job = background.submit(provisional_identification, *args)
         else:
