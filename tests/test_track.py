@@ -397,3 +397,21 @@ def test_a_long_session_keeps_the_first_and_newest_fits_and_turns(paper20, monke
     assert len(full.tracker.turns) > 6 >= len(kept.tracker.turns)
     assert kept.tracker.turns == full.tracker.turns[-len(kept.tracker.turns):]
     assert_array_equal(rows_kept, rows)
+
+
+def test_the_drift_is_held_at_the_ends_of_the_fitted_span(paper20):
+    """Past the span its parameters were fitted on, the filter reads the sensor's offsets
+    as they were at the span's end: a drift of d over the half span is the offset b + d
+    there, whatever the time (not a slope carried on)."""
+    cfg, rec, truth = paper20
+    base = true_parameters(cfg)
+    drifting = dataclasses.replace(base, b=(0.0, 0.0), d=(0.05, -0.03), t_mid=0.0, t_half=1.0)
+    held = dataclasses.replace(base, b=(0.05, -0.03), d=(0.0, 0.0), t_mid=0.0, t_half=1.0)
+    k = start_at(truth, 5.0)
+    outs = []
+    for params in (drifting, held):
+        tr = AngleTracker(params, float(truth.t[k]), float(truth.phi[k]), float(truth.omega[k]))
+        outs.append(tr.update(rec.t[rec.t > truth.t[k]], rec.a_t[rec.t > truth.t[k]],
+                              rec.a_n[rec.t > truth.t[k]]))
+    for a, b in zip(*outs):
+        assert_array_equal(a, b)

@@ -14,6 +14,9 @@ Measurement model, the readings of the fitted sensor for the specific force of t
     f_t = r phi'' + g sin(phi),  f_n = r phi'^2 + g cos(phi)          (docs/design.md §2, eq. 1-3)
     y = M f + b + d s(t)                                             (fit.SensorModel.apply)
 
+with s(t) held at -1 and 1 outside the span the parameters were fitted on (the offsets at
+its ends: a drift's slope fitted over a minute is not carried on).
+
 with the residual noise of each channel (``FitState.sigma``, per raw sample) as its standard
 deviation. The parameters come from a fit (:class:`~pendulum_id.methods.eomfit.fit.FitState`)
 and may be replaced while the filter runs (:meth:`AngleTracker.set_parameters`): the state
@@ -232,7 +235,10 @@ class AngleTracker:
             e = -w02 * sp - bv * w - cq * w * abs(w) - mu * s
             f_t = r * e + g * sp
             f_n = r * w * w + g * cp
+            # the drift's s(t), held at the fitted span's ends: a slope of a minute's fit
+            # carried minutes on is its error times as many minutes
             sd = (ti - t_mid) * inv_half
+            sd = 1.0 if sd > 1.0 else (-1.0 if sd < -1.0 else sd)
             v_t = yt - (m00 * f_t + m01 * f_n + b0 + d0 * sd)
             v_n = yn - (m10 * f_t + m11 * f_n + b1 + d1 * sd)
             dtp = (g - r * w02) * cp            # d f_t / d phi
