@@ -18,6 +18,7 @@ from pendulum_id.cli.options import (
     analysis_config,
     batch_arg,
     given_options,
+    sigterm_as_ctrl_c,
 )
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import InputError, NoSwingError, ParameterError
@@ -246,18 +247,12 @@ def _live_phyphox(args: argparse.Namespace, make_config, given: dict) -> int:
     link = PhyphoxLink(args.phyphox, buffers=args.phyphox_buffers,
                        reconnect_timeout=args.reconnect_timeout, start=args.phyphox_start,
                        on_wait=waiting.message, cancel=stop)
-    term = None                             # SIGTERM while waiting for the phone is Ctrl-C
-    if threading.current_thread() is threading.main_thread():
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-        term = signal.signal(signal.SIGTERM, on_term)
     try:
         try:
-            link.open()                     # Ctrl-C here: KeyboardInterrupt, nothing kept
+            with sigterm_as_ctrl_c():       # SIGTERM while waiting for the phone is Ctrl-C
+                link.open()                 # Ctrl-C here: KeyboardInterrupt, nothing kept
         finally:
             waiting.clear()
-            if term is not None:
-                signal.signal(signal.SIGTERM, term)
         kind = link.choice.kind
         config = make_config(args.rate or NOMINAL_RATE)
         if kind == "specific_force" and config.method == "improved" and config.radius is None:
@@ -285,23 +280,16 @@ def _run_live(args: argparse.Namespace, session: LiveSession, link, status: _Sta
     ``live`` the XBee link and the phone share."""
     label = args.port or args.phyphox
     # SIGTERM while the link is being opened is Ctrl-C: nothing arrived, nothing is kept
-    term = None
-    if threading.current_thread() is threading.main_thread():
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-        term = signal.signal(signal.SIGTERM, on_term)
     try:
-        if not link.is_open:
-            link.open()                     # Ctrl-C here: KeyboardInterrupt, nothing kept
+        with sigterm_as_ctrl_c():
+            if not link.is_open:
+                link.open()                 # Ctrl-C here: KeyboardInterrupt, nothing kept
     except BaseException:
         status.clear()
         session.discard()                   # nothing arrived: leave no files behind
         if view is not None:
             view.close()
         raise
-    finally:
-        if term is not None:
-            signal.signal(signal.SIGTERM, term)
     # From here Ctrl-C (and SIGTERM) ask the loop to stop after the current read, so the
     # analysis is never cut in the middle of a block; a second Ctrl-C forces.
     restore = {}
@@ -471,28 +459,21 @@ def cmd_emulate(args: argparse.Namespace) -> int:
         n_frames = -(-len(rec) // opts.frame_samples)
         emu.say(f"playing {name}: {len(rec)} samples, {rec.duration:.2f} s, {n_frames} frames "
                 f"of {opts.frame_samples} samples x {opts.sensors} sensor(s), speed {opts.speed:g}")
-    restore = None
-    if threading.current_thread() is threading.main_thread():
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-        restore = signal.signal(signal.SIGTERM, on_term)
     try:
-        if hostport is not None:
-            if args.quiet:
-                emu.serve_tcp(*hostport, ready=lambda: print(
-                    f"{emu.address[0]}:{emu.address[1]}", flush=True))
+        with sigterm_as_ctrl_c():
+            if hostport is not None:
+                if args.quiet:
+                    emu.serve_tcp(*hostport, ready=lambda: print(
+                        f"{emu.address[0]}:{emu.address[1]}", flush=True))
+                else:
+                    emu.serve_tcp(*hostport)
             else:
-                emu.serve_tcp(*hostport)
-        else:
-            if args.quiet:
-                emu.serve_pty(ready=lambda: print(emu.pty_path, flush=True))
-            else:
-                emu.serve_pty()
+                if args.quiet:
+                    emu.serve_pty(ready=lambda: print(emu.pty_path, flush=True))
+                else:
+                    emu.serve_pty()
     except KeyboardInterrupt:
         emu.stop.set()
-    finally:
-        if restore is not None:
-            signal.signal(signal.SIGTERM, restore)
     # give client threads a moment to report
     deadline = time.monotonic() + 1.0
     while time.monotonic() < deadline and threading.active_count() > 1 and any(
@@ -527,27 +508,21 @@ def _emulate_phyphox(args: argparse.Namespace) -> int:
     host, port = parse_host_port(args.phyphox_serve, "--phyphox-serve", port_alone=False)
     rec, name = _load(args)
     emu = PhyphoxEmulator(rec, host, port, speed=args.speed)
-    restore = None
-    if threading.current_thread() is threading.main_thread():
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-        restore = signal.signal(signal.SIGTERM, on_term)
     try:
-        address = emu.start()
-        if args.quiet:
-            print(f"{address[0]}:{address[1]}", flush=True)
-        else:
-            print(f"emulate: phyphox '{emu.title}' at http://{address[0]}:{address[1]} "
-                  f"playing {name}: {len(rec)} samples, {rec.duration:.2f} s, speed "
-                  f"{args.speed:g}", flush=True)
-        while True:
-            time.sleep(0.2)
+        with sigterm_as_ctrl_c():
+            address = emu.start()
+            if args.quiet:
+                print(f"{address[0]}:{address[1]}", flush=True)
+            else:
+                print(f"emulate: phyphox '{emu.title}' at http://{address[0]}:{address[1]} "
+                      f"playing {name}: {len(rec)} samples, {rec.duration:.2f} s, speed "
+                      f"{args.speed:g}", flush=True)
+            while True:
+                time.sleep(0.2)
     except KeyboardInterrupt:
         pass
     finally:
         emu.stop()
-        if restore is not None:
-            signal.signal(signal.SIGTERM, restore)
     summary = {"requests": emu.requests, "points_sent": emu.points_sent,
                "samples": len(rec), "session": emu.session}
     if not args.quiet:

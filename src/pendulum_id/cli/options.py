@@ -10,6 +10,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import re
+import signal
+import threading
+from contextlib import contextmanager
 
 from pendulum_id import api
 from pendulum_id.core.config import (
@@ -223,3 +226,21 @@ def batch_arg(text: str) -> float | str:
     except ParameterError:
         raise argparse.ArgumentTypeError(f"expected seconds >= 0 or 'auto', got {text!r}") \
             from None
+
+
+@contextmanager
+def sigterm_as_ctrl_c():
+    """Within the block SIGTERM raises KeyboardInterrupt, as Ctrl-C does (so a command ends
+    through its own cleanup and the interpreter's exit handlers); the handler before is put
+    back after it. Outside the main thread, where no handler can be set, nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+    before = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)

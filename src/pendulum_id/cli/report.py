@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
-import threading
 
 from pendulum_id.cli.options import (
     add_analysis_options,
@@ -14,6 +12,7 @@ from pendulum_id.cli.options import (
     make_method,
     read_input,
     run_method,
+    sigterm_as_ctrl_c,
 )
 from pendulum_id.cli.progress import command_bar
 from pendulum_id.core.errors import ParameterError
@@ -59,28 +58,23 @@ def cmd_replay(args: argparse.Namespace) -> int:
                     given=given_options(args))
     app = create_app(hub, replay, hosts=(host,))
     sock = bind_socket(host, port)
-    restore = None
-    if threading.current_thread() is threading.main_thread():
+    try:
         # SIGTERM stops the view as Ctrl-C does (the server raises it again once shut down):
         # the process ends through its exit handlers, so the worker of the provisional fits
         # is shut down with it
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-        restore = signal.signal(signal.SIGTERM, on_term)
-    try:
-        if args.quiet:
-            print(url_of(sock), flush=True)
-        else:
-            when = "now" if args.no_wait else "when the page connects"
-            print(f"pendulum-id: serving the live view of {args.recording} at {url_of(sock)} "
-                  f"(speed {args.speed:g}, starts {when}; Ctrl-C to stop)", flush=True)
-        serve(app, sock)
+        with sigterm_as_ctrl_c():
+            if args.quiet:
+                print(url_of(sock), flush=True)
+            else:
+                when = "now" if args.no_wait else "when the page connects"
+                print(f"pendulum-id: serving the live view of {args.recording} at "
+                      f"{url_of(sock)} (speed {args.speed:g}, starts {when}; Ctrl-C to stop)",
+                      flush=True)
+            serve(app, sock)
     except KeyboardInterrupt:                   # Ctrl-C is how the view is stopped
         pass
     finally:
         sock.close()
-        if restore is not None:
-            signal.signal(signal.SIGTERM, restore)
     return 0
 
 

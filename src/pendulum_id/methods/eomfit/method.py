@@ -172,8 +172,6 @@ class Provisional:
     turns: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     #: the damping law was the history's (given to the fit), not the fit's own
     law_from_history: bool = False
-    #: the standard errors of the fit's globals (:data:`~fit.GLOBALS` order)
-    se_global: np.ndarray = field(default_factory=lambda: np.empty(0))
 
 
 class AmplitudeHistory:
@@ -216,12 +214,9 @@ class AmplitudeHistory:
         """Amplitudes, their standard errors and which are measured, as
         :func:`~pendulum_id.methods.eomfit.damping.fit_damping` takes them (a break in the
         history is an unmeasured amplitude between two measured ones)."""
-        n = len(self.t)
         breaks = np.flatnonzero(~self.joined[1:]) + 1
-        amp = np.insert(self.amp, breaks, np.nan)
-        se = np.insert(self.se, breaks, np.nan)
-        use = np.insert(np.ones(n, bool), breaks, False)
-        return np.where(use, amp, 0.0), np.where(use, se, 1.0), use
+        return (np.insert(self.amp, breaks, 0.0), np.insert(self.se, breaks, 1.0),
+                np.insert(np.ones(len(self.t), bool), breaks, False))
 
 
 def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
@@ -265,8 +260,7 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     k = int(inner[-1] if len(inner) else ok[-1])
     turns = np.column_stack([win.t0[ok], win.amp[ok], F.report.se_local[ok, 0]])
     return Provisional(F.state, float(win.t0[k]), float(win.amp[k]), (t_lo, float(t[-1])),
-                       time.process_time() - c0, turns, law is not None,
-                       np.asarray(F.report.se_global, dtype=float).copy())
+                       time.process_time() - c0, turns, law is not None)
 
 
 def sensor_seed_from(prov: Provisional, t_lo: float, t_hi: float) -> SensorModel:
