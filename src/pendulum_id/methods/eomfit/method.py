@@ -554,15 +554,13 @@ class EomFitMethod(Method):
         t, a_t, a_n = self._recent(SPAN_S)
         if len(t) < 10:
             return
-        history = None
+        history = seed = None
         if self.provisionals:
-            last = self.provisionals[-1].state
-            period = 2.0 * math.pi / math.sqrt(last.w02)
+            last = self.provisionals[-1]
+            period = 2.0 * math.pi / math.sqrt(last.state.w02)
             if self.history.covers(float(t[0]), HISTORY_PERIODS, period):
-                history = (*self.history.arrays(), float(last.w02))
-        seed = None
-        if self.provisionals:
-            seed = sensor_seed_from(self.provisionals[-1], float(t[0]), float(t[-1]))
+                history = (*self.history.arrays(), float(last.state.w02))
+            seed = sensor_seed_from(last, float(t[0]), float(t[-1]))
         args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config, history, seed)
         if self.background:
             self._job = background.submit(provisional_identification, *args)
@@ -710,8 +708,8 @@ class EomFitMethod(Method):
             flushed = Course.from_rows(np.asarray(self.coarse.course.rows))
             if self._job is not None:       # a provisional fit queued is not made; one
                 self._job.cancel()          # under way is waited for: two fits at once
-                self._job.wait()            # share the cores, and change the last
-                self._job = None            # digits of the final one
+                self._job.wait()            # would share the cores
+                self._job = None
             self._running(flushed)
             disk_error = self.coarse.samples.disk_error
             t, a_t, a_n = self.coarse.samples.take()        # held here alone
