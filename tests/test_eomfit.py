@@ -17,7 +17,13 @@ from pendulum_id.methods import PaperMethod
 from pendulum_id.core import result as result_module
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.core.result import Course
-from pendulum_id.methods.eomfit.chain import fit_recording, propagate, radius_from_extremes
+from pendulum_id.methods.eomfit.chain import (
+    PhaseMeter,
+    build_chain,
+    fit_recording,
+    propagate,
+    radius_from_extremes,
+)
 from pendulum_id.methods.eomfit.damping import (
     delta_at,
     fit_damping,
@@ -27,7 +33,7 @@ from pendulum_id.methods.eomfit.damping import (
 )
 from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course, angle_course_at
-from pendulum_id.methods.eomfit.fit import Windows, in_order
+from pendulum_id.methods.eomfit.fit import Windows, bin_samples, in_order
 from pendulum_id.methods.eomfit.method import coarse_config
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
@@ -274,6 +280,54 @@ def test_the_radius_from_the_extremes_of_a_n_alone():
     tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
     r = radius_from_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
     assert r == pytest.approx(cfg.radius, rel=3e-3)
+
+
+@pytest.fixture(scope="module")
+def small_long_swing():
+    """Ten minutes of a 4 deg swing at 100 Hz with noise, binned as the fit bins it."""
+    cfg = SimulationConfig(duration=600.0, rate=100.0, phi0_deg=4.0, noise=0.03, seed=21,
+                           viscous=0.0005)
+    rec, truth = simulate(cfg)
+    bins = bin_samples(rec.t, rec.a_t, rec.a_n, 0.01)
+    return cfg, truth, bins
+
+
+@pytest.mark.parametrize("omega_error", [5e-4, -5e-4])
+def test_the_chain_follows_a_n_where_the_coarse_turning_points_end(small_long_swing,
+                                                                   omega_error):
+    """Only the first three coarse turning points, and omega0 5e-4 off: predicted blind the
+    chain drifts a sixth of a period and more in ten minutes; following a_n's minima
+    (PhaseMeter) every turning time stays within 15 ms of the truth, on the right side."""
+    cfg, truth, bins = small_long_swing
+    w0 = math.sqrt(cfg.g / cfg.length_eq) * (1.0 + omega_error)
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    first = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points[:3]]
+    t_end = float(truth.t[-1])
+
+    def errors(meter):
+        t0, amp = build_chain(first, w0, -cfg.viscous, t_end, meter=meter)
+        k = np.searchsorted(tt, t0).clip(1, len(tt) - 1)
+        k = np.where(np.abs(tt[k - 1] - t0) < np.abs(tt[k] - t0), k - 1, k)
+        return np.abs(t0 - tt[k]), np.sign(amp) == np.sign(ta[k]), len(t0)
+
+    blind, _, _ = errors(None)
+    assert blind.max() > math.pi / w0 / 3        # a sixth of a period off: lost
+    err, same_side, n = errors(PhaseMeter(bins.t, bins.y_n, bins.count))
+    assert n == len(tt)                          # every turning point
+    assert err.max() < 0.015
+    assert same_side.all()
+
+
+def test_the_phase_meter_finds_the_minimum_of_a_n():
+    """A noise-free a_n = c - D cos(2 pi (t - t_k) / half): the offset to the bit of its
+    construction, and no offset where a_n is flat (no swing)."""
+    half, t_k = 0.6, 10.0
+    t = np.arange(9.0, 11.0, 0.01)
+    a_n = 9.8 - 0.02 * np.cos(2 * np.pi * (t - t_k) / half)
+    delta, se = PhaseMeter(t, a_n).offset(t_k - 0.05, half)
+    assert delta == pytest.approx(0.05, abs=1e-9)
+    assert se < 1e-6
+    assert PhaseMeter(t, np.full_like(t, 9.8)).offset(t_k, half) is None
 
 
 def test_delta_at_is_the_exponential_rate_of_a_viscous_swing():

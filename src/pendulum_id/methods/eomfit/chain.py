@@ -403,9 +403,74 @@ def law_round_holds(after: np.ndarray) -> bool:
     return bool(np.all(np.isfinite(after)) and not np.any(np.abs(after) > math.pi))
 
 
+class PhaseMeter:
+    """Where a_n has its minimum near a predicted turning point, from the binned samples.
+
+    a_n = r phi'^2 + g cos(phi) is least at each turning point and repeats every half swing
+    (eq. 3): over the half swing centred on a predicted turning point t_c it is, to first
+    order, c - D cos(2 pi (tau - delta) / half) with tau = t - t_c. A linear least-squares
+    fit of (1, cos, sin) gives the offset delta of the turning point and its standard error.
+    The fit uses every bin of the half swing, where the coarse pass's extremum detector sees
+    a few: at 2.5 deg and 0.03 m/s^2 of noise the offset is known to a few ms.
+    """
+
+    def __init__(self, t: np.ndarray, a_n: np.ndarray, weight: np.ndarray | None = None):
+        self.t, self.y = np.asarray(t, float), np.asarray(a_n, float)
+        self.w = np.ones(len(self.t)) if weight is None else np.asarray(weight, float)
+
+    def offset(self, t_c: float, half: float) -> tuple[float, float] | None:
+        """(delta, its standard error) in s; None where the half swing has too few bins or
+        a_n no minimum near t_c."""
+        lo, hi = np.searchsorted(self.t, (t_c - 0.5 * half, t_c + 0.5 * half))
+        if hi - lo < PHASE_MIN_BINS:
+            return None
+        x = (2.0 * math.pi / half) * (self.t[lo:hi] - t_c)
+        w, y = self.w[lo:hi], self.y[lo:hi]
+        X = np.stack([np.ones_like(x), np.cos(x), np.sin(x)])
+        G = (X * w) @ X.T
+        try:
+            Gi = np.linalg.inv(G)
+        except np.linalg.LinAlgError:
+            return None
+        coef = Gi @ ((X * w) @ y)
+        r = y - coef @ X
+        var = float((w * r * r).sum()) / max(float(w.sum()) / float(w.mean()) - 3.0, 1.0)
+        a, b = float(coef[1]), float(coef[2])
+        d2 = a * a + b * b
+        cov = var * Gi[1:, 1:]
+        # no swing in a_n: its D no more than PHASE_MIN_D of its standard errors
+        var_dd = (a * a * cov[0, 0] + 2 * a * b * cov[0, 1] + b * b * cov[1, 1]) / max(d2, 1e-300)
+        if not d2 > PHASE_MIN_D ** 2 * var_dd or not d2 > 0.0:
+            return None
+        scale = half / (2.0 * math.pi)
+        delta = scale * math.atan2(-b, -a)
+        var_d = scale ** 2 * (b * b * cov[0, 0] - 2 * a * b * cov[0, 1] + a * a * cov[1, 1]) \
+            / (d2 * d2)
+        return delta, math.sqrt(max(var_d, 0.0))
+
+
+#: A half swing with fewer bins than this gives :class:`PhaseMeter` no offset, nor one whose
+#: a_n swings by no more than this many of its standard errors.
+PHASE_MIN_BINS = 12
+PHASE_MIN_D = 3.0
+#: The chain's tracking of the turning times where no coarse turning point is taken
+#: (:func:`build_chain`): the spread a half swing adds to the predicted time (relative to the
+#: half swing), that of the period's relative error per half swing, and the first
+#: uncertainty of that error (the coarse omega0).
+PHASE_TIME_NOISE = 2e-3
+PHASE_RATE_NOISE = 1e-5
+PHASE_RATE_START = 1e-3
+#: An offset beyond this many of its standard deviations (with the prediction's) is no
+#: measurement of the turning point (a_n's minimum of a disturbance).
+PHASE_GATE = 3.0
+#: The standard error of a coarse turning point's time, relative to the half swing.
+PHASE_COARSE = 0.1
+
+
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
                 min_amplitude: float = math.radians(0.05),
-                gaps: list[tuple[float, float]] = ()) -> tuple[np.ndarray, np.ndarray]:
+                gaps: list[tuple[float, float]] = (),
+                meter: PhaseMeter | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Turning times and amplitudes from the first coarse turning point to the end.
 
     A coarse turning point within a sixth of a period of the predicted one, on the other side,
@@ -413,18 +478,29 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
     amplitude decayed by exp(delta T/2)). Across a gap in the data (``gaps``: (start, end)
     of each, see :func:`long_gaps`) nothing is predicted: the chain goes on from the first
     coarse turning point after it, or ends.
+
+    With a ``meter``, the predicted times follow the data: a Kalman filter of the time and
+    the period's relative error takes each coarse turning point taken and, where none is,
+    a_n's own minimum (:class:`PhaseMeter`). Blind, an error of 1e-4 in the coarse omega0
+    puts the chain a sixth of a period off within 1700 half swings (a swinging hour whose
+    swing falls below the coarse pass's reliable turning points after 20 minutes), where no
+    fit brings its windows back.
     """
     ct = np.array([tp.t for tp in coarse_tps])
     ca = np.array([tp.angle for tp in coarse_tps])
     t, a = float(ct[0]), float(ca[0])
     ts, amps = [t], [a]
+    # the filter: x = (error of the predicted time, relative error of the period), P its
+    # covariance; the mean is applied at once, so only the rate is carried
+    rate = 0.0
+    P = np.diag([(PHASE_COARSE * math.pi / omega0) ** 2, PHASE_RATE_START ** 2])
     if not math.isfinite(delta):
         delta = 0.0
     covered = (t_end - t) - sum(min(e, t_end) - max(s, t) for s, e in gaps if e > t and s < t_end)
     max_steps = int(4.0 * max(covered, 0.0) * omega0 / math.pi) + 10 + 2 * len(gaps)
     for _ in range(max_steps):
         half = 0.5 * float(period_at_amplitude(abs(a), omega0))
-        t_pred = t + half
+        t_pred = t + half * (1.0 + rate)
         a_pred = -a * math.exp(delta * half)
         gap = next(((s, e) for s, e in gaps if t < s < t_pred + 0.5 * half), None)
         if gap is not None:             # data stop here: on from the next coarse turn, if any
@@ -434,19 +510,36 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
             t, a = float(ct[j]), float(ca[j])
             ts.append(t)
             amps.append(a)
+            P[0, 0] = (PHASE_COARSE * half) ** 2
             continue
         if t_pred + 0.5 * half > t_end or abs(a_pred) < min_amplitude:
             break
+        # the filter's prediction: the time moves by half (1 + rate)
+        F = np.array([[1.0, half], [0.0, 1.0]])
+        P = F @ P @ F.T + np.diag([(PHASE_TIME_NOISE * half) ** 2, PHASE_RATE_NOISE ** 2])
         j = int(np.searchsorted(ct, t_pred))
         best = None
         for i in (j - 1, j):
             if 0 <= i < len(ct) and abs(ct[i] - t_pred) < half / 3 and ca[i] * a < 0:
                 if best is None or abs(ct[i] - t_pred) < abs(ct[best] - t_pred):
                     best = i
-        if best is not None:
-            t, a = float(ct[best]), float(ca[best])
-        else:
-            t, a = t_pred, a_pred
+        a = float(ca[best]) if best is not None else a_pred
+        # the turning time seen: a_n's minimum where the meter tells it more precisely than
+        # a coarse turning point (known to about a tenth of a half swing) would, else the
+        # coarse turning point's, which is taken as it is
+        seen = meter.offset(t_pred, half) if meter is not None else None
+        if seen is not None and (seen[0] ** 2 > PHASE_GATE ** 2 * (P[0, 0] + seen[1] ** 2)
+                                 or (best is not None and seen[1] >= PHASE_COARSE * half)):
+            seen = None
+        if seen is None and best is not None:
+            seen = (float(ct[best]) - t_pred, PHASE_COARSE * half)
+        t = t_pred
+        if seen is not None:
+            S = P[0, 0] + seen[1] ** 2
+            K = P[:, 0] / S
+            t = t_pred + float(K[0]) * seen[0]
+            rate += float(K[1]) * seen[0] / half
+            P = P - np.outer(K, P[0, :])
         ts.append(t)
         amps.append(a)
     return np.array(ts), np.array(amps)
@@ -583,7 +676,8 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     samples = bin_samples(t, a_t, a_n, width, raw)
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
-                                         / g, g), omega0, delta, float(t[-1]), gaps=gaps)
+                                         / g, g), omega0, delta, float(t[-1]), gaps=gaps,
+                          meter=PhaseMeter(samples.t, samples.y_n, samples.count))
     t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
                           else float(t[0]))
     start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
