@@ -37,6 +37,7 @@ from pendulum_id.methods.eomfit.fit import Windows, bin_samples, in_order
 from pendulum_id.methods.eomfit.method import coarse_config
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
+    HalfSwingTable,
     evaluate,
     grid_step,
     integrate_half_swings,
@@ -190,6 +191,58 @@ def test_next_turn_and_the_integration_stopped_at_the_turns_give_its_turns_to_th
         for k, a in enumerate(A):
             np.testing.assert_array_equal(next_turn(a, W0 ** 2, law, h, n),
                                           (whole.tau_turn[k], whole.phi_turn[k]))
+
+
+@pytest.mark.parametrize("law, lo_deg, hi_deg", [
+    (DampingLaw(), 0.05, 85.0), (DampingLaw(viscous=0.0008), 1.6, 30.0),
+    (DampingLaw(viscous=0.1), 40.0, 60.0), (DampingLaw(viscous=0.02), 10.0, 10.0)])
+def test_half_swings_from_the_table_are_the_integrated_ones(law, lo_deg, hi_deg):
+    """Half swings interpolated from a HalfSwingTable, either side and either direction,
+    against each integrated on its own: within 1e-9 of the grids' values (rad, rad/s,
+    rad/s^2), far below the integration's own error."""
+    rng = np.random.default_rng(4)
+    A = np.radians(rng.uniform(lo_deg, hi_deg, 300)) * rng.choice([-1.0, 1.0], 300)
+    h = grid_step(W0)
+    n = int(math.ceil(0.87 * float(period_at_amplitude(np.abs(A).max(), W0)) / h)) + 2
+    d = rng.choice([-1.0, 1.0], 300)
+    w02 = np.where(rng.random(300) < 0.5, W0 ** 2, W0 ** 2 * (1 + 1e-7))
+    ref = integrate_half_swings(A, d, w02, law, h, n)
+    table = HalfSwingTable.build(law, [(1.0, W0 ** 2), (-1.0, W0 ** 2),
+                                       (1.0, W0 ** 2 * (1 + 1e-7)),
+                                       (-1.0, W0 ** 2 * (1 + 1e-7))], h, n, A)
+    hs = table.half_swings(A, d, w02)
+    for f, tol in (("phi", 1e-11), ("omega", 1e-9), ("acc", 1e-8)):
+        assert_allclose(getattr(hs, f), getattr(ref, f), rtol=0, atol=tol, err_msg=f)
+    np.testing.assert_array_equal(hs.s0, ref.s0)
+    assert not hs.held.any()
+
+
+def test_a_half_swing_from_the_table_does_not_depend_on_the_others():
+    """The same half swing interpolated alone and among others: the same numbers to the bit
+    (the fit's trial costs and its normal equations take them in batches of other sizes)."""
+    A = np.radians(np.linspace(-30, 30, 401))
+    h = grid_step(W0)
+    table = HalfSwingTable.build(DampingLaw(viscous=0.01), [(1.0, W0 ** 2)], h, 90, A)
+    many = table.half_swings(A, 1.0, W0 ** 2)
+    few = table.half_swings(A[123:125], 1.0, W0 ** 2)
+    np.testing.assert_array_equal(few.phi, many.phi[123:125])
+    np.testing.assert_array_equal(few.acc, many.acc[123:125])
+
+
+@pytest.mark.parametrize("law, amp_deg", [
+    (DampingLaw(quadratic=0.15), 30.0), (DampingLaw(dry=0.05), 30.0),
+    (DampingLaw(viscous=np.array([0.01, 0.02])), 30.0), (DampingLaw(viscous=0.01), 120.0)])
+def test_no_table_where_its_half_swings_are_no_analytic_function_of_the_amplitude(law,
+                                                                                  amp_deg):
+    """Air drag and dry friction (past the turning point), a law per half swing and
+    amplitudes near the top: no table (the fit integrates each half swing), and a half swing
+    outside the table's range is refused."""
+    A = np.radians([amp_deg / 2, amp_deg])
+    assert HalfSwingTable.build(law, [(1.0, W0 ** 2)], grid_step(W0), 90, A) is None
+    table = HalfSwingTable.build(DampingLaw(), [(1.0, W0 ** 2)], grid_step(W0), 90,
+                                 np.radians([5.0, 10.0]))
+    with pytest.raises(ValueError, match="outside the table"):
+        table.half_swings(np.radians([12.0]), 1.0, W0 ** 2)
 
 
 def test_candidate_laws_refined_together_are_each_refined_alone():

@@ -37,6 +37,7 @@ from pendulum_id.core.recording import median_step
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwings,
+    HalfSwingTable,
     evaluate,
     grid_step,
     integrate_half_swings,
@@ -303,18 +304,50 @@ def variants_grid(state: FitState, variants: list) -> tuple[float, int]:
 
 
 def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray,
-                       grid: tuple[float, int] | None = None) -> HalfSwings:
+                       grid: tuple[float, int] | None = None,
+                       table: HalfSwingTable | None = None) -> HalfSwings:
     """Both half swings of K windows for each (amplitudes, omega0^2) variant, in one call:
     rows v*K + k forward and (V + v)*K + k backward in time. ``grid``: (step, steps), by
-    default :func:`variants_grid` of the variants (a half swing's numbers depend on it)."""
+    default :func:`variants_grid` of the variants (a half swing's numbers depend on it).
+    ``table``: the half swings interpolated from it (on its grid), those held before release
+    integrated."""
     K = len(hold_back)
     V = len(variants)
     amps = np.concatenate([np.broadcast_to(a, (K,)) for a, _ in variants] * 2)
     w02s = np.concatenate([np.broadcast_to(np.asarray(w, float), (K,)) for _, w in variants] * 2)
     direction = np.repeat([1.0, -1.0], V * K)
     hold = np.concatenate([np.zeros(V * K, bool), np.tile(hold_back, V)])
-    h, n = _grid(state, amps, float(np.max(w02s))) if grid is None else grid
-    return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
+    if table is None:
+        h, n = _grid(state, amps, float(np.max(w02s))) if grid is None else grid
+        return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
+    hs = table.half_swings(amps, direction, w02s)
+    held = np.flatnonzero(hold)
+    if len(held):
+        own = integrate_half_swings(amps[held], direction[held], w02s[held], state.law,
+                                    table.h, table.n, hold=hold[held])
+        for f in ("phi", "omega", "acc", "s0", "tau_turn", "phi_turn", "held"):
+            getattr(hs, f)[held] = getattr(own, f)
+    return hs
+
+
+#: The accumulations interpolate the half swings from a :class:`motion.HalfSwingTable` for
+#: this many windows and more (below, its nodes cost more than the windows' own).
+TABLE_MIN_WINDOWS = 16
+
+
+def swing_table(state: FitState, eps_a: float, eps_w: float) -> HalfSwingTable | None:
+    """The table of half swings every group of the accumulation at ``state`` takes its
+    variants from (:func:`_variants`: the amplitudes and amplitudes + eps_a, omega0^2 and
+    omega0^2 + eps_w, both directions), on the grid of all of them; None where none serves
+    (too few windows, a law a table does not serve)."""
+    win = state.windows
+    if len(win) < TABLE_MIN_WINDOWS or not HalfSwingTable.applies(state.law):
+        return None
+    variants = _variants(win.amp, state.w02, True, eps_a, eps_w)
+    h, n = variants_grid(state, variants)
+    pairs = [(d, w) for d in (1.0, -1.0) for _, w in variants[::2]]
+    return HalfSwingTable.build(state.law, pairs, h, n, np.concatenate([win.amp,
+                                                                         win.amp + eps_a]))
 
 
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
@@ -488,18 +521,23 @@ def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
     group's half swings of the model (the first variant) integrated so already (with
     ``jac_grid``, no ``want_jac``): with ``want_jac`` only the differences are integrated."""
     win = state.windows
+    table = swing_table(state, eps_a, eps_w)
     for g, (lo, hi, blocks) in enumerate(_groups(win)):
         variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
         hold = win.hold_back[lo:hi]
-        grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
-            if jac_grid or model is not None else None
+        if table is not None:
+            grid = (table.h, table.n)
+        else:
+            grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a,
+                                                  eps_w)) if jac_grid or model is not None \
+                else None
         kept = model[g] if model is not None else None     # None: not kept (KEEP_BYTES)
         if kept is not None and want_jac:
-            swings = _joined(kept, integrate_variants(state, variants[1:], hold, grid))
+            swings = _joined(kept, integrate_variants(state, variants[1:], hold, grid, table))
         elif kept is not None:
             swings = kept
         else:
-            swings = integrate_variants(state, variants, hold, grid)
+            swings = integrate_variants(state, variants, hold, grid, table)
         for sel in blocks:
             yield lo, hi, sel, variants, swings
 

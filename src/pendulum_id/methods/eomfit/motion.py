@@ -318,6 +318,151 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc, acc_sign)
 
 
+#: :class:`HalfSwingTable`'s interpolation is built to this relative accuracy (the
+#: Chebyshev coefficients of a function analytic in a Bernstein ellipse of parameter rho fall
+#: as rho^-N).
+TABLE_TOL = 1e-12
+#: At most this many nodes; a range of amplitudes that would need more is integrated half
+#: swing by half swing, as are amplitudes above TABLE_MAX_AMPLITUDE (rad; at 100-150 deg
+#: phi'' was 1e-6 off with the nodes the estimate asks for).
+TABLE_MAX_NODES = 40
+TABLE_MAX_AMPLITUDE = 1.6
+
+
+class HalfSwingTable:
+    """Half swings of one law (numbers, no dry friction) from the Chebyshev nodes of a range
+    of amplitudes, interpolated to any amplitude in it.
+
+    phi(tau; A), phi'(tau; A), phi''(tau; A) on the integration grid, and the next turning
+    point, are analytic in A (the equation of motion is: the pendulum's separatrix at
+    A = pi is the nearest singularity), and odd in A (the law is odd in phi'). So the half
+    swings of thousands of windows, each integrated on its own grid of RK4 steps, are those
+    of a few dozen nodes combined by barycentric weights: a matrix product in place of the
+    integration. The interpolation error is below :data:`TABLE_TOL` of the amplitude, far
+    below the integration's own (1e-6, :func:`grid_step`).
+
+    Parameters
+    ----------
+    law : DampingLaw
+        Coefficients that are numbers, without dry friction (:meth:`applies`).
+    pairs : list of (direction, omega0^2)
+        The half swings' directions in time and omega0^2 values the table serves.
+    h, n : float, int
+        The integration grid, as :func:`integrate_half_swings`.
+    lo, hi : float
+        The range of |A| (rad), 0 <= lo <= hi.
+    """
+
+    def __init__(self, law: DampingLaw, pairs: list[tuple[float, float]], h: float, n: int,
+                 lo: float, hi: float, nodes: int):
+        self.law, self.h, self.n = law, h, n
+        self.lo, self.hi = lo, hi
+        self.size = nodes
+        j = np.arange(nodes)
+        x = np.cos(np.pi * j / (nodes - 1))          # Chebyshev points of the second kind
+        self.nodes = 0.5 * (hi + lo) + 0.5 * (hi - lo) * x
+        self.bary = (-1.0) ** j * np.where((j == 0) | (j == nodes - 1), 0.5, 1.0)
+        self.pairs = [(float(d), float(w)) for d, w in pairs]
+        amps = np.tile(self.nodes, len(pairs))
+        dirs = np.repeat([d for d, _ in self.pairs], nodes)
+        w02s = np.repeat([w for _, w in self.pairs], nodes)
+        self.swings = integrate_half_swings(amps, dirs, w02s, law, h, n)
+
+    @staticmethod
+    def applies(law: DampingLaw) -> bool:
+        """Whether a table can serve ``law``: coefficients of numbers, viscous damping only.
+        Past the next turning point neither dry friction (phi'' steps there) nor air drag
+        (c phi' |phi'|, whose RK4 stages straddle phi' = 0 in the turn's step) leaves the
+        integrated half swing an analytic function of A: 1e-8 to 1e-4 rad off."""
+        return all(np.ndim(v) == 0 for v in (law.viscous, law.quadratic, law.dry)) \
+            and not law.dry and not law.quadratic
+
+    @classmethod
+    def build(cls, law: DampingLaw, pairs: list[tuple[float, float]], h: float, n: int,
+              amplitudes: np.ndarray) -> "HalfSwingTable | None":
+        """The table for |``amplitudes``|, or None where none serves (:meth:`applies`, a range
+        reaching near the top, a node whose half swing does not turn within the grid)."""
+        if not cls.applies(law):
+            return None
+        a = np.abs(np.asarray(amplitudes, float))
+        if not len(a) or not np.all(np.isfinite(a)):
+            return None
+        lo, hi = float(a.min()), float(a.max())
+        half = 0.5 * (hi - lo)
+        if hi > TABLE_MAX_AMPLITUDE:
+            return None
+        if half <= 1e-12 * max(hi, 1.0):
+            nodes = 2
+            lo, hi = lo - 1e-9, hi + 1e-9
+            half = 0.5 * (hi - lo)
+        else:
+            d = (np.pi - 0.5 * (hi + lo)) / half
+            rho = d + math.sqrt(d * d - 1.0)
+            nodes = int(math.ceil(-math.log(TABLE_TOL) / math.log(rho))) + 3
+        if nodes > TABLE_MAX_NODES:
+            return None
+        table = cls(law, pairs, h, n, max(lo, 0.0), hi, max(nodes, 2))
+        if not np.all(np.isfinite(table.swings.tau_turn)):
+            return None
+        return table
+
+    def weights(self, a: np.ndarray) -> np.ndarray:
+        """(len(a), N) barycentric weights of the nodes for the amplitudes |a| (in range)."""
+        x = np.abs(np.asarray(a, float))[:, None]
+        diff = x - self.nodes[None, :]
+        exact = diff == 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            q = self.bary[None, :] / diff
+            w = q / q.sum(axis=1, keepdims=True)
+        hit = exact.any(axis=1)
+        if hit.any():
+            w[hit] = exact[hit].astype(float)
+        return w
+
+    def half_swings(self, amplitude: np.ndarray, direction: np.ndarray,
+                    w02: np.ndarray) -> HalfSwings:
+        """:func:`integrate_half_swings` of (``amplitude``, ``direction``, ``w02``) (arrays
+        of one entry per half swing, each pair among the table's) from the table."""
+        A = np.asarray(amplitude, float)
+        K = len(A)
+        direction = np.broadcast_to(np.asarray(direction, float), (K,))
+        w02 = np.broadcast_to(np.asarray(w02, float), (K,))
+        W = self.weights(A)
+        sign = np.where(A < 0, -1.0, 1.0)
+        N, cols = self.size, self.n + 1
+        phi, om, acc = np.empty((K, cols)), np.empty((K, cols)), np.empty((K, cols))
+        tau_turn, phi_turn = np.empty(K), np.empty(K)
+        hs = self.swings
+        served = np.zeros(K, bool)
+        for p, (d, w) in enumerate(self.pairs):
+            rows = np.flatnonzero((direction == d) & (w02 == w))
+            if not len(rows):
+                continue
+            served[rows] = True
+            sl = slice(p * N, (p + 1) * N)
+            Wr = W[rows]
+            sr = sign[rows, None]
+            phi[rows] = sr * _combine(Wr, hs.phi[sl])
+            om[rows] = sr * _combine(Wr, hs.omega[sl])
+            acc[rows] = sr * _combine(Wr, hs.acc[sl])
+            tau_turn[rows] = _combine(Wr, hs.tau_turn[sl, None])[:, 0]
+            phi_turn[rows] = sign[rows] * _combine(Wr, hs.phi_turn[sl, None])[:, 0]
+        if not served.all() or np.any(np.abs(A) > self.hi) or np.any(np.abs(A) < self.lo):
+            raise ValueError("half swings outside the table's amplitudes, directions or "
+                             "omega0^2 values")
+        # phi' moves away from A: forward in time towards the other side (as integrated)
+        s0 = np.where(A >= 0, -1.0, 1.0) * direction
+        return HalfSwings(phi, om, self.h, direction.copy(), w02.copy(), s0, tau_turn,
+                          phi_turn, np.zeros(K, bool), acc, None)
+
+
+def _combine(weights: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """sum_j weights[:, j] rows[j], by einsum's own loop (not BLAS): each half swing's numbers
+    are then the same whichever others are combined with it (a matrix product's blocking
+    depends on the number of rows, and with it the last bits)."""
+    return np.einsum("kj,jc->kc", weights, rows, optimize=False)
+
+
 def next_turn(amplitude: float, w02: float, law: DampingLaw, h: float,
               n: int) -> tuple[float, float]:
     """|tau| and angle of the next turning point of one half swing forward in time from
