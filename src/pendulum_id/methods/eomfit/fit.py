@@ -27,6 +27,9 @@ unknown, the resting angle: they tie M and b to the known norm of gravity.
 from __future__ import annotations
 
 import math
+import os
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -62,6 +65,11 @@ EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
 GROUP = 400                   # windows integrated together (bounds the grids' memory: the
 #                               same numbers and time at 250-1000 on the swinging hour)
+#: Threads an accumulation computes its blocks on, where it has blocks enough (numpy lets go
+#: of the GIL in its loops): a full accumulation of the swinging hour 0.39 -> 0.26 s on 2
+#: cores. A short recording's one or two blocks run on one (its numpy calls are too small to
+#: gain from a second thread).
+FIT_THREADS = min(2, os.cpu_count() or 1)
 #: The half swings a trial's accumulation keeps for the full one of the same state (the
 #: groups past it are integrated again there: the same numbers, and a long recording's
 #: memory does not grow with its windows).
@@ -606,19 +614,13 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     eps_a = 1e-6
     eps_w = 1e-7 * w02
     kept_bytes, last = 0, None
-    for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid,
-                                                 model):
-        if keep is not None and swings is not last:
-            size = swings.phi.nbytes + swings.omega.nbytes + (
-                swings.acc.nbytes if swings.acc is not None else 0)
-            if kept_bytes + size <= KEEP_BYTES:
-                keep.append(swings)
-                kept_bytes += size
-            else:
-                keep.append(None)       # integrated again by the full accumulation
-            last = swings
+
+    def terms(lo, sel, variants, swings):
+        # one block's share: its cost, window costs and RMS, and with want_jac its blocks of
+        # the normal equations and its sums over the globals
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
+        hi = lo + len(variants[0][0])
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings,
                             full=want_jac)
@@ -626,28 +628,56 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
         w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
         rr = (w * r * r)
-        cost += float(rr.sum())
-        wcost[sel] = rr.sum(axis=(1, 2))
         cnt = np.maximum((mask * samples.count[idx]).sum(axis=1), 1.0)
-        rms[sel] = np.sqrt((mask[..., None] * samples.count[idx][..., None] * r * r).sum(axis=1)
-                           / cnt[:, None])
+        out = [float(rr.sum()), rr.sum(axis=(1, 2)),
+               np.sqrt((mask[..., None] * samples.count[idx][..., None] * r * r).sum(axis=1)
+                       / cnt[:, None])]
         if not want_jac:
-            continue
+            return out
         Jl, Jg = _jacobians(state, samples.t[idx], preds, eps_a, eps_w)
         # the sums over samples and channels as matrix products: (k, m*2, .) per window
         k_ = len(sel)
         wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
         Jl2, Jg2 = Jl.reshape(k_, -1, 2), Jg.reshape(k_, -1, N_GLOBAL)
         r2 = r.reshape(k_, -1, 1)
-        U[sel] = wJl @ Jl2
-        C[sel] = wJl @ Jg2
-        gl[sel] = (wJl @ r2)[..., 0]
         # the globals' sums window by window, then over the windows: one product over all
         # k*m*2 rows is large enough for OpenBLAS to spread over threads, whose spinning
         # after it slowed everything else on a busy 2-core machine by as much again
         wJg = (Jg * w[..., None]).reshape(k_, -1, N_GLOBAL).transpose(0, 2, 1)  # (k, G, m*2)
-        V += (wJg @ Jg2).sum(axis=0)
-        gg += (wJg @ r2)[..., 0].sum(axis=0)
+        return out + [wJl @ Jl2, wJl @ Jg2, (wJl @ r2)[..., 0], (wJg @ Jg2).sum(axis=0),
+                      (wJg @ r2)[..., 0].sum(axis=0)]
+
+    def add(sel, job):
+        nonlocal cost, V, gg
+        out = job.result()
+        cost += out[0]
+        wcost[sel], rms[sel] = out[1], out[2]
+        if want_jac:
+            U[sel], C[sel], gl[sel] = out[3], out[4], out[5]
+            V += out[6]
+            gg += out[7]
+
+    # the blocks on FIT_THREADS threads, added up in their order whatever order they finish
+    # in (the same sums); at most four a thread in hand (the memory of a few blocks)
+    pending: deque = deque()
+    threads = min(FIT_THREADS, len(_chunks(win)))
+    with ThreadPoolExecutor(threads) as pool:
+        for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid,
+                                                     model):
+            if keep is not None and swings is not last:
+                size = swings.phi.nbytes + swings.omega.nbytes + (
+                    swings.acc.nbytes if swings.acc is not None else 0)
+                if kept_bytes + size <= KEEP_BYTES:
+                    keep.append(swings)
+                    kept_bytes += size
+                else:
+                    keep.append(None)       # integrated again by the full accumulation
+                last = swings
+            pending.append((sel, pool.submit(terms, lo, sel, variants, swings)))
+            while len(pending) > 4 * threads:
+                add(*pending.popleft())
+        while pending:
+            add(*pending.popleft())
     return cost, U, C, gl, V, gg, rms, wcost
 
 
