@@ -425,6 +425,36 @@ def test_a_trials_cost_then_its_normal_equations_are_one_accumulation_to_the_bit
         np.testing.assert_array_equal(x, y)
 
 
+def test_an_accumulation_on_threads_is_the_one_on_one_thread_to_the_bit(clean_fit,
+                                                                          monkeypatch):
+    """The blocks computed on two threads and added up in their order: every array of the
+    accumulation as on one thread; numpy's error handling of the caller holds in the
+    threads (a swing thrown over the top costs NaN quietly where the fit asks for quiet)."""
+    import warnings
+
+    from pendulum_id.methods.eomfit import fit as fit_module
+
+    _, _, _, F = clean_fit
+    monkeypatch.setattr(fit_module, "CHUNK", 5)
+    monkeypatch.setattr(fit_module, "FIT_THREADS", 1)
+    one = fit_module._accumulate(F.state, F.samples)
+    monkeypatch.setattr(fit_module, "FIT_THREADS", 2)
+    two = fit_module._accumulate(F.state, F.samples)
+    assert len(fit_module._chunks(F.state.windows)) > 4
+    assert one[0] == two[0]
+    for x, y in zip(one[1:], two[1:]):
+        np.testing.assert_array_equal(x, y)
+    w = F.state.windows
+    # air drag of 50/rad: the backward half swings, driven, run to inf within a step or two
+    thrown = dataclasses.replace(F.state, law=DampingLaw(quadratic=50.0),
+                                 windows=Windows(w.t0, np.full(len(w), 3.0), w.start, w.stop,
+                                                 w.hold_back))
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", over="ignore"):
+        warnings.simplefilter("error")
+        cost = fit_module._accumulate(thrown, F.samples, want_jac=False)[0]
+    assert not np.isfinite(cost)
+
+
 def test_fit_recovers_the_pendulum(clean_fit):
     cfg, truth, _, F = clean_fit
     st = F.state

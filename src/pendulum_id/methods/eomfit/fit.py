@@ -615,7 +615,13 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     eps_w = 1e-7 * w02
     kept_bytes, last = 0, None
 
+    caller_errors = np.geterr()         # numpy's error handling is the thread's own
+
     def terms(lo, sel, variants, swings):
+        with np.errstate(**caller_errors):
+            return block_terms(lo, sel, variants, swings)
+
+    def block_terms(lo, sel, variants, swings):
         # one block's share: its cost, window costs and RMS, and with want_jac its blocks of
         # the normal equations and its sums over the globals
         idx, mask = _chunk_arrays(samples, win, sel)
