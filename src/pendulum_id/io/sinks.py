@@ -125,16 +125,84 @@ def write_json(data: dict, path: str | os.PathLike) -> None:
 
 
 def format_angle_rows(rows: np.ndarray) -> str:
-    """Rows (t, phi rad, omega, epsilon, mode) as CSV lines of the angle file (no header)."""
+    """Rows (t, phi rad, omega, epsilon, mode) as CSV lines of the angle file (no header):
+    ``f"{t:.6f},{phi_deg:.5f},{omega:.6f},{epsilon:.5f},{int(mode)}"`` to the character.
+
+    The digits are made by numpy over whole columns (a Python format per row is 1.3 us, an
+    hour of 500 Hz 2.3 s); a row the column arithmetic cannot vouch for (a value within
+    round-off of a rounding tie, too large, not finite, a mode that is no whole number) is
+    formatted by Python.
+    """
     if len(rows) == 0:
         return ""
-    out = np.empty((len(rows), 5))
-    out[:, 0] = rows[:, 0]
-    out[:, 1] = np.degrees(rows[:, 1])
-    out[:, 2:] = rows[:, 2:]
-    lines = [f"{t:.6f},{p:.5f},{w:.6f},{e:.5f},{int(m)}"
-             for t, p, w, e, m in out.tolist()]
-    return "\n".join(lines) + "\n"
+    rows = np.asarray(rows, dtype=float)
+    n = len(rows)
+    mode = rows[:, 4]
+    fields = [(rows[:, 0], 6), (np.degrees(rows[:, 1]), 5), (rows[:, 2], 6),
+              (rows[:, 3], 5), (mode, 0)]
+    made = [_fixed_point(x, d) for x, d in fields]
+    # one character position a row of the table (contiguous writes), the lines its columns
+    sep = [np.full((1, n), ord(c), np.uint8) for c in ",,,,\n"]
+    table = np.concatenate([part for (chars, _), c in zip(made, sep) for part in (chars, c)])
+    bad = np.logical_or.reduce([unsure for _, unsure in made]) | (mode != np.trunc(mode))
+    table[:, bad] = 0
+    lines = table.T
+    keep = lines != 0
+    flat = lines[keep].tobytes().decode("ascii")
+    if not bad.any():
+        return flat
+    ends = np.cumsum(keep.sum(axis=1))
+    pieces, at = [], 0
+    for i in np.flatnonzero(bad):
+        t, p, w, e, m = rows[i].tolist()
+        pieces += [flat[at:ends[i]], f"{t:.6f},{math.degrees(p):.5f},{w:.6f},{e:.5f},{int(m)}\n"]
+        at = int(ends[i])
+    pieces.append(flat[at:])
+    return "".join(pieces)
+
+
+def _fixed_point(x: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
+    """The characters of ``f"{x:.{decimals}f}"`` for each x (``decimals`` 0: of ``int(x)``
+    for a whole x), one character position a row, right-aligned with zero bytes above them;
+    and where they may not be Python's: not finite, too large for exact integers in floats,
+    or within round-off of a tie between two roundings (Python rounds the exact binary value;
+    ``x * 10**decimals`` is one rounding away from it)."""
+    a = np.abs(x)
+    with np.errstate(invalid="ignore", over="ignore"):
+        s = a * float(10 ** decimals)
+        unsure = ~(s < 2.0 ** 52)           # NaN and inf too
+        s[unsure] = 0.0
+        frac = s - np.floor(s)
+        unsure |= np.abs(frac - 0.5) <= np.maximum(s * 1e-15, 1e-9)
+    k = np.rint(s)                          # a whole number below 2^52: float digits exact
+    scale = float(10 ** decimals)
+    ip = np.floor(k / scale)
+    fp = k - ip * scale
+    width = 1
+    while width < 16 and np.any(ip >= 10.0 ** width):
+        width += 1
+    point = 1 if decimals else 0
+    out = np.zeros((1 + width + point + decimals, len(x)), np.uint8)
+    rest = ip
+    for j in range(width):                  # units first, right to left
+        q = np.floor(rest / 10.0)
+        digit = (rest - 10.0 * q).astype(np.uint8) + 48
+        out[width - j] = digit if j == 0 else np.where(rest > 0, digit, 0)
+        rest = q
+    neg = np.signbit(x)
+    if neg.any():
+        digits = np.ones(len(x), np.int64)
+        for j in range(1, width):
+            digits += ip >= 10.0 ** j
+        out[(width - digits)[neg], np.flatnonzero(neg)] = ord("-")
+    if decimals:
+        out[width + 1] = ord(".")
+        rest = fp
+        for i in range(decimals - 1, -1, -1):
+            q = np.floor(rest / 10.0)
+            out[width + 2 + i] = (rest - 10.0 * q).astype(np.uint8) + 48
+            rest = q
+    return out, unsure
 
 
 def angle_writer(course: Course) -> Callable[[IO[str]], None]:
