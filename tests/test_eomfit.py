@@ -20,6 +20,7 @@ from pendulum_id.core.result import Course
 from pendulum_id.methods.eomfit.chain import (
     PhaseMeter,
     build_chain,
+    extreme_values,
     fit_recording,
     propagate,
     radius_from_extremes,
@@ -218,15 +219,16 @@ def test_half_swings_from_the_table_are_the_integrated_ones(law, lo_deg, hi_deg)
 
 
 def test_a_half_swing_from_the_table_does_not_depend_on_the_others():
-    """The same half swing interpolated alone and among others: the same numbers to the bit
-    (the fit's trial costs and its normal equations take them in batches of other sizes)."""
+    """The same half swing interpolated alone and among others: the same numbers to round-off
+    (a matrix product's blocking may move the last bits; the fit makes the same calls where
+    it needs the same bits, see the accumulation's test)."""
     A = np.radians(np.linspace(-30, 30, 401))
     h = grid_step(W0)
     table = HalfSwingTable.build(DampingLaw(viscous=0.01), [(1.0, W0 ** 2)], h, 90, A)
     many = table.half_swings(A, 1.0, W0 ** 2)
     few = table.half_swings(A[123:125], 1.0, W0 ** 2)
-    np.testing.assert_array_equal(few.phi, many.phi[123:125])
-    np.testing.assert_array_equal(few.acc, many.acc[123:125])
+    assert_allclose(few.phi, many.phi[123:125], rtol=0, atol=1e-15)
+    assert_allclose(few.acc, many.acc[123:125], rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("law, amp_deg", [
@@ -381,6 +383,28 @@ def test_the_phase_meter_finds_the_minimum_of_a_n():
     assert delta == pytest.approx(0.05, abs=1e-9)
     assert se < 1e-6
     assert PhaseMeter(t, np.full_like(t, 9.8)).offset(t_k, half) is None
+
+
+def test_the_extremes_all_at_once_are_numpys_quartic_one_by_one():
+    """extreme_values against np.polyfit's quartic of each window on its own (its maximum or
+    minimum over the middle 40 %): to 1e-9 of a_n, the same windows too short (NaN)."""
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.0015, 0.0025, 40000))
+    y = 9.8 - 0.3 * np.cos(10.0 * t) + rng.normal(0, 0.03, len(t))
+    centres = np.r_[rng.uniform(0.0, t[-1], 300), -1.0, t[-1] + 1.0]
+    half = 0.125
+    expected = []
+    for c in centres:
+        i0, i1 = np.searchsorted(t, [c - half, c + half])
+        if i1 - i0 < 9:
+            expected.append(np.nan)
+            continue
+        q = np.polyfit((t[i0:i1] - c) / half, y[i0:i1], 4)
+        v = np.polyval(q, np.linspace(-0.4, 0.4, 81))
+        expected.append(v.max() if q[2] < 0 else v.min())
+    got = extreme_values(t, y, centres, half)
+    assert np.isnan(got[-2:]).all()
+    assert_allclose(got, expected, rtol=0, atol=1e-9)
 
 
 def test_delta_at_is_the_exponential_rate_of_a_viscous_swing():

@@ -173,13 +173,56 @@ def extreme_value(t: np.ndarray, y: np.ndarray, t_c: float, half: float) -> floa
     """The extreme value of ``y`` near ``t_c``: a quartic fitted to the samples within
     ``half`` of it, its maximum or minimum (by the sign of its curvature) over the middle 40 %
     (None with too few samples). The quartic follows a_n's extremes, which are flat but not
-    parabolic over a fifth of a period."""
-    i0, i1 = np.searchsorted(t, [t_c - half, t_c + half])
-    if i1 - i0 < 9:
-        return None
-    c = np.polyfit((t[i0:i1] - t_c) / half, y[i0:i1], 4)
-    v = np.polyval(c, np.linspace(-0.4, 0.4, 81))
-    return float(v.max() if c[2] < 0 else v.min())
+    parabolic over a fifth of a period. :func:`extreme_values` of the one centre."""
+    v = float(extreme_values(t, y, np.array([t_c], float), half)[0])
+    return v if math.isfinite(v) else None
+
+
+#: Centres :func:`extreme_values` fits at a time (bounds the memory of the padded windows).
+EXTREMES_AT_ONCE = 2048
+#: Where :func:`extreme_values` reads the quartic: the middle 40 % of its window, 81 points.
+_EXTREME_GRID = np.linspace(-0.4, 0.4, 81)
+
+
+def extreme_values(t: np.ndarray, y: np.ndarray, centres: np.ndarray,
+                   half: float) -> np.ndarray:
+    """:func:`extreme_value` at each of ``centres`` (NaN where it has none): the quartics
+    fitted all at once, by their normal equations in the window's own time (-1 .. 1, where
+    they are well conditioned; numpy's polyfit solves the same least squares by an SVD)."""
+    centres = np.asarray(centres, float)
+    out = np.full(len(centres), np.nan)
+    powers = np.vander(_EXTREME_GRID, 5, increasing=True)            # (81, 5)
+    for b in range(0, len(centres), EXTREMES_AT_ONCE):
+        c = centres[b:b + EXTREMES_AT_ONCE]
+        i0 = np.searchsorted(t, c - half)
+        i1 = np.searchsorted(t, c + half)
+        n = i1 - i0
+        ok = n >= 9
+        if not ok.any():
+            continue
+        m = int(n[ok].max())
+        j = np.arange(m)[None, :]
+        inside = ok[:, None] & (j < n[:, None])
+        idx = np.where(inside, i0[:, None] + j, 0)
+        x = np.where(inside, (t[idx] - c[:, None]) / half, 0.0)
+        # the normal equations' sums of x^p (p = 0..8) and of y x^p (p = 0..4)
+        xp = inside.astype(float)
+        wy = np.where(inside, y[idx], 0.0)
+        sums, ysums = [], []
+        for p in range(9):
+            sums.append(xp.sum(axis=1))
+            if p < 5:
+                ysums.append((xp * wy).sum(axis=1))
+            xp = xp * x
+        S = np.stack(sums, axis=1)                                    # (k, 9)
+        A = S[:, np.add.outer(np.arange(5), np.arange(5))]           # (k, 5, 5)
+        rhs = np.stack(ysums, axis=1)
+        A[~ok] = np.eye(5)
+        coef = np.linalg.solve(A, rhs[..., None])[..., 0]            # (k, 5), c0 first
+        v = coef @ powers.T                                           # (k, 81)
+        out[b:b + len(c)] = np.where(ok, np.where(coef[:, 2] < 0, v.max(axis=1),
+                                                  v.min(axis=1)), np.nan)
+    return out
 
 
 @dataclass(frozen=True)
@@ -245,15 +288,18 @@ def a_n_extremes(t: np.ndarray, a_n: np.ndarray, tps, omega0: float,
     """
     period = 2.0 * math.pi / omega0
     half = 0.1 * period
-    ct = np.array([tp.t for tp in tps])
-    turn = [extreme_value(t, a_n, x, half) for x in ct]
+    ct = np.array([tp.t for tp in tps], float)
+    turn = [None if not math.isfinite(v) else float(v)
+            for v in extreme_values(t, a_n, ct, half)]
+    mids = extreme_values(t, a_n, 0.5 * (ct[:-1] + ct[1:]), half) if len(ct) > 1 else []
     bottoms: list[float | None] = []
     rows = []
     for j in range(len(ct) - 1):
         bottom = None
         if turn[j] is not None and turn[j + 1] is not None \
-                and 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period:
-            bottom = extreme_value(t, a_n, 0.5 * (ct[j] + ct[j + 1]), half)
+                and 0.3 * period < ct[j + 1] - ct[j] < 0.7 * period \
+                and math.isfinite(mids[j]):
+            bottom = float(mids[j])
         bottoms.append(bottom)
         if bottom is None or bottom - max(turn[j], turn[j + 1]) < min_depth:
             continue
@@ -342,7 +388,8 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
     ct = np.array([tp.t for tp in tps])
     side = np.array([math.copysign(1.0, tp.angle) for tp in tps])
     turn_n = ext.turn
-    turn_t = [extreme_value(t, a_t, x, half) for x in ct]
+    turn_t = [None if not math.isfinite(v) else float(v)
+              for v in extreme_values(t, a_t, ct, half)]
     us = []
     for j in range(len(ct) - 1):
         bottom = ext.bottom[j]      # None where a_n's turns were not read or half a period apart

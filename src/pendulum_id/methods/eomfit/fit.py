@@ -328,7 +328,15 @@ def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray,
     if table is None:
         h, n = _grid(state, amps, float(np.max(w02s))) if grid is None else grid
         return integrate_half_swings(amps, direction, w02s, state.law, h, n, hold=hold)
-    hs = table.half_swings(amps, direction, w02s)
+    # a call a variant and direction, K half swings each: the model's numbers are then those
+    # of the same call whatever variants come with it (see HalfSwingTable.half_swings)
+    parts = [table.half_swings(amps[i * K:(i + 1) * K], direction[i * K], w02s[i * K])
+             for i in range(2 * V)]
+    hs = HalfSwings(*(np.concatenate([getattr(p, f) for p in parts])
+                      for f in ("phi", "omega")), table.h,
+                    *(np.concatenate([getattr(p, f) for p in parts])
+                      for f in ("direction", "w02", "s0", "tau_turn", "phi_turn", "held",
+                                "acc")), None)
     held = np.flatnonzero(hold)
     if len(held):
         own = integrate_half_swings(amps[held], direction[held], w02s[held], state.law,
@@ -393,13 +401,14 @@ def _chunks(win: Windows) -> list[np.ndarray]:
     return blocks
 
 
-def _groups(win: Windows) -> list[tuple[int, int, list[np.ndarray]]]:
+def _groups(win: Windows, single: bool = False) -> list[tuple[int, int, list[np.ndarray]]]:
     """Consecutive blocks of :func:`_chunks` gathered into groups of about ``GROUP`` windows:
     the half swings of a group are integrated in one call (the cost is per step, not per
-    window), then evaluated block by block. Returns (first window, one past the last, blocks)."""
+    window), then evaluated block by block. Returns (first window, one past the last, blocks).
+    ``single``: a group a block (half swings from a table cost per window)."""
     groups: list[tuple[int, int, list[np.ndarray]]] = []
     for sel in _chunks(win):
-        if groups and groups[-1][1] - groups[-1][0] + len(sel) <= GROUP:
+        if not single and groups and groups[-1][1] - groups[-1][0] + len(sel) <= GROUP:
             lo, _, blocks = groups[-1]
             groups[-1] = (lo, int(sel[-1]) + 1, blocks + [sel])
         else:
@@ -520,6 +529,28 @@ def _joined(model: HalfSwings, rest: HalfSwings) -> HalfSwings:
                                   "acc")), signs)
 
 
+def _group_swings(state: FitState, lo: int, hi: int, want_jac: bool, eps_a: float,
+                  eps_w: float, jac_grid: bool, kept: HalfSwings | None | bool,
+                  table: HalfSwingTable | None):
+    """The :func:`_variants` of the windows lo:hi and their half swings (see :func:`_blocks`;
+    ``kept``: the group's half swings of the model, False where there are none to take)."""
+    win = state.windows
+    variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
+    hold = win.hold_back[lo:hi]
+    if table is not None:
+        grid = (table.h, table.n)
+    else:
+        grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
+            if jac_grid or kept is not False else None
+    if kept is not None and kept is not False and want_jac:
+        swings = _joined(kept, integrate_variants(state, variants[1:], hold, grid, table))
+    elif kept is not None and kept is not False:
+        swings = kept
+    else:
+        swings = integrate_variants(state, variants, hold, grid, table)
+    return variants, swings
+
+
 def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
             jac_grid: bool = False, model: list[HalfSwings] | None = None):
     """The accumulation's blocks with the half swings of their group: yields (first window
@@ -528,24 +559,11 @@ def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
     Jacobian's take (:func:`variants_grid`), also without ``want_jac``. ``model``: each
     group's half swings of the model (the first variant) integrated so already (with
     ``jac_grid``, no ``want_jac``): with ``want_jac`` only the differences are integrated."""
-    win = state.windows
     table = swing_table(state, eps_a, eps_w)
-    for g, (lo, hi, blocks) in enumerate(_groups(win)):
-        variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
-        hold = win.hold_back[lo:hi]
-        if table is not None:
-            grid = (table.h, table.n)
-        else:
-            grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a,
-                                                  eps_w)) if jac_grid or model is not None \
-                else None
-        kept = model[g] if model is not None else None     # None: not kept (KEEP_BYTES)
-        if kept is not None and want_jac:
-            swings = _joined(kept, integrate_variants(state, variants[1:], hold, grid, table))
-        elif kept is not None:
-            swings = kept
-        else:
-            swings = integrate_variants(state, variants, hold, grid, table)
+    for g, (lo, hi, blocks) in enumerate(_groups(state.windows, table is not None)):
+        kept = model[g] if model is not None else False     # None: not kept (KEEP_BYTES)
+        variants, swings = _group_swings(state, lo, hi, want_jac, eps_a, eps_w, jac_grid, kept,
+                                         table)
         for sel in blocks:
             yield lo, hi, sel, variants, swings
 
@@ -613,13 +631,18 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     wcost = np.zeros(K)
     eps_a = 1e-6
     eps_w = 1e-7 * w02
-    kept_bytes, last = 0, None
+    kept_bytes = 0
 
     caller_errors = np.geterr()         # numpy's error handling is the thread's own
+    table = swing_table(state, eps_a, eps_w)
 
-    def terms(lo, sel, variants, swings):
+    def group(g, lo, hi, blocks):
+        # a group's half swings, then its blocks' shares
         with np.errstate(**caller_errors):
-            return block_terms(lo, sel, variants, swings)
+            kept = model[g] if model is not None else False
+            variants, swings = _group_swings(state, lo, hi, want_jac, eps_a, eps_w, jac_grid,
+                                             kept, table)
+            return swings, [block_terms(lo, sel, variants, swings) for sel in blocks]
 
     def block_terms(lo, sel, variants, swings):
         # one block's share: its cost, window costs and RMS, and with want_jac its blocks of
@@ -653,33 +676,33 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
         return out + [wJl @ Jl2, wJl @ Jg2, (wJl @ r2)[..., 0], (wJg @ Jg2).sum(axis=0),
                       (wJg @ r2)[..., 0].sum(axis=0)]
 
-    def add(sel, job):
-        nonlocal cost, V, gg
-        out = job.result()
-        cost += out[0]
-        wcost[sel], rms[sel] = out[1], out[2]
-        if want_jac:
-            U[sel], C[sel], gl[sel] = out[3], out[4], out[5]
-            V += out[6]
-            gg += out[7]
+    def add(blocks, job):
+        nonlocal cost, V, gg, kept_bytes
+        swings, outs = job.result()
+        if keep is not None:
+            size = swings.phi.nbytes + swings.omega.nbytes + (
+                swings.acc.nbytes if swings.acc is not None else 0)
+            if kept_bytes + size <= KEEP_BYTES:
+                keep.append(swings)
+                kept_bytes += size
+            else:
+                keep.append(None)       # integrated again by the full accumulation
+        for sel, out in zip(blocks, outs):
+            cost += out[0]
+            wcost[sel], rms[sel] = out[1], out[2]
+            if want_jac:
+                U[sel], C[sel], gl[sel] = out[3], out[4], out[5]
+                V += out[6]
+                gg += out[7]
 
-    # the blocks on FIT_THREADS threads, added up in their order whatever order they finish
-    # in (the same sums); at most four a thread in hand (the memory of a few blocks)
+    # the groups on FIT_THREADS threads, added up in their order whatever order they finish
+    # in (the same sums); at most four a thread in hand (the memory of a few groups)
+    groups = _groups(win, table is not None)
     pending: deque = deque()
-    threads = min(FIT_THREADS, len(_chunks(win)))
+    threads = min(FIT_THREADS, sum(len(b) for _, _, b in groups))
     with ThreadPoolExecutor(threads) as pool:
-        for lo, hi, sel, variants, swings in _blocks(state, want_jac, eps_a, eps_w, jac_grid,
-                                                     model):
-            if keep is not None and swings is not last:
-                size = swings.phi.nbytes + swings.omega.nbytes + (
-                    swings.acc.nbytes if swings.acc is not None else 0)
-                if kept_bytes + size <= KEEP_BYTES:
-                    keep.append(swings)
-                    kept_bytes += size
-                else:
-                    keep.append(None)       # integrated again by the full accumulation
-                last = swings
-            pending.append((sel, pool.submit(terms, lo, sel, variants, swings)))
+        for g, (lo, hi, blocks) in enumerate(groups):
+            pending.append((blocks, pool.submit(group, g, lo, hi, blocks)))
             while len(pending) > 4 * threads:
                 add(*pending.popleft())
         while pending:

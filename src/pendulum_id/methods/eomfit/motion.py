@@ -457,10 +457,11 @@ class HalfSwingTable:
 
 
 def _combine(weights: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """sum_j weights[:, j] rows[j], by einsum's own loop (not BLAS): each half swing's numbers
-    are then the same whichever others are combined with it (a matrix product's blocking
-    depends on the number of rows, and with it the last bits)."""
-    return np.einsum("kj,jc->kc", weights, rows, optimize=False)
+    """sum_j weights[:, j] rows[j]: a matrix product. Its last bits may depend on how many
+    half swings are combined at once (BLAS blocks by the shape): callers that need the same
+    numbers for the same half swing (the fit's trials and normal equations) make the same
+    calls."""
+    return weights @ rows
 
 
 def next_turn(amplitude: float, w02: float, law: DampingLaw, h: float,
