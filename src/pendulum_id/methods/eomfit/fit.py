@@ -70,6 +70,21 @@ GROUP = 400                   # windows integrated together (bounds the grids' m
 #: cores. A short recording's one or two blocks run on one (its numpy calls are too small to
 #: gain from a second thread).
 FIT_THREADS = min(2, os.cpu_count() or 1)
+#: An accumulation of fewer windows runs on one thread (a pool's threads cost more to start
+#: than its few blocks gain).
+THREADS_FROM_WINDOWS = 2 * CHUNK
+
+
+class _Done:
+    """A result at hand, as a future's."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
 #: The half swings a trial's accumulation keeps for the full one of the same state (the
 #: groups past it are integrated again there: the same numbers, and a long recording's
 #: memory does not grow with its windows).
@@ -699,7 +714,11 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     # in (the same sums); at most four a thread in hand (the memory of a few groups)
     groups = _groups(win, table is not None)
     pending: deque = deque()
-    threads = min(FIT_THREADS, sum(len(b) for _, _, b in groups))
+    threads = FIT_THREADS if K >= THREADS_FROM_WINDOWS else 1
+    if threads == 1:
+        for g, (lo, hi, blocks) in enumerate(groups):
+            add(blocks, _Done(group(g, lo, hi, blocks)))
+        return cost, U, C, gl, V, gg, rms, wcost
     with ThreadPoolExecutor(threads) as pool:
         for g, (lo, hi, blocks) in enumerate(groups):
             pending.append((blocks, pool.submit(group, g, lo, hi, blocks)))

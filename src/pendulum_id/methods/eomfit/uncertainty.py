@@ -48,8 +48,12 @@ from pendulum_id.methods.eomfit.motion import DampingLaw
 LAW_STEP = 1e-3
 #: A joint step changes a damping coefficient by at most this factor.
 LAW_STEP_LIMIT = 1.5
-#: At most this many joint steps of the damping law (:func:`refine_law`).
+#: At most this many joint steps of the damping law (:func:`refine_law`); a step that lowers
+#: the fit's cost (a chi^2) by less than LAW_REFINE_GAIN moved the law by less than its
+#: noise, and the next would move it less (on the swinging hour the first gained 0.7, the
+#: second nothing, for 1 s).
 LAW_REFINE_ROUNDS = 2
+LAW_REFINE_GAIN = 1.0
 
 
 def overlap(state: FitState, samples: Samples) -> float:
@@ -180,7 +184,10 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
                 break                   # the step threw the fit off the data: not taken
         if not trial_rep.cost < rep.cost:
             break
+        gain = rep.cost - trial_rep.cost
         state, rep = trial, trial_rep
+        if gain < LAW_REFINE_GAIN:
+            break                       # the law stands within its noise: no round more
     if state is F.state:
         return F
     return replace(F, state=state, report=rep, damping=replace(F.damping, law=state.law))
