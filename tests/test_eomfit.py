@@ -460,6 +460,7 @@ def test_an_accumulation_on_threads_is_the_one_on_one_thread_to_the_bit(clean_fi
 
     _, _, _, F = clean_fit
     monkeypatch.setattr(fit_module, "CHUNK", 5)
+    monkeypatch.setattr(fit_module, "THREADS_FROM_WINDOWS", 1)
     monkeypatch.setattr(fit_module, "FIT_THREADS", 1)
     one = fit_module._accumulate(F.state, F.samples)
     monkeypatch.setattr(fit_module, "FIT_THREADS", 2)
