@@ -820,6 +820,19 @@ def _inv(a: np.ndarray) -> np.ndarray:
         return np.linalg.pinv(a)
 
 
+def predicted_gain(U, C, V, gl, gg, rest, dL, dG, drest) -> float:
+    """How much a step (dL per window, dG, drest per rest) lowers the cost by the normal
+    equations' quadratic model: 2 dx.b - dx.A.dx, with A the blocks U, C, V (the priors' and
+    rests' in V, gg) and b their right-hand sides."""
+    lin = float((gl * dL).sum() + gg @ dG)
+    quad = float(np.einsum("ki,kij,kj->", dL, U, dL) + 2.0 * np.einsum("ki,kia,a->", dL, C, dG)
+                 + dG @ V @ dG)
+    for (u, c, gr, v, g2), d in zip(rest, drest):
+        lin += gr * d
+        quad += u * d * d + 2.0 * d * (c @ dG)
+    return 2.0 * lin - quad
+
+
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
         fit_w02: bool = True, tol: float = 1e-7, chi2_tol: float = 0.0,
         progress: Progress | None = None) -> tuple[FitState, FitReport]:
@@ -866,7 +879,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         for (u, c, gr, v, g2) in rest:
             V = V + v
             gg = gg + g2
-        improved = False
+        improved = stop = False
         for trial_no in range(8):
             Ud = U + lam * np.einsum("kii->ki", U)[..., None] * np.eye(2) + 1e-12 * np.eye(2)
             Ui = _inv(Ud)
@@ -883,6 +896,13 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                                            rcond=None)[0]
             dL = np.einsum("kij,kj->ki", Ui, gl - np.einsum("kia,a->ki", C, dG))
             drest = [(gr - c @ dG) / (u * (1 + lam) + 1e-12) for (u, c, gr, v, g2) in rest]
+            if trial_no == 0 and predicted_gain(U, C, V, gl, gg, rest, dL, dG, drest) \
+                    < max(chi2_tol, tol * cost):
+                # the step would gain less than the fit stops at (the normal equations'
+                # quadratic model of the cost, exact to the step's square near a solution):
+                # converged without its trial and its normal equations
+                stop = True
+                break
             trial = _apply_step(state, dL[:, 0], dL[:, 1], dG, drest)
             if trial.w02 <= 0:
                 lam *= 10
@@ -914,7 +934,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 improved = True
                 break
             lam *= 5.0
-        if not improved or rel < tol or drop < chi2_tol:
+        if stop or not improved or rel < tol or drop < chi2_tol:
             converged = True
             break
         report(progress, it, max_iter)
