@@ -480,6 +480,37 @@ def test_an_accumulation_on_threads_is_the_one_on_one_thread_to_the_bit(clean_fi
     assert not np.isfinite(cost)
 
 
+def test_the_predicted_gain_is_the_quadratic_model_of_the_cost():
+    """predicted_gain from the blocks (windows' U, C, the globals' V, a rest's terms) against
+    the dense normal equations: 2 dx.b - dx.A.dx, to round-off."""
+    from pendulum_id.methods.eomfit.fit import N_GLOBAL, predicted_gain
+
+    rng = np.random.default_rng(8)
+    K, m, G = 6, 15, N_GLOBAL
+    Jl = rng.normal(size=(K, m, 2))
+    Jg = rng.normal(size=(K, m, G))
+    r = rng.normal(size=(K, m))
+    jr_l, jr_g, rr = rng.normal(), rng.normal(size=G), rng.normal()   # one rest
+    U = np.einsum("kmi,kmj->kij", Jl, Jl)
+    C = np.einsum("kmi,kma->kia", Jl, Jg)
+    V = np.einsum("kma,kmb->ab", Jg, Jg) + np.outer(jr_g, jr_g)
+    gl = np.einsum("kmi,km->ki", Jl, r)
+    gg = np.einsum("kma,km->a", Jg, r) + jr_g * rr
+    rest = [(jr_l * jr_l, jr_l * jr_g, jr_l * rr, np.outer(jr_g, jr_g), jr_g * rr)]
+    dL, dG, drest = rng.normal(size=(K, 2)), rng.normal(size=G), [rng.normal()]
+    # dense: the unknowns (A_k, t_k ... , globals, the rest's angle)
+    J = np.zeros((K * m + 1, 2 * K + G + 1))
+    for k in range(K):
+        J[k * m:(k + 1) * m, 2 * k:2 * k + 2] = Jl[k]
+        J[k * m:(k + 1) * m, 2 * K:2 * K + G] = Jg[k]
+    J[-1, 2 * K:2 * K + G], J[-1, -1] = jr_g, jr_l
+    res = np.r_[r.ravel(), rr]
+    dx = np.r_[dL.ravel(), dG, drest]
+    expected = 2 * dx @ (J.T @ res) - dx @ (J.T @ J) @ dx
+    assert predicted_gain(U, C, V, gl, gg, rest, dL, dG, drest) == pytest.approx(expected,
+                                                                                 rel=1e-12)
+
+
 def test_fit_recovers_the_pendulum(clean_fit):
     cfg, truth, _, F = clean_fit
     st = F.state
