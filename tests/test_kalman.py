@@ -124,3 +124,27 @@ def test_blocked_recursion_is_the_sequential_one_to_the_bit(k):
     z[5000] = np.nan                                     # not finite: one sample at a time
     assert np.array_equal(first_order_recursion(z, k, 0.0), _sequential(z, k, 0.0),
                           equal_nan=True)
+
+
+@pytest.mark.parametrize("k", [0.0956, 0.02])
+def test_small_gains_meet_within_their_warm_up_and_run_no_block_again(k, monkeypatch):
+    """The coarse pass's gain (0.096) and smaller: each block's warm-up is long enough for
+    the two runs to meet bit for bit, so no block runs again one sample at a time (with a
+    warm-up of 64 samples every block of the coarse pass did)."""
+    from pendulum_id.methods.paper import kalman
+
+    real = kalman._sequential
+    calls = []
+
+    def counted(z, k, x):
+        calls.append(len(z))
+        return real(z, k, x)
+
+    monkeypatch.setattr(kalman, "_sequential", counted)
+    rng = np.random.default_rng(3)
+    n = 300_017
+    z = 9.8 + np.cumsum(rng.normal(0, 0.01, n)) + rng.normal(0, 0.05, n)
+    got = first_order_recursion(z, k, 9.7)
+    block = max(kalman.BLOCK, 2 * kalman._warm(k))
+    assert calls == [n % block]                          # the tail after the last block
+    assert got.tobytes() == real(z, k, 9.7).tobytes()

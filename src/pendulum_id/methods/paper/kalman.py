@@ -64,18 +64,29 @@ def steady_gain(q: float, r: float) -> float:
     return (p + q) / (p + q + r)
 
 
-#: Samples per block of :func:`first_order_recursion`, and the samples before a block it
-#: starts from to meet the sequence of the block before.
-BLOCK, WARM = 1024, 64
+#: Samples per block of :func:`first_order_recursion` (at least), and the samples before a
+#: block it starts from to meet the sequence of the block before, at least: as many as a
+#: difference takes to shrink by (1 - k) a step below the last of 60 bits (WARM_BITS), so
+#: the two runs meet bit for bit (64 met for the paper's gains; the coarse pass's k = 0.096
+#: needs 430, and its blocks all ran sample by sample); a gain so small that this takes more
+#: than WARM_MAX samples runs sample by sample.
+BLOCK, WARM, WARM_BITS, WARM_MAX = 1024, 64, 60, 8192
+
+
+def _warm(k: float) -> int:
+    """The samples a block of :func:`first_order_recursion` starts before its first."""
+    if not 0.0 < k < 1.0:
+        return WARM
+    return max(WARM, int(math.ceil(WARM_BITS * math.log(2.0) / -math.log1p(-k))) + 8)
 
 
 def first_order_recursion(z: np.ndarray, k: float, x: float) -> np.ndarray:
     """x_n = k z_n + (1 - k) x_{n-1} from x_{-1} = ``x``: the steady Kalman update.
 
     The numbers of the sample-by-sample recursion, bit for bit, for a long ``z`` without a
-    Python step per sample: every block of :data:`BLOCK` samples runs the recursion at once
-    (one numpy step per sample of a block, over all blocks), each block from a guess
-    :data:`WARM` samples before its start. Two runs of the recursion over the same samples
+    Python step per sample: every block of :data:`BLOCK` samples (or more) runs the
+    recursion at once (one numpy step per sample of a block, over all blocks), each block
+    from a guess ``_warm(k)`` samples before its start. Two runs of the recursion over the same samples
     that once hold the same value hold the same values from there on; so where a block's
     run meets the block before it bit for bit within those samples, it is that sequence's
     continuation. A block that does not meet it (it never happened in the tests; the
@@ -83,30 +94,32 @@ def first_order_recursion(z: np.ndarray, k: float, x: float) -> np.ndarray:
     """
     z = np.asarray(z, dtype=float)
     n = len(z)
-    nb = n // BLOCK
-    if nb < 4 or not np.isfinite(z).all():
+    warm = _warm(k)
+    block = max(BLOCK, 2 * warm)
+    nb = n // block
+    if nb < 4 or warm > WARM_MAX or not np.isfinite(z).all():
         return _sequential(z, k, x)
     c = 1.0 - k
     kz = k * z                              # k * z_n, rounded as the recursion rounds it
-    steps = np.empty((WARM + BLOCK, nb))    # row j: sample b*BLOCK - WARM + j of block b
-    steps[WARM:] = kz[:nb * BLOCK].reshape(nb, BLOCK).T
-    head = (np.arange(1, nb) * BLOCK)[None, :] + np.arange(-WARM, 0)[:, None]
-    steps[:WARM, 1:] = kz[head]
-    steps[:WARM, 0] = 0.0                   # block 0 starts from x exactly: 0, ..., 0, x
-    steps[WARM - 1, 0] = x
+    steps = np.empty((warm + block, nb))    # row j: sample b*block - warm + j of block b
+    steps[warm:] = kz[:nb * block].reshape(nb, block).T
+    head = (np.arange(1, nb) * block)[None, :] + np.arange(-warm, 0)[:, None]
+    steps[:warm, 1:] = kz[head]
+    steps[:warm, 0] = 0.0                   # block 0 starts from x exactly: 0, ..., 0, x
+    steps[warm - 1, 0] = x
     y = np.empty_like(steps)
-    prev = z[np.arange(nb) * BLOCK - WARM - 1]     # a guess: the filter follows z
+    prev = z[np.arange(nb) * block - warm - 1]     # a guess: the filter follows z
     prev[0] = 0.0
-    for j in range(WARM + BLOCK):
+    for j in range(warm + block):
         prev = y[j] = steps[j] + c * prev
     bits = y.view(np.int64)
     for b in range(1, nb):                  # does block b meet the (exact) block before?
-        if not (bits[:WARM, b] == bits[BLOCK:, b - 1]).any():
-            y[WARM:, b] = _sequential(z[b * BLOCK:(b + 1) * BLOCK], k, float(y[-1, b - 1]))
+        if not (bits[:warm, b] == bits[block:, b - 1]).any():
+            y[warm:, b] = _sequential(z[b * block:(b + 1) * block], k, float(y[-1, b - 1]))
     out = np.empty(n)
-    out[:nb * BLOCK] = y[WARM:].T.ravel()
-    if n > nb * BLOCK:
-        out[nb * BLOCK:] = _sequential(z[nb * BLOCK:], k, float(out[nb * BLOCK - 1]))
+    out[:nb * block] = y[warm:].T.ravel()
+    if n > nb * block:
+        out[nb * block:] = _sequential(z[nb * block:], k, float(out[nb * block - 1]))
     return out
 
 
