@@ -22,7 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pendulum_id.methods.eomfit.motion import (
+    TABLE_MAX_AMPLITUDE,
     DampingLaw,
+    barycentric_weights,
+    chebyshev_points,
     grid_step,
     integrate_half_swings,
     period_at_amplitude,
@@ -169,6 +172,37 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
     """:func:`half_swing_loss` under each of ``laws`` (len(laws), n), the half swings of all
     integrated in one call (:func:`motion.stack_laws`: the same numbers as one by one)."""
     amplitude = np.asarray(amplitude, dtype=float)
+    a = np.abs(amplitude)
+    smooth = [i for i, law in enumerate(laws) if not law.dry]
+    if len(amplitude) > LOSS_NODES_FROM and smooth and np.all(np.isfinite(a)) \
+            and a.max() <= TABLE_MAX_AMPLITUDE and np.ptp(a) > 0.0:
+        # the laws without dry friction from their losses at Chebyshev nodes of the
+        # amplitudes (analytic there: within 3e-9 rad of each half swing integrated, the
+        # turning point's own interpolation the floor), the others half swing by half swing
+        nodes = chebyshev_points(float(a.min()), float(a.max()), LOSS_NODES)
+        at_nodes = _losses(nodes, w02, [laws[i] for i in smooth])
+        # a law under which a node's half swing does not turn (over-damped) is no smooth
+        # function of the amplitude there: half swing by half swing
+        turns = np.all(at_nodes < nodes, axis=1)
+        out = np.empty((len(laws), len(amplitude)))
+        out[[i for i, ok in zip(smooth, turns) if ok]] = \
+            at_nodes[turns] @ barycentric_weights(nodes, a).T
+        rest = [i for i in range(len(laws))
+                if laws[i].dry or (i in smooth and not turns[smooth.index(i)])]
+        if rest:
+            out[rest] = _losses(amplitude, w02, [laws[i] for i in rest])
+        return out
+    return _losses(amplitude, w02, laws)
+
+
+#: :func:`half_swing_losses` of more amplitudes than this takes the laws without dry
+#: friction from their losses at LOSS_NODES Chebyshev nodes.
+LOSS_NODES_FROM = 64
+LOSS_NODES = 24
+
+
+def _losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw]) -> np.ndarray:
+    """:func:`half_swing_losses`, each half swing integrated."""
     w0 = math.sqrt(w02)
     h = grid_step(w0) / 2.0
     big = float(np.max(np.abs(amplitude))) if len(amplitude) else 0.0

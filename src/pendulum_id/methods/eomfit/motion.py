@@ -329,6 +329,29 @@ TABLE_MAX_NODES = 40
 TABLE_MAX_AMPLITUDE = 1.6
 
 
+def chebyshev_points(lo: float, hi: float, n: int) -> np.ndarray:
+    """The n Chebyshev points of the second kind on [lo, hi] (hi first), n >= 2."""
+    return 0.5 * (hi + lo) + 0.5 * (hi - lo) * np.cos(np.pi * np.arange(n) / (n - 1))
+
+
+def barycentric_weights(nodes: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(len(x), len(nodes)) weights of the values at :func:`chebyshev_points` ``nodes`` that
+    interpolate at ``x``: the barycentric formula of the second kind (a point on a node takes
+    that node's value)."""
+    n = len(nodes)
+    j = np.arange(n)
+    bary = (-1.0) ** j * np.where((j == 0) | (j == n - 1), 0.5, 1.0)
+    diff = np.asarray(x, float)[:, None] - nodes[None, :]
+    exact = diff == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = bary[None, :] / diff
+        w = q / q.sum(axis=1, keepdims=True)
+    hit = exact.any(axis=1)
+    if hit.any():
+        w[hit] = exact[hit].astype(float)
+    return w
+
+
 class HalfSwingTable:
     """Half swings of one law (numbers, no dry friction) from the Chebyshev nodes of a range
     of amplitudes, interpolated to any amplitude in it.
@@ -358,10 +381,7 @@ class HalfSwingTable:
         self.law, self.h, self.n = law, h, n
         self.lo, self.hi = lo, hi
         self.size = nodes
-        j = np.arange(nodes)
-        x = np.cos(np.pi * j / (nodes - 1))          # Chebyshev points of the second kind
-        self.nodes = 0.5 * (hi + lo) + 0.5 * (hi - lo) * x
-        self.bary = (-1.0) ** j * np.where((j == 0) | (j == nodes - 1), 0.5, 1.0)
+        self.nodes = chebyshev_points(lo, hi, nodes)
         self.pairs = [(float(d), float(w)) for d, w in pairs]
         amps = np.tile(self.nodes, len(pairs))
         dirs = np.repeat([d for d, _ in self.pairs], nodes)
@@ -408,16 +428,7 @@ class HalfSwingTable:
 
     def weights(self, a: np.ndarray) -> np.ndarray:
         """(len(a), N) barycentric weights of the nodes for the amplitudes |a| (in range)."""
-        x = np.abs(np.asarray(a, float))[:, None]
-        diff = x - self.nodes[None, :]
-        exact = diff == 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            q = self.bary[None, :] / diff
-            w = q / q.sum(axis=1, keepdims=True)
-        hit = exact.any(axis=1)
-        if hit.any():
-            w[hit] = exact[hit].astype(float)
-        return w
+        return barycentric_weights(self.nodes, np.abs(np.asarray(a, float)))
 
     def half_swings(self, amplitude: np.ndarray, direction: np.ndarray,
                     w02: np.ndarray) -> HalfSwings:
