@@ -65,6 +65,18 @@ def test_period_at_amplitude_is_the_elliptic_integral():
         1 + a ** 2 / 16 + 11 * a ** 4 / 3072, rel=2e-4)
 
 
+def test_the_period_of_one_amplitude_on_floats_is_the_arrays():
+    """period_of (Python floats) against period_at_amplitude (numpy) over the whole range
+    of amplitudes and at the top (inf) and past it (NaN)."""
+    from pendulum_id.methods.eomfit.motion import period_of
+
+    amps = np.r_[np.linspace(-3.1, 3.1, 2001), 0.0]
+    want = period_at_amplitude(amps, W0)
+    assert_allclose([period_of(a, W0) for a in amps], want, rtol=1e-14)
+    assert period_of(math.pi, W0) == math.inf
+    assert math.isnan(period_of(math.nan, W0))
+
+
 def test_ellipk_by_the_agm_is_scipys():
     m = np.concatenate([np.linspace(0.0, 1.0, 2001), 1.0 - np.logspace(-15, -1, 57),
                         np.sin(np.linspace(0.0, 3.0, 301) / 2) ** 2, -np.logspace(-6, 2, 33)])

@@ -46,6 +46,7 @@ from pendulum_id.methods.eomfit.motion import (
     integrate_half_swings,
     next_turn,
     period_at_amplitude,
+    period_of,
     strong_dry,
 )
 from pendulum_id.methods.paper.events import robust_noise
@@ -473,15 +474,19 @@ class PhaseMeter:
             return None
         x = (2.0 * math.pi / half) * (self.t[lo:hi] - t_c)
         w, y = self.w[lo:hi], self.y[lo:hi]
-        X = np.stack([np.ones_like(x), np.cos(x), np.sin(x)])
-        G = (X * w) @ X.T
-        try:
-            Gi = np.linalg.inv(G)
-        except np.linalg.LinAlgError:
+        X = np.empty((3, hi - lo))
+        X[0] = 1.0
+        np.cos(x, out=X[1])
+        np.sin(x, out=X[2])
+        Xw = X * w
+        G = Xw @ X.T
+        det = float(np.linalg.det(G))
+        if not abs(det) > 1e-12 * float(G[0, 0]) ** 3:
             return None
-        coef = Gi @ ((X * w) @ y)
+        Gi = np.linalg.inv(G)
+        coef = Gi @ (Xw @ y)
         r = y - coef @ X
-        var = float((w * r * r).sum()) / max(float(w.sum()) / float(w.mean()) - 3.0, 1.0)
+        var = float(r @ (w * r)) / max(float(G[0, 0]) / float(w.mean()) - 3.0, 1.0)
         a, b = float(coef[1]), float(coef[2])
         d2 = a * a + b * b
         cov = var * Gi[1:, 1:]
@@ -540,13 +545,13 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
     # the filter: x = (error of the predicted time, relative error of the period), P its
     # covariance; the mean is applied at once, so only the rate is carried
     rate = 0.0
-    P = np.diag([(PHASE_COARSE * math.pi / omega0) ** 2, PHASE_RATE_START ** 2])
+    P = ((PHASE_COARSE * math.pi / omega0) ** 2, 0.0, PHASE_RATE_START ** 2)
     if not math.isfinite(delta):
         delta = 0.0
     covered = (t_end - t) - sum(min(e, t_end) - max(s, t) for s, e in gaps if e > t and s < t_end)
     max_steps = int(4.0 * max(covered, 0.0) * omega0 / math.pi) + 10 + 2 * len(gaps)
     for _ in range(max_steps):
-        half = 0.5 * float(period_at_amplitude(abs(a), omega0))
+        half = 0.5 * period_of(abs(a), omega0)
         t_pred = t + half * (1.0 + rate)
         a_pred = -a * math.exp(delta * half)
         gap = next(((s, e) for s, e in gaps if t < s < t_pred + 0.5 * half), None)
@@ -557,13 +562,16 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
             t, a = float(ct[j]), float(ca[j])
             ts.append(t)
             amps.append(a)
-            P[0, 0] = (PHASE_COARSE * half) ** 2
+            P = ((PHASE_COARSE * half) ** 2, P[1], P[2])
             continue
         if t_pred + 0.5 * half > t_end or abs(a_pred) < min_amplitude:
             break
-        # the filter's prediction: the time moves by half (1 + rate)
-        F = np.array([[1.0, half], [0.0, 1.0]])
-        P = F @ P @ F.T + np.diag([(PHASE_TIME_NOISE * half) ** 2, PHASE_RATE_NOISE ** 2])
+        # the filter's prediction: the time moves by half (1 + rate); P = F P F' + Q with
+        # F = [[1, half], [0, 1]], on floats (p00, p01, p11)
+        p00, p01, p11 = P
+        p00 = p00 + 2.0 * half * p01 + half * half * p11 + (PHASE_TIME_NOISE * half) ** 2
+        p01 = p01 + half * p11
+        p11 = p11 + PHASE_RATE_NOISE ** 2
         j = int(np.searchsorted(ct, t_pred))
         best = None
         for i in (j - 1, j):
@@ -575,18 +583,20 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
         # a coarse turning point (known to about a tenth of a half swing) would, else the
         # coarse turning point's, which is taken as it is
         seen = meter.offset(t_pred, half) if meter is not None else None
-        if seen is not None and (seen[0] ** 2 > PHASE_GATE ** 2 * (P[0, 0] + seen[1] ** 2)
+        if seen is not None and (seen[0] ** 2 > PHASE_GATE ** 2 * (p00 + seen[1] ** 2)
                                  or (best is not None and seen[1] >= PHASE_COARSE * half)):
             seen = None
         if seen is None and best is not None:
             seen = (float(ct[best]) - t_pred, PHASE_COARSE * half)
         t = t_pred
         if seen is not None:
-            S = P[0, 0] + seen[1] ** 2
-            K = P[:, 0] / S
-            t = t_pred + float(K[0]) * seen[0]
-            rate += float(K[1]) * seen[0] / half
-            P = P - np.outer(K, P[0, :])
+            # the update by the time seen: K = P[:, 0] / (p00 + se^2), P -= K P[0, :]
+            S = p00 + seen[1] ** 2
+            k0, k1 = p00 / S, p01 / S
+            t = t_pred + k0 * seen[0]
+            rate += k1 * seen[0] / half
+            p00, p01, p11 = p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01
+        P = (p00, p01, p11)
         ts.append(t)
         amps.append(a)
     return np.array(ts), np.array(amps)

@@ -112,6 +112,24 @@ def ellipk(m) -> np.ndarray:
         return np.where(m == 1.0, np.inf, np.pi / (a + b))
 
 
+def period_of(amplitude: float, omega0: float) -> float:
+    """:func:`period_at_amplitude` of one amplitude, on Python floats: the same operations,
+    the same number to a few units of round-off (numpy's sine may differ from the C
+    library's in the last bit), without numpy's cost per call (a chain of thousands of
+    turning points asks for one at a time)."""
+    m = math.sin(float(amplitude) / 2.0) ** 2
+    if not m <= 1.0:
+        return math.nan
+    if m == 1.0:
+        return math.inf
+    a, b = 1.0, math.sqrt(1.0 - m)
+    for _ in range(AGM_MAX_ITER):
+        if not abs(a - b) > AGM_TOL * a:
+            break
+        a, b = 0.5 * (a + b), math.sqrt(a * b)
+    return 4.0 * (math.pi / (a + b)) / omega0
+
+
 def period_at_amplitude(amplitude, omega0: float) -> np.ndarray:
     """Undamped period of the pendulum at amplitude ``amplitude`` (rad): 4 K(sin^2(A/2))/omega0."""
     m = np.sin(np.asarray(amplitude, dtype=float) / 2.0) ** 2
