@@ -727,3 +727,21 @@ def test_analyze_reads_a_long_plain_file_block_by_block_with_the_same_outputs(tm
                            "--plots", tmp_path / "plots", "-q"])
     assert rc == 0, err
     assert len(calls) == 1                                   # --plots: read whole
+
+
+def test_a_command_builds_its_own_parsers_only():
+    """``analyze`` imports neither the live link nor the web view (their modules cost 0.07 s
+    of every command); without a command named, every command is there."""
+    import subprocess
+
+    code = ("import sys; from pendulum_id.cli import build_parser; "
+            "p = build_parser('analyze'); p.parse_args(['analyze', 'x.csv']); "
+            "print(sorted({m.split('.')[1] for m in sys.modules "
+            "if m.startswith('pendulum_id.') and m.count('.') >= 1}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert "'live'" not in out and "'web'" not in out
+    from pendulum_id.cli import build_parser
+    choices = build_parser()._subparsers._group_actions[0].choices
+    assert {"analyze", "simulate", "compare", "demo", "report", "replay", "live", "emulate",
+            "batch"} <= set(choices)
