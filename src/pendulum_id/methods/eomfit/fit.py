@@ -41,6 +41,7 @@ from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwings,
     HalfSwingTable,
+    HermiteBasis,
     evaluate,
     grid_step,
     integrate_half_swings,
@@ -396,8 +397,10 @@ def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0:
     tau = t - t0[rows]
     ahead = tau >= 0
     # each sample from the half swing it lies on: forward after the turning point, else back
+    # the times' Hermite basis once for every variant (each on the same grid)
+    basis = HermiteBasis(tau, swings.h, swings.phi.shape[1] - 1) if V > 1 else None
     outs = [evaluate(swings, tau, law, np.where(ahead, rows + v * K, rows + (V + v) * K), trig,
-                     3 if orders is None else orders[v])
+                     3 if orders is None else orders[v], basis=basis)
             for v in range(V)]
     return outs, swings
 

@@ -564,9 +564,27 @@ def _next_turn(A: float, w02: float, law: DampingLaw, h: float, n: int) -> tuple
     return math.inf, math.nan
 
 
+class HermiteBasis:
+    """What :func:`evaluate` takes from the times alone (the step and the position in it, the
+    cubic Hermite basis there): several evaluations at the same times on grids of the same
+    step and length (the fit's variants of the same windows) share it."""
+
+    def __init__(self, tau: np.ndarray, h: float, n: int):
+        self.h, self.n = h, n
+        self.abs_tau = np.abs(tau)
+        u = np.clip(self.abs_tau / h, 0.0, n - 1e-9)
+        self.j = np.floor(u).astype(np.intp)
+        self.u = u
+        s = u - self.j
+        s2, s3 = s * s, s * s * s
+        self.s = s
+        self.h00, self.h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
+        self.h01, self.h11 = -2 * s3 + 3 * s2, s3 - s2
+
+
 def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
              rows: np.ndarray | None = None, trig: bool = False,
-             order: int = 3) -> tuple[np.ndarray, ...]:
+             order: int = 3, basis: HermiteBasis | None = None) -> tuple[np.ndarray, ...]:
     """phi and its first three derivatives at times ``tau`` from the turning point.
 
     ``law`` is the one the half swings were integrated under (a law of numbers). ``tau`` is
@@ -576,13 +594,15 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     more than the rest of the arithmetic here together). ``order`` below 3: phi and its
     derivatives up to that one only, the same numbers (phi'' takes sin(phi), the third
     derivative cos(phi) too; the bins' edges of :func:`fit.binned_tangential` want no
-    more); with ``trig`` (at least 2) the third derivative is None.
+    more); with ``trig`` (at least 2) the third derivative is None. ``basis``: a
+    :class:`HermiteBasis` of these times on this grid's step and length (without dry
+    friction: the same numbers as without it).
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
-    u = np.clip(np.abs(tau) / h, 0.0, n - 1e-9)
-    j = np.floor(u).astype(np.intp)
-    s = u - j
+    if basis is None or law.dry or basis.h != h or basis.n != n:
+        basis = HermiteBasis(tau, h, n)
+    u, j, s = basis.u, basis.j, basis.s
     if rows is None:
         rows = np.arange(hs.phi.shape[0])[:, None]
     # the grids' entries (rows, j) and (rows, j + 1) by one flat index into each (take on a
@@ -597,7 +617,7 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     w0, w1 = grid(hs.omega)
     dt = hs.direction.take(rows) * h
     w02 = hs.w02.take(rows)
-    beyond = np.abs(tau) >= hs.tau_turn.take(rows)
+    beyond = basis.abs_tau >= hs.tau_turn.take(rows)
     s0 = hs.s0.take(rows)
     sign = np.where(beyond, -s0, s0)
     if hs.acc is not None and not law.dry:
@@ -633,8 +653,11 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
             p1, w1, a1 = (np.where(cell & before, pt, p1), np.where(cell & before, 0.0, w1),
                           np.where(cell & before, at, a1))
             dt = dt * span / h
-    s2, s3 = s * s, s * s * s
-    h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+    if s is basis.s:
+        h00, h10, h01, h11 = basis.h00, basis.h10, basis.h01, basis.h11
+    else:                                   # moved in the turn's step (dry friction)
+        s2, s3 = s * s, s * s * s
+        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
     phi = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
     om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
     order = max(order, 2) if trig else order
