@@ -260,18 +260,21 @@ def test_no_table_where_its_half_swings_are_no_analytic_function_of_the_amplitud
 
 
 def test_losses_of_many_amplitudes_from_nodes_are_the_integrated_ones():
-    """half_swing_losses of thousands of amplitudes: the laws without dry friction from
-    Chebyshev nodes, within 1e-8 rad of each half swing integrated; dry friction's and an
-    over-damped law's (no turn) integrated, the same numbers."""
+    """half_swing_losses of thousands of amplitudes: the laws whose loss is analytic over
+    them from Chebyshev nodes, within 1e-8 rad of each half swing integrated (dry friction
+    too, from three sticking angles up); dry friction reaching down to where a half swing
+    turns on its own side, and an over-damped law (no turn), integrated: the same numbers."""
     from pendulum_id.methods.eomfit.damping import _losses
 
     A = np.radians(np.linspace(1.6, 60.0, 2000)) * (-1.0) ** np.arange(2000)
+    stick_at_08 = math.sin(math.radians(0.8)) * W0 ** 2      # sticks at 0.8 deg: 2.4 > 1.6
     laws = [DampingLaw(viscous=0.0008), DampingLaw(viscous=0.02, quadratic=0.15),
-            DampingLaw(viscous=0.01, dry=0.05), DampingLaw(viscous=80.0)]
+            DampingLaw(viscous=0.01, dry=0.05), DampingLaw(dry=stick_at_08),
+            DampingLaw(viscous=80.0)]
     got = half_swing_losses(A, W0 ** 2, laws)
     want = _losses(A, W0 ** 2, laws)
-    assert_allclose(got[:2], want[:2], rtol=0, atol=1e-8)
-    np.testing.assert_array_equal(got[2:], want[2:])
+    assert_allclose(got[:3], want[:3], rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(got[3:], want[3:])
 
 
 def test_candidate_laws_refined_together_are_each_refined_alone():

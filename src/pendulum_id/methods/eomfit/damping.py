@@ -173,11 +173,12 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
     integrated in one call (:func:`motion.stack_laws`: the same numbers as one by one)."""
     amplitude = np.asarray(amplitude, dtype=float)
     a = np.abs(amplitude)
-    smooth = [i for i, law in enumerate(laws) if not law.dry]
+    low = float(a.min()) if len(a) else 0.0
+    smooth = [i for i, law in enumerate(laws) if _smooth_loss(law, w02, low)]
     if len(amplitude) > LOSS_NODES_FROM and smooth and np.all(np.isfinite(a)) \
             and a.max() <= TABLE_MAX_AMPLITUDE and np.ptp(a) > 0.0:
-        # the laws without dry friction from their losses at Chebyshev nodes of the
-        # amplitudes (analytic there: within 3e-9 rad of each half swing integrated, the
+        # the laws whose loss is analytic over the amplitudes (_smooth_loss) from their
+        # losses at Chebyshev nodes (within 3e-9 rad of each half swing integrated, the
         # turning point's own interpolation the floor), the others half swing by half swing
         nodes = chebyshev_points(float(a.min()), float(a.max()), LOSS_NODES)
         at_nodes = _losses(nodes, w02, [laws[i] for i in smooth])
@@ -188,17 +189,30 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
         out[[i for i, ok in zip(smooth, turns) if ok]] = \
             at_nodes[turns] @ barycentric_weights(nodes, a).T
         rest = [i for i in range(len(laws))
-                if laws[i].dry or (i in smooth and not turns[smooth.index(i)])]
+                if i not in smooth or not turns[smooth.index(i)]]
         if rest:
             out[rest] = _losses(amplitude, w02, [laws[i] for i in rest])
         return out
     return _losses(amplitude, w02, laws)
 
 
-#: :func:`half_swing_losses` of more amplitudes than this takes the laws without dry
-#: friction from their losses at LOSS_NODES Chebyshev nodes.
+#: :func:`half_swing_losses` of more amplitudes than this takes the laws whose loss is
+#: analytic over them from their losses at LOSS_NODES Chebyshev nodes.
 LOSS_NODES_FROM = 64
 LOSS_NODES = 24
+#: Under dry friction the loss is analytic in A above LOSS_DRY_MARGIN times the sticking
+#: angle asin(mu / omega0^2): a half swing from below it sticks at once (no loss), and one
+#: from below twice it turns on its own side (|A_next| has a kink there).
+LOSS_DRY_MARGIN = 3.0
+
+
+def _smooth_loss(law: DampingLaw, w02: float, low: float) -> bool:
+    """Whether the loss per half swing under ``law`` is analytic for amplitudes from ``low``
+    (rad) on: always without dry friction, above LOSS_DRY_MARGIN sticking angles with it."""
+    if not law.dry:
+        return True
+    ratio = law.dry / w02
+    return bool(ratio < 1.0 and low > LOSS_DRY_MARGIN * math.asin(ratio))
 
 
 def _losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw]) -> np.ndarray:
