@@ -463,14 +463,14 @@ def test_a_trials_cost_then_its_normal_equations_are_one_accumulation_to_the_bit
     """fit's trials: the cost alone on the full accumulation's grid, then (once taken) the
     normal equations reusing the half swings it was computed on, give the numbers of one
     accumulation with the Jacobian, strong dry friction's bin means included."""
-    from pendulum_id.methods.eomfit.fit import _accumulate
+    from pendulum_id.methods.eomfit.fit import KeptSwings, _accumulate
     from pendulum_id.methods.eomfit.motion import strong_dry
 
     _, _, _, F = clean_fit
     state = F.state if law is None else dataclasses.replace(F.state, law=law)
     assert law is None or strong_dry(state.law, state.w02)
     whole = _accumulate(state, F.samples)
-    model = []
+    model = KeptSwings()            # the half swings, and the table they came from
     cost = _accumulate(state, F.samples, want_jac=False, jac_grid=True, keep=model)
     assert model and cost[0] == whole[0]
     np.testing.assert_array_equal(cost[-1], whole[-1])

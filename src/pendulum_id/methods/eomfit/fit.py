@@ -71,6 +71,13 @@ GROUP = 400                   # windows integrated together (bounds the grids' m
 #: cores. A short recording's one or two blocks run on one (its numpy calls are too small to
 #: gain from a second thread).
 FIT_THREADS = min(2, os.cpu_count() or 1)
+class KeptSwings(list):
+    """The half swings a trial's accumulation keeps for the full one of the same state, a
+    group each (None where not kept), and the table they came from (None: integrated)."""
+
+    table: "HalfSwingTable | None" = None
+
+
 #: An accumulation of fewer windows runs on one thread (a pool's threads cost more to start
 #: than its few blocks gain).
 THREADS_FROM_WINDOWS = 2 * CHUNK
@@ -652,7 +659,11 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     kept_bytes = 0
 
     caller_errors = np.geterr()         # numpy's error handling is the thread's own
-    table = swing_table(state, eps_a, eps_w)
+    # the table of the same state's trial (model), else this state's
+    table = model.table if isinstance(model, KeptSwings) and model.table is not None \
+        else swing_table(state, eps_a, eps_w)
+    if isinstance(keep, KeptSwings):
+        keep.table = table
 
     def group(g, lo, hi, blocks):
         # a group's half swings, then its blocks' shares
@@ -912,7 +923,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 continue
             # the trial's cost alone (about half the trials are refused); its normal
             # equations once it is taken: the same numbers as in one accumulation
-            model: list[HalfSwings] = []
+            model = KeptSwings()
             with np.errstate(invalid="ignore", over="ignore"):
                 # a trial far off (a swing thrown over the top) costs NaN: refused below
                 acc_new = _accumulate(trial, samples, want_jac=False, jac_grid=True,
@@ -923,7 +934,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             if strong_dry(state.law, state.w02):
                 better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
                 if better is not trial:
-                    trial, model = better, []
+                    trial, model = better, KeptSwings()
                     acc_new = _accumulate(better, samples, want_jac=False, jac_grid=True,
                                           keep=model)
             c_new = _cost_of(trial, acc_new)
