@@ -382,7 +382,9 @@ def test_the_chain_follows_a_n_where_the_coarse_turning_points_end(small_long_sw
                                                                    omega_error):
     """Only the first three coarse turning points, and omega0 5e-4 off: predicted blind the
     chain drifts a sixth of a period and more in ten minutes; following a_n's minima
-    (PhaseMeter) every turning time stays within 15 ms of the truth, on the right side."""
+    (PhaseMeter, from PHASE_BLIND_AFTER half swings on: 16 ms of drift by then) every
+    turning time stays within 20 ms of the truth (a thirtieth of a half swing), on the
+    right side."""
     cfg, truth, bins = small_long_swing
     w0 = math.sqrt(cfg.g / cfg.length_eq) * (1.0 + omega_error)
     tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
@@ -399,7 +401,7 @@ def test_the_chain_follows_a_n_where_the_coarse_turning_points_end(small_long_sw
     assert blind.max() > math.pi / w0 / 3        # a sixth of a period off: lost
     err, same_side, n = errors(PhaseMeter(bins.t, bins.y_n, bins.count))
     assert n == len(tt)                          # every turning point
-    assert err.max() < 0.015
+    assert err.max() < 0.020
     assert same_side.all()
 
 
@@ -409,9 +411,9 @@ def test_the_phase_meter_finds_the_minimum_of_a_n():
     half, t_k = 0.6, 10.0
     t = np.arange(9.0, 11.0, 0.01)
     a_n = 9.8 - 0.02 * np.cos(2 * np.pi * (t - t_k) / half)
-    delta, se = PhaseMeter(t, a_n).offset(t_k - 0.05, half)
+    delta, se, swing = PhaseMeter(t, a_n).offset(t_k - 0.05, half)
     assert delta == pytest.approx(0.05, abs=1e-9)
-    assert se < 1e-6
+    assert se < 1e-6 and swing == pytest.approx(0.02, rel=1e-9)
     assert PhaseMeter(t, np.full_like(t, 9.8)).offset(t_k, half) is None
 
 

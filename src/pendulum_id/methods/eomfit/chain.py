@@ -466,9 +466,9 @@ class PhaseMeter:
         self.t, self.y = np.asarray(t, float), np.asarray(a_n, float)
         self.w = np.ones(len(self.t)) if weight is None else np.asarray(weight, float)
 
-    def offset(self, t_c: float, half: float) -> tuple[float, float] | None:
-        """(delta, its standard error) in s; None where the half swing has too few bins or
-        a_n no minimum near t_c."""
+    def offset(self, t_c: float, half: float) -> tuple[float, float, float] | None:
+        """(delta, its standard error) in s and D (m/s^2); None where the half swing has too
+        few bins or a_n no minimum near t_c."""
         lo, hi = np.searchsorted(self.t, (t_c - 0.5 * half, t_c + 0.5 * half))
         if hi - lo < PHASE_MIN_BINS:
             return None
@@ -498,7 +498,7 @@ class PhaseMeter:
         delta = scale * math.atan2(-b, -a)
         var_d = scale ** 2 * (b * b * cov[0, 0] - 2 * a * b * cov[0, 1] + a * a * cov[1, 1]) \
             / (d2 * d2)
-        return delta, math.sqrt(max(var_d, 0.0))
+        return delta, math.sqrt(max(var_d, 0.0)), math.sqrt(d2)
 
 
 #: A half swing with fewer bins than this gives :class:`PhaseMeter` no offset, nor one whose
@@ -517,12 +517,30 @@ PHASE_RATE_START = 1e-3
 PHASE_GATE = 3.0
 #: The standard error of a coarse turning point's time, relative to the half swing.
 PHASE_COARSE = 0.1
+#: The meter comes in after this many half swings without a coarse turning point of
+#: PHASE_OVERRIDE_BELOW or more: a blind prediction drifts with the half swings it spans
+#: (1e-4 of omega0 is a sixth of a period in 1700), and over a few dozen it stays within
+#: what the fit brings back, where a_n read on a chain not yet fitted can mislead it (a
+#: 130 s recording under air drag lost 79 % of its amplitudes, a 4.5 deg swing in noise
+#: read at half its frequency fitted 60 deg amplitudes where the chain alone gave up).
+PHASE_BLIND_AFTER = 50
+#: A coarse turning point of this amplitude (rad) or more is taken as it is: a_n is no
+#: cosine there, and under strong air drag no even function about the turn (at 58 deg its
+#: minimum sat tens of ms off the turn, and 79 % of the amplitudes were lost).
+PHASE_OVERRIDE_BELOW = math.radians(15.0)
+#: a_n's swing D the meter reads must be within this factor of the one the predicted
+#: amplitude makes (g (1 - cos A)(1 + 2 r/L_eq) / 2), else it is no measurement of this
+#: swing (noise, vibration, a chain whose period is not the swing's: a 4.5 deg swing read at
+#: half its frequency locked onto noise and fitted 60 deg amplitudes where the chain alone
+#: gave up).
+PHASE_SWING_FACTOR = 3.0
 
 
 def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
                 min_amplitude: float = math.radians(0.05),
                 gaps: list[tuple[float, float]] = (),
-                meter: PhaseMeter | None = None) -> tuple[np.ndarray, np.ndarray]:
+                meter: PhaseMeter | None = None, ratio: float | None = None,
+                g: float = physics.STANDARD_GRAVITY) -> tuple[np.ndarray, np.ndarray]:
     """Turning times and amplitudes from the first coarse turning point to the end.
 
     A coarse turning point within a sixth of a period of the predicted one, on the other side,
@@ -533,7 +551,9 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
 
     With a ``meter``, the predicted times follow the data: a Kalman filter of the time and
     the period's relative error takes each coarse turning point taken and, where none is,
-    a_n's own minimum (:class:`PhaseMeter`). Blind, an error of 1e-4 in the coarse omega0
+    a_n's own minimum (:class:`PhaseMeter`; below PHASE_OVERRIDE_BELOW in place of a coarse
+    turning point it tells more precisely; with ``ratio`` = r/L_eq, only where a_n swings by
+    what the predicted amplitude makes, PHASE_SWING_FACTOR). Blind, an error of 1e-4 in the coarse omega0
     puts the chain a sixth of a period off within 1700 half swings (a swinging hour whose
     swing falls below the coarse pass's reliable turning points after 20 minutes), where no
     fit brings its windows back.
@@ -545,6 +565,7 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
     # the filter: x = (error of the predicted time, relative error of the period), P its
     # covariance; the mean is applied at once, so only the rate is carried
     rate = 0.0
+    blind = 0                               # half swings since a large coarse turning point
     P = ((PHASE_COARSE * math.pi / omega0) ** 2, 0.0, PHASE_RATE_START ** 2)
     if not math.isfinite(delta):
         delta = 0.0
@@ -582,11 +603,21 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
         # the turning time seen: a_n's minimum where the meter tells it more precisely than
         # a coarse turning point (known to about a tenth of a half swing) would, else the
         # coarse turning point's, which is taken as it is
-        seen = meter.offset(t_pred, half) if meter is not None else None
+        seen = None
+        blind = 0 if best is not None and abs(a) >= PHASE_OVERRIDE_BELOW else blind + 1
+        if meter is not None and blind > PHASE_BLIND_AFTER:
+            seen = meter.offset(t_pred, half)
+        if seen is not None and ratio is not None:
+            swing = 0.5 * g * (1.0 - math.cos(a)) * (1.0 + 2.0 * ratio)
+            if not swing / PHASE_SWING_FACTOR <= seen[2] <= swing * PHASE_SWING_FACTOR:
+                seen = None
         if seen is not None and (seen[0] ** 2 > PHASE_GATE ** 2 * (p00 + seen[1] ** 2)
                                  or (best is not None and seen[1] >= PHASE_COARSE * half)):
             seen = None
-        if seen is None and best is not None:
+        coarse = seen is None and best is not None
+        if seen is not None:
+            seen = seen[:2]
+        elif coarse:
             seen = (float(ct[best]) - t_pred, PHASE_COARSE * half)
         t = t_pred
         if seen is not None:
@@ -596,6 +627,11 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
             t = t_pred + k0 * seen[0]
             rate += k1 * seen[0] / half
             p00, p01, p11 = p00 - k0 * p00, p01 - k0 * p01, p11 - k1 * p01
+        if coarse:
+            # a coarse turning point is taken as it is (the chain's start where the coarse
+            # pass sees the swing); it tells the filter the period's error all the same
+            t = float(ct[best])
+            p00 = min(p00, seen[1] ** 2)
         P = (p00, p01, p11)
         ts.append(t)
         amps.append(a)
@@ -734,7 +770,8 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
                                          / g, g), omega0, delta, float(t[-1]), gaps=gaps,
-                          meter=PhaseMeter(samples.t, samples.y_n, samples.count))
+                          meter=PhaseMeter(samples.t, samples.y_n, samples.count),
+                          ratio=r_seed * omega0 ** 2 / g, g=g)
     t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
                           else float(t[0]))
     start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
@@ -944,7 +981,11 @@ def last_swinging(sig: np.ndarray) -> int:
     return int(idx[-1])
 
 
-def trim_tail(state: FitState, rep: FitReport, keep: int = 3) -> FitState:
+#: The windows :func:`trim_tail` keeps past the last that swings.
+TRIM_KEEP = 3
+
+
+def trim_tail(state: FitState, rep: FitReport, keep: int = TRIM_KEEP) -> FitState:
     """Drop the windows after the swing has faded into the noise (or stuck), but ``keep``."""
     last = last_swinging(significant(state, rep))
     n = min(len(state.windows), max(last + 1 + keep, 3))
