@@ -167,15 +167,14 @@ def _fixed_point(x: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
     and where they may not be Python's: not finite, too large for exact integers in floats,
     or within round-off of a tie between two roundings (Python rounds the exact binary value;
     ``x * 10**decimals`` is one rounding away from it)."""
-    a = np.abs(x)
+    scale = float(10 ** decimals)
     with np.errstate(invalid="ignore", over="ignore"):
-        s = a * float(10 ** decimals)
+        s = np.abs(x) * scale
         unsure = ~(s < 2.0 ** 52)           # NaN and inf too
         s[unsure] = 0.0
         frac = s - np.floor(s)
         unsure |= np.abs(frac - 0.5) <= np.maximum(s * 1e-15, 1e-9)
     k = np.rint(s)                          # a whole number below 2^52: float digits exact
-    scale = float(10 ** decimals)
     ip = np.floor(k / scale)
     fp = k - ip * scale
     width = 1

@@ -551,22 +551,23 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
 
     With a ``meter``, the predicted times follow the data: a Kalman filter of the time and
     the period's relative error takes each coarse turning point taken and, where none is,
-    a_n's own minimum (:class:`PhaseMeter`; below PHASE_OVERRIDE_BELOW in place of a coarse
-    turning point it tells more precisely; with ``ratio`` = r/L_eq, only where a_n swings by
-    what the predicted amplitude makes, PHASE_SWING_FACTOR). Blind, an error of 1e-4 in the coarse omega0
-    puts the chain a sixth of a period off within 1700 half swings (a swinging hour whose
-    swing falls below the coarse pass's reliable turning points after 20 minutes), where no
-    fit brings its windows back.
+    a_n's own minimum (:class:`PhaseMeter`, after PHASE_BLIND_AFTER half swings without a
+    large coarse turning point; below PHASE_OVERRIDE_BELOW in place of a coarse turning point
+    it tells more precisely; with ``ratio`` = r/L_eq, only where a_n swings by what the
+    predicted amplitude makes, PHASE_SWING_FACTOR). Blind, an error of 1e-4 in the coarse
+    omega0 puts the chain a sixth of a period off within 1700 half swings (a swinging hour
+    whose swing falls below the coarse pass's reliable turning points after 20 minutes),
+    where no fit brings its windows back.
     """
     ct = np.array([tp.t for tp in coarse_tps])
     ca = np.array([tp.angle for tp in coarse_tps])
     t, a = float(ct[0]), float(ca[0])
     ts, amps = [t], [a]
-    # the filter: x = (error of the predicted time, relative error of the period), P its
-    # covariance; the mean is applied at once, so only the rate is carried
+    # the filter: x = (error of the predicted time, relative error of the period), its
+    # covariance (p00, p01, p11); the mean is applied at once, so only the rate is carried
     rate = 0.0
     blind = 0                               # half swings since a large coarse turning point
-    P = ((PHASE_COARSE * math.pi / omega0) ** 2, 0.0, PHASE_RATE_START ** 2)
+    p00, p01, p11 = (PHASE_COARSE * math.pi / omega0) ** 2, 0.0, PHASE_RATE_START ** 2
     if not math.isfinite(delta):
         delta = 0.0
     covered = (t_end - t) - sum(min(e, t_end) - max(s, t) for s, e in gaps if e > t and s < t_end)
@@ -583,13 +584,12 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
             t, a = float(ct[j]), float(ca[j])
             ts.append(t)
             amps.append(a)
-            P = ((PHASE_COARSE * half) ** 2, P[1], P[2])
+            p00 = (PHASE_COARSE * half) ** 2
             continue
         if t_pred + 0.5 * half > t_end or abs(a_pred) < min_amplitude:
             break
         # the filter's prediction: the time moves by half (1 + rate); P = F P F' + Q with
-        # F = [[1, half], [0, 1]], on floats (p00, p01, p11)
-        p00, p01, p11 = P
+        # F = [[1, half], [0, 1]], on floats
         p00 = p00 + 2.0 * half * p01 + half * half * p11 + (PHASE_TIME_NOISE * half) ** 2
         p01 = p01 + half * p11
         p11 = p11 + PHASE_RATE_NOISE ** 2
@@ -600,9 +600,9 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
                 if best is None or abs(ct[i] - t_pred) < abs(ct[best] - t_pred):
                     best = i
         a = float(ca[best]) if best is not None else a_pred
-        # the turning time seen: a_n's minimum where the meter tells it more precisely than
-        # a coarse turning point (known to about a tenth of a half swing) would, else the
-        # coarse turning point's, which is taken as it is
+        # the turning time seen: a_n's minimum where the meter may and tells it more
+        # precisely than a coarse turning point (known to about a tenth of a half swing)
+        # would, else the coarse turning point's, which is taken as it is
         seen = None
         blind = 0 if best is not None and abs(a) >= PHASE_OVERRIDE_BELOW else blind + 1
         if meter is not None and blind > PHASE_BLIND_AFTER:
@@ -632,7 +632,6 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
             # pass sees the swing); it tells the filter the period's error all the same
             t = float(ct[best])
             p00 = min(p00, seen[1] ** 2)
-        P = (p00, p01, p11)
         ts.append(t)
         amps.append(a)
     return np.array(ts), np.array(amps)

@@ -186,10 +186,9 @@ def half_swing_losses(amplitude: np.ndarray, w02: float, laws: list[DampingLaw])
         # function of the amplitude there: half swing by half swing
         turns = np.all(at_nodes < nodes, axis=1)
         out = np.empty((len(laws), len(amplitude)))
-        out[[i for i, ok in zip(smooth, turns) if ok]] = \
-            at_nodes[turns] @ barycentric_weights(nodes, a).T
-        rest = [i for i in range(len(laws))
-                if i not in smooth or not turns[smooth.index(i)]]
+        interpolated = [i for i, ok in zip(smooth, turns) if ok]
+        out[interpolated] = at_nodes[turns] @ barycentric_weights(nodes, a).T
+        rest = [i for i in range(len(laws)) if i not in interpolated]
         if rest:
             out[rest] = _losses(amplitude, w02, [laws[i] for i in rest])
         return out

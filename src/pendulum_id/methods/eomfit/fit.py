@@ -71,32 +71,20 @@ GROUP = 400                   # windows integrated together (bounds the grids' m
 #: cores. A short recording's one or two blocks run on one (its numpy calls are too small to
 #: gain from a second thread).
 FIT_THREADS = min(2, os.cpu_count() or 1)
+#: An accumulation of fewer windows runs on one thread (a pool's threads cost more to start
+#: than its few blocks gain).
+THREADS_FROM_WINDOWS = 2 * CHUNK
+#: The half swings a trial's accumulation keeps for the full one of the same state (the
+#: groups past it are integrated again there: the same numbers, and a long recording's
+#: memory does not grow with its windows).
+KEEP_BYTES = 64 << 20
+
+
 class KeptSwings(list):
     """The half swings a trial's accumulation keeps for the full one of the same state, a
     group each (None where not kept), and the table they came from (None: integrated)."""
 
     table: "HalfSwingTable | None" = None
-
-
-#: An accumulation of fewer windows runs on one thread (a pool's threads cost more to start
-#: than its few blocks gain).
-THREADS_FROM_WINDOWS = 2 * CHUNK
-
-
-class _Done:
-    """A result at hand, as a future's."""
-
-    def __init__(self, value):
-        self.value = value
-
-    def result(self):
-        return self.value
-
-
-#: The half swings a trial's accumulation keeps for the full one of the same state (the
-#: groups past it are integrated again there: the same numbers, and a long recording's
-#: memory does not grow with its windows).
-KEEP_BYTES = 64 << 20
 
 
 @dataclass
@@ -555,10 +543,11 @@ def _joined(model: HalfSwings, rest: HalfSwings) -> HalfSwings:
 
 
 def _group_swings(state: FitState, lo: int, hi: int, want_jac: bool, eps_a: float,
-                  eps_w: float, jac_grid: bool, kept: HalfSwings | None | bool,
+                  eps_w: float, jac_grid: bool, kept: HalfSwings | None,
                   table: HalfSwingTable | None):
     """The :func:`_variants` of the windows lo:hi and their half swings (see :func:`_blocks`;
-    ``kept``: the group's half swings of the model, False where there are none to take)."""
+    ``jac_grid``: on the grid of the variants with the Jacobian's; ``kept``: the group's half
+    swings of the model, integrated so already)."""
     win = state.windows
     variants = _variants(win.amp[lo:hi], state.w02, want_jac, eps_a, eps_w)
     hold = win.hold_back[lo:hi]
@@ -566,10 +555,10 @@ def _group_swings(state: FitState, lo: int, hi: int, want_jac: bool, eps_a: floa
         grid = (table.h, table.n)
     else:
         grid = variants_grid(state, _variants(win.amp[lo:hi], state.w02, True, eps_a, eps_w)) \
-            if jac_grid or kept is not False else None
-    if kept is not None and kept is not False and want_jac:
+            if jac_grid else None
+    if kept is not None and want_jac:
         swings = _joined(kept, integrate_variants(state, variants[1:], hold, grid, table))
-    elif kept is not None and kept is not False:
+    elif kept is not None:
         swings = kept
     else:
         swings = integrate_variants(state, variants, hold, grid, table)
@@ -586,9 +575,9 @@ def _blocks(state: FitState, want_jac: bool, eps_a: float, eps_w: float,
     ``jac_grid``, no ``want_jac``): with ``want_jac`` only the differences are integrated."""
     table = swing_table(state, eps_a, eps_w)
     for g, (lo, hi, blocks) in enumerate(_groups(state.windows, table is not None)):
-        kept = model[g] if model is not None else False     # None: not kept (KEEP_BYTES)
-        variants, swings = _group_swings(state, lo, hi, want_jac, eps_a, eps_w, jac_grid, kept,
-                                         table)
+        kept = model[g] if model is not None else None      # None: not kept (KEEP_BYTES)
+        variants, swings = _group_swings(state, lo, hi, want_jac, eps_a, eps_w,
+                                         jac_grid or model is not None, kept, table)
         for sel in blocks:
             yield lo, hi, sel, variants, swings
 
@@ -668,17 +657,16 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     def group(g, lo, hi, blocks):
         # a group's half swings, then its blocks' shares
         with np.errstate(**caller_errors):
-            kept = model[g] if model is not None else False
-            variants, swings = _group_swings(state, lo, hi, want_jac, eps_a, eps_w, jac_grid,
-                                             kept, table)
-            return swings, [block_terms(lo, sel, variants, swings) for sel in blocks]
+            kept = model[g] if model is not None else None
+            variants, swings = _group_swings(state, lo, hi, want_jac, eps_a, eps_w,
+                                             jac_grid or model is not None, kept, table)
+            return swings, [block_terms(lo, hi, sel, variants, swings) for sel in blocks]
 
-    def block_terms(lo, sel, variants, swings):
+    def block_terms(lo, hi, sel, variants, swings):
         # one block's share: its cost, window costs and RMS, and with want_jac its blocks of
         # the normal equations and its sums over the globals
         idx, mask = _chunk_arrays(samples, win, sel)
         rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
-        hi = lo + len(variants[0][0])
         t0, hold = win.t0[lo:hi], win.hold_back[lo:hi]
         preds, _ = _predict(state, samples, idx, rows, t0, variants, hold, sensor, swings,
                             full=want_jac)
@@ -705,9 +693,9 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
         return out + [wJl @ Jl2, wJl @ Jg2, (wJl @ r2)[..., 0], (wJg @ Jg2).sum(axis=0),
                       (wJg @ r2)[..., 0].sum(axis=0)]
 
-    def add(blocks, job):
+    def add(blocks, done):
         nonlocal cost, V, gg, kept_bytes
-        swings, outs = job.result()
+        swings, outs = done
         if keep is not None:
             size = swings.phi.nbytes + swings.omega.nbytes + (
                 swings.acc.nbytes if swings.acc is not None else 0)
@@ -731,15 +719,17 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     threads = FIT_THREADS if K >= THREADS_FROM_WINDOWS else 1
     if threads == 1:
         for g, (lo, hi, blocks) in enumerate(groups):
-            add(blocks, _Done(group(g, lo, hi, blocks)))
+            add(blocks, group(g, lo, hi, blocks))
         return cost, U, C, gl, V, gg, rms, wcost
     with ThreadPoolExecutor(threads) as pool:
         for g, (lo, hi, blocks) in enumerate(groups):
             pending.append((blocks, pool.submit(group, g, lo, hi, blocks)))
             while len(pending) > 4 * threads:
-                add(*pending.popleft())
+                blocks_done, job = pending.popleft()
+                add(blocks_done, job.result())
         while pending:
-            add(*pending.popleft())
+            blocks_done, job = pending.popleft()
+            add(blocks_done, job.result())
     return cost, U, C, gl, V, gg, rms, wcost
 
 

@@ -371,8 +371,8 @@ def barycentric_weights(nodes: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 class HalfSwingTable:
-    """Half swings of one law (numbers, no dry friction) from the Chebyshev nodes of a range
-    of amplitudes, interpolated to any amplitude in it.
+    """Half swings of one viscous law (numbers) from the Chebyshev nodes of a range of
+    amplitudes, interpolated to any amplitude in it.
 
     phi(tau; A), phi'(tau; A), phi''(tau; A) on the integration grid, and the next turning
     point, are analytic in A (the equation of motion is: the pendulum's separatrix at
@@ -385,7 +385,7 @@ class HalfSwingTable:
     Parameters
     ----------
     law : DampingLaw
-        Coefficients that are numbers, without dry friction (:meth:`applies`).
+        Coefficients that are numbers, viscous damping only (:meth:`applies`).
     pairs : list of (direction, omega0^2)
         The half swings' directions in time and omega0^2 values the table serves.
     h, n : float, int
@@ -396,7 +396,7 @@ class HalfSwingTable:
 
     def __init__(self, law: DampingLaw, pairs: list[tuple[float, float]], h: float, n: int,
                  lo: float, hi: float, nodes: int):
-        self.law, self.h, self.n = law, h, n
+        self.h, self.n = h, n
         self.lo, self.hi = lo, hi
         self.size = nodes
         self.nodes = chebyshev_points(lo, hi, nodes)
@@ -432,7 +432,6 @@ class HalfSwingTable:
         if half <= 1e-12 * max(hi, 1.0):
             nodes = 2
             lo, hi = lo - 1e-9, hi + 1e-9
-            half = 0.5 * (hi - lo)
         else:
             d = (np.pi - 0.5 * (hi + lo)) / half
             rho = d + math.sqrt(d * d - 1.0)
@@ -444,19 +443,19 @@ class HalfSwingTable:
             return None
         return table
 
-    def weights(self, a: np.ndarray) -> np.ndarray:
-        """(len(a), N) barycentric weights of the nodes for the amplitudes |a| (in range)."""
-        return barycentric_weights(self.nodes, np.abs(np.asarray(a, float)))
-
     def half_swings(self, amplitude: np.ndarray, direction: np.ndarray,
                     w02: np.ndarray) -> HalfSwings:
         """:func:`integrate_half_swings` of (``amplitude``, ``direction``, ``w02``) (arrays
-        of one entry per half swing, each pair among the table's) from the table."""
+        of one entry per half swing, each pair among the table's) from the table: a matrix
+        product of the nodes' half swings by their barycentric weights. Its last bits may
+        depend on how many half swings are combined at once (BLAS blocks by the shape):
+        callers that need the same numbers for the same half swing (the fit's trials and
+        normal equations) make the same calls."""
         A = np.asarray(amplitude, float)
         K = len(A)
         direction = np.broadcast_to(np.asarray(direction, float), (K,))
         w02 = np.broadcast_to(np.asarray(w02, float), (K,))
-        W = self.weights(A)
+        W = barycentric_weights(self.nodes, np.abs(A))
         sign = np.where(A < 0, -1.0, 1.0)
         N, cols = self.size, self.n + 1
         phi, om, acc = np.empty((K, cols)), np.empty((K, cols)), np.empty((K, cols))
@@ -471,11 +470,11 @@ class HalfSwingTable:
             sl = slice(p * N, (p + 1) * N)
             Wr = W[rows]
             sr = sign[rows, None]
-            phi[rows] = sr * _combine(Wr, hs.phi[sl])
-            om[rows] = sr * _combine(Wr, hs.omega[sl])
-            acc[rows] = sr * _combine(Wr, hs.acc[sl])
-            tau_turn[rows] = _combine(Wr, hs.tau_turn[sl, None])[:, 0]
-            phi_turn[rows] = sign[rows] * _combine(Wr, hs.phi_turn[sl, None])[:, 0]
+            phi[rows] = sr * (Wr @ hs.phi[sl])
+            om[rows] = sr * (Wr @ hs.omega[sl])
+            acc[rows] = sr * (Wr @ hs.acc[sl])
+            tau_turn[rows] = (Wr @ hs.tau_turn[sl, None])[:, 0]
+            phi_turn[rows] = sign[rows] * (Wr @ hs.phi_turn[sl, None])[:, 0]
         if not served.all() or np.any(np.abs(A) > self.hi) or np.any(np.abs(A) < self.lo):
             raise ValueError("half swings outside the table's amplitudes, directions or "
                              "omega0^2 values")
@@ -483,14 +482,6 @@ class HalfSwingTable:
         s0 = np.where(A >= 0, -1.0, 1.0) * direction
         return HalfSwings(phi, om, self.h, direction.copy(), w02.copy(), s0, tau_turn,
                           phi_turn, np.zeros(K, bool), acc, None)
-
-
-def _combine(weights: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """sum_j weights[:, j] rows[j]: a matrix product. Its last bits may depend on how many
-    half swings are combined at once (BLAS blocks by the shape): callers that need the same
-    numbers for the same half swing (the fit's trials and normal equations) make the same
-    calls."""
-    return weights @ rows
 
 
 def next_turn(amplitude: float, w02: float, law: DampingLaw, h: float,

@@ -86,10 +86,10 @@ def first_order_recursion(z: np.ndarray, k: float, x: float) -> np.ndarray:
     The numbers of the sample-by-sample recursion, bit for bit, for a long ``z`` without a
     Python step per sample: every block of :data:`BLOCK` samples (or more) runs the
     recursion at once (one numpy step per sample of a block, over all blocks), each block
-    from a guess ``_warm(k)`` samples before its start. Two runs of the recursion over the same samples
-    that once hold the same value hold the same values from there on; so where a block's
-    run meets the block before it bit for bit within those samples, it is that sequence's
-    continuation. A block that does not meet it (it never happened in the tests; the
+    from a guess ``_warm(k)`` samples before its start. Two runs of the recursion over the
+    same samples that once hold the same value hold the same values from there on; so where
+    a block's run meets the block before it bit for bit within those samples, it is that
+    sequence's continuation. A block that does not meet it (it never happened in the tests; the
     difference shrinks by 1 - k a step) is run again from the block before's last value.
     """
     z = np.asarray(z, dtype=float)
