@@ -6,6 +6,7 @@ import contextlib
 import json
 import math
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -746,9 +747,11 @@ NOT_STREAMED = {"extra.csv": "unread columns", "stamps.csv": "repeated stamps",
                 "back.csv": "time goes back"}
 
 
-def test_open_blocks_gives_read_recordings_samples_bit_for_bit(monkeypatch):
+@pytest.mark.parametrize("keep", [0, 1 << 30], ids=["read-again", "kept"])
+def test_open_blocks_gives_read_recordings_samples_bit_for_bit(monkeypatch, keep):
     pytest.importorskip("pyarrow")
     monkeypatch.setattr(readers, "STREAM_BLOCK_BYTES", 4096)    # many blocks
+    monkeypatch.setattr(readers, "STREAM_KEEP_BYTES", keep)
     for name, text, kw in _plain_files(np.random.default_rng(3)):
         write(text, name)
         reader = readers.open_blocks(name, **kw)
@@ -764,6 +767,28 @@ def test_open_blocks_gives_read_recordings_samples_bit_for_bit(monkeypatch):
         assert_same_recording(joined, whole)
         assert reader.rows == len(whole)
         assert_same_recording(reader.head, whole.slice(0, len(reader.head)))
+        again = list(reader.blocks())                           # a second pass: the same
+        for b, c in zip(blocks, again, strict=True):
+            for x, y in zip(b, c):
+                np.testing.assert_array_equal(x, y)
+        assert (reader._kept is not None) == bool(keep), name
+        if keep:                                                # shared by every pass
+            assert not any(values.flags.writeable for values in reader._kept), name
+
+
+def test_columnar_reader_does_not_import_pandas(tmp_path):
+    """pyarrow's ``to_numpy`` imports pandas on its first call (a quarter second); the
+    columnar reader takes the doubles from the buffers instead."""
+    pytest.importorskip("pyarrow")
+    name = tmp_path / "rec.csv"
+    name.write_text(table("t,a_t,a_n"))
+    code = ("import sys; from pendulum_id.io import readers; readers.COLUMNAR_MIN_BYTES = 0; "
+            f"r = readers.read_recording({str(name)!r}); b = readers.open_blocks({str(name)!r}); "
+            "list(b.blocks()); assert r.meta['format'] and 'pyarrow.csv' in sys.modules; "
+            "print('pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"
 
 
 @pytest.mark.parametrize("text", BAD_FILES + [

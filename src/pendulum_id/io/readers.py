@@ -555,9 +555,19 @@ def _columns(table, keys: list[str]) -> np.ndarray | None:
             return None
         pos = 0
         for chunk in column.chunks:
-            values[pos:pos + len(chunk), c] = chunk.to_numpy(zero_copy_only=False)
+            values[pos:pos + len(chunk), c] = _doubles(chunk)
             pos += len(chunk)
     return values
+
+
+def _doubles(chunk) -> np.ndarray:
+    """A pyarrow array of doubles without nulls as a numpy view of its data buffer (no copy,
+    and without ``to_numpy``, whose first call imports pandas: a quarter second)."""
+    import pyarrow
+    if chunk.type != pyarrow.float64() or chunk.null_count:
+        return chunk.to_numpy(zero_copy_only=False)
+    return np.frombuffer(chunk.buffers()[1], np.float64, count=len(chunk),
+                         offset=chunk.offset * 8)
 
 
 # ----------------------------------------------------------------------------- block by block
@@ -566,6 +576,12 @@ def _columns(table, keys: list[str]) -> np.ndarray | None:
 #: columns), on one thread: pyarrow reads blocks ahead, and holds more of them the larger
 #: they are (at 16 MB, 0.6 GB on a 10-hour file; at 2 MB, 0.1 GB).
 STREAM_BLOCK_BYTES = 2 << 20
+
+#: A file whose used columns take at most this many bytes as doubles (about 5.6 M rows of
+#: 3 columns, three hours at 500 Hz) is kept in memory by :func:`open_blocks`'s check, so
+#: that :meth:`BlockReader.blocks` does not parse it a second time; a longer one is read
+#: again, block by block.
+STREAM_KEEP_BYTES = 128 << 20
 
 
 @dataclass
@@ -591,6 +607,7 @@ class BlockReader:
     _fmt: str = dc_field(repr=False)
     _cal: dict[str, Any] | None = dc_field(repr=False)
     _t_scale: float | None = dc_field(repr=False)
+    _kept: list[np.ndarray] | None = dc_field(default=None, repr=False)
 
     @property
     def sample_rate(self) -> float:
@@ -598,9 +615,12 @@ class BlockReader:
         return self.head.sample_rate
 
     def blocks(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """(t, a_t, a_n) of each block in file order (the file is read again at each call)."""
+        """(t, a_t, a_n) of each block in file order: from the blocks kept by the check (read
+        only), else read from the file again at each call."""
         start = 0
-        for values in _value_blocks(self._path, self._csv, self._keys):
+        kept = self._kept
+        for values in kept if kept is not None else _value_blocks(self._path, self._csv,
+                                                                   self._keys):
             a_t, a_n = FORMATS[self._fmt].convert(self._table, values, self._cal)
             if self._t_scale is None:
                 t = (start + np.arange(len(values))) / self.sample_rate
@@ -615,11 +635,15 @@ def _stamps(values: np.ndarray, t_scale: float) -> np.ndarray:
     return values[:, 0] * t_scale if t_scale != 1.0 else values[:, 0]
 
 
-def _value_blocks(path: Path, options: dict[str, Any], keys: list[str]) -> Iterator[np.ndarray]:
-    """The columns ``keys`` of a plain file as (rows, len(keys)) arrays, block by block."""
+def _value_blocks(path: Path, options: dict[str, Any], keys: list[str],
+                  threads: bool = False) -> Iterator[np.ndarray]:
+    """The columns ``keys`` of a plain file as (rows, len(keys)) arrays, block by block;
+    ``threads``: blocks parsed ahead on pyarrow's threads."""
     import pyarrow
     import pyarrow.csv as csv
     pool = pyarrow.default_memory_pool()
+    if threads:
+        options = dict(options, read_options=_with_threads(options["read_options"]))
     for batch in csv.open_csv(str(path), **options):
         if not batch.num_rows:
             continue
@@ -629,6 +653,13 @@ def _value_blocks(path: Path, options: dict[str, Any], keys: list[str]) -> Itera
         del batch
         pool.release_unused()       # the pool keeps what it parsed in, block after block
         yield values
+
+
+def _with_threads(read):
+    """pyarrow's ReadOptions ``read`` with its threads on."""
+    import pyarrow.csv as csv
+    return csv.ReadOptions(skip_rows=read.skip_rows, column_names=read.column_names,
+                           block_size=read.block_size, use_threads=True)
 
 
 def open_blocks(path: str | Path, *, rate: float | None = None,
@@ -679,10 +710,18 @@ def open_blocks(path: str | Path, *, rate: float | None = None,
     n, above, last = 0, 0, -math.inf
     steps = StepMedian()
     head = None
+    kept: list[np.ndarray] | None = []
+    kept_bytes = 0
     try:
-        for values in _value_blocks(path, options, keys):
+        for values in _value_blocks(path, options, keys, threads=True):
             if not np.isfinite(values).all():
                 return None
+            kept_bytes += values.nbytes
+            if kept is not None and kept_bytes <= STREAM_KEEP_BYTES:
+                values.flags.writeable = False       # handed out again by blocks()
+                kept.append(values)
+            else:
+                kept = None
             if head is None:
                 head = values[:HEAD_ROWS].copy()
                 if fmt is None:
@@ -716,7 +755,7 @@ def open_blocks(path: str | Path, *, rate: float | None = None,
     a_t, a_n = FORMATS[fmt].convert(table, head, cal)
     t = np.arange(len(head)) / rate if t_scale is None else _stamps(head, t_scale)
     return BlockReader(Recording(t, a_t, a_n, rate, meta), n, path, table, options, keys, fmt,
-                       cal, t_scale)
+                       cal, t_scale, kept)
 
 
 # ----------------------------------------------------------------------------- binary tables
