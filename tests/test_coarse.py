@@ -23,6 +23,7 @@ from pendulum_id.methods.eomfit.chain import (
     radius_from_shape,
     radius_seed,
     reread_amplitudes,
+    turn_matters,
 )
 from pendulum_id.methods.eomfit.coarse import (
     COARSE_R,
@@ -34,6 +35,7 @@ from pendulum_id.methods.eomfit.coarse import (
 )
 from pendulum_id.methods.paper.events import ReleaseDetector
 from pendulum_id.methods.paper.kalman import scalar_kalman
+from pendulum_id.methods.paper.stream import PaperMethod
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 G = 9.80665
@@ -110,6 +112,56 @@ def test_the_coarse_configuration_from_the_tuning():
     assert c.hysteresis_min == pytest.approx(6 * tune.residual, rel=0.1)     # the 2^(1/4) grid
     assert c.stop_window_min >= 0.9 / tune.frequency
     assert coarse_config(AnalysisConfig(sample_rate=500.0)).hysteresis_min == 0.05
+
+
+MISALIGNED = SimulationConfig(          # a 4.5 deg swing read through axes turned by 4.5 deg
+    phi0_deg=-4.5, length_eq=0.96, radius=0.53, quadratic=0.018, dry=0.0037, hold=2.0,
+    duration=60.0, rate=500.0, noise=0.03, misalignment_deg=4.5, bias_n=-0.05, seed=11)
+
+
+@pytest.mark.parametrize("alpha", [-3.0, 0.0, 4.5])
+def test_the_misalignment_from_a_ts_line_in_a_n(alpha):
+    """a_n has no line at the swing's frequency of its own (it is even in phi): a turn of the
+    axes by alpha puts -tan(alpha) of a_t's there, and the tuning reads alpha from it."""
+    rec, _ = simulate(dataclasses.replace(MISALIGNED, misalignment_deg=alpha))
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    assert tune.misalignment_deg == pytest.approx(alpha, abs=0.3)
+    c = coarse_config(AnalysisConfig(sample_rate=rec.sample_rate), tune)
+    assert c.misalignment_deg == tune.misalignment_deg
+
+
+def test_the_fit_starts_from_the_turn_where_a_ts_leak_outweighs_a_ns_swing():
+    """g sin(alpha) (1 - r/L) sin(A) against 0.1 g (1 - cos A) (1 + 2 r/L)."""
+    a, tps = math.radians(4.5), [TurningPoint(1.0, math.radians(-4.5))]
+    leak = math.sin(a) * 0.45 * math.sin(a) / ((1 - math.cos(a)) * 2.1)       # 0.42
+    assert leak == pytest.approx(0.42, abs=0.01) and turn_matters(a, tps, 0.55)
+    assert not turn_matters(a, [TurningPoint(1.0, math.radians(14.0))], 0.9)   # 0.02
+    assert not turn_matters(a, tps, 1.0)               # at the centre: a_t leaks nothing
+    assert not turn_matters(0.0, tps, 0.55) and not turn_matters(a, [], 0.55)
+
+
+def test_no_misalignment_where_a_t_carries_no_line():
+    """A sensor at the centre of oscillation: a_t's line is too weak to read a turn from."""
+    rec, _ = simulate(dataclasses.replace(AT_CENTRE, misalignment_deg=3.0))
+    assert swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate).misalignment_deg == 0.0
+
+
+def test_the_coarse_pass_turns_the_axes_back():
+    """a_t's leak through turned axes makes a small swing's minima of a_n alternately deep
+    and shallow (by 0.03 of their 0.06 m/s^2 here), and the coarse pass loses the chain of
+    them after three; turned back, it finds them a half period apart (23 of the 58, the
+    rest too small for its hysteresis)."""
+    rec, truth = simulate(MISALIGNED)
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=MISALIGNED.radius)
+    found = {}
+    for alpha in (0.0, tune.misalignment_deg):
+        c = dataclasses.replace(coarse_config(config, tune), misalignment_deg=alpha)
+        found[alpha] = [tp.t for tp in PaperMethod(c).run(rec.t, rec.a_t, rec.a_n).turning_points]
+    assert len(found[0.0]) <= 5
+    assert len(found[tune.misalignment_deg]) >= 20
+    assert np.median(np.diff(found[tune.misalignment_deg])) == pytest.approx(
+        0.5 / tune.frequency, rel=0.05)
 
 
 # -- the release after lost samples -----------------------------------------------------------

@@ -13,7 +13,7 @@ from pendulum_id import AnalysisConfig, analyze
 from pendulum_id.methods import make_method
 from pendulum_id.sim.evaluate import score
 from pendulum_id.sim.scenarios import scenario
-from pendulum_id.sim.simulate import simulate
+from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 SEED = 21
 CASES = [(name, rate) for name in ("paper", "crane", "imperfect", "dry", "hard")
@@ -155,6 +155,24 @@ def test_hard_conditions_down_below_five_degrees():
     assert p["median_rel_error"] <= lim["median_T"] and p["delta_rel_error"] <= lim["delta"], p
     assert g["samples_small"] > 0.5 * g["samples"]
     assert g["rms_deg"] <= lim["angle"] and g["rms_small_deg"] <= lim["angle_small"], g
+
+
+def test_a_small_swing_through_turned_axes():
+    """A 4.5 deg swing read through axes turned by 4.5 deg, with a bias of a_n as large as
+    the swing's depth: a_t's leak into a_n hides every other minimum of a_n and biases the
+    seeds read from it. The coarse pass and the seeds work on the axes turned back (the turn
+    from the spectrum), and every amplitude is found to the stop."""
+    cfg = SimulationConfig(phi0_deg=-4.5, length_eq=0.96, radius=0.53, quadratic=0.018,
+                           dry=0.0037, hold=2.0, duration=60.0, rate=500.0, noise=0.03,
+                           misalignment_deg=4.5, bias_n=-0.05, seed=11)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    s = score(res, truth, min_amplitude_deg=0.5)
+    a = s["amplitudes"]
+    assert a["true"] > 40 and a["found_fraction"] >= 0.95 and a["rms_deg"] <= 0.06, a
+    assert s["angle"]["rms_deg"] <= 0.06 and not res.warnings, (s["angle"], res.warnings)
+    assert s["stop"]["error_s"] <= 0.05
+    assert res.to_dict()["sensor"]["misalignment_deg"] == pytest.approx(4.5, abs=0.3)
 
 
 def test_swing_faded_into_the_noise_is_not_stopped():

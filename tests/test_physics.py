@@ -75,6 +75,16 @@ def test_specific_force_measurement_equations():
     assert a_t == pytest.approx(0.5 + G) and a_n == pytest.approx(0.0, abs=1e-12)
 
 
+def test_turned_axes_read_a_rotation_and_turn_back():
+    a_t, a_n = ph.turned_axes(1.0, 0.0, math.radians(30.0))
+    assert a_t == pytest.approx(math.sqrt(3) / 2) and a_n == pytest.approx(-0.5)
+    a_t, a_n = ph.turned_axes(0.0, G, math.radians(30.0))     # at rest: a_t reads g sin(30)
+    assert a_t == pytest.approx(G / 2) and a_n == pytest.approx(G * math.sqrt(3) / 2)
+    x = np.array([0.3, -1.2, 4.0]), np.array([9.7, 10.4, 8.1])
+    back = ph.turned_axes(*ph.turned_axes(*x, 0.2), -0.2)
+    assert_allclose(back, x, rtol=1e-14)
+
+
 def test_tangential_sign_and_equivalent_length():
     assert ph.tangential_sign(0.42, 0.388) == -1        # the paper's pendulum
     assert ph.tangential_sign(0.30, 0.388) == 1

@@ -178,6 +178,11 @@ def test_config_validation():
         AnalysisConfig(sample_rate=500.0, stop_noise_min=0)
     with pytest.raises(ParameterError, match="stop_window_min must be a positive number, got nan"):
         AnalysisConfig(sample_rate=500.0, stop_window_min=float("nan"))
+    with pytest.raises(ParameterError,
+                       match="misalignment_deg must be a number between -45 and 45, got 50"):
+        AnalysisConfig(sample_rate=500.0, misalignment_deg=50)
+    with pytest.raises(ParameterError, match="misalignment_deg must be .*, got 'x'"):
+        AnalysisConfig(sample_rate=500.0, misalignment_deg="x")
 
 
 def test_side_from_a_t_less_its_offset():

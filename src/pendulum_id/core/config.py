@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field
 
 from pendulum_id.core import physics
 from pendulum_id.core.validation import (
+    check_between,
     check_int,
     check_nonnegative,
     check_option,
@@ -88,6 +89,11 @@ class AnalysisConfig:
         ``stop_window_min``, neither channel varies more than ``stop_factor`` times its noise
         (at least ``stop_noise_min``). The improved method's coarse pass sets them from the
         recording's spectrum.
+    misalignment_deg : float
+        The angle the sensor's axes are turned by in the swing plane (a_t read as
+        cos(alpha) a_t + sin(alpha) a_n, a_n as cos(alpha) a_n - sin(alpha) a_t); the paper's
+        stages turn the samples back first. 0 by default; the improved method's coarse pass
+        sets it from the recording's spectrum (a_t's line leaking into a_n).
     """
 
     sample_rate: float
@@ -108,6 +114,7 @@ class AnalysisConfig:
     stop_window_min: float = 1.0
     side_rule: str = "sign"
     length: float | None = None
+    misalignment_deg: float = 0.0
 
     def __post_init__(self) -> None:
         check_rate("sample_rate", self.sample_rate)
@@ -123,6 +130,7 @@ class AnalysisConfig:
         check_positive("stop_window_min", self.stop_window_min)
         if self.length is not None:
             check_positive("length", self.length)
+        check_between("misalignment_deg", self.misalignment_deg, -45.0, 45.0)
 
     def to_dict(self) -> dict:
         """The settings as plain data (the JSON ``settings``)."""

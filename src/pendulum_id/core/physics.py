@@ -37,6 +37,16 @@ def specific_force(phi: ArrayLike, omega: ArrayLike, epsilon: ArrayLike, radius:
     return radius * epsilon + g * np.sin(phi), radius * omega**2 + g * np.cos(phi)
 
 
+def turned_axes(a_t: ArrayLike, a_n: ArrayLike, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    """What a sensor whose axes are turned by ``alpha`` (rad) in the swing plane reads of
+    ``a_t, a_n``: (cos(alpha) a_t + sin(alpha) a_n, -sin(alpha) a_t + cos(alpha) a_n); a
+    turn by -alpha undoes it."""
+    c, s = math.cos(alpha), math.sin(alpha)
+    a_t = np.asarray(a_t, dtype=float)
+    a_n = np.asarray(a_n, dtype=float)
+    return c * a_t + s * a_n, c * a_n - s * a_t
+
+
 def static_angle(a_t: ArrayLike, a_n: ArrayLike) -> np.ndarray:
     """Angle of an arm held still, phi = atan2(a_t, a_n) (eq. 1)."""
     return np.arctan2(a_t, a_n)

@@ -50,6 +50,18 @@ def check_nonnegative(name: str, value: float) -> float:
     return v
 
 
+def check_between(name: str, value: float, low: float, high: float) -> float:
+    """Return ``value`` as float if it is a number in [low, high], else raise ParameterError."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not low <= v <= high:
+        raise ParameterError(f"{name} must be a number between {low:g} and {high:g}, "
+                             f"got {value!r}")
+    return v
+
+
 def check_int(name: str, value: int, minimum: int = 1) -> int:
     """Return ``value`` if it is an integer >= ``minimum``, else raise ParameterError."""
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:

@@ -526,8 +526,7 @@ def simulate(config: SimulationConfig | None = None,
     # True specific force a_t = r phi'' + g sin phi, a_n = r phi'^2 + g cos phi (docs/design.md §2).
     a_t, a_n = physics.specific_force(motion.phi, motion.omega, motion.epsilon, cfg.radius, g)
     # Mounting misalignment: sensor axes rotated by alpha in the swing plane.
-    al = math.radians(cfg.misalignment_deg)
-    a_t, a_n = math.cos(al) * a_t + math.sin(al) * a_n, -math.sin(al) * a_t + math.cos(al) * a_n
+    a_t, a_n = physics.turned_axes(a_t, a_n, math.radians(cfg.misalignment_deg))
     # Scale, bias and its linear drift over the recording.
     frac = k / (n - 1) if n > 1 else np.zeros(1)
     a_t = (1.0 + cfg.scale_t) * a_t + cfg.bias_t + cfg.bias_drift_t * frac

@@ -726,8 +726,10 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     """The seeds from the coarse result and the cleaned samples, the samples binned and
     their noise measured, the first state (see :func:`fit_recording`). ``sensor``: the
     sensor model the fit starts from (a fit of the samples before, its ``t_mid`` and
-    ``t_half`` those of these samples); None: the ideal sensor. Its prior is the ideal
-    sensor's either way."""
+    ``t_half`` those of these samples); None: the ideal sensor, its axes turned by the
+    coarse pass's misalignment (``coarse.config.misalignment_deg``) where the turn matters
+    (:func:`turn_matters`), and the seeds are then read on the axes turned back. The sensor
+    model's prior is the ideal sensor's either way."""
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
@@ -739,22 +741,12 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     lag = smoother_delay(coarse.config.kalman.q_n, coarse.config.kalman.r_n,
                          coarse.config.sample_rate, 2.0 * omega0)
     shifted = [TurningPoint(tp.t - lag, tp.angle) for tp in coarse.turning_points]
-    extremes = a_n_extremes(t, a_n, shifted, omega0, g)
-    r_shape = radius_from_shape(t, a_t, shifted, omega0, extremes, g)
-    r0, precise = radius_seed(extremes, r_shape, omega0, g)
-    if r0 is None and radius is None:
-        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
-                           "pivot: give --radius M")
-    # the fit starts from the seed where it is a precise one (or no radius is given), else
-    # from the radius given where the seed agrees with it (RADIUS_SEED_OFF)
-    r_seed = r0 if r0 is not None and (precise or radius is None
-                                       or abs(r0 - radius) > RADIUS_SEED_OFF * radius) \
-        else radius
-    coarse_tps = reread_amplitudes(shifted, extremes, 2.0 * r_seed * omega0 ** 2 / g)
-    # coarse turning points from the first one after the release (the first comes half a
-    # period after it: anything much earlier is the release itself seen through the filter)
-    quarter = 0.25 * 2.0 * math.pi / omega0
-    tps = [tp for tp in coarse_tps if release_t is None or tp.t > release_t + quarter]
+    # the seeds; on the arm's axes (the coarse pass's turn back) where the turn matters
+    alpha = math.radians(coarse.config.misalignment_deg)
+    r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0)
+    turned = bool(tps) and turn_matters(alpha, tps, r_seed * omega0 ** 2 / g)
+    if turned:
+        r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, alpha)
     if not tps:
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
@@ -792,7 +784,10 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         prior = (radius, RADIUS_PRIOR * radius)
     else:
         prior = (r_seed, RADIUS_PRIOR_FREE * r_seed)
-    if sensor is None:
+    if sensor is None and turned:
+        turn = np.array([[math.cos(alpha), math.sin(alpha)], [-math.sin(alpha), math.cos(alpha)]])
+        sensor = SensorModel(turn, t_mid=t_mid, t_half=t_half)        # as physics.turned_axes
+    elif sensor is None:
         sensor = SensorModel(t_mid=t_mid, t_half=t_half)
     else:
         sensor = SensorModel(np.array(sensor.m, dtype=float), np.array(sensor.b, dtype=float),
@@ -801,6 +796,54 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
                      radius_prior=prior)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
                     ahead)
+
+
+def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
+           release_t: float | None, alpha: float):
+    """:func:`start_fit`'s seeds from the samples on axes turned back by ``alpha`` (rad):
+    the radius from a_n's extremes at the coarse turning points ``shifted``
+    (:func:`radius_seed`, or None), the radius to start from, and the coarse turning points
+    after the release with their amplitudes read again from the extremes."""
+    seen_t, seen_n = physics.turned_axes(a_t, a_n, -alpha) if alpha else (a_t, a_n)
+    extremes = a_n_extremes(t, seen_n, shifted, omega0, g)
+    r_shape = radius_from_shape(t, seen_t, shifted, omega0, extremes, g)
+    del seen_t, seen_n
+    r0, precise = radius_seed(extremes, r_shape, omega0, g)
+    if r0 is None and radius is None:
+        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
+                           "pivot: give --radius M")
+    # the fit starts from the seed where it is a precise one (or no radius is given), else
+    # from the radius given where the seed agrees with it (RADIUS_SEED_OFF)
+    r_seed = r0 if r0 is not None and (precise or radius is None
+                                       or abs(r0 - radius) > RADIUS_SEED_OFF * radius) \
+        else radius
+    coarse_tps = reread_amplitudes(shifted, extremes, 2.0 * r_seed * omega0 ** 2 / g)
+    # coarse turning points from the first one after the release (the first comes half a
+    # period after it: anything much earlier is the release itself seen through the filter)
+    quarter = 0.25 * 2.0 * math.pi / omega0
+    tps = [tp for tp in coarse_tps if release_t is None or tp.t > release_t + quarter]
+    return r0, r_seed, tps
+
+
+#: :func:`turn_matters`: a_t's leak into a_n at the turning points, as a share of a_n's
+#: rise from a turning point to the bottom, beyond which the fit starts from the turn.
+TURN_LEAK_SHARE = 0.1
+
+
+def turn_matters(alpha: float, tps, ratio: float) -> bool:
+    """Whether the fit is to start from axes turned by ``alpha`` (rad), not the ideal
+    sensor's: where a_t's leak into a_n at the turning points, g sin(alpha) (1 - r/L_eq)
+    sin(A) (eq. 3), is more than TURN_LEAK_SHARE of a_n's rise to the bottom, g (1 - cos A)
+    (1 + 2 r/L_eq) (eq. 2 with the energy), for the largest coarse amplitude A (``tps``;
+    ``ratio`` r/L_eq): a small swing, whose windows placed under the ideal sensor take the
+    leak for the swing (a 4.5 deg swing through axes turned by 4.5 deg: 42 %). Elsewhere the
+    fit finds the turn from the ideal sensor as well, and its weak directions (a_n's gain
+    against its bias) end nearer the truth from there."""
+    if not alpha or not tps:
+        return False
+    amp = max(abs(tp.angle) for tp in tps)
+    leak = abs(math.sin(alpha) * (1.0 - ratio)) * math.sin(amp)
+    return leak > TURN_LEAK_SHARE * (1.0 - math.cos(amp)) * (1.0 + 2.0 * ratio)
 
 
 def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:

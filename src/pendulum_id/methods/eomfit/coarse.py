@@ -46,6 +46,10 @@ SWING_BAND = (0.03, 3.0)
 SPIKE_SPREADS = 20.0
 #: At most this many seconds of samples enter the spectrum (:func:`_liveliest_start`).
 SPECTRUM_SPAN = 600.0
+#: :func:`misalignment`: a_t's line this many times its spectrum's median, a standard
+#: error of at most MISALIGNMENT_SE deg, at most MISALIGNMENT_MAX deg, in steps of
+#: MISALIGNMENT_STEP (tunings of the raw and the cleaned samples agree).
+MISALIGNMENT_SNR, MISALIGNMENT_SE, MISALIGNMENT_MAX, MISALIGNMENT_STEP = 100.0, 0.5, 15.0, 0.25
 
 
 @dataclass(frozen=True)
@@ -62,11 +66,16 @@ class SwingTuning:
         The standard deviation (m/s^2) of a_n through that filter, the swing taken out: the
         noise and the vibration the event detection sees. (Not of a_t: a_t steps at the
         release, and a step's spectrum is no noise.)
+    misalignment_deg : float
+        The angle the sensor's axes are turned by in the swing plane (:func:`misalignment`),
+        which the coarse pass turns back: a_t's line leaking into a_n would otherwise make
+        every other minimum of a small swing's a_n too shallow to be seen.
     """
 
     frequency: float
     cutoff: float
     residual: float
+    misalignment_deg: float = 0.0
 
 
 def _grid(x: float, steps: int = 4) -> float:
@@ -130,12 +139,12 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     w = np.hanning(n)
     nfft = 1 << int(math.ceil(math.log2(4 * n)))       # zero-padded: the peak to 1/4 bin
     freq = np.fft.rfftfreq(nfft, 1.0 / sample_rate)
-    power = []
+    spectra = []
     for a in (a_t, a_n):
         x = np.interp(grid, t, _despiked(a))
         x = x - np.polyval(np.polyfit(grid - grid[0], x, 1), grid - grid[0])
-        power.append(np.abs(np.fft.rfft(x * w, nfft)) ** 2 * (2.0 / (nfft * float(w @ w))))
-    p_t, p_n = power
+        spectra.append(np.fft.rfft(x * w, nfft))
+    p_t, p_n = (np.abs(x) ** 2 * (2.0 / (nfft * float(w @ w))) for x in spectra)
     # the shares from the spectra of the first differences: a_t steps at the release (by
     # g sin(phi0) r/L_eq), and a step's 1/f^2 would outweigh the swing at the lowest
     # frequencies; a difference makes it flat
@@ -171,7 +180,38 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
         if HYSTERESIS_SIGMAS * residual <= SWING_SHARE * passed:
             best = (snr, cutoff, residual)
             break
-    return SwingTuning(f_swing, best[1], best[2])
+    return SwingTuning(f_swing, best[1], best[2],
+                       misalignment(freq, *spectra, f_swing, n / sample_rate, band))
+
+
+def misalignment(freq: np.ndarray, x_t: np.ndarray, x_n: np.ndarray, f_swing: float,
+                 span: float, band: np.ndarray) -> float:
+    """The angle (deg) the sensor's axes are turned by in the swing plane, from the spectra
+    ``x_t, x_n`` of a_t and a_n (``freq``, over ``span`` s) at the swing's frequency: a_n is
+    even in phi (g cos(phi) + r phi'^2, eq. 2), so it has no line at f of its own, and a
+    turn by alpha (a_n' = cos(alpha) a_n - sin(alpha) a_t, as the simulator's
+    ``misalignment_deg``) puts -tan(alpha) of a_t's line there. 0 where a_t's line is not
+    MISALIGNMENT_SNR times its spectrum's median in ``band`` (a sensor near the centre of
+    oscillation), where the leak is no stronger than a_n beside the line, or the angle is
+    beyond MISALIGNMENT_MAX; rounded to MISALIGNMENT_STEP. Over the sweep's scenarios
+    (``benchmarks/bench_sweep.py``, turns of up to 5 deg) it is within 0.5 deg of the
+    simulated turn, or 0."""
+    line = np.abs(freq - f_swing) <= 2.0 / span        # the Hann window's main lobe
+    p_line = float(np.sum(np.abs(x_t[line]) ** 2))
+    floor = float(np.median(np.abs(x_t[band]) ** 2))
+    if not p_line > MISALIGNMENT_SNR * floor * int(line.sum()):
+        return 0.0
+    beta = float(np.real(np.vdot(x_t[line], x_n[line]))) / p_line
+    # its standard error from a_n beside the line (noise, a decay's smear of a_n's mean),
+    # which lies under the line as well
+    near = (np.abs(freq - f_swing) > 2.0 / span) & (np.abs(freq - f_swing) <= 6.0 / span)
+    se = math.sqrt(float(np.mean(np.abs(x_n[near]) ** 2)) * int(line.sum()) / p_line)
+    if not (se <= math.radians(MISALIGNMENT_SE) and abs(beta) > 2.0 * se):
+        return 0.0
+    alpha = -math.degrees(math.atan(beta))
+    if abs(alpha) > MISALIGNMENT_MAX:
+        return 0.0
+    return MISALIGNMENT_STEP * round(alpha / MISALIGNMENT_STEP)
 
 
 def smoother_response(freq: np.ndarray, cutoff: float, sample_rate: float) -> np.ndarray:
@@ -278,7 +318,8 @@ def coarse_config(config: AnalysisConfig, tuning: SwingTuning | None = None) -> 
     Without ``tuning`` the filter's cutoff is CUTOFF_MAX (8 Hz) and the hysteresis the
     paper's 0.05 m/s^2; with one (:func:`swing_tuning`), the cutoff is the tuning's, the
     hysteresis HYSTERESIS_SIGMAS times the residual (at least HYSTERESIS_FLOOR), and the
-    stop detector's noise floor the residual, its window at least a period.
+    stop detector's noise floor the residual, its window at least a period, and the
+    samples turned back by the tuning's misalignment.
     """
     cutoff = CUTOFF_MAX if tuning is None else tuning.cutoff
     q = process_variance(cutoff, config.sample_rate)
@@ -289,7 +330,7 @@ def coarse_config(config: AnalysisConfig, tuning: SwingTuning | None = None) -> 
     if tuning is None:
         return out
     res = tuning.residual
-    return replace(out,
+    return replace(out, misalignment_deg=tuning.misalignment_deg,
                    hysteresis_min=_grid(max(HYSTERESIS_FLOOR, HYSTERESIS_SIGMAS * res)),
                    stop_noise_min=_grid(max(out.stop_noise_min, res)),
                    stop_window_min=max(out.stop_window_min, _grid(1.0 / tuning.frequency)))

@@ -183,6 +183,8 @@ class PaperMethod(Method):
         if self._t_first is None:
             self._t_first = float(t[0])
         self._t_last = float(t[-1])
+        if self.config.misalignment_deg:        # the sensor's axes turned back to the arm's
+            a_t, a_n = physics.turned_axes(a_t, a_n, -math.radians(self.config.misalignment_deg))
         xt, xn = self.kalman.process(a_t, a_n)
         dt, dxt, dxn = self.decimator.process(t, xt, xn)
         rows = np.empty((len(dt), 5))
