@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/bench_live.py            # everything (~3-4 min)
     .venv/bin/python benchmarks/bench_live.py --quick    # shorter runs (~1 min)
     .venv/bin/python benchmarks/bench_live.py --parts memory   # 10 sensor hours (~30 min)
+    .venv/bin/python benchmarks/bench_live.py --parts steady   # a half hour, 3 feeds (~1 min)
 
 What it measures (the paper's method; the improved one where it says so):
 
@@ -45,14 +46,19 @@ What it measures (the paper's method; the improved one where it says so):
    (sensors per core at 500 Hz). The identifications are applied at once here
    (``background = False``: the same figures on every run); live they land from the worker
    process their CPU time later.
-5. **A live session's memory over hours** (``--parts memory``, not in the default parts;
+5. **The cost of a long stream** (``--parts steady``, issue 13): the improved method fed a
+   half hour of the paper's pendulum swinging all along, in 40 ms frames and in the 0.2 s
+   and 1 s batches of ``live --batch``, its identifications made in this process so their
+   CPU counts: sensors per core at 500 Hz (a 10 s capacity run above sees only the first
+   identifications, which come each time the turning points double).
+6. **A live session's memory over hours** (``--parts memory``, not in the default parts;
    issue 13): ``emulate --serve --speed 0`` plays a simulated recording that swings all
    along (10 h at 500 Hz; ``--memory-hours``) into ``live --port socket://`` with the
    improved method; the live process's VmRSS against the sensor time its angle file
    reached (after 1 h and after 10 h should be the same), then the peak of the end-of-run
    fit over the whole run; and the live JSON against ``analyze`` of the raw file the
    session kept (``--raw-out``).
-6. **The running course through the real parts** (``--parts link``, issue 13): a
+7. **The running course through the real parts** (``--parts link``, issue 13): a
    paper-like and a crane-like recording no test tunes to, through ``emulate --serve`` +
    ``live --port socket://`` (the angle file as written) and through ``replay --web`` read
    on ``/ws``, against the simulator's truth, and the jump where the final course replaces
@@ -369,6 +375,49 @@ def running(name: str) -> dict:
             "tracker_us_per_sample": us, "tracker_sensors_per_core_500hz": 1e6 / (us * 500)}
 
 
+#: ``--parts steady``: the swinging half hour and the blocks it is fed in (samples: a 40 ms
+#: frame, and the 0.2 s and 1 s batches of ``live --batch``).
+STEADY_S, STEADY_BLOCKS = 1800.0, (20, 100, 500)
+
+
+def steady(duration: float, block: int) -> dict:
+    """The improved method's cost over a long stream, identifications included
+    (``--parts steady``): the paper's pendulum at 500 Hz swinging all along (released at
+    -30 deg, viscous 0.0008 1/s), fed ``block`` samples at a time with the identifications
+    made in this process (``background = False``), so their CPU is counted; sensors per core
+    = seconds of data / CPU seconds of the feeds (the end-of-run fit apart)."""
+    import dataclasses
+    from pendulum_id import AnalysisConfig
+    from pendulum_id.methods.eomfit.method import EomFitMethod
+    from pendulum_id.sim.simulate import paper_demo_config, simulate
+    cfg = dataclasses.replace(paper_demo_config(), duration=duration, rate=500.0,
+                              viscous=0.0008, phi0_deg=-30.0, noise=0.03, seed=11)
+    rec, _ = simulate(cfg)
+    m = EomFitMethod(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius))
+    m.background = False
+    c0 = time.process_time()
+    for i in range(0, len(rec), block):
+        m.feed(rec.t[i:i + block], rec.a_t[i:i + block], rec.a_n[i:i + block])
+    cpu = time.process_time() - c0
+    ident = [p.cpu_s for p in m.provisionals]
+    return {"duration": duration, "block": block, "cpu_s": cpu,
+            "identifications": m.provisionals_taken, "ident_cpu_mean_s": float(np.mean(ident)),
+            "ident_cpu_last_s": float(np.mean(ident[-5:])),
+            "us_per_sample": cpu / len(rec) * 1e6, "sensors_per_core": duration / cpu}
+
+
+def _steady_lines(rows: list[dict]) -> list[str]:
+    lines = ["## The improved method over a long stream, identifications included (one core)",
+             "", "| stream | fed in | CPU s | identifications (CPU s each: mean, last five) | "
+             "µs per sample | sensors per core at 500 Hz |", "|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['duration']:.0f} s, 500 Hz | {r['block']} samples "
+                     f"({r['block'] / 500:g} s) | {r['cpu_s']:.1f} | {r['identifications']} "
+                     f"({r['ident_cpu_mean_s']:.2f}, {r['ident_cpu_last_s']:.2f}) | "
+                     f"{r['us_per_sample']:.1f} | {r['sensors_per_core']:.0f} |")
+    return lines + [""]
+
+
 def _running_lines(runs: list[dict]) -> list[str]:
     lines = ["## Running accuracy of the improved method (angle tracker, issue 13)", "",
              "| recording | first identified s | rows RMS before it deg | all rows after mode 0 "
@@ -663,7 +712,8 @@ def _env() -> str:
 
 
 def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | None,
-           runs: list[dict] = (), mems: list[dict] = (), links: list[dict] = ()) -> str:
+           runs: list[dict] = (), mems: list[dict] = (), links: list[dict] = (),
+           steadies: list[dict] = ()) -> str:
     lines = ["# pendulum-id live: real-time figures", "", _env(), "",
              "20 samples per frame (one frame every 40 ms per sensor), 500 Hz, angle file "
              "flushed after every batch (the CLI default). `paper`: the paper's method, its "
@@ -677,6 +727,8 @@ def report(lats: list[dict], caps: list[dict], follows: list[dict], br: dict | N
         lines += _capacity_lines(caps, br)
     if runs:
         lines += _running_lines(runs)
+    if steadies:
+        lines += _steady_lines(steadies)
     if links:
         lines += _link_lines(links)
     if mems:
@@ -750,7 +802,7 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--follow", default=None, metavar="N,N",
                     help="sensor counts for the real-time follow runs (default 50,200,1000)")
-    ap.add_argument("--parts", default="latency,capacity,follow,running",
+    ap.add_argument("--parts", default="latency,capacity,follow,running,steady",
                     help="which parts to run (default: %(default)s)")
     ap.add_argument("--memory-hours", type=float, default=None, metavar="H",
                     help="sensor hours of the memory part (--parts memory; default 10, "
@@ -803,6 +855,11 @@ def main() -> int:
         for n in follow if "follow" in parts else ():
             print(f"follow: {n} sensors, {cap_s:g} s real time ...", flush=True)
             follows.append(realtime(tmp, n, cap_s))
+        steadies = []
+        for block in STEADY_BLOCKS if "steady" in parts else ():
+            minutes = (300.0 if args.quick else STEADY_S) / 60
+            print(f"steady: {minutes:g} min, {block}-sample blocks ...", flush=True)
+            steadies.append(steady(60 * minutes, block))
         links = []
         for name in LINK_CASES if "link" in parts else ():
             print(f"link: {name}, speed {args.link_speed:g} ...", flush=True)
@@ -811,13 +868,13 @@ def main() -> int:
         if "memory" in parts:
             mems.append(memory(tmp, args.memory_hours or (1.0 if args.quick else 10.0),
                                args.memory_stream_only))
-    text = report(lats, caps, follows, br, runs, mems, links)
+    text = report(lats, caps, follows, br, runs, mems, links, steadies)
     print()
     print(text)
     (args.out / "live_results.md").write_text(text + "\n")
     (args.out / "live_results.json").write_text(json.dumps(
         {"latency": lats, "capacity": caps, "follow": follows, "breakdown": br,
-         "running": runs, "memory": mems, "link": links}, indent=1))
+         "running": runs, "memory": mems, "link": links, "steady": steadies}, indent=1))
     return 0
 
 

@@ -341,7 +341,10 @@ class EomFitMethod(Method):
     sample; the rows :meth:`feed` returns (at the coarse pass's row times, one per decimated
     sample) are the filter's. Before the first identification, after a long gap and at rest
     they are the coarse pass's. The identification is made again each time the coarse
-    turning points double (at most :data:`REIDENTIFY_EVERY` apart); the filter keeps its
+    turning points double (at most :data:`REIDENTIFY_EVERY` apart), and once they fit
+    spans of :data:`SPAN_S` s, at most one a span: a short pendulum's identifications do
+    not overlap more than a long one's, and a stream costs one fit a span (the paper's
+    pendulum at 500 Hz, 20-sample frames: 74 -> 105 sensors a core). The filter keeps its
     state across them.
 
     Parameters
@@ -546,6 +549,10 @@ class EomFitMethod(Method):
             self._coarse_track()
         if n < self._next_at:
             return
+        if self.provisionals and self._t_cleaned is not None:
+            seen = self.provisionals[-1].span
+            if seen[1] - seen[0] >= SPAN_S - 1.0 and self._t_cleaned - seen[1] < SPAN_S:
+                return                  # a span a fit: the last one saw the whole span
         self._next_at = min(2 * n, n + REIDENTIFY_EVERY)
         try:
             coarse = self.coarse.result()
