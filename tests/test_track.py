@@ -373,8 +373,8 @@ def test_a_provisional_fit_starts_from_the_sensor_of_the_one_before(paper20):
 
 def test_a_long_session_keeps_the_first_and_newest_fits_and_turns(paper20, monkeypatch):
     """Memory that does not grow with the session: the method keeps the first provisional
-    fit and the newest ones (all counted), the tracker its newest turning points; the rows are
-    those of an unbounded run."""
+    fit and the newest ones (all counted), the tracker its newest turning points, the coarse
+    pass its newest events; the rows and the result are those of an unbounded run."""
     from pendulum_id.methods.eomfit import method as M
     from pendulum_id.methods.eomfit import track as T
     cfg, rec, truth = paper20
@@ -386,10 +386,18 @@ def test_a_long_session_keeps_the_first_and_newest_fits_and_turns(paper20, monke
         rows = [m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20]).rows
                 for j in range(0, len(rec), 20)]
         return m, np.concatenate(rows)
+    # spans of 5 s, so that the coarse events kept (10 to 20, 6-13 s) cover the last span
+    monkeypatch.setattr(M, "SPAN_S", 5.0)
     full, rows = stream()
     monkeypatch.setattr(M, "PROVISIONALS_KEPT", 1)
     monkeypatch.setattr(T, "TURNS_KEPT", 3)
+    monkeypatch.setattr(M, "COARSE_EVENTS_KEPT", 10)
     kept, rows_kept = stream()
+    coarse = kept.coarse
+    assert coarse.identifier.dropped > 0 and len(coarse.identifier.turning_points) <= 20
+    assert len(coarse.bottom_passages) <= 21 and len(coarse.identifier.periods) <= 20
+    assert coarse.identifier.dropped + len(coarse.identifier.turning_points) == \
+        len(full.coarse.identifier.turning_points)
     assert full.provisionals_taken == kept.provisionals_taken == len(full.provisionals) >= 3
     assert len(kept.provisionals) == 2
     assert kept.provisionals[0].span == full.provisionals[0].span
@@ -397,6 +405,12 @@ def test_a_long_session_keeps_the_first_and_newest_fits_and_turns(paper20, monke
     assert len(full.tracker.turns) > 6 >= len(kept.tracker.turns)
     assert kept.tracker.turns == full.tracker.turns[-len(kept.tracker.turns):]
     assert_array_equal(rows_kept, rows)
+    # the fit at the end runs the coarse pass again over the samples, also where its
+    # settings would stand: the same result
+    for m in (full, kept):
+        m._tuned_config = lambda *samples, m=m: m.coarse.config
+    a, b = full.finish(), kept.finish()
+    assert a.turning_points == b.turning_points and a.stop == b.stop
 
 
 def test_the_drift_is_held_at_the_ends_of_the_fitted_span(paper20):

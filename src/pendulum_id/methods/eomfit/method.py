@@ -115,6 +115,11 @@ COARSE_PROCESS_NOISE = 5e-4
 REIDENTIFY_EVERY = 48
 #: A provisional identification fits the cleaned samples of the last SPAN_S seconds.
 SPAN_S = 60.0
+#: A stream followed (not a batch run) keeps the newest COARSE_EVENTS_KEPT to twice as
+#: many of the coarse pass's turning points, and its periods, bottom passages and
+#: predictions since (a paper's pendulum makes 5700 of each an hour, 5 MB); the fit at the
+#: end runs the coarse pass again over the samples.
+COARSE_EVENTS_KEPT = 1000
 #: The cleaned samples of the last HELD_S seconds are kept in memory for the provisional
 #: identifications (and a fit that takes up to two spans to land); the older ones wait on
 #: disk for the fit at the end, so a stream followed for hours holds minutes.
@@ -447,6 +452,8 @@ class EomFitMethod(Method):
                 self._t_first = float(t[0])
             self._t_last = float(t[-1])
         rows = self.coarse.feed(t, a_t, a_n)
+        if self.tracking and len(self.coarse.identifier.turning_points) > 2 * COARSE_EVENTS_KEPT:
+            self.coarse.forget_events(COARSE_EVENTS_KEPT)
         return self._running(rows)
 
     def _running(self, coarse_rows: Course) -> Course:
@@ -510,10 +517,11 @@ class EomFitMethod(Method):
     def _angle_limit(self) -> float:
         """The largest angle (rad) the filter may report: the largest the coarse pass saw
         (its turning points, the held arm) and ANGLE_MARGIN more."""
-        tps = self.coarse.identifier.turning_points
-        n, largest = self._angle_seen
-        largest = max([largest, *(abs(tp.angle) for tp in tps[n:])])   # the new ones only
-        self._angle_seen = (len(tps), largest)
+        ident = self.coarse.identifier
+        tps = ident.turning_points
+        n, largest = self._angle_seen        # n counts from the first (none let go)
+        largest = max([largest, *(abs(tp.angle) for tp in tps[max(0, n - ident.dropped):])])
+        self._angle_seen = (ident.dropped + len(tps), largest)      # the new ones only
         rel = self.coarse.release
         if rel is not None:
             largest = max(largest, abs(rel.static_angle))
@@ -527,16 +535,18 @@ class EomFitMethod(Method):
 
     def _turning_points(self) -> int:
         """The coarse pass's turning points after the release (counted once: the list
-        grows at its end only)."""
-        tps = self.coarse.identifier.turning_points
+        grows at its end only, and loses its oldest ones as :data:`COARSE_EVENTS_KEPT`
+        says)."""
+        ident = self.coarse.identifier
+        tps, gone = ident.turning_points, ident.dropped
         rel = self.coarse.release
         rel_t = -math.inf if rel is None else rel.t
-        seen, before, last_rel = self._tp_count
-        if rel_t != last_rel or len(tps) < seen:
-            seen, before = 0, 0
-        before += sum(1 for tp in tps[seen:] if tp.t <= rel_t)
-        self._tp_count = (len(tps), before, rel_t)
-        return len(tps) - before
+        seen, before, last_rel = self._tp_count      # seen counts from the first
+        if rel_t != last_rel or gone + len(tps) < seen:
+            seen, before = gone, 0
+        before += sum(1 for tp in tps[max(0, seen - gone):] if tp.t <= rel_t)
+        self._tp_count = (gone + len(tps), before, rel_t)
+        return gone + len(tps) - before
 
     def _schedule(self) -> None:
         """Start a provisional identification when the coarse turning points reach the count
@@ -744,9 +754,10 @@ class EomFitMethod(Method):
         """The coarse result for the fit and its notes: the coarse pass's own (``coarse``, or
         why it found no swing) where it ran with the settings the cleaned samples ``t, a_t,
         a_n`` call for (:func:`swing_tuning`), else the coarse pass again over them with
-        those settings (a live stream starts before the pendulum's frequency is known)."""
+        those settings (a live stream starts before the pendulum's frequency is known), or
+        where the pass let go of its oldest turning points (a stream of hours)."""
         tuned = self._tuned_config(t, a_t, a_n)
-        if tuned == self.coarse.config:
+        if tuned == self.coarse.config and not self.coarse.identifier.dropped:
             if isinstance(coarse, NoSwingError):
                 raise coarse
             return coarse, self.coarse.warnings

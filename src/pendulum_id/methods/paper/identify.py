@@ -37,6 +37,7 @@ class Identifier:
     turning_points: list[TurningPoint] = field(default_factory=list)
     periods: list[Period] = field(default_factory=list)
     _chain_start: int = 0
+    dropped: int = 0            # turning points let go (:meth:`forget`)
     _sums: dict = field(default_factory=lambda: {"left": [0, 0.0, 0.0], "right": [0, 0.0, 0.0]})
     _params: Parameters | None = None
 
@@ -71,6 +72,20 @@ class Identifier:
         self._params = Parameters(T, 2.0 * math.pi / T,                           # eq. 4
                                   sum(m[1] for m in means) / len(means))
         return p
+
+    def forget(self, keep: int) -> int:
+        """Let go of all but the newest ``keep`` turning points and the periods that start
+        before them (a stream followed for hours); the moving averages still count every
+        period. Returns how many turning points went."""
+        n = len(self.turning_points) - keep
+        if n <= 0:
+            return 0
+        del self.turning_points[:n]
+        self._chain_start = max(0, self._chain_start - n)
+        self.dropped += n
+        t_first = self.turning_points[0].t if self.turning_points else math.inf
+        self.periods = [p for p in self.periods if p.t >= t_first]
+        return n
 
     def moving_average(self) -> Parameters | None:
         """The parameters averaged over every period so far (left and right weighted equally)."""

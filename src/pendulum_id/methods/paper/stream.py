@@ -143,6 +143,17 @@ class PaperMethod(Method):
         if self.samples is not None:
             self.samples.reserve(n)
 
+    def forget_events(self, keep: int) -> None:
+        """Let go of all but the newest ``keep`` turning points, and of the periods, bottom
+        passages and predictions before them (:meth:`Identifier.forget`): a pass that
+        follows a stream for hours, whose result is made again from the samples at the end.
+        :meth:`result` then holds the newest events only."""
+        if not self.identifier.forget(keep):
+            return
+        t_first = self.identifier.turning_points[0].t
+        self.bottom_passages = [b for b in self.bottom_passages if b.t >= t_first]
+        self.predictor.predictions = [p for p in self.predictor.predictions if p.t >= t_first]
+
     def cleaned_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t, a_t, a_n): every sample cleaning passed (``keep_samples=True``), joined into
         one block (:meth:`SampleStore.arrays`)."""
