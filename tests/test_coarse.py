@@ -28,6 +28,7 @@ from pendulum_id.methods.eomfit.chain import (
 from pendulum_id.methods.eomfit.coarse import (
     COARSE_R,
     coarse_config,
+    line_contrast,
     smoother_delay,
     smoother_gain,
     smoother_response,
@@ -79,13 +80,21 @@ AT_CENTRE = SimulationConfig(           # r = L_eq: a_t carries no swing
     seed=8)
 
 
-@pytest.mark.parametrize("cfg", [SLOW_VIBRATING, AT_CENTRE], ids=["slow-vibrating", "at-centre"])
+FADING_SLOW = SimulationConfig(         # a 3.8 deg swing of 0.25 Hz gone in 40 s, at 54 Hz
+    phi0_deg=-3.78, length_eq=3.85, radius=4.87, viscous=0.0846, quadratic=0.094, hold=0.54,
+    duration=130.0, rate=54.1, noise=0.0154, bias_n=-0.098, bias_drift_t=-0.067,
+    scale_t=-0.02, scale_n=-0.021, misalignment_deg=-3.87, vibration=0.036,
+    vibration_hz=21.2, jitter=0.0012, seed=309633591)
+
+
+@pytest.mark.parametrize("cfg", [SLOW_VIBRATING, AT_CENTRE, FADING_SLOW],
+                         ids=["slow-vibrating", "at-centre", "fading-slow"])
 def test_the_swing_frequency_from_one_spectrum(cfg):
     rec, _ = simulate(cfg)
     tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
     assert tune.frequency == pytest.approx(frequency(cfg), rel=0.03)
-    # the cutoff a few times the swing's, well below the vibration
-    assert 2 * tune.frequency <= tune.cutoff <= 6.5 * tune.frequency < cfg.vibration_hz / 3
+    # the cutoff a few times the swing's (on the 2^(1/4) grid), well below the vibration
+    assert 1.9 * tune.frequency <= tune.cutoff <= 6.5 * tune.frequency < cfg.vibration_hz / 3
 
 
 def test_the_residual_is_the_noise_through_the_filter():
@@ -162,6 +171,19 @@ def test_the_coarse_pass_turns_the_axes_back():
     assert len(found[tune.misalignment_deg]) >= 20
     assert np.median(np.diff(found[tune.misalignment_deg])) == pytest.approx(
         0.5 / tune.frequency, rel=0.05)
+
+
+def test_a_line_stands_out_of_its_neighbourhood_noise_does_not():
+    """The first differences lift the noise by f^2: a slow swing that fades in 40 s, in
+    noise (FADING_SLOW), scored below the noise at the top of the band (2.95 Hz for
+    0.25 Hz); the swing's line stands 60 times out of its neighbourhood, the noise's peak
+    3-7 times."""
+    freq = np.linspace(0.0, 10.0, 10001)
+    power = np.ones_like(freq)
+    power[np.abs(freq - 0.25) < 0.01] = 60.0
+    assert line_contrast(freq, power, 0.25) == pytest.approx(60.0)
+    assert line_contrast(freq, power, 2.95) == pytest.approx(1.0)
+    assert line_contrast(freq, power, 0.3) == pytest.approx(1.0)
 
 
 # -- the release after lost samples -----------------------------------------------------------

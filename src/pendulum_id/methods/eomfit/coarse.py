@@ -46,6 +46,9 @@ SWING_BAND = (0.03, 3.0)
 SPIKE_SPREADS = 20.0
 #: At most this many seconds of samples enter the spectrum (:func:`_liveliest_start`).
 SPECTRUM_SPAN = 600.0
+#: :func:`_clear_line`: the swing's line stands this many times out of the median of its
+#: spectrum from f / LINE_SPAN to f LINE_SPAN.
+LINE_CONTRAST, LINE_SPAN = 20.0, 1.5
 #: :func:`misalignment`: a_t's line this many times its spectrum's median, a standard
 #: error of at most MISALIGNMENT_SE deg, at most MISALIGNMENT_MAX deg, in steps of
 #: MISALIGNMENT_STEP (tunings of the raw and the cleaned samples agree).
@@ -159,7 +162,7 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     share_t = d_t[band] / max(float(d_t[band].sum()), 1e-300)
     share_n = np.interp(2.0 * f, freq, d_n) / max(float(d_n[band2].sum()), 1e-300)
     score = share_t + share_n
-    k = int(np.argmax(score))
+    k = _clear_line(score, f, freq, p_t, p_n)
     if score[k] <= 0.0:
         return None
     f_swing = float(f[k])
@@ -182,6 +185,31 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             break
     return SwingTuning(f_swing, best[1], best[2],
                        misalignment(freq, *spectra, f_swing, n / sample_rate, band))
+
+
+def line_contrast(freq: np.ndarray, power: np.ndarray, at: float) -> float:
+    """``power`` at ``at`` Hz against its median from ``at``/LINE_SPAN to ``at`` LINE_SPAN:
+    a line stands out of its neighbourhood, noise does not."""
+    near = (freq >= at / LINE_SPAN) & (freq <= at * LINE_SPAN)
+    return float(np.interp(at, freq, power)) / max(float(np.median(power[near])), 1e-300)
+
+
+def _clear_line(score: np.ndarray, f: np.ndarray, freq: np.ndarray, p_t: np.ndarray,
+                p_n: np.ndarray) -> int:
+    """The index in ``f`` of the swing's frequency: the best ``score`` among its local
+    maxima whose a_t line at f, or a_n line at 2 f, stands LINE_CONTRAST times out of its
+    neighbourhood (:func:`line_contrast`); the best score where none does. The shares are of the spectra's first differences, which lift the
+    noise by f^2: a slow swing that fades in a minute, in noise, lost to the top of the band
+    (bench_sweep #70, #105, #124, #159, #181: 0.25-0.42 Hz read as 2.6-3.0 Hz, whose lines
+    stand 6-12 times out of their neighbourhoods; every swing read right, 46 times and more)."""
+    peaks = np.flatnonzero((score >= np.r_[-np.inf, score[:-1]])
+                           & (score >= np.r_[score[1:], -np.inf]))
+    for k in peaks[np.argsort(score[peaks])[::-1]]:
+        fk = float(f[k])
+        if max(line_contrast(freq, p_t, fk), line_contrast(freq, p_n, 2.0 * fk)) \
+                >= LINE_CONTRAST:
+            return int(k)
+    return int(np.argmax(score))
 
 
 def misalignment(freq: np.ndarray, x_t: np.ndarray, x_n: np.ndarray, f_swing: float,
