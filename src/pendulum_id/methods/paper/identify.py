@@ -4,6 +4,7 @@ and average values (the paper's Table 2) and the moving averages used for predic
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,7 +47,8 @@ class Identifier:
         tps = self.turning_points
         if len(tps) - self._chain_start >= 2:
             recent = [p.t for p in tps[max(self._chain_start, len(tps) - 9):]]
-            if tp.t - tps[-1].t > 1.5 * float(np.median(np.diff(recent))):
+            steps = [b - a for a, b in zip(recent, recent[1:])]
+            if tp.t - tps[-1].t > 1.5 * statistics.median(steps):     # numpy's, to the bit
                 self._chain_start = len(tps)            # a turning point was missed
         tps.append(tp)
         k = len(tps) - 1

@@ -9,6 +9,7 @@ same result for the same samples.
 from __future__ import annotations
 
 import math
+import statistics
 from collections import deque
 from collections.abc import Mapping
 from typing import Any
@@ -379,7 +380,7 @@ class PaperMethod(Method):
         elif offset and self._offsets and tps and self._side_weak(ext):
             side = self._side_by_time(ext, tps[-1])     # a_t tells nothing: by the period
         elif offset and self._offsets:
-            side = 1.0 if self.sign * (ext.a_t - float(np.median(self._offsets))) >= 0 else -1.0
+            side = 1.0 if self.sign * (ext.a_t - statistics.median(self._offsets)) >= 0 else -1.0
         elif offset and tps:
             # no offset known yet (it comes from two turning points): the other side; a
             # misaligned mount's offset of a_t can outweigh the swing's g sin(A) (1 - r/L_eq)
