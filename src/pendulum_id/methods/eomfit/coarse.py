@@ -198,10 +198,12 @@ def _clear_line(score: np.ndarray, f: np.ndarray, freq: np.ndarray, p_t: np.ndar
                 p_n: np.ndarray) -> int:
     """The index in ``f`` of the swing's frequency: the best ``score`` among its local
     maxima whose a_t line at f, or a_n line at 2 f, stands LINE_CONTRAST times out of its
-    neighbourhood (:func:`line_contrast`); the best score where none does. The shares are of the spectra's first differences, which lift the
-    noise by f^2: a slow swing that fades in a minute, in noise, lost to the top of the band
-    (bench_sweep #70, #105, #124, #159, #181: 0.25-0.42 Hz read as 2.6-3.0 Hz, whose lines
-    stand 6-12 times out of their neighbourhoods; every swing read right, 46 times and more)."""
+    neighbourhood (:func:`line_contrast`); the best score where none does.
+
+    The shares are of the spectra's first differences, which lift the noise by f^2: a slow
+    swing that fades within a minute, in noise, lost to the top of the band (bench_sweep
+    #70, #105, #124, #159, #181: 0.25-0.42 Hz read as 2.6-3.0 Hz, whose peaks stand 6-12
+    times out of their neighbourhoods; every swing read right stands 46 times and more)."""
     peaks = np.flatnonzero((score >= np.r_[-np.inf, score[:-1]])
                            & (score >= np.r_[score[1:], -np.inf]))
     for k in peaks[np.argsort(score[peaks])[::-1]]:
@@ -220,10 +222,11 @@ def misalignment(freq: np.ndarray, x_t: np.ndarray, x_n: np.ndarray, f_swing: fl
     turn by alpha (a_n' = cos(alpha) a_n - sin(alpha) a_t, as the simulator's
     ``misalignment_deg``) puts -tan(alpha) of a_t's line there. 0 where a_t's line is not
     MISALIGNMENT_SNR times its spectrum's median in ``band`` (a sensor near the centre of
-    oscillation), where the leak is no stronger than a_n beside the line, or the angle is
-    beyond MISALIGNMENT_MAX; rounded to MISALIGNMENT_STEP. Over the sweep's scenarios
-    (``benchmarks/bench_sweep.py``, turns of up to 5 deg) it is within 0.5 deg of the
-    simulated turn, or 0."""
+    oscillation), where the turn's standard error (from a_n beside the line: noise, a
+    decay's smear of a_n's mean) is above MISALIGNMENT_SE deg or half the turn, or where the
+    turn is beyond MISALIGNMENT_MAX; rounded to MISALIGNMENT_STEP. Over the sweep's 200
+    scenarios (``benchmarks/bench_sweep.py``, turns of up to 5 deg) it is taken in 80,
+    within 0.15 deg RMS of the simulated turn (0.5 deg the worst), else 0."""
     line = np.abs(freq - f_swing) <= 2.0 / span        # the Hann window's main lobe
     p_line = float(np.sum(np.abs(x_t[line]) ** 2))
     floor = float(np.median(np.abs(x_t[band]) ** 2))
