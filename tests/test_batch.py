@@ -328,6 +328,20 @@ def test_dask_local_cluster(data, tmp_path):
     _compare_with_one_process(folder, out, tmp_path)
 
 
+def test_the_local_clusters_workers_keep_glibcs_trimming():
+    """Dask's nannies set MALLOC_TRIM_THRESHOLD_=65536, under which a recording's analysis
+    took twice the CPU; the LocalCluster that ``--dask local`` starts leaves it out (and
+    keeps the rest of Dask's environment: one BLAS thread a worker)."""
+    pytest.importorskip("dask.distributed")
+    import os
+
+    from pendulum_id import batch
+    with batch._dask(1, "local") as (pool, as_completed):
+        env = pool.submit(lambda: dict(os.environ)).result(timeout=60)
+    assert "MALLOC_TRIM_THRESHOLD_" not in env
+    assert env.get("OPENBLAS_NUM_THREADS") == "1"
+
+
 def test_dask_scheduler_and_worker_processes(data, tmp_path):
     pytest.importorskip("dask.distributed")
     dask = Path(sys.executable).parent / "dask"

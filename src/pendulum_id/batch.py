@@ -418,15 +418,27 @@ def _processes(workers: int, address: str | None):
         pool.shutdown(wait=True)
 
 
+def _worker_environ(dask) -> dict:
+    """The environment a LocalCluster's nanny gives its workers: Dask's, without its
+    MALLOC_TRIM_THRESHOLD_ of 64 kB. That made glibc hand the fit's freed arrays back to
+    the system and fault them in again at once: twice the CPU a recording (8 times the
+    system time) of the same analyses in a pool of processes (``bench_batch.py``)."""
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {}))
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return env
+
+
 @contextlib.contextmanager
 def _dask(workers: int, address: str | None):
     distributed = _require("dask.distributed", "dask", "--dask")
+    import dask
     cluster = None
     try:
         if address == "local":
-            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
-                                               processes=True, dashboard_address=None,
-                                               silence_logs=logging.ERROR)
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ(dask)}):
+                cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                                   processes=True, dashboard_address=None,
+                                                   silence_logs=logging.ERROR)
             client = distributed.Client(cluster)
         else:
             client = distributed.Client(address, timeout=CONNECT_TIMEOUT)
