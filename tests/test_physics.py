@@ -83,6 +83,17 @@ def test_turned_axes_read_a_rotation_and_turn_back():
     x = np.array([0.3, -1.2, 4.0]), np.array([9.7, 10.4, 8.1])
     back = ph.turned_axes(*ph.turned_axes(*x, 0.2), -0.2)
     assert_allclose(back, x, rtol=1e-14)
+    m = ph.axes_turn(math.radians(30.0))
+    assert_allclose(m @ [0.0, G], ph.turned_axes(0.0, G, math.radians(30.0)), rtol=1e-15)
+
+
+def test_normal_rise_from_turn_to_bottom():
+    """g cos(A) at the turn (eq. 3), g (1 + 2 r/L (1 - cos A)) at the bottom (eq. 2)."""
+    a, ratio = math.radians(60.0), 0.5
+    bottom = G + ratio * 2.0 * G * (1.0 - math.cos(a))       # r phi'^2 + g, phi'^2 by energy
+    assert ph.normal_rise(a, ratio) == pytest.approx(bottom - G * math.cos(a), rel=1e-15)
+    assert ph.normal_rise(a, ratio) == pytest.approx(G, rel=1e-15)       # 0.5 * 2 = 1
+    assert ph.normal_rise(0.0, 3.0) == 0.0
 
 
 def test_tangential_sign_and_equivalent_length():

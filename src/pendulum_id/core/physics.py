@@ -37,14 +37,27 @@ def specific_force(phi: ArrayLike, omega: ArrayLike, epsilon: ArrayLike, radius:
     return radius * epsilon + g * np.sin(phi), radius * omega**2 + g * np.cos(phi)
 
 
+def axes_turn(alpha: float) -> np.ndarray:
+    """The matrix M of a sensor whose axes are turned by ``alpha`` (rad) in the swing plane,
+    its readings M (a_t, a_n): [[cos(alpha), sin(alpha)], [-sin(alpha), cos(alpha)]]."""
+    c, s = math.cos(alpha), math.sin(alpha)
+    return np.array([[c, s], [-s, c]])
+
+
 def turned_axes(a_t: ArrayLike, a_n: ArrayLike, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """What a sensor whose axes are turned by ``alpha`` (rad) in the swing plane reads of
-    ``a_t, a_n``: (cos(alpha) a_t + sin(alpha) a_n, -sin(alpha) a_t + cos(alpha) a_n); a
-    turn by -alpha undoes it."""
-    c, s = math.cos(alpha), math.sin(alpha)
+    ``a_t, a_n`` (:func:`axes_turn`); a turn by -alpha undoes it."""
+    (m00, m01), (m10, m11) = axes_turn(alpha).tolist()
     a_t = np.asarray(a_t, dtype=float)
     a_n = np.asarray(a_n, dtype=float)
-    return c * a_t + s * a_n, c * a_n - s * a_t
+    return m00 * a_t + m01 * a_n, m10 * a_t + m11 * a_n
+
+
+def normal_rise(amplitude: float, ratio: float, g: float = STANDARD_GRAVITY) -> float:
+    """How far a_n rises from a turning point of ``amplitude`` (rad) to the bottom, ``ratio``
+    = r/L_eq: g cos(A) there (eq. 3), g + 2 (r/L_eq) g (1 - cos A) at the bottom (eq. 2 with
+    the energy), so g (1 - cos A)(1 + 2 r/L_eq) (a float, for a loop's one at a time)."""
+    return g * (1.0 - math.cos(amplitude)) * (1.0 + 2.0 * ratio)
 
 
 def static_angle(a_t: ArrayLike, a_n: ArrayLike) -> np.ndarray:

@@ -469,15 +469,16 @@ def _plain_header(path: Path, name: str, columns: str | Sequence[str] | None
 
 
 def _csv_options(h: int, delimiter: str, keys: list[str], want: list[str],
-                 block_size: int | None = None) -> dict[str, Any]:
+                 block_size: int | None = None, threads: bool = False) -> dict[str, Any]:
     """pyarrow's CSV options for a plain file: the data from line ``h + 1`` on, split exactly
     at ``delimiter`` (no quoting), the columns ``want`` of ``keys`` as doubles, no nulls;
-    with ``block_size``, in blocks of that many bytes parsed on one thread."""
+    with ``block_size``, in blocks of that many bytes parsed on one thread (``threads``:
+    parsed ahead on pyarrow's threads)."""
     import pyarrow
     import pyarrow.csv as csv
     read = {"skip_rows": h + 1, "column_names": keys}
     if block_size:
-        read.update(block_size=block_size, use_threads=False)
+        read.update(block_size=block_size, use_threads=threads)
     return {
         "read_options": csv.ReadOptions(**read),
         "parse_options": csv.ParseOptions(delimiter=delimiter, quote_char=False,
@@ -635,15 +636,11 @@ def _stamps(values: np.ndarray, t_scale: float) -> np.ndarray:
     return values[:, 0] * t_scale if t_scale != 1.0 else values[:, 0]
 
 
-def _value_blocks(path: Path, options: dict[str, Any], keys: list[str],
-                  threads: bool = False) -> Iterator[np.ndarray]:
-    """The columns ``keys`` of a plain file as (rows, len(keys)) arrays, block by block;
-    ``threads``: blocks parsed ahead on pyarrow's threads."""
+def _value_blocks(path: Path, options: dict[str, Any], keys: list[str]) -> Iterator[np.ndarray]:
+    """The columns ``keys`` of a plain file as (rows, len(keys)) arrays, block by block."""
     import pyarrow
     import pyarrow.csv as csv
     pool = pyarrow.default_memory_pool()
-    if threads:
-        options = dict(options, read_options=_with_threads(options["read_options"]))
     for batch in csv.open_csv(str(path), **options):
         if not batch.num_rows:
             continue
@@ -653,13 +650,6 @@ def _value_blocks(path: Path, options: dict[str, Any], keys: list[str],
         del batch
         pool.release_unused()       # the pool keeps what it parsed in, block after block
         yield values
-
-
-def _with_threads(read):
-    """pyarrow's ReadOptions ``read`` with its threads on."""
-    import pyarrow.csv as csv
-    return csv.ReadOptions(skip_rows=read.skip_rows, column_names=read.column_names,
-                           block_size=read.block_size, use_threads=True)
 
 
 def open_blocks(path: str | Path, *, rate: float | None = None,
@@ -699,8 +689,9 @@ def open_blocks(path: str | Path, *, rate: float | None = None,
         return None
     import pyarrow
     keys = [f"c{j}" for j in range(len(names))]
-    options = _csv_options(h, delimiter, keys, [keys[j] for j in sorted(set(used))],
-                           STREAM_BLOCK_BYTES)
+    want = [keys[j] for j in sorted(set(used))]
+    options = _csv_options(h, delimiter, keys, want, STREAM_BLOCK_BYTES)
+    ahead = _csv_options(h, delimiter, keys, want, STREAM_BLOCK_BYTES, threads=True)
     keys = [keys[j] for j in used]
     try:
         t_scale = time_scale(names[cols["t"]], name) if cols["t"] is not None else None
@@ -713,7 +704,7 @@ def open_blocks(path: str | Path, *, rate: float | None = None,
     kept: list[np.ndarray] | None = []
     kept_bytes = 0
     try:
-        for values in _value_blocks(path, options, keys, threads=True):
+        for values in _value_blocks(path, ahead, keys):
             if not np.isfinite(values).all():
                 return None
             kept_bytes += values.nbytes

@@ -436,7 +436,7 @@ def reliable_turns(tps, hysteresis: float, ratio: float,
     half period, and the chain is better predicted by the motion than taken from them."""
     out = []
     for i, tp in enumerate(tps):
-        swing = g * (1.0 - math.cos(tp.angle)) * (1.0 + 2.0 * ratio)
+        swing = physics.normal_rise(tp.angle, ratio, g)
         if i < keep or swing >= RELIABLE_SWING * hysteresis:
             out.append(tp)
     return out
@@ -608,7 +608,7 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
         if meter is not None and blind > PHASE_BLIND_AFTER:
             seen = meter.offset(t_pred, half)
         if seen is not None and ratio is not None:
-            swing = 0.5 * g * (1.0 - math.cos(a)) * (1.0 + 2.0 * ratio)
+            swing = 0.5 * physics.normal_rise(a, ratio, g)
             if not swing / PHASE_SWING_FACTOR <= seen[2] <= swing * PHASE_SWING_FACTOR:
                 seen = None
         if seen is not None and (seen[0] ** 2 > PHASE_GATE ** 2 * (p00 + seen[1] ** 2)
@@ -785,8 +785,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     else:
         prior = (r_seed, RADIUS_PRIOR_FREE * r_seed)
     if sensor is None and turned:
-        turn = np.array([[math.cos(alpha), math.sin(alpha)], [-math.sin(alpha), math.cos(alpha)]])
-        sensor = SensorModel(turn, t_mid=t_mid, t_half=t_half)        # as physics.turned_axes
+        sensor = SensorModel(physics.axes_turn(alpha), t_mid=t_mid, t_half=t_half)
     elif sensor is None:
         sensor = SensorModel(t_mid=t_mid, t_half=t_half)
     else:
@@ -842,8 +841,8 @@ def turn_matters(alpha: float, tps, ratio: float) -> bool:
     if not alpha or not tps:
         return False
     amp = max(abs(tp.angle) for tp in tps)
-    leak = abs(math.sin(alpha) * (1.0 - ratio)) * math.sin(amp)
-    return leak > TURN_LEAK_SHARE * (1.0 - math.cos(amp)) * (1.0 + 2.0 * ratio)
+    leak = abs(math.sin(alpha) * (1.0 - ratio)) * math.sin(amp)      # in units of g
+    return leak > TURN_LEAK_SHARE * physics.normal_rise(amp, ratio, 1.0)
 
 
 def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
