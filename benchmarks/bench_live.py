@@ -62,7 +62,8 @@ What it measures (the paper's method; the improved one where it says so):
    paper-like and a crane-like recording no test tunes to, through ``emulate --serve`` +
    ``live --port socket://`` (the angle file as written) and through ``replay --web`` read
    on ``/ws``, against the simulator's truth, and the jump where the final course replaces
-   the running one at the end.
+   the running one at the end; the settled rows too (``OUT.settled.csv`` and the ``/ws``
+   ``settled`` events: each row again once it is a period old), over the whole swing.
 
 Results: a Markdown table, printed and written to ``benchmarks/out/live_results.md``.
 """
@@ -479,7 +480,8 @@ def _course_errors(t, phi_deg, mode, truth: dict, t_id: float, period: float) ->
             "rms_after_id_deg": _rms(err[swing & (t > t_id)]),
             "rms_period_on_deg": _rms(err[swing & (t > t_id + period)]),
             "max_after_id_deg": float(np.abs(err[swing & (t > t_id)]).max())
-            if (swing & (t > t_id)).any() else float("nan")}
+            if (swing & (t > t_id)).any() else float("nan"),
+            "max_all_deg": float(np.abs(err[swing]).max()) if swing.any() else float("nan")}
 
 
 def link(tmp: Path, name: str, speed: float) -> dict:
@@ -510,6 +512,11 @@ def link(tmp: Path, name: str, speed: float) -> dict:
     emu.wait()
     rows = np.loadtxt(angle, delimiter=",", skiprows=1, ndmin=2)
     live = _course_errors(rows[:, 0], rows[:, 1], rows[:, 4], truth, t_id, period)
+    # the settled file: each row again once a period old (the first periods too)
+    again = np.loadtxt(angle.with_name(angle.stem + ".settled.csv"), delimiter=",",
+                       skiprows=1, ndmin=2)
+    live["settled"] = _course_errors(again[:, 0], again[:, 1], again[:, 4], truth, t_id,
+                                     period)
     doc = json.loads(out.read_text())
     amp = np.array([[a["t"], a["angle_deg"]] for a in doc["amplitudes"]])
     ref = np.array([[x["t"], x["angle_deg"]] for x in truth["turning_points"]])
@@ -520,12 +527,14 @@ def link(tmp: Path, name: str, speed: float) -> dict:
                                   str(speed), "--web", "127.0.0.1:0", "-q"], env=env,
                            stdout=subprocess.PIPE, text=True)
     url = web.stdout.readline().strip()
-    data, final = [], None
+    data, final, settled = [], None, {}
     with connect(url.replace("http://", "ws://").rstrip("/") + "/ws", open_timeout=10) as ws:
         while True:
             m = json.loads(ws.recv(timeout=120))
             if m.get("event") == "course":
                 final = m
+            elif m.get("event") == "settled":
+                settled.update({p[0]: p for p in m["points"]})
             elif m.get("event") == "done":
                 break
             elif "event" not in m and final is None:
@@ -535,6 +544,9 @@ def link(tmp: Path, name: str, speed: float) -> dict:
     web.wait(timeout=10)
     d = np.array([[np.nan if v is None else v for v in x] for x in data], dtype=float)
     ws_err = _course_errors(d[:, 0], d[:, 1], d[:, 2], truth, t_id, period)
+    s = np.array([[np.nan if v is None else v for v in settled[k]] for k in sorted(settled)],
+                 dtype=float).reshape(-1, 3)
+    ws_err["settled"] = _course_errors(s[:, 0], s[:, 1], s[:, 2], truth, t_id, period)
     jump = None
     if final is not None and final["points"]:
         p = np.array([[np.nan if v is None else v for v in x] for x in final["points"]],
@@ -552,8 +564,9 @@ def _link_lines(links: list[dict]) -> list[str]:
              "against the truth; after identification = from three periods after the "
              "release.", "",
              "| recording | speed | path | points | RMS all deg | RMS after identification "
-             "deg (max) | RMS a period on deg | final amplitudes RMS deg | jump at the end "
-             "deg |", "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+             "deg (max) | RMS a period on deg | settled rows: RMS all deg (max) | final "
+             "amplitudes RMS deg | jump at the end deg |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in links:
         for path, e in (("live angle file", r["live"]), ("/ws messages", r["ws"])):
             fin = f"{r['live']['final_amp_rms_deg']:.3f}" if path.startswith("live") else ""
@@ -562,7 +575,8 @@ def _link_lines(links: list[dict]) -> list[str]:
             lines.append(f"| {r['name']} | {r['speed']:g} | {path} | {e['points']} | "
                          f"{e['rms_all_deg']:.3f} | {e['rms_after_id_deg']:.3f} "
                          f"({e['max_after_id_deg']:.2f}) | {e['rms_period_on_deg']:.3f} | "
-                         f"{fin} | {jump} |")
+                         f"{e['settled']['rms_all_deg']:.3f} "
+                         f"({e['settled']['max_all_deg']:.2f}) | {fin} | {jump} |")
     return lines + [""]
 
 

@@ -609,10 +609,11 @@ def test_acceptance_live_over_tcp_equals_analyze(q500, children, tmp_path, metho
     assert_same_identification(doc, q500[method]["json"], tol=1e-9)
     t = angle_times(tmp_path / "live.csv")
     assert len(t) == len(q500["rec"]) // 10 and np.all(np.diff(t) > 0)
-    final = tmp_path / "live.final.csv"
+    final, settled = tmp_path / "live.final.csv", tmp_path / "live.settled.csv"
     if method == "paper":
         assert (tmp_path / "live.csv").read_text() == q500["angle"]
         assert not final.exists()               # its course is final as it is written
+        assert not settled.exists() and doc["sources"][0]["angle_settled_out"] is None
     else:
         # the final course beside the running rows: the fit over the whole run, as analyze's
         # (to the last digit printed, 1e-5 deg: the fits agree to 1e-9, not bit for bit)
@@ -628,6 +629,15 @@ def test_acceptance_live_over_tcp_equals_analyze(q500, children, tmp_path, metho
         late = np.isfinite(rows[:, 1]) & (rows[:, 0] > 10.0)
         err = rows[late, 1] - np.degrees(np.interp(rows[late, 0], truth.t, truth.phi))
         assert late.sum() > 0.6 * len(rows) and np.sqrt(np.mean(err ** 2)) < 0.3
+        # the settled course: every row again (at its time), once a period old; over the
+        # whole swing, the first periods too, within 0.1 deg RMS (issue 13)
+        assert doc["sources"][0]["angle_settled_out"] == "live.settled.csv"
+        again = np.loadtxt(settled, delimiter=",", skiprows=1)
+        assert doc["sources"][0]["rows_settled"] == len(again)
+        assert_array_equal(again[:, 0], rows[:, 0])
+        swing = np.isin(again[:, 4], (1, 2))
+        err = again[swing, 1] - np.degrees(np.interp(again[swing, 0], truth.t, truth.phi))
+        assert swing.sum() > 0.8 * len(rows) and np.sqrt(np.mean(err ** 2)) < 0.1
     assert_array_equal(np.loadtxt(tmp_path / "raw.csv", delimiter=",", skiprows=1),
                        np.loadtxt(q500["path"], delimiter=",", skiprows=1))
     lk = doc["link"]

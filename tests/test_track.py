@@ -202,6 +202,52 @@ def test_the_improved_method_streams_the_tracked_course(paper20):
     assert res.to_dict() == batch.to_dict()
 
 
+def test_the_settled_course_gives_every_row_again_a_period_on(paper20):
+    """settled_rows(): each running row again, in order, once it is a period old and made
+    on an identification; the rows of the first three periods (the coarse pass's, degrees
+    off at 40 deg) once the first identification lands, from its fit. Over all the swing
+    they are within 0.1 deg RMS of the truth (issue 13: rows a period old); after finish()
+    the rest come from the final course."""
+    cfg, rec, truth = paper20
+    m = EomFitMethod(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius))
+    m.background = False
+    rows, settled, when = [], [], []
+    for j in range(0, len(rec), 20):
+        rows.append(m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20]).rows)
+        s = m.settled_rows().rows
+        settled.append(s)
+        when.append(np.full(len(s), rec.t[min(j + 20, len(rec)) - 1]))
+    res = m.finish()
+    rest = m.settled_rows().rows
+    assert len(m.settled_rows()) == 0                   # given once
+    streamed, when = np.concatenate(settled), np.concatenate(when)
+    rows = m.course.rows            # the rows fed gave, and those the end flushed
+    every = np.vstack([streamed, rest])
+    assert_array_equal(every[:, 0], rows[:, 0])         # every row, once, in order
+    period = 2 * math.pi / math.sqrt(cfg.g / cfg.length_eq)
+    swing = np.isin(streamed[:, 4], (1, 2))
+    age = when - streamed[:, 0]
+    assert np.all(age[swing] >= period - 0.05)          # a period old (a frame's slack)
+    t_id = m.provisionals[0].span[1]
+    late = swing & (streamed[:, 0] > t_id)
+    assert np.all(age[late] <= period + 0.1)            # and no older, once identified
+    err = every[:, 1] - np.interp(every[:, 0], truth.t, truth.phi)
+    sw = np.isin(every[:, 4], (1, 2))
+    assert rms_deg(err[sw]) < 0.1
+    first = sw & (every[:, 0] < t_id)
+    running = rows[:, 1] - np.interp(rows[:, 0], truth.t, truth.phi)
+    assert rms_deg(running[first]) > 0.3                # the coarse rows, as written
+    assert rms_deg(err[first]) < 0.1                    # given again from the fit
+    # the rest from the final course (its rows at every sample), where the rows were
+    fin = res.course.rows
+    assert_allclose(rest[:, 1], np.interp(rest[:, 0], fin[:, 0], fin[:, 1]), atol=1e-12)
+    # a batch run has no running course
+    assert EomFitMethod(m.config).settled_rows() is not None   # (a stream, until run())
+    batch = EomFitMethod(m.config)
+    batch.run(rec.t, rec.a_t, rec.a_n)
+    assert batch.settled_rows() is None
+
+
 def test_a_stream_holds_its_last_seconds_and_finishes_as_the_batch_fit(paper20):
     """Fed frame by frame, the improved method keeps the cleaned samples of its last
     seconds in memory (the older ones on disk, for the fit at the end: issue 13's flat

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
@@ -156,6 +157,23 @@ def test_hub_history_keeps_the_recent_course():
     assert kinds == ["hello", "history", None]   # info, the recent course, the latest state
     hub.unsubscribe(sub)
     assert hub.clients == 0
+
+
+def test_hub_settled_points_replace_the_history_over_their_times():
+    """A ``settled`` event: the rows given again once a period old replace the history over
+    their times (for pages that connect later), the later rows stay, and the pages get it."""
+    hub = Hub(history_seconds=5.0)
+    hub.start(source="x")
+    hub.publish([{"t": k * 0.1, "phi_deg": 10.0, "mode": 1} for k in range(40)])
+    sub, _ = hub.subscribe()
+    hub.settle([[k * 0.1, 5.0, 1] for k in range(10, 20)])
+    t = [p[0] for p in hub.history]
+    assert t == sorted(t) and len(t) == 40
+    assert [p[1] for p in hub.history] == [10.0] * 10 + [5.0] * 10 + [10.0] * 20
+    (frame,) = [json.loads(f) for f in sub.frames()]
+    assert frame["event"] == "settled" and len(frame["points"]) == 10
+    hub.settle([])                                  # nothing settled: nothing sent
+    assert sub.frames() == []
 
 
 # ----------------------------------------------------------------------------- addresses
@@ -672,6 +690,39 @@ def test_page_in_the_browser(browser, swing, analysed):
             assert not foreign, f"requests to elsewhere: {foreign}"
         finally:
             page.close()
+
+
+def test_the_page_redraws_the_settled_rows(browser):
+    """Rows that settle (given again a period on, ``settled`` events) replace what the page
+    drew over their times; the rows after them stay; a page that connects later draws them
+    from the history."""
+    hub = Hub()
+    rows = np.column_stack([np.arange(200) * 0.02, np.full(200, math.radians(10.0)),
+                            np.zeros(200), np.zeros(200), np.ones(200)])
+
+    async def driver():
+        await hub.wait_for_client()
+        hub.start(source="test", kind="replay")
+        hub.publish(course_messages(rows, STATE))
+        await asyncio.sleep(0.3)
+        hub.settle([[round(k * 0.02, 4), 5.0, 1] for k in range(50, 100)])
+        await asyncio.sleep(60)
+
+    with running(create_app(hub, driver)) as url:
+        for _ in range(2):                  # the page that saw it, then one that comes later
+            page, problems, foreign = _open(browser, url)
+            try:
+                _wait(page, "pendulumView.settledT !== null || (pendulumView.points.length"
+                            " === 200 && pendulumView.points[60][1] === 5)", 10)
+                pts = np.array(page.evaluate("pendulumView.points"), dtype=float)
+                assert len(pts) == 200 and np.all(np.diff(pts[:, 0]) > 0)
+                settled = (pts[:, 0] >= 1.0 - 1e-9) & (pts[:, 0] <= 1.98 + 1e-9)
+                assert settled.sum() == 50
+                assert_allclose(pts[settled, 1], 5.0)
+                assert_allclose(pts[~settled, 1], 10.0)
+                assert not problems, problems
+            finally:
+                page.close()
 
 
 def test_page_on_the_demo_recording_fast(browser):

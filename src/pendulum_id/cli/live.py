@@ -156,8 +156,10 @@ def add_parsers(sub) -> None:
     g.add_argument("--angle-out", metavar="OUT.csv",
                    help="append the angle course t,phi_deg,omega_rad_s,epsilon_rad_s2,mode as "
                         "it is computed; with --method improved these are the running rows, "
-                        "and the final course (the fit over the whole run, as analyze gives "
-                        "it) is written at the end beside it as OUT.final.csv")
+                        "OUT.settled.csv beside it gets each row again once it is a period "
+                        "old, from the identification then (the first three periods once "
+                        "the first one lands), and the final course (the fit over the whole "
+                        "run, as analyze gives it) is written at the end as OUT.final.csv")
     g.add_argument("--raw-out", metavar="REC.csv",
                    help="keep every accepted sample (t,x,y counts; with --phyphox a phyphox "
                         "export of the phone's axes) in a format analyze reads")

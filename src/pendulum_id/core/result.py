@@ -121,6 +121,15 @@ class Course:
                              f"{self._released})")
         return self._held()[int(n) - self._released:]
 
+    def tail(self, n: int) -> np.ndarray:
+        """The last ``n`` rows (all of them if there are fewer); a computed course computes
+        those only."""
+        total = len(self)
+        n = max(0, min(int(n), total))
+        if self._source is not None:
+            return self._source[1](total - n, total)
+        return self.since(total - n)
+
     def __len__(self) -> int:
         if self._source is not None:
             return self._source[0]

@@ -49,6 +49,12 @@ analysed and its rows written (and flushed, when due), each is called as::
   ``mode``, ``state`` (waiting, swinging, stopped), ``released_t``, ``stop_t``,
   ``turning_points``, ``rows``, ``ended``.
 
+``LiveSession.on_settled`` likewise: ``callback(source, rows)`` with the rows of the course
+that settled (a method whose running rows are provisional, the improved method's, gives each
+row again once it is a period old: :meth:`Method.settled_rows
+<pendulum_id.methods.base.Method.settled_rows>`), as they are appended to the settled file
+(``stem.settled.csv`` beside the angle file).
+
 Callbacks run in the thread that feeds the session (the thread of :func:`run_session`), so
 they must be quick; a web server should hand the data to its own loop (e.g.
 ``loop.call_soon_threadsafe``). An exception in a callback does not stop the acquisition:
@@ -123,6 +129,13 @@ def final_angle_path(path: str) -> str:
     return str(p.with_name(f"{p.stem}.final{p.suffix or '.csv'}"))
 
 
+def settled_angle_path(path: str) -> str:
+    """Where the settled course (each row again once it is a period old) goes beside the
+    running angle file ``path``: ``stem.settled.suffix``."""
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}.settled{p.suffix or '.csv'}"))
+
+
 def _open_out(path: str, header: str) -> IO[str]:
     try:
         fh = open(path, "w", encoding="utf-8", newline="\n")
@@ -142,6 +155,11 @@ class _Track:
         self.analyzer: Method | None = None
         self.angle_path: str | None = None
         self.final_path: str | None = None      # the final course (a whole-run method)
+        self.settled_path: str | None = None    # the settled course (Method.settled_rows)
+        self.settled_fh: IO[str] | None = None
+        self.settled_error: str | None = None
+        self.rows_settled = 0
+        self.settled_t = -math.inf              # the time of the last settled row
         self.raw_path: str | None = None
         self.angle_fh: IO[str] | None = None
         self.raw_fh: IO[str] | None = None
@@ -238,6 +256,7 @@ class LiveSession:
         self.flush_interval = flush_interval
         self.clock = clock
         self.on_update: list[Callable[[str, np.ndarray, dict], Any]] = []
+        self.on_settled: list[Callable[[str, np.ndarray], Any]] = []
         self.callback_errors = 0
         self.callback_error: str | None = None
         self.tracks: dict[str, _Track] = {}
@@ -396,6 +415,7 @@ class LiveSession:
         an = tr.analyzer
         rows = an.feed(t, a_t, a_n).rows
         self._write_rows(tr, rows)
+        self._settle(tr)
         if an.whole_run:            # provisional rows, written: let them go (the result's
             an.course.release(len(an.course))   # course is the fit's)
         return rows
@@ -451,12 +471,49 @@ class LiveSession:
             tr.angle_fh.write(format_angle_rows(rows))
             self._dirty[tr.source] = tr
 
+    def _settle(self, tr: _Track) -> None:
+        """The rows of ``tr``'s course that settled (:meth:`Method.settled_rows`), after the
+        last ones (a method made again for the whole run gives its rows from the start): to
+        the settled file, opened at the first (a file that cannot be written is given up with
+        a note in the JSON, the session goes on), and to :attr:`on_settled`."""
+        an = tr.analyzer
+        course = an.settled_rows() if an is not None else None
+        if course is None or not len(course):
+            return
+        rows = course.rows
+        rows = rows[rows[:, 0] > tr.settled_t]
+        if not len(rows):
+            return
+        tr.settled_t = float(rows[-1, 0])
+        tr.rows_settled += len(rows)
+        if tr.angle_path and tr.settled_fh is None and tr.settled_error is None:
+            tr.settled_path = settled_angle_path(tr.angle_path)
+            try:
+                tr.settled_fh = _open_out(tr.settled_path, ANGLE_HEADER)
+            except InputError as exc:
+                tr.settled_error, tr.settled_path = str(exc), None
+        if tr.settled_fh is not None:
+            try:
+                tr.settled_fh.write(format_angle_rows(rows))
+                self._dirty[tr.source] = tr
+            except OSError as exc:
+                tr.settled_error = f"{tr.settled_path}: cannot write: {exc.strerror or exc}"
+                tr.settled_fh.close()
+                tr.settled_fh = None
+        for cb in list(self.on_settled):
+            try:
+                cb(tr.source, rows)
+            except Exception:               # noqa: BLE001 - a viewer must not stop the link
+                self.callback_errors += 1
+                if self.callback_error is None:
+                    self.callback_error = traceback.format_exc(limit=5)
+
     def flush(self, now: float | None = None) -> None:
         """Flush every file with unflushed rows or samples."""
         self._last_flush = self.clock() if now is None else now
         dirty, self._dirty = self._dirty, {}
         for tr in dirty.values():
-            for fh in (tr.angle_fh, tr.raw_fh):
+            for fh in (tr.angle_fh, tr.raw_fh, tr.settled_fh):
                 if fh is not None and not fh.closed:
                     fh.flush()
 
@@ -582,6 +639,7 @@ class LiveSession:
             self._write_rows(tr, rest)
             if len(rest):
                 self._notify(tr, rest)
+            self._settle(tr)
         self.flush(now)
         self.close()
         for tr in self.tracks.values():
@@ -602,12 +660,16 @@ class LiveSession:
             entry: dict[str, Any] = {"address": tr.source,
                                      "link": ss.to_dict() if ss is not None else None,
                                      "angle_out": tr.angle_path,
-                                     "angle_final_out": tr.final_path, "raw_out": tr.raw_path,
-                                     "rows": tr.rows_written}
+                                     "angle_final_out": tr.final_path,
+                                     "angle_settled_out": tr.settled_path,
+                                     "raw_out": tr.raw_path, "rows": tr.rows_written,
+                                     "rows_settled": tr.rows_settled}
             if tr.index > 0:
                 entry["result"] = tr.result.to_dict() if tr.result is not None else None
             if tr.error:
                 entry["error"] = tr.error
+            if tr.settled_error:
+                entry["settled_error"] = tr.settled_error
             if tr.axes is not None:
                 entry["axes"] = tr.axes_used or tr.axes.info
             sources.append(entry)
@@ -657,7 +719,8 @@ class LiveSession:
     def discard(self) -> None:
         """Close and delete the output files (the link never opened)."""
         paths = [p for p in (self.angle_out, self.raw_out) if p]
-        paths += [p for tr in self.tracks.values() for p in (tr.angle_path, tr.raw_path) if p]
+        paths += [p for tr in self.tracks.values()
+                  for p in (tr.angle_path, tr.raw_path, tr.settled_path) if p]
         self.close()
         for p in dict.fromkeys(paths):
             try:
@@ -669,7 +732,7 @@ class LiveSession:
         """Close every file (also those of sources that never came)."""
         self._close_first_files()
         for tr in self.tracks.values():
-            for fh in (tr.angle_fh, tr.raw_fh):
+            for fh in (tr.angle_fh, tr.raw_fh, tr.settled_fh):
                 if fh is not None and not fh.closed:
                     fh.close()
 

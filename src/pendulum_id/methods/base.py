@@ -123,6 +123,18 @@ class Method:
         """A snapshot of what the method knows so far."""
         return Status()
 
+    def settled_rows(self) -> Course | None:
+        """The rows of the course that settled since the last call, in order, or None for a
+        method whose rows are final as :meth:`feed` returns them (the paper's).
+
+        A method whose running rows are provisional (the improved method's, before its
+        identifications catch up with them) gives each row again once it is a period old,
+        from the best identification then (:meth:`EomFitMethod.settled_rows
+        <pendulum_id.methods.eomfit.method.EomFitMethod.settled_rows>`); after
+        :meth:`finish`, the rest from the final result.
+        """
+        return None
+
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
         """Batch use: feed the arrays (in blocks of :attr:`run_block` samples) and finish.

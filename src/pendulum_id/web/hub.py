@@ -21,8 +21,11 @@ last row's is its own. Control messages carry an ``"event"`` key: ``hello`` (wha
 shown), ``history`` (the recent course for a page that connects late), ``note`` (a line for the
 status, e.g. while the improved method fits the recording after the stream), ``course`` (the
 end of the final result's course, where it is not the course streamed: it replaces what the
-page drew from its first point on, see :func:`final_course`) and ``done`` (the final result,
-see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
+page drew from its first point on, see :func:`final_course`), ``settled`` (rows of the course
+given again once they are a period old, from the best identification then: they replace what
+the page drew over their times, see :func:`settled_points` and
+:meth:`Method.settled_rows <pendulum_id.methods.base.Method.settled_rows>`) and ``done`` (the
+final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
 loop's thread; :meth:`Hub.publish_threadsafe` from any other thread (a serial-link reader, say).
 
 With the improved method the data messages are the provisional course (the smoothed paper
@@ -87,6 +90,16 @@ def course_messages(rows: Any, state: Mapping[str, Any]) -> list[dict]:
         m.update(state)
         out.append(m)
     return out
+
+
+def settled_points(rows: Any) -> list[list]:
+    """The points of a ``settled`` event from course rows (t, phi rad, omega, epsilon,
+    mode): [t, phi_deg, mode], rounded as the data messages are."""
+    rows = np.asarray(getattr(rows, "rows", rows), dtype=float)
+    if rows.ndim != 2 or len(rows) == 0:
+        return []
+    return [[_num(t, 4), _num(math.degrees(phi), 3), int(mode)]
+            for t, phi, mode in rows[:, [0, 1, 4]].tolist()]
 
 
 def _finite(x: Any) -> float | None:
@@ -276,6 +289,20 @@ class Hub:
         self._broadcast(event)
         self._broadcast(last)
 
+    def settle(self, points: list[list]) -> None:
+        """Settled points (:func:`settled_points`, in time order): the pages redraw their
+        times with them, and the history kept for pages that connect later holds them."""
+        points = [p for p in points if p[0] is not None]
+        if not points:
+            return
+        lo, hi = points[0][0], points[-1][0]
+        kept = [p for p in self.history if p[0] is None or not lo <= p[0] <= hi]
+        horizon = (self.last["t"] if self.last is not None and self.last["t"] is not None
+                   else hi) - self.history_seconds
+        k = next((i for i, p in enumerate(kept) if p[0] is not None and p[0] > hi), len(kept))
+        self.history = deque(kept[:k] + [p for p in points if p[0] >= horizon] + kept[k:])
+        self._broadcast({"event": "settled", "points": points})
+
     def note(self, text: str) -> None:
         """A line for the pages' status (kept for pages that connect later, until done)."""
         self.note_message = {"event": "note", "text": str(text)}
@@ -294,7 +321,8 @@ class Hub:
             loop.call_soon_threadsafe(self.publish, list(messages))
 
     def call_threadsafe(self, name: str, /, *args: Any, **kwargs: Any) -> None:
-        """Run ``start`` / ``note`` / ``finish`` / ``publish`` from another thread."""
+        """Run ``start`` / ``note`` / ``settle`` / ``finish`` / ``publish`` from another
+        thread."""
         loop = self._loop
         if loop is not None and not loop.is_closed():
             loop.call_soon_threadsafe(lambda: getattr(self, name)(*args, **kwargs))

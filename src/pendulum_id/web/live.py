@@ -20,6 +20,7 @@ from pendulum_id.web.hub import (
     course_messages,
     final_course,
     result_summary,
+    settled_points,
     state_of,
 )
 
@@ -55,6 +56,7 @@ class LiveView:
         self.hub.call_threadsafe("start", source=self.label, kind="live",
                                  method=_method_of(session))
         session.on_update.append(self.update)
+        session.on_settled.append(self.settled)
         if announce:
             print(f"pendulum-id: live view at {self.url}", file=sys.stderr, flush=True)
         return self.url
@@ -67,6 +69,11 @@ class LiveView:
             return
         state = state_of(status)
         self.hub.publish_threadsafe(course_messages(rows, state))
+
+    def settled(self, source: str, rows: Any) -> None:
+        """The session's callback: rows of ``source``'s course that settled."""
+        if source == self.source:
+            self.hub.call_threadsafe("settle", settled_points(rows))
 
     def close(self, session: Any = None, linger: float = 0.3) -> None:
         """Send the final result (if the session has one) and stop the server."""

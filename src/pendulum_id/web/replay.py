@@ -34,6 +34,7 @@ from pendulum_id.web.hub import (
     course_messages,
     final_course,
     result_summary,
+    settled_points,
 )
 
 #: Seconds between two blocks fed (wall time): ~10 samples at 500 Hz and speed 1.
@@ -107,6 +108,12 @@ class Replay:
         self.result = None
         self.done = asyncio.Event()
 
+    def _settle(self, an: Method) -> None:
+        """The rows of the course that settled (:meth:`Method.settled_rows`) to the pages."""
+        settled = an.settled_rows()
+        if settled is not None and len(settled):
+            self.hub.settle(settled_points(settled.rows))
+
     async def __call__(self) -> None:
         await self.run()
 
@@ -138,6 +145,7 @@ class Replay:
                     hub.publish(course_messages(rows.rows, analyzer_state(an)))
                     if an.whole_run:    # provisional rows, sent: let them go
                         an.course.release(len(an.course))
+                self._settle(an)
             await asyncio.sleep(self.tick)
         if self.config.method == "improved":
             hub.note("end of the recording: fitting the improved model to the whole of it…")
@@ -158,6 +166,7 @@ class Replay:
             self.rows_published += len(chunk)
             hub.publish(course_messages(chunk, state))
             await asyncio.sleep(self.tick)
+        self._settle(an)
         if self.result is not None:             # the fit's course, not the provisional one
             end = final_course(self.result, an.course)
             if end is not None:

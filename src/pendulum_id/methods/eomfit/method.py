@@ -158,6 +158,12 @@ LOST_GAP_PERIODS = 2.0
 #: The filter's angle may exceed the largest the coarse pass saw by this much (rad); beyond,
 #: it went astray (over the top, on parameters not yet identified) and is dropped.
 ANGLE_MARGIN = math.radians(10.0)
+#: A running row settles (:meth:`EomFitMethod.settled_rows`) once it is this many periods
+#: old and was made on an identification, or given again from one (the rows before the first
+#: identification, about three periods, are the coarse pass's, degrees off at large swings)...
+SETTLE_PERIODS = 1.0
+#: ... or, where no identification comes, once it is this old (s), as it was written.
+SETTLE_WAIT_S = SPAN_S
 
 
 @dataclass
@@ -412,6 +418,9 @@ class EomFitMethod(Method):
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
         self._angle_seen = (0, 0.0)     # coarse turning points looked at, the largest angle
         self._tp_count = (0, 0, -math.inf)  # turning points looked at, before the release, its t
+        # the running rows not settled yet, in blocks: (rows, made on an identification)
+        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+        self._settled: list[np.ndarray] = []     # settled since settled_rows() last gave
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
@@ -471,10 +480,101 @@ class EomFitMethod(Method):
         rows = np.array(coarse_rows.rows, dtype=float).reshape(-1, 5)
         if self.tracker is not None and blocks:
             self._track(blocks, rows)
+        if len(rows):
+            ident = self.tracker is not None and bool(self.provisionals)
+            self._pending.append((rows.copy(), np.full(len(rows), ident)))
         self._schedule()
+        self._settle()
         out = Course.from_rows(rows)
         self.course.extend(out)
         return out
+
+    # -- the settled course: each running row again once it is a period old ---------------
+    def settled_rows(self) -> Course | None:
+        """The rows of the course that settled since the last call, in order (None in a
+        batch run, which has no running course).
+
+        A running row (:meth:`feed`) settles once it is :data:`SETTLE_PERIODS` periods old
+        and was made on a provisional identification; an identification that lands gives the
+        rows not settled yet again: those in its span up to its last measured turning point
+        from the fit's own course (the batch course of those samples), and the first one
+        those after from a filter started at that turning point. Rows at rest or stopped
+        settle at once; rows no identification came for, after :data:`SETTLE_WAIT_S` s as they
+        were written. After :meth:`finish`, the rest from the final fit's course.
+        """
+        if not self.tracking:
+            return None
+        if self._finishing and self._result is None:    # the fit at the end failed
+            self._settled += [rows for rows, _ in self._pending]
+            self._pending = []
+        if not self._settled:
+            return Course()
+        rows = self._settled[0] if len(self._settled) == 1 else np.vstack(self._settled)
+        self._settled = []
+        return Course.from_rows(rows)
+
+    def _settle(self) -> None:
+        """Move the pending rows that are due (see :meth:`settled_rows`) to the settled ones,
+        in order (up to the first that is not)."""
+        if self._t_cleaned is None:
+            return
+        period = (2.0 * math.pi / math.sqrt(self.provisionals[-1].state.w02)
+                  if self.provisionals else math.inf)
+        t_ok, t_any = self._t_cleaned - SETTLE_PERIODS * period, self._t_cleaned - SETTLE_WAIT_S
+        while self._pending:
+            rows, ok = self._pending[0]
+            t, mode = rows[:, 0], rows[:, 4]
+            if not (mode[0] in (REST, STOPPED) or (ok[0] and t[0] <= t_ok) or t[0] <= t_any):
+                return                      # the first is not due (most blocks: at once)
+            due = (mode == REST) | (mode == STOPPED) | (ok & (t <= t_ok)) | (t <= t_any)
+            n = len(t) if due.all() else int(np.argmin(due))
+            self._settled.append(rows[:n])
+            if n < len(t):
+                self._pending[0] = (rows[n:], ok[n:])
+                return
+            self._pending.pop(0)
+
+    def _restate(self, prov: Provisional, out: np.ndarray | None) -> None:
+        """The pending swinging rows again from the identification ``prov``: those in its span
+        up to its last measured turning point from the fit's course, those after it from
+        ``out`` (t, phi, phi', phi'' of a filter started there on its parameters), if given;
+        these are made on an identification from then on."""
+        if not self._pending:
+            return
+        rows = np.vstack([r for r, _ in self._pending])
+        ok = np.concatenate([k for _, k in self._pending])
+        t = rows[:, 0]
+        swing = (rows[:, 4] != REST) & (rows[:, 4] != STOPPED)
+        inside = swing & (t >= prov.span[0]) & (t <= prov.t_start)
+        if inside.any():
+            rel = self.coarse.release
+            held = rel is not None and rel.t >= prov.span[0]
+            at = angle_course_at(prov.state, rel.t if held else None,
+                                 rel.static_angle if held else None, None, None)
+            rows[inside, 1], rows[inside, 2], rows[inside, 3] = at(t[inside])
+            ok |= inside
+        if out is not None and len(out[0]):
+            after = swing & (t > prov.t_start) & (t <= out[0, -1])
+            for c in (1, 2, 3):
+                rows[after, c] = np.interp(t[after], out[0], out[c])
+            ok |= after
+        self._pending = [(rows, ok)]
+
+    def _settle_final(self, t: np.ndarray) -> None:
+        """The pending rows from the final fit's course (``t``: the times of its rows, the
+        cleaned samples), settled."""
+        if not self._pending:
+            return
+        rows = np.vstack([r for r, _ in self._pending])
+        self._pending = []
+        n = len(t) - int(np.searchsorted(t, rows[0, 0])) + 1
+        fin = self._result.course.tail(n)
+        if len(fin):
+            for c in (1, 2, 3):
+                rows[:, c] = np.interp(rows[:, 0], fin[:, 0], fin[:, c])
+            k = np.clip(np.searchsorted(fin[:, 0], rows[:, 0], side="right") - 1, 0, len(fin) - 1)
+            rows[:, 4] = fin[k, 4]
+        self._settled.append(rows)
 
     def _track(self, blocks: list, rows: np.ndarray) -> None:
         """Filter the new cleaned ``blocks``; the filter's angle, rate and acceleration in
@@ -655,25 +755,34 @@ class EomFitMethod(Method):
                                      f"radius from {old.radius:.4g} to "
                                      f"{prov.state.radius:.4g} m: not taken")
                 return
+        first = not self.provisionals
         self.provisionals.append(prov)
         self.provisionals_taken += 1
         if len(self.provisionals) > 2 * PROVISIONALS_KEPT:     # the first and the newest
             del self.provisionals[1:len(self.provisionals) - PROVISIONALS_KEPT]
         self.history.add(prov.turns, 2.0 * math.pi / math.sqrt(prov.state.w02))
         self._turn_params = None
-        if self.tracker is not None:
+        if self.tracker is not None and not first:
             self.tracker.set_parameters(prov.state)
+            self._restate(prov, None)
             return
-        tracker = AngleTracker(prov.state, prov.t_start, prov.phi_start, 0.0)
-        self._last_out = None
-        if t_before is None:
-            return
-        t, a_t, a_n = self._recent(max(0.0, t_before - prov.t_start) + 1.0)
-        sel = (t > prov.t_start) & (t <= t_before)
-        if sel.any():
-            out = np.vstack([t[sel], *tracker.update(t[sel], a_t[sel], a_n[sel])])
-            self._last_out = out[:, -KEEP_OUT:]
-        self.tracker = tracker
+        # a filter started at the fit's turning point, brought up to the samples up to
+        # t_before: the first time (in place of the one on the coarse parameters, whose
+        # state is that of a course degrees off) and after the filter was lost
+        out = None
+        if t_before is None:            # no samples before: nothing to bring it up to
+            if self.tracker is not None:
+                self.tracker.set_parameters(prov.state)
+        else:
+            tracker = AngleTracker(prov.state, prov.t_start, prov.phi_start, 0.0)
+            self._last_out = None
+            t, a_t, a_n = self._recent(max(0.0, t_before - prov.t_start) + 1.0)
+            sel = (t > prov.t_start) & (t <= t_before)
+            if sel.any():
+                out = np.vstack([t[sel], *tracker.update(t[sel], a_t[sel], a_n[sel])])
+                self._last_out = out[:, -KEEP_OUT:]
+            self.tracker = tracker
+        self._restate(prov, out)
 
     def status(self) -> Status:
         """The coarse pass's snapshot; once the filter runs, the amplitude (the last turning
@@ -741,6 +850,8 @@ class EomFitMethod(Method):
                                       self.config, self.source, self._t_first, self._t_last,
                                       notes=notes, mean_a_n=self.coarse.mean_a_n,
                                       progress=progress)
+            if self.tracking:
+                self._settle_final(t)
         report(progress, 1.0)
         return self._result
 

@@ -20,6 +20,7 @@
   const view = window.pendulumView = {
     connected: false, frames: 0, messages: 0, rate: 0, draws: 0,
     points: [], last: null, info: {}, final: null, note: null,
+    settledT: null, // the time of the last settled row received (the course up to it is final)
     drawn: {},      // where the chart drew the course's end, the mark, the ghost's start
   };
   const arrivals = [];
@@ -56,6 +57,7 @@
       view.last = null;
       view.final = null;
       view.note = null;
+      view.settledT = null;
       const speed = finite(m.speed) ? ` · speed ×${m.speed}` : "";
       const method = m.method ? ` · method ${m.method}` : "";
       $("source").textContent = m.source ? `${m.kind || ""} ${m.source}${speed}${method}` : "";
@@ -68,6 +70,17 @@
       view.points = view.points.filter((p) => p[0] < first);
       for (const p of m.points) addPoint(p[0], p[1], p[2]);
       trim();
+    } else if (m.event === "settled") {
+      // rows given again once a period old: they replace what was drawn over their times
+      if (m.points.length) {
+        const lo = m.points[0][0], hi = m.points[m.points.length - 1][0];
+        const later = view.points.filter((p) => p[0] > hi);
+        view.points = view.points.filter((p) => p[0] < lo);
+        for (const p of m.points) addPoint(p[0], p[1], p[2]);
+        for (const p of later) addPoint(p[0], p[1], p[2]);
+        view.settledT = hi;
+        trim();
+      }
     } else if (m.event === "note") {
       view.note = m.text;
     } else if (m.event === "done") {
