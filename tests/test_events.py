@@ -121,3 +121,100 @@ def test_extremum_scan_of_a_long_stream_is_sample_by_sample(direction):
         found = _all_extrema(det, t[1:], a_n[1:], a_t[1:], blocks)
         assert [(k + 1, e) for k, e in found][:len(by_sample)] == by_sample
         assert len(found) == len(by_sample) or sum(blocks) < len(t) - 1
+
+
+def _fading_swing(t, rng, noise=0.01):
+    """a_t, a_n of a swing fading into noise (tau 40 s from 0.3 rad, period 1.25 s)."""
+    phi = 0.3 * np.exp(-t / 40.0) * np.cos(2 * np.pi * t / 1.25)
+    a_t = 0.08 * G * np.sin(phi) + rng.normal(0, noise, len(t))
+    a_n = G * np.cos(phi) + 0.2 * G * phi**2 + rng.normal(0, noise, len(t))
+    return a_t, a_n
+
+
+def _stop_segments(rng, n):
+    """Segments (start, stop, period, detect) over n samples: random lengths, a period that
+    wanders (now and then by 5 %, once None), no detection in the first few."""
+    out, i, k = [], 0, 0
+    period = 1.25
+    while i < n:
+        j = min(n, i + int(rng.integers(3, 40)))
+        period *= 1.0 + (0.05 if rng.random() < 0.02 else 0.002) * rng.standard_normal()
+        out.append((i, j, None if k == 7 else period, k >= 5))
+        i, k = j, k + 1
+    return out
+
+
+def _stop_by_sample(t, a_t, a_n, segments):
+    det = StopDetector()
+    for i, j, period, detect in segments:
+        for k in range(i, j):
+            if detect:
+                stop = det.update(t[k], a_t[k], a_n[k], period)
+            else:
+                stop = det.scan(t[k:k + 1], a_t[k:k + 1], a_n[k:k + 1], period,
+                                detect=False)[1]
+            if stop is not None:
+                return k, stop
+    return None
+
+
+def _stop_by_blocks(t, a_t, a_n, segments, bounds, calls):
+    """The StopBlock of each block (``bounds``: its first samples) fed the segments' pieces in
+    it; ``calls`` counts the windows the exact path looked at."""
+    det = StopDetector()
+    looked = det._first_quiet
+
+    def counted(*args):
+        calls.append(1)
+        return looked(*args)
+
+    det._first_quiet = counted
+    edges = list(bounds) + [len(t)]
+    for b0, b1 in zip(edges, edges[1:]):
+        blk = det.block(t[b0:b1], a_t[b0:b1], a_n[b0:b1])
+        for i, j, period, detect in segments:
+            lo, hi = max(i, b0), min(j, b1)
+            if lo < hi:
+                k, stop = blk.scan(period, lo - b0, hi - b0, detect=detect)
+                if stop is not None:
+                    return b0 + k, stop
+    return None
+
+
+@pytest.mark.parametrize("time_base", ["regular", "jittered", "unordered"])
+def test_stop_block_is_sample_by_sample_to_the_bit(time_base):
+    """The stop block's proof that windows are loud skips the exact check on nearly every
+    segment, and the stop (its sample, time and angle) is that of one sample at a time, to the
+    bit, however the stream is cut into blocks: on a regular 50 Hz time base, on a jittered
+    one with gaps and repeated stamps, and on one with a stamp out of order (no proof there:
+    the exact path)."""
+    rng = np.random.default_rng(31)
+    n = 12000
+    steps = np.full(n, 0.02)
+    if time_base != "regular":
+        steps *= rng.uniform(0.7, 1.3, n)
+        steps[rng.integers(1, n, 12)] = rng.uniform(0.3, 3.0, 12)       # gaps
+        steps[rng.integers(1, n, 30)] = 0.0                             # repeated stamps
+    t = np.cumsum(steps)
+    if time_base == "unordered":
+        t[[4000, 4001]] = t[[4001, 4000]] + np.array([0.0, 0.001])
+    a_t, a_n = _fading_swing(t, rng)
+    segments = _stop_segments(rng, n)
+    want = _stop_by_sample(t, a_t, a_n, segments)
+    assert want is not None and 50.0 < want[1].t < t[-1] - 50.0        # it does stop
+    for bounds in ([0], [0, 1, 2999, 3000, 7777], np.unique(rng.integers(1, n, 25))):
+        bounds = np.unique(np.concatenate(([0], bounds))).tolist()
+        calls = []
+        got = _stop_by_blocks(t, a_t, a_n, segments, bounds, calls)
+        assert got == want                        # Stop is a dataclass: t and angle exactly
+        checked = sum(1 for i, j, p, d in segments if d and i < want[0])
+        if time_base != "unordered":
+            assert len(calls) < 0.2 * checked     # the proof, not the exact check, mostly
+    whole = StopDetector()
+    for i, j, period, detect in segments:        # StopDetector.scan on the whole stream
+        k, stop = whole.scan(t, a_t, a_n, period, i, j, detect=detect)
+        if stop is not None:
+            assert (k, stop) == want
+            break
+    else:
+        pytest.fail("no stop")

@@ -106,13 +106,15 @@ class ExtremumDetector:
             # the extreme so far before each sample, and the first sample beyond it by h
             if falling:
                 before = np.minimum.accumulate(np.concatenate(([ev], seg[:-1])))
-                beyond = np.flatnonzero(seg > before + h)
+                beyond = seg > before + h
             else:
                 before = np.maximum.accumulate(np.concatenate(([ev], seg[:-1])))
-                beyond = np.flatnonzero(seg < before - h)
-            k = int(beyond[0]) if len(beyond) else len(seg)
+                beyond = seg < before - h
+            k = int(beyond.argmax())        # the first True (argmax: the first of the maxima)
+            if not beyond[k]:
+                k = len(seg)                # none
             if k:                           # a new extreme among the samples before it
-                j = int(np.argmin(seg[:k]) if falling else np.argmax(seg[:k]))
+                j = int(seg[:k].argmin() if falling else seg[:k].argmax())
                 if (seg[j] < ev) if falling else (seg[j] > ev):
                     self._ext = (float(t[a + j]), float(seg[j]), float(a_t[a + j]))
                     ev = self._ext[1]
@@ -303,30 +305,47 @@ class StopDetector:
         stop = len(t) if stop is None else stop
         if stop <= start:
             return stop, None
-        window = max(self.min_window, period or 0.0)
         nb = len(self._buf[0])
         T, X_t, X_n = (np.concatenate((self._buf[c], x[start:stop]))
                        for c, x in enumerate((t, a_t, a_n)))
+        k, found = self._feed(T, X_t, X_n, nb, self.window(period), detect)
+        return start + k, found
+
+    def block(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> StopBlock:
+        """The detector over one block of samples that is fed in consecutive ranges
+        (:class:`StopBlock`: :meth:`scan` to the bit, with most windows proven loud at once)."""
+        return StopBlock(self, t, a_t, a_n)
+
+    def window(self, period: float | None) -> float:
+        """The window the stop is looked for over (s): a period, at least ``min_window``."""
+        return max(self.min_window, period or 0.0)
+
+    def _feed(self, T, X_t, X_n, nb: int, window: float,
+              detect: bool) -> tuple[int, Stop | None]:
+        """Feed the samples ``nb:`` of ``T, X_t, X_n``, whose first ``nb`` are the window's
+        samples so far (:attr:`_buf`); returns (index from ``nb``, the stop) at the first
+        sample that shows it, else (the count fed, None)."""
+        n = len(T) - nb
         found = None
         # checked every ``every``-th sample, once its window (from the first sample not older
         # than ``window``) spans nearly the whole window
         first = (-(self._count + 1)) % self.every
-        if detect and first < stop - start:
-            pos = nb + np.arange(first, stop - start, self.every)
+        if detect and first < n:
+            pos = nb + np.arange(first, n, self.every)
             left = np.searchsorted(T, T[pos] - window, side="left")
             ok = np.flatnonzero(T[pos] - T[left] >= window * 0.96)
             if len(ok):
                 q = self._first_quiet(X_t, X_n, left[ok], pos[ok] + 1)
                 if q is not None:
                     found = int(pos[ok[q]]) - nb
-        last = nb + (stop - start - 1 if found is None else found)
+        last = nb + (n - 1 if found is None else found)
         lo = int(np.searchsorted(T, T[last] - window, side="left"))
         self._count += last - nb + 1
         self._buf = (T[lo:last + 1], X_t[lo:last + 1], X_n[lo:last + 1])
         if found is not None:
-            return start + found, Stop(float(T[lo]), float(physics.static_angle(
+            return found, Stop(float(T[lo]), float(physics.static_angle(
                 X_t[lo:last + 1].mean(), X_n[lo:last + 1].mean())))                   # eq. 1
-        return stop, None
+        return n, None
 
     def _first_quiet(self, x_t, x_n, lo: np.ndarray, hi: np.ndarray) -> int | None:
         """The first of the windows ``lo[i]:hi[i]`` in which both channels are quiet."""
@@ -352,3 +371,210 @@ class StopDetector:
         d = x - np.add.reduce(x, axis=1, keepdims=True) / n
         std = np.sqrt(np.add.reduce(d * d, axis=1) / n)
         return ~(std > self.factor * np.maximum(robust_noise(x), self.noise_floor))
+
+
+#: Relative slack of the proof that a window is loud (:class:`StopBlock`): far above the
+#: relative rounding of every step it bounds, at most about (n + 10) * 1.1e-16 for a window of
+#: n samples (1.1e-7 at 10^9 samples).
+LOUD_SLACK = 1e-6
+#: The windows one proof holds for: within this fraction of the window it was made for (the
+#: moving average of the period the window follows changes far less between turning points).
+LOUD_RANGE = 0.01
+#: Samples ahead of a segment that one proof covers (its matrices: about 1/5 of this many
+#: rows of a window each).
+LOUD_SPAN = 4096
+#: Samples ahead in the block below which no proof is made (a live stream's small blocks):
+#: it costs about as much as the exact check of a few ranges.
+LOUD_MIN = 256
+#: Samples of the block joined to the window's samples at a time (:meth:`StopBlock._join`).
+JOIN_SPAN = 1 << 16
+
+
+@dataclass(frozen=True)
+class _Loudness:
+    """Which of the checked samples ``first, first + every, ...`` (below ``end``) of a
+    :class:`StopBlock`'s joined arrays have a window proven loud (not quiet) in a channel, for
+    every window from ``w_lo`` to ``w_hi`` seconds that holds the samples ``lo0[k]:`` up to
+    the checked one. ``unproven[k]``: how many of the first k are not proven."""
+
+    w_lo: float
+    w_hi: float
+    first: int
+    end: int
+    every: int
+    phase: int                  # (count - joined index) % every, for which samples are checked
+    lo0: np.ndarray
+    unproven: np.ndarray
+
+
+class StopBlock:
+    """:meth:`StopDetector.scan` over one block of samples ``t, a_t, a_n`` that is fed in
+    consecutive ranges, to the bit, without looking at most windows one by one.
+
+    ``scan(period, start, stop, detect)`` is ``detector.scan(t, a_t, a_n, period, start, stop,
+    detect)``. The checked windows of the samples ahead are proven loud at once (vectorised
+    over a few thousand samples, :meth:`_prove`); a range whose checked windows are all proven
+    loud is fed with ``detect`` False, which only fills the window and counts the samples, as
+    a check that finds nothing does. Anything else (a window the proof does not hold for,
+    samples out of time order, the detector fed otherwise meanwhile) takes the exact path.
+    The window's samples and the block are joined once (not at every range), and the exact
+    path looks at slices of that.
+    """
+
+    def __init__(self, detector: StopDetector, t: np.ndarray, a_t: np.ndarray,
+                 a_n: np.ndarray) -> None:
+        self.detector = detector
+        self._x = (t, a_t, a_n)
+        self._joined: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._off = 0               # joined index of the block's sample 0
+        self._lo = 0                # joined index of the detector's window start
+        self._next = 0              # joined index of the next sample to feed
+        self._left: tuple | None = None     # the detector's window as this block left it
+        self._ordered: bool | None = None   # joined times in order (_in_order)
+        self._loud: _Loudness | None = None
+
+    def scan(self, period: float | None, start: int = 0, stop: int | None = None,
+             detect: bool = True) -> tuple[int, Stop | None]:
+        """:meth:`StopDetector.scan` of the block's samples ``start:stop``."""
+        det = self.detector
+        stop = len(self._x[0]) if stop is None else stop
+        if stop <= start:
+            return stop, None
+        e0, e1 = self._off + start, self._off + stop
+        if (det._buf is not self._left or self._next != e0
+                or e1 > len(self._joined[0])):
+            self._join(start, stop)
+            e0, e1 = self._off + start, self._off + stop
+        window = det.window(period)
+        if detect and self._all_loud(window, e0, e1):
+            detect = False          # nothing to find: only fill the window, as a check would
+        T, X_t, X_n = self._joined
+        lo = self._lo
+        k, found = det._feed(T[lo:e1], X_t[lo:e1], X_n[lo:e1], e0 - lo, window, detect)
+        end = e0 + k + (found is not None)
+        self._lo, self._next, self._left = end - len(det._buf[0]), end, det._buf
+        return start + k, found
+
+    def _join(self, start: int, stop: int) -> None:
+        """The detector's window joined to the block's samples from ``start`` on (at least up
+        to ``stop``): what :meth:`StopDetector.scan` joins, for many ranges at once."""
+        det = self.detector
+        end = max(stop, min(len(self._x[0]), start + JOIN_SPAN))
+        self._joined = tuple(np.concatenate((det._buf[c], x[start:end]))
+                             for c, x in enumerate(self._x))
+        nb = len(det._buf[0])
+        self._off, self._lo, self._next, self._left = nb - start, 0, nb, det._buf
+        self._ordered = None
+        self._loud = None
+
+    def _in_order(self) -> bool:
+        """Whether the joined times are finite and do not fall: the proof's searchsorted over
+        them is then the detector's over a slice of them, clamped to it."""
+        if self._ordered is None:
+            T = self._joined[0]
+            self._ordered = bool(np.isfinite(T[[0, -1]]).all() and (np.diff(T) >= 0).all())
+        return self._ordered
+
+    def _all_loud(self, window: float, e0: int, e1: int) -> bool:
+        """Whether every window checked over the joined samples ``e0:e1`` is proven loud."""
+        det = self.detector
+        if not 0.0 < window < math.inf:
+            return False
+        p = self._loud
+        phase = (det._count - e0) % det.every
+        if (p is None or not p.w_lo <= window <= p.w_hi or p.phase != phase
+                or p.every != det.every or e0 < p.first - det.every + 1 or e1 > p.end):
+            if len(self._joined[0]) - e0 < LOUD_MIN or not self._in_order():
+                return False        # few samples ahead (the exact check costs less), or none
+            p = self._loud = self._prove(window, e0, e1)
+            if p is None:
+                return False
+        k0 = max(0, -(-(e0 - p.first) // p.every))     # the checked samples in e0:e1
+        k1 = max(0, -(-(e1 - p.first) // p.every))
+        if k1 == k0:
+            return True
+        # each checked window starts at or before lo0 (it holds lo0:) only if the detector's
+        # window has not been cut short there: it starts at lo0 of the first checked at most
+        return p.unproven[k1] == p.unproven[k0] and self._lo <= p.lo0[k0]
+
+    def _prove(self, window: float, e0: int, e1: int) -> _Loudness | None:
+        """Prove loud the windows checked from ``e0`` over :data:`LOUD_SPAN` samples, for
+        any window within :data:`LOUD_RANGE` of ``window``.
+
+        A checked window ends at its sample p and starts where the detector's searchsorted
+        puts it, ``left(w)``, which does not rise with w: so every window from ``w_lo`` to
+        ``w_hi`` holds W0 = ``left(w_lo):p+1`` and lies in W1 = ``left(w_hi):p+1`` (the
+        detector's window not cut short, :meth:`_all_loud`). It is loud in a channel if the
+        lower bound of its standard deviation from W0 exceeds ``factor`` times the upper bound
+        of its noise level from W1 (:meth:`_loud_rows`).
+        """
+        det = self.detector
+        T = self._joined[0]
+        every, factor = det.every, det.factor
+        if not (every >= 1 and factor >= 0.0):
+            return None
+        phase = (det._count - e0) % every
+        first = e0 + (-(det._count + 1)) % every        # as StopDetector._feed picks them
+        end = min(len(T), max(e1, e0 + LOUD_SPAN))
+        pos = np.arange(first, end, every)
+        w_lo, w_hi = window * (1.0 - LOUD_RANGE), window * (1.0 + LOUD_RANGE)
+        lo0 = np.searchsorted(T, T[pos] - w_lo, side="left")
+        lo1 = np.searchsorted(T, T[pos] - w_hi, side="left")
+        n0, n1 = pos + 1 - lo0, pos + 1 - lo1
+        loud = np.zeros(len(pos), dtype=bool)
+        if len(pos):
+            with np.errstate(all="ignore"):     # what is not finite is simply not proven
+                self._prove_rows(loud, pos, end, lo0, lo1, n0, n1)
+        unproven = np.concatenate(([0], np.cumsum(~loud)))
+        return _Loudness(w_lo, w_hi, first, end, every, phase, lo0, unproven)
+
+    def _prove_rows(self, loud, pos, end: int, lo0, lo1, n0, n1) -> None:
+        """Set ``loud`` where the window of the checked sample ``pos`` is proven loud in
+        a channel, the rows grouped by the lengths of W0 and W1 (see :meth:`_prove`)."""
+        r0 = int(lo1[0])                            # the samples the proof looks at
+        d2 = [np.abs(second_difference(x[r0:end])) for x in self._joined[1:]]
+        # W0 of at least 5 samples: the window's noise is then finite (robust_noise)
+        pairs = np.unique(np.stack((n0, n1)), axis=1)
+        for a, b in pairs.T:
+            if a < 5:
+                continue
+            sel = np.flatnonzero((n0 == a) & (n1 == b))
+            rows0 = lo0[sel][:, None] + np.arange(a)
+            rows1 = lo1[sel][:, None] - r0 + np.arange(b - 2)   # W1's second differences
+            for x, d in zip(self._joined[1:], d2):
+                todo = ~loud[sel]
+                if not todo.any():
+                    break
+                loud[sel[todo]] = self._loud_rows(x[rows0[todo]], d[rows1[todo]], int(b))
+
+    def _loud_rows(self, x0: np.ndarray, d1: np.ndarray, n1: int) -> np.ndarray:
+        """Per row: proven not quiet (:meth:`StopDetector._quiet` False) for every window that
+        holds the samples ``x0`` (W0) and lies in a window of ``n1`` samples whose absolute
+        second differences are ``d1`` (W1).
+
+        Standard deviation, from below: a window's sum of squares about its own mean is at
+        least W0's about W0's mean (the mean minimises it), so its variance is at least
+        ``n0 var(W0) / n1``. W0's sum about the rounded mean exceeds that about the true one by
+        ``n0 (mean error)^2``; with the rounding of the sums, :data:`LOUD_SLACK` bounds both,
+        and the detector's own rounding of the window's standard deviation.
+
+        Noise, from above: the window's median absolute second difference (of at least
+        n0 - 2, the middle one or the mean of the two middle ones) has at least
+        m0 = ceil((n0 - 2) / 2) of them at or above it, so it is at most the m0-th largest of
+        W1's, which hold the window's; ``robust_noise``'s divisions and the noise floor keep
+        that order to the bit (rounding does not reverse an order).
+        """
+        det = self.detector
+        n0 = x0.shape[1]
+        mean = np.add.reduce(x0, axis=1, keepdims=True) / n0
+        d = x0 - mean
+        ss = np.add.reduce(d * d, axis=1)
+        big = np.abs(x0).max(axis=1)
+        ss_lo = ss * (1.0 - LOUD_SLACK) - n0 * (LOUD_SLACK * big) ** 2
+        std_lo = np.sqrt(np.maximum(ss_lo, 0.0) / n1) * (1.0 - LOUD_SLACK)
+        m0 = -(-(n0 - 2) // 2)
+        kth = d1.shape[1] - m0                      # ascending: the m0-th largest
+        noise = np.partition(d1, kth, axis=1)[:, kth] / 0.6744897501960817 / math.sqrt(6.0)
+        # far from under- and overflow, where the relative bounds above hold
+        return ((std_lo > det.factor * np.maximum(noise, det.noise_floor))
+                & (std_lo > 1e-100) & (big < 1e100))

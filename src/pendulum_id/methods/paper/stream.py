@@ -31,6 +31,7 @@ from pendulum_id.methods.paper.events import (
     Release,
     ReleaseDetector,
     Stop,
+    StopBlock,
     StopDetector,
 )
 from pendulum_id.methods.paper.identify import Identifier, TurningPoint
@@ -119,6 +120,7 @@ class PaperMethod(Method):
         self._t_last: float | None = None
         self._row_t: float | None = None    # the time of the last course row
         self._finished = False
+        self._stops: StopBlock | None = None     # the stop detector over the block in _process
 
     # -- feeding --------------------------------------------------------------------------
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
@@ -201,6 +203,8 @@ class PaperMethod(Method):
         dt, dxt, dxn = self.decimator.process(t, xt, xn)
         rows = np.empty((len(dt), 5))
         rows[:, 0] = dt
+        # the stop detector over this block, fed segment by segment (_stop_scan)
+        self._stops = self.stop_detector.block(dt, dxt, dxn)
         i = 0
         while i < len(dt):              # the stream's segments between events, each at once
             if self._state == "waiting":
@@ -210,6 +214,7 @@ class PaperMethod(Method):
             else:
                 rows[i:, 1:] = (self.stop.angle, 0.0, 0.0, STOPPED)
                 i = len(dt)
+        self._stops = None
         if len(dt):
             self._row_t = float(dt[-1])
         out = Course.from_rows(rows)
@@ -255,8 +260,8 @@ class PaperMethod(Method):
         the stop there. It looks for one once two turning points give a period."""
         params = (self.identifier.moving_average()
                   if len(self.identifier.turning_points) >= 2 else None)
-        k, stop = self.stop_detector.scan(t, at, an, params.period if params else None, i, j,
-                                          detect=params is not None)
+        k, stop = self._stops.scan(params.period if params else None, i, j,
+                                   detect=params is not None)     # the block's t, at, an
         if stop is None:
             return False
         self.stop = stop
