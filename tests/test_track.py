@@ -13,6 +13,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.recording import SPILL_ROWS
 from pendulum_id.methods.eomfit.method import (
+    SETTLE_BATCH_S,
     EomFitMethod,
     coarse_config,
     provisional_identification,
@@ -230,7 +231,8 @@ def test_the_settled_course_gives_every_row_again_a_period_on(paper20):
     assert np.all(age[swing] >= period - 0.05)          # a period old (a frame's slack)
     t_id = m.provisionals[0].span[1]
     late = swing & (streamed[:, 0] > t_id)
-    assert np.all(age[late] <= period + 0.1)            # and no older, once identified
+    # and no older, once identified (in batches: SETTLE_BATCH_S, and a frame)
+    assert np.all(age[late] <= period + SETTLE_BATCH_S + 0.05)
     err = every[:, 1] - np.interp(every[:, 0], truth.t, truth.phi)
     sw = np.isin(every[:, 4], (1, 2))
     assert rms_deg(err[sw]) < 0.1

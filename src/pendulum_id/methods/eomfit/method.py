@@ -164,6 +164,9 @@ ANGLE_MARGIN = math.radians(10.0)
 SETTLE_PERIODS = 1.0
 #: ... or, where no identification comes, once it is this old (s), as it was written.
 SETTLE_WAIT_S = SPAN_S
+#: Rows settle in batches, the first of a batch this much later (s) than it is due: a stream
+#: in 40 ms frames looks at its rows every few frames, not at every one.
+SETTLE_BATCH_S = 0.2
 
 
 @dataclass
@@ -418,9 +421,11 @@ class EomFitMethod(Method):
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
         self._angle_seen = (0, 0.0)     # coarse turning points looked at, the largest angle
         self._tp_count = (0, 0, -math.inf)  # turning points looked at, before the release, its t
-        # the running rows not settled yet, in blocks: (rows, made on an identification)
-        self._pending: list[tuple[np.ndarray, np.ndarray]] = []
+        # the running rows not settled yet, in blocks: (rows, made on an identification: a
+        # bool for the block, or one per row once given again)
+        self._pending: list[tuple[np.ndarray, bool | np.ndarray]] = []
         self._settled: list[np.ndarray] = []     # settled since settled_rows() last gave
+        self._due = -math.inf           # no pending row settles before this sample time
 
     def run(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             progress: Progress | None = None) -> Result:
@@ -480,9 +485,10 @@ class EomFitMethod(Method):
         rows = np.array(coarse_rows.rows, dtype=float).reshape(-1, 5)
         if self.tracker is not None and blocks:
             self._track(blocks, rows)
-        if len(rows):
-            ident = self.tracker is not None and bool(self.provisionals)
-            self._pending.append((rows.copy(), np.full(len(rows), ident)))
+        if len(rows):       # (rows given again are copies: _restate stacks them anew)
+            if not self._pending:
+                self._due = -math.inf
+            self._pending.append((rows, self.tracker is not None and bool(self.provisionals)))
         self._schedule()
         self._settle()
         out = Course.from_rows(rows)
@@ -495,7 +501,7 @@ class EomFitMethod(Method):
         batch run, which has no running course).
 
         A running row (:meth:`feed`) settles once it is :data:`SETTLE_PERIODS` periods old
-        and was made on a provisional identification; an identification that lands gives the
+        and was made on a provisional identification (in batches, :data:`SETTLE_BATCH_S`); an identification that lands gives the
         rows not settled yet again: those in its span up to its last measured turning point
         from the fit's own course (the batch course of those samples), and the first one
         those after from a filter started at that turning point. Rows at rest or stopped
@@ -516,23 +522,34 @@ class EomFitMethod(Method):
     def _settle(self) -> None:
         """Move the pending rows that are due (see :meth:`settled_rows`) to the settled ones,
         in order (up to the first that is not)."""
-        if self._t_cleaned is None:
-            return
+        if self._t_cleaned is None or self._t_cleaned < self._due:
+            return                          # (most blocks: the first row is not due yet)
         period = (2.0 * math.pi / math.sqrt(self.provisionals[-1].state.w02)
                   if self.provisionals else math.inf)
-        t_ok, t_any = self._t_cleaned - SETTLE_PERIODS * period, self._t_cleaned - SETTLE_WAIT_S
+        wait = SETTLE_PERIODS * period
+        t_ok, t_any = self._t_cleaned - wait, self._t_cleaned - SETTLE_WAIT_S
         while self._pending:
             rows, ok = self._pending[0]
+            if ok is True and rows[-1, 0] <= t_ok:     # the whole block (most)
+                self._settled.append(rows)
+                self._pending.pop(0)
+                continue
             t, mode = rows[:, 0], rows[:, 4]
-            if not (mode[0] in (REST, STOPPED) or (ok[0] and t[0] <= t_ok) or t[0] <= t_any):
-                return                      # the first is not due (most blocks: at once)
             due = (mode == REST) | (mode == STOPPED) | (ok & (t <= t_ok)) | (t <= t_any)
             n = len(t) if due.all() else int(np.argmin(due))
-            self._settled.append(rows[:n])
-            if n < len(t):
-                self._pending[0] = (rows[n:], ok[n:])
-                return
-            self._pending.pop(0)
+            if n:
+                self._settled.append(rows[:n])
+            if n == len(t):
+                self._pending.pop(0)
+                continue
+            # the first row not due, and when it is
+            rows, ok = rows[n:], ok[n:] if np.ndim(ok) else ok
+            self._pending[0] = (rows, ok)
+            first_ok = bool(ok[0]) if np.ndim(ok) else ok
+            self._due = float(rows[0, 0]) + SETTLE_BATCH_S + (
+                min(wait, SETTLE_WAIT_S) if first_ok else SETTLE_WAIT_S)
+            return
+        self._due = -math.inf
 
     def _restate(self, prov: Provisional, out: np.ndarray | None) -> None:
         """The pending swinging rows again from the identification ``prov``: those in its span
@@ -542,7 +559,7 @@ class EomFitMethod(Method):
         if not self._pending:
             return
         rows = np.vstack([r for r, _ in self._pending])
-        ok = np.concatenate([k for _, k in self._pending])
+        ok = np.concatenate([np.broadcast_to(k, len(r)) for r, k in self._pending])
         t = rows[:, 0]
         swing = (rows[:, 4] != REST) & (rows[:, 4] != STOPPED)
         inside = swing & (t >= prov.span[0]) & (t <= prov.t_start)
@@ -559,6 +576,7 @@ class EomFitMethod(Method):
                 rows[after, c] = np.interp(t[after], out[0], out[c])
             ok |= after
         self._pending = [(rows, ok)]
+        self._due = -math.inf               # looked at again by the next _settle
 
     def _settle_final(self, t: np.ndarray) -> None:
         """The pending rows from the final fit's course (``t``: the times of its rows, the
