@@ -165,6 +165,36 @@ def test_the_sweep_case_whose_chain_went_astray():
     assert amp["found_fraction"] == 1.0 and amp["rms_deg"] < 0.5
 
 
+def test_windows_the_vibration_blurs_are_a_swing_still():
+    """bench_sweep's #79, 80 s of it: 9 deg, a 162 Hz logger, vibration of 0.13 m/s^2 at
+    53 Hz, the radius given 42 % long. The vibration raises the noise of every sample, so
+    a window of 2 deg had a standard error of 0.5 deg and looked like noise at four of them,
+    though it was within 0.1 deg: the chain was cut at 50 s with a warning. The vibration
+    averages out of the windows (a quarter of the noise reaches the swing's frequencies):
+    every amplitude to the end."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=8.985680255929974, length_eq=0.20358883223995844,
+        radius=0.18633623631318494, viscous=0.022032512730596015,
+        quadratic=0.03409070902970292, hold=1.8702568280766978, duration=80.0,
+        rate=161.53783584315755, noise=0.012030594314957191, bias_t=-0.059716913518839926,
+        bias_n=0.026663690853183514, bias_drift_t=0.06880528664136804,
+        bias_drift_n=0.0499033881968155, scale_t=-0.0006058312720388787,
+        scale_n=-0.022036520318861632, misalignment_deg=3.020823133289367,
+        vibration=0.12736834651480075, vibration_hz=53.247286805257524,
+        jitter=0.000588211015467489, loss=0.009175522609503058, loss_burst=7.047559341540372,
+        spikes=0.0004137030390752031, spike_size=7.2425683562404455, quantize=True,
+        seed=1825545670)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=0.26352838501747955)
+    s = score(res, truth)
+    period = 2 * math.pi * math.sqrt(cfg.length_eq / cfg.g)
+    assert res.turning_points[-1].t > truth.turning_points[-1, 0] - period
+    assert not any("the amplitudes end" in w for w in res.warnings)
+    assert s["amplitudes"]["found_fraction"] == 1.0 and s["amplitudes"]["rms_deg"] < 0.05
+    assert s["angle"]["rms_deg"] < 0.08
+
+
 def test_the_swing_goes_on_through_a_gap_longer_than_a_period():
     """1.6 s of samples lost (a period is 1.26 s) in the middle of a 30 s swing: the three
     windows in the gap are not measured, but they do not end the swing as three faded ones

@@ -24,6 +24,7 @@ from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.coarse import smoother_delay
+from pendulum_id.methods.eomfit.estimate import noise_ratio
 from pendulum_id.methods.eomfit.damping import (
     HALF_SWINGS_AT_ONCE,
     DampingFit,
@@ -72,6 +73,8 @@ LAW_ROUND_SHARES = (0.45, 0.4, 0.1, 0.05)
 #: A chain trimmed where its last window still swings this much (rad) is carried on once the
 #: sensor model is fitted (:func:`extend_tail`).
 EXTEND_ABOVE = math.radians(1.0)
+#: ... at most this many times (each a fit of the chain carried on, its mends and a full fit).
+EXTEND_ROUNDS = 2
 #: The fits that place the windows (before the sensor model is fitted, and the mends of the
 #: chain) end once a step gains less than this (chi^2, :func:`fit.fit`): placing a window
 #: needs no more, the fits after them go on.
@@ -864,20 +867,29 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     n_chain = len(state.windows)
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30, progress=span(progress, *STAGES["full"]))
-    if len(state.windows) < n_chain and abs(state.windows.amp[-1]) > EXTEND_ABOVE:
+    for _ in range(EXTEND_ROUNDS):
+        if not (len(state.windows) < n_chain and abs(state.windows.amp[-1]) > EXTEND_ABOVE):
+            break
         # the swing was still large where the trim cut: the windows after it looked like
         # noise only through a sensor model not yet fitted (biases and gains of a few
         # percent read as degrees at 10 deg and less). With the sensor model known, the
-        # chain goes on from the last window by the motion, and the trim looks again.
+        # chain goes on from the last window by the motion, and the trim looks again; where
+        # it cuts a swing still large again (the sensor model moved on with the windows
+        # added: a radius given 40 % off), once more
+        t_cut = float(state.windows.t0[-1])
         state.sigma = residual_sigma(rep, samples, state)   # the noise, the sensor known
         state = extend_tail(state, t_last, n_chain - len(state.windows))
         state.windows = _ranges_for(samples, state.windows, math.sqrt(state.w02), release_t)
         state, rep = fit(state, samples, max_iter=6, fit_sensor=False, fit_w02=False,
                          chi2_tol=PLACE_CHI2)
         state, rep = mend_chain(state, rep, samples, release_t, None)
-        state = trim_tail(state, rep)
+        n_chain = len(state.windows)
+        state = trim_tail(state, rep, noise_scale=slow_noise(state, samples))
         state, rep = fit(state, samples, max_iter=30)
+        if float(state.windows.t0[-1]) <= t_cut + 2.0 * math.pi / math.sqrt(state.w02):
+            break                           # the chain got no further: it ends there
     state.sigma = residual_sigma(rep, samples, state)
+    slow = slow_noise(state, samples)
     inside = (t_first, t_last)
     damping = None
     notes: list[str] = []
@@ -895,7 +907,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
         for i in range(LAW_ROUNDS):
             stage = span(progress, lo + (hi - lo) * float(edges[min(i, len(edges) - 2)]),
                          lo + (hi - lo) * float(edges[min(i + 1, len(edges) - 1)]))
-            sig = significant(state, rep) & within_data(state, *inside)
+            sig = significant(state, rep, slow) & within_data(state, *inside)
             new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
                                                   state.w02) < LAW_TOLERANCE:
@@ -1026,9 +1038,11 @@ def last_swinging(sig: np.ndarray) -> int:
 TRIM_KEEP = 3
 
 
-def trim_tail(state: FitState, rep: FitReport, keep: int = TRIM_KEEP) -> FitState:
-    """Drop the windows after the swing has faded into the noise (or stuck), but ``keep``."""
-    last = last_swinging(significant(state, rep))
+def trim_tail(state: FitState, rep: FitReport, keep: int = TRIM_KEEP,
+              noise_scale: float = 1.0) -> FitState:
+    """Drop the windows after the swing has faded into the noise (or stuck), but ``keep``
+    (``noise_scale``: see :func:`significant`)."""
+    last = last_swinging(significant(state, rep, noise_scale))
     n = min(len(state.windows), max(last + 1 + keep, 3))
     if n == len(state.windows):
         return state
@@ -1108,17 +1122,31 @@ def within_data(state: FitState, t_first: float, t_last: float,
     return ok
 
 
-def significant(state: FitState, rep: FitReport) -> np.ndarray:
-    """Windows whose amplitude stands out of its uncertainty (a swing is still there)."""
+def significant(state: FitState, rep: FitReport, noise_scale: float = 1.0) -> np.ndarray:
+    """Windows whose amplitude stands out of its uncertainty (a swing is still there): its
+    standard error from the fit times ``noise_scale``, the share of the residual noise that
+    reaches the slow swing where that is less than the white noise the fit assumes
+    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`)."""
     amp = np.abs(state.windows.amp)
     moving = state.w02 * np.sin(amp) > state.law.dry      # not held by dry friction
-    return moving & (amp > np.maximum(4.0 * rep.se_local[:, 0], math.radians(0.05)))
+    return moving & (amp > np.maximum(4.0 * noise_scale * rep.se_local[:, 0],
+                                      math.radians(0.05)))
 
 
 def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t,
                 window: float | None = None) -> Windows:
     start, stop, hold = window_ranges(samples, win.t0, win.amp, omega0, release_t, window)
     return Windows(win.t0, win.amp, start, stop, hold)
+
+
+def slow_noise(state: FitState, samples: Samples) -> float:
+    """The share of the residual noise that reaches the slow swing
+    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`), at most 1: vibration well
+    above the swing's frequency raises the noise of each sample, which the fit takes for
+    white, but averages out of its windows (a 0.13 m/s^2 vibration at 53 Hz on a 162 Hz
+    logger: 0.26, and windows of 1.9 deg measured within 0.1 deg looked like noise at 4
+    standard errors of 0.5 deg, bench_sweep #79)."""
+    return min(1.0, noise_ratio(state, samples))
 
 
 def residual_sigma(rep: FitReport, samples: Samples, state: FitState) -> np.ndarray:

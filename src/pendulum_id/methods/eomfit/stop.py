@@ -9,7 +9,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from pendulum_id.core import physics
 from pendulum_id.core.progress import Progress
 from pendulum_id.methods.eomfit.chain import (
     ImprovedFit,
@@ -18,7 +17,7 @@ from pendulum_id.methods.eomfit.chain import (
     predict_next,
     propagate,
 )
-from pendulum_id.methods.eomfit.estimate import angle_course
+from pendulum_id.methods.eomfit.estimate import model_readings, noise_ratio
 from pendulum_id.methods.eomfit.fit import (
     FitState,
     RestBlock,
@@ -73,14 +72,6 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
             return last, end, None
         return last, None, None
     return (last, *locate_stop(F, last))
-
-
-def model_readings(state: FitState, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The readings (a_t, a_n) the fitted windows predict at times ``t``: their angle course
-    (:func:`estimate.angle_course`) through the measurement equations and the sensor model."""
-    phi, om, acc = angle_course(state, t, None, None, None, None)
-    f_t, f_n = physics.specific_force(phi, om, acc, state.radius, state.g)
-    return state.sensor.apply(f_t, f_n, t)
 
 
 def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
@@ -261,43 +252,9 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
 
 def slow_noise_ratio(F: ImprovedFit, band: tuple[float, float] = (0.2, 4.0),
                      resolution: float = 0.2) -> float:
-    """How much of the residual noise reaches the slow swing: the residuals' spectral level
-    in ``band`` (times the swing frequency f0), as the variance of white noise of that
-    level, over the samples' own residual variance (1 for white noise).
-
-    Vibration well above the swing frequency raises the sample noise but averages out of
-    the fit; standard errors computed from the sample noise would overstate the uncertainty
-    by this factor. The spectrum is Welch's (Hann windows of 1 / (``resolution`` f0), half
-    overlapping) over the residuals of the samples in their order, each scaled to one raw
-    sample's noise (a bin of k samples by sqrt(k)); block means over a fixed 0.1 s took a
-    20 Hz vibration on a 63 Hz logger for noise of the swing (0.84 where the spectrum says
-    0.3, and every standard error 2.5 times too wide).
-    """
-    S, state = F.samples, F.state
-    y_t, y_n = model_readings(state, S.t)
-    n = len(S.t)
-    dt = float(np.median(np.diff(S.t))) if n > 1 else 0.0
-    f0 = math.sqrt(state.w02) / (2.0 * math.pi)
-    if n < 16 or dt <= 0:
-        return 1.0
-    seg = int(min(n, 2 ** math.ceil(math.log2(1.0 / (resolution * f0 * dt)))))
-    f = np.fft.rfftfreq(seg, dt)
-    sel = (f >= band[0] * f0) & (f <= band[1] * f0)
-    if not sel.any():
-        return 1.0
-    win = np.hanning(seg)
-    starts = range(0, n - seg + 1, max(seg // 2, 1))
-    ratios = []
-    for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
-        x = r * np.sqrt(S.count)
-        power = np.zeros(len(f))            # the mean over the segments, summed in order
-        for i in starts:                    # (np.mean's numbers, a segment's memory)
-            power += np.abs(np.fft.rfft((x[i:i + seg] - x[i:i + seg].mean()) * win)) ** 2
-        power /= len(starts)
-        # one-sided density: 2 |X|^2 dt / sum(w^2); white noise of variance v has 2 v dt
-        level = float(np.mean(power[sel])) / float(np.sum(win ** 2))
-        ratios.append(math.sqrt(level) / sig)
-    return float(np.clip(np.mean(ratios), 0.1, 10.0))
+    """:func:`estimate.noise_ratio <pendulum_id.methods.eomfit.estimate.noise_ratio>` of
+    the fit ``F``: how much of the residual noise reaches the slow swing."""
+    return noise_ratio(F.state, F.samples, band, resolution)
 
 
 #: The rest after a stop: the samples from REST_AFTER_STOP s after it, if there are at least
