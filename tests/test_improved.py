@@ -314,3 +314,26 @@ def test_cli_improved_estimates_the_radius(tmp_path, capsys):
     assert radius["given_m"] is None
     assert radius["estimate_m"] == pytest.approx(0.42, rel=0.005)
     assert 0 < radius["se_m"] < 0.002
+
+
+def test_a_batch_run_tunes_its_coarse_pass_once_unless_cleaning_dropped_samples(monkeypatch):
+    """The coarse pass of a batch run is tuned to the samples it is fed; cleaning only
+    drops samples, so where it dropped none the end of the run does not tune again (the
+    same result), and where it dropped a sample (out of range) it does."""
+    import dataclasses
+
+    import pendulum_id.methods.eomfit.method as em
+    from pendulum_id.sim.simulate import paper_demo_config
+    calls = []
+    real = em.swing_tuning
+    monkeypatch.setattr(em, "swing_tuning", lambda *a, **k: calls.append(1) or real(*a, **k))
+    rec, _ = simulate(dataclasses.replace(paper_demo_config(), duration=20.0, seed=5))
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=0.42)
+    first = make_method(config).run(rec.t, rec.a_t, rec.a_n)
+    assert len(calls) == 1 and first.cleaning.rejected == 0
+    spiked = rec.a_n.copy()
+    spiked[len(spiked) // 2] += 50.0
+    calls.clear()
+    second = make_method(config).run(rec.t, rec.a_t, spiked)
+    assert second.cleaning.rejected == 1 and len(calls) == 2      # out of range: dropped
+    np.testing.assert_allclose(second.amplitudes_deg, first.amplitudes_deg, atol=0.01)

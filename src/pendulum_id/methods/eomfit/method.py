@@ -421,6 +421,7 @@ class EomFitMethod(Method):
         self._turn_params: tuple[float, float, float] | None = None  # A, omega1, delta
         self._angle_seen = (0, 0.0)     # coarse turning points looked at, the largest angle
         self._tp_count = (0, 0, -math.inf)  # turning points looked at, before the release, its t
+        self._tuned_on_all = False      # the coarse pass tuned to every sample it is fed
         # the running rows not settled yet, in blocks: (rows, made on an identification: a
         # bool for the block, or one per row once given again)
         self._pending: list[tuple[np.ndarray, bool | np.ndarray]] = []
@@ -457,6 +458,7 @@ class EomFitMethod(Method):
                                       keep_samples=True)
         self.coarse.keep_course = False
         self.coarse.reserve(rows)
+        self._tuned_on_all = True
 
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
         """Process one block: the running course rows (the filter's once identified, else
@@ -884,8 +886,14 @@ class EomFitMethod(Method):
         why it found no swing) where it ran with the settings the cleaned samples ``t, a_t,
         a_n`` call for (:func:`swing_tuning`), else the coarse pass again over them with
         those settings (a live stream starts before the pendulum's frequency is known), or
-        where the pass let go of its oldest turning points (a stream of hours)."""
-        tuned = self._tuned_config(t, a_t, a_n)
+        where the pass let go of its oldest turning points (a stream of hours). A batch
+        run's pass was tuned to the samples fed; cleaning only drops samples, so where it
+        dropped none those are the cleaned ones and the tuning is not made again."""
+        report = self.coarse.cleaner.report
+        if self._tuned_on_all and report.samples_out == report.samples_in == len(t):
+            tuned = self.coarse.config
+        else:
+            tuned = self._tuned_config(t, a_t, a_n)
         if tuned == self.coarse.config and not self.coarse.identifier.dropped:
             if isinstance(coarse, NoSwingError):
                 raise coarse
