@@ -927,7 +927,9 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
                 with np.errstate(invalid="ignore", over="ignore"):
                     state, rep = fit(state, samples, max_iter=15,
                                      progress=span(stage, 0.0, 0.5))
-                    state, rep = mend_chain(state, rep, samples, release_t, window,
+                    # one mend a round (a second took the slowest sweep scenario from 5.5 to
+                    # 8.2 s and moved no figure of the sweep beyond its noise)
+                    state, rep = mend_chain(state, rep, samples, release_t, window, rounds=1,
                                             progress=span(stage, 0.5, 1.0))
             except np.linalg.LinAlgError:
                 thrown = True
