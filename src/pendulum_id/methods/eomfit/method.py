@@ -503,12 +503,13 @@ class EomFitMethod(Method):
         batch run, which has no running course).
 
         A running row (:meth:`feed`) settles once it is :data:`SETTLE_PERIODS` periods old
-        and was made on a provisional identification (in batches, :data:`SETTLE_BATCH_S`); an identification that lands gives the
-        rows not settled yet again: those in its span up to its last measured turning point
-        from the fit's own course (the batch course of those samples), and the first one
-        those after from a filter started at that turning point. Rows at rest or stopped
-        settle at once; rows no identification came for, after :data:`SETTLE_WAIT_S` s as they
-        were written. After :meth:`finish`, the rest from the final fit's course.
+        and was made on a provisional identification (in batches, :data:`SETTLE_BATCH_S`).
+        An identification that lands gives the rows not settled yet again: those in its span
+        up to its last measured turning point from the fit's own course (the batch course of
+        those samples), and the first one those after from a filter started at that turning
+        point. Rows at rest or stopped settle at once; rows no identification came for, after
+        :data:`SETTLE_WAIT_S` s as they were written. After :meth:`finish`, the rest from the
+        final fit's course.
         """
         if not self.tracking:
             return None
@@ -592,8 +593,8 @@ class EomFitMethod(Method):
         if len(fin):
             for c in (1, 2, 3):
                 rows[:, c] = np.interp(rows[:, 0], fin[:, 0], fin[:, c])
-            k = np.clip(np.searchsorted(fin[:, 0], rows[:, 0], side="right") - 1, 0, len(fin) - 1)
-            rows[:, 4] = fin[k, 4]
+            k = np.searchsorted(fin[:, 0], rows[:, 0], side="right") - 1
+            rows[:, 4] = fin[np.clip(k, 0, len(fin) - 1), 4]
         self._settled.append(rows)
 
     def _track(self, blocks: list, rows: np.ndarray) -> None:
