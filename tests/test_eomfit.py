@@ -641,3 +641,24 @@ def test_the_course_past_the_last_window_is_the_motion_carried_on(clean_fit):
     assert np.sqrt(np.mean(np.degrees(phi - truth.phi)[span] ** 2)) < 0.01
     held, _, _ = angle_course(short, rec.t, F.release_t, None, None, None)
     assert np.sqrt(np.mean(np.degrees(held - truth.phi)[span] ** 2)) > 1.0   # the old way
+
+
+def test_a_law_the_amplitudes_cannot_tell_from_it_with_dry_friction_takes_dry_friction():
+    """chain.tied_with_dry: a law without dry friction whose BIC is within 2 of the same law
+    with dry friction (bench_sweep #124: viscous -35.9, viscous + dry -35.6) is tied; a
+    clear difference, a law with dry friction already, or no law is not."""
+    from pendulum_id.methods.eomfit.chain import tied_with_dry
+    from pendulum_id.methods.eomfit.damping import DampingFit
+    law = DampingLaw(viscous=0.087)
+    tie = DampingFit(law, ("viscous",), {}, {"none": 96.9, "viscous": -35.86,
+                                             "viscous+dry": -35.60, "dry": 58.3}, 0.0)
+    assert tied_with_dry(tie)
+    clear = DampingFit(law, ("viscous",), {}, {"viscous": -40.0, "viscous+dry": -37.9}, 0.0)
+    assert not tied_with_dry(clear)
+    dry = DampingFit(DampingLaw(viscous=0.07, dry=0.01), ("viscous", "dry"), {},
+                     {"viscous": -35.0, "viscous+dry": -35.6}, 0.0)
+    assert not tied_with_dry(dry)
+    assert not tied_with_dry(DampingFit(DampingLaw(), (), {}, {}, math.nan))
+    quad = DampingFit(DampingLaw(quadratic=0.1), ("quadratic",), {},
+                      {"quadratic": -20.0, "quadratic+dry": -19.5}, 0.0)
+    assert tied_with_dry(quad)

@@ -909,6 +909,11 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
                          lo + (hi - lo) * float(edges[min(i + 1, len(edges) - 1)]))
             sig = significant(state, rep, slow) & within_data(state, *inside)
             new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
+            if tied_with_dry(new):
+                tied = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig,
+                                   require=("dry",))
+                if tied.terms:
+                    new = tied
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
                                                   state.w02) < LAW_TOLERANCE:
                 break                       # the law stands: no need to fit again
@@ -1001,6 +1006,25 @@ def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: flo
             break
     report(progress, 1.0)
     return state, rep
+
+
+#: Laws whose BIC differ by less than this are not told apart by the amplitudes.
+LAW_TIE = 2.0
+
+
+def tied_with_dry(found: DampingFit) -> bool:
+    """Whether the amplitudes cannot tell the law ``found`` (without dry friction) from the
+    same law with dry friction (their BIC within :data:`LAW_TIE`). The next round of the law
+    then fits the windows under the one with dry friction: near the noise floor, windows
+    fitted under a law follow its decay, so a law without dry friction confirms itself, one
+    with it is told by the rounds that follow (bench_sweep #124, heavy viscous damping and
+    light dry friction with the sensor near the centre of oscillation: BIC -35.9 for viscous
+    against -35.6 for viscous + dry, the truth; under the viscous law the last degrees
+    decayed too slowly, 0.50 deg angle RMS; 0.30 under viscous + dry)."""
+    if not found.terms or "dry" in found.terms or not found.bic:
+        return False
+    with_dry = found.bic.get("+".join(found.terms + ("dry",)), math.inf)
+    return with_dry - min(found.bic.values()) < LAW_TIE
 
 
 def law_change(old: DampingLaw, new: DampingLaw, amplitudes: np.ndarray, w02: float) -> float:
