@@ -10,6 +10,7 @@ at the end of each test.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import re
@@ -785,6 +786,26 @@ def test_sources_whose_files_cannot_be_opened_are_refused(q500, tmp_path, monkey
     assert doc["refused_sources"]["count"] == 1 and "Too many open files" in \
         doc["refused_sources"]["why"]
     assert not (tmp_path / "a.0003.csv").exists()
+
+
+def test_a_settled_file_that_cannot_be_written_is_noted_and_the_session_goes_on(q500,
+                                                                                tmp_path):
+    """The improved method's settled rows go beside the angle file; where that file cannot
+    be opened (a directory of its name), the JSON says so and the session goes on: the
+    angle file whole, the result, no settled file."""
+    data = b"".join(d for _, d in Playback(q500["rec"], EmulatorOptions()))
+    (tmp_path / "a.settled.csv").mkdir()
+    improved = lambda rate: dataclasses.replace(config(rate), method="improved")  # noqa: E731
+    s = LiveSession(improved, angle_out=str(tmp_path / "a.csv"))
+    feed_in_chunks(s, data, 6)
+    doc = s.finish()
+    src = doc["sources"][0]
+    assert src["angle_settled_out"] is None and src["rows_settled"] > 0
+    assert "a.settled.csv: cannot write" in src["settled_error"]
+    assert doc["method"] == "improved" and len(doc["amplitudes"]) > 20
+    rows = np.loadtxt(tmp_path / "a.csv", delimiter=",", skiprows=1)
+    assert len(rows) == src["rows"] == len(q500["rec"]) // 10
+    assert (tmp_path / "a.settled.csv").is_dir()
 
 
 def _wait_for_handler(proc: subprocess.Popen, signum: int, timeout: float = 30.0) -> None:

@@ -158,7 +158,7 @@ def test_the_common_part_of_the_errors_is_kept_and_a_stick_ends_the_smoothing():
     assert not np.array_equal(sm2.amp[:m], a[:m])
 
 
-# -- the share of the residual noise that reaches the slow swing (stop.slow_noise_ratio) -----
+# -- the share of the residual noise that reaches the slow swing (estimate.noise_ratio) -------
 
 def _noise_fit(y_t: np.ndarray, y_n: np.ndarray, t: np.ndarray, count: np.ndarray):
     """A fit with no windows (the model reads (0, g): the arm at rest), over samples
@@ -174,27 +174,27 @@ def _noise_fit(y_t: np.ndarray, y_n: np.ndarray, t: np.ndarray, count: np.ndarra
 
 
 def test_white_noise_reaches_the_slow_swing_whole():
-    from pendulum_id.methods.eomfit.stop import slow_noise_ratio
+    from pendulum_id.methods.eomfit.estimate import noise_ratio
     rng = np.random.default_rng(11)
     raw = 0.05 * rng.normal(size=(2, 120 * 500))          # 500 Hz, in bins of 5 samples
     y = raw.reshape(2, -1, 5).mean(axis=2)
     t = (np.arange(y.shape[1]) + 0.5) * 0.01
     F = _noise_fit(y[0], 9.80665 + y[1], t, np.full(len(t), 5))
-    assert slow_noise_ratio(F) == pytest.approx(1.0, abs=0.1)
+    assert noise_ratio(F.state, F.samples) == pytest.approx(1.0, abs=0.1)
 
 
 def test_a_vibration_far_above_the_swing_does_not_reach_it():
     """A 20 Hz vibration of 0.25 m/s^2 beside 0.03 m/s^2 of white noise on a 63.5 Hz logger
     (bench_sweep #117): the slow swing sees the white noise only, 0.03 / 0.18 of the samples'
     residual level (fixed 0.1 s block means read 0.84)."""
-    from pendulum_id.methods.eomfit.stop import slow_noise_ratio
+    from pendulum_id.methods.eomfit.estimate import noise_ratio
     rng = np.random.default_rng(12)
     t = np.arange(int(130 * 63.5)) / 63.5
     vib = 0.25 * np.sin(2 * math.pi * 19.95 * t[None, :] + np.array([[0.3], [1.9]]))
     y = vib + 0.03 * rng.normal(size=(2, len(t)))
     F = _noise_fit(y[0], 9.80665 + y[1], t, np.ones(len(t)))
     expect = 0.03 / np.mean(F.state.sigma)
-    assert slow_noise_ratio(F) == pytest.approx(expect, rel=0.15)
+    assert noise_ratio(F.state, F.samples) == pytest.approx(expect, rel=0.15)
 
 
 def test_the_motion_s_own_uncertainty_reaches_the_periods():

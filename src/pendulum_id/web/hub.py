@@ -23,7 +23,7 @@ status, e.g. while the improved method fits the recording after the stream), ``c
 end of the final result's course, where it is not the course streamed: it replaces what the
 page drew from its first point on, see :func:`final_course`), ``settled`` (rows of the course
 given again once they are a period old, from the best identification then: they replace what
-the page drew over their times, see :func:`settled_points` and
+the page drew over their times, see :func:`course_points` and
 :meth:`Method.settled_rows <pendulum_id.methods.base.Method.settled_rows>`) and ``done`` (the
 final result, see :func:`result_summary`). :meth:`Hub.publish` must be called in the event
 loop's thread; :meth:`Hub.publish_threadsafe` from any other thread (a serial-link reader, say).
@@ -92,9 +92,9 @@ def course_messages(rows: Any, state: Mapping[str, Any]) -> list[dict]:
     return out
 
 
-def settled_points(rows: Any) -> list[list]:
-    """The points of a ``settled`` event from course rows (t, phi rad, omega, epsilon,
-    mode): [t, phi_deg, mode], rounded as the data messages are."""
+def course_points(rows: Any) -> list[list]:
+    """The points of a ``course``, ``history`` or ``settled`` event from course rows (t, phi
+    rad, omega, epsilon, mode): [t, phi_deg, mode], rounded as the data messages are."""
     rows = np.asarray(getattr(rows, "rows", rows), dtype=float)
     if rows.ndim != 2 or len(rows) == 0:
         return []
@@ -181,9 +181,8 @@ def final_course(result: Any, streamed: Any = None,
              "course_turn_t": last.t if last else None,
              "course_turn_deg": math.degrees(last.angle) if last else None,
              "course_omega1_rad_s": None, "course_delta_per_s": None}
-    msgs = course_messages(points, state_of(state))
-    event = {"event": "course", "points": [[m["t"], m["phi_deg"], m["mode"]] for m in msgs]}
-    return event, msgs[-1]
+    event = {"event": "course", "points": course_points(points)}
+    return event, course_messages(points[-1:], state_of(state))[0]
 
 
 def dumps(message: Mapping) -> str:
@@ -290,7 +289,7 @@ class Hub:
         self._broadcast(last)
 
     def settle(self, points: list[list]) -> None:
-        """Settled points (:func:`settled_points`, in time order): the pages redraw their
+        """Settled points (:func:`course_points`, in time order): the pages redraw their
         times with them, and the history kept for pages that connect later holds them."""
         points = [p for p in points if p[0] is not None]
         if not points:

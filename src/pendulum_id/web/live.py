@@ -18,9 +18,9 @@ from pendulum_id.web.app import BackgroundServer, bind_socket, create_app, parse
 from pendulum_id.web.hub import (
     Hub,
     course_messages,
+    course_points,
     final_course,
     result_summary,
-    settled_points,
     state_of,
 )
 
@@ -73,7 +73,7 @@ class LiveView:
     def settled(self, source: str, rows: Any) -> None:
         """The session's callback: rows of ``source``'s course that settled."""
         if source == self.source:
-            self.hub.call_threadsafe("settle", settled_points(rows))
+            self.hub.call_threadsafe("settle", course_points(rows))
 
     def close(self, session: Any = None, linger: float = 0.3) -> None:
         """Send the final result (if the session has one) and stop the server."""

@@ -32,9 +32,9 @@ from pendulum_id.web.hub import (
     Hub,
     analyzer_state,
     course_messages,
+    course_points,
     final_course,
     result_summary,
-    settled_points,
 )
 
 #: Seconds between two blocks fed (wall time): ~10 samples at 500 Hz and speed 1.
@@ -112,7 +112,7 @@ class Replay:
         """The rows of the course that settled (:meth:`Method.settled_rows`) to the pages."""
         settled = an.settled_rows()
         if settled is not None and len(settled):
-            self.hub.settle(settled_points(settled.rows))
+            self.hub.settle(course_points(settled.rows))
 
     async def __call__(self) -> None:
         await self.run()

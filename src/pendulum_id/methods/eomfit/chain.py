@@ -24,13 +24,13 @@ from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.coarse import smoother_delay
-from pendulum_id.methods.eomfit.estimate import noise_ratio
 from pendulum_id.methods.eomfit.damping import (
     HALF_SWINGS_AT_ONCE,
     DampingFit,
     fit_damping,
     half_swing_loss,
 )
+from pendulum_id.methods.eomfit.estimate import noise_ratio
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
     FitState,

@@ -59,7 +59,7 @@ from pendulum_id.methods.eomfit.coarse import (
     swing_tuning_blocks,
 )
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
-from pendulum_id.methods.eomfit.estimate import angle_course_at
+from pendulum_id.methods.eomfit.estimate import angle_course_at, noise_ratio
 from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, SensorModel, Windows
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
@@ -68,7 +68,6 @@ from pendulum_id.methods.eomfit.stop import (
     REST_MIN_SAMPLES,
     find_stop,
     refit_after_stop,
-    slow_noise_ratio,
 )
 from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
 from pendulum_id.methods.eomfit.uncertainty import refine_law, set_joint_errors
@@ -923,7 +922,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     F = fit_from(start, progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
     fit_notes = list(F.notes)
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
-    noise_scale = slow_noise_ratio(F)
+    noise_scale = noise_ratio(F.state, F.samples)
     set_joint_errors(F, noise_scale)
     state, rep = F.state, F.report
     win = state.windows

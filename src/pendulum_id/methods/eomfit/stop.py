@@ -17,7 +17,7 @@ from pendulum_id.methods.eomfit.chain import (
     predict_next,
     propagate,
 )
-from pendulum_id.methods.eomfit.estimate import model_readings, noise_ratio
+from pendulum_id.methods.eomfit.estimate import model_readings
 from pendulum_id.methods.eomfit.fit import (
     FitState,
     RestBlock,
@@ -248,13 +248,6 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
         if not natural[i] and swing_cost[i, -1] < best[0]:
             best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
     return best[1], best[2]
-
-
-def slow_noise_ratio(F: ImprovedFit, band: tuple[float, float] = (0.2, 4.0),
-                     resolution: float = 0.2) -> float:
-    """:func:`estimate.noise_ratio <pendulum_id.methods.eomfit.estimate.noise_ratio>` of
-    the fit ``F``: how much of the residual noise reaches the slow swing."""
-    return noise_ratio(F.state, F.samples, band, resolution)
 
 
 #: The rest after a stop: the samples from REST_AFTER_STOP s after it, if there are at least

@@ -195,7 +195,7 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
 
 def set_joint_errors(F: ImprovedFit, noise_scale: float = 1.0) -> None:
     """Put :func:`joint_errors` into ``F.report`` (in place), times ``noise_scale`` (how much of
-    the residual noise reaches the slow swing, :func:`stop.slow_noise_ratio`): the damping law's
+    the residual noise reaches the slow swing, :func:`estimate.noise_ratio`): the damping law's
     terms free, a radius held at the value given free within its prior."""
     prior = F.radius_fit[2] if F.radius_fit else None
     terms = F.damping.terms if F.damping else ()
