@@ -662,3 +662,93 @@ def test_a_law_the_amplitudes_cannot_tell_from_it_with_dry_friction_takes_dry_fr
     quad = DampingFit(DampingLaw(quadratic=0.1), ("quadratic",), {},
                       {"quadratic": -20.0, "quadratic+dry": -19.5}, 0.0)
     assert tied_with_dry(quad)
+
+
+# --------------------------------------------------------------------------- bins' means
+
+def _solved(law, w02, t):
+    """phi and its first three derivatives along a swing from 29 deg, to solve_ivp's
+    1e-12."""
+    from scipy.integrate import solve_ivp
+
+    def rhs(_, y):
+        return [y[1], float(law.acceleration(y[0], y[1], w02, np.sign(y[1])))]
+
+    sol = solve_ivp(rhs, (0.0, float(t[-1])), [math.radians(29.0), 0.0], t_eval=t,
+                    rtol=1e-12, atol=1e-14)
+    phi, om = sol.y
+    acc = law.acceleration(phi, om, w02, np.sign(om))
+    jerk = -w02 * np.cos(phi) * om - 2 * law.viscous * acc \
+        - 2 * law.quadratic * np.abs(om) * acc
+    return phi, om, acc, jerk
+
+
+def test_the_specific_forces_curvature_is_their_second_derivative():
+    from pendulum_id.methods.eomfit.motion import DampingLaw, specific_force_curvature
+    g, L, r = 9.80665, 2.0, 2.1
+    w02 = g / L
+    law = DampingLaw(viscous=0.02, quadratic=0.05)
+    h = 1e-3
+    t = np.arange(0.0, 6.0, h)
+    phi, om, acc, jerk = _solved(law, w02, t)
+    f_t, f_n = r * acc + g * np.sin(phi), r * om ** 2 + g * np.cos(phi)
+    c_t, c_n = specific_force_curvature(om, acc, jerk, np.sin(phi), np.cos(phi), law, w02, r, g)
+    # away from the turning points (quadratic drag: phi'''' steps there)
+    away = np.abs(om[1:-1]) > 0.05
+    for f, c in ((f_t, c_t), (f_n, c_n)):
+        numeric = (f[2:] - 2 * f[1:-1] + f[:-2]) / h ** 2
+        assert_allclose(c[1:-1][away], numeric[away], atol=2e-5 * float(np.abs(c).max()))
+
+
+def test_a_bins_mean_is_its_value_plus_half_its_times_variance_times_the_curvature():
+    from pendulum_id.methods.eomfit.motion import DampingLaw, bin_mean_correction
+    g, L = 9.80665, 6.17
+    r, law, w02 = 1.05 * L, DampingLaw(viscous=0.01), g / L
+    t = np.arange(0.0, 20.0, 0.001)
+    phi, om, acc, _ = _solved(law, w02, t)
+    S = bin_samples(t, r * acc + g * np.sin(phi), r * om ** 2 + g * np.cos(phi), 0.125)
+    # the times' variance of a bin of 125 samples 1 ms apart: (125^2 - 1) / 12 ms^2
+    assert_allclose(S.var[1:-1], (125 ** 2 - 1) / 12 * 1e-6, rtol=1e-9)
+    p, o, a, j = _solved(law, w02, S.t)
+    c_t, c_n = bin_mean_correction(S.var, o, a, j, np.sin(p), np.cos(p), law, w02, r, g)
+    value_t, value_n = r * a + g * np.sin(p), r * o ** 2 + g * np.cos(p)
+    inner = slice(1, -1)
+    for mean, value, c in ((S.y_t, value_t, c_t), (S.y_n, value_n, c_n)):
+        off = np.abs(mean - value)[inner].max()          # read as the value at the bin time
+        left = np.abs(mean - value - c)[inner].max()     # as the bin's mean
+        assert left < 0.01 * off, (off, left)
+    assert np.abs(S.y_n - value_n)[inner].max() > 5e-3     # 7e-3 m/s^2: no small thing
+
+
+def test_a_long_pendulum_in_wide_bins_is_measured_as_in_narrow_ones():
+    """A 6 m pendulum (T = 5 s) is fitted in bins of 40 ms (the widest), with the same
+    accuracy as in bins of 10 ms (0.0267 against 0.0265 deg RMS: this seed's sensor model
+    is the limit, not the bins)."""
+    from pendulum_id import analyze
+    from pendulum_id.methods.eomfit import chain
+    from pendulum_id.sim.evaluate import score
+    cfg = SimulationConfig(phi0_deg=-35.0, length_eq=6.0, radius=6.3, viscous=0.01,
+                           duration=60.0, rate=500.0, noise=0.01, seed=5)
+    rec, truth = simulate(cfg)
+    seen, got = [], {}
+    original, widest = chain.bin_samples, chain.MAX_BIN_WIDTH
+
+    def spy(t, a_t, a_n, width, raw=None):
+        seen.append(width)
+        return original(t, a_t, a_n, width, raw)
+
+    chain.bin_samples = spy
+    try:
+        for w in (widest, 0.01):
+            chain.MAX_BIN_WIDTH = w
+            seen.clear()
+            got[w] = score(analyze(rec, radius=cfg.radius), truth)
+            assert seen and all(x == pytest.approx(w) for x in seen)
+    finally:
+        chain.bin_samples, chain.MAX_BIN_WIDTH = original, widest
+    wide, narrow = got[widest], got[0.01]
+    assert wide["amplitudes"]["found_fraction"] == 1.0
+    assert wide["amplitudes"]["rms_deg"] < 0.05 and wide["angle"]["rms_deg"] < 0.05, wide
+    assert wide["amplitudes"]["rms_deg"] == pytest.approx(narrow["amplitudes"]["rms_deg"],
+                                                          abs=0.002)
+    assert wide["angle"]["rms_deg"] == pytest.approx(narrow["angle"]["rms_deg"], abs=0.002)

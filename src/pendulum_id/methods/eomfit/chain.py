@@ -41,6 +41,7 @@ from pendulum_id.methods.eomfit.fit import (
     bin_samples,
     fit,
     ordered,
+    residual_scales,
 )
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
@@ -52,8 +53,20 @@ from pendulum_id.methods.eomfit.motion import (
 )
 from pendulum_id.methods.paper.events import robust_noise
 
-#: Width of the time bins the fit works on (s); at most this, at least one sample interval.
+#: The time bins the fit works on: :data:`BIN_WIDTH` s and one sample interval wide at
+#: least; wider, up to a :data:`BINS_PER_PERIOD`-th of the small-amplitude period and
+#: :data:`MAX_BIN_WIDTH` s, where that holds :data:`MIN_WIDE_BIN_SAMPLES` samples. The
+#: model of a bin is its mean (:func:`motion.bin_mean_correction`), so the width costs
+#: little accuracy: a 60 deg swing of a 0.1 m pendulum came out 0.0004 deg off in bins of
+#: 10 ms (T/64) and 0.0016 in bins of 40 ms (T/16), where its value at the bin's time read
+#: it 0.006 deg small in 10 ms bins. The fit's work follows the bins: bench_sweep's time at
+#: the 95th percentile went from 5.05 to 3.51 s. Wider still (a 6 m pendulum's T/40, 0.12 s)
+#: a sensor model far off at the start slid along its weak directions (0.2-0.5 deg in five
+#: of 200 scenarios); at 55 Hz, bins of two samples threw one chain half a swing off.
+BINS_PER_PERIOD = 40
 BIN_WIDTH = 0.01
+MAX_BIN_WIDTH = 0.04
+MIN_WIDE_BIN_SAMPLES = 4
 #: Samples this close to the coarse release (s) are fitted one by one, not in bins (the
 #: coarse release is within about 25 ms).
 RAW_AROUND_RELEASE = 0.05
@@ -754,6 +767,9 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
     width = max(BIN_WIDTH, 1.0 / sample_rate)
+    wide = min(2.0 * math.pi / omega0 / BINS_PER_PERIOD, MAX_BIN_WIDTH)
+    if wide * sample_rate >= MIN_WIDE_BIN_SAMPLES:
+        width = max(width, wide)
     # the samples around the release one by one: phi'' steps there (by 6.6 m/s^2 in a_t at
     # 60 deg), and a bin holding the step matches no smooth model of the bin
     raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
@@ -761,6 +777,10 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     # the noise first: its second differences and the bins are not held at once
     sigma = np.maximum(np.array([robust_noise(a_t), robust_noise(a_n)]), 1e-3)
     samples = bin_samples(t, a_t, a_n, width, raw)
+    if width <= BIN_WIDTH:
+        # the bins' means differ from their values by (omega0 w)^2 / 24 < 1e-4 (T > 0.63 s):
+        # modelled as values, the numbers of the fits before the bins were made wider
+        samples.var = None
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
                                          / g, g), omega0, delta, float(t[-1]), gaps=gaps,
@@ -1176,10 +1196,32 @@ def slow_noise(state: FitState, samples: Samples) -> float:
 
 
 def residual_sigma(rep: FitReport, samples: Samples, state: FitState) -> np.ndarray:
-    """Noise per raw sample and channel from the window residuals (vibration included)."""
+    """Noise per raw sample and channel from the window residuals (vibration included).
+
+    A bin's residual of noise alone falls as the square root of the samples it holds, so
+    its RMS times that root is the noise of one sample; the model's error (the sensor model
+    or the damping law not yet fitted: 0.1 to 1 m/s^2) does not fall so, and is counted as a
+    bin of :data:`BIN_WIDTH` would count it. Then the weight of the data against the sensor
+    model's prior, and the windows' significance, do not change with the bins' width: in
+    bins of a fortieth of a 5.5 s period the prior held the gains 4 % low and the full fit
+    stopped after two steps, and a 76 deg swing under air drag was cut at 101 s of 130.
+    The two are told apart in wider bins by the residuals' correlation from bin to bin
+    (:func:`fit.residual_scales`): noise has none, the model's error, smooth over tens of
+    bins, nearly all of its variance."""
     med = np.median(rep.rms_window, axis=0)
-    mean_count = float(np.median(samples.count))
-    return np.maximum(med * math.sqrt(mean_count), 1e-4)
+    count = float(np.median(samples.count))
+    per_width = count
+    if samples.span is not None and (samples.span > 0).any():
+        bins = samples.span > 0
+        per_width = max(BIN_WIDTH * float(np.median(samples.count[bins] / samples.span[bins])),
+                        1.0)
+    if count <= per_width or not len(state.windows):
+        return np.maximum(med * math.sqrt(count), 1e-4)
+    s0, s1, n = residual_scales(state, samples)
+    n = np.maximum(n, 1.0)
+    model = np.clip(s1 / n, 0.0, None)
+    noise = np.clip((s0 - s1) / n, 0.0, None)
+    return np.maximum(np.sqrt(np.median(noise + model * (per_width / count), axis=0)), 1e-4)
 
 
 def propagate(state: FitState, t_end: float, max_windows: int = 500) -> FitState:

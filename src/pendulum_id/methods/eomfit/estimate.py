@@ -105,12 +105,29 @@ def angle_course_at(state: FitState, release_t: float | None, rest_angle: float 
     return at
 
 
-def model_readings(state: FitState, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def model_readings(state: FitState, t: np.ndarray, var: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """The readings (a_t, a_n) the fitted windows predict at times ``t``: their angle course
-    (:func:`angle_course`) through the measurement equations and the sensor model."""
-    phi, om, acc = angle_course(state, t, None, None, None, None)
+    (:func:`angle_course`) through the measurement equations and the sensor model.
+
+    ``var``: the variance of each bin's sample times about ``t`` (:class:`fit.Samples`): the
+    readings are then the bins' means, the mean of those at t - sqrt(var) and t + sqrt(var)
+    (the Taylor series to the second order, as the fit's model of a bin: a bin w wide would
+    otherwise read the swing (omega w)^2 / 24 small, in a_n's second harmonic four times that,
+    and the residuals would take it for noise at the swing's frequency)."""
+    t = np.asarray(t, dtype=float)
+    if var is None or not np.any(var):
+        phi, om, acc = angle_course(state, t, None, None, None, None)
+        f_t, f_n = physics.specific_force(phi, om, acc, state.radius, state.g)
+        return state.sensor.apply(f_t, f_n, t)
+    s = np.sqrt(var)
+    tq = np.concatenate([t - s, t + s])
+    order = np.argsort(tq, kind="stable")           # the course is read in time order
+    phi, om, acc = (np.empty_like(tq) for _ in range(3))
+    phi[order], om[order], acc[order] = angle_course(state, tq[order], None, None, None, None)
     f_t, f_n = physics.specific_force(phi, om, acc, state.radius, state.g)
-    return state.sensor.apply(f_t, f_n, t)
+    n = len(t)
+    return state.sensor.apply(0.5 * (f_t[:n] + f_t[n:]), 0.5 * (f_n[:n] + f_n[n:]), t)
 
 
 def noise_ratio(state: FitState, samples: Samples, band: tuple[float, float] = (0.2, 4.0),
@@ -128,7 +145,7 @@ def noise_ratio(state: FitState, samples: Samples, band: tuple[float, float] = (
     0.3, and every standard error 2.5 times too wide).
     """
     S = samples
-    y_t, y_n = model_readings(state, S.t)
+    y_t, y_n = model_readings(state, S.t, S.var)
     n = len(S.t)
     dt = float(np.median(np.diff(S.t))) if n > 1 else 0.0
     f0 = math.sqrt(state.w02) / (2.0 * math.pi)

@@ -42,6 +42,7 @@ from pendulum_id.methods.eomfit.motion import (
     HalfSwings,
     HalfSwingTable,
     HermiteBasis,
+    bin_mean_correction,
     evaluate,
     grid_step,
     integrate_half_swings,
@@ -90,14 +91,16 @@ class KeptSwings(list):
 @dataclass
 class Samples:
     """Samples for the fit (usually binned means): t, y_t, y_n, how many raw samples each
-    holds (its weight) and the time their samples cover (count times the sample interval; 0
-    for a sample kept on its own, None when there are no bins)."""
+    holds (its weight), the time their samples cover (count times the sample interval; 0
+    for a sample kept on its own, None when there are no bins) and the variance of their
+    samples' times about t (0 for a sample on its own; None: taken as 0)."""
 
     t: np.ndarray
     y_t: np.ndarray
     y_n: np.ndarray
     count: np.ndarray
     span: np.ndarray | None = None
+    var: np.ndarray | None = None
 
     def mean_after(self, t_from: float) -> tuple[float, float, float, float]:
         """The mean time, y_t and y_n of the raw samples after ``t_from`` and their count
@@ -117,7 +120,9 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
 
     Averaging k samples lowers the noise by sqrt(k) and loses nothing the slow swing carries;
     the bin time is the mean time of its samples, so lost samples do not shift it. A bin of k
-    samples spans k sample intervals (the median interval) around its time. Samples in
+    samples spans k sample intervals (the median interval) around its time; the variance of
+    its samples' times about it is kept for the model of a bin's mean
+    (:func:`motion.bin_mean_correction`). Samples in
     ``raw`` = (start, end) stay one by one (count 1, span 0): a step of phi'' there (the
     release) falls between samples, which no smooth model of a bin matches.
     """
@@ -144,7 +149,7 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
         parts.append([x[order] for x in part])
         i = j
     out = []
-    for k in range(5):                  # a field at a time, its blocks let go once joined
+    for k in range(6):                  # a field at a time, its blocks let go once joined
         out.append(np.concatenate([p[k] for p in parts]))
         for p in parts:
             p[k] = None
@@ -157,8 +162,9 @@ BIN_BLOCK = 1 << 20
 
 def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width: float,
           raw: tuple[float, float] | None, interval: float):
-    """The bins of one block of :func:`bin_samples` (whole bins): mean t, a_t, a_n, count and
-    span, in the order of their bins (the samples kept one by one after them)."""
+    """The bins of one block of :func:`bin_samples` (whole bins): mean t, a_t, a_n, count,
+    span and the variance of the times, in the order of their bins (the samples kept one by
+    one after them)."""
     idx = np.floor((t - t_first) / width).astype(np.int64)
     single = np.zeros(len(t), bool) if raw is None else (t >= raw[0]) & (t < raw[1])
     if single.any():
@@ -169,7 +175,10 @@ def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width
     cnt = np.bincount(idx).astype(float)
     mean = [np.bincount(idx, weights=x) / cnt for x in (t, a_t, a_n)]
     span = np.where(np.bincount(idx, weights=single) > 0, 0.0, cnt * interval)
-    return mean[0], mean[1], mean[2], cnt, span
+    # the times' variance about their mean (from the offsets: no cancellation at large t)
+    u = t - mean[0][idx]
+    var = np.bincount(idx, weights=u * u) / cnt
+    return mean[0], mean[1], mean[2], cnt, span, var
 
 
 @dataclass
@@ -481,9 +490,13 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     (:func:`binned_tangential`).
     """
     t = samples.t[idx]
-    # the third derivative (the readings' rate) for the model's Jacobian only
+    var = None if samples.var is None else samples.var[idx]
+    # the third derivative for the readings' rate (the model's Jacobian) and for the bins'
+    # means (every variant alike: the differences between them are the Jacobian's)
+    orders = [3] * len(variants) if var is not None \
+        else [3 if full else 2] + [2] * (len(variants) - 1)
     outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True,
-                                          orders=[3 if full else 2] + [2] * (len(variants) - 1))
+                                          orders=orders)
     binned = samples.span is not None and strong_dry(state.law, state.w02)
     if binned:
         span = samples.span[idx]
@@ -495,11 +508,17 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
                                        orders=orders)
     res = []
     for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
+        if var is not None:
+            # a bin's mean, not the value at its time (the sensor model is linear in f and t)
+            c_t, c_n = bin_mean_correction(var, om, acc, jerk, sp, cp, state.law, state.w02,
+                                           state.radius, state.g, tangential_rate=not binned)
         if v > 0 or not full:
             f_t, f_n = specific_force_given_trig(om, acc, sp, cp, state.radius, state.g)
             if binned:
                 f_t, _ = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
                                            state.g, trig=(sp, cp), rate=False)
+            if var is not None:
+                f_t, f_n = f_t + c_t, f_n + c_n
             res.append(sensor.apply(f_t, f_n, t))
             continue
         f_t, f_n, df_t, df_n = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,
@@ -507,6 +526,8 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
         if binned:
             f_t, df_t = binned_tangential(phi, om, acc, jerk, lo[v], hi[v], span, state.radius,
                                           state.g, trig=(sp, cp))
+        if var is not None:
+            f_t, f_n = f_t + c_t, f_n + c_n
         y_t, y_n = sensor.apply(f_t, f_n, t)
         # the measurement equations are linear in r: d f/d r = (f - g (sin phi, cos phi))/r
         dr_t = (f_t - state.g * sp) / state.radius
@@ -963,6 +984,30 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))
     report(progress, 1.0)
     return state, FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
+
+
+def residual_scales(state: FitState, samples: Samples) -> tuple[np.ndarray, ...]:
+    """Per window and channel, the residuals' (each bin's times the root of its count, z)
+    sum of squares, sum of the products of neighbours (z_i z_i+1 within the window) and the
+    number of bins: noise, independent from bin to bin, adds to the first only; the model's
+    error, smooth over many bins, to both (see :func:`chain.residual_sigma`)."""
+    win = state.windows
+    K = len(win)
+    s0, s1, n = np.zeros((K, 2)), np.zeros((K, 2)), np.zeros((K, 1))
+    eps_a, eps_w = 1e-6, 1e-7 * state.w02
+    for lo, hi, sel, variants, swings in _blocks(state, False, eps_a, eps_w, jac_grid=True):
+        idx, mask = _chunk_arrays(samples, win, sel)
+        rows = np.broadcast_to((sel - lo)[:, None], idx.shape)
+        preds, _ = _predict(state, samples, idx, rows, win.t0[lo:hi], variants,
+                            win.hold_back[lo:hi], state.sensor, swings, full=False)
+        y_t, y_n = preds[0][:2]
+        z = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1) \
+            * np.sqrt(samples.count[idx])[..., None]
+        z = np.where(mask[..., None] & np.isfinite(z), z, 0.0)
+        s0[sel] = (z * z).sum(axis=1)
+        s1[sel] = (z[:, 1:] * z[:, :-1]).sum(axis=1)
+        n[sel, 0] = mask.sum(axis=1)
+    return s0, s1, n
 
 
 def jacobian_blocks(state: FitState, samples: Samples, laws: list[DampingLaw] = (),

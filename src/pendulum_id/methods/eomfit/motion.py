@@ -686,6 +686,47 @@ def specific_force_and_rate(phi, om, acc, jerk, radius: float, g: float = STANDA
     return f_t, f_n, df_t, df_n
 
 
+def specific_force_curvature(om, acc, jerk, sin_phi, cos_phi, law: DampingLaw, w02: float,
+                             radius: float, g: float = STANDARD_GRAVITY,
+                             tangential_rate: bool = True):
+    """The second time derivatives of a_t and a_n (the measurement equations), from phi's
+    first three derivatives, for the mean of a bin (:func:`bin_mean_correction`)::
+
+        phi'''' = -w02 (cos(phi) phi'' - sin(phi) phi'^2) - 2 b phi'''
+                  - 2 c (sign(phi') phi''^2 + |phi'| phi''')    (the law differentiated twice)
+        a_t'' = r phi'''' + g (cos(phi) phi'' - sin(phi) phi'^2)
+        a_n'' = 2 r (phi''^2 + phi' phi''') - g (sin(phi) phi'' + cos(phi) phi'^2)
+
+    Dry friction is constant between the turning points and adds nothing. Without
+    ``tangential_rate`` the r phi'''' term is left out (a_t's r phi'' is a bin's mean
+    already: :func:`fit.binned_tangential`)."""
+    om2 = om * om
+    f_t = g * (cos_phi * acc - sin_phi * om2)
+    if tangential_rate:
+        snap = -w02 * (cos_phi * acc - sin_phi * om2) - (2.0 * law.viscous) * jerk
+        if law.quadratic:
+            snap = snap - (2.0 * law.quadratic) * (np.sign(om) * acc * acc + np.abs(om) * jerk)
+        f_t = f_t + radius * snap
+    f_n = 2.0 * radius * (acc * acc + om * jerk) - g * (sin_phi * acc + cos_phi * om2)
+    return f_t, f_n
+
+
+def bin_mean_correction(var, om, acc, jerk, sin_phi, cos_phi, law: DampingLaw, w02: float,
+                        radius: float, g: float = STANDARD_GRAVITY,
+                        tangential_rate: bool = True):
+    """What the mean of a_t and a_n over a bin adds to their values at its mean time: var/2
+    times their second derivatives (:func:`specific_force_curvature`), ``var`` the variance
+    of the bin's sample times about that time. The Taylor series to the second order: the
+    first averages out, the fourth is below (omega0 w)^4 / 1900 of the swing for a bin w
+    wide. Without it the mean of an oscillation at omega over a bin is read as its value,
+    (omega w)^2 / 24 small: a 60 deg swing of a 0.1 m pendulum in 10 ms bins came out
+    0.006 deg small."""
+    c_t, c_n = specific_force_curvature(om, acc, jerk, sin_phi, cos_phi, law, w02, radius, g,
+                                        tangential_rate)
+    half = 0.5 * var
+    return half * c_t, half * c_n
+
+
 def specific_force_given_trig(om, acc, sin_phi, cos_phi, radius: float,
                               g: float = STANDARD_GRAVITY):
     """:func:`physics.specific_force`, a_t = r phi'' + g sin(phi), a_n = r phi'^2 + g cos(phi)

@@ -29,6 +29,7 @@ from pendulum_id.methods.eomfit.fit import (
     in_order,
 )
 from pendulum_id.methods.eomfit.motion import (
+    bin_mean_correction,
     evaluate,
     held_by_friction,
     integrate_half_swings,
@@ -83,7 +84,8 @@ def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
     if sel.sum() < 10:
         return False
     ts, cnt = S.t[sel], S.count[sel]
-    y_t, y_n = model_readings(propagate(state, data_end(F, t_from)), ts)
+    y_t, y_n = model_readings(propagate(state, data_end(F, t_from)), ts,
+                              None if S.var is None else S.var[sel])
     swing = float((cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
                           + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
     r_t, r_n = state.sensor.apply(0.0, state.g, ts)
@@ -154,6 +156,12 @@ def chain_costs(state: FitState, S: Samples, sel: np.ndarray, T: np.ndarray, A: 
             half = 0.5 * S.span[sel]
             f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half),
                                        course(ts + half), S.span[sel], state.radius, state.g)
+        if S.var is not None:
+            # the bins' means, as in the fit
+            c_t, c_n = bin_mean_correction(S.var[sel], om, acc, jerk, np.sin(phi), np.cos(phi),
+                                           state.law, state.w02, state.radius, state.g,
+                                           tangential_rate=not binned)
+            f_t, f_n = f_t + c_t, f_n + c_n
         y_t, y_n = state.sensor.apply(f_t, f_n, ts)
         r2 = cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
                     + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)
