@@ -766,10 +766,9 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     if not tps:
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
-    width = max(BIN_WIDTH, 1.0 / sample_rate)
+    narrow = max(BIN_WIDTH, 1.0 / sample_rate)
     wide = min(2.0 * math.pi / omega0 / BINS_PER_PERIOD, MAX_BIN_WIDTH)
-    if wide * sample_rate >= MIN_WIDE_BIN_SAMPLES:
-        width = max(width, wide)
+    width = max(narrow, wide) if wide * sample_rate >= MIN_WIDE_BIN_SAMPLES else narrow
     # the samples around the release one by one: phi'' steps there (by 6.6 m/s^2 in a_t at
     # 60 deg), and a bin holding the step matches no smooth model of the bin
     raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
@@ -777,9 +776,10 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     # the noise first: its second differences and the bins are not held at once
     sigma = np.maximum(np.array([robust_noise(a_t), robust_noise(a_n)]), 1e-3)
     samples = bin_samples(t, a_t, a_n, width, raw)
-    if width <= BIN_WIDTH:
-        # the bins' means differ from their values by (omega0 w)^2 / 24 < 1e-4 (T > 0.63 s):
-        # modelled as values, the numbers of the fits before the bins were made wider
+    if width <= narrow:
+        # bins of 10 ms (or of a sample or two): their means differ from their values by
+        # (omega0 w)^2 / 24 < 1e-4 (T > 0.63 s); modelled as values, the numbers of the fits
+        # before the bins were made wider
         samples.var = None
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
