@@ -735,6 +735,76 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                               sensor=sensor), progress=progress)
 
 
+#: Bins wider than the narrow ones only where what they fold into the swing's band adds
+#: less than this share to the noise there (:func:`bin_width`).
+FOLD_SHARE = 0.1
+#: ... the swing's band: up to this many times its frequency; the content folded is that
+#: above FOLD_ABOVE times it (the swing's own harmonics are the model's, and its bins'
+#: means are modelled).
+FOLD_BAND = 4.0
+FOLD_ABOVE = 8.0
+#: Samples the spectrum of :func:`bin_width` reads at most (the first of the recording).
+FOLD_SAMPLES = 1 << 21
+
+
+def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
+              omega0: float, narrow: float) -> float:
+    """The width of the fit's bins: ``narrow`` or, where the recording allows, wider (up to
+    a :data:`BINS_PER_PERIOD`-th of the period and :data:`MAX_BIN_WIDTH`, holding
+    :data:`MIN_WIDE_BIN_SAMPLES` samples).
+
+    A bin's mean damps content at f by sinc(f w) only, and the bins, one every w, fold what
+    is left down to its distance from the nearest multiple of 1/w: vibration of 0.3 m/s^2
+    at 30 Hz in bins of 31 ms (0.94 of its cycle) came into the band of a 0.8 Hz swing at
+    2 Hz, and the amplitudes of bench_scenarios' hard case went from 0.029 to 0.047 deg.
+    From the readings' spectrum (Welch's, Hann windows of 8 / f0), each candidate width,
+    from the widest down by a fifth each, is taken where the content above
+    :data:`FOLD_ABOVE` f0 in excess of the white level that it folds below
+    :data:`FOLD_BAND` f0 stays under :data:`FOLD_SHARE` of the white noise there."""
+    wide = min(2.0 * math.pi / omega0 / BINS_PER_PERIOD, MAX_BIN_WIDTH)
+    if wide <= narrow or wide * sample_rate < MIN_WIDE_BIN_SAMPLES or len(t) < 16:
+        return narrow
+    f0 = omega0 / (2.0 * math.pi)
+    n = min(len(t), FOLD_SAMPLES)
+    dt = float(np.median(np.diff(t[:n])))
+    if not dt > 0:
+        return narrow
+    seg = int(min(2 ** math.ceil(math.log2(8.0 / (f0 * dt))), 2 ** int(math.log2(n))))
+    freq = np.fft.rfftfreq(seg, dt)
+    df = float(freq[1])
+    win = np.hanning(seg)
+    norm = 2.0 * dt / float(np.sum(win ** 2))           # one-sided density
+    starts = range(0, n - seg + 1, max(seg // 2, 1))
+    densities = []
+    for a in (a_t, a_n):
+        power = np.zeros(len(freq))
+        for i in starts:
+            x = a[i:i + seg]
+            power += np.abs(np.fft.rfft((x - x.mean()) * win)) ** 2
+        densities.append(power * norm / len(starts))
+    above = freq > FOLD_ABOVE * f0
+    if above.sum() < 8:
+        return narrow
+    w = wide
+    while w > narrow * 1.0001:
+        folded_to = np.abs(freq - np.round(freq * w) / w)
+        into = above & (folded_to <= FOLD_BAND * f0)
+        gain = np.sinc(freq * w) ** 2
+        ok = True
+        for d in densities:
+            white = float(np.median(d[above]))
+            excess = float(np.sum(np.clip(d[into] - white, 0.0, None) * gain[into])) * df
+            if excess > FOLD_SHARE * white * FOLD_BAND * f0:
+                ok = False
+                break
+        if ok:
+            return w
+        w = max(w / 1.25, narrow)
+        if w * sample_rate < MIN_WIDE_BIN_SAMPLES:
+            break
+    return narrow
+
+
 def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
               radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
               law: DampingLaw | None = None,
@@ -767,8 +837,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
     narrow = max(BIN_WIDTH, 1.0 / sample_rate)
-    wide = min(2.0 * math.pi / omega0 / BINS_PER_PERIOD, MAX_BIN_WIDTH)
-    width = max(narrow, wide) if wide * sample_rate >= MIN_WIDE_BIN_SAMPLES else narrow
+    width = bin_width(t, a_t, a_n, sample_rate, omega0, narrow)
     # the samples around the release one by one: phi'' steps there (by 6.6 m/s^2 in a_t at
     # 60 deg), and a bin holding the step matches no smooth model of the bin
     raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
