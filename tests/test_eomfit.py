@@ -754,11 +754,11 @@ def test_a_long_pendulum_in_wide_bins_is_measured_as_in_narrow_ones():
     assert wide["angle"]["rms_deg"] == pytest.approx(narrow["angle"]["rms_deg"], abs=0.002)
 
 
-def test_bins_are_widened_only_where_they_fold_no_vibration_into_the_swings_band():
-    """Bins of 31 ms (a fortieth of a 1.25 s period) for white noise; vibration at 30 Hz,
-    which bins of 31 ms would fold to 2 Hz, inside the 0.8 Hz swing's band, takes the widest
-    width that folds it outside (25 ms: to 10 Hz); at 100 Hz a bin of 31 ms would hold 3
-    samples, fewer than a wide bin holds: the narrow bins stay."""
+def test_bins_are_widened_only_where_no_vibration_is_above_the_swing():
+    """Bins of 31 ms (a fortieth of a 1.25 s period) for white noise; with vibration at
+    30 Hz (which bins of 31 ms would fold to 2 Hz, into the 0.8 Hz swing's band) the narrow
+    ones; at 100 Hz a bin of 31 ms would hold 3 samples, fewer than a wide bin holds: the
+    narrow ones too."""
     from pendulum_id.methods.eomfit.chain import bin_width
     rate, omega0 = 500.0, 2 * math.pi / 1.25
     rng = np.random.default_rng(3)
@@ -767,10 +767,7 @@ def test_bins_are_widened_only_where_they_fold_no_vibration_into_the_swings_band
     a_t = swing + rng.normal(0.0, 0.03, len(t))
     a_n = 9.8 + 0.5 * np.cos(2 * omega0 * t) + rng.normal(0.0, 0.03, len(t))
     assert bin_width(t, a_t, a_n, rate, omega0, 0.01) == pytest.approx(1.25 / 40)
-    vib = 0.3 * np.sin(2 * math.pi * 30.0 * t)
-    w = bin_width(t, a_t + vib, a_n + vib, rate, omega0, 0.01)
-    assert w == pytest.approx(1.25 / 40 / 1.25)
-    folded = abs(30.0 - round(30.0 * w) / w)
-    assert folded > 4.0 / 1.25
+    vib = 0.1 * np.sin(2 * math.pi * 30.0 * t)
+    assert bin_width(t, a_t + vib, a_n + vib, rate, omega0, 0.01) == 0.01
     t100 = t[::5]
-    assert bin_width(t100, (a_t + vib)[::5], (a_n + vib)[::5], 100.0, omega0, 0.01) == 0.01
+    assert bin_width(t100, a_t[::5], a_n[::5], 100.0, omega0, 0.01) == 0.01

@@ -743,12 +743,15 @@ FOLD_SHARE = 0.1
 #: means are modelled).
 FOLD_BAND = 4.0
 FOLD_ABOVE = 8.0
+#: ... and only where the content above FOLD_ABOVE f0 in excess of the white level is less
+#: than this share of the white noise there (no vibration to speak of).
+VIBRATION_SHARE = 0.5
 #: Samples the spectrum of :func:`bin_width` reads at most (the first of the recording).
 FOLD_SAMPLES = 1 << 21
 
 
 def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
-              omega0: float, narrow: float) -> float:
+              omega0: float, narrow: float, release_t: float | None = None) -> float:
     """The width of the fit's bins: ``narrow`` or, where the recording allows, wider (up to
     a :data:`BINS_PER_PERIOD`-th of the period and :data:`MAX_BIN_WIDTH`, holding
     :data:`MIN_WIDE_BIN_SAMPLES` samples).
@@ -760,12 +763,19 @@ def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     From the readings' spectrum (Welch's, Hann windows of 8 / f0), each candidate width,
     from the widest down by a fifth each, is taken where the content above
     :data:`FOLD_ABOVE` f0 in excess of the white level that it folds below
-    :data:`FOLD_BAND` f0 stays under :data:`FOLD_SHARE` of the white noise there."""
+    :data:`FOLD_BAND` f0 stays under :data:`FOLD_SHARE` of the white noise there. The
+    spectrum is read from a period after ``release_t`` on (the step of a_t at the release
+    spreads over every frequency)."""
     wide = min(2.0 * math.pi / omega0 / BINS_PER_PERIOD, MAX_BIN_WIDTH)
     if wide <= narrow or wide * sample_rate < MIN_WIDE_BIN_SAMPLES or len(t) < 16:
         return narrow
     f0 = omega0 / (2.0 * math.pi)
+    if release_t is not None:
+        i0 = int(np.searchsorted(t, release_t + 1.0 / f0))
+        t, a_t, a_n = t[i0:], a_t[i0:], a_n[i0:]
     n = min(len(t), FOLD_SAMPLES)
+    if n < 16:
+        return narrow
     dt = float(np.median(np.diff(t[:n])))
     if not dt > 0:
         return narrow
@@ -785,6 +795,15 @@ def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     above = freq > FOLD_ABOVE * f0
     if above.sum() < 8:
         return narrow
+    for d in densities:
+        # vibration at all (content above the swing in excess of the white level): the
+        # narrow bins, which the fit tells from the swing without folding (bench_scenarios'
+        # hard case, 0.3 m/s^2 at 30 Hz: 0.029 deg in bins of 10 ms, 0.03-0.05 in any
+        # wider one of 20-31 ms, folded into the band or not)
+        white = float(np.median(d[above]))
+        if float(np.sum(np.clip(d[above] - white, 0.0, None))) * df \
+                > VIBRATION_SHARE * white * float(freq[above][-1] - freq[above][0]):
+            return narrow
     w = wide
     while w > narrow * 1.0001:
         folded_to = np.abs(freq - np.round(freq * w) / w)
@@ -837,7 +856,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
     narrow = max(BIN_WIDTH, 1.0 / sample_rate)
-    width = bin_width(t, a_t, a_n, sample_rate, omega0, narrow)
+    width = bin_width(t, a_t, a_n, sample_rate, omega0, narrow, release_t)
     # the samples around the release one by one: phi'' steps there (by 6.6 m/s^2 in a_t at
     # 60 deg), and a bin holding the step matches no smooth model of the bin
     raw = (release_t - RAW_AROUND_RELEASE, release_t + RAW_AROUND_RELEASE) \
@@ -1279,12 +1298,14 @@ def residual_sigma(rep: FitReport, samples: Samples, state: FitState) -> np.ndar
     bins, nearly all of its variance."""
     med = np.median(rep.rms_window, axis=0)
     count = float(np.median(samples.count))
-    per_width = count
-    if samples.span is not None and (samples.span > 0).any():
-        bins = samples.span > 0
-        per_width = max(BIN_WIDTH * float(np.median(samples.count[bins] / samples.span[bins])),
-                        1.0)
-    if count <= per_width or not len(state.windows):
+    if samples.var is None or samples.span is None or not (samples.span > 0).any() \
+            or not len(state.windows):
+        # the narrow bins (start_fit): as always
+        return np.maximum(med * math.sqrt(count), 1e-4)
+    bins = samples.span > 0
+    per_width = max(BIN_WIDTH * float(np.median(samples.count[bins] / samples.span[bins])),
+                    1.0)
+    if count <= per_width:
         return np.maximum(med * math.sqrt(count), 1e-4)
     s0, s1, n = residual_scales(state, samples)
     n = np.maximum(n, 1.0)
