@@ -709,6 +709,12 @@ def test_a_bins_mean_is_its_value_plus_half_its_times_variance_times_the_curvatu
     S = bin_samples(t, r * acc + g * np.sin(phi), r * om ** 2 + g * np.cos(phi), 0.125)
     # the times' variance of a bin of 125 samples 1 ms apart: (125^2 - 1) / 12 ms^2
     assert_allclose(S.var[1:-1], (125 ** 2 - 1) / 12 * 1e-6, rtol=1e-9)
+    # bins modelled as values keep none, and the same means
+    V = bin_samples(t, r * acc + g * np.sin(phi), r * om ** 2 + g * np.cos(phi), 0.125,
+                    time_variance=False)
+    assert V.var is None
+    for field in ("t", "y_t", "y_n", "count", "span"):
+        np.testing.assert_array_equal(getattr(V, field), getattr(S, field))
     p, o, a, j = _solved(law, w02, S.t)
     c_t, c_n = bin_mean_correction(S.var, o, a, j, np.sin(p), np.cos(p), law, w02, r, g)
     value_t, value_n = r * a + g * np.sin(p), r * o ** 2 + g * np.cos(p)
@@ -733,9 +739,9 @@ def test_a_long_pendulum_in_wide_bins_is_measured_as_in_narrow_ones():
     seen, got = [], {}
     original, widest = chain.bin_samples, chain.MAX_BIN_WIDTH
 
-    def spy(t, a_t, a_n, width, raw=None):
+    def spy(t, a_t, a_n, width, raw=None, **kw):
         seen.append(width)
-        return original(t, a_t, a_n, width, raw)
+        return original(t, a_t, a_n, width, raw, **kw)
 
     chain.bin_samples = spy
     try:

@@ -30,7 +30,7 @@ from pendulum_id.methods.eomfit.damping import (
     fit_damping,
     half_swing_loss,
 )
-from pendulum_id.methods.eomfit.estimate import noise_ratio
+from pendulum_id.methods.eomfit.estimate import noise_ratio, welch_power
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
     FitState,
@@ -59,10 +59,11 @@ from pendulum_id.methods.paper.events import robust_noise
 #: model of a bin is its mean (:func:`motion.bin_mean_correction`), so the width costs
 #: little accuracy: a 60 deg swing of a 0.1 m pendulum came out 0.0004 deg off in bins of
 #: 10 ms (T/64) and 0.0016 in bins of 40 ms (T/16), where its value at the bin's time read
-#: it 0.006 deg small in 10 ms bins. The fit's work follows the bins: bench_sweep's time at
-#: the 95th percentile went from 5.05 to 3.51 s. Wider still (a 6 m pendulum's T/40, 0.12 s)
-#: a sensor model far off at the start slid along its weak directions (0.2-0.5 deg in five
-#: of 200 scenarios); at 55 Hz, bins of two samples threw one chain half a swing off.
+#: it 0.006 deg small in 10 ms bins. The fit's work follows the bins (the swinging hour
+#: 9.7-9.9 -> 6.9-7.5 s). Wider still (a 6 m pendulum's T/40, 0.12 s) a sensor model far
+#: off at the start slid along its weak directions (0.2-0.5 deg in five of 200 scenarios);
+#: at 55 Hz, bins of two samples threw one chain half a swing off. Where they may be wider:
+#: :func:`bin_width`.
 BINS_PER_PERIOD = 40
 BIN_WIDTH = 0.01
 MAX_BIN_WIDTH = 0.04
@@ -782,25 +783,20 @@ def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     seg = int(min(2 ** math.ceil(math.log2(8.0 / (f0 * dt))), 2 ** int(math.log2(n))))
     freq = np.fft.rfftfreq(seg, dt)
     df = float(freq[1])
-    win = np.hanning(seg)
-    norm = 2.0 * dt / float(np.sum(win ** 2))           # one-sided density
-    starts = range(0, n - seg + 1, max(seg // 2, 1))
-    densities = []
-    for a in (a_t, a_n):
-        power = np.zeros(len(freq))
-        for i in starts:
-            x = a[i:i + seg]
-            power += np.abs(np.fft.rfft((x - x.mean()) * win)) ** 2
-        densities.append(power * norm / len(starts))
     above = freq > FOLD_ABOVE * f0
     if above.sum() < 8:
         return narrow
-    for d in densities:
+    norm = 2.0 * dt / float(np.sum(np.hanning(seg) ** 2))      # one-sided density
+    # each channel's density and its white level above the swing (the median there)
+    channels = []
+    for a in (a_t, a_n):
+        d = welch_power(a[:n], seg) * norm
+        channels.append((d, float(np.median(d[above]))))
+    for d, white in channels:
         # vibration at all (content above the swing in excess of the white level): the
         # narrow bins, which the fit tells from the swing without folding (bench_scenarios'
         # hard case, 0.3 m/s^2 at 30 Hz: 0.029 deg in bins of 10 ms, 0.03-0.05 in any
         # wider one of 20-31 ms, folded into the band or not)
-        white = float(np.median(d[above]))
         if float(np.sum(np.clip(d[above] - white, 0.0, None))) * df \
                 > VIBRATION_SHARE * white * float(freq[above][-1] - freq[above][0]):
             return narrow
@@ -809,14 +805,8 @@ def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         folded_to = np.abs(freq - np.round(freq * w) / w)
         into = above & (folded_to <= FOLD_BAND * f0)
         gain = np.sinc(freq * w) ** 2
-        ok = True
-        for d in densities:
-            white = float(np.median(d[above]))
-            excess = float(np.sum(np.clip(d[into] - white, 0.0, None) * gain[into])) * df
-            if excess > FOLD_SHARE * white * FOLD_BAND * f0:
-                ok = False
-                break
-        if ok:
+        if all(float(np.sum(np.clip(d[into] - white, 0.0, None) * gain[into])) * df
+               <= FOLD_SHARE * white * FOLD_BAND * f0 for d, white in channels):
             return w
         w = max(w / 1.25, narrow)
         if w * sample_rate < MIN_WIDE_BIN_SAMPLES:
@@ -863,12 +853,10 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         if release_t is not None else None
     # the noise first: its second differences and the bins are not held at once
     sigma = np.maximum(np.array([robust_noise(a_t), robust_noise(a_n)]), 1e-3)
-    samples = bin_samples(t, a_t, a_n, width, raw)
-    if width <= narrow:
-        # bins of 10 ms (or of a sample or two): their means differ from their values by
-        # (omega0 w)^2 / 24 < 1e-4 (T > 0.63 s); modelled as values, the numbers of the fits
-        # before the bins were made wider
-        samples.var = None
+    # narrow bins (10 ms, or a sample or two) are modelled as values, the numbers of the fits
+    # before the bins were made wider: their means differ from their values by
+    # (omega0 w)^2 / 24 < 1e-4 (T > 0.63 s), and they keep no variance of their times
+    samples = bin_samples(t, a_t, a_n, width, raw, time_variance=width > narrow)
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
                                          / g, g), omega0, delta, float(t[-1]), gaps=gaps,

@@ -130,6 +130,20 @@ def model_readings(state: FitState, t: np.ndarray, var: np.ndarray | None = None
     return state.sensor.apply(0.5 * (f_t[:n] + f_t[n:]), 0.5 * (f_n[:n] + f_n[n:]), t)
 
 
+def welch_power(x: np.ndarray, seg: int) -> np.ndarray:
+    """Welch's periodogram of ``x``, unscaled: the mean over half-overlapping segments of
+    ``seg`` samples, each less its mean and under a Hann window, of |rfft|^2, summed in
+    order (np.mean's numbers, a segment's memory). The one-sided density is this times
+    2 dt / sum(hann^2)."""
+    win = np.hanning(seg)
+    starts = range(0, len(x) - seg + 1, max(seg // 2, 1))
+    power = np.zeros(seg // 2 + 1)
+    for i in starts:
+        power += np.abs(np.fft.rfft((x[i:i + seg] - x[i:i + seg].mean()) * win)) ** 2
+    power /= len(starts)
+    return power
+
+
 def noise_ratio(state: FitState, samples: Samples, band: tuple[float, float] = (0.2, 4.0),
                 resolution: float = 0.2) -> float:
     """How much of the residual noise reaches the slow swing: the residuals' spectral level
@@ -156,16 +170,11 @@ def noise_ratio(state: FitState, samples: Samples, band: tuple[float, float] = (
     sel = (f >= band[0] * f0) & (f <= band[1] * f0)
     if not sel.any():
         return 1.0
-    win = np.hanning(seg)
-    starts = range(0, n - seg + 1, max(seg // 2, 1))
+    hann2 = float(np.sum(np.hanning(seg) ** 2))
     ratios = []
     for r, sig in ((S.y_t - y_t, state.sigma[0]), (S.y_n - y_n, state.sigma[1])):
-        x = r * np.sqrt(S.count)
-        power = np.zeros(len(f))            # the mean over the segments, summed in order
-        for i in starts:                    # (np.mean's numbers, a segment's memory)
-            power += np.abs(np.fft.rfft((x[i:i + seg] - x[i:i + seg].mean()) * win)) ** 2
-        power /= len(starts)
+        power = welch_power(r * np.sqrt(S.count), seg)
         # one-sided density: 2 |X|^2 dt / sum(w^2); white noise of variance v has 2 v dt
-        level = float(np.mean(power[sel])) / float(np.sum(win ** 2))
+        level = float(np.mean(power[sel])) / hann2
         ratios.append(math.sqrt(level) / sig)
     return float(np.clip(np.mean(ratios), 0.1, 10.0))

@@ -115,14 +115,15 @@ class Samples:
 
 
 def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
-                raw: tuple[float, float] | None = None) -> Samples:
+                raw: tuple[float, float] | None = None, time_variance: bool = True) -> Samples:
     """Means over consecutive time bins of ``width`` s (empty bins dropped).
 
     Averaging k samples lowers the noise by sqrt(k) and loses nothing the slow swing carries;
     the bin time is the mean time of its samples, so lost samples do not shift it. A bin of k
     samples spans k sample intervals (the median interval) around its time; the variance of
     its samples' times about it is kept for the model of a bin's mean
-    (:func:`motion.bin_mean_correction`). Samples in
+    (:func:`motion.bin_mean_correction`; ``time_variance`` False: None, the bins modelled as
+    values). Samples in
     ``raw`` = (start, end) stay one by one (count 1, span 0): a step of phi'' there (the
     release) falls between samples, which no smooth model of a bin matches.
     """
@@ -144,13 +145,13 @@ def bin_samples(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, width: float,
                                             side="left"))
         # in time order within the block (the samples kept one by one come after its bins);
         # the blocks follow one another in time, so the whole is in time order
-        part = _bins(t[i:j], a_t[i:j], a_n[i:j], t[0], width, raw, interval)
+        part = _bins(t[i:j], a_t[i:j], a_n[i:j], t[0], width, raw, interval, time_variance)
         order = np.argsort(part[0], kind="stable")
-        parts.append([x[order] for x in part])
+        parts.append([None if x is None else x[order] for x in part])
         i = j
     out = []
     for k in range(6):                  # a field at a time, its blocks let go once joined
-        out.append(np.concatenate([p[k] for p in parts]))
+        out.append(None if parts[0][k] is None else np.concatenate([p[k] for p in parts]))
         for p in parts:
             p[k] = None
     return Samples(*out)
@@ -161,10 +162,10 @@ BIN_BLOCK = 1 << 20
 
 
 def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width: float,
-          raw: tuple[float, float] | None, interval: float):
+          raw: tuple[float, float] | None, interval: float, time_variance: bool = True):
     """The bins of one block of :func:`bin_samples` (whole bins): mean t, a_t, a_n, count,
-    span and the variance of the times, in the order of their bins (the samples kept one by
-    one after them)."""
+    span and the variance of the times (None without ``time_variance``), in the order of
+    their bins (the samples kept one by one after them)."""
     idx = np.floor((t - t_first) / width).astype(np.int64)
     single = np.zeros(len(t), bool) if raw is None else (t >= raw[0]) & (t < raw[1])
     if single.any():
@@ -175,10 +176,11 @@ def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width
     cnt = np.bincount(idx).astype(float)
     mean = [np.bincount(idx, weights=x) / cnt for x in (t, a_t, a_n)]
     span = np.where(np.bincount(idx, weights=single) > 0, 0.0, cnt * interval)
+    if not time_variance:
+        return mean[0], mean[1], mean[2], cnt, span, None
     # the times' variance about their mean (from the offsets: no cancellation at large t)
     u = t - mean[0][idx]
-    var = np.bincount(idx, weights=u * u) / cnt
-    return mean[0], mean[1], mean[2], cnt, span, var
+    return mean[0], mean[1], mean[2], cnt, span, np.bincount(idx, weights=u * u) / cnt
 
 
 @dataclass

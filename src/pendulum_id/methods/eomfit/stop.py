@@ -151,15 +151,18 @@ def chain_costs(state: FitState, S: Samples, sel: np.ndarray, T: np.ndarray, A: 
                             first[ci, None] + k)
 
         phi, om, acc, jerk = course(ts)
-        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g)
+        trig = (np.sin(phi), np.cos(phi))
+        f_t, f_n, _, _ = specific_force_and_rate(phi, om, acc, jerk, state.radius, state.g,
+                                                 trig=trig)
         if binned:
             half = 0.5 * S.span[sel]
             f_t, _ = binned_tangential(phi, om, acc, jerk, course(ts - half),
-                                       course(ts + half), S.span[sel], state.radius, state.g)
+                                       course(ts + half), S.span[sel], state.radius, state.g,
+                                       trig=trig)
         if S.var is not None:
             # the bins' means, as in the fit
-            c_t, c_n = bin_mean_correction(S.var[sel], om, acc, jerk, np.sin(phi), np.cos(phi),
-                                           state.law, state.w02, state.radius, state.g,
+            c_t, c_n = bin_mean_correction(S.var[sel], om, acc, jerk, *trig, state.law,
+                                           state.w02, state.radius, state.g,
                                            tangential_rate=not binned)
             f_t, f_n = f_t + c_t, f_n + c_n
         y_t, y_n = state.sensor.apply(f_t, f_n, ts)
