@@ -1,12 +1,15 @@
-"""The angle file's lines: numpy's digits are Python's format to the character."""
+"""The angle file's lines: numpy's digits are Python's format to the character; the JSON
+text of the outputs."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
 
+from pendulum_id.core.serialize import json_text
 from pendulum_id.io.sinks import ANGLE_HEADER, format_angle_rows, write_angle_csv
 
 
@@ -59,3 +62,26 @@ def test_the_angle_file_holds_its_header_and_every_row(tmp_path):
     path = tmp_path / "angle.csv"
     write_angle_csv(Course.from_rows(rows), path)
     assert path.read_text() == ANGLE_HEADER + "\n" + python_lines(rows)
+
+
+def test_json_text_is_the_data_with_rows_one_a_line():
+    """json_text parses back to the data (NaN and inf as null, numpy scalars as numbers); a
+    row of plain values is one line, a list of numbers one a line; a string holding the text
+    the rows are cut at is kept whole."""
+    data = {"source": "a}, {b.csv", "n": np.int64(3), "x": np.float64(0.5),
+            "rows": [{"t": 1.0, "v": float("nan")}, {"t": 2.0, "v": "}, {"}, {}],
+            "se": [0.1, float("inf"), 2], "empty": [], "none": {},
+            "nested": {"table": {"left": 1.5, "right": None}, "list": [[1, 2], {"k": [3]}]},
+            7: "a number key"}
+    text = json_text(data)
+    assert json.loads(text) == {
+        "source": "a}, {b.csv", "n": 3, "x": 0.5,
+        "rows": [{"t": 1.0, "v": None}, {"t": 2.0, "v": "}, {"}, {}], "se": [0.1, None, 2],
+        "empty": [], "none": {}, "nested": {"table": {"left": 1.5, "right": None},
+                                           "list": [[1, 2], {"k": [3]}]},
+        "7": "a number key"}
+    lines = text.splitlines()
+    assert '  {"t": 1.0, "v": null},' in lines and '  {"t": 2.0, "v": "}, {"},' in lines
+    assert '  "table": {"left": 1.5, "right": null},' in lines
+    assert lines[lines.index(' "se": [') + 1:lines.index(' "se": [') + 4] == \
+        ["  0.1,", "  null,", "  2"]

@@ -49,7 +49,7 @@ from pendulum_id.core.errors import (
     PendulumIdError,
     one_line,
 )
-from pendulum_id.core.serialize import jsonable
+from pendulum_id.core.serialize import json_text
 from pendulum_id.core.validation import check_int
 from pendulum_id.io.readers import EXPORT_META
 from pendulum_id.io.sinks import atomic_write
@@ -218,7 +218,7 @@ def run_one(path: str, settings: Settings) -> TaskOutput:
             except NoSwingError as exc:     # named as the CLI names it
                 raise NoSwingError(f"no swing found in {path}: {exc}") from None
             d = result.to_dict()
-            text = _json_text(d)
+            text = json_text(d)
     except PendulumIdError as exc:
         msg = str(exc)
         row = base | {"status": "error",
@@ -243,10 +243,6 @@ def run_one(path: str, settings: Settings) -> TaskOutput:
             row, run_json[k] = _run_row(rec, lo, hi, settings, f"{path} run {k}")
             rows.append(base | row | {"segment": k, "elapsed_s": time.perf_counter() - t1})
     return TaskOutput(path, rows, text, {k: v for k, v in run_json.items() if v is not None})
-
-
-def _json_text(d: dict) -> str:
-    return json.dumps(jsonable(d), indent=1, allow_nan=False)       # as Result.to_json
 
 
 def phyphox_runs(rec) -> list[tuple[float, float]]:
@@ -280,7 +276,7 @@ def _run_row(rec, lo: float, hi: float, settings: Settings, name: str
         return {"status": "error", "error": one_line(msg if name in msg
                                                      else f"{name}: {msg}")}, None
     return ({"status": "ok", "method": d.get("method"), "kind": api.recording_kind(rec)}
-            | figures_row(d)), _json_text(d)
+            | figures_row(d)), json_text(d)
 
 
 # -- inputs -----------------------------------------------------------------------------------

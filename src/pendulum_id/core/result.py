@@ -23,7 +23,7 @@ from pendulum_id.core.records import (
     Table1,
     TurningPoint,
 )
-from pendulum_id.core.serialize import jsonable
+from pendulum_id.core.serialize import json_text, jsonable
 from pendulum_id.core.validation import check_option
 
 
@@ -213,7 +213,11 @@ class Result:
         return "\n".join(lines)
 
     def to_json(self, indent: int | None = 1) -> str:
-        """The JSON summary (:meth:`to_dict`) as text; NaN written as null."""
+        """The JSON summary (:meth:`to_dict`) as text; NaN written as null. ``indent`` 1: as
+        the outputs are written (:func:`~pendulum_id.core.serialize.json_text`); None: on
+        one line; another number: :func:`json.dumps`'s indent."""
+        if indent == 1:
+            return json_text(self.to_dict())
         return json.dumps(jsonable(self.to_dict()), indent=indent, allow_nan=False)
 
     def to_dataframe(self, table: str = "amplitudes"):

@@ -6,7 +6,6 @@ failed run never leaves a half-written output behind.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import tempfile
@@ -17,7 +16,7 @@ from typing import IO, TYPE_CHECKING
 import numpy as np
 
 from pendulum_id.core.errors import InputError
-from pendulum_id.core.serialize import jsonable
+from pendulum_id.core.serialize import json_text
 
 if TYPE_CHECKING:
     from pendulum_id.core.result import Course, Result
@@ -114,8 +113,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[str]], None]) -> N
 
 
 def json_writer(data: dict) -> Callable[[IO[str]], None]:
-    """A writer of ``data`` as indented JSON (NaN written as null)."""
-    text = json.dumps(jsonable(data), indent=1, allow_nan=False)
+    """A writer of ``data`` as JSON text (:func:`~pendulum_id.core.serialize.json_text`)."""
+    text = json_text(data)
     return lambda fh: fh.write(text + "\n")
 
 
