@@ -35,7 +35,7 @@ from pendulum_id.methods.eomfit.damping import (
 from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course, angle_course_at
 from pendulum_id.methods.eomfit.fit import Windows, bin_samples, in_order
-from pendulum_id.methods.eomfit.method import coarse_config
+from pendulum_id.methods.eomfit.method import coarse_config, release_gap_warnings
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwingTable,
@@ -439,6 +439,21 @@ def test_the_extremes_all_at_once_are_numpys_quartic_one_by_one():
     assert_allclose(got, expected, rtol=0, atol=1e-9)
 
 
+def test_an_extreme_read_off_a_curve_over_a_hole_is_none():
+    """Samples on one side of the window only (a burst of lost samples over its middle and
+    the other side): the quartic's extreme lies far outside what the samples hold, and is
+    not taken (a_n read at -313 m/s^2 there made the radius seed's root imaginary). With the
+    hole filled the extreme is read."""
+    t = np.arange(0.0, 2.0, 0.002)
+    y = 9.8 - 0.3 * np.cos(10.0 * t) - 40.0 * (t - 1.0) ** 3
+    c, half = 1.0, 0.3
+    lost = (t > c - 0.26) & (t < c + 0.3)
+    assert np.isnan(extreme_values(t[~lost], y[~lost], np.array([c]), half)[0])
+    got = extreme_values(t, y, np.array([c]), half)[0]
+    window = np.abs(t - c) < half
+    assert y[window].min() <= got <= y[window].max()
+
+
 def test_delta_at_is_the_exponential_rate_of_a_viscous_swing():
     """A linear viscous swing decays as exp(-b t): delta = -b at small amplitudes."""
     d = delta_at(np.radians([1.0, 2.0]), W0 ** 2, DampingLaw(viscous=0.02))
@@ -777,3 +792,17 @@ def test_bins_are_widened_only_where_no_vibration_is_above_the_swing():
     assert bin_width(t, a_t + vib, a_n + vib, rate, omega0, 0.01) == 0.01
     t100 = t[::5]
     assert bin_width(t100, a_t[::5], a_n[::5], 100.0, omega0, 0.01) == 0.01
+
+
+def test_a_gap_over_the_release_is_told():
+    """Samples every 10 ms with 0.69 s lost before the release the coarse pass saw (the first
+    sample after the gap): a warning naming the gap; none without it, nor for a gap of less
+    than a quarter period, nor for one more than a period from the release."""
+    t = np.arange(0.0, 10.0, 0.01)
+    lost = np.delete(t, np.flatnonzero((t > 0.78) & (t < 1.47)))
+    (w,) = release_gap_warnings(lost, 1.47, 0.956)
+    assert "a gap of 0.69 s at the release (0.78 to 1.47 s)" in w
+    assert release_gap_warnings(t, 1.47, 0.956) == []
+    assert release_gap_warnings(lost, 1.47, 4.0) == []           # 0.69 s < a quarter of 4 s
+    assert release_gap_warnings(lost, 5.0, 0.956) == []
+    assert release_gap_warnings(lost, None, 0.956) == []

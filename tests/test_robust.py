@@ -195,6 +195,96 @@ def test_windows_the_vibration_blurs_are_a_swing_still():
     assert s["angle"]["rms_deg"] < 0.08
 
 
+def test_the_release_crossing_a_sample_does_not_block_the_fit():
+    """bench_sweep seed 1's #11, 40 s of it: the sensor at the centre of oscillation (r =
+    L_eq = 0.13 m), released at 29 deg, air drag and dry friction, a_n's gain 3 % low. At the
+    release phi'' steps by omega0^2 sin(A), and a_t with it (4.7 m/s^2 here, 130 times the
+    noise); a step of the fit that moved the release window's time past a sample cost that
+    jump squared, which its normal equations do not see, and every step of the fit was
+    refused (all the windows and the sensor model held where they started): a_n's gain came
+    out at 1.05, the amplitudes 1.3 deg RMS off and the law air drag alone. The release
+    window now keeps its place in such a step and the others take it."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=28.938117435586342, length_eq=0.12988471619269756,
+        radius=0.12995512994330416, viscous=0.0, quadratic=0.14528900972032008,
+        dry=0.06094268361913542, hold=0.5607163067576757, duration=40.0,
+        rate=322.97116721283106, noise=0.03570924290498752, bias_t=-0.018332611992142353,
+        bias_n=0.08013264090881358, bias_drift_t=0.048706713944180274,
+        bias_drift_n=-0.03745809198213372, scale_t=-0.044152222972149296,
+        scale_n=-0.03362660590626321, misalignment_deg=0.11146329153076096,
+        vibration=0.01784579183483037, vibration_hz=62.452935205376946,
+        jitter=9.24403000793448e-05, loss=0.023350390345540244, loss_burst=6.9226144893815125,
+        spikes=9.398508672436523e-05, spike_size=8.664973681233722, quantize=False,
+        seed=604708579)
+    rec, truth = simulate(cfg)
+    res = analyze(rec)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0 and s["amplitudes"]["rms_deg"] < 0.1
+    assert res.details["sensor"]["gain_n"] == pytest.approx(1.0 + cfg.scale_n, abs=0.01)
+    assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.005)
+    assert "quadratic" in res.details["damping"]["law"]
+
+
+def test_past_the_last_amplitude_the_course_is_the_motion_carried_on():
+    """bench_sweep seed 1's #50, 60 s of it: the sensor 4 % beyond the centre of oscillation
+    (a_t barely moves with the angle), 24 deg, viscous damping only, vibration. Below about
+    2 deg (28 s) the windows are too small to measure; the swing goes on, decaying. The course
+    there came from windows fitted to the noise (2 deg swings drawn at 0.8, the angle 0.75 deg
+    RMS off), and a window not measured between two measured ones drew its own; both now
+    follow the identified motion, and no stop is made up."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=23.655305344253488, length_eq=0.13328692708932072,
+        radius=0.13919792533756006, viscous=0.08908901873971746, hold=2.9435856681603503,
+        duration=60.0, rate=65.52027531526646, noise=0.0145323692131821,
+        bias_t=-0.004289920871894365, bias_n=-0.04804146685194868,
+        bias_drift_t=0.0323773273816578, bias_drift_n=-0.0029630094189085077,
+        scale_t=-0.04781586949586947, scale_n=-0.039331816551832724,
+        misalignment_deg=2.587411324687217, vibration=0.24530318297088077,
+        vibration_hz=23.826252836027667, jitter=0.0014067271966864436,
+        loss=0.0148624538204712, loss_burst=6.081068585815842, spikes=0.0006558923240008652,
+        spike_size=6.935095302443091, quantize=True, seed=122416265)
+    rec, truth = simulate(cfg)
+    res = analyze(rec)
+    assert res.stop is None
+    assert any("the identified motion carried on" in w for w in res.warnings)
+    s = score(res, truth)
+    assert s["amplitudes"]["rms_deg"] < 0.12 and s["angle"]["rms_deg"] < 0.15
+    c = res.course
+    late = c.t > res.turning_points[-1].t + 1.0
+    err = np.degrees(c.phi[late] - np.interp(c.t[late], truth.t, truth.phi))
+    assert np.sqrt(np.mean(err ** 2)) < 0.1
+
+
+def test_a_turning_point_read_as_zero_at_the_release_does_not_end_the_chain():
+    """bench_sweep seed 1's #106, 90 s of it: 59 deg, a 57 Hz logger, vibration of 0.19 m/s^2
+    at 19 Hz, a 4.4 deg mount, the radius given 22 % short. The coarse pass's first turning
+    point, next to the release, read a_n above g there: amplitude 0. The chain of windows
+    began with it and ended at once (0 predicted next), and the recording was refused ("only
+    1 turning point measured"). It now begins at the first turning point with an amplitude."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=59.10385548942138, length_eq=0.2794210206518742,
+        radius=0.14546927704752133, viscous=0.03964290982247813, dry=0.00743032416753882,
+        hold=1.887778032550855, duration=90.0, rate=57.23309425348415,
+        noise=0.034197282386000095, bias_t=0.030616049833457754, bias_n=0.08343631820550601,
+        bias_drift_t=-0.059385444065008876, bias_drift_n=-0.0202537412146387,
+        scale_t=-0.007337612678685088, scale_n=0.0022676548172550284,
+        misalignment_deg=-4.397316472569381, vibration=0.19446733628384394,
+        vibration_hz=18.79263503679313, jitter=0.0005786107493317626,
+        loss=0.008279746295774782, loss_burst=12.467743466637868,
+        spikes=0.00038914487115036735, spike_size=25.31663710423242, quantize=True,
+        seed=961811610)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=0.11349)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0 and s["amplitudes"]["rms_deg"] < 0.1
+    assert s["angle"]["rms_deg"] < 0.1
+    assert res.details["radius"]["contradicted"]
+    assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
+
+
 def test_the_swing_goes_on_through_a_gap_longer_than_a_period():
     """1.6 s of samples lost (a period is 1.26 s) in the middle of a 30 s swing: the three
     windows in the gap are not measured, but they do not end the swing as three faded ones

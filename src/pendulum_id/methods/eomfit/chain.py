@@ -206,7 +206,12 @@ def extreme_values(t: np.ndarray, y: np.ndarray, centres: np.ndarray,
                    half: float) -> np.ndarray:
     """:func:`extreme_value` at each of ``centres`` (NaN where it has none): the quartics
     fitted all at once, by their normal equations in the window's own time (-1 .. 1, where
-    they are well conditioned; numpy's polyfit solves the same least squares by an SVD)."""
+    they are well conditioned; numpy's polyfit solves the same least squares by an SVD).
+
+    NaN where the extreme lies beyond the window's samples by more than their range: a
+    quartic over samples on one side of a hole (lost samples, or the data's edge) reads it
+    off a curve it extrapolates (a_n's "extreme" at -313 m/s^2 next to a burst of lost
+    samples)."""
     centres = np.asarray(centres, float)
     out = np.full(len(centres), np.nan)
     powers = np.vander(_EXTREME_GRID, 5, increasing=True)            # (81, 5)
@@ -238,8 +243,13 @@ def extreme_values(t: np.ndarray, y: np.ndarray, centres: np.ndarray,
         A[~ok] = np.eye(5)
         coef = np.linalg.solve(A, rhs[..., None])[..., 0]            # (k, 5), c0 first
         v = coef @ powers.T                                           # (k, 81)
-        out[b:b + len(c)] = np.where(ok, np.where(coef[:, 2] < 0, v.max(axis=1),
-                                                  v.min(axis=1)), np.nan)
+        v = np.where(coef[:, 2] < 0, v.max(axis=1), v.min(axis=1))
+        # an extreme beyond the samples' own range by more than that range is a curve
+        # extrapolated over a hole in them (lost samples, the data's edge), not read
+        lo = np.where(inside, y[idx], np.inf).min(axis=1)
+        hi = np.where(inside, y[idx], -np.inf).max(axis=1)
+        ok &= (v >= lo - (hi - lo)) & (v <= hi + (hi - lo))
+        out[b:b + len(c)] = np.where(ok, v, np.nan)
     return out
 
 
@@ -420,6 +430,8 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
             continue
         kappa = swing ** 2 / (2.0 * g * D)
         c = 0.5 * (1.0 + min(1.0, 0.5 * (turn_n[j] + turn_n[j + 1]) / g))
+        if not (c > 0.0 and math.isfinite(kappa)):
+            continue                # no swing's turning points (a_n below -g): misread
         root = math.sqrt(kappa * kappa + 3.0 * kappa * c)
         us.append((-kappa + root) / c if swing > 0 else (-kappa - root) / c)
     if len(us) < 4:
@@ -429,18 +441,25 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
 
 
 def radius_seed(ext: Extremes, r_shape: float | None, omega0: float,
-                g: float = physics.STANDARD_GRAVITY) -> tuple[float | None, bool]:
+                g: float = physics.STANDARD_GRAVITY,
+                given: float | None = None) -> tuple[float | None, bool]:
     """The radius the fit starts from, and whether it is a precise one: the line through
     a_n's extremes (:func:`a_n_extremes`, within 1 % where it holds: precise) where the shape
     of the swings (:func:`radius_from_shape`, within several percent, but no bias or drift
-    of a_n enters it) agrees with it to SEED_AGREE, or it alone tells r; else the shape's.
-    The line's own standard error misses a drift of a_n's bias that the decay of the swing
-    hides (the line then slides by tens of percent)."""
+    of a_n enters it) agrees with it to SEED_AGREE, or it alone tells r; else the shape's,
+    unless a radius was ``given`` that the line is nearer to (by their ratios to it). The
+    line's own standard error misses a drift of a_n's bias that the decay of the swing hides
+    (the line then slides by tens of percent); the shape reads a_t's swing against the
+    coarse pass's sides, which vibration near the logger's Nyquist frequency can confuse
+    (3.3 times the radius from the shape, 1.01 from the line, 0.78 given)."""
     r_line = None if ext.slope is None else 0.5 * ext.slope * g / omega0 ** 2
     if r_line is not None and not (r_line > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
         r_line = None
     if r_shape is None or (r_line is not None and abs(r_line / r_shape - 1.0) <= SEED_AGREE):
         return r_line, r_line is not None
+    if r_line is not None and given is not None and given > 0 \
+            and abs(math.log(r_line / given)) < abs(math.log(r_shape / given)):
+        return r_line, False
     return r_shape, False
 
 
@@ -578,6 +597,11 @@ def build_chain(coarse_tps, omega0: float, delta: float, t_end: float,
     """
     ct = np.array([tp.t for tp in coarse_tps])
     ca = np.array([tp.angle for tp in coarse_tps])
+    # from the first with an amplitude (one read as 0 next to the release, a_n's extreme
+    # there above g, would end the chain at once: 1 window of a 59 deg swing)
+    first = np.flatnonzero(np.abs(ca) >= min_amplitude)
+    if len(first):
+        ct, ca = ct[first[0]:], ca[first[0]:]
     t, a = float(ct[0]), float(ca[0])
     ts, amps = [t], [a]
     # the filter: x = (error of the predicted time, relative error of the period), its
@@ -906,7 +930,7 @@ def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
     extremes = a_n_extremes(t, seen_n, shifted, omega0, g)
     r_shape = radius_from_shape(t, seen_t, shifted, omega0, extremes, g)
     del seen_t, seen_n
-    r0, precise = radius_seed(extremes, r_shape, omega0, g)
+    r0, precise = radius_seed(extremes, r_shape, omega0, g, radius)
     if r0 is None and radius is None:
         raise NoSwingError("the swing is too small to tell the sensor's distance from the "
                            "pivot: give --radius M")

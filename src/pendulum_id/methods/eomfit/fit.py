@@ -62,6 +62,10 @@ N_GLOBAL = len(GLOBALS)
 #: 43 deg, bench_sweep #37; 0.28 at 0.05).
 PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
             "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
+#: Trials of a step refused before one is tried with the release window's time held
+#: (:func:`fit`): rescued at once, large steps the damping would have refused were taken
+#: and two chains in 200 ended in another basin (1 deg off, half the amplitudes lost).
+RESCUE_AFTER = 4
 #: Accumulations a fit may spend per iteration, on average (:func:`fit`).
 EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
@@ -234,6 +238,11 @@ class Windows:
 
     def __len__(self) -> int:
         return len(self.t0)
+
+    def first(self, n: int) -> "Windows":
+        """The first ``n`` windows."""
+        return Windows(self.t0[:n], self.amp[:n], self.start[:n], self.stop[:n],
+                       self.hold_back[:n])
 
 
 @dataclass
@@ -796,28 +805,44 @@ def _prior(state: FitState, theta: np.ndarray):
 
 
 def _keep_better_windows(state: FitState, trial: FitState, samples: Samples,
-                         wcost: np.ndarray, wcost_trial: np.ndarray) -> FitState:
+                         wcost: np.ndarray, wcost_trial: np.ndarray,
+                         among: np.ndarray | None = None, times_only: bool = False
+                         ) -> tuple[FitState, np.ndarray, np.ndarray]:
     """``trial``, a step from ``state`` (window costs ``wcost``, and ``wcost_trial`` there),
     where every window whose own cost rose keeps its old A_k, t_k if these do better with the
-    trial's globals.
+    trial's globals (``among``: of these windows only; None: of all; ``times_only``: its
+    old t_k with the trial's A_k); with the indices of the windows kept and their costs there
+    (on the trial's grid).
 
     Given the globals the windows are independent, so this never raises the cost; it keeps a
-    window that the step throws across a jump of its model (under dry friction: A_k through
-    zero, or a stick appearing at a turning point) from blocking the step of all the others.
+    window that the step throws across a jump of its model from blocking the step of all the
+    others. Under dry friction: A_k through zero, or a stick appearing at a turning point. At
+    the release: phi'' steps there by omega0^2 sin(A) (r omega0^2 sin(A) in a_t), between
+    two samples; a step of t_k that moves the release past a sample costs that jump squared
+    over the noise, which the smooth model of the normal equations does not see (r = L_eq
+    at 29 deg: 4.7 m/s^2, a hundred times the noise, and every step of the fit refused).
     """
     worse = np.flatnonzero(wcost_trial > wcost)
+    if among is not None:
+        worse = np.intersect1d(worse, among)
+    none = np.zeros(0, np.int64), np.zeros(0)
     if not len(worse):
-        return trial
+        return (trial, *none)
     old, new = state.windows, trial.windows
-    probe = replace(trial, windows=Windows(old.t0[worse], old.amp[worse], old.start[worse],
+    amp = new.amp if times_only else old.amp
+    probe = replace(trial, windows=Windows(old.t0[worse], amp[worse], old.start[worse],
                                            old.stop[worse], old.hold_back[worse]))
-    back = _accumulate(probe, samples, want_jac=False)[-1] < wcost_trial[worse]
+    kept_cost = _accumulate(probe, samples, want_jac=False, jac_grid=True)[-1]
+    back = kept_cost < wcost_trial[worse]
     if not back.any():
-        return trial
+        return (trial, *none)
     k = worse[back]
     t0, amp = new.t0.copy(), new.amp.copy()
-    t0[k], amp[k] = old.t0[k], old.amp[k]
-    return replace(trial, windows=Windows(t0, amp, new.start, new.stop, new.hold_back))
+    t0[k] = old.t0[k]
+    if not times_only:
+        amp[k] = old.amp[k]
+    return (replace(trial, windows=Windows(t0, amp, new.start, new.stop, new.hold_back)), k,
+            kept_cost[back])
 
 
 def _cost_of(state: FitState, accumulated: tuple) -> float:
@@ -894,6 +919,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     # bounded work: at most EVALS_PER_ITER accumulations per iteration on average (a step
     # refused raises the damping and costs one more); past that the fit stops, unconverged
     budget = EVALS_PER_ITER * max_iter
+    held = np.flatnonzero(state.windows.hold_back)      # the windows of the release
     for it in range(1, max_iter + 1):
         if budget <= 0:
             break
@@ -944,12 +970,25 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             # each trial step is a pass over every window: a long fit moves on with them
             report(progress, it - 1 + 0.8 * (1.0 - 0.5 ** (trial_no + 1)), max_iter)
             budget -= 1
-            if strong_dry(state.law, state.w02):
-                better = _keep_better_windows(state, trial, samples, wcost, acc_new[-1])
+            # a window whose model jumps where the step takes it keeps its place: under dry
+            # friction any window; else, where the step is refused otherwise and the damping
+            # has risen RESCUE_AFTER times, the release's time (its step of a_t crossed a
+            # sample), its amplitude moving on with the gains (held back, the rest it holds
+            # dragged the gains and all the amplitudes 1.5 %)
+            dry = strong_dry(state.law, state.w02)
+            if dry or (len(held) and trial_no >= RESCUE_AFTER
+                       and not _cost_of(trial, acc_new) < cost):
+                among = None if dry else held
+                better, k, kcost = _keep_better_windows(state, trial, samples, wcost,
+                                                        acc_new[-1], among, times_only=not dry)
                 if better is not trial:
-                    trial, model = better, KeptSwings()
-                    acc_new = _accumulate(better, samples, want_jac=False, jac_grid=True,
-                                          keep=model)
+                    # the windows are independent given the globals: the cost with those
+                    # kept is the trial's less what they gain (the full accumulation, if the
+                    # step is taken, integrates them all again)
+                    wc = acc_new[-1].copy()
+                    c0 = acc_new[0] - float(wc[k].sum()) + float(kcost.sum())
+                    wc[k] = kcost
+                    trial, model, acc_new = better, None, (c0, *acc_new[1:-1], wc)
             c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)

@@ -958,6 +958,13 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     t0, amp, se_t, se_a = sm.t0, sm.amp, sm.se_t, sm.se_a
     T0, A0 = win.t0.copy(), win.amp.copy()
     T0[k_idx], A0[k_idx] = t0, amp
+    # a window between two measured ones that was not measured itself (too small to see, in
+    # a gap of the data) follows the one before by the identified motion: its own fit
+    # follows the noise, and the course through it is read from it
+    for j in np.setdiff1d(np.arange(k_idx[0] + 1, k_idx[-1]), k_idx) if len(k_idx) else ():
+        tn, an = predict_next(state, T0[j - 1:j], A0[j - 1:j])
+        if np.isfinite(tn[0]) and np.isfinite(an[0]):
+            T0[j], A0[j] = tn[0], an[0]
     state = replace(state, windows=Windows(T0, A0, win.start, win.stop, win.hold_back))
     win = state.windows
     zero = np.zeros(len(t0))
@@ -1037,7 +1044,12 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     # the angle at every sample, computed as the course is read (a long recording's course
     # is written block by block and never held whole)
     end = data_end(F, float(win.t0[-1])) if len(win) else float(t[-1])
-    at = angle_course_at(propagate(state, stop.t if stop else end),
+    # past the last measured turning point the course is the identified motion carried on
+    # from it, not the windows fitted where the swing was too small to see: those follow
+    # the noise (near the centre of oscillation a_t barely moves, and a_n's swing, A^2 deep,
+    # sinks into the noise first: 2 deg windows fitted at 0.8)
+    shown = replace(state, windows=win.first(int(k_idx[-1]) + 1))
+    at = angle_course_at(propagate(shown, stop.t if stop else end),
                          release.t if release else None, rest_angle,
                          stop.t if stop else None, stop.angle if stop else None)
     period0 = 2 * math.pi / w0
@@ -1121,8 +1133,33 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     res.warnings += unmeasured_warnings(t0, amp, data_end(F, float(t0[-1])) if len(t0)
                                         else t_end, stop is not None, period0, gaps)
     res.warnings += radius_warnings(details["radius"])
+    res.warnings += release_gap_warnings(F.samples.t, F.release_t, period0)
     res.warnings += fit_notes
     return res
+
+
+def release_gap_warnings(t: np.ndarray, release_t: float | None, period: float) -> list[str]:
+    """A warning where the samples have a gap of more than a quarter ``period`` within a
+    period of the release (``release_t``, where the coarse pass saw it: the first sample
+    after such a gap): the swing's first half swings may be hidden there, and with them
+    which side of the bottom each amplitude is on (a_n is the same on either side, and a_t's
+    swing, g (1 - r/L_eq) sin(A), reads the same with the sides and the sign of 1 - r/L_eq
+    turned: a 0.69 s gap over the release of a 15 deg swing, r/L_eq 0.81, was fitted at 1.3
+    with every side turned, even with the radius given)."""
+    if release_t is None or len(t) < 2:
+        return []
+    i0, i1 = np.searchsorted(t, [release_t - period, release_t + period])
+    i0, i1 = max(int(i0), 1), min(int(i1) + 1, len(t))
+    if i1 <= i0:
+        return []
+    steps = t[i0:i1] - t[i0 - 1:i1 - 1]
+    k = int(np.argmax(steps))
+    if not steps[k] > 0.25 * period:
+        return []
+    a, b = float(t[i0 - 1 + k]), float(t[i0 + k])
+    return [f"the data have a gap of {b - a:.2f} s at the release ({a:.2f} to {b:.2f} s): "
+            "its first half swings are not seen, and which side of the bottom each "
+            "amplitude is on rests on the fit alone"]
 
 
 def _course_rows(t: np.ndarray, at: Callable, t0: np.ndarray, amp: np.ndarray, thr: float,
@@ -1170,7 +1207,7 @@ def unmeasured_warnings(t0: np.ndarray, amp: np.ndarray, t_last: float, stopped:
     if not stopped and abs(amp[-1]) >= UNMEASURED_AMPLITUDE and left > UNMEASURED_PERIODS * period:
         out.append(f"the amplitudes end at {t0[-1]:.2f} s at {math.degrees(abs(amp[-1])):.1f} "
                    f"deg, {left:.1f} s before the end of the data: the swing after it is "
-                   "not measured")
+                   "not measured (the angle course there is the identified motion carried on)")
     return out
 
 

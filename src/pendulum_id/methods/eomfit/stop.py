@@ -58,7 +58,6 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
     without, the swing never stops (it may only fall below what the noise lets one see).
     """
     state = F.state
-    K = len(state.windows)
     last = last_swinging(sig)
     if last < 0:
         return -1, None, None
@@ -69,29 +68,44 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
         w = state.windows
         half = 0.5 * float(period_at_amplitude(abs(w.amp[last]), math.sqrt(state.w02)))
         end = float(w.t0[last] + half)
-        if F.t_last > w.t0[last] + 5 * half and last < K - 1 and at_rest_after(F, end):
+        if F.t_last > w.t0[last] + 5 * half and last < len(w) - 1 \
+                and at_rest_after(F, end, last):
             return last, end, None
         return last, None, None
     return (last, *locate_stop(F, last))
 
 
-def at_rest_after(F: ImprovedFit, t_from: float, margin: float = 10.0) -> bool:
+def at_rest_after(F: ImprovedFit, t_from: float, last: int | None = None,
+                  margin: float = 10.0) -> bool:
     """Whether the readings from ``t_from`` on are those of an arm at rest (a_t constant,
-    a_n that of the arm hanging still) rather than of the identified swing carried on: the
-    rest must fit them better by ``margin`` (chi^2)."""
+    a_n that of the arm hanging still) rather than of the identified swing carried on (from
+    window ``last`` on, the last measured one; None: the last window): the rest must fit
+    them better by ``margin`` (chi^2)."""
     S, state = F.samples, F.state
     sel = S.t >= t_from
     if sel.sum() < 10:
         return False
     ts, cnt = S.t[sel], S.count[sel]
+    if last is not None:
+        # the windows after it were fitted to what the swing, too small to see, left of
+        # itself in the noise: carried on from them, the swing would look like a rest
+        state = replace(state, windows=state.windows.first(last + 1))
     y_t, y_n = model_readings(propagate(state, data_end(F, t_from)), ts,
                               None if S.var is None else S.var[sel])
-    swing = float((cnt * (((S.y_t[sel] - y_t) / state.sigma[0]) ** 2
-                          + ((S.y_n[sel] - y_n) / state.sigma[1]) ** 2)).sum())
     r_t, r_n = state.sensor.apply(0.0, state.g, ts)
-    z_t, z_n = S.y_t[sel] - r_t, S.y_n[sel] - r_n
-    z_t = z_t - np.average(z_t, weights=cnt)             # the resting angle: free
-    rest = float((cnt * ((z_t / state.sigma[0]) ** 2 + (z_n / state.sigma[1]) ** 2)).sum())
+
+    def chi2(z_t, z_n):
+        # both channels' offsets free in both: the resting angle of the rest, and a bias the
+        # sensor model left over minutes (a_t's counted for the rest alone made a swing of
+        # 2 deg near the centre of oscillation a stop; a_n's, against the small rise of its
+        # mean a swing makes, kept a swing carried on 2 deg over an arm at rest): what
+        # tells them apart is the swing in the readings
+        z_t = z_t - np.average(z_t, weights=cnt)
+        z_n = z_n - np.average(z_n, weights=cnt)
+        return float((cnt * ((z_t / state.sigma[0]) ** 2 + (z_n / state.sigma[1]) ** 2)).sum())
+
+    swing = chi2(S.y_t[sel] - y_t, S.y_n[sel] - y_n)
+    rest = chi2(S.y_t[sel] - r_t, S.y_n[sel] - r_n)
     return rest + margin < swing
 
 
