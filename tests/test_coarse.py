@@ -265,16 +265,18 @@ def test_the_radius_seed_from_the_shape_where_the_line_slides():
 
 def test_the_radius_seed_takes_the_line_nearer_a_radius_given():
     """Where the line through a_n's extremes and the shape of the swings disagree, the shape
-    is taken, unless a radius was given that the line is nearer to: a user's radius may be
-    tens of percent off, not three times (the shape misread by vibration near the Nyquist
-    frequency of a 57 Hz logger put a 0.145 m sensor at 0.476 m, the fit followed it and
-    lost half the amplitudes of a 59 deg swing)."""
+    is taken, unless it is more than twice or half a radius given and the line is not: a
+    user's radius may be tens of percent off, not a factor of two (the shape misread by
+    vibration near the Nyquist frequency of a 57 Hz logger put a 0.145 m sensor at 0.476 m,
+    the fit followed it and lost half the amplitudes of a 59 deg swing)."""
     w0 = 5.92
     ext = Extremes([], [], np.zeros((0, 3)), 2.0 * 0.147 * w0 ** 2 / 9.80665, 1e-3)
     r_line = 0.147
     assert radius_seed(ext, 0.476, w0, 9.80665)[0] == pytest.approx(0.476)
     assert radius_seed(ext, 0.476, w0, 9.80665, given=0.113)[0] == pytest.approx(r_line)
     assert radius_seed(ext, 0.476, w0, 9.80665, given=0.40)[0] == pytest.approx(0.476)
+    # a radius given tens of percent off, the line slid that way: the shape stands
+    assert radius_seed(ext, 0.112, w0, 9.80665, given=0.140)[0] == pytest.approx(0.112)
     assert radius_seed(ext, 0.150, w0, 9.80665, given=0.40) == (pytest.approx(r_line), True)
 
 

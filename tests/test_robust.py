@@ -285,6 +285,37 @@ def test_a_turning_point_read_as_zero_at_the_release_does_not_end_the_chain():
     assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
 
 
+def test_law_rounds_that_do_not_settle_keep_the_best_fit():
+    """bench_sweep seed 2's #30: 19 deg, a 55 Hz logger, light dry friction, gains 5 % off,
+    the radius given 22 % short, time stamps to the microsecond. The damping law's rounds
+    went back and forth (no law, then viscous, in turn; each fits the windows to itself) and
+    the last, viscous, had slipped the chain by a half swing (every side turned after 80 s,
+    the angle 11 deg RMS off, the radius 20 % long); the no-law rounds fitted the data much
+    better. Rounds that do not settle now end with the one the data take best."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=-18.751206775344485, length_eq=1.6496664430662002,
+        radius=1.3116102586215936, viscous=0.002, dry=0.001076708263940229,
+        hold=2.2259440747658488, duration=130.0, rate=54.55330157254618,
+        noise=0.02864705247550235, bias_t=-0.004765188995803624, bias_n=0.09592796513660726,
+        bias_drift_t=0.05140843011529492, bias_drift_n=-0.008354120729961667,
+        scale_t=0.04970777749509846, scale_n=-0.033190537244629656,
+        misalignment_deg=-2.734178309293591, vibration=0.010133934493165653,
+        vibration_hz=19.398552045239743, jitter=0.0003864621968529346,
+        loss=0.000384580943006928, loss_burst=15.810528812792946,
+        spikes=0.0004947016771201437, spike_size=9.861725507175745, quantize=True,
+        seed=1040718765)
+    rec, truth = simulate(cfg)
+    t = np.round(rec.t / 1e-6) * 1e-6              # the logger's microseconds
+    rec = Recording(t, rec.a_t, rec.a_n, rec.sample_rate, dict(rec.meta))
+    res = analyze(rec, radius=1.0288179470795162)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0 and s["amplitudes"]["rms_deg"] < 0.15
+    assert s["angle"]["rms_deg"] < 0.12
+    assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
+
+
 def test_the_swing_goes_on_through_a_gap_longer_than_a_period():
     """1.6 s of samples lost (a period is 1.26 s) in the middle of a 30 s swing: the three
     windows in the gap are not measured, but they do not end the swing as three faded ones

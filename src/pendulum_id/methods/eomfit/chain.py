@@ -440,6 +440,11 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
     return r if r > 0 else None
 
 
+#: :func:`radius_seed`: a seed further than this factor from a radius given is no radius the
+#: user could have measured.
+GIVEN_FACTOR = 2.0
+
+
 def radius_seed(ext: Extremes, r_shape: float | None, omega0: float,
                 g: float = physics.STANDARD_GRAVITY,
                 given: float | None = None) -> tuple[float | None, bool]:
@@ -447,18 +452,22 @@ def radius_seed(ext: Extremes, r_shape: float | None, omega0: float,
     a_n's extremes (:func:`a_n_extremes`, within 1 % where it holds: precise) where the shape
     of the swings (:func:`radius_from_shape`, within several percent, but no bias or drift
     of a_n enters it) agrees with it to SEED_AGREE, or it alone tells r; else the shape's,
-    unless a radius was ``given`` that the line is nearer to (by their ratios to it). The
-    line's own standard error misses a drift of a_n's bias that the decay of the swing hides
-    (the line then slides by tens of percent); the shape reads a_t's swing against the
-    coarse pass's sides, which vibration near the logger's Nyquist frequency can confuse
-    (3.3 times the radius from the shape, 1.01 from the line, 0.78 given)."""
+    unless a radius was ``given`` that the shape is more than GIVEN_FACTOR from and the line
+    within it. The line's own standard error misses a drift of a_n's bias that the decay of
+    the swing hides (the line then slides by tens of percent, and a radius given tens of
+    percent off may lie that way too: 1.33 times the radius from the line, 1.29 given, 0.98
+    from the shape); the shape reads a_t's swing against the coarse pass's sides, which
+    vibration near the logger's Nyquist frequency can confuse (3.3 times the radius from the
+    shape, 1.01 from the line, 0.78 given), and no radius a user measured is off by a factor
+    of two."""
     r_line = None if ext.slope is None else 0.5 * ext.slope * g / omega0 ** 2
     if r_line is not None and not (r_line > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
         r_line = None
     if r_shape is None or (r_line is not None and abs(r_line / r_shape - 1.0) <= SEED_AGREE):
         return r_line, r_line is not None
     if r_line is not None and given is not None and given > 0 \
-            and abs(math.log(r_line / given)) < abs(math.log(r_shape / given)):
+            and abs(math.log(r_shape / given)) > math.log(GIVEN_FACTOR) \
+            and abs(math.log(r_line / given)) <= math.log(GIVEN_FACTOR):
         return r_line, False
     return r_shape, False
 
@@ -1024,6 +1033,8 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
         sensor0, windows0 = state.sensor, state.windows
         lo, hi = STAGES["law"]
         edges = np.cumsum((0.0,) + LAW_ROUND_SHARES)
+        rounds = []                         # (cost, windows, state, rep, damping) of each
+        stood = False
         for i in range(LAW_ROUNDS):
             stage = span(progress, lo + (hi - lo) * float(edges[min(i, len(edges) - 2)]),
                          lo + (hi - lo) * float(edges[min(i + 1, len(edges) - 1)]))
@@ -1036,6 +1047,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
                     new = tied
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
                                                   state.w02) < LAW_TOLERANCE:
+                stood = True
                 break                       # the law stands: no need to fit again
             before = (replace(state), rep, damping)
             damping = new
@@ -1068,7 +1080,16 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
                 notes.append(f"the damping law identified from the amplitudes ({new.name}) "
                              "threw the fit off the data and was not used: the amplitudes "
                              "may be those of windows gone astray")
+                stood = True
                 break
+            rounds.append((rep.cost, len(state.windows), replace(state), rep, damping))
+        if not stood and len(rounds) > 1:
+            # the rounds did not settle on a law (one law, then another, in turn: each fits
+            # the windows to itself): the round whose fit the data take best, of those over
+            # the same windows as the last (no law, then viscous, alternating: 0.06 deg and
+            # 8.7 deg off, the last one the viscous)
+            same = [r for r in rounds if r[1] == rounds[-1][1]]
+            _, _, state, rep, damping = min(same, key=lambda r: r[0])
     else:
         state, rep = mend_chain(state, rep, samples, release_t, None,
                                 progress=span(progress, STAGES["law"][0], 1.0))
