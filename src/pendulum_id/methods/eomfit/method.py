@@ -1044,14 +1044,13 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     # the angle at every sample, computed as the course is read (a long recording's course
     # is written block by block and never held whole)
     end = data_end(F, float(win.t0[-1])) if len(win) else float(t[-1])
-    # where the swing goes on, past the last measured turning point the course is the
-    # identified motion carried on from it, not the windows fitted where the swing was too
-    # small to see: those follow the noise (near the centre of oscillation a_t barely moves,
-    # and a_n's swing, A^2 deep, sinks into the noise first: 2 deg windows fitted at 0.8).
-    # Up to a stop the windows are kept: the stop was found with them (under dry friction
-    # the motion carried on from the last measured one was 0.2 deg off before the stop)
-    shown = state if stop is not None else replace(state,
-                                                   windows=win.first(int(k_idx[-1]) + 1))
+    # past the last measured turning point the course is the identified motion carried on
+    # from it, not the windows fitted where the swing was too small to see: those follow
+    # the noise (near the centre of oscillation a_t barely moves, and a_n's swing, A^2 deep,
+    # sinks into the noise first: 2 deg windows fitted at 0.8). Also up to a stop: the
+    # windows kept there were 0.1-0.14 deg RMS worse in two scenarios of bench_sweep --seed
+    # 1, and 0.012 better in the dry family at 200 Hz
+    shown = replace(state, windows=win.first(int(k_idx[-1]) + 1))
     at = angle_course_at(propagate(shown, stop.t if stop else end),
                          release.t if release else None, rest_angle,
                          stop.t if stop else None, stop.angle if stop else None)
