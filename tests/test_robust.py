@@ -316,6 +316,35 @@ def test_law_rounds_that_do_not_settle_keep_the_best_fit():
     assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
 
 
+def test_a_fit_thrown_off_the_data_says_so_without_lapack_on_stderr(capfd):
+    """bench_sweep seed 2's #130 (open: 79 deg under strong air drag, the fit runs off the
+    data from its first stage): a law round whose fit goes to normal equations that are not
+    finite is not taken, and the result says so; LAPACK's own message ("On entry to DLASCL
+    parameter number 4 had an illegal value") no longer reaches the user's terminal."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(
+        phi0_deg=78.97518746265918, length_eq=0.24555711596794552,
+        radius=0.2679688796856867, viscous=0.0, quadratic=0.15885335992915522, dry=0.0,
+        hold=2.7434612791599653,
+        duration=130.0, rate=401.3050858401713, noise=0.005266172108010581,
+        bias_t=-0.0234315427010455, bias_n=0.06746487228176612,
+        bias_drift_t=0.09455599794639097, bias_drift_n=0.022855961282975096,
+        scale_t=-0.0011748297072481026, scale_n=-0.009835013590420973,
+        misalignment_deg=-4.334030036367318, vibration=0.24887329773790412,
+        vibration_hz=111.85417097964496, jitter=0.00022067620265974,
+        loss=0.021829162863542088, loss_burst=24.59023273837002,
+        spikes=0.0006840848890227666, spike_size=18.060281246281896, quantize=True,
+        seed=148834306)
+    rec, _ = simulate(cfg)
+    t = np.round(rec.t / 1e-6) * 1e-6
+    rec = Recording(t, rec.a_t, rec.a_n, rec.sample_rate, dict(rec.meta))
+    res = analyze(rec, radius=0.20818313388265253)
+    assert any("threw the fit off the data" in w for w in res.warnings)
+    out, err = capfd.readouterr()
+    assert "DLASCL" not in out + err
+
+
 def test_the_swing_goes_on_through_a_gap_longer_than_a_period():
     """1.6 s of samples lost (a period is 1.26 s) in the middle of a 30 s swing: the three
     windows in the gap are not measured, but they do not end the swing as three faded ones

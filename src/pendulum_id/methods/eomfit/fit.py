@@ -945,6 +945,10 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             dG = np.zeros(N_GLOBAL)
             if free.any():
                 Sf = S[np.ix_(free, free)]
+                if not np.isfinite(Sf).all():
+                    # the error lstsq raises on NaN there (a state thrown off the data),
+                    # without LAPACK's message on stderr (and on inf, where it may not return)
+                    raise np.linalg.LinAlgError("the fit's normal equations are not finite")
                 dG[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free],
                                            rcond=None)[0]
             dL = np.einsum("kij,kj->ki", Ui, gl - np.einsum("kia,a->ki", C, dG))
