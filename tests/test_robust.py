@@ -17,6 +17,14 @@ from pendulum_id.sim.simulate import paper_demo_config, simulate
 _SIMS: dict = {}
 
 
+def logged(rec, resolution: float = 1e-6):
+    """``rec`` with its time stamps rounded to a logger's ``resolution`` (s), as bench_sweep
+    rounds them: the fit's path through a hard recording can turn on the last bits of t."""
+    from pendulum_id.core.recording import Recording
+    t = np.round(rec.t / resolution) * resolution
+    return Recording(t, rec.a_t, rec.a_n, rec.sample_rate, dict(rec.meta))
+
+
 def sim(duration: float = 30.0, **kw):
     """The paper's pendulum (0.03 m/s^2 noise, seed 2016), simulated once per session."""
     key = (duration, tuple(sorted(kw.items())))
@@ -292,7 +300,6 @@ def test_law_rounds_that_do_not_settle_keep_the_best_fit():
     the last, viscous, had slipped the chain by a half swing (every side turned after 80 s,
     the angle 11 deg RMS off, the radius 20 % long); the no-law rounds fitted the data much
     better. Rounds that do not settle now end with the one the data take best."""
-    from pendulum_id.core.recording import Recording
     from pendulum_id.sim.simulate import SimulationConfig
     cfg = SimulationConfig(
         phi0_deg=-18.751206775344485, length_eq=1.6496664430662002,
@@ -307,8 +314,7 @@ def test_law_rounds_that_do_not_settle_keep_the_best_fit():
         spikes=0.0004947016771201437, spike_size=9.861725507175745, quantize=True,
         seed=1040718765)
     rec, truth = simulate(cfg)
-    t = np.round(rec.t / 1e-6) * 1e-6              # the logger's microseconds
-    rec = Recording(t, rec.a_t, rec.a_n, rec.sample_rate, dict(rec.meta))
+    rec = logged(rec)                               # the logger's microseconds
     res = analyze(rec, radius=1.0288179470795162)
     s = score(res, truth)
     assert s["amplitudes"]["found_fraction"] == 1.0 and s["amplitudes"]["rms_deg"] < 0.15
@@ -321,7 +327,6 @@ def test_a_fit_thrown_off_the_data_says_so_without_lapack_on_stderr(capfd):
     data from its first stage): a law round whose fit goes to normal equations that are not
     finite is not taken, and the result says so; LAPACK's own message ("On entry to DLASCL
     parameter number 4 had an illegal value") no longer reaches the user's terminal."""
-    from pendulum_id.core.recording import Recording
     from pendulum_id.sim.simulate import SimulationConfig
     cfg = SimulationConfig(
         phi0_deg=78.97518746265918, length_eq=0.24555711596794552,
@@ -337,8 +342,7 @@ def test_a_fit_thrown_off_the_data_says_so_without_lapack_on_stderr(capfd):
         spikes=0.0006840848890227666, spike_size=18.060281246281896, quantize=True,
         seed=148834306)
     rec, _ = simulate(cfg)
-    t = np.round(rec.t / 1e-6) * 1e-6
-    rec = Recording(t, rec.a_t, rec.a_n, rec.sample_rate, dict(rec.meta))
+    rec = logged(rec)
     res = analyze(rec, radius=0.20818313388265253)
     assert any("threw the fit off the data" in w for w in res.warnings)
     out, err = capfd.readouterr()

@@ -1214,7 +1214,7 @@ def trim_tail(state: FitState, rep: FitReport, keep: int = TRIM_KEEP,
     if n == len(state.windows):
         return state
     w = state.windows
-    win = Windows(w.t0[:n], w.amp[:n], w.start[:n], w.stop[:n], w.hold_back[:n])
+    win = w.take(slice(n))
     rep.se_local, rep.rms_window = rep.se_local[:n], rep.rms_window[:n]
     return replace(state, windows=win)
 

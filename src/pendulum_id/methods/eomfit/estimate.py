@@ -19,7 +19,6 @@ from pendulum_id.core import physics
 from pendulum_id.methods.eomfit.fit import (
     FitState,
     Samples,
-    Windows,
     ordered,
     window_course,
 )
@@ -98,8 +97,7 @@ def angle_course_at(state: FitState, release_t: float | None, rest_angle: float 
         k0 = max(int(np.searchsorted(t0, t[0], side="right")) - 1, 0)
         k1 = min(int(np.searchsorted(t0, t[-1], side="right")) + 1, K)
         w = state.windows
-        sub = Windows(w.t0[k0:k1], w.amp[k0:k1], w.start[k0:k1], w.stop[k0:k1],
-                      w.hold_back[k0:k1])
+        sub = w.take(slice(k0, k1))
         return angle_course(replace(state, windows=sub), t, release_t, rest_angle, stop_t,
                             stop_angle)
     return at

@@ -239,10 +239,10 @@ class Windows:
     def __len__(self) -> int:
         return len(self.t0)
 
-    def first(self, n: int) -> "Windows":
-        """The first ``n`` windows."""
-        return Windows(self.t0[:n], self.amp[:n], self.start[:n], self.stop[:n],
-                       self.hold_back[:n])
+    def take(self, sel) -> "Windows":
+        """The windows ``sel`` selects (a slice, indices or a mask), in their order."""
+        return Windows(self.t0[sel], self.amp[sel], self.start[sel], self.stop[sel],
+                       self.hold_back[sel])
 
 
 @dataclass
@@ -319,8 +319,7 @@ def ordered(state: FitState) -> FitState:
     keep = in_order(w.t0)
     if keep.all():
         return state
-    return replace(state, windows=Windows(w.t0[keep], w.amp[keep], w.start[keep],
-                                          w.stop[keep], w.hold_back[keep]))
+    return replace(state, windows=w.take(keep))
 
 
 def window_course(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,
@@ -979,9 +978,9 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
             # has risen RESCUE_AFTER times, the release's time (its step of a_t crossed a
             # sample), its amplitude moving on with the gains (held back, the rest it holds
             # dragged the gains and all the amplitudes 1.5 %)
+            c_new = _cost_of(trial, acc_new)
             dry = strong_dry(state.law, state.w02)
-            if dry or (len(held) and trial_no >= RESCUE_AFTER
-                       and not _cost_of(trial, acc_new) < cost):
+            if dry or (len(held) and trial_no >= RESCUE_AFTER and not c_new < cost):
                 among = None if dry else held
                 better, k, kcost = _keep_better_windows(state, trial, samples, wcost,
                                                         acc_new[-1], among, times_only=not dry)
@@ -993,7 +992,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                     c0 = acc_new[0] - float(wc[k].sum()) + float(kcost.sum())
                     wc[k] = kcost
                     trial, model, acc_new = better, None, (c0, *acc_new[1:-1], wc)
-            c_new = _cost_of(trial, acc_new)
+                    c_new = _cost_of(trial, acc_new)
             if c_new < cost:
                 rel = (cost - c_new) / max(cost, 1e-300)
                 drop = cost - c_new

@@ -1050,7 +1050,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     # sinks into the noise first: 2 deg windows fitted at 0.8). Also up to a stop: the
     # windows kept there were 0.1-0.14 deg RMS worse in two scenarios of bench_sweep --seed
     # 1, and 0.012 better in the dry family at 200 Hz
-    shown = replace(state, windows=win.first(int(k_idx[-1]) + 1))
+    shown = replace(state, windows=win.take(slice(int(k_idx[-1]) + 1)))
     at = angle_course_at(propagate(shown, stop.t if stop else end),
                          release.t if release else None, rest_angle,
                          stop.t if stop else None, stop.angle if stop else None)

@@ -22,7 +22,6 @@ from pendulum_id.methods.eomfit.fit import (
     FitState,
     RestBlock,
     Samples,
-    Windows,
     _grid,
     binned_tangential,
     fit,
@@ -75,21 +74,19 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
     return (last, *locate_stop(F, last))
 
 
-def at_rest_after(F: ImprovedFit, t_from: float, last: int | None = None,
-                  margin: float = 10.0) -> bool:
+def at_rest_after(F: ImprovedFit, t_from: float, last: int, margin: float = 10.0) -> bool:
     """Whether the readings from ``t_from`` on are those of an arm at rest (a_t constant,
-    a_n that of the arm hanging still) rather than of the identified swing carried on (from
-    window ``last`` on, the last measured one; None: the last window): the rest must fit
-    them better by ``margin`` (chi^2)."""
+    a_n that of the arm hanging still) rather than of the identified swing carried on from
+    window ``last``, the last measured one: the rest must fit them better by ``margin``
+    (chi^2)."""
     S, state = F.samples, F.state
     sel = S.t >= t_from
     if sel.sum() < 10:
         return False
     ts, cnt = S.t[sel], S.count[sel]
-    if last is not None:
-        # the windows after it were fitted to what the swing, too small to see, left of
-        # itself in the noise: carried on from them, the swing would look like a rest
-        state = replace(state, windows=state.windows.first(last + 1))
+    # the windows after it were fitted to what the swing, too small to see, left of itself
+    # in the noise: carried on from them, the swing would look like a rest
+    state = replace(state, windows=state.windows.take(slice(last + 1)))
     y_t, y_n = model_readings(propagate(state, data_end(F, t_from)), ts,
                               None if S.var is None else S.var[sel])
     r_t, r_n = state.sensor.apply(0.0, state.g, ts)
@@ -297,7 +294,7 @@ def refit_after_stop(F: ImprovedFit, stop_t: float,
     t_rest, yt, yn, count = F.samples.mean_after(stop_t + REST_AFTER_STOP)
     if count >= REST_MIN_SAMPLES:
         rests.append(RestBlock(t_rest, yt, yn, count, math.atan2(yt, yn)))
-    win = Windows(w.t0[keep], w.amp[keep], w.start[keep], w.stop[keep], w.hold_back[keep])
+    win = w.take(keep)
     new = replace(state, windows=win, rests=rests)
     new, rep = fit(new, F.samples, max_iter=15, progress=progress)
     return ImprovedFit(new, rep, F.samples, F.t_first, F.t_last, F.release_t, F.damping,
