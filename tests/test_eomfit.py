@@ -794,6 +794,104 @@ def test_bins_are_widened_only_where_no_vibration_is_above_the_swing():
     assert bin_width(t100, a_t[::5], a_n[::5], 100.0, omega0, 0.01) == 0.01
 
 
+def test_a_short_pendulum_in_narrow_bins_is_read_as_bin_means():
+    """A 0.1 m pendulum (T = 0.64 s) at 75 deg in the narrow bins (10 ms, T/64, 8 samples):
+    a_n's content at 2-4 omega0 averages over a bin by (2 omega0 w)^2 / 24 = 1.6e-3 of it, so
+    read as values at the bins' times the amplitudes came out 0.024 deg small at 75 deg and
+    0.012 at 17 deg (25 standard errors); read as means, as the wide bins are, they are
+    not."""
+    from pendulum_id import analyze
+    from pendulum_id.methods.eomfit import chain
+    from pendulum_id.sim.evaluate import score
+    cfg = SimulationConfig(phi0_deg=74.7, length_eq=0.1024, radius=0.0962, viscous=0.03,
+                           duration=30.0, rate=807.0, noise=0.001, vibration=0.05,
+                           vibration_hz=220.0, seed=11)
+    rec, truth = simulate(cfg)
+    widths = []
+    original = chain.bin_samples
+
+    def spy(t, a_t, a_n, width, raw=None, **kw):
+        widths.append((width, kw.get("time_variance", True)))
+        return original(t, a_t, a_n, width, raw, **kw)
+
+    chain.bin_samples = spy
+    try:
+        s = score(analyze(rec, radius=cfg.radius), truth)
+    finally:
+        chain.bin_samples = original
+    assert widths == [(pytest.approx(0.01), True)]       # narrow bins, read as means
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.002 and s["angle"]["rms_deg"] < 0.002, s
+
+
+def test_the_release_step_is_timed_between_the_samples_it_falls_between():
+    """a_t held at 5 m/s^2, then stepping by -2.4 m/s^2 at 1.23456 s and curving on (1 kHz,
+    noise 0.02): the step's time is the middle of the interval it falls in, its standard
+    deviation that interval over sqrt(12); a release spread over 20 ms (a hand letting go
+    slowly), or no step at all, gives none."""
+    from pendulum_id.methods.eomfit.chain import release_step
+    rng = np.random.default_rng(8)
+    t = np.arange(1.0, 1.5, 1e-3) + rng.uniform(-1e-4, 1e-4, 500)
+    t_r, noise = 1.23456, 0.02
+    after = 5.0 - 2.4 + 3.0 * (t - t_r) ** 2
+    a_t = np.where(t < t_r, 5.0, after) + rng.normal(0.0, noise, len(t))
+    got = release_step(t, a_t, 1.24, 0.05, noise)
+    k = int(np.searchsorted(t, t_r))
+    assert got is not None
+    assert got[0] == pytest.approx(0.5 * (t[k - 1] + t[k]), abs=1e-12)
+    assert got[1] == pytest.approx((t[k] - t[k - 1]) / math.sqrt(12.0), rel=1e-9)
+    ramp = np.clip((t - t_r) / 0.02, 0.0, 1.0)
+    soft = 5.0 - 2.4 * ramp + rng.normal(0.0, noise, len(t))
+    assert release_step(t, soft, 1.24, 0.05, noise) is None
+    flat = 5.0 + rng.normal(0.0, noise, len(t))
+    assert release_step(t, flat, 1.24, 0.05, noise) is None
+
+
+def test_the_release_term_holds_the_scale_of_a_large_release_under_air_drag():
+    """A 50.6 deg release of a 5.25 m pendulum under air drag (c 0.173 /rad), 995 Hz: the step
+    of a_t at the release (9.9 m/s^2, a hundred times the noise) fell two samples off the
+    model's, where the normal equations see no slope, and the amplitudes' scale slid along
+    the law (every amplitude 1 % large, 0.12 deg RMS). With the release's time a term of the
+    fit (the step timed from the samples) the amplitudes are 0.007 deg off."""
+    from pendulum_id import analyze
+    from pendulum_id.methods.eomfit import method
+    from pendulum_id.sim.evaluate import score
+    cfg = SimulationConfig(phi0_deg=50.6175, length_eq=5.2514, radius=6.7841, viscous=0.0,
+                           quadratic=0.17341, hold=1.2738, duration=130.0, rate=995.0,
+                           noise=0.0784, bias_t=-0.05, bias_n=0.06, scale_t=0.028,
+                           scale_n=0.032, misalignment_deg=-1.95, seed=139)
+    rec, truth = simulate(cfg)
+    fits = []
+    original = method.fit_from
+
+    def keep(start, progress=None):
+        fits.append(original(start, progress))
+        return fits[-1]
+
+    method.fit_from = keep
+    try:
+        s = score(analyze(rec, radius=cfg.radius), truth)
+    finally:
+        method.fit_from = original
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.01 and s["angle"]["rms_deg"] < 0.01, s
+    seen = fits[-1].state.release_seen
+    assert seen is not None and abs(seen[0] - cfg.hold) < 1.0 / cfg.rate
+    assert seen[1] == pytest.approx(1.0 / cfg.rate / math.sqrt(12.0), rel=0.01)
+
+
+def test_an_implausible_sensor_model_is_told():
+    """Gains or cross-talk more than 0.2 from the ideal sensor's: a warning naming the worst
+    one and its value; none for a mount 5 % off and turned by 3 deg."""
+    from pendulum_id.methods.eomfit.method import sensor_warnings
+    (w,) = sensor_warnings(np.array([[0.503, 0.017], [0.071, 0.229]]))
+    assert "a_n's gain 0.229, 0.77 from the ideal" in w and "not to be trusted" in w
+    (w,) = sensor_warnings(np.array([[1.0, -0.31], [0.0, 1.0]]))
+    assert "a_t's cross-talk from a_n -0.310" in w
+    c, s = math.cos(math.radians(3.0)), math.sin(math.radians(3.0))
+    assert sensor_warnings(np.array([[1.05 * c, 1.05 * s], [-0.95 * s, 0.95 * c]])) == []
+
+
 def test_a_gap_over_the_release_is_told():
     """Samples every 10 ms with 0.69 s lost before the release the coarse pass saw (the first
     sample after the gap): a warning naming the gap; none without it, nor for a gap of less

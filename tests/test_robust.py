@@ -322,11 +322,12 @@ def test_law_rounds_that_do_not_settle_keep_the_best_fit():
     assert res.details["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
 
 
-def test_a_fit_thrown_off_the_data_says_so_without_lapack_on_stderr(capfd):
-    """bench_sweep seed 2's #130 (open: 79 deg under strong air drag, the fit runs off the
-    data from its first stage): a law round whose fit goes to normal equations that are not
-    finite is not taken, and the result says so; LAPACK's own message ("On entry to DLASCL
-    parameter number 4 had an illegal value") no longer reaches the user's terminal."""
+def test_a_79_deg_release_under_strong_air_drag_is_measured_without_lapack_on_stderr(capfd):
+    """bench_sweep seed 2's #130: 79 deg under strong air drag (c 0.159 /rad), the radius given
+    22 % short. The fit ran off the data from its first stage (11 deg RMS), its law rounds'
+    normal equations went to NaN and LAPACK printed "On entry to DLASCL parameter number 4
+    had an illegal value" four times. With the release's time a term of the fit and the
+    windows' steps bounded it is measured, and nothing reaches the user's terminal."""
     from pendulum_id.sim.simulate import SimulationConfig
     cfg = SimulationConfig(
         phi0_deg=78.97518746265918, length_eq=0.24555711596794552,
@@ -341,10 +342,36 @@ def test_a_fit_thrown_off_the_data_says_so_without_lapack_on_stderr(capfd):
         loss=0.021829162863542088, loss_burst=24.59023273837002,
         spikes=0.0006840848890227666, spike_size=18.060281246281896, quantize=True,
         seed=148834306)
-    rec, _ = simulate(cfg)
+    rec, truth = simulate(cfg)
     rec = logged(rec)
-    res = analyze(rec, radius=0.20818313388265253)
-    assert any("threw the fit off the data" in w for w in res.warnings)
+    s = score(analyze(rec, radius=0.20818313388265253), truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.05 and s["angle"]["rms_deg"] < 0.05, s
+    out, err = capfd.readouterr()
+    assert "DLASCL" not in out + err
+
+
+def test_a_fit_whose_normal_equations_are_not_finite_raises_before_lapack_prints(capfd):
+    """A state thrown off the data (here: a sensor gain that is no number) gives normal
+    equations that are not finite: the fit raises the LinAlgError lstsq raised there (the law
+    rounds catch it and keep the round before), before LAPACK writes its own message."""
+    from dataclasses import replace
+
+    from pendulum_id import AnalysisConfig
+    from pendulum_id.methods import PaperMethod
+    from pendulum_id.methods.eomfit.chain import start_fit
+    from pendulum_id.methods.eomfit.fit import fit
+    from pendulum_id.methods.eomfit.method import coarse_config
+    rec, _ = sim(duration=20.0, noise=0.02, seed=4)
+    config = AnalysisConfig(sample_rate=rec.sample_rate, radius=rec.meta["radius"])
+    coarse = PaperMethod(coarse_config(config)).run(rec.t, rec.a_t, rec.a_n)
+    start = start_fit(rec.t, rec.a_t, rec.a_n, rec.sample_rate, rec.meta["radius"], coarse)
+    m = start.state.sensor.m.copy()
+    m[1, 1] = np.nan
+    state = replace(start.state, sensor=replace(start.state.sensor, m=m))
+    with pytest.raises(np.linalg.LinAlgError, match="not finite"):
+        with np.errstate(invalid="ignore", over="ignore"):
+            fit(state, start.samples, max_iter=2)
     out, err = capfd.readouterr()
     assert "DLASCL" not in out + err
 

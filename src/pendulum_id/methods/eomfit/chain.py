@@ -41,6 +41,7 @@ from pendulum_id.methods.eomfit.fit import (
     bin_samples,
     fit,
     ordered,
+    release_of,
     residual_scales,
 )
 from pendulum_id.methods.eomfit.motion import (
@@ -886,10 +887,17 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         if release_t is not None else None
     # the noise first: its second differences and the bins are not held at once
     sigma = np.maximum(np.array([robust_noise(a_t), robust_noise(a_n)]), 1e-3)
-    # narrow bins (10 ms, or a sample or two) are modelled as values, the numbers of the fits
-    # before the bins were made wider: their means differ from their values by
-    # (omega0 w)^2 / 24 < 1e-4 (T > 0.63 s), and they keep no variance of their times
-    samples = bin_samples(t, a_t, a_n, width, raw, time_variance=width > narrow)
+    # every bin is modelled as its mean, the narrow ones too: a_n's content at 2-4 omega0
+    # averages over 10 ms by (2 omega0 w)^2 / 24, 1.6e-3 of it at T = 0.64 s (read as values,
+    # a 75 deg swing of a 0.1 m pendulum came out 0.024 deg small)
+    samples = bin_samples(t, a_t, a_n, width, raw)
+    # the release's time as the samples show it (the step of a_t), for the fit's release
+    # term; the samples next to the step leave the fit, which the term takes their place in
+    seen = release_step(t, a_t, release_t, RAW_AROUND_RELEASE, float(sigma[0])) \
+        if release_t is not None else None
+    if seen is not None:
+        samples = samples.without(np.abs(samples.t - seen[0])
+                                  < STEP_EXCLUDE * math.sqrt(12.0) * seen[1])
     gaps = long_gaps(t, 2.0 * math.pi / omega0)
     t0, amp = build_chain(reliable_turns(tps, coarse.config.hysteresis_min, r_seed * omega0 ** 2
                                          / g, g), omega0, delta, float(t[-1]), gaps=gaps,
@@ -924,7 +932,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         sensor = SensorModel(np.array(sensor.m, dtype=float), np.array(sensor.b, dtype=float),
                              np.array(sensor.d, dtype=float), t_mid, t_half)
     state = FitState(wins, omega0 ** 2, sensor, law, r_seed, g, rests, sigma,
-                     radius_prior=prior)
+                     radius_prior=prior, release_seen=seen)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
                     ahead)
 
@@ -1179,14 +1187,59 @@ def law_change(old: DampingLaw, new: DampingLaw, amplitudes: np.ndarray, w02: fl
 def model_release(state: FitState) -> tuple[float | None, float | None]:
     """(time, angle) where the first window's swing leaves the held arm, by the model; None
     where the first window holds no release or the swing does not reach it."""
-    w = state.windows
-    if not len(w) or not w.hold_back[0]:
-        return None, None
-    h, n = _grid(state, w.amp[:1], state.w02)
-    bwd = integrate_half_swings(w.amp[:1], -1, state.w02, state.law, h, n, hold=[True])
-    if not (np.isfinite(bwd.tau_turn[0]) and np.isfinite(bwd.phi_turn[0])):
-        return None, None
-    return float(w.t0[0] - bwd.tau_turn[0]), float(bwd.phi_turn[0])
+    return release_of(state)
+
+
+#: :func:`release_step`: samples on either side of the step at least; the step this many
+#: times its standard error at least; the two pieces' residual RMS at most this many times
+#: the noise (a release spread over many samples, a hand's, is no step to time).
+STEP_MIN_SAMPLES = 5
+STEP_SIGNIFICANCE = 20.0
+STEP_FIT_NOISE = 1.5
+#: The samples within this many sample intervals of the step leave the fit (the release's
+#: term stands for them): the model's release may move by 1.5 intervals either way before
+#: its step crosses a sample the fit holds, and the cost stays smooth in its time.
+STEP_EXCLUDE = 2.0
+
+
+def release_step(t: np.ndarray, a_t: np.ndarray, release_t: float, half: float,
+                 noise: float) -> tuple[float, float] | None:
+    """Where a_t steps at the release, from the samples within ``half`` s of the coarse
+    release ``release_t``: (time, standard deviation), the middle of the sample interval
+    the step falls in and that interval over sqrt(12); None where the samples show no clear
+    step (:data:`STEP_SIGNIFICANCE`, :data:`STEP_FIT_NOISE`; ``noise``: a_t's).
+
+    At the release phi'' steps from 0 to -omega0^2 sin(phi0) (the arm let go at rest), so a_t
+    = r phi'' + g sin(phi) steps by r omega0^2 sin(phi0) (eq. 3) while phi' and a_n stay
+    continuous. Each split between two samples is tried: the held arm's readings a constant
+    before it, the swing's a quadratic in time after it (over ``half`` s phi moves by
+    omega0^2 sin(phi0) half^2 / 2); the split with the least squares is the step's.
+    """
+    lo, hi = np.searchsorted(t, [release_t - half, release_t + half])
+    tt, y = t[lo:hi], a_t[lo:hi]
+    n = len(tt)
+    if n < 2 * STEP_MIN_SAMPLES or not noise > 0 or not np.isfinite(y).all():
+        return None
+    c1, c2 = np.cumsum(y), np.cumsum(y * y)
+    best = None
+    for k in range(STEP_MIN_SAMPLES, n - STEP_MIN_SAMPLES + 1):
+        before = c2[k - 1] - c1[k - 1] ** 2 / k
+        x = tt[k:] - tt[k]
+        coef, res, *_ = np.linalg.lstsq(np.vander(x, 3), y[k:], rcond=None)
+        after = float(res[0]) if len(res) else float(np.sum((np.vander(x, 3) @ coef
+                                                              - y[k:]) ** 2))
+        sse = float(before) + after
+        if best is None or sse < best[0]:
+            best = (sse, k, float(coef[2]) - c1[k - 1] / k)
+    sse, k, jump = best
+    rms = math.sqrt(sse / max(n - 4, 1))
+    if rms > STEP_FIT_NOISE * noise:
+        return None
+    # the jump's standard error: the mean before and the quadratic's value at its start
+    if abs(jump) < STEP_SIGNIFICANCE * noise * math.sqrt(1.0 / k + 9.0 / (n - k)):
+        return None
+    dt = float(tt[k] - tt[k - 1])
+    return 0.5 * float(tt[k] + tt[k - 1]), dt / math.sqrt(12.0)
 
 
 def last_swinging(sig: np.ndarray) -> int:

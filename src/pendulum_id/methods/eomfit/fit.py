@@ -26,6 +26,7 @@ unknown, the resting angle: they tie M and b to the known norm of gravity.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections import deque
@@ -66,6 +67,13 @@ PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
 #: (:func:`fit`): rescued at once, large steps the damping would have refused were taken
 #: and two chains in 200 ended in another basin (1 deg off, half the amplitudes lost).
 RESCUE_AFTER = 4
+#: Levenberg-Marquardt's damping at the start of each fit, and what a step taken divides it
+#: by. Less damping from the start (1e-5, divided by 10) took a fit stuck along the scale's
+#: weak direction (gains 0.87 for 0.96, every amplitude 5 % large) to the truth, but over
+#: bench_sweep --seed 1 it threw more chains off than it mended (angle 95th percentile
+#: 0.142 -> 0.236 deg, two refusals).
+LAM0 = 1e-4
+LAM_DOWN = 3.0
 #: Accumulations a fit may spend per iteration, on average (:func:`fit`).
 EVALS_PER_ITER = 3
 CHUNK = 200                   # windows per block of the accumulation (bounds the memory)
@@ -105,6 +113,13 @@ class Samples:
     count: np.ndarray
     span: np.ndarray | None = None
     var: np.ndarray | None = None
+
+    def without(self, drop: np.ndarray) -> "Samples":
+        """These samples but those ``drop`` (a mask) marks."""
+        keep = ~np.asarray(drop, bool)
+        return Samples(self.t[keep], self.y_t[keep], self.y_n[keep], self.count[keep],
+                       None if self.span is None else self.span[keep],
+                       None if self.var is None else self.var[keep])
 
     def mean_after(self, t_from: float) -> tuple[float, float, float, float]:
         """The mean time, y_t and y_n of the raw samples after ``t_from`` and their count
@@ -270,6 +285,9 @@ class FitState:
     sigma: np.ndarray = field(default_factory=lambda: np.array([0.05, 0.05]))
     #: Prior on the radius: (centre, standard deviation) in m; None holds r where it is.
     radius_prior: tuple[float, float] | None = None
+    #: Where the samples show the release (the step of a_t, :func:`chain.release_step`):
+    #: (time, standard deviation) in s; None where they show none.
+    release_seen: tuple[float, float] | None = None
 
     def global_vector(self) -> np.ndarray:
         """omega0^2, the sensor model and the radius as one vector."""
@@ -502,9 +520,10 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
     t = samples.t[idx]
     var = None if samples.var is None else samples.var[idx]
     # the third derivative for the readings' rate (the model's Jacobian) and for the bins'
-    # means (every variant alike: the differences between them are the Jacobian's)
-    orders = [3] * len(variants) if var is not None \
-        else [3 if full else 2] + [2] * (len(variants) - 1)
+    # means: the model's correction serves every variant (it is (omega w)^2 / 24 of the
+    # swing's content; its own change with the parameters, that much of the Jacobian's, is
+    # left out)
+    orders = [3 if full or var is not None else 2] + [2] * (len(variants) - 1)
     outs, swings = window_course_variants(state, t, rows, t0, variants, hold, swings, trig=True,
                                           orders=orders)
     binned = samples.span is not None and strong_dry(state.law, state.w02)
@@ -518,7 +537,7 @@ def _predict(state: FitState, samples: Samples, idx, rows, t0, variants, hold, s
                                        orders=orders)
     res = []
     for v, (phi, om, acc, jerk, sp, cp) in enumerate(outs):
-        if var is not None:
+        if var is not None and v == 0:
             # a bin's mean, not the value at its time (the sensor model is linear in f and t)
             c_t, c_n = bin_mean_correction(var, om, acc, jerk, sp, cp, state.law, state.w02,
                                            state.radius, state.g, tangential_rate=not binned)
@@ -844,10 +863,92 @@ def _keep_better_windows(state: FitState, trial: FitState, samples: Samples,
             kept_cost[back])
 
 
+def release_of(state: FitState) -> tuple[float | None, float | None]:
+    """(time, angle) where the first window's swing leaves the held arm, by the model; None
+    where the first window holds no release or the swing does not reach it."""
+    w = state.windows
+    if not len(w) or not w.hold_back[0]:
+        return None, None
+    tau, phi, _, _ = _release_swing(float(w.amp[0]), float(state.w02), state.law.viscous,
+                                    state.law.quadratic, state.law.dry)
+    if not (math.isfinite(tau) and math.isfinite(phi)):
+        return None, None
+    return float(w.t0[0] - tau), phi
+
+
+#: Steps of the first window's amplitude (rad) and of omega0^2 (relative) for the
+#: derivatives of the model's release time.
+RELEASE_EPS_A = 1e-5
+RELEASE_EPS_W = 1e-6
+
+
+@functools.lru_cache(maxsize=64)
+def _release_swing(amp: float, w02: float, viscous: float, quadratic: float,
+                   dry: float) -> tuple[float, float, float, float]:
+    """The first window's half swing back to the held arm: its duration and the arm's angle,
+    and the duration with the amplitude + RELEASE_EPS_A and with omega0^2 (1 +
+    RELEASE_EPS_W), in one integration (remembered: a fit asks for the same state's at its
+    trial and at its next iteration)."""
+    law = DampingLaw(viscous, quadratic, dry)
+    amps = np.array([amp, amp + RELEASE_EPS_A, amp])
+    w02s = np.array([w02, w02, w02 * (1.0 + RELEASE_EPS_W)])
+    h, n = _grid(None, amps, w02)
+    bwd = integrate_half_swings(amps, -1, w02s, law, h, n, hold=np.ones(3, bool),
+                                until_turn=True)
+    tau, phi = bwd.tau_turn, bwd.phi_turn
+    return float(tau[0]), float(phi[0]), float(tau[1]), float(tau[2])
+
+
+def _release_term(state: FitState):
+    """The release the samples show (``state.release_seen``) against the model's: its cost
+    ((t_seen - t_model) / sd)^2, the derivatives of the residual's model by the first window's
+    (A, t0) over sd (2,) and by the globals (N_GLOBAL,: omega0^2), and the residual; None
+    where there is none.
+
+    The step of a_t at the release (r omega0^2 sin(phi0), eq. 3) falls between two samples:
+    moved across one, it changes the cost by the step squared over the noise, but the normal
+    equations see none of it (the model is flat in the release time between samples). Where
+    the scale of the amplitudes slides along its weak direction, the fit then stays with a
+    release samples off (two, at 50 deg under air drag: 1.2 % on every amplitude). Its time as
+    a measurement of its own, known to a sample interval, gives the fit that slope."""
+    seen = state.release_seen
+    w = state.windows
+    if seen is None or not len(w) or not w.hold_back[0]:
+        return None
+    tau, phi, tau_a, tau_w = _release_swing(float(w.amp[0]), float(state.w02),
+                                            state.law.viscous, state.law.quadratic,
+                                            state.law.dry)
+    if not all(math.isfinite(x) for x in (tau, phi, tau_a, tau_w)):
+        return None
+    sd = seen[1]
+    # t_model = t0 - tau(A, omega0^2)
+    jl = np.array([-(tau_a - tau) / RELEASE_EPS_A, 1.0]) / sd
+    jg = np.zeros(N_GLOBAL)
+    jg[0] = -(tau_w - tau) / (RELEASE_EPS_W * state.w02) / sd
+    r = (seen[0] - (float(w.t0[0]) - tau)) / sd
+    return r * r, jl, jg, r
+
+
+def _with_release(state: FitState, U, C, gl, V, gg):
+    """The normal equations with the release term (:func:`_release_term`) added: copies
+    where it adds, the arrays themselves where there is none."""
+    rel = _release_term(state)
+    if rel is None:
+        return U, C, gl, V, gg
+    _, jl, jg, r = rel
+    U, C, gl = U.copy(), C.copy(), gl.copy()
+    U[0] += np.outer(jl, jl)
+    C[0] += np.outer(jl, jg)
+    gl[0] += jl * r
+    return U, C, gl, V + np.outer(jg, jg), gg + jg * r
+
+
 def _cost_of(state: FitState, accumulated: tuple) -> float:
-    """The whole cost at ``state``: the windows' (from its accumulation), rests' and prior's."""
+    """The whole cost at ``state``: the windows' (from its accumulation), rests', prior's
+    and the release's (:func:`_release_term`)."""
+    rel = _release_term(state)
     return (accumulated[0] + _rest_terms(state)[0]
-            + _prior(state, state.global_vector())[2])
+            + _prior(state, state.global_vector())[2] + (rel[0] if rel is not None else 0.0))
 
 
 def _apply_step(state: FitState, dA, dt0, dG, drest) -> FitState:
@@ -884,6 +985,30 @@ def predicted_gain(U, C, V, gl, gg, rest, dL, dG, drest) -> float:
     return 2.0 * lin - quad
 
 
+#: A window's step in one iteration moves its turning time by at most this share of the
+#: small-amplitude period (:func:`_bounded_steps`).
+STEP_TIME_SHARE = 0.125
+
+
+def _bounded_steps(dL: np.ndarray, w02: float) -> np.ndarray:
+    """The windows' steps (dA, dt0) (K, 2), each shortened along itself to move its turning
+    time by at most :data:`STEP_TIME_SHARE` of the period; the same array where none would
+    move further. A window over noise alone (a tail the coarse pass misplaced, the sensor
+    model not fitted yet) has a cost nearly flat in its (A, t0), and its Gauss-Newton step
+    threw it a hundred seconds and 40 deg away, past its neighbours, where no later step
+    brought it back (bench_sweep --seed 1 #160: the chain trimmed at 24 s of 130). Its
+    amplitude is not held so: bounded to half of itself a step, the first fits of a chain
+    the coarse pass had placed too large could not bring it down (#82, 3 deg)."""
+    max_t = STEP_TIME_SHARE * 2.0 * math.pi / math.sqrt(w02)
+    over = np.abs(dL[:, 1]) / max_t
+    far = over > 1.0
+    if not far.any():
+        return dL
+    out = dL.copy()
+    out[far] /= over[far, None]
+    return out
+
+
 def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool = True,
         fit_w02: bool = True, tol: float = 1e-7, chi2_tol: float = 0.0,
         progress: Progress | None = None) -> tuple[FitState, FitReport]:
@@ -904,7 +1029,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     progress : callable, optional
         ``progress(iteration, max_iter)`` after each iteration (and ``(1, 1)`` at the end).
     """
-    lam = 1e-4
+    lam = LAM0
     drop = math.inf
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
@@ -923,6 +1048,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         if budget <= 0:
             break
         c0, U, C, gl, V, gg, _, wcost = acc
+        U, C, gl, V, gg = _with_release(state, U, C, gl, V, gg)
         c_rest, rest = _rest_terms(state)
         theta = state.global_vector()
         P, pull, c_prior = _prior(state, theta)
@@ -951,6 +1077,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 dG[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free],
                                            rcond=None)[0]
             dL = np.einsum("kij,kj->ki", Ui, gl - np.einsum("kia,a->ki", C, dG))
+            dL = _bounded_steps(dL, state.w02)
             drest = [(gr - c @ dG) / (u * (1 + lam) + 1e-12) for (u, c, gr, v, g2) in rest]
             if trial_no == 0 and predicted_gain(U, C, V, gl, gg, rest, dL, dG, drest) \
                     < max(chi2_tol, tol * cost):
@@ -999,7 +1126,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 with np.errstate(invalid="ignore", over="ignore"):
                     acc_new = _accumulate(trial, samples, model=model)
                 state, cost, acc = trial, c_new, acc_new
-                lam = max(lam / 3.0, 1e-9)
+                lam = max(lam / LAM_DOWN, 1e-9)
                 improved = True
                 break
             lam *= 5.0
@@ -1009,6 +1136,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         report(progress, it, max_iter)
     # uncertainties at the solution (no damping)
     c0, U, C, gl, V, gg, rms, _ = acc
+    U, C, gl, V, gg = _with_release(state, U, C, gl, V, gg)
     _, rest = _rest_terms(state)
     P, _, _ = _prior(state, state.global_vector())
     V = V + np.diag(P)

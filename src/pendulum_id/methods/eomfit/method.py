@@ -1136,8 +1136,27 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
                                         else t_end, stop is not None, period0, gaps)
     res.warnings += radius_warnings(details["radius"])
     res.warnings += release_gap_warnings(F.samples.t, F.release_t, period0)
+    res.warnings += sensor_warnings(F.state.sensor.m)
     res.warnings += fit_notes
     return res
+
+
+def sensor_warnings(m: np.ndarray) -> list[str]:
+    """A warning where the fitted sensor model's gains or cross-talk (``m``, 2 x 2) are more
+    than SENSOR_IMPLAUSIBLE from the ideal sensor's (1 and 0): no mount is that far off, so
+    the fit slid along a trade of the gains with the amplitudes and the law, and so did the
+    amplitudes (a 56 deg release under air drag at 70 Hz: a_n's gain 0.23, the first
+    amplitude 107 deg for 45)."""
+    off = np.abs(np.asarray(m, float) - np.eye(2))
+    if not off.max() > SENSOR_IMPLAUSIBLE:
+        return []
+    names = (("a_t's gain", "a_t's cross-talk from a_n"), ("a_n's cross-talk from a_t",
+                                                           "a_n's gain"))
+    i, j = np.unravel_index(int(np.argmax(off)), off.shape)
+    return [f"the fitted sensor model is implausible ({names[i][j]} {m[i, j]:.3f}, "
+            f"{off[i, j]:.2f} from the ideal sensor's; no mount is that far off): the fit "
+            "slid along a trade of the gains with the amplitudes, which are not to be "
+            "trusted; give --radius M if it is known, or check the axes"]
 
 
 def release_gap_warnings(t: np.ndarray, release_t: float | None, period: float) -> list[str]:
