@@ -41,7 +41,6 @@ from pendulum_id.methods.eomfit.fit import (
     bin_samples,
     fit,
     ordered,
-    release_of,
     residual_scales,
 )
 from pendulum_id.methods.eomfit.motion import (
@@ -1182,12 +1181,6 @@ def law_change(old: DampingLaw, new: DampingLaw, amplitudes: np.ndarray, w02: fl
     a = np.abs(amplitudes)
     return float(np.max(np.abs(half_swing_loss(a, w02, new) - half_swing_loss(a, w02, old)),
                         initial=0.0))
-
-
-def model_release(state: FitState) -> tuple[float | None, float | None]:
-    """(time, angle) where the first window's swing leaves the held arm, by the model; None
-    where the first window holds no release or the swing does not reach it."""
-    return release_of(state)
 
 
 #: :func:`release_step`: samples on either side of the step at least; the step this many

@@ -931,11 +931,15 @@ def _release_term(state: FitState):
 
 def _with_release(state: FitState, U, C, gl, V, gg):
     """The normal equations with the release term (:func:`_release_term`) added: copies
-    where it adds, the arrays themselves where there is none."""
+    where it adds, the arrays themselves where there is none. The globals may go on past
+    N_GLOBAL (the damping law's in :func:`uncertainty.joint_system`): the release's time
+    is taken as not moving with those."""
     rel = _release_term(state)
     if rel is None:
         return U, C, gl, V, gg
-    _, jl, jg, r = rel
+    _, jl, jg_own, r = rel
+    jg = np.zeros(C.shape[-1])
+    jg[:N_GLOBAL] = jg_own
     U, C, gl = U.copy(), C.copy(), gl.copy()
     U[0] += np.outer(jl, jl)
     C[0] += np.outer(jl, jg)

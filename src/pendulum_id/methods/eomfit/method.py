@@ -45,7 +45,6 @@ from pendulum_id.methods.eomfit.chain import (
     fit_from,
     fit_recording,
     long_gaps,
-    model_release,
     predict_next,
     propagate,
     radius_from_extremes,
@@ -60,7 +59,7 @@ from pendulum_id.methods.eomfit.coarse import (
 )
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
 from pendulum_id.methods.eomfit.estimate import angle_course_at, noise_ratio
-from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, SensorModel, Windows
+from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, SensorModel, Windows, release_of
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
@@ -977,7 +976,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     release = None
     rest_angle = state.rests[0].angle if state.rests else None
     if F.release_t is not None and len(win) and win.hold_back[0]:
-        t_rel, phi_rel = model_release(state)
+        t_rel, phi_rel = release_of(state)
         # the angle it was held at: where the fitted first swing started (the rest block's
         # own angle carries the sensor model's calibration errors)
         if phi_rel is not None:

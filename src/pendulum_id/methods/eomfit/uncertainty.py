@@ -38,8 +38,8 @@ from pendulum_id.methods.eomfit.fit import (
     Samples,
     _inv,
     _prior,
-    _release_term,
     _rest_terms,
+    _with_release,
     fit,
     jacobian_blocks,
 )
@@ -105,15 +105,8 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
         gl[sel] = (wJl @ r2)[..., 0]
         Vx += (wJx @ Jx2).sum(axis=0)
         gx += (wJx @ r2)[..., 0].sum(axis=0)
-    rel = _release_term(state)
-    if rel is not None:
-        # the release's time (fit._release_term): the first window's and omega0^2's
-        _, jl, jg, r = rel
-        U[0] += np.outer(jl, jl)
-        Cx[0, :, :N_GLOBAL] += np.outer(jl, jg)
-        gl[0] += jl * r
-        Vx[:N_GLOBAL, :N_GLOBAL] += np.outer(jg, jg)
-        gx[:N_GLOBAL] += jg * r
+    # the release's time (fit._release_term): the first window's and omega0^2's
+    U, Cx, gl, Vx, gx = _with_release(state, U, Cx, gl, Vx, gx)
     Ui = _inv(U + 1e-12 * np.eye(2))
     m = overlap(state, samples) if once else 1.0
     S = (Vx - np.einsum("kia,kij,kjb->ab", Cx, Ui, Cx)) / m
