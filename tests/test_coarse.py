@@ -29,6 +29,7 @@ from pendulum_id.methods.eomfit.chain import (
 from pendulum_id.methods.eomfit.coarse import (
     COARSE_R,
     coarse_config,
+    gap_filled,
     line_contrast,
     smoother_delay,
     smoother_gain,
@@ -106,6 +107,62 @@ def test_the_residual_is_the_noise_through_the_filter():
     tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
     k = smoother_gain(tune.cutoff, rec.sample_rate)
     assert tune.residual == pytest.approx(0.05 * math.sqrt(k / (2 - k)), rel=0.1)
+
+
+def test_a_gap_is_bridged_between_the_means_of_its_edges():
+    """Between samples: np.interp. Across a gap (an interval over 1.5 median steps): the
+    straight line from the mean of the samples in the 50 ms before it to the mean of those
+    in the 50 ms after it."""
+    t = np.array([0.00, 0.01, 0.02, 0.03, 0.10, 0.11, 0.12, 0.13])
+    x = np.array([1.0, -1.0, 3.0, 1.0, 5.0, 9.0, 7.0, 11.0])
+    grid = np.array([0.005, 0.03, 0.045, 0.065, 0.10, 0.125])
+    left = x[:4].mean()                       # t in [-0.02, 0.03]
+    right = x[4:].mean()                      # t in [0.10, 0.15]
+    expected = np.interp(grid, t, x)
+    expected[2] = left + (0.045 - 0.03) / 0.07 * (right - left)
+    expected[3] = left + (0.065 - 0.03) / 0.07 * (right - left)
+    assert_allclose(gap_filled(grid, t, x), expected, rtol=0, atol=1e-12)
+    # without a gap, np.interp itself
+    assert_allclose(gap_filled(grid, t[4:], x[4:]), np.interp(grid, t[4:], x[4:]), rtol=0,
+                    atol=0)
+
+
+def test_a_vibration_bridged_across_lost_samples_puts_no_low_lines_in_the_spectrum():
+    """A 0.3 m/s^2 vibration at 39 Hz, 5 % of the samples lost in bursts of 15: a straight
+    line between the samples either side of each gap takes two random phases of the
+    vibration for a signal of up to 0.13 s, broadband junk where the swing is looked for
+    (0.1-6 Hz); bridged between the edges' means, 1.7 % of it is left."""
+    fs = 118.5
+    t = np.arange(int(60 * fs)) / fs
+    rng = np.random.default_rng(5)
+    keep = np.ones(len(t), bool)
+    for s in rng.choice(len(t) - 15, size=int(0.05 * len(t) / 15), replace=False):
+        keep[s:s + 15] = False
+    x = 0.3 * np.sin(2 * math.pi * 39.25 * t + 0.4)
+    freq = np.fft.rfftfreq(len(t), 1 / fs)
+    low = (freq > 0.1) & (freq < 6.0)
+
+    def low_power(y):
+        return float((np.abs(np.fft.rfft(y * np.hanning(len(t)))) ** 2)[low].sum())
+
+    plain = low_power(np.interp(t, t[keep], x[keep]))
+    bridged = low_power(gap_filled(t, t[keep], x[keep]))
+    assert bridged < 0.03 * plain
+
+
+VIBRATING_WITH_LOSSES = SimulationConfig(   # bench_sweep --seed 2 #17, its vibration stronger
+    phi0_deg=6.65, length_eq=2.1, radius=1.86, viscous=0.0446, quadratic=0.18, hold=0.5,
+    duration=60.0, rate=118.5, noise=0.022, misalignment_deg=4.26, vibration=0.3,
+    vibration_hz=39.25, loss=0.05, loss_burst=15.0, seed=1)
+
+
+def test_the_swing_frequency_through_lost_samples_of_a_vibrating_sensor():
+    """A 0.34 Hz swing whose a_t (0.13 m/s^2, the sensor near the centre of oscillation) is
+    below the vibration: over plain interpolation across the gaps the tuning read 1.78 Hz
+    (the coarse pass then found no turning point and the recording was refused)."""
+    rec, _ = simulate(VIBRATING_WITH_LOSSES)
+    tune = swing_tuning(rec.t, rec.a_t, rec.a_n, rec.sample_rate)
+    assert tune.frequency == pytest.approx(frequency(VIBRATING_WITH_LOSSES), rel=0.02)
 
 
 def test_no_tuning_without_samples_or_swing():

@@ -144,7 +144,7 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     freq = np.fft.rfftfreq(nfft, 1.0 / sample_rate)
     spectra = []
     for a in (a_t, a_n):
-        x = np.interp(grid, t, _despiked(a))
+        x = gap_filled(grid, t, _despiked(a))
         x = x - np.polyval(np.polyfit(grid - grid[0], x, 1), grid - grid[0])
         spectra.append(np.fft.rfft(x * w, nfft))
     p_t, p_n = (np.abs(x) ** 2 * (2.0 / (nfft * float(w @ w))) for x in spectra)
@@ -185,6 +185,49 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             break
     return SwingTuning(f_swing, best[1], best[2],
                        misalignment(freq, *spectra, f_swing, n / sample_rate, band))
+
+
+#: :func:`gap_filled`: an interval between samples longer than GAP_STEPS times their median
+#: step is a gap; it is bridged between the means of the samples within GAP_EDGE seconds
+#: before and after it.
+GAP_STEPS, GAP_EDGE = 1.5, 0.05
+
+
+def gap_filled(grid: np.ndarray, t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x`` (at the increasing times ``t``) on ``grid``: linear interpolation between the
+    samples, and across a gap (samples lost) a straight line between the means of the
+    samples within GAP_EDGE s of either side.
+
+    A straight line between the last sample before a gap and the first after it takes a
+    vibration's two phases there for the signal: a 0.2 m/s^2 vibration at 39 Hz, 3 % of
+    the samples lost in bursts of 15, put a line-like bump at 2.7 Hz into a_t's spectrum,
+    whose first difference then outweighed a 0.34 Hz swing (bench_sweep --seed 2 #17: the
+    swing refused, two turning points). The edges' means (over 50 ms, whatever vibration
+    the sweep has, 15 Hz and faster, averages out to a fifth of itself or less) follow the
+    swing, which changes little within them.
+    """
+    out = np.interp(grid, t, x)
+    if len(t) < 3:
+        return out
+    dt = np.diff(t)
+    gaps = np.flatnonzero(dt > GAP_STEPS * float(np.median(dt)))
+    if not len(gaps):
+        return out
+    c = np.concatenate([[0.0], np.cumsum(x)])
+
+    def mean_between(lo, hi):          # the mean of x[i] for t[i] in [lo, hi]
+        i, j = np.searchsorted(t, lo, "left"), np.searchsorted(t, hi, "right")
+        return (c[j] - c[i]) / np.maximum(j - i, 1)
+
+    t0, t1 = t[gaps], t[gaps + 1]
+    left, right = mean_between(t0 - GAP_EDGE, t0), mean_between(t1, t1 + GAP_EDGE)
+    k = np.searchsorted(t, grid, "right") - 1          # the sample at or before each point
+    inside = np.isin(k, gaps) & (grid > t[np.clip(k, 0, len(t) - 1)])
+    if inside.any():
+        g = np.searchsorted(gaps, k[inside])
+        frac = (grid[inside] - t0[g]) / (t1[g] - t0[g])
+        out[inside] = left[g] + frac * (right[g] - left[g])
+    return out
 
 
 def line_contrast(freq: np.ndarray, power: np.ndarray, at: float) -> float:
