@@ -25,12 +25,10 @@ LIMITS = {
     "e": dict(amp_rms=0.12, found=0.98, median_T=0.0015, average_T=0.0005, delta=0.05,
               angle=0.2, angle_small=0.3, stop=0.5),
 }
-#: (scenario, rate, figure) not met yet: measured figures in the closing notes. The dry
-#: family's stop at 200 Hz (seed 21) turns on the chain search after the last clear window:
-#: since the release term and the bounded window steps (docs/design.md §3) its best chain
-#: sticks at the turn before the true one (48.99 s for 50.23 s), with either taken out at
-#: the true one. Swings of 0.6, 0.3 and 0.1 deg in the noise decide it, by chance either way.
-NOT_YET: set[tuple[str, float, str]] = {("dry", 200.0, "stop")}
+#: (scenario, rate, figure) not met yet: measured figures in the closing notes. (The dry
+#: family's stop at 200 Hz, seed 21, was two half swings early until the chain search after
+#: the last clear window left out the bin across its turning point: docs/design.md §3.)
+NOT_YET: set[tuple[str, float, str]] = set()
 
 
 _RUNS: dict = {}
@@ -102,11 +100,13 @@ def test_stop(case):
            f"stop {st['t']:.3f} s vs true {st['true_t']:.3f} s")
 
 
-@pytest.mark.parametrize("rate,seed", [(200.0, 7), (500.0, 5)])
+@pytest.mark.parametrize("rate,seed", [(200.0, 7), (500.0, 5), (200.0, 3)])
 def test_stop_under_dry_friction_other_noise(rate, seed):
     """d) with other noise: the stop is found from the data after the last clear window
     (its amplitude alone is 0.3 deg off here, two half swings' worth); with seed 5 the law
-    leaves the arm just beyond the sticking angle, a creep the data cannot show."""
+    leaves the arm just beyond the sticking angle, a creep the data cannot show; with seed
+    3 chains of the same cost either creep or stick at the turn before, and a creep is taken
+    only where it beats every stop at a turn (it was one half swing late, 0.62 s)."""
     cfg = scenario("dry", rate=rate, seed=seed)
     rec, truth = simulate(cfg)
     s = score(analyze(rec, radius=cfg.radius), truth)

@@ -220,7 +220,13 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
             max_half_swings)
     T, A, L, natural = follow_chains(state, t_k, amps, n, F.t_last)
     t_end = min(F.t_last, float(np.nanmax(T)) + 3.0)
-    sel = (S.t >= t_k) & (S.t <= t_end)
+    # the bins wholly after the last window's turning point: a bin across it holds the step
+    # of a_t there (dry friction turns with phi'), which the chains' courses, all starting at
+    # the turn, do not model (bench_scenarios' dry family at 200 Hz, seed 21: that bin alone
+    # cost the chain from the fitted 1.03 deg 173 chi^2, one from 0.55 deg 58; the stop came
+    # two half swings early)
+    start = S.t - 0.5 * S.span if S.span is not None else S.t
+    sel = (start >= t_k) & (S.t <= t_end)
     if sel.sum() < 10:
         return None, None
     ts, cnt = S.t[sel], S.count[sel]
@@ -240,7 +246,13 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
     # its standard error, at least HELD_ANGLE_SD; as a_t
     se_mu = (F.damping.se.get("dry", 0.0) if F.damping is not None else 0.0)
     sd_t = max(se_mu / state.w02, HELD_ANGLE_SD) * state.g * abs(M[0, 0])
-    best = (math.inf, None, None)
+    # the best stop at a turning point and the best at the end of a creep, over all chains:
+    # chains of nearly the same cost differ in whether their last turn lies beyond the
+    # sticking angle (a creep) or within it, so a creep is taken only where it fits the data
+    # better than every stop at a turn, not only its own chain's
+    turn = (math.inf, None, None)
+    creep = (math.inf, None, None)
+    on = (math.inf, None, None)                              # swings on past the data
     for i in range(m):
         s_c = np.searchsorted(ts, T[i, :L[i]], side="left")
         a = A[i, :L[i]]
@@ -256,19 +268,26 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
                 + (k - c_t) ** 2 * p_c
                 + (Zn2[s_c] - 2 * c_n * Zn[s_c] + c_n ** 2 * W[s_c]) / state.sigma[1] ** 2)
         cost = swing_cost[i, s_c] + rest
-        c = int(np.argmin(cost))
-        if cost[c] < best[0]:
-            # where the arm sticks, a creep to the same side included: its end is the stop;
-            # but a creep shorter than CREEP_VISIBLE is the law's guess, not the data's (a
-            # turn a little inside the sticking angle sticks there)
-            e = c
-            if c > 0 and A[i, c] * A[i, c - 1] > 0 \
-                    and (abs(A[i, c - 1]) - abs(A[i, c]) < CREEP_VISIBLE
-                         or cost[c - 1] - cost[c] < CREEP_EVIDENCE):
-                e = c - 1
-            best = (float(cost[c]), float(T[i, e]), float(A[i, e]))
-        if not natural[i] and swing_cost[i, -1] < best[0]:
-            best = (float(swing_cost[i, -1]), None, None)     # swings on past the data
+        # where the arm sticks: at a turn, or where a creep to the same side ends; a creep
+        # shorter than CREEP_VISIBLE is the law's guess, not the data's (a turn a little
+        # inside the sticking angle sticks there): it counts as the turn before it
+        same = np.r_[False, a[1:] * a[:-1] > 0]
+        visible = same & np.r_[False, np.abs(a[:-1]) - np.abs(a[1:]) >= CREEP_VISIBLE]
+        for kind, pick in ((visible, "creep"), (~visible, "turn")):
+            if not kind.any():
+                continue
+            c = int(np.flatnonzero(kind)[np.argmin(cost[kind])])
+            e = c - 1 if same[c] and pick == "turn" else c
+            cand = (float(cost[c]), float(T[i, e]), float(A[i, e]))
+            if pick == "creep" and cand[0] < creep[0]:
+                creep = cand
+            elif pick == "turn" and cand[0] < turn[0]:
+                turn = cand
+        if not natural[i] and swing_cost[i, -1] < on[0]:
+            on = (float(swing_cost[i, -1]), None, None)
+    best = creep if creep[0] < turn[0] - CREEP_EVIDENCE else turn
+    if on[0] < min(best[0], creep[0]):
+        best = on
     return best[1], best[2]
 
 
