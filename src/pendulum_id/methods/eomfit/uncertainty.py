@@ -52,7 +52,7 @@ LAW_STEP_LIMIT = 1.5
 #: At most this many joint steps of the damping law (:func:`refine_law`); a step that lowers
 #: the fit's cost (a chi^2) by less than LAW_REFINE_GAIN moved the law by less than its
 #: noise, and the next would move it less (on the swinging hour the first gained 0.7, the
-#: second nothing, for 1 s).
+#: second nothing, for 1 s). A step whose linear model predicts less is not fitted at all.
 LAW_REFINE_ROUNDS = 2
 LAW_REFINE_GAIN = 1.0
 
@@ -144,12 +144,15 @@ def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
     return se_local, se_global, se_own
 
 
-def law_step(state: FitState, samples: Samples, terms: tuple[str, ...]) -> DampingLaw:
+def law_step(state: FitState, samples: Samples,
+             terms: tuple[str, ...]) -> tuple[DampingLaw, float]:
     """The damping law one Gauss-Newton step of the joint fit (windows, globals and the
-    coefficients ``terms``) moves to, each coefficient within a factor LAW_STEP_LIMIT."""
+    coefficients ``terms``) moves to, each coefficient within a factor LAW_STEP_LIMIT, and
+    the fall of the cost (a chi^2) the step's linear model predicts: rhs . step, the step
+    solving S step = rhs."""
     terms = tuple(t for t in terms if getattr(state.law, t) > 0)
     if not terms:
-        return state.law
+        return state.law, 0.0
     S, rhs, free, _, _ = joint_system(state, samples, terms, once=False)
     step = np.zeros(len(rhs))
     Sf = S[np.ix_(free, free)]
@@ -158,7 +161,7 @@ def law_step(state: FitState, samples: Samples, terms: tuple[str, ...]) -> Dampi
     for term, d in zip(terms, step[N_GLOBAL:]):
         v = getattr(state.law, term)
         new[term] = float(np.clip(v + d, v / LAW_STEP_LIMIT, v * LAW_STEP_LIMIT))
-    return replace(state.law, **new)
+    return replace(state.law, **new), float(rhs[free] @ step[free])
 
 
 def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
@@ -177,7 +180,12 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
         return F
     state, rep = F.state, F.report
     for i in range(rounds):
-        law = law_step(state, F.samples, F.damping.terms)
+        law, predicted = law_step(state, F.samples, F.damping.terms)
+        if predicted < LAW_REFINE_GAIN:
+            # the law stands within its noise already: the fit under the step (15
+            # iterations at most, a tenth of the slowest sweep scenarios' time) would gain
+            # less than one chi^2 by the law (the windows refitted add a few)
+            break
         # a step too far can throw a swing over the top (NaN): its cost is then refused
         with np.errstate(invalid="ignore", over="ignore"):
             try:
