@@ -36,6 +36,7 @@ from pendulum_id.methods.eomfit.damping import nnls as damping_nnls
 from pendulum_id.methods.eomfit.estimate import angle_course, angle_course_at
 from pendulum_id.methods.eomfit.fit import Windows, bin_samples, in_order
 from pendulum_id.methods.eomfit.method import coarse_config, release_gap_warnings
+from pendulum_id.methods.eomfit.uncertainty import joint_errors, joint_system
 from pendulum_id.methods.eomfit.motion import (
     DampingLaw,
     HalfSwingTable,
@@ -472,6 +473,23 @@ def clean_fit():
     res = coarse.finish()
     t, a_t, a_n = coarse.cleaned_samples()
     return cfg, truth, rec, fit_recording(t, a_t, a_n, rec.sample_rate, cfg.radius, res)
+
+
+def test_the_globals_share_of_the_windows_covariance_from_its_factors(clean_fit):
+    """The factors joint_errors gives: root_j root_k^T is U_j^-1 C_j cov_G C_k^T U_k^-1 for any
+    two windows (the share a bias's drift, the gains, omega0^2 leave in a difference of
+    amplitudes), and its diagonal what the globals add to each window's own variance."""
+    _, _, _, F = clean_fit
+    terms = ("viscous",)
+    se_local, _, se_own, root = joint_errors(F.state, F.samples, terms)
+    S, _, free, Ui, Cx = joint_system(F.state, F.samples, terms)
+    cov = np.zeros_like(S)
+    cov[np.ix_(free, free)] = np.linalg.inv(S[np.ix_(free, free)])
+    UiC = np.einsum("kij,kjb->kib", Ui, Cx)
+    for j, k in ((0, 2), (1, len(root) - 1)):
+        assert_allclose(root[j] @ root[k].T, UiC[j] @ cov @ UiC[k].T, rtol=1e-6,
+                        atol=1e-9 * float(np.abs(UiC[j] @ cov @ UiC[j].T).max()))
+    assert_allclose(np.sum(root ** 2, axis=-1), se_local ** 2 - se_own ** 2, rtol=1e-8)
 
 
 @pytest.mark.parametrize("law", [None, DampingLaw(viscous=0.02, dry=0.5)])

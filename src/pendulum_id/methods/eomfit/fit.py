@@ -306,6 +306,8 @@ class FitReport:
     sigma: np.ndarray             # residual std per channel (per raw sample)
     rms_window: np.ndarray        # (K, 2) residual RMS per window and channel
     se_own: np.ndarray | None = None   # (K, 2): se_local's part from each window's own samples
+    #: (K, 2, G): the globals' share of (A_k, t_k) as factors, Cov = root_j root_k^T
+    common_root: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------- the window model

@@ -953,7 +953,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     if F.damping is not None:
         motion_sd.update({term: F.damping.se.get(term) for term in F.damping.terms})
     sm = smooth_turns(state, k_idx, t0, amp, rep.se_own[k_idx], rep.se_local[k_idx],
-                      motion_sd)
+                      motion_sd, None if rep.common_root is None else rep.common_root[k_idx])
     t0, amp, se_t, se_a = sm.t0, sm.amp, sm.se_t, sm.se_a
     T0, A0 = win.t0.copy(), win.amp.copy()
     T0[k_idx], A0[k_idx] = t0, amp

@@ -38,7 +38,10 @@ class SmoothedTurns:
     The first ``linked`` turning points are smoothed; ``P`` (linked, d, d) and ``C``
     (linked - 1, d, d) are the smoother's covariances and gains of its state (t, A and the
     motion's parameters), ``common`` (linked, 2) the standard errors' common part of (t, A);
-    the rest keep their standard errors.
+    the rest keep their standard errors. ``root`` (linked, 2, G): the common part as factors
+    of the globals' covariance, (t, A) of turning point j moving by root_j z for globals
+    z ~ N(0, I); where given, the common part of a combination of turning points is taken
+    from it, else as fully correlated.
     """
 
     t0: np.ndarray
@@ -50,6 +53,7 @@ class SmoothedTurns:
     P: np.ndarray | None = None
     C: np.ndarray | None = None
     common: np.ndarray | None = None
+    root: np.ndarray | None = None
 
     def variance(self, g_t: np.ndarray, g_a: np.ndarray) -> float:
         """The variance of sum_j g_t[j] t_j + g_a[j] A_j.
@@ -73,7 +77,10 @@ class SmoothedTurns:
         for k in range(1, m):
             h = self.C[k - 1].T @ (h + gm[k - 1])
             cross += float(h @ self.P[k] @ gm[k])
-        common = float(((gm[:, :2] * self.common).sum(axis=0) ** 2).sum())
+        if self.root is not None:
+            common = float(np.sum(np.einsum("ja,jag->g", gm[:, :2], self.root) ** 2))
+        else:
+            common = float(((gm[:, :2] * self.common).sum(axis=0) ** 2).sum())
         return own + 2.0 * cross + common + rest
 
     def time_difference_se(self, j: np.ndarray, lag: int) -> np.ndarray:
@@ -88,8 +95,11 @@ class SmoothedTurns:
             for s in range(lag):                        # C_j C_{j+1} ... C_{k-1}
                 G = G @ self.C[jj + s]
             cov = (G @ self.P[kk])[:, 0, 0]
-            var = self.P[jj, 0, 0] + self.P[kk, 0, 0] - 2.0 * cov \
-                + (self.common[kk, 0] - self.common[jj, 0]) ** 2
+            if self.root is not None:
+                shared = np.sum((self.root[kk, 0] - self.root[jj, 0]) ** 2, axis=-1)
+            else:
+                shared = (self.common[kk, 0] - self.common[jj, 0]) ** 2
+            var = self.P[jj, 0, 0] + self.P[kk, 0, 0] - 2.0 * cov + shared
             out[inside] = np.sqrt(np.clip(var, 0.0, None))
         return out
 
@@ -138,7 +148,8 @@ def motion_map(state: FitState, t0: np.ndarray, amp: np.ndarray, steps: np.ndarr
 
 def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.ndarray,
                  se_own: np.ndarray, se_all: np.ndarray,
-                 param_sd: dict[str, float] | None = None) -> SmoothedTurns:
+                 param_sd: dict[str, float] | None = None,
+                 common_root: np.ndarray | None = None) -> SmoothedTurns:
     """The measured turning points (``t0``, ``amp``) of windows ``k_idx``, smoothed.
 
     ``se_own`` (n, 2): the standard errors of (A, t) from each window's own samples;
@@ -148,6 +159,8 @@ def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.nda
     carries the motion's own uncertainty (a period from turning points that follow the
     motion closely is as uncertain as omega0). The sequence is smoothed up to the first
     turning point the motion cannot carry on (a stick); the rest stays as measured.
+    ``common_root`` (n, 2, G): the globals' share of (A, t) as factors
+    (:func:`uncertainty.joint_errors`), for the variance of differences (:class:`SmoothedTurns`).
     """
     n = len(t0)
     same = SmoothedTurns(t0, amp, se_all[:, 1], se_all[:, 0], None)
@@ -185,9 +198,10 @@ def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.nda
     xs, Ps, Cs, _ = _rts(z, own, F, offset, Q[best:best + 1], x0, P0)
     x = xs[0]
     se = np.sqrt(np.einsum("jii->ji", Ps[0][:, :2, :2]) + common ** 2)
+    root = None if common_root is None else common_root[:m, ::-1]       # (t, A) order
     return SmoothedTurns(np.r_[x[:, 0], t0[m:]], np.r_[x[:, 1], amp[m:]],
                          np.r_[se[:, 0], se_all[m:, 1]], np.r_[se[:, 1], se_all[m:, 0]],
-                         float(Q_GRID[best]), m, Ps[0], Cs[0], common)
+                         float(Q_GRID[best]), m, Ps[0], Cs[0], common, root)
 
 
 def _rts(z: np.ndarray, r: np.ndarray, F: np.ndarray, offset: np.ndarray, Q: np.ndarray,

@@ -126,11 +126,16 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
 
 def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
                  radius_sd: float | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Standard errors of (A_k, t_k) (K, 2) and of the globals (N_GLOBAL,) at ``state``, a
     converged fit, with the damping coefficients ``terms`` free, a held radius free with a
-    prior ``radius_sd`` wide, and each sample counted once (see the module's notes); and the
-    part of the first from each window's own samples, the globals held (K, 2)."""
+    prior ``radius_sd`` wide, and each sample counted once (see the module's notes); the
+    part of the first from each window's own samples, the globals held (K, 2); and the
+    globals' share as factors (K, 2, G): Cov((A_j, t_j), (A_k, t_k)) from the globals is
+    root_j root_k^T (U_j^-1 C_j cov_G C_k^T U_k^-1), whose diagonal is the rest of the
+    first's variance. A bias that drifts, a radius, the gains move the amplitudes of a long
+    recording unalike, so what they leave in a difference of amplitudes (a delta, a period)
+    is this, not a share common to all."""
     terms = tuple(t for t in terms if getattr(state.law, t) > 0)
     S, _, free, Ui, Cx = joint_system(state, samples, terms, radius_sd)
     G = S.shape[0]
@@ -141,7 +146,9 @@ def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
     se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))[:N_GLOBAL]
     se_own = np.sqrt(np.clip(np.einsum("kii->ki", Ui), 0, None))
-    return se_local, se_global, se_own
+    w, v = np.linalg.eigh(0.5 * (cov_g + cov_g.T))
+    root = UiC @ (v * np.sqrt(np.clip(w, 0.0, None)))
+    return se_local, se_global, se_own, root
 
 
 def law_step(state: FitState, samples: Samples,
@@ -210,8 +217,9 @@ def set_joint_errors(F: ImprovedFit, noise_scale: float = 1.0) -> None:
     terms free, a radius held at the value given free within its prior."""
     prior = F.radius_fit[2] if F.radius_fit else None
     terms = F.damping.terms if F.damping else ()
-    se_local, se_global, se_own = joint_errors(F.state, F.samples, terms,
-                                               prior[1] if prior is not None else None)
+    se_local, se_global, se_own, root = joint_errors(F.state, F.samples, terms,
+                                                     prior[1] if prior is not None else None)
+    F.report.common_root = root * noise_scale
     F.report.se_local = se_local * noise_scale
     F.report.se_global = se_global * noise_scale
     F.report.se_own = se_own * noise_scale
