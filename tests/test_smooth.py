@@ -65,7 +65,7 @@ def test_the_smoother_is_the_least_squares_solution_of_the_linear_model():
     # the variance of a linear functional over all the states, from the smoother's gains
     g = rng.normal(size=(n, 2))
     sm = SmoothedTurns(xs[0, :, 0], xs[0, :, 1], np.sqrt(Ps[0, :, 0, 0]),
-                       np.sqrt(Ps[0, :, 1, 1]), 0.3, n, Ps[0], Cs[0], np.zeros((n, 2)))
+                       np.sqrt(Ps[0, :, 1, 1]), 0.3, n, Ps[0], Cs[0], np.zeros((n, 2, 1)))
     assert sm.variance(g[:, 0], g[:, 1]) == pytest.approx(g.ravel() @ cov @ g.ravel(),
                                                           rel=1e-10)
     # and of a period's (t_{j+2} - t_j) from the gains over two steps

@@ -868,14 +868,19 @@ def _keep_better_windows(state: FitState, trial: FitState, samples: Samples,
 def release_of(state: FitState) -> tuple[float | None, float | None]:
     """(time, angle) where the first window's swing leaves the held arm, by the model; None
     where the first window holds no release or the swing does not reach it."""
+    swing = _first_release_swing(state)
+    if swing is None or not (math.isfinite(swing[0]) and math.isfinite(swing[1])):
+        return None, None
+    return float(state.windows.t0[0] - swing[0]), swing[1]
+
+
+def _first_release_swing(state: FitState) -> tuple[float, float, float, float] | None:
+    """:func:`_release_swing` of the first window, None where it holds no release."""
     w = state.windows
     if not len(w) or not w.hold_back[0]:
-        return None, None
-    tau, phi, _, _ = _release_swing(float(w.amp[0]), float(state.w02), state.law.viscous,
-                                    state.law.quadratic, state.law.dry)
-    if not (math.isfinite(tau) and math.isfinite(phi)):
-        return None, None
-    return float(w.t0[0] - tau), phi
+        return None
+    return _release_swing(float(w.amp[0]), float(state.w02), state.law.viscous,
+                          state.law.quadratic, state.law.dry)
 
 
 #: Steps of the first window's amplitude (rad) and of omega0^2 (relative) for the
@@ -914,20 +919,16 @@ def _release_term(state: FitState):
     release samples off (two, at 50 deg under air drag: 1.2 % on every amplitude). Its time as
     a measurement of its own, known to a sample interval, gives the fit that slope."""
     seen = state.release_seen
-    w = state.windows
-    if seen is None or not len(w) or not w.hold_back[0]:
+    swing = None if seen is None else _first_release_swing(state)
+    if swing is None or not all(math.isfinite(x) for x in swing):
         return None
-    tau, phi, tau_a, tau_w = _release_swing(float(w.amp[0]), float(state.w02),
-                                            state.law.viscous, state.law.quadratic,
-                                            state.law.dry)
-    if not all(math.isfinite(x) for x in (tau, phi, tau_a, tau_w)):
-        return None
+    tau, phi, tau_a, tau_w = swing
     sd = seen[1]
     # t_model = t0 - tau(A, omega0^2)
     jl = np.array([-(tau_a - tau) / RELEASE_EPS_A, 1.0]) / sd
     jg = np.zeros(N_GLOBAL)
     jg[0] = -(tau_w - tau) / (RELEASE_EPS_W * state.w02) / sd
-    r = (seen[0] - (float(w.t0[0]) - tau)) / sd
+    r = (seen[0] - (float(state.windows.t0[0]) - tau)) / sd
     return r * r, jl, jg, r
 
 

@@ -37,11 +37,9 @@ class SmoothedTurns:
 
     The first ``linked`` turning points are smoothed; ``P`` (linked, d, d) and ``C``
     (linked - 1, d, d) are the smoother's covariances and gains of its state (t, A and the
-    motion's parameters), ``common`` (linked, 2) the standard errors' common part of (t, A);
-    the rest keep their standard errors. ``root`` (linked, 2, G): the common part as factors
-    of the globals' covariance, (t, A) of turning point j moving by root_j z for globals
-    z ~ N(0, I); where given, the common part of a combination of turning points is taken
-    from it, else as fully correlated.
+    motion's parameters), ``root`` (linked, 2, G) the standard errors' common part as
+    factors of the globals' covariance: (t, A) of turning point j moves by root_j z for
+    globals z ~ N(0, I); the rest keep their standard errors.
     """
 
     t0: np.ndarray
@@ -52,7 +50,6 @@ class SmoothedTurns:
     linked: int = 0
     P: np.ndarray | None = None
     C: np.ndarray | None = None
-    common: np.ndarray | None = None
     root: np.ndarray | None = None
 
     def variance(self, g_t: np.ndarray, g_a: np.ndarray) -> float:
@@ -77,10 +74,7 @@ class SmoothedTurns:
         for k in range(1, m):
             h = self.C[k - 1].T @ (h + gm[k - 1])
             cross += float(h @ self.P[k] @ gm[k])
-        if self.root is not None:
-            common = float(np.sum(np.einsum("ja,jag->g", gm[:, :2], self.root) ** 2))
-        else:
-            common = float(((gm[:, :2] * self.common).sum(axis=0) ** 2).sum())
+        common = float(np.sum(np.einsum("ja,jag->g", gm[:, :2], self.root) ** 2))
         return own + 2.0 * cross + common + rest
 
     def time_difference_se(self, j: np.ndarray, lag: int) -> np.ndarray:
@@ -95,10 +89,7 @@ class SmoothedTurns:
             for s in range(lag):                        # C_j C_{j+1} ... C_{k-1}
                 G = G @ self.C[jj + s]
             cov = (G @ self.P[kk])[:, 0, 0]
-            if self.root is not None:
-                shared = np.sum((self.root[kk, 0] - self.root[jj, 0]) ** 2, axis=-1)
-            else:
-                shared = (self.common[kk, 0] - self.common[jj, 0]) ** 2
+            shared = np.sum((self.root[kk, 0] - self.root[jj, 0]) ** 2, axis=-1)
             var = self.P[jj, 0, 0] + self.P[kk, 0, 0] - 2.0 * cov + shared
             out[inside] = np.sqrt(np.clip(var, 0.0, None))
         return out
@@ -160,7 +151,8 @@ def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.nda
     motion closely is as uncertain as omega0). The sequence is smoothed up to the first
     turning point the motion cannot carry on (a stick); the rest stays as measured.
     ``common_root`` (n, 2, G): the globals' share of (A, t) as factors
-    (:func:`uncertainty.joint_errors`), for the variance of differences (:class:`SmoothedTurns`).
+    (:func:`uncertainty.joint_errors`), for the variance of differences (:class:`SmoothedTurns`);
+    without it, the share of ``se_all`` beyond ``se_own``, taken as alike in every window.
     """
     n = len(t0)
     same = SmoothedTurns(t0, amp, se_all[:, 1], se_all[:, 0], None)
@@ -198,10 +190,14 @@ def smooth_turns(state: FitState, k_idx: np.ndarray, t0: np.ndarray, amp: np.nda
     xs, Ps, Cs, _ = _rts(z, own, F, offset, Q[best:best + 1], x0, P0)
     x = xs[0]
     se = np.sqrt(np.einsum("jii->ji", Ps[0][:, :2, :2]) + common ** 2)
-    root = None if common_root is None else common_root[:m, ::-1]       # (t, A) order
+    if common_root is not None:
+        root = common_root[:m, ::-1]                                    # (t, A) order
+    else:                               # one factor each for t and A, alike in every window
+        root = np.zeros((m, 2, 2))
+        root[:, 0, 0], root[:, 1, 1] = common[:, 0], common[:, 1]
     return SmoothedTurns(np.r_[x[:, 0], t0[m:]], np.r_[x[:, 1], amp[m:]],
                          np.r_[se[:, 0], se_all[m:, 1]], np.r_[se[:, 1], se_all[m:, 0]],
-                         float(Q_GRID[best]), m, Ps[0], Cs[0], common, root)
+                         float(Q_GRID[best]), m, Ps[0], Cs[0], root)
 
 
 def _rts(z: np.ndarray, r: np.ndarray, F: np.ndarray, offset: np.ndarray, Q: np.ndarray,

@@ -273,20 +273,20 @@ def locate_stop(F: ImprovedFit, last: int, step: float = math.radians(0.005),
         # inside the sticking angle sticks there): it counts as the turn before it
         same = np.r_[False, a[1:] * a[:-1] > 0]
         visible = same & np.r_[False, np.abs(a[:-1]) - np.abs(a[1:]) >= CREEP_VISIBLE]
-        for kind, pick in ((visible, "creep"), (~visible, "turn")):
-            if not kind.any():
-                continue
-            c = int(np.flatnonzero(kind)[np.argmin(cost[kind])])
-            e = c - 1 if same[c] and pick == "turn" else c
-            cand = (float(cost[c]), float(T[i, e]), float(A[i, e]))
-            if pick == "creep" and cand[0] < creep[0]:
-                creep = cand
-            elif pick == "turn" and cand[0] < turn[0]:
-                turn = cand
+        stop_at = np.arange(len(a)) - (same & ~visible)
+
+        def best_of(mask):
+            if not mask.any():
+                return (math.inf, None, None)
+            c = int(np.flatnonzero(mask)[np.argmin(cost[mask])])
+            return (float(cost[c]), float(T[i, stop_at[c]]), float(A[i, stop_at[c]]))
+
+        creep = min(creep, best_of(visible), key=lambda x: x[0])
+        turn = min(turn, best_of(~visible), key=lambda x: x[0])
         if not natural[i] and swing_cost[i, -1] < on[0]:
             on = (float(swing_cost[i, -1]), None, None)
     best = creep if creep[0] < turn[0] - CREEP_EVIDENCE else turn
-    if on[0] < min(best[0], creep[0]):
+    if on[0] < min(turn[0], creep[0]):
         best = on
     return best[1], best[2]
 
