@@ -922,3 +922,37 @@ def test_a_gap_over_the_release_is_told():
     assert release_gap_warnings(lost, 1.47, 4.0) == []           # 0.69 s < a quarter of 4 s
     assert release_gap_warnings(lost, 5.0, 0.956) == []
     assert release_gap_warnings(lost, None, 0.956) == []
+
+
+def test_a_mend_whose_restarts_the_fit_takes_back_is_one_round(clean_fit, monkeypatch):
+    """Windows restarted a little off (as predictions under a law not yet identified put
+    them) are taken back by the fit to the chain it had: the round gained nothing, and
+    another would only restart them again (fewer each time, as the chain's predictions
+    fell: the repairs' own stop never came). The mend stops after one fit."""
+    from pendulum_id.methods.eomfit import chain
+
+    _, _, _, F = clean_fit
+    samples = F.samples
+    before, rep0 = chain.fit(F.state, samples, max_iter=3)
+    fits, restarted = [], iter((6, 5, 4, 3))
+    original_fit = chain.fit
+
+    def counted(*args, **kwargs):
+        fits.append(kwargs.get("max_iter"))
+        return original_fit(*args, **kwargs)
+
+    def repair(state, rep, law=None):
+        n = next(restarted)
+        amp = state.windows.amp.copy()
+        amp[1:1 + n] *= 1.003               # 0.01-0.05 deg off: in the fit's reach
+        w = state.windows
+        return dataclasses.replace(state, windows=Windows(w.t0, amp, w.start, w.stop,
+                                                          w.hold_back)), n
+
+    monkeypatch.setattr(chain, "fit", counted)
+    monkeypatch.setattr(chain, "repair_chain", repair)
+    after, rep = chain.mend_chain(before, rep0, samples, F.release_t, None, rounds=4,
+                                  max_iter=10)
+    assert fits == [10]
+    assert rep.cost < rep0.cost * (1.0 + chain.MEND_GAIN)
+    assert_allclose(after.windows.amp, before.windows.amp, atol=math.radians(0.01))

@@ -1124,6 +1124,9 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
 #: the chain fitted 2.7 times worse, and the fit after it put the sensor at the centre of
 #: oscillation. Twice the chi^2 is no repair.
 MEND_WORSE = 1.0
+#: A round of :func:`mend_chain` whose fit gains less than this share of the chi^2 is the
+#: last: the repairs do not take.
+MEND_GAIN = 0.01
 
 
 def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: float | None,
@@ -1151,6 +1154,13 @@ def mend_chain(state: FitState, rep: FitReport, samples: Samples, release_t: flo
             # restarted from predictions that do not hold (omega0 or the law astray), the
             # chain fits far worse than before the repair: it is not taken
             state, rep = before
+            break
+        if rep.cost > (1.0 - MEND_GAIN) * before[1].cost:
+            # the fit took the restarted windows back to a chain no better than before: the
+            # predictions disagree with the windows all along (a law not yet identified
+            # predicts a decay the windows do not have), and another round would restart
+            # them again for nothing (bench_sweep --seed 1 #77: 97, 96, 95 of 98 windows
+            # restarted in turn, the chi^2 within 0.03 % each time)
             break
     report(progress, 1.0)
     return state, rep
