@@ -158,16 +158,17 @@ def test_core_imports_with_numpy_and_scipy_alone():
             "rec, _ = simulate(SimulationConfig(duration=8.0, seed=1))\n"
             "pendulum_id.analyze(rec, radius=0.42, method='paper')")
     optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "httpx", "pyarrow",
-                "dask", "distributed")
+                "dask", "distributed", "numba")
     assert loaded_after(code, optional) == []
 
 
 #: what a function may import for itself: the optional dependencies, the scipy packages that
 #: are slow to import and needed by one step only (scipy.signal, 0.6 s, the free-swing analysis;
 #: scipy.optimize, 0.4 s, the damping fit; scipy.special, 0.3 s, the period at an amplitude;
-#: scipy.integrate, the simulator), and Result.plot's hand-off to the plotting module
+#: scipy.integrate, the simulator), Result.plot's hand-off to the plotting module, and the
+#: improved method's compiled loops (the module that imports numba)
 LAZY_OK = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal", "pyarrow",
-           "dask", "distributed", "scipy.optimize", "scipy.special", "scipy.integrate")
+           "dask", "distributed", "scipy.optimize", "scipy.special", "scipy.integrate", "numba")
 
 
 def test_imports_inside_functions_only_for_optional_dependencies():
@@ -185,7 +186,9 @@ def test_imports_inside_functions_only_for_optional_dependencies():
                 else:
                     continue
                 allowed = name.startswith(LAZY_OK) or (
-                    module == "pendulum_id.core.result" and name == "pendulum_id.io")
+                    module == "pendulum_id.core.result" and name == "pendulum_id.io") or (
+                    module == "pendulum_id.methods.eomfit.motion"
+                    and name == "pendulum_id.methods.eomfit" and node.names[0].name == "kernels")
                 if not allowed:
                     offenders.append(f"{module}:{node.lineno} {name}")
     assert offenders == []
@@ -194,5 +197,5 @@ def test_imports_inside_functions_only_for_optional_dependencies():
 def test_the_command_line_starts_without_optional_dependencies():
     optional = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal",
                 "pyarrow", "dask", "distributed", "scipy.optimize", "scipy.special",
-                "scipy.integrate")
+                "scipy.integrate", "numba")
     assert loaded_after("import pendulum_id.cli", optional) == []

@@ -187,6 +187,44 @@ def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():
         np.testing.assert_array_equal(losses[i], half_swing_loss(np.abs(A), W0 ** 2, law))
 
 
+@pytest.mark.parametrize("until_turn", [False, True])
+@pytest.mark.parametrize("laws", [
+    [DampingLaw()], [DampingLaw(viscous=0.02, quadratic=0.1)], [DampingLaw(dry=0.3)],
+    [DampingLaw(viscous=0.002, quadratic=0.05, dry=3.0)],
+    [DampingLaw(viscous=0.02), DampingLaw(quadratic=0.1, dry=0.05), DampingLaw(dry=40.0)]])
+def test_the_compiled_integration_is_numpys_to_the_bit(laws, until_turn, monkeypatch):
+    """The compiled loop (numba, the [fast] extra) and numpy's give the same half swings to
+    the bit: swings and sticks, held ones, both directions, stacked laws, a swing too
+    slow to turn within the steps, one that sticks at the start."""
+    from pendulum_id.methods.eomfit import motion
+
+    if motion.compiled_kernels() is None:
+        pytest.skip("numba is not installed (the [fast] extra)")
+    monkeypatch.setattr(motion, "COMPILE_AFTER", 0.0)     # compiled from the first call
+    rng = np.random.default_rng(7)
+    k = 40
+    A = np.concatenate([rng.uniform(-1.5, 1.5, k - 3), [1e-4, 0.0, -0.3]])
+    direction = np.where(rng.random(k) < 0.5, 1.0, -1.0)
+    direction[-3:] = 1.0
+    hold = rng.random(k) < 0.15
+    w02 = W0 ** 2 * rng.uniform(0.9, 1.1, k)
+    law = stack_laws(laws, k)
+    args = (np.tile(A, len(laws)), np.tile(direction, len(laws)), np.tile(w02, len(laws)),
+            law, grid_step(W0), 110)
+    compiled = integrate_half_swings(*args, hold=np.tile(hold, len(laws)),
+                                     until_turn=until_turn)
+    monkeypatch.setattr(motion, "compiled_kernels", lambda: None)
+    plain = integrate_half_swings(*args, hold=np.tile(hold, len(laws)), until_turn=until_turn)
+    assert np.isfinite(plain.tau_turn).any() and plain.held.any()
+    for name in ("phi", "omega", "acc", "s0", "tau_turn", "phi_turn", "held", "direction",
+                 "w02"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(plain, name),
+                                      err_msg=name)
+    assert (compiled.acc_sign is None) == (plain.acc_sign is None)
+    for x, y in zip(compiled.acc_sign or (), plain.acc_sign or ()):
+        np.testing.assert_array_equal(x, y)
+
+
 @pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
                                  DampingLaw(viscous=0.002, dry=0.3), DampingLaw(dry=3.0),
                                  DampingLaw(viscous=0.01, quadratic=0.05, dry=0.02)])

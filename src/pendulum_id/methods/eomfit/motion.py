@@ -17,7 +17,9 @@ half of the first swing).
 
 from __future__ import annotations
 
+import functools
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -254,6 +256,70 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     direction = np.broadcast_to(np.asarray(direction, dtype=float), (K,)).copy()
     w02 = np.broadcast_to(np.asarray(w02, dtype=float), (K,)).copy()
     hold = np.zeros(K, bool) if hold is None else np.asarray(hold, bool)
+    kernels = _kernels_for(K, n)
+    if kernels is not None and K:
+        # the same loop compiled (the same numbers), half swing by half swing
+        coef = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (K,)))
+                for v in (law.viscous, law.quadratic, law.dry)]
+        phi, om, acc, s0, tau_turn, phi_turn, held = kernels.integrate_half_swings(
+            np.ascontiguousarray(A), direction, w02, *coef, np.ascontiguousarray(hold),
+            float(h), int(n), bool(until_turn), bool(np.any(2.0 * law.viscous)),
+            bool(np.any(law.quadratic)), bool(np.any(law.dry)))
+    else:
+        phi, om, acc, s0, tau_turn, phi_turn, held = _integrate(A, direction, w02, law, h, n,
+                                                                hold, until_turn)
+    acc_sign = None
+    if not until_turn and np.ndim(law.dry) == 0 and law.dry:
+        # evaluate's phi'' at the grid points, for either sign, once here (its samples
+        # outnumber the grid points several times, and it evaluates a grid often)
+        sp, w02_k, s0_k = np.sin(phi), w02[:, None], s0[:, None]
+        acc_sign = (law.acceleration(phi, om, w02_k, s0_k, sin_phi=sp),
+                    law.acceleration(phi, om, w02_k, -s0_k, sin_phi=sp))
+    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc, acc_sign)
+
+
+#: The numpy integration's cost (s) per step of a call and per half swing and step, on the
+#: machines this was measured on (two cores; 35 us a step for 150 half swings, 75 us for
+#: 1000).
+NUMPY_STEP_COST = 25e-6
+NUMPY_ELEMENT_COST = 50e-9
+#: The compiled loops (:func:`compiled_kernels`) cost about this much to load (s): numba's
+#: import and the kernels from its cache, 0.7 s, and 120 MB. They are loaded once the numpy
+#: integration has cost as much (rent, then buy: at most twice the better of the two), so a
+#: short analysis (the 130 s demo) never pays for them, a long or hard one soon gains.
+COMPILE_AFTER = 0.7
+_numpy_cost = [0.0]                     # the numpy integration's cost so far in this process
+
+
+def _kernels_for(K: int, n: int):
+    """The compiled kernels for an integration of K half swings of n steps, or None: numpy
+    (:data:`COMPILE_AFTER`; ``PENDULUM_ID_NUMBA=1`` always, ``0`` never, the same numbers)."""
+    choice = os.environ.get("PENDULUM_ID_NUMBA", "").strip()
+    if choice != "1" and _numpy_cost[0] < COMPILE_AFTER:
+        _numpy_cost[0] += n * (NUMPY_STEP_COST + NUMPY_ELEMENT_COST * K)
+        return None
+    return compiled_kernels()
+
+
+@functools.cache
+def compiled_kernels():
+    """The module of compiled loops (:mod:`pendulum_id.methods.eomfit.kernels`) where numba
+    is installed (the ``[fast]`` extra) and the environment variable ``PENDULUM_ID_NUMBA`` is
+    not ``0``; else None, and the numpy code runs (the same numbers)."""
+    if os.environ.get("PENDULUM_ID_NUMBA", "").strip() == "0":
+        return None
+    try:
+        from pendulum_id.methods.eomfit import kernels
+    except ImportError:
+        return None
+    return kernels
+
+
+def _integrate(A: np.ndarray, direction: np.ndarray, w02: np.ndarray, law: DampingLaw,
+               h: float, n: int, hold: np.ndarray, until_turn: bool):
+    """:func:`integrate_half_swings`' loop in numpy, all half swings a step: phi, phi',
+    phi'' (K, steps + 1), s0, tau_turn, phi_turn, held."""
+    K = len(A)
     # phi' moves away from A: forward in time towards the other side, backward it came from it
     s = np.where(A >= 0, -1.0, 1.0) * direction
     s0 = s.copy()
@@ -326,14 +392,7 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
             break
     node_acc(cur, s)
     acc[:, n] = cur[2]
-    acc_sign = None
-    if not until_turn and np.ndim(law.dry) == 0 and law.dry:
-        # evaluate's phi'' at the grid points, for either sign, once here (its samples
-        # outnumber the grid points several times, and it evaluates a grid often)
-        sp, w02_k, s0_k = np.sin(phi), w02[:, None], s0[:, None]
-        acc_sign = (law.acceleration(phi, om, w02_k, s0_k, sin_phi=sp),
-                    law.acceleration(phi, om, w02_k, -s0_k, sin_phi=sp))
-    return HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc, acc_sign)
+    return phi, om, acc, s0, tau_turn, phi_turn, held
 
 
 #: :class:`HalfSwingTable`'s interpolation is built to this relative accuracy (the
