@@ -164,6 +164,49 @@ def test_evaluate_reuses_the_integrations_phi2_and_its_own_sines_to_the_bit(law)
         np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.parametrize("law", [DampingLaw(), DampingLaw(viscous=0.02, quadratic=0.1),
+                                 DampingLaw(viscous=0.01, dry=0.05), DampingLaw(dry=40.0)])
+def test_the_compiled_evaluation_is_numpys_to_the_bit(law, monkeypatch):
+    """The compiled evaluate (numba) and numpy's give the same course to the bit: every
+    order, with and without sin/cos, from the integration's phi'' or the law's, across dry
+    friction's turns and where a half swing is held, at times past the grid's end, in
+    (K, m) and in rows."""
+    from dataclasses import replace
+
+    from pendulum_id.methods.eomfit import motion
+
+    if motion.compiled_kernels() is None:
+        pytest.skip("numba is not installed (the [fast] extra)")
+    A = np.radians([-40.0, 25.0, 3.0, 0.02, -1.0])
+    direction = np.array([1.0, -1.0, 1.0, 1.0, -1.0])
+    rng = np.random.default_rng(3)
+    rows = rng.integers(0, len(A), 700)
+    # at 1.07 W0, (h h) / h is not h to the last bit: numpy scales every step by its span / h
+    # once one time lies in a turn's step (dry friction), and so must the compiled loop
+    for w0, swings in ((w0, s) for w0 in (W0, 1.07 * W0, 2.9 * W0)
+                       for hs in [integrate_half_swings(
+                           A, direction, w0 ** 2, law, grid_step(w0), 110,
+                           hold=np.array([False, True, False, False, False]))]
+                       for s in (hs, replace(hs, acc=None, acc_sign=None))):
+        tau = rng.uniform(-0.2, 1.6, (len(A), 400)) * W0 / w0
+        tau[:, :3] = [0.0, swings.tau_turn.min(), 5.0]
+        cases = [dict(tau=tau, rows=None),
+                 dict(tau=rng.uniform(0.0, 1.2, 700) * W0 / w0, rows=rows)]
+        for case in cases:
+            for kw in (dict(trig=True), dict(order=1), dict(order=2), dict(order=3),
+                       dict(trig=True, order=2)):
+                monkeypatch.setattr(motion, "COMPILE_AFTER", 0.0)
+                compiled = evaluate(swings, case["tau"], law, case["rows"], **kw)
+                monkeypatch.setattr(motion, "compiled_kernels", lambda: None)
+                plain = evaluate(swings, case["tau"], law, case["rows"], **kw)
+                monkeypatch.undo()
+                assert len(compiled) == len(plain)
+                for x, y in zip(compiled, plain):
+                    assert (x is None) == (y is None)
+                    if x is not None:
+                        np.testing.assert_array_equal(x, y, err_msg=str(kw))
+
+
 def test_half_swings_under_stacked_laws_are_those_under_each_law_alone():
     """stack_laws: one integration of several laws gives every half swing the numbers it has
     under its own law alone, dry friction's sticks and turns included, both directions."""

@@ -163,3 +163,113 @@ def integrate_half_swings(A, direction, w02, viscous, quadratic, dry, hold, h, n
             phi_turn, held)
 
 
+
+
+@_jit
+def evaluate(tau, rows, phi_grid, om_grid, acc_grid, acc_before, acc_after, h, direction,
+             w02_rows, s0_rows, tau_turn, phi_turn, held_rows, viscous, quadratic, dry,
+             use_grid_acc, use_sign_acc, order, trig):
+    """:func:`motion.evaluate` at the times ``tau`` (N,) of half swings ``rows`` (N,) for a
+    law of numbers: phi, phi', phi'', phi''' and sin(phi), cos(phi), each (N,) (those
+    ``order`` and ``trig`` do not ask for are left unset). ``acc_grid``: the integration's
+    phi'' at the grid points (``use_grid_acc``); ``acc_before``, ``acc_after``: dry
+    friction's phi'' there with the sign before and after the turn (``use_sign_acc``); else
+    the law's phi'' is taken at the grid points."""
+    N = tau.shape[0]
+    n = phi_grid.shape[1] - 1
+    out_phi = np.empty(N)
+    out_om = np.empty(N)
+    out_acc = np.empty(N)
+    out_jerk = np.empty(N)
+    out_sp = np.empty(N)
+    out_cp = np.empty(N)
+    top = n - 1e-9
+    b2, q2 = 2.0 * viscous, 2.0 * quadratic
+    # numpy's evaluate scales every time's step by its span / h once some time of the call
+    # lies in a turn's step (dry friction): (dt h) / h, not always dt to the last bit
+    any_cell = False
+    if dry != 0.0:
+        for i in range(N):
+            u = min(max(abs(tau[i]) / h, 0.0), top)
+            if math.floor(tau_turn[rows[i]] / h) == int(math.floor(u)):
+                any_cell = True
+                break
+    for i in range(N):
+        r = rows[i]
+        at = abs(tau[i])
+        u = at / h
+        if u < 0.0:
+            u = 0.0
+        elif u > top:
+            u = top
+        j = int(math.floor(u))
+        s = u - j
+        p0, p1 = phi_grid[r, j], phi_grid[r, j + 1]
+        w0, w1 = om_grid[r, j], om_grid[r, j + 1]
+        dt = direction[r] * h
+        w02 = w02_rows[r]
+        beyond = at >= tau_turn[r]
+        sign = -s0_rows[r] if beyond else s0_rows[r]
+        if use_grid_acc:
+            a0, a1 = acc_grid[r, j], acc_grid[r, j + 1]
+        elif use_sign_acc:
+            if beyond:
+                a0, a1 = acc_after[r, j], acc_after[r, j + 1]
+            else:
+                a0, a1 = acc_before[r, j], acc_before[r, j + 1]
+        else:
+            a0 = _law_acc(p0, w0, sign, w02, viscous, quadratic, dry)
+            a1 = _law_acc(p1, w1, sign, w02, viscous, quadratic, dry)
+        if any_cell:
+            # the step holding the next turning point: phi'' steps there, so interpolate
+            # between the grid point and the turn itself (phi_turn, phi' = 0)
+            tt = tau_turn[r]
+            if math.floor(tt / h) != j:
+                dt = dt * h / h
+            else:
+                pt = phi_turn[r]
+                a_turn = _law_acc(pt, 0.0, sign, w02, viscous, quadratic, dry)
+                lo, hi = j * h, (j + 1) * h
+                before = u * h < tt
+                start = lo if before else tt
+                span = tt - lo if before else hi - tt
+                s = (u * h - start) / max(span, 1e-12)
+                if before:
+                    p1, w1, a1 = pt, 0.0, a_turn
+                else:
+                    p0, w0, a0 = pt, 0.0, a_turn
+                dt = dt * span / h
+        s2, s3 = s * s, s * s * s
+        h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+        ph = h00 * p0 + h10 * dt * w0 + h01 * p1 + h11 * dt * w1
+        om = h00 * w0 + h10 * dt * a0 + h01 * w1 + h11 * dt * a1
+        if beyond and held_rows[r]:
+            ph, om = phi_turn[r], 0.0
+            if order >= 2:
+                out_acc[i] = 0.0
+            if order >= 3:
+                out_jerk[i] = 0.0
+            if order >= 2:
+                out_sp[i] = math.sin(ph)
+            if order >= 3 or trig:
+                out_cp[i] = math.cos(ph)
+            out_phi[i], out_om[i] = ph, om
+            continue
+        out_phi[i], out_om[i] = ph, om
+        if order >= 2:
+            sp = math.sin(ph)
+            out_sp[i] = sp
+            a = -w02 * sp
+            if viscous != 0.0:
+                a = a - b2 * om
+            if quadratic != 0.0:
+                a = a - quadratic * om * abs(om)
+            if dry != 0.0:
+                a = a - dry * sign
+            out_acc[i] = a
+        if order >= 3 or trig:
+            cp = math.cos(ph)
+            out_cp[i] = cp
+        if order >= 3:
+            out_jerk[i] = -w02 * cp * om - b2 * out_acc[i] - q2 * abs(om) * out_acc[i]
+    return out_phi, out_om, out_acc, out_jerk, out_sp, out_cp

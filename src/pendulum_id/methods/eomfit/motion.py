@@ -256,7 +256,7 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
     direction = np.broadcast_to(np.asarray(direction, dtype=float), (K,)).copy()
     w02 = np.broadcast_to(np.asarray(w02, dtype=float), (K,)).copy()
     hold = np.zeros(K, bool) if hold is None else np.asarray(hold, bool)
-    kernels = _kernels_for(K, n)
+    kernels = _kernels_for(n * (NUMPY_STEP_COST + NUMPY_ELEMENT_COST * K))
     if kernels is not None and K:
         # the same loop compiled (the same numbers), half swing by half swing
         coef = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (K,)))
@@ -283,20 +283,21 @@ def integrate_half_swings(amplitude: np.ndarray, direction, w02, law: DampingLaw
 #: 1000).
 NUMPY_STEP_COST = 25e-6
 NUMPY_ELEMENT_COST = 50e-9
-#: The compiled loops (:func:`compiled_kernels`) cost about this much to load (s): numba's
-#: import and the kernels from its cache, 0.7 s, and 120 MB. They are loaded once the numpy
-#: integration has cost as much (rent, then buy: at most twice the better of the two), so a
-#: short analysis (the 130 s demo) never pays for them, a long or hard one soon gains.
-COMPILE_AFTER = 0.7
+#: The compiled loops (:func:`compiled_kernels`) cost 0.6-0.7 s to load (numba's import and
+#: the kernels from its cache; 120 MB) and run the integration and :func:`evaluate` 2-3 times
+#: faster. They are loaded once the numpy loops have cost this much (s; rent, then buy), so
+#: a short analysis never pays for them (the 130 s demo: 0.9 s on numpy, 1.5 s with them
+#: from the start), a long or hard one soon gains.
+COMPILE_AFTER = 1.5
 _numpy_cost = [0.0]                     # the numpy integration's cost so far in this process
 
 
-def _kernels_for(K: int, n: int):
-    """The compiled kernels for an integration of K half swings of n steps, or None: numpy
+def _kernels_for(cost: float):
+    """The compiled kernels for work that costs numpy ``cost`` (s), or None: numpy
     (:data:`COMPILE_AFTER`; ``PENDULUM_ID_NUMBA=1`` always, ``0`` never, the same numbers)."""
     choice = os.environ.get("PENDULUM_ID_NUMBA", "").strip()
     if choice != "1" and _numpy_cost[0] < COMPILE_AFTER:
-        _numpy_cost[0] += n * (NUMPY_STEP_COST + NUMPY_ELEMENT_COST * K)
+        _numpy_cost[0] += cost
         return None
     return compiled_kernels()
 
@@ -650,6 +651,9 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     """
     h = hs.h
     n = hs.phi.shape[1] - 1
+    kernels = _kernels_for(np.size(tau) * EVALUATE_COST)
+    if kernels is not None and np.size(tau) and np.isfinite(tau).all():
+        return _evaluate_compiled(kernels, hs, tau, law, rows, trig, order)
     if basis is None or law.dry or basis.h != h or basis.n != n:
         basis = HermiteBasis(tau, h, n)
     u, j, s = basis.u, basis.j, basis.s
@@ -724,6 +728,37 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
         jerk = None if jerk is None else np.where(held, 0.0, jerk)
         if trig:
             sp[held], cp[held] = np.sin(phi[held]), np.cos(phi[held])
+    if trig:
+        return phi, om, acc, jerk, sp, cp
+    return (phi, om, acc, jerk)[:order + 1]
+
+
+#: :func:`evaluate`'s numpy cost per time (s; :data:`COMPILE_AFTER`).
+EVALUATE_COST = 85e-9
+
+
+def _evaluate_compiled(kernels, hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
+                       rows: np.ndarray | None, trig: bool, order: int):
+    """:func:`evaluate` by the compiled loop (the same numbers)."""
+    tau = np.asarray(tau, dtype=float)
+    if rows is None:
+        rows = np.arange(hs.phi.shape[0])[:, None]
+    rows = np.broadcast_to(rows, tau.shape)
+    order = max(order, 2) if trig else order
+    none = np.empty((0, 0))
+    grid_acc = hs.acc is not None and not law.dry
+    sign_acc = not grid_acc and hs.acc_sign is not None
+    out = kernels.evaluate(
+        np.ascontiguousarray(tau).reshape(-1), np.ascontiguousarray(rows, np.intp).reshape(-1),
+        np.ascontiguousarray(hs.phi), np.ascontiguousarray(hs.omega),
+        np.ascontiguousarray(hs.acc) if grid_acc else none,
+        *((np.ascontiguousarray(a) for a in hs.acc_sign) if sign_acc else (none, none)),
+        float(hs.h), hs.direction, hs.w02, hs.s0, hs.tau_turn, hs.phi_turn, hs.held,
+        float(law.viscous), float(law.quadratic), float(law.dry), grid_acc, sign_acc,
+        int(order), bool(trig))
+    phi, om, acc, jerk, sp, cp = (a.reshape(tau.shape) for a in out)
+    acc = acc if order >= 2 else None
+    jerk = jerk if order >= 3 else None
     if trig:
         return phi, om, acc, jerk, sp, cp
     return (phi, om, acc, jerk)[:order + 1]
