@@ -1037,3 +1037,32 @@ def test_a_mend_whose_restarts_the_fit_takes_back_is_one_round(clean_fit, monkey
     assert fits == [10]
     assert rep.cost < rep0.cost * (1.0 + chain.MEND_GAIN)
     assert_allclose(after.windows.amp, before.windows.amp, atol=math.radians(0.01))
+
+
+def test_compiled_loops_that_do_not_give_numpys_numbers_are_not_used(monkeypatch):
+    """The compiled loops are taken only where they give numpy's numbers to the bit on a
+    probe when they load, and not where they fail to compile: numpy runs then."""
+    from pendulum_id.methods.eomfit import motion
+
+    if motion.compiled_kernels() is None:
+        pytest.skip("numba is not installed (the [fast] extra)")
+    kernels = motion.compiled_kernels()
+    original = kernels.integrate_half_swings
+
+    def off_by_a_bit(*args):
+        phi, *rest = original(*args)
+        return (np.nextafter(phi, np.inf), *rest)
+
+    def failing(*args):
+        raise RuntimeError("no LLVM target here")
+
+    try:
+        for stand_in in (off_by_a_bit, failing):
+            monkeypatch.setattr(kernels, "integrate_half_swings", stand_in)
+            motion.compiled_kernels.cache_clear()
+            assert motion.compiled_kernels() is None
+        monkeypatch.undo()
+        motion.compiled_kernels.cache_clear()
+        assert motion.compiled_kernels() is kernels
+    finally:
+        motion.compiled_kernels.cache_clear()

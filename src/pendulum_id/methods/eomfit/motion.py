@@ -313,7 +313,36 @@ def compiled_kernels():
         from pendulum_id.methods.eomfit import kernels
     except ImportError:
         return None
-    return kernels
+    try:
+        agree = _kernels_agree(kernels)
+    except Exception:       # noqa: BLE001 - numba installed but unable to compile here
+        return None
+    return kernels if agree else None
+
+
+def _kernels_agree(kernels) -> bool:
+    """Whether the compiled loops give numpy's numbers to the bit on a probe (swings and a
+    stick under dry friction and air drag, both directions, one held; the course across the
+    turns): loading them compiles them (or reads numba's cache), and where some platform's
+    compiled sine were not numpy's, numpy runs."""
+    A = np.array([0.9, -0.3, 1e-3, 0.2])
+    direction = np.array([1.0, -1.0, 1.0, -1.0])
+    w02 = np.full(4, 25.0)
+    hold = np.array([False, True, False, False])
+    law = DampingLaw(viscous=0.01, quadratic=0.05, dry=0.3)
+    h, n = grid_step(5.0), 60
+    coef = [np.full(4, v) for v in (law.viscous, law.quadratic, law.dry)]
+    compiled = kernels.integrate_half_swings(A, direction, w02, *coef, hold, h, n, False,
+                                             True, True, True)
+    plain = _integrate(A, direction, w02, law, h, n, hold, False)
+    if not all(np.array_equal(x, y, equal_nan=True) for x, y in zip(compiled, plain)):
+        return False
+    phi, om, acc, s0, tau_turn, phi_turn, held = plain
+    hs = HalfSwings(phi, om, h, direction, w02, s0, tau_turn, phi_turn, held, acc, None)
+    tau = np.linspace(0.0, n * h, 4 * n)[None, :].repeat(4, axis=0)
+    return all(np.array_equal(x, y) for x, y in
+               zip(_evaluate_compiled(kernels, hs, tau, law, None, True, 3),
+                   _evaluate(hs, tau, law, None, True, 3, None)))
 
 
 def _integrate(A: np.ndarray, direction: np.ndarray, w02: np.ndarray, law: DampingLaw,
@@ -649,11 +678,17 @@ def evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw,
     :class:`HermiteBasis` of these times on this grid's step and length (without dry
     friction: the same numbers as without it).
     """
-    h = hs.h
-    n = hs.phi.shape[1] - 1
     kernels = _kernels_for(np.size(tau) * EVALUATE_COST)
     if kernels is not None and np.size(tau) and np.isfinite(tau).all():
         return _evaluate_compiled(kernels, hs, tau, law, rows, trig, order)
+    return _evaluate(hs, tau, law, rows, trig, order, basis)
+
+
+def _evaluate(hs: HalfSwings, tau: np.ndarray, law: DampingLaw, rows: np.ndarray | None,
+              trig: bool, order: int, basis: HermiteBasis | None) -> tuple[np.ndarray, ...]:
+    """:func:`evaluate` in numpy."""
+    h = hs.h
+    n = hs.phi.shape[1] - 1
     if basis is None or law.dry or basis.h != h or basis.n != n:
         basis = HermiteBasis(tau, h, n)
     u, j, s = basis.u, basis.j, basis.s
