@@ -724,12 +724,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
                             full=want_jac)
         y_t, y_n = preds[0][:2]
         r = np.stack([samples.y_t[idx] - y_t, samples.y_n[idx] - y_n], axis=-1)   # (k, m, 2)
-        w = (mask * samples.count[idx])[..., None] * wt_c                          # (k, m, 2)
+        counts = mask * samples.count[idx]                                         # (k, m)
+        w = counts[..., None] * wt_c                                               # (k, m, 2)
         rr = (w * r * r)
-        cnt = np.maximum((mask * samples.count[idx]).sum(axis=1), 1.0)
+        cnt = np.maximum(counts.sum(axis=1), 1.0)
         out = [float(rr.sum()), rr.sum(axis=(1, 2)),
-               np.sqrt((mask[..., None] * samples.count[idx][..., None] * r * r).sum(axis=1)
-                       / cnt[:, None])]
+               np.sqrt((counts[..., None] * r * r).sum(axis=1) / cnt[:, None])]
         if not want_jac:
             return out
         Jl, Jg = _jacobians(state, samples.t[idx], preds, eps_a, eps_w)
