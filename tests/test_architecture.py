@@ -166,9 +166,11 @@ def test_core_imports_with_numpy_and_scipy_alone():
 #: are slow to import and needed by one step only (scipy.signal, 0.6 s, the free-swing analysis;
 #: scipy.optimize, 0.4 s, the damping fit; scipy.special, 0.3 s, the period at an amplitude;
 #: scipy.integrate, the simulator), Result.plot's hand-off to the plotting module, and the
-#: improved method's compiled loops (the module that imports numba)
+#: improved method's compiled loops (the module that imports numba) and its limit of BLAS's
+#: threads (threadpoolctl)
 LAZY_OK = ("matplotlib", "pandas", "serial", "starlette", "uvicorn", "scipy.signal", "pyarrow",
-           "dask", "distributed", "scipy.optimize", "scipy.special", "scipy.integrate", "numba")
+           "dask", "distributed", "scipy.optimize", "scipy.special", "scipy.integrate", "numba",
+           "threadpoolctl")
 
 
 def test_imports_inside_functions_only_for_optional_dependencies():

@@ -1066,3 +1066,19 @@ def test_compiled_loops_that_do_not_give_numpys_numbers_are_not_used(monkeypatch
         assert motion.compiled_kernels() is kernels
     finally:
         motion.compiled_kernels.cache_clear()
+
+
+def test_the_fit_runs_blas_on_one_thread_and_gives_the_thread_back():
+    """Inside one_blas_thread BLAS runs on one thread (threadpoolctl), after it on as many
+    as before; the fit's numbers do not depend on it."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from pendulum_id.methods.eomfit.fit import one_blas_thread
+
+    def blas_threads():
+        return [p["num_threads"] for p in threadpoolctl.threadpool_info()
+                if p["user_api"] == "blas"]
+
+    before = blas_threads()
+    with one_blas_thread():
+        assert set(blas_threads()) <= {1}
+    assert blas_threads() == before

@@ -26,6 +26,7 @@ unknown, the resting angle: they tie M and b to the known norm of gravity.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
@@ -87,6 +88,19 @@ FIT_THREADS = min(2, os.cpu_count() or 1)
 #: An accumulation of fewer windows runs on one thread (a pool's threads cost more to start
 #: than its few blocks gain).
 THREADS_FROM_WINDOWS = 2 * CHUNK
+
+
+def one_blas_thread():
+    """A context in which BLAS and LAPACK run on one thread (threadpoolctl's limit, in the
+    ``[fast]`` extra; without it, nothing changes). The fit's matrices are small: OpenBLAS's
+    threads gain nothing on them and spin after each call, so two analyses at once on two
+    cores (a batch, the sweep's workers) took a third longer than on one thread each
+    (bench_sweep --seed 2: 95th percentile 3.14 against 2.28 s, the same numbers)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
 #: The half swings a trial's accumulation keeps for the full one of the same state (the
 #: groups past it are integrated again there: the same numbers, and a long recording's
 #: memory does not grow with its windows).

@@ -59,7 +59,14 @@ from pendulum_id.methods.eomfit.coarse import (
 )
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
 from pendulum_id.methods.eomfit.estimate import angle_course_at, noise_ratio
-from pendulum_id.methods.eomfit.fit import GLOBALS, FitState, SensorModel, Windows, release_of
+from pendulum_id.methods.eomfit.fit import (
+    GLOBALS,
+    FitState,
+    SensorModel,
+    Windows,
+    one_blas_thread,
+    release_of,
+)
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
 from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
@@ -258,8 +265,9 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
         if fitted.terms and all(getattr(fitted.law, term) > HISTORY_LAW_SIGNIFICANCE
                                 * fitted.se.get(term, math.inf) for term in fitted.terms):
             law = fitted.law        # else the history tells no law (a decay too slight yet)
-    F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g, law=law,
-                      sensor=sensor)
+    with one_blas_thread():
+        F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g,
+                          law=law, sensor=sensor)
     win = F.state.windows
     ok = np.flatnonzero(significant(F.state, F.report)
                         & within_data(F.state, F.t_first, F.t_last, F.samples))
@@ -840,7 +848,11 @@ class EomFitMethod(Method):
 
     def finish(self, progress: Progress | None = None) -> Result:
         """Finish the coarse pass and fit the model to the cleaned samples (``progress``
-        follows the fits)."""
+        follows the fits), BLAS on one thread (:func:`fit.one_blas_thread`)."""
+        with one_blas_thread():
+            return self._finish(progress)
+
+    def _finish(self, progress: Progress | None) -> Result:
         if self._result is None:
             if self._t_first is None:
                 raise NoSwingError("no samples")

@@ -311,11 +311,10 @@ def compiled_kernels():
         return None
     try:
         from pendulum_id.methods.eomfit import kernels
-    except ImportError:
-        return None
-    try:
         agree = _kernels_agree(kernels)
-    except Exception:       # noqa: BLE001 - numba installed but unable to compile here
+    except ImportError:
+        return None                         # no numba
+    except Exception:       # noqa: BLE001 - numba installed but unable to cache or compile here
         return None
     return kernels if agree else None
 
