@@ -88,6 +88,10 @@ FIT_THREADS = min(2, os.cpu_count() or 1)
 #: An accumulation of fewer windows runs on one thread (a pool's threads cost more to start
 #: than its few blocks gain).
 THREADS_FROM_WINDOWS = 2 * CHUNK
+#: The half swings a trial's accumulation keeps for the full one of the same state (the
+#: groups past it are integrated again there: the same numbers, and a long recording's
+#: memory does not grow with its windows).
+KEEP_BYTES = 64 << 20
 
 
 def one_blas_thread():
@@ -95,16 +99,12 @@ def one_blas_thread():
     ``[fast]`` extra; without it, nothing changes). The fit's matrices are small: OpenBLAS's
     threads gain nothing on them and spin after each call, so two analyses at once on two
     cores (a batch, the sweep's workers) took a third longer than on one thread each
-    (bench_sweep --seed 2: 95th percentile 3.14 against 2.28 s, the same numbers)."""
+    (bench_sweep --seed 2: 95th percentile 3.14 against 2.25 s, the same numbers)."""
     try:
         from threadpoolctl import threadpool_limits
     except ImportError:
         return contextlib.nullcontext()
     return threadpool_limits(limits=1, user_api="blas")
-#: The half swings a trial's accumulation keeps for the full one of the same state (the
-#: groups past it are integrated again there: the same numbers, and a long recording's
-#: memory does not grow with its windows).
-KEEP_BYTES = 64 << 20
 
 
 class KeptSwings(list):

@@ -24,10 +24,12 @@ _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
-def _acc(p, w, s, nw, b2, c, mu, use_b2, use_c, use_mu):
-    # motion._stepper's acc: -omega0^2 sin(phi) - 2 b phi' - c phi' |phi'| - mu s (eq. of
-    # motion, docs/design.md §2), each term where some half swing of the call has it
-    a = nw * math.sin(p)
+def _phi2(sin_p, w, s, nw, b2, c, mu, use_b2, use_c, use_mu):
+    # phi'' = -omega0^2 sin(phi) - 2 b phi' - c phi' |phi'| - mu s (the equation of motion,
+    # docs/design.md §2) from sin(phi), each term where the caller has it: motion._stepper's
+    # acc (where some half swing of the call has it) and DampingLaw.acceleration (where the
+    # law has it), the same operations
+    a = nw * sin_p
     if use_b2:
         a = a - b2 * w
     if use_c:
@@ -38,16 +40,16 @@ def _acc(p, w, s, nw, b2, c, mu, use_b2, use_c, use_mu):
 
 
 @_jit
+def _acc(p, w, s, nw, b2, c, mu, use_b2, use_c, use_mu):
+    # :func:`_phi2` at phi
+    return _phi2(math.sin(p), w, s, nw, b2, c, mu, use_b2, use_c, use_mu)
+
+
+@_jit
 def _law_acc(p, w, s, w02, viscous, quadratic, dry):
-    # DampingLaw.acceleration, as motion._rk4_step calls it for one half swing
-    a = -w02 * math.sin(p)
-    if viscous != 0.0:
-        a = a - (2.0 * viscous) * w
-    if quadratic != 0.0:
-        a = a - quadratic * w * abs(w)
-    if dry != 0.0:
-        a = a - dry * s
-    return a
+    # DampingLaw.acceleration of a law of numbers (motion._rk4_step, evaluate's grid points)
+    return _acc(p, w, s, -w02, 2.0 * viscous, quadratic, dry, viscous != 0.0,
+                quadratic != 0.0, dry != 0.0)
 
 
 @_jit
@@ -259,14 +261,8 @@ def evaluate(tau, rows, phi_grid, om_grid, acc_grid, acc_before, acc_after, h, d
         if order >= 2:
             sp = math.sin(ph)
             out_sp[i] = sp
-            a = -w02 * sp
-            if viscous != 0.0:
-                a = a - b2 * om
-            if quadratic != 0.0:
-                a = a - quadratic * om * abs(om)
-            if dry != 0.0:
-                a = a - dry * sign
-            out_acc[i] = a
+            out_acc[i] = _phi2(sp, om, sign, -w02, b2, quadratic, dry, viscous != 0.0,
+                               quadratic != 0.0, dry != 0.0)
         if order >= 3 or trig:
             cp = math.cos(ph)
             out_cp[i] = cp

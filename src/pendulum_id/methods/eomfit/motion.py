@@ -295,8 +295,8 @@ _numpy_cost = [0.0]                     # the numpy integration's cost so far in
 def _kernels_for(cost: float):
     """The compiled kernels for work that costs numpy ``cost`` (s), or None: numpy
     (:data:`COMPILE_AFTER`; ``PENDULUM_ID_NUMBA=1`` always, ``0`` never, the same numbers)."""
-    choice = os.environ.get("PENDULUM_ID_NUMBA", "").strip()
-    if choice != "1" and _numpy_cost[0] < COMPILE_AFTER:
+    if _numpy_cost[0] < COMPILE_AFTER \
+            and os.environ.get("PENDULUM_ID_NUMBA", "").strip() != "1":
         _numpy_cost[0] += cost
         return None
     return compiled_kernels()
