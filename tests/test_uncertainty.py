@@ -91,3 +91,43 @@ def test_z_scores_pooled():
         z = np.concatenate([z_scores(name)[figure] for name in CASES])
         lo, hi = POOLED_BAND
         assert lo < rms(z) < hi, (figure, rms(z))
+
+
+#: A swing of 19 deg with the sensor 15 % beyond the centre of oscillation (a_t carries
+#: little), a_n's gain and bias off (they trade along gravity's level, told apart only by the
+#: pendulum's nonlinearity), and a 144 Hz vibration of twenty times the noise: its residual
+#: noise is mostly the vibration, which averages out of the swing.
+WEAK_SCALE = dict(phi0_deg=-18.8, length_eq=0.376, radius=0.432, viscous=0.0, quadratic=0.012,
+                  hold=1.7, duration=40.0, rate=374.0, noise=0.012, bias_t=-0.066,
+                  bias_n=0.077, bias_drift_n=0.09, misalignment_deg=2.7, scale_t=0.045,
+                  scale_n=0.039, vibration_hz=144.0, seed=1376897383)
+
+
+def amplitude_z(vibration: float) -> tuple[np.ndarray, np.ndarray]:
+    cfg = dataclasses.replace(paper_demo_config(), **WEAK_SCALE, vibration=vibration)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    se_all = np.radians(res.details["uncertainties"]["amplitudes_se_deg"])
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    z, se = [], []
+    for tp, s in zip(res.turning_points, se_all):
+        k = int(np.argmin(np.abs(tt - tp.t)))
+        if abs(tt[k] - tp.t) < 0.2 and abs(ta[k]) >= MIN_AMPLITUDE:
+            z.append((tp.angle - ta[k]) / s)
+            se.append(s)
+    return np.array(z), np.array(se)
+
+
+def test_vibration_does_not_narrow_what_the_data_do_not_pin():
+    # The vibration raises the residual noise but hardly reaches the slow swing: the data's
+    # information is that of the noise that does (estimate.noise_ratio), while the prior
+    # that holds a_n's gain against its bias keeps its width. With the standard errors
+    # scaled by that ratio after the fit (and the fit weighted by a noise measured before
+    # the law was identified: a_t by 0.43 m/s^2 for its 0.12), the amplitudes were 0.4 %
+    # off and reported to 0.06 %: z RMS 8.7 with the vibration, 8.1 without.
+    z_vib, se_vib = amplitude_z(0.25)
+    z_quiet, se_quiet = amplitude_z(0.0)
+    assert len(z_vib) >= 40 and len(z_quiet) >= 40
+    assert 0.3 < rms(z_vib) < 1.5
+    assert 0.2 < rms(z_quiet) < 1.5
+    assert np.median(se_vib) == pytest.approx(np.median(se_quiet), rel=0.3)

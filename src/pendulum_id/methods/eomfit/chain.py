@@ -76,6 +76,11 @@ RAW_AROUND_RELEASE = 0.05
 LAW_TOLERANCE = math.radians(0.005)
 #: At most this many rounds of identifying the damping law and fitting with it.
 LAW_ROUNDS = 4
+#: The noise per sample the fit is weighted by is measured again after the law rounds; where
+#: it moved by more than this factor on either channel the fit runs again under it
+#: (:func:`refresh_noise`), at most NOISE_ROUNDS times.
+NOISE_CHANGE = 1.25
+NOISE_ROUNDS = 2
 #: The share of :func:`fit_recording`'s work each stage reports as (the first fits, the
 #: repairs of the chain, the full fit, the rounds of the damping law), for its progress: on
 #: a 10-minute recording the stages before the law took 7 % of the time, its first two rounds
@@ -1100,6 +1105,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     else:
         state, rep = mend_chain(state, rep, samples, release_t, None,
                                 progress=span(progress, STAGES["law"][0], 1.0))
+    state, rep = refresh_noise(state, rep, samples)
     # the radius as the data tell it (with the prior it had), before it may be held
     radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
     if radius is not None and state.radius_prior is not None \
@@ -1370,6 +1376,31 @@ def slow_noise(state: FitState, samples: Samples) -> float:
     logger: 0.26, and windows of 1.9 deg measured within 0.1 deg looked like noise at 4
     standard errors of 0.5 deg, bench_sweep #79)."""
     return min(1.0, noise_ratio(state, samples))
+
+
+def refresh_noise(state: FitState, rep: FitReport, samples: Samples,
+                  rounds: int = NOISE_ROUNDS) -> tuple[FitState, FitReport]:
+    """The fit again under the noise its own residuals tell (:func:`residual_sigma`) where
+    that differs from the noise it was weighted by beyond NOISE_CHANGE on either channel.
+
+    The noise is measured once the sensor model is first fitted, under the damping law of
+    the coarse pass; the law rounds then take away the model's error that was counted in
+    it. A channel weighted by a noise several times its own gives up what it pins (a_t held
+    the scale of the amplitudes where a_n's gain traded with its bias: weighted by 0.43
+    m/s^2 for its 0.12, every amplitude came out 0.4 % small, 6 standard errors)."""
+    for _ in range(rounds):
+        sigma = residual_sigma(rep, samples, state)
+        ratio = sigma / state.sigma
+        if np.all(np.abs(np.log(ratio)) <= math.log(NOISE_CHANGE)):
+            break
+        state = replace(state, sigma=sigma)
+        with np.errstate(invalid="ignore", over="ignore"):
+            try:
+                trial, trial_rep = fit(state, samples, max_iter=10)
+            except np.linalg.LinAlgError:
+                break
+        state, rep = trial, trial_rep
+    return state, rep
 
 
 def residual_sigma(rep: FitReport, samples: Samples, state: FitState) -> np.ndarray:

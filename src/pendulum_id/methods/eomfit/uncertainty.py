@@ -74,14 +74,17 @@ def overlap(state: FitState, samples: Samples) -> float:
 
 
 def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
-                 radius_sd: float | None = None, once: bool = True):
+                 radius_sd: float | None = None, once: bool = True,
+                 noise_scale: float = 1.0):
     """The normal equations of the fit with the damping coefficients ``terms`` among the
     globals (after them, in that order), the locals eliminated.
 
     Gauss-Newton as the fit's own (:func:`fit.jacobian_blocks`), the law's derivatives by
     forward differences (a step of LAW_STEP of each coefficient). A radius held (no prior)
     is free with a prior ``radius_sd`` wide where that is given; with ``once`` the windows'
-    information counts each sample once (:func:`overlap`).
+    information counts each sample once (:func:`overlap`). The data's information (the
+    windows' and the rests') is that of a noise ``noise_scale`` times the one the fit is
+    weighted by; the priors' stays what it is.
 
     Returns S (G, G) and its right-hand side (G,) over the globals, which of them are free,
     and U_k^-1 (K, 2, 2) and the cross terms C_k (K, 2, G) of the windows.
@@ -107,6 +110,8 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
         gx += (wJx @ r2)[..., 0].sum(axis=0)
     # the release's time (fit._release_term): the first window's and omega0^2's
     U, Cx, gl, Vx, gx = _with_release(state, U, Cx, gl, Vx, gx)
+    info = 1.0 / noise_scale ** 2
+    U, Cx, gl, Vx, gx = U * info, Cx * info, gl * info, Vx * info, gx * info
     Ui = _inv(U + 1e-12 * np.eye(2))
     m = overlap(state, samples) if once else 1.0
     S = (Vx - np.einsum("kia,kij,kjb->ab", Cx, Ui, Cx)) / m
@@ -117,19 +122,20 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
     S[:N_GLOBAL, :N_GLOBAL] += np.diag(P)
     rhs[:N_GLOBAL] += pull
     for (u, c, gr, v, g2) in _rest_terms(state)[1]:
-        S[:N_GLOBAL, :N_GLOBAL] += v - np.outer(c, c) / (u + 1e-12)
-        rhs[:N_GLOBAL] += g2 - c * gr / (u + 1e-12)
+        S[:N_GLOBAL, :N_GLOBAL] += info * (v - np.outer(c, c) / (u + 1e-12))
+        rhs[:N_GLOBAL] += info * (g2 - c * gr / (u + 1e-12))
     free = np.ones(G, bool)
     free[N_GLOBAL - 1] = held.radius_prior is not None
     return S, rhs, free, Ui, Cx
 
 
 def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
-                 radius_sd: float | None = None
+                 radius_sd: float | None = None, noise_scale: float = 1.0
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Standard errors of (A_k, t_k) (K, 2) and of the globals (N_GLOBAL,) at ``state``, a
     converged fit, with the damping coefficients ``terms`` free, a held radius free with a
-    prior ``radius_sd`` wide, and each sample counted once (see the module's notes); the
+    prior ``radius_sd`` wide, each sample counted once (see the module's notes) and the
+    data's noise ``noise_scale`` times the fit's (:func:`joint_system`); the
     part of the first from each window's own samples, the globals held (K, 2); and the
     globals' share as factors (K, 2, G): Cov((A_j, t_j), (A_k, t_k)) from the globals is
     root_j root_k^T (U_j^-1 C_j cov_G C_k^T U_k^-1), whose diagonal is the rest of the
@@ -137,7 +143,8 @@ def joint_errors(state: FitState, samples: Samples, terms: tuple[str, ...] = (),
     recording unalike, so what they leave in a difference of amplitudes (a delta, a period)
     is this, not a share common to all."""
     terms = tuple(t for t in terms if getattr(state.law, t) > 0)
-    S, _, free, Ui, Cx = joint_system(state, samples, terms, radius_sd)
+    S, _, free, Ui, Cx = joint_system(state, samples, terms, radius_sd,
+                                      noise_scale=noise_scale)
     G = S.shape[0]
     cov_g = np.zeros((G, G))
     cov_g[np.ix_(free, free)] = _inv(S[np.ix_(free, free)])
@@ -212,14 +219,20 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
 
 
 def set_joint_errors(F: ImprovedFit, noise_scale: float = 1.0) -> None:
-    """Put :func:`joint_errors` into ``F.report`` (in place), times ``noise_scale`` (how much of
-    the residual noise reaches the slow swing, :func:`estimate.noise_ratio`): the damping law's
-    terms free, a radius held at the value given free within its prior."""
+    """Put :func:`joint_errors` into ``F.report`` (in place): the damping law's terms free, a
+    radius held at the value given free within its prior, and the data's noise that which
+    reaches the slow swing, ``noise_scale`` times the fit's (:func:`estimate.noise_ratio`).
+
+    The noise scales the data's information, not the standard errors: along a direction the
+    data do not pin (a_n's gain against its bias, where only the pendulum's nonlinearity
+    tells them apart) the prior holds the error, whatever the noise. Standard errors scaled
+    after the fact put a tenth of the prior's width there under a vibration ten times the
+    noise (noise_scale 0.1): amplitudes 0.4 % off, reported to 0.07 %."""
     prior = F.radius_fit[2] if F.radius_fit else None
     terms = F.damping.terms if F.damping else ()
-    se_local, se_global, se_own, root = joint_errors(F.state, F.samples, terms,
-                                                     prior[1] if prior is not None else None)
-    F.report.common_root = root * noise_scale
-    F.report.se_local = se_local * noise_scale
-    F.report.se_global = se_global * noise_scale
-    F.report.se_own = se_own * noise_scale
+    se_local, se_global, se_own, root = joint_errors(
+        F.state, F.samples, terms, prior[1] if prior is not None else None, noise_scale)
+    F.report.common_root = root
+    F.report.se_local = se_local
+    F.report.se_global = se_global
+    F.report.se_own = se_own
