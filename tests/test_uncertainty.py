@@ -103,10 +103,20 @@ WEAK_SCALE = dict(phi0_deg=-18.8, length_eq=0.376, radius=0.432, viscous=0.0, qu
                   scale_n=0.039, vibration_hz=144.0, seed=1376897383)
 
 
+_WEAK: dict = {}
+
+
+def weak_scale(vibration: float):
+    """The WEAK_SCALE case with ``vibration``: (result, truth), analysed once per session."""
+    if vibration not in _WEAK:
+        cfg = dataclasses.replace(paper_demo_config(), **WEAK_SCALE, vibration=vibration)
+        rec, truth = simulate(cfg)
+        _WEAK[vibration] = analyze(rec, radius=cfg.radius), truth
+    return _WEAK[vibration]
+
+
 def amplitude_z(vibration: float) -> tuple[np.ndarray, np.ndarray]:
-    cfg = dataclasses.replace(paper_demo_config(), **WEAK_SCALE, vibration=vibration)
-    rec, truth = simulate(cfg)
-    res = analyze(rec, radius=cfg.radius)
+    res, truth = weak_scale(vibration)
     se_all = np.radians(res.details["uncertainties"]["amplitudes_se_deg"])
     tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
     z, se = [], []
@@ -131,3 +141,13 @@ def test_vibration_does_not_narrow_what_the_data_do_not_pin():
     assert 0.3 < rms(z_vib) < 1.5
     assert 0.2 < rms(z_quiet) < 1.5
     assert np.median(se_vib) == pytest.approx(np.median(se_quiet), rel=0.3)
+
+
+def test_the_fit_is_weighted_by_the_noise_of_its_own_residuals():
+    # the noise measured before the law rounds held the model's error they took away: 0.155
+    # and 0.098 m/s^2 for the simulator's 0.012 (chain.refresh_noise measures it again)
+    res, _ = weak_scale(0.0)
+    sensor = res.details["sensor"]
+    noise = WEAK_SCALE["noise"]
+    assert sensor["noise_t_m_s2"] == pytest.approx(noise, rel=0.25)
+    assert sensor["noise_n_m_s2"] == pytest.approx(noise, rel=0.25)
