@@ -946,6 +946,24 @@ def test_the_release_step_is_timed_between_the_samples_it_falls_between():
     assert release_step(t, flat, 1.24, 0.05, noise) is None
 
 
+def test_the_release_step_is_timed_on_a_slow_logger_too():
+    """At 74 Hz the 50 ms about the coarse release hold 7 samples, short of the five a side
+    the step needs: the span reaches six intervals there (chain.step_span) and the step of
+    a_t is timed between the samples it falls between; at 500 Hz the span stays 50 ms."""
+    from pendulum_id.methods.eomfit.chain import RAW_AROUND_RELEASE, release_step, step_span
+    assert step_span(500.0) == RAW_AROUND_RELEASE
+    assert step_span(74.0) == pytest.approx(6.0 / 74.0)
+    rng = np.random.default_rng(9)
+    t = 2.0 + np.arange(0, 80) / 74.0 + rng.uniform(-1.3e-3, 1.3e-3, 80)
+    t_r, noise = 2.5672, 0.02
+    a_t = np.where(t < t_r, -8.0, 1.6 - 3.0 * (t - t_r) ** 2) + rng.normal(0.0, noise, len(t))
+    assert release_step(t, a_t, 2.58, RAW_AROUND_RELEASE, noise) is None     # 7 samples
+    got = release_step(t, a_t, 2.58, step_span(74.0), noise)
+    k = int(np.searchsorted(t, t_r))
+    assert got is not None
+    assert got[0] == pytest.approx(0.5 * (t[k - 1] + t[k]), abs=1e-12)
+
+
 def test_the_release_term_holds_the_scale_of_a_large_release_under_air_drag():
     """A 50.6 deg release of a 5.25 m pendulum under air drag (c 0.173 /rad), 995 Hz: the step
     of a_t at the release (9.9 m/s^2, a hundred times the noise) fell two samples off the

@@ -13,6 +13,7 @@ from pendulum_id import AnalysisConfig, analyze
 from pendulum_id.methods import make_method
 from pendulum_id.sim.evaluate import score
 from pendulum_id.sim.scenarios import scenario
+from pendulum_id.core.recording import Recording
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
 SEED = 21
@@ -343,3 +344,39 @@ def test_a_batch_run_tunes_its_coarse_pass_once_unless_cleaning_dropped_samples(
     second = make_method(config).run(rec.t, rec.a_t, spiked)
     assert second.cleaning.rejected == 1 and len(calls) == 2      # out of range: dropped
     np.testing.assert_allclose(second.amplitudes_deg, first.amplitudes_deg, atol=0.01)
+
+
+def test_a_release_its_time_stamps_put_on_the_wrong_side_does_not_pull_the_gains():
+    """A 53 deg release on a 74 Hz logger with time stamps to 1 ms and 1.3 ms of jitter,
+    heavy damping of every kind, the radius given 42 % long (bench_sweep --seed 3 #26, its
+    first 40 s): the samples beside the release's step of a_t (10 m/s^2) land on the wrong
+    side of it, hundreds of times the noise. Squared, those few pulled a_n's gain to 0.62
+    and every amplitude 20 % large (5.1 deg RMS). The step is timed from the samples about
+    it and those beside it leave the fit: below 120 Hz the 50 ms about the coarse release
+    held too few for that (chain.step_span)."""
+    cfg = SimulationConfig(
+        phi0_deg=-53.2190816391215, length_eq=0.19291514870793688, radius=0.2472796359124962,
+        viscous=0.04512915535831273, quadratic=0.18020228023808804, dry=0.05089729918737498,
+        hold=2.567151564230839, duration=40.0, rate=74.00871041513486,
+        noise=0.010482634181953127, bias_t=-0.09446425800613223, bias_n=-0.006699541624048427,
+        bias_drift_t=-0.005932741557524129, bias_drift_n=-0.08338851885103525,
+        scale_t=-0.03645611350088784, scale_n=-0.01466943301131015,
+        misalignment_deg=-3.9948696138821536, vibration=0.015220764396938402,
+        vibration_hz=29.44782821154444, jitter=0.0013235092616025452,
+        loss=0.01890422368060703, loss_burst=17.749924903293156,
+        spikes=0.00021781530285131846, spike_size=10.764289995196965, quantize=True,
+        saturate=True, seed=1725008190)
+    rec, truth = simulate(cfg)
+    t = np.round(rec.t / 0.001) * 0.001                 # the logger's 1 ms time stamps
+    keep = np.r_[True, np.diff(t) > 0]
+    rec = Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    res = analyze(rec, radius=0.35)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] <= 0.08, s["amplitudes"]
+    assert s["angle"]["rms_deg"] <= 0.05
+    gain_n = (1.0 + cfg.scale_n) * math.cos(math.radians(cfg.misalignment_deg))
+    assert res.to_dict()["sensor"]["gain_n"] == pytest.approx(gain_n, abs=0.01)
+    assert res.to_dict()["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
+    assert any("not the 0.35 m given" in w for w in res.warnings)
+

@@ -897,7 +897,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     samples = bin_samples(t, a_t, a_n, width, raw)
     # the release's time as the samples show it (the step of a_t), for the fit's release
     # term; the samples next to the step leave the fit, which the term takes their place in
-    seen = release_step(t, a_t, release_t, RAW_AROUND_RELEASE, float(sigma[0])) \
+    seen = release_step(t, a_t, release_t, step_span(sample_rate), float(sigma[0])) \
         if release_t is not None else None
     if seen is not None:
         samples = samples.without(np.abs(samples.t - seen[0])
@@ -1209,6 +1209,16 @@ STEP_FIT_NOISE = 1.5
 #: term stands for them): the model's release may move by 1.5 intervals either way before
 #: its step crosses a sample the fit holds, and the cost stays smooth in its time.
 STEP_EXCLUDE = 2.0
+
+
+def step_span(sample_rate: float) -> float:
+    """The samples :func:`release_step` looks at: within RAW_AROUND_RELEASE of the coarse
+    release, or STEP_MIN_SAMPLES + 1 intervals where that holds fewer. At 74 Hz 50 ms hold
+    7 samples, short of the five a side the step needs, so no release was ever timed below
+    100 Hz: the samples beside the step (10 m/s^2 at 53 deg), their time stamps to 1 ms with
+    1.3 ms of jitter, stayed in the fit on the wrong side of it, and the fit pulled a_n's
+    gain to 0.72 to meet them (every amplitude 18 % large, bench_sweep --seed 3 #26)."""
+    return max(RAW_AROUND_RELEASE, (STEP_MIN_SAMPLES + 1) / sample_rate)
 
 
 def release_step(t: np.ndarray, a_t: np.ndarray, release_t: float, half: float,
