@@ -4,6 +4,7 @@ The limits are those of the issue. Where the method does not meet one yet (NOT_Y
 says so with an xfail and the figure it measured; those figures are in the closing note.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -380,3 +381,30 @@ def test_a_release_its_time_stamps_put_on_the_wrong_side_does_not_pull_the_gains
     assert res.to_dict()["radius"]["estimate_m"] == pytest.approx(cfg.radius, rel=0.01)
     assert any("not the 0.35 m given" in w for w in res.warnings)
 
+
+
+def test_a_radius_the_swing_cannot_check_is_said_so():
+    """A 6.8 deg release under heavy damping of every kind, vibration at 36 Hz, the radius
+    given 23 % short (bench_sweep --seed 3 #82, its first 40 s): the swing tells r worse
+    than the radius given is known, so nothing checks it, and every amplitude scales with it
+    (11 % small at 130 s). The result says so; where the swing tells r, it does not."""
+    cfg = SimulationConfig(
+        phi0_deg=-6.776085440724168, length_eq=0.9003843931921007, radius=0.529746500111444,
+        viscous=0.09057221564337836, quadratic=0.12947808525083354, dry=0.004886209371822603,
+        hold=1.8359126474042393, duration=40.0, rate=109.17306488191899,
+        noise=0.021974860348165776, bias_t=-0.07322647344222895, bias_n=0.06596239461402839,
+        bias_drift_t=0.06070817198346762, bias_drift_n=0.03130052904051789,
+        scale_t=0.03419217932165983, scale_n=0.037710836179622134,
+        misalignment_deg=-3.5995641466844033, vibration=0.19370440153285273,
+        vibration_hz=36.000229956152175, jitter=4.729271867011885e-05,
+        loss=0.009608929676383228, loss_burst=20.388942139320704,
+        spikes=0.0005971194269294172, spike_size=13.207004922651779, saturate=True,
+        seed=55545309)
+    res = analyze(simulate(cfg)[0], radius=0.409)
+    assert res.details["radius"]["data_estimate_m"] is None
+    assert any("too small for the data to check the radius given (0.409 m)" in w
+               for w in res.warnings), res.warnings
+    big = dataclasses.replace(cfg, phi0_deg=-40.0, quadratic=0.02)
+    res = analyze(simulate(big)[0], radius=0.53)
+    assert res.details["radius"]["data_estimate_m"] is not None
+    assert not any("check the radius" in w for w in res.warnings), res.warnings

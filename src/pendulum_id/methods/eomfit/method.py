@@ -1276,7 +1276,13 @@ def radius_figures(given: float | None, fitted: float, se: float,
 
 
 def radius_warnings(fig: dict) -> list[str]:
-    """A warning when the data contradict the radius given (:func:`radius_figures`)."""
+    """A warning when the data contradict the radius given (:func:`radius_figures`), or tell
+    it worse than the radius given is known (its prior, RADIUS_PRIOR): then nothing checks
+    it, and the amplitudes scale with it (a 6.8 deg swing, the radius given 23 % short:
+    every amplitude 11 % small, bench_sweep --seed 3 #82)."""
+    if fig["given_m"] is not None and fig["data_estimate_m"] is None:
+        return [f"the swing is too small for the data to check the radius given "
+                f"({fig['given_m']:g} m): the amplitudes scale with it"]
     if not fig["contradicted"]:
         return []
     return [f"the data put the sensor at r = {fig['data_estimate_m']:.4g} m from the pivot "
