@@ -353,8 +353,8 @@ def test_a_release_its_time_stamps_put_on_the_wrong_side_does_not_pull_the_gains
     first 40 s): the samples beside the release's step of a_t (10 m/s^2) land on the wrong
     side of it, hundreds of times the noise. Squared, those few pulled a_n's gain to 0.62
     and every amplitude 20 % large (5.1 deg RMS). The step is timed from the samples about
-    it and those beside it leave the fit: below 120 Hz the 50 ms about the coarse release
-    held too few for that (chain.step_span)."""
+    it and those beside it leave the fit: below about 100 Hz the 50 ms about the coarse
+    release held too few for that (chain.step_span)."""
     cfg = SimulationConfig(
         phi0_deg=-53.2190816391215, length_eq=0.19291514870793688, radius=0.2472796359124962,
         viscous=0.04512915535831273, quadratic=0.18020228023808804, dry=0.05089729918737498,

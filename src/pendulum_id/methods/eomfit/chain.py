@@ -1400,16 +1400,15 @@ def refresh_noise(state: FitState, rep: FitReport, samples: Samples,
     m/s^2 for its 0.12, every amplitude came out 0.4 % small, 6 standard errors)."""
     for _ in range(rounds):
         sigma = residual_sigma(rep, samples, state)
-        ratio = sigma / state.sigma
-        if np.all(np.abs(np.log(ratio)) <= math.log(NOISE_CHANGE)):
+        if np.all(np.abs(np.log(sigma / state.sigma)) <= math.log(NOISE_CHANGE)):
             break
-        state = replace(state, sigma=sigma)
+        # the state keeps the noise its report was weighted by until a fit under the new one
+        # stands (a LinAlgError leaves both as they were)
         with np.errstate(invalid="ignore", over="ignore"):
             try:
-                trial, trial_rep = fit(state, samples, max_iter=10)
+                state, rep = fit(replace(state, sigma=sigma), samples, max_iter=10)
             except np.linalg.LinAlgError:
                 break
-        state, rep = trial, trial_rep
     return state, rep
 
 
