@@ -964,6 +964,28 @@ def test_the_release_step_is_timed_on_a_slow_logger_too():
     assert got[0] == pytest.approx(0.5 * (t[k - 1] + t[k]), abs=1e-12)
 
 
+def test_a_short_rest_at_the_start_is_told_from_a_turning_point():
+    """Held at 40 deg for 0.25 s (a_t = g sin(phi0), a_n = g cos(phi0), eq. 1), then a gap of
+    0.3 s and a swing: the release is the first sample after the rest. The same a_n at a
+    turning point of a swing the data start in has a_t = (1 - r/L_eq) g sin(A) (eq. 3 with
+    phi'' = -omega0^2 sin(A)): no rest. Where r/L_eq is near 0 the two look alike: no rest."""
+    from pendulum_id.methods.eomfit.chain import rest_at_start
+    g, phi0, ratio = 9.80665, math.radians(40.0), 0.8
+    rng = np.random.default_rng(4)
+    t = np.r_[np.arange(0.0, 0.25, 0.01), np.arange(0.55, 3.0, 0.01)]
+    swing = t >= 0.55
+    a_t = np.where(swing, g * math.sin(phi0) * np.cos(3.1 * (t - 0.4)), g * math.sin(phi0))
+    a_n = np.where(swing, g * math.cos(phi0) + 2.0 * np.sin(3.1 * (t - 0.4)) ** 2,
+                   g * math.cos(phi0))
+    a_t, a_n = a_t + rng.normal(0, 0.02, len(t)), a_n + rng.normal(0, 0.02, len(t))
+    assert rest_at_start(t, a_t, a_n, 0.3, ratio, g) == pytest.approx(0.55)
+    turning = np.where(swing, a_t, (1.0 - ratio) * a_t)
+    assert rest_at_start(t, turning, a_n, 0.3, ratio, g) is None
+    assert rest_at_start(t, a_t, a_n, 0.3, 0.05, g) is None
+    cut = (t < 0.075) | swing                   # 8 samples of rest: 0.07 s, under 0.1 s
+    assert rest_at_start(t[cut], a_t[cut], a_n[cut], 0.3, ratio, g) is None
+
+
 def test_the_release_term_holds_the_scale_of_a_large_release_under_air_drag():
     """A 50.6 deg release of a 5.25 m pendulum under air drag (c 0.173 /rad), 995 Hz: the step
     of a_t at the release (9.9 m/s^2, a hundred times the noise) fell two samples off the

@@ -383,6 +383,27 @@ def test_a_release_its_time_stamps_put_on_the_wrong_side_does_not_pull_the_gains
 
 
 
+def test_a_hold_too_short_for_the_coarse_pass_is_a_rest_all_the_same():
+    """The logger started 0.3 s before the arm was let go at 40 deg: the coarse pass wants
+    0.4 s of rest to see a release, so the model swung through the hold, and the fit met
+    the still samples with a_t's gain at 0.32 (every amplitude 5.5 deg off). The data's
+    start is a rest, not a turning point (its a_t is g sin(phi0), not (1 - r/L_eq) g sin(A):
+    chain.rest_at_start), and the first swing starts from it."""
+    cfg = SimulationConfig(phi0_deg=40.0, length_eq=1.0, radius=0.8, viscous=0.01, hold=0.3,
+                           duration=40.0, rate=200.0, noise=0.02, seed=5)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=0.8)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] <= 0.08, s["amplitudes"]
+    assert s["angle"]["rms_deg"] <= 0.06
+    assert res.release is not None
+    assert res.release.t == pytest.approx(truth.release_t, abs=0.005)
+    assert math.degrees(res.release.static_angle) == pytest.approx(40.0, abs=0.1)
+    assert res.to_dict()["sensor"]["gain_t"] == pytest.approx(1.0, abs=0.01)
+    assert not res.warnings
+
+
 def test_a_radius_the_swing_cannot_check_is_said_so():
     """A 6.8 deg release under heavy damping of every kind, vibration at 36 Hz, the radius
     given 23 % short (bench_sweep --seed 3 #82, its first 40 s): the swing tells r worse

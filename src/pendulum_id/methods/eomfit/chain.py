@@ -855,14 +855,17 @@ def bin_width(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
 def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
               radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
               law: DampingLaw | None = None,
-              sensor: SensorModel | None = None) -> FitStart:
+              sensor: SensorModel | None = None, find_rest: bool = False) -> FitStart:
     """The seeds from the coarse result and the cleaned samples, the samples binned and
     their noise measured, the first state (see :func:`fit_recording`). ``sensor``: the
     sensor model the fit starts from (a fit of the samples before, its ``t_mid`` and
     ``t_half`` those of these samples); None: the ideal sensor, its axes turned by the
     coarse pass's misalignment (``coarse.config.misalignment_deg``) where the turn matters
     (:func:`turn_matters`), and the seeds are then read on the axes turned back. The sensor
-    model's prior is the ideal sensor's either way."""
+    model's prior is the ideal sensor's either way. ``find_rest``: where the coarse pass saw
+    no release, look for a rest at the samples' start (:func:`rest_at_start`; a whole
+    recording's, not a span of a stream).
+    """
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")
     omega0 = coarse_omega0(coarse)
@@ -877,6 +880,11 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     # the seeds; on the arm's axes (the coarse pass's turn back) where the turn matters
     alpha = math.radians(coarse.config.misalignment_deg)
     r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0)
+    if release_t is None and find_rest:
+        release_t = rest_at_start(t, a_t, a_n, coarse.config.rest_tolerance,
+                                  r_seed * omega0 ** 2 / g, g)
+        if release_t is not None:   # the turning points after it
+            r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0)
     turned = bool(tps) and turn_matters(alpha, tps, r_seed * omega0 ** 2 / g)
     if turned:
         r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, alpha)
@@ -1259,6 +1267,55 @@ def release_step(t: np.ndarray, a_t: np.ndarray, release_t: float, half: float,
         return None
     dt = float(tt[k] - tt[k - 1])
     return 0.5 * float(tt[k] + tt[k - 1]), dt / math.sqrt(12.0)
+
+
+#: :func:`rest_at_start`: the rest the data start with spans this long (s) at least, and
+#: STEP_MIN_SAMPLES samples; it is looked for in the first REST_SCAN s.
+REST_MIN_SPAN = 0.1
+REST_SCAN = 5.0
+#: ... and its norm of gravity within this share of g (the gains' errors), and a_t nearer the
+#: rest's g sin(phi0) than a turning point's (1 - r/L_eq) g sin(A) by this share of g sin(A)
+#: plus the rest's tolerance at least (a gain off by 5 % moves a_t by 5 % of it).
+REST_NORM = 0.1
+REST_SEPARATION = 0.2
+
+
+def rest_at_start(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, tolerance: float,
+                  ratio: float, g: float) -> float | None:
+    """The release after a rest the data start with, too short for the coarse pass to see
+    as one (:class:`~pendulum_id.methods.paper.events.ReleaseDetector` wants 0.4 s of it):
+    the time of the first sample that leaves it, or None.
+
+    The rest is the samples from the first whose a_t and a_n stay within ``tolerance`` of
+    their running mean (as the coarse pass's rest, REST_MIN_SPAN long at least). Its means
+    are a rest, not a turning point of a swing the data start in, where they tell the two
+    apart: at a turning point of amplitude A, a_n = g cos(A) and a_t = (1 - r/L_eq) g sin(A)
+    (eq. 2 and 3 with phi' = 0, phi'' = -omega0^2 sin(A); ``ratio`` r/L_eq); held at rest
+    at the same a_n, a_t = g sin(A) (eq. 1), and the norm is g. A 0.5 s hold whose last
+    0.4 s fell in a gap of the data (a 56 deg release under air drag at 70 Hz) was swung
+    through by the model, and a_n's gain went to 0.012 to meet it (bench_sweep --seed 2
+    #74)."""
+    n = int(np.searchsorted(t, t[0] + REST_SCAN)) if len(t) else 0
+    if n <= STEP_MIN_SAMPLES:
+        return None
+    x = np.stack([a_t[:n], a_n[:n]])
+    mean = np.cumsum(x, axis=1) / np.arange(1, n + 1)
+    off = np.flatnonzero((np.abs(x[:, 1:] - mean[:, :-1]) > tolerance).any(axis=0)) + 1
+    off = off[off >= STEP_MIN_SAMPLES]
+    if not len(off):
+        return None                   # still throughout the scan (or no rest at all)
+    k = int(off[0])
+    if t[k - 1] - t[0] < REST_MIN_SPAN:
+        return None
+    mt, mn = float(mean[0, k - 1]), float(mean[1, k - 1])
+    if abs(math.hypot(mt, mn) / g - 1.0) > REST_NORM:
+        return None
+    sin_a = math.sqrt(max(1.0 - min(mn / g, 1.0) ** 2, 0.0))
+    held, turning = g * sin_a, abs(1.0 - ratio) * g * sin_a
+    if abs(held - turning) < REST_SEPARATION * held + tolerance \
+            or abs(abs(mt) - held) >= abs(abs(mt) - turning):
+        return None
+    return float(t[k])
 
 
 def last_swinging(sig: np.ndarray) -> int:

@@ -875,7 +875,8 @@ class EomFitMethod(Method):
                 notes = [*notes, f"the samples could not be written to disk ({disk_error}): "
                          "they were kept in memory"]
             c = self.config
-            start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g)
+            start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g,
+                              find_rest=True)
             del a_t, a_n        # binned: a long recording's accelerations go before the fit
             self._result = fit_result(t, start, coarse, self.coarse.cleaner.report,
                                       self.config, self.source, self._t_first, self._t_last,
@@ -994,7 +995,8 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
         if phi_rel is not None:
             rest_angle = phi_rel
         release = Release(t_rel if t_rel is not None else F.release_t, rest_angle,
-                          coarse.release.rest_start)
+                          coarse.release.rest_start if coarse.release is not None
+                          else F.t_first)     # a rest the coarse pass missed (rest_at_start)
     stop = None
     if stop_t is not None:
         t_rest, yt, yn, count = F.samples.mean_after(stop_t + REST_AFTER_STOP)
