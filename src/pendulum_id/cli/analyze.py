@@ -53,9 +53,11 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str,
     with command_bar(args, f"{args.command} {name}") as bar:
         result = run_method(rec, args, name, progress=span(bar.follow, 0.0, ANALYSIS_SHARE),
                             blocks=blocks)
+        data = None                           # the result as plain data, made once
         with StagedOutputs() as out:          # all the outputs, or none of them
             if args.json:
-                out.add(args.json, json_writer(result.to_dict()))
+                data = result.to_dict()
+                out.add(args.json, json_writer(data))
             if args.angle_out:
                 bar.update(0.5 * (1.0 + ANALYSIS_SHARE))
                 out.add(args.angle_out, angle_writer(result.course))
@@ -67,7 +69,7 @@ def run_analysis(rec: Recording, args: argparse.Namespace, name: str,
         if result.method == "freeswing":
             print(format_summary(result))
         else:
-            print(format_tables(result))
+            print(format_tables(result, data))
         for w in result.warnings:       # what the data contradict, also where a script looks
             print(f"pendulum-id: warning: {w}", file=sys.stderr)
     return result

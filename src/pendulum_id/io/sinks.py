@@ -227,9 +227,10 @@ def _f(x: float | None, fmt: str, unit: str = "") -> str:
     return format(x, fmt) + (f" {unit}" if unit else "")
 
 
-def format_tables(result: Result) -> str:
-    """The paper's Table 1 and Table 2, with units in the headers, and the events."""
-    d = result.to_dict()
+def format_tables(result: Result, d: dict | None = None) -> str:
+    """The paper's Table 1 and Table 2, with units in the headers, and the events (``d``:
+    ``result.to_dict()`` where the caller has it already: an hour's takes 0.1 s)."""
+    d = result.to_dict() if d is None else d
     lines = [f"source: {d['source'] or '-'}   method: {d['method']}   "
              f"sample rate: {d['sample_rate_hz']:.3f} Hz   radius: "
              f"{_f(d['radius_m'], '.4f', 'm')}"]
