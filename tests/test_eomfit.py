@@ -411,6 +411,53 @@ def test_fit_damping_recovers_each_law(law, terms):
         assert getattr(fit.law, name) == pytest.approx(getattr(law, name), rel=0.03)
 
 
+def test_the_tail_ranks_the_laws_the_amplitudes_barely_tell_apart():
+    """Viscous decay from 6 deg to 2 deg read to 0.05 deg: viscous and air drag stand within
+    TAIL_BIC of each other. The tail's chi^2 is added to the BIC of the laws without dry
+    friction near the best, and the lowest sum wins; laws further off, and laws with dry
+    friction (their carried motion sticks where a coefficient a little off puts it), are
+    not put to it."""
+    from pendulum_id.methods.eomfit.damping import TAIL_BIC
+    cfg = SimulationConfig(phi0_deg=-6.0, noise=0.0, duration=40.0, viscous=0.03, seed=1)
+    _, truth = simulate(cfg)
+    amps = truth.turning_points[:, 1]
+    amps = amps[np.abs(amps) > math.radians(2.0)]
+    rng = np.random.default_rng(3)
+    noisy = amps + rng.normal(0.0, math.radians(0.05), len(amps))
+    w02 = cfg.g / cfg.length_eq
+    plain = fit_damping(noisy, w02)
+    assert plain.tail_chi2 == {}
+    asked = []
+
+    def tail(laws):
+        asked.append(laws)
+        # each law's chi^2: 50 for the law the BIC picked, 0 for the others
+        return np.array([50.0 if law == plain.law else 0.0 for law in laws])
+    tested = fit_damping(noisy, w02, tail=tail)
+    assert "dry" not in plain.terms
+    near = sorted(k for k, v in plain.bic.items()
+                  if v <= min(plain.bic.values()) + TAIL_BIC and "dry" not in k)
+    assert any("dry" in k and v <= min(plain.bic.values()) + TAIL_BIC
+               for k, v in plain.bic.items())       # near, but not put to the tail
+    assert len(near) > 1 and len(asked) == 1 and len(asked[0]) == len(near)
+    assert all(law.dry == 0.0 for law in asked[0])
+    assert sorted(tested.tail_chi2) == near
+    assert tested.tail_chi2[plain.name] == 50.0
+    second = min((k for k in near if k != plain.name), key=plain.bic.get)
+    assert tested.name == second
+    even = fit_damping(noisy, w02, tail=lambda laws: np.zeros(len(laws)))
+    assert even.law == plain.law
+    # where the best law has dry friction, no law is put to the tail
+    _, dry_truth = simulate(SimulationConfig(phi0_deg=-6.0, noise=0.0, duration=40.0,
+                                             dry=0.02, seed=1))
+    amps_dry = dry_truth.turning_points[:, 1]
+    amps_dry = amps_dry[np.abs(amps_dry) > math.radians(1.0)]
+    amps_dry = amps_dry + rng.normal(0.0, math.radians(0.01), len(amps_dry))
+    asked.clear()
+    stuck = fit_damping(amps_dry, w02, tail=tail)
+    assert "dry" in stuck.terms and not asked and stuck.tail_chi2 == {}
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_nnls_by_its_supports_is_scipys(seed):
     """Random problems of 1-4 columns, most with some coefficient held at zero: the same

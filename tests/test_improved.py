@@ -404,6 +404,39 @@ def test_a_hold_too_short_for_the_coarse_pass_is_a_rest_all_the_same():
     assert not res.warnings
 
 
+def test_the_samples_past_the_last_amplitude_tell_the_law_that_carries_the_course_on():
+    """A 6 deg release of a 0.11 m pendulum with the sensor at r/L_eq 0.98 (a_t barely moves,
+    a_n swings by A^2), viscous damping, vibration, no radius given (bench_sweep --seed 2
+    #18, its first 60 s): the swing sinks into the noise of each window at 2 deg, and the
+    amplitudes above told air drag from viscous by a BIC of 2 only. Air drag carried the
+    course on for the rest of the recording, fading too slowly (0.31 deg RMS). The samples
+    past the last amplitude, together, tell the laws apart (damping.fit_damping's tail)."""
+    cfg = SimulationConfig(
+        phi0_deg=-6.038056774866158, length_eq=0.11010027094914035,
+        radius=0.10845122992928229, viscous=0.040746841657241135, hold=2.905294462745921,
+        duration=60.0, rate=185.3836682184279, noise=0.013486384513513208,
+        bias_t=0.022975103326752316, bias_n=0.014128746585157864,
+        bias_drift_t=0.09987054704456971, bias_drift_n=0.014327453531855078,
+        scale_t=0.039813275581813815, scale_n=-0.017174184602437505,
+        misalignment_deg=0.35014341739339194, vibration=0.13889450062048544,
+        vibration_hz=18.217988201025246, jitter=0.0002774684467896186,
+        loss=0.003914571733961589, loss_burst=22.17780915417007,
+        spikes=0.00044527276995032927, spike_size=25.91744918752507, quantize=True,
+        saturate=True, seed=1721135509)
+    rec, truth = simulate(cfg)
+    t = np.round(rec.t / 0.001) * 0.001                 # the logger's 1 ms time stamps
+    keep = np.r_[True, np.diff(t) > 0]
+    rec = Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    res = analyze(rec)
+    s = score(res, truth)
+    damping = res.details["damping"]
+    assert damping["law"] == "viscous"
+    assert damping["viscous_per_s"] == pytest.approx(cfg.viscous, rel=0.3)
+    assert damping["tail_chi2"]["quadratic"] > 10.0
+    assert s["amplitudes"]["rms_deg"] <= 0.1
+    assert s["angle"]["rms_deg"] <= 0.18, s["angle"]
+
+
 def test_a_radius_the_swing_cannot_check_is_said_so():
     """A 6.8 deg release under heavy damping of every kind, vibration at 36 Hz, the radius
     given 23 % short (bench_sweep --seed 3 #82, its first 40 s): the swing tells r worse

@@ -30,7 +30,7 @@ from pendulum_id.methods.eomfit.damping import (
     fit_damping,
     half_swing_loss,
 )
-from pendulum_id.methods.eomfit.estimate import noise_ratio, welch_power
+from pendulum_id.methods.eomfit.estimate import angle_course, noise_ratio, welch_power
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
     FitState,
@@ -1038,7 +1038,8 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
         if float(state.windows.t0[-1]) <= t_cut + 2.0 * math.pi / math.sqrt(state.w02):
             break                           # the chain got no further: it ends there
     state.sigma = residual_sigma(rep, samples, state)
-    slow = slow_noise(state, samples)
+    ratio = noise_ratio(state, samples)
+    slow = min(1.0, ratio)                  # slow_noise
     inside = (t_first, t_last)
     damping = None
     notes: list[str] = []
@@ -1059,10 +1060,11 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
             stage = span(progress, lo + (hi - lo) * float(edges[min(i, len(edges) - 2)]),
                          lo + (hi - lo) * float(edges[min(i + 1, len(edges) - 1)]))
             sig = significant(state, rep, slow) & within_data(state, *inside)
-            new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig)
+            tail = tail_test(state, samples, sig, t_last, ratio)
+            new = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig, tail=tail)
             if tied_with_dry(new):
                 tied = fit_damping(state.windows.amp, state.w02, rep.se_local[:, 0], sig,
-                                   require=("dry",))
+                                   require=("dry",), tail=tail)
                 if tied.terms:
                     new = tied
             if damping is not None and law_change(damping.law, new.law, state.windows.amp[sig],
@@ -1427,6 +1429,73 @@ def significant(state: FitState, rep: FitReport, noise_scale: float = 1.0) -> np
     moving = state.w02 * np.sin(amp) > state.law.dry      # not held by dry friction
     return moving & (amp > np.maximum(4.0 * noise_scale * rep.se_local[:, 0],
                                       math.radians(0.05)))
+
+
+#: :func:`tail_test`: the samples past the last measured amplitude test the damping laws
+#: where they span TAIL_PERIODS periods at least; they are looked at up to TAIL_MAX_PERIODS.
+TAIL_PERIODS = 5.0
+TAIL_MAX_PERIODS = 100.0
+
+
+def tail_test(state: FitState, samples: Samples, sig: np.ndarray, t_last: float,
+              ratio: float):
+    """The ``tail`` of :func:`~pendulum_id.methods.eomfit.damping.fit_damping`: a function
+    of a list of damping laws that gives the chi^2 of the samples past the last measured
+    window (``sig``, from half a period after its turning point to ``t_last`` or the first
+    long gap) under each law, the motion carried on from that window by the law (where it
+    sticks, at rest from there); None where those samples span less than TAIL_PERIODS
+    periods. ``ratio``: the residual noise's share at the swing's frequencies
+    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`), where the laws' courses
+    differ: the chi^2 is in units of that noise.
+
+    Near the centre of oscillation a_t barely moves and a_n swings by A^2: a swing of 2 deg
+    sinks into the noise of its window, and the law identified from the amplitudes above
+    it is carried on for the rest of the recording. Two laws that the amplitudes told apart
+    by a BIC of 2 (air drag or viscous) differ there by 0.8 deg a minute later; the samples
+    of that minute together tell which one the swing follows (a 6 deg release of a 0.11 m
+    pendulum, r/L_eq 0.98, viscous damping taken for air drag: the angle 0.48 deg RMS off,
+    bench_sweep --seed 2 #18)."""
+    k = np.flatnonzero(sig)
+    if not len(k) or not ratio > 0:
+        return None
+    k = int(k[-1])
+    win = state.windows
+    period = 2.0 * math.pi / math.sqrt(state.w02)
+    t_a = float(win.t0[k]) + 0.5 * period
+    starts = [a for a, _ in long_gaps(samples.t, period) if a >= t_a]
+    t_b = min([t_last, t_a + TAIL_MAX_PERIODS * period] + starts)
+    if t_b - t_a < TAIL_PERIODS * period:
+        return None
+    i0, i1 = np.searchsorted(samples.t, [t_a, t_b])
+    t = samples.t[i0:i1]
+    y_t, y_n, count = samples.y_t[i0:i1], samples.y_n[i0:i1], samples.count[i0:i1]
+    base = replace(state, windows=win.take(slice(k, k + 1)))
+    weight = count / ratio ** 2
+    # each period's own mean of the residuals is taken out: what the laws are put to is the
+    # swing left, not the level the arm rests at (where dry friction holds it, a half swing
+    # sooner or later puts it on the other side, and a_t's bias stands for the level as well)
+    block = ((t - t_a) / period).astype(np.int64)
+    per_block = np.bincount(block, weight)
+
+    def without_means(r: np.ndarray) -> np.ndarray:
+        mean = np.bincount(block, weight * r) / np.maximum(per_block, 1e-300)
+        return r - mean[block]
+
+    def chi2(laws: list[DampingLaw]) -> np.ndarray:
+        out = []
+        for law in laws:
+            carried = propagate(replace(base, law=law), t_b)
+            w = carried.windows
+            stuck = float(w.t0[-1]) if float(w.t0[-1]) + period < t_b else None
+            phi, om, acc = angle_course(carried, t, None, None, stuck,
+                                        float(w.amp[-1]) if stuck is not None else None)
+            f_t, f_n = physics.specific_force(phi, om, acc, carried.radius, carried.g)
+            p_t, p_n = carried.sensor.apply(f_t, f_n, t)
+            r_t = without_means((y_t - p_t) / state.sigma[0])
+            r_n = without_means((y_n - p_n) / state.sigma[1])
+            out.append(float(np.sum(weight * (r_t ** 2 + r_n ** 2))))
+        return np.array(out)
+    return chi2
 
 
 def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t,

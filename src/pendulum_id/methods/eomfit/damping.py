@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -149,6 +150,9 @@ class DampingFit:
     se: dict[str, float]
     bic: dict[str, float]
     rms_residual: float          # rad, per half swing
+    #: The laws tested against the samples past the last measured amplitude (the ``tail`` of
+    #: :func:`fit_damping`): their chi^2 there, less the lowest.
+    tail_chi2: dict[str, float] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -160,7 +164,8 @@ class DampingFit:
         return {"law": self.name,
                 "viscous_per_s": self.law.viscous, "quadratic_per_rad": self.law.quadratic,
                 "dry_rad_s2": self.law.dry,
-                "se": self.se, "bic": self.bic, "rms_residual_deg": math.degrees(self.rms_residual)}
+                "se": self.se, "bic": self.bic, "rms_residual_deg": math.degrees(self.rms_residual),
+                **({"tail_chi2": self.tail_chi2} if self.tail_chi2 else {})}
 
 
 def half_swing_loss(amplitude: np.ndarray, w02: float, law: DampingLaw) -> np.ndarray:
@@ -246,8 +251,14 @@ def loss_basis(amplitude: np.ndarray, w02: float) -> np.ndarray:
                             for i, term in enumerate(TERMS)])
 
 
+#: :func:`fit_damping`'s ``tail``: the laws within this much of the lowest BIC are tested
+#: against the samples past the last measured amplitude.
+TAIL_BIC = 10.0
+
+
 def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None,
-                use: np.ndarray | None = None, require: tuple[str, ...] = ()) -> DampingFit:
+                use: np.ndarray | None = None, require: tuple[str, ...] = (),
+                tail: Callable[[list[DampingLaw]], np.ndarray] | None = None) -> DampingFit:
     """Identify the damping law from successive amplitudes (signed, alternating, rad).
 
     Parameters
@@ -261,6 +272,14 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
         All if omitted.
     require : tuple of str, optional
         Terms (of ``TERMS``) every candidate law has.
+    tail : callable, optional
+        The chi^2 of the samples past the last measured amplitude under each of the laws it
+        is given, the motion carried on from that amplitude by the law: where the swing has
+        faded into the noise of each window, the samples together still tell how fast it
+        went on fading. Where the law of the lowest BIC has no dry friction, the laws
+        without it within TAIL_BIC of that BIC are then ranked by their BIC plus that chi^2
+        (both -2 log of a likelihood, the amplitudes' and the tail's: they are independent
+        data).
     """
     a = np.abs(np.asarray(amplitudes, dtype=float))
     pair = np.ones(max(len(a) - 1, 0), bool) if use is None else \
@@ -276,7 +295,7 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
         w = 1.0 / np.maximum(s2, np.median(s2) * 1e-2)
     sw = np.sqrt(w)
     n = len(loss)
-    best = None
+    fits = []
     bic = {}
     # the linear fit of every candidate law, then their exact fits together (refine_laws)
     candidates = []
@@ -306,10 +325,26 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
             coef, rss, J = exact
         name = "+".join(TERMS[i] for i in terms) or "none"
         bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
-        if best is None or bic[name] < best[0]:
-            best = (bic[name], terms, coef, rss, J if p else None)
-    if best is None:                # no candidate law with the terms required held
+        fits.append((bic[name], terms, coef, rss, J if p else None))
+    if not fits:                    # no candidate law with the terms required held
         return DampingFit(DampingLaw(), (), {}, bic, math.nan)
+    best = min(fits, key=lambda f: f[0])
+    tail_chi2 = {}
+    # laws without dry friction only, where the BIC's best has none: under dry friction the
+    # carried motion ends where the law makes it stick, which a coefficient a few percent
+    # off moves by swings (the stop is found from the data, :mod:`stop`), and the tail then
+    # tells that time rather than the decay (a dry law 152 behind viscous on a swing that
+    # did stick, bench_sweep --seed 1 #75)
+    dry = TERMS.index("dry")
+    near = [f for f in fits if f[0] <= best[0] + TAIL_BIC and dry not in f[1]] \
+        if dry not in best[1] else []
+    if tail is not None and len(near) > 1:
+        chi2 = np.asarray(tail([_law(f[1], f[2]) for f in near]), dtype=float)
+        if np.isfinite(chi2).all():
+            chi2 = chi2 - chi2.min()
+            tail_chi2 = {"+".join(TERMS[i] for i in f[1]) or "none": float(c)
+                         for f, c in zip(near, chi2)}
+            best = near[int(np.argmin([f[0] + c for f, c in zip(near, chi2)]))]
     _, terms, coef, rss, J = best
     kw = {TERMS[i]: float(c) for i, c in zip(terms, coef)}
     se_out = {}
@@ -321,7 +356,7 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
     pred = half_swing_loss(a[:-1][pair], w02, DampingLaw(**kw))
     resid = loss - pred
     return DampingFit(DampingLaw(**kw), tuple(TERMS[i] for i in terms), se_out, bic,
-                      float(np.sqrt(np.mean(resid ** 2))))
+                      float(np.sqrt(np.mean(resid ** 2))), tail_chi2)
 
 
 def delta_at(amplitude: np.ndarray, w02: float, law: DampingLaw) -> np.ndarray:
