@@ -290,16 +290,17 @@ class Result:
             T0 = det.get("period0_s")
             T0_se = None if T0 is None or T_se is None or not T else T_se * T0 / T
         else:                                             # the paper's method
-            per = np.array([p.period for p in self.periods if math.isfinite(p.period)])
-            dl = np.array([p.delta for p in self.periods if math.isfinite(p.delta)])
+            rows = np.array([(p.period, p.delta, p.amplitude1, p.amplitude2)
+                             for p in self.periods], dtype=float).reshape(-1, 4)
+            finite = np.isfinite(rows[:, 0])
+            per, dl = rows[finite, 0], rows[np.isfinite(rows[:, 1]), 1]
             if len(per) > 1:
                 T_se = float(per.std(ddof=1) / math.sqrt(len(per)))
             if len(dl) > 1:
                 d_se = float(dl.std(ddof=1) / math.sqrt(len(dl)))
             # T0: each period less its amplitude's lengthening (docs/design.md §2)
-            t0 = np.array([p.period / float(physics.period_amplitude_factor(
-                0.5 * (abs(p.amplitude1) + abs(p.amplitude2))))
-                for p in self.periods if math.isfinite(p.period)])
+            t0 = per / physics.period_amplitude_factor(
+                0.5 * (np.abs(rows[finite, 2]) + np.abs(rows[finite, 3])))
             if len(t0) > 1:
                 T0, T0_se = float(t0.mean()), float(t0.std(ddof=1) / math.sqrt(len(t0)))
         return T, T_se, delta, d_se, T0, T0_se
