@@ -477,3 +477,28 @@ def test_the_drift_is_held_at_the_ends_of_the_fitted_span(paper20):
                               rec.a_n[rec.t > truth.t[k]]))
     for a, b in zip(*outs):
         assert_array_equal(a, b)
+
+
+def test_a_live_session_started_just_before_the_release_tracks_from_the_hold():
+    """The link started 0.3 s before the arm was let go at 40 deg: the coarse pass wants
+    0.4 s of rest to see a release, and the first provisional fit (its span from the
+    stream's first sample) swung the model through the hold (a_t's gain at 0.91, its
+    turning points 1.4 deg RMS off, the tracked course 0.97 deg). Its span starts with the
+    stream, so the rest at its start is the release's (chain.rest_at_start)."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=40.0, length_eq=1.0, radius=0.8, viscous=0.01, hold=0.3,
+                           duration=20.0, rate=200.0, noise=0.02, seed=5)
+    rec, truth = simulate(cfg)
+    m = EomFitMethod(AnalysisConfig(sample_rate=rec.sample_rate, radius=cfg.radius))
+    m.background = False
+    rows = np.concatenate([m.feed(rec.t[j:j + 20], rec.a_t[j:j + 20], rec.a_n[j:j + 20]).rows
+                           for j in range(0, len(rec), 20)])
+    first = m.provisionals[0]
+    assert first.span[0] == rec.t[0]
+    assert first.state.sensor.m[0, 0] == pytest.approx(1.0, abs=0.01)
+    ref = truth.turning_points
+    k = np.abs(ref[:, 0][None, :] - first.turns[:, 0][:, None]).argmin(axis=1)
+    assert rms_deg(first.turns[:, 1] - ref[k, 1]) < 0.05
+    err = rows[:, 1] - np.interp(rows[:, 0], truth.t, truth.phi)
+    swinging = np.isin(rows[:, 4], (1, 2))
+    assert rms_deg(err[swinging & (rows[:, 0] > first.span[1])]) < 0.1

@@ -760,7 +760,7 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                   radius: float | None, coarse, g: float = physics.STANDARD_GRAVITY,
                   law: DampingLaw | None = None,
                   progress: Progress | None = None,
-                  sensor: SensorModel | None = None) -> ImprovedFit:
+                  sensor: SensorModel | None = None, find_rest: bool = False) -> ImprovedFit:
     """Run steps 2-4 on cleaned samples, given the coarse (paper) result: :func:`fit_from`
     of :func:`start_fit`.
 
@@ -768,10 +768,10 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     ``radius`` (the user's, or None) is its prior's centre, RADIUS_PRIOR wide (without one,
     the first estimate, RADIUS_PRIOR_FREE wide). ``progress(done, total)``, if given, follows
     the fits (each stage a fixed share, from the time the stages take on long recordings).
-    ``sensor``: see :func:`start_fit`.
+    ``sensor``, ``find_rest``: see :func:`start_fit`.
     """
     return fit_from(start_fit(t, a_t, a_n, sample_rate, radius, coarse, g, law,
-                              sensor=sensor), progress=progress)
+                              sensor=sensor, find_rest=find_rest), progress=progress)
 
 
 #: Bins wider than the narrow ones only where what they fold into the swing's band adds
@@ -863,8 +863,8 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     coarse pass's misalignment (``coarse.config.misalignment_deg``) where the turn matters
     (:func:`turn_matters`), and the seeds are then read on the axes turned back. The sensor
     model's prior is the ideal sensor's either way. ``find_rest``: where the coarse pass saw
-    no release, look for a rest at the samples' start (:func:`rest_at_start`; a whole
-    recording's, not a span of a stream).
+    no release, look for a rest at the samples' start (:func:`rest_at_start`; where they
+    start with the recording, not inside a stream).
     """
     if len(coarse.turning_points) < 3:
         raise NoSwingError("too few turning points for the improved method")

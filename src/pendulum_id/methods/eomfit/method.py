@@ -106,6 +106,9 @@ def _mean_se(values: np.ndarray, grads: list[tuple[np.ndarray, np.ndarray]],
     return float(np.mean(values)), float(math.sqrt(variance(g)))
 
 
+#: A provisional span starts with the stream where its first sample is within this many
+#: sample intervals of the stream's first (the cleaning may drop a few).
+FROM_START_SAMPLES = 5
 #: Turning points of the coarse pass after the release before the first provisional
 #: identification (about three periods).
 FIRST_IDENTIFICATION = 6
@@ -242,13 +245,16 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
                                coarse: Result, config: AnalysisConfig,
                                history: tuple[np.ndarray, np.ndarray, np.ndarray, float]
                                | None = None,
-                               sensor: SensorModel | None = None) -> Provisional:
+                               sensor: SensorModel | None = None,
+                               find_rest: bool = False) -> Provisional:
     """The improved method's fit (:func:`~pendulum_id.methods.eomfit.chain.fit_recording`)
     over the samples ``t, a_t, a_n`` with the coarse pass's result so far, restricted to
     their span (its turning points, periods and bottom passages there; its release if it is
     in the span). ``history``: the session's amplitudes before (:meth:`AmplitudeHistory.arrays`
     and omega0^2): the damping law is the one they give, where they give one.
     ``sensor``: the sensor model to start from (:func:`sensor_seed_from` a fit before).
+    ``find_rest``: the samples start with the recording, and a rest there that the coarse
+    pass did not see may be the release's (:func:`~pendulum_id.methods.eomfit.chain.start_fit`).
 
     Raises
     ------
@@ -267,7 +273,7 @@ def provisional_identification(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             law = fitted.law        # else the history tells no law (a decay too slight yet)
     with one_blas_thread():
         F = fit_recording(t, a_t, a_n, config.sample_rate, config.radius, snap, config.g,
-                          law=law, sensor=sensor)
+                          law=law, sensor=sensor, find_rest=find_rest)
     win = F.state.windows
     ok = np.flatnonzero(significant(F.state, F.report)
                         & within_data(F.state, F.t_first, F.t_last, F.samples))
@@ -705,7 +711,11 @@ class EomFitMethod(Method):
             if self.history.covers(float(t[0]), HISTORY_PERIODS, period):
                 history = (*self.history.arrays(), float(last.state.w02))
             seed = sensor_seed_from(last, float(t[0]), float(t[-1]))
-        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config, history, seed)
+        # the span from the stream's first sample on: a short hold there may be the rest
+        from_start = self._t_first is not None \
+            and float(t[0]) <= self._t_first + FROM_START_SAMPLES / self.config.sample_rate
+        args = (t, a_t, a_n, coarse_since(coarse, float(t[0])), self.config, history, seed,
+                from_start)
         if self.background:
             self._job = background.submit(provisional_identification, *args)
         else:
