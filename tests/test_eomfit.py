@@ -1169,3 +1169,31 @@ def test_the_fit_runs_blas_on_one_thread_and_gives_the_thread_back():
     with one_blas_thread():
         assert set(blas_threads()) <= {1}
     assert blas_threads() == before
+
+
+def test_a_swing_left_in_the_readings_is_told_from_noise_of_any_colour():
+    """stop.swing_left: a_t swinging at omega and a_n at twice it, 0.4 of the noise each,
+    in blocks of their own phase, is a swing left; white noise alone is none, and nor is
+    noise far stronger at the slow frequencies than the white noise the fit assumes (the
+    control frequencies carry it as well). block_power of a sinusoid at the frequency
+    fitted, each block with its own phase and mean, is the whole of its sum of squares."""
+    from pendulum_id.methods.eomfit.stop import block_power, swing_left
+    rng = np.random.default_rng(12)
+    omega, sigma = 2.0 * math.pi / 1.2, np.array([0.05, 0.05])
+    t = np.arange(0.0, 40.0, 0.01)
+    count = np.ones(len(t))
+    block = (t // 4.8).astype(np.int64)
+    phase = rng.uniform(0, 2 * math.pi, block.max() + 1)[block]
+    z = 0.3 + 0.02 * np.sin(omega * t + phase)
+    w = np.full(len(t), 4.0)
+    expected = sum(float(np.sum(w[block == b] * (z[block == b] - z[block == b].mean()) ** 2))
+                   for b in range(block.max() + 1))
+    assert block_power(t, z, w, block, omega) == pytest.approx(expected, rel=1e-9)
+    noise = lambda: rng.normal(0.0, 0.05, len(t))                          # noqa: E731
+    swing_t = 0.02 * np.sin(omega * t + phase)
+    swing_n = 0.02 * np.sin(2 * omega * t + 2 * phase)
+    assert swing_left(t, swing_t + noise(), swing_n + noise(), count, omega, sigma)
+    assert not swing_left(t, noise(), noise(), count, omega, sigma)
+    # slow noise: white noise smoothed over 0.3 s, then raised to the white level's 3 times
+    slow = lambda: 3.0 * np.convolve(noise(), np.ones(30) / math.sqrt(30), "same")  # noqa: E731
+    assert not swing_left(t, slow(), slow(), count, omega, sigma)

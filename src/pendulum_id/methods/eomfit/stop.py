@@ -74,6 +74,64 @@ def find_stop(F: ImprovedFit, sig: np.ndarray) -> tuple[int, float | None, float
     return (last, *locate_stop(F, last))
 
 
+#: :func:`swing_left`: the readings are fitted in blocks of SWING_BLOCK periods, the first
+#: SWING_BLOCKS of them (where a swing left is largest); a swing is left where their power
+#: at its frequencies exceeds that at the control frequencies (CONTROL, in units of the
+#: swing's) by SWING_Z standard deviations of the difference under noise alone.
+SWING_BLOCK = 4.0
+SWING_BLOCKS = 6
+SWING_Z = 4.0
+CONTROL = (0.7, 1.3, 1.6)
+
+
+def block_power(t: np.ndarray, z: np.ndarray, w: np.ndarray, block: np.ndarray,
+                omega: float) -> float:
+    """The chi^2 a sinusoid at ``omega`` (rad/s) of its own amplitude and phase in each block
+    (``block``: each sample's) takes from ``z`` (weights ``w``), each block's mean free: the
+    sum over the blocks of b' A^-1 b less the mean's share, from the blocks' normal
+    equations of (1, cos, sin)."""
+    c, s = np.cos(omega * t), np.sin(omega * t)
+    cols = (np.ones_like(t), c, s)
+    nb = int(block.max()) + 1 if len(block) else 0
+    A = np.empty((nb, 3, 3))
+    b = np.empty((nb, 3))
+    for i in range(3):
+        b[:, i] = np.bincount(block, w * z * cols[i], nb)
+        for j in range(i, 3):
+            A[:, i, j] = A[:, j, i] = np.bincount(block, w * cols[i] * cols[j], nb)
+    ok = np.linalg.det(A) > 1e-12 * np.maximum(A[:, 0, 0], 1e-300) ** 3
+    if not ok.any():
+        return 0.0
+    x = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    full = np.einsum("ki,ki->k", x, b[ok])
+    mean = b[ok, 0] ** 2 / A[ok, 0, 0]
+    return float(np.sum(full - mean))
+
+
+def swing_left(t: np.ndarray, z_t: np.ndarray, z_n: np.ndarray, count: np.ndarray,
+               omega: float, sigma: np.ndarray) -> bool:
+    """Whether readings ``z_t, z_n`` (less the rest's) still hold a swing at ``omega``
+    (rad/s): in blocks of SWING_BLOCK periods, each with its own amplitude and phase (the
+    swing's own, not the law's carried on, whose phase may have drifted), a_t's power at the
+    swing's frequency and a_n's at twice it (eq. 2 and 3: a_n swings by A^2), against the
+    same at the CONTROL frequencies: the noise's level there, whatever its colour."""
+    if len(t) < 10 or not omega > 0:
+        return False
+    block = ((t - t[0]) * omega / (2.0 * math.pi * SWING_BLOCK)).astype(np.int64)
+    sel = block < SWING_BLOCKS
+    t, z_t, z_n, count, block = t[sel], z_t[sel], z_n[sel], count[sel], block[sel]
+
+    def power(m: float) -> float:
+        return (block_power(t, z_t, count / sigma[0] ** 2, block, m * omega)
+                + block_power(t, z_n, count / sigma[1] ** 2, block, 2.0 * m * omega))
+    seen = power(1.0)
+    control = float(np.mean([power(m) for m in CONTROL]))
+    # under noise alone each is chi^2 with its variance twice its mean, the control's mean
+    # over len(CONTROL) of them
+    spread = math.sqrt(2.0 * control * (1.0 + 1.0 / len(CONTROL)))
+    return seen > control + SWING_Z * spread
+
+
 def at_rest_after(F: ImprovedFit, t_from: float, last: int, margin: float = 10.0) -> bool:
     """Whether the readings from ``t_from`` on are those of an arm at rest (a_t constant,
     a_n that of the arm hanging still) rather than of the identified swing carried on from
@@ -103,7 +161,11 @@ def at_rest_after(F: ImprovedFit, t_from: float, last: int, margin: float = 10.0
 
     swing = chi2(S.y_t[sel] - y_t, S.y_n[sel] - y_n)
     rest = chi2(S.y_t[sel] - r_t, S.y_n[sel] - r_n)
-    return rest + margin < swing
+    # and the readings hold no swing of their own: the law's carried on may have drifted out
+    # of phase with the one still there (a swing of 3.7 deg near the centre of oscillation,
+    # declared stopped 38 s before it did under dry friction, bench_sweep --seed 1 #173)
+    return rest + margin < swing and not swing_left(
+        ts, S.y_t[sel] - r_t, S.y_n[sel] - r_n, cnt, math.sqrt(state.w02), state.sigma)
 
 
 def follow_chains(state: FitState, t0: float, amps: np.ndarray, n: int, t_last: float):
