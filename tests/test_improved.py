@@ -347,6 +347,14 @@ def test_a_batch_run_tunes_its_coarse_pass_once_unless_cleaning_dropped_samples(
     np.testing.assert_allclose(second.amplitudes_deg, first.amplitudes_deg, atol=0.01)
 
 
+def stamped(rec: Recording, resolution: float) -> Recording:
+    """``rec`` with its time stamps rounded to a logger's ``resolution`` (s), the samples
+    whose stamp repeats the one before dropped (as bench_sweep makes them)."""
+    t = np.round(rec.t / resolution) * resolution
+    keep = np.r_[True, np.diff(t) > 0]
+    return Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+
+
 def test_a_release_its_time_stamps_put_on_the_wrong_side_does_not_pull_the_gains():
     """A 53 deg release on a 74 Hz logger with time stamps to 1 ms and 1.3 ms of jitter,
     heavy damping of every kind, the radius given 42 % long (bench_sweep --seed 3 #26, its
@@ -368,9 +376,7 @@ def test_a_release_its_time_stamps_put_on_the_wrong_side_does_not_pull_the_gains
         spikes=0.00021781530285131846, spike_size=10.764289995196965, quantize=True,
         saturate=True, seed=1725008190)
     rec, truth = simulate(cfg)
-    t = np.round(rec.t / 0.001) * 0.001                 # the logger's 1 ms time stamps
-    keep = np.r_[True, np.diff(t) > 0]
-    rec = Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    rec = stamped(rec, 0.001)                           # the logger's 1 ms time stamps
     res = analyze(rec, radius=0.35)
     s = score(res, truth)
     assert s["amplitudes"]["found_fraction"] == 1.0
@@ -424,9 +430,7 @@ def test_the_samples_past_the_last_amplitude_tell_the_law_that_carries_the_cours
         spikes=0.00044527276995032927, spike_size=25.91744918752507, quantize=True,
         saturate=True, seed=1721135509)
     rec, truth = simulate(cfg)
-    t = np.round(rec.t / 0.001) * 0.001                 # the logger's 1 ms time stamps
-    keep = np.r_[True, np.diff(t) > 0]
-    rec = Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    rec = stamped(rec, 0.001)                           # the logger's 1 ms time stamps
     res = analyze(rec)
     s = score(res, truth)
     damping = res.details["damping"]

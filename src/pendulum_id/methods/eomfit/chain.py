@@ -30,7 +30,7 @@ from pendulum_id.methods.eomfit.damping import (
     fit_damping,
     half_swing_loss,
 )
-from pendulum_id.methods.eomfit.estimate import angle_course, noise_ratio, welch_power
+from pendulum_id.methods.eomfit.estimate import model_readings, noise_ratio, welch_power
 from pendulum_id.methods.eomfit.fit import (
     FitReport,
     FitState,
@@ -1440,11 +1440,11 @@ TAIL_MAX_PERIODS = 100.0
 def tail_test(state: FitState, samples: Samples, sig: np.ndarray, t_last: float,
               ratio: float):
     """The ``tail`` of :func:`~pendulum_id.methods.eomfit.damping.fit_damping`: a function
-    of a list of damping laws that gives the chi^2 of the samples past the last measured
-    window (``sig``, from half a period after its turning point to ``t_last`` or the first
-    long gap) under each law, the motion carried on from that window by the law (where it
-    sticks, at rest from there); None where those samples span less than TAIL_PERIODS
-    periods. ``ratio``: the residual noise's share at the swing's frequencies
+    of a list of damping laws without dry friction that gives the chi^2 of the samples past
+    the last measured window (``sig``, from half a period after its turning point to
+    ``t_last`` or the first long gap) under each law, the motion carried on from that window
+    by the law (:func:`propagate`; without dry friction it never sticks); None where those
+    samples span less than TAIL_PERIODS periods. ``ratio``: the residual noise's share at the swing's frequencies
     (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`), where the laws' courses
     differ: the chi^2 is in units of that noise.
 
@@ -1472,8 +1472,7 @@ def tail_test(state: FitState, samples: Samples, sig: np.ndarray, t_last: float,
     base = replace(state, windows=win.take(slice(k, k + 1)))
     weight = count / ratio ** 2
     # each period's own mean of the residuals is taken out: what the laws are put to is the
-    # swing left, not the level the arm rests at (where dry friction holds it, a half swing
-    # sooner or later puts it on the other side, and a_t's bias stands for the level as well)
+    # swing left, not the level (a_t's bias and drift stand for it as well)
     block = ((t - t_a) / period).astype(np.int64)
     per_block = np.bincount(block, weight)
 
@@ -1484,13 +1483,7 @@ def tail_test(state: FitState, samples: Samples, sig: np.ndarray, t_last: float,
     def chi2(laws: list[DampingLaw]) -> np.ndarray:
         out = []
         for law in laws:
-            carried = propagate(replace(base, law=law), t_b)
-            w = carried.windows
-            stuck = float(w.t0[-1]) if float(w.t0[-1]) + period < t_b else None
-            phi, om, acc = angle_course(carried, t, None, None, stuck,
-                                        float(w.amp[-1]) if stuck is not None else None)
-            f_t, f_n = physics.specific_force(phi, om, acc, carried.radius, carried.g)
-            p_t, p_n = carried.sensor.apply(f_t, f_n, t)
+            p_t, p_n = model_readings(propagate(replace(base, law=law), t_b), t)
             r_t = without_means((y_t - p_t) / state.sigma[0])
             r_n = without_means((y_n - p_n) / state.sigma[1])
             out.append(float(np.sum(weight * (r_t ** 2 + r_n ** 2))))
