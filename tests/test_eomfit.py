@@ -1197,3 +1197,33 @@ def test_a_swing_left_in_the_readings_is_told_from_noise_of_any_colour():
     # slow noise: white noise smoothed over 0.3 s, then raised to the white level's 3 times
     slow = lambda: 3.0 * np.convolve(noise(), np.ones(30) / math.sqrt(30), "same")  # noqa: E731
     assert not swing_left(t, slow(), slow(), count, omega, sigma)
+
+
+def test_a_fit_whose_every_trial_is_refused_has_not_converged(clean_fit, monkeypatch):
+    """Where the cost rises at every trial of a step however far the damping goes (a few
+    windows thrown across their neighbours' side block the step of all the others), the fit
+    stops on the refusals and says it has not converged; where a step gains next to
+    nothing, it has."""
+    from pendulum_id.methods.eomfit import fit as fit_module
+
+    _, _, _, F = clean_fit
+    state = dataclasses.replace(F.state, windows=F.state.windows.take(slice(0, 12)))
+    moved = dataclasses.replace(state, w02=state.w02 * 1.001)     # a step away from the minimum
+    done, rep = fit_module.fit(moved, F.samples, max_iter=10)
+    assert rep.converged and not rep.refused
+    assert done.w02 == pytest.approx(state.w02, rel=1e-5)
+    real = fit_module._accumulate
+    calls = []
+
+    def dearer(st, samples, want_jac=True, *args, **kwargs):
+        acc = real(st, samples, want_jac, *args, **kwargs)
+        if want_jac:
+            return acc
+        calls.append(1)                 # a trial's cost alone: every one far dearer
+        return (acc[0] + 1e12, *acc[1:])
+
+    monkeypatch.setattr(fit_module, "_accumulate", dearer)
+    stuck, rep = fit_module.fit(moved, F.samples, max_iter=10)
+    assert rep.refused and not rep.converged
+    assert rep.iterations == 1 and len(calls) == 8          # the eight trials of one step
+    assert stuck.w02 == moved.w02                             # nothing taken

@@ -322,6 +322,10 @@ class FitReport:
     se_own: np.ndarray | None = None   # (K, 2): se_local's part from each window's own samples
     #: (K, 2, G): the globals' share of (A_k, t_k) as factors, Cov = root_j root_k^T
     common_root: np.ndarray | None = None
+    #: Whether the fit stopped because every trial of its last step was refused (the cost
+    #: rose however far the damping was raised), not because the steps stopped gaining: it
+    #: has then not converged
+    refused: bool = False
 
 
 # --------------------------------------------------------------------------- the window model
@@ -1046,7 +1050,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
         gains 0.05 moves the parameters by about a tenth of their standard errors, enough
         for a fit that only places the windows; the last fits go on to ``tol`` (the
         amplitudes' scale moves along the fit's weakest direction, where the cost barely
-        changes).
+        changes). It stops unconverged where every trial of a step raised the cost
+        (:attr:`FitReport.refused`) or its budget of accumulations is spent.
     progress : callable, optional
         ``progress(iteration, max_iter)`` after each iteration (and ``(1, 1)`` at the end).
     """
@@ -1059,7 +1064,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     # every accumulation brings its normal equations: an accepted trial's serve the next step
     acc = _accumulate(state, samples)
     cost = _cost_of(state, acc)
-    converged = False
+    converged = refused = False
     it = 0
     # bounded work: at most EVALS_PER_ITER accumulations per iteration on average (a step
     # refused raises the damping and costs one more); past that the fit stops, unconverged
@@ -1152,7 +1157,11 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
                 break
             lam *= 5.0
         if stop or not improved or rel < tol or drop < chi2_tol:
-            converged = True
+            # stopped; converged unless every trial of the step was refused: the cost rose
+            # however far the damping went, which shows no minimum (a few windows thrown
+            # across their neighbours' side by every trial can block all the others' step)
+            refused = not (stop or improved)
+            converged = not refused
             break
         report(progress, it, max_iter)
     # uncertainties at the solution (no damping)
@@ -1176,7 +1185,8 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     se_local = np.sqrt(np.clip(np.einsum("kii->ki", cov_l), 0, None))
     se_global = np.sqrt(np.clip(np.diag(cov_g), 0, None))
     report(progress, 1.0)
-    return state, FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms)
+    return state, FitReport(it, cost, converged, se_local, se_global, state.sigma.copy(), rms,
+                            refused=refused)
 
 
 def residual_scales(state: FitState, samples: Samples) -> tuple[np.ndarray, ...]:
