@@ -13,7 +13,8 @@ spikes, vibration, and the radius given exactly, 10-50 % off, or not at all. ``-
 simulates 30 s instead of 130 s.
 
 Prints, per figure, the median, the 95th percentile, the worst and the scenario of the worst;
-the crashes and refusals (with their messages); and the RMS of the z-scores (error divided
+the crashes and refusals (with their messages), the results whose last fit did not
+converge (it stopped on refused steps); and the RMS of the z-scores (error divided
 by the reported standard error) of the amplitudes, periods and delta, pooled over every
 scenario and, per scenario, its median, 95th percentile and worst (each scenario's line on
 stderr ends with its own three). ``--only`` runs the scenarios named (of those ``--n``
@@ -144,6 +145,7 @@ def run_one(i: int, seed: int, duration: float) -> dict:
         row["radius"] = abs(fig["estimate_m"] - cfg.radius) / cfg.radius
     row["z"] = z_scores(res, truth)
     row["warnings"] = len(res.warnings)
+    row["unconverged"] = not ((res.details or {}).get("fit") or {}).get("converged", True)
     return row
 
 
@@ -210,7 +212,9 @@ def summary(rows: list[dict]) -> str:
     lines.append("")
     lines.append(f"{len(rows)} scenarios, {sum('crash' in r for r in rows)} crashes, "
                  f"{sum('refused' in r for r in rows)} refusals, "
-                 f"{sum(r.get('warnings', 0) > 0 for r in rows)} results with warnings")
+                 f"{sum(r.get('warnings', 0) > 0 for r in rows)} results with warnings, "
+                 f"{sum(r.get('unconverged', False) for r in rows)} whose last fit did not "
+                 "converge")
     for r in bad:
         lines.append(f"- {describe(r)}: {r.get('crash') or r.get('refused')}")
     return "\n".join(lines)
@@ -244,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
             ("refused: " + row["refused"]) if "refused" in row else
             f"amp {row['amp_rms']:.3f} deg, angle {row['angle_rms']:.3f} deg, "
             f"{row['time']:.1f} s, z {scenario_z(row, 'amplitudes'):.2f} / "
-            f"{scenario_z(row, 'periods'):.2f} / {scenario_z(row, 'delta'):.2f}")
+            f"{scenario_z(row, 'periods'):.2f} / {scenario_z(row, 'delta'):.2f}"
+            + (", not converged" if row.get("unconverged") else ""))
         print(f"{describe(row)} -> {done}", file=sys.stderr, flush=True)
     if pool is not None:
         pool.shutdown()
