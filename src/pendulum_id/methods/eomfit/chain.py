@@ -1039,7 +1039,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
             break                           # the chain got no further: it ends there
     state.sigma = residual_sigma(rep, samples, state)
     ratio = noise_ratio(state, samples)
-    slow = min(1.0, ratio)                  # slow_noise
+    slow = slow_noise(state, samples, ratio)
     inside = (t_first, t_last)
     damping = None
     notes: list[str] = []
@@ -1497,14 +1497,14 @@ def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t,
     return Windows(win.t0, win.amp, start, stop, hold)
 
 
-def slow_noise(state: FitState, samples: Samples) -> float:
+def slow_noise(state: FitState, samples: Samples, ratio: float | None = None) -> float:
     """The share of the residual noise that reaches the slow swing
-    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`), at most 1: vibration well
-    above the swing's frequency raises the noise of each sample, which the fit takes for
-    white, but averages out of its windows (a 0.13 m/s^2 vibration at 53 Hz on a 162 Hz
-    logger: 0.26, and windows of 1.9 deg measured within 0.1 deg looked like noise at 4
-    standard errors of 0.5 deg, bench_sweep #79)."""
-    return min(1.0, noise_ratio(state, samples))
+    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`, or ``ratio`` where the caller
+    has it already), at most 1: vibration well above the swing's frequency raises the noise
+    of each sample, which the fit takes for white, but averages out of its windows (a 0.13
+    m/s^2 vibration at 53 Hz on a 162 Hz logger: 0.26, and windows of 1.9 deg measured
+    within 0.1 deg looked like noise at 4 standard errors of 0.5 deg, bench_sweep #79)."""
+    return min(1.0, noise_ratio(state, samples) if ratio is None else ratio)
 
 
 def refresh_noise(state: FitState, rep: FitReport, samples: Samples,

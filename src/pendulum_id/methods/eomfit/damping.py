@@ -46,6 +46,11 @@ def _law(terms, coef) -> DampingLaw:
     return DampingLaw(**{TERMS[i]: float(c) for i, c in zip(terms, coef)})
 
 
+def _law_name(terms) -> str:
+    """The law of the terms (indices into TERMS) by name, as :attr:`DampingFit.name`."""
+    return "+".join(TERMS[i] for i in terms) or "none"
+
+
 def refine_law(a: np.ndarray, loss: np.ndarray, w: np.ndarray, w02: float, terms,
                coef: np.ndarray) -> tuple[np.ndarray, float, np.ndarray] | None:
     """The coefficients of law ``terms`` fitted to the observed ``loss`` at amplitudes ``a``
@@ -323,7 +328,7 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
             if exact is None:
                 continue
             coef, rss, J = exact
-        name = "+".join(TERMS[i] for i in terms) or "none"
+        name = _law_name(terms)
         bic[name] = n * math.log(max(rss / n, 1e-300)) + p * math.log(n)
         fits.append((bic[name], terms, coef, rss, J if p else None))
     if not fits:                    # no candidate law with the terms required held
@@ -342,8 +347,7 @@ def fit_damping(amplitudes: np.ndarray, w02: float, se: np.ndarray | None = None
         chi2 = np.asarray(tail([_law(f[1], f[2]) for f in near]), dtype=float)
         if np.isfinite(chi2).all():
             chi2 = chi2 - chi2.min()
-            tail_chi2 = {"+".join(TERMS[i] for i in f[1]) or "none": float(c)
-                         for f, c in zip(near, chi2)}
+            tail_chi2 = {_law_name(f[1]): float(c) for f, c in zip(near, chi2)}
             best = near[int(np.argmin([f[0] + c for f, c in zip(near, chi2)]))]
     _, terms, coef, rss, J = best
     kw = {TERMS[i]: float(c) for i, c in zip(terms, coef)}
