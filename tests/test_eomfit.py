@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from scipy.special import ellipk
 from pendulum_id import AnalysisConfig
 from pendulum_id.methods import PaperMethod
 from pendulum_id.core import result as result_module
+from pendulum_id.core.recording import Recording
 from pendulum_id.core.records import TurningPoint
 from pendulum_id.core.result import Course
 from pendulum_id.methods.eomfit.chain import (
@@ -1090,6 +1092,46 @@ def test_a_gap_over_the_release_is_told():
     assert release_gap_warnings(lost, 1.47, 4.0) == []           # 0.69 s < a quarter of 4 s
     assert release_gap_warnings(lost, 5.0, 0.956) == []
     assert release_gap_warnings(lost, None, 0.956) == []
+    # the release seen 0.5 s after the gap (the rest before it), or a gap after the release
+    assert release_gap_warnings(lost, 1.97, 0.956) == []
+    assert release_gap_warnings(lost, 0.5, 0.956) == []
+
+
+@pytest.mark.parametrize("gap, radius, hidden", [((0.78, 1.48), None, 1),
+                                                 ((0.78, 1.48), 0.183, 1),
+                                                 ((0.30, 1.70), 0.183, 2),
+                                                 ((0.50, 1.00), None, 0)])
+def test_a_release_hidden_in_a_gap_is_counted_from_the_samples_after_it(gap, radius, hidden):
+    """A 15 deg release of a 0.227 m pendulum (r/L_eq 0.81, air drag, dry friction and
+    viscous damping, sensor errors of 5 %) inside a gap of the data. Where the gap hides the
+    first turning point the coarse pass puts the release at the first sample after it, one
+    half swing (two where it misses the first turning point after the gap too) late: every
+    side then turns, and the fit met a_t with a radius beyond the centre of oscillation
+    (0.271 m, the angle 6.7 deg RMS off, with the radius given or not). The fit with the
+    half swings the gap hid meets the samples better and is kept (its note says where it
+    puts the release); where the gap hides the release alone, the first count stands."""
+    from pendulum_id import analyze
+    from pendulum_id.sim.evaluate import score
+    cfg = SimulationConfig(phi0_deg=-15.0, length_eq=0.227, radius=0.183, viscous=0.077,
+                           quadratic=0.064, dry=0.037, hold=0.886, duration=40.0, rate=190.5,
+                           noise=0.04, bias_t=-0.05, bias_n=-0.08, scale_t=-0.043,
+                           scale_n=0.048, misalignment_deg=-4.8, seed=5)
+    rec, truth = simulate(cfg)
+    keep = (rec.t < gap[0]) | (rec.t > gap[1])
+    rec = Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    res = analyze(rec, radius=radius)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] > 0.85
+    assert s["amplitudes"]["rms_deg"] < 0.1 and s["angle"]["rms_deg"] < 0.1, s
+    assert res.details["radius"]["used_m"] == pytest.approx(cfg.radius, rel=0.01)
+    notes = [w for w in res.warnings if w.startswith("the release fell in a gap")]
+    if hidden:
+        (note,) = notes
+        assert f"{hidden} half swing" in note
+        t_rel = float(re.search(r"at about ([0-9.]+) s", note).group(1))
+        assert t_rel == pytest.approx(cfg.hold, abs=0.02)
+    else:
+        assert notes == []
 
 
 def test_a_mend_whose_restarts_the_fit_takes_back_is_one_round(clean_fit, monkeypatch):

@@ -41,6 +41,7 @@ from pendulum_id.methods.eomfit.fit import (
     bin_samples,
     fit,
     ordered,
+    release_of,
     residual_scales,
 )
 from pendulum_id.methods.eomfit.motion import (
@@ -721,6 +722,121 @@ def extend_back(t0: np.ndarray, amp: np.ndarray, omega0: float, delta: float,
     return np.array(ts), np.array(amps)
 
 
+#: :func:`hidden_release`: an interval between samples longer than this share of a period,
+#: ending within RELEASE_GAP_NEAR periods of the coarse release, may hide the release.
+RELEASE_GAP_SHARE = 0.25
+RELEASE_GAP_NEAR = 0.1
+#: :func:`with_hidden_swings`: at most this many half swings are taken to have been hidden.
+HIDDEN_SWINGS_MOST = 2
+#: The fit that takes half swings to have been hidden in the gap is kept where it meets the
+#: samples better than the one that takes none by this much chi^2 (:func:`data_chi2`) ...
+HIDDEN_CHI2_MARGIN = 10.0
+#: ... and by this share of the latter's chi^2.
+HIDDEN_CHI2_SHARE = 0.005
+
+
+def hidden_release(t: np.ndarray, release_t: float | None, period: float
+                   ) -> tuple[float, float] | None:
+    """The gap of the samples ``t`` the release may be hidden in: (the last sample before,
+    the first after) of an interval longer than RELEASE_GAP_SHARE ``period`` that ends within
+    RELEASE_GAP_NEAR periods of the coarse release ``release_t`` (which is then the first
+    sample after the gap); None where there is none. The arm may have been let go anywhere
+    inside, and the swing may have turned there, unseen: which side of the bottom each
+    turning point is on then rests on how many half swings the gap hid. A gap a period
+    before the release (the rest before it) or after it (the release's step seen) hides
+    nothing of the kind."""
+    if release_t is None or len(t) < 2:
+        return None
+    near = RELEASE_GAP_NEAR * period
+    i0, i1 = np.searchsorted(t, [release_t - near, release_t + near], side="right")
+    i0, i1 = max(int(i0), 1), min(int(i1), len(t))
+    if i1 <= i0:
+        return None
+    steps = t[i0:i1] - t[i0 - 1:i1 - 1]
+    k = int(np.argmax(steps))
+    if not steps[k] > RELEASE_GAP_SHARE * period:
+        return None
+    return float(t[i0 - 1 + k]), float(t[i0 + k])
+
+
+def with_hidden_swings(start: "FitStart", gap: tuple[float, float],
+                       most: int = HIDDEN_SWINGS_MOST) -> list["FitStart"]:
+    """Starts like ``start`` but with 1, 2, ... ``most`` half swings hidden in the ``gap``
+    (:func:`hidden_release`) before its first window, each a turning point prepended half a
+    period before the first (the amplitude growing back by the law's viscous term); as many
+    as put the release (half a period before the first turning point) after the gap's start,
+    less a quarter of a half swing: before it the samples show the arm held."""
+    state = start.state
+    win = state.windows
+    if not len(win) or not win.hold_back[0]:
+        return []
+    omega0 = math.sqrt(state.w02)
+    t0, amp = list(win.t0), list(win.amp)
+    out = []
+    for _ in range(most):
+        half = 0.5 * float(period_at_amplitude(abs(amp[0]), omega0))
+        if t0[0] - 2.0 * half < gap[0] - 0.25 * half:
+            break
+        t0.insert(0, t0[0] - half)
+        amp.insert(0, -amp[0] * math.exp(state.law.viscous * half))
+        lo, hi, hold = window_ranges(start.samples, np.array(t0), np.array(amp), omega0,
+                                     start.release_t)
+        keep = (hi - lo) >= 8
+        wins = Windows(np.array(t0)[keep], np.array(amp)[keep], lo[keep], hi[keep],
+                       hold[keep])
+        out.append(replace(start, state=replace(state, windows=wins)))
+    return out
+
+
+def data_chi2(fit: "ImprovedFit", sigma: np.ndarray, t_to: float) -> float:
+    """The chi^2 of the fit's samples up to ``t_to`` (the rest before the release too) under
+    its model (:func:`~pendulum_id.methods.eomfit.estimate.model_readings`), with the noise
+    per raw sample ``sigma`` (a_t, a_n): fits of the same samples compared on one scale."""
+    s = fit.samples
+    sel = s.t <= t_to
+    p_t, p_n = model_readings(fit.state, s.t[sel], None if s.var is None else s.var[sel])
+    return float(np.sum(s.count[sel] * (((s.y_t[sel] - p_t) / sigma[0]) ** 2
+                                        + ((s.y_n[sel] - p_n) / sigma[1]) ** 2)))
+
+
+def over_hidden_release(first: "ImprovedFit", start: "FitStart") -> "ImprovedFit":
+    """The fit ``first`` made from ``start`` (:func:`fit_from`), or where the release may be
+    hidden in a gap of the samples (:func:`hidden_release`) the one made again with one or
+    two half swings hidden there (:func:`with_hidden_swings`) that meets the samples better:
+    by :func:`data_chi2` on the samples all of them cover, on one noise scale, by
+    HIDDEN_CHI2_MARGIN and HIDDEN_CHI2_SHARE at least; its notes say so.
+
+    A release hidden in a gap (a 0.69 s gap over the release of a 15 deg swing, r/L_eq
+    0.81) was placed at the first sample after it: the count of half swings from it was one
+    short, every turning point on the wrong side of the bottom, and the fit met a_t with a
+    radius beyond the centre of oscillation (0.280 m for 0.183 m: a_t's swing
+    g (1 - r/L_eq) sin(A) reads the same with the sign of 1 - r/L_eq and the sides turned),
+    the angle 6.7 deg RMS off; with one half swing hidden, 0.12 deg."""
+    best = first
+    period = 2.0 * math.pi / math.sqrt(start.state.w02)
+    gap = hidden_release(start.samples.t, start.release_t, period)
+    if gap is None:
+        return best
+    others = [fit_from(s) for s in with_hidden_swings(start, gap)]
+    if not others:
+        return best
+    fits = [best] + others
+    sigma = np.min([f.state.sigma for f in fits], axis=0)
+    t_to = min(float(f.state.windows.t0[-1]) for f in fits)
+    chi2 = [data_chi2(f, sigma, t_to) for f in fits]
+    k = 1 + int(np.argmin(chi2[1:]))
+    if chi2[k] < chi2[0] - max(HIDDEN_CHI2_MARGIN, HIDDEN_CHI2_SHARE * chi2[0]):
+        best = fits[k]
+        t_rel, _ = release_of(best.state)
+        at = f" at about {t_rel:.2f} s" if t_rel is not None else ""
+        best.notes.append(f"the release fell in a gap of the data ({gap[0]:.2f} to "
+                          f"{gap[1]:.2f} s): the fit puts it{at}, {k} half swing"
+                          f"{'s' if k > 1 else ''} before the first turning point the coarse "
+                          "pass followed, as the samples after the gap tell (chi^2 "
+                          f"{chi2[k]:.0f} against {chi2[0]:.0f} without)")
+    return best
+
+
 def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: float,
                   release_t: float | None, window: float = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -762,7 +878,8 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
                   progress: Progress | None = None,
                   sensor: SensorModel | None = None, find_rest: bool = False) -> ImprovedFit:
     """Run steps 2-4 on cleaned samples, given the coarse (paper) result: :func:`fit_from`
-    of :func:`start_fit`.
+    of :func:`start_fit` (and :func:`over_hidden_release`: where the release may be hidden in
+    a gap, the count of half swings the samples after it take best).
 
     The radius is estimated with the sensor model, from :func:`radius_from_extremes` on;
     ``radius`` (the user's, or None) is its prior's centre, RADIUS_PRIOR wide (without one,
@@ -770,8 +887,9 @@ def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: 
     the fits (each stage a fixed share, from the time the stages take on long recordings).
     ``sensor``, ``find_rest``: see :func:`start_fit`.
     """
-    return fit_from(start_fit(t, a_t, a_n, sample_rate, radius, coarse, g, law,
-                              sensor=sensor, find_rest=find_rest), progress=progress)
+    start = start_fit(t, a_t, a_n, sample_rate, radius, coarse, g, law, sensor=sensor,
+                      find_rest=find_rest)
+    return over_hidden_release(fit_from(start, progress=progress), start)
 
 
 #: Bins wider than the narrow ones only where what they fold into the swing's band adds

@@ -44,7 +44,9 @@ from pendulum_id.methods.eomfit.chain import (
     data_end,
     fit_from,
     fit_recording,
+    hidden_release,
     long_gaps,
+    over_hidden_release,
     predict_next,
     propagate,
     radius_from_extremes,
@@ -942,6 +944,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     samples' ``mean_a_n``). ``progress(done, total)`` follows the fits.
     """
     F = fit_from(start, progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
+    F = over_hidden_release(F, start)           # a release in a gap: how many turns it hid
     fit_notes = list(F.notes)
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = noise_ratio(F.state, F.samples)
@@ -1183,24 +1186,18 @@ def sensor_warnings(m: np.ndarray) -> list[str]:
 
 
 def release_gap_warnings(t: np.ndarray, release_t: float | None, period: float) -> list[str]:
-    """A warning where the samples have a gap of more than a quarter ``period`` within a
-    period of the release (``release_t``, where the coarse pass saw it: the first sample
-    after such a gap): the swing's first half swings may be hidden there, and with them
-    which side of the bottom each amplitude is on (a_n is the same on either side, and a_t's
-    swing, g (1 - r/L_eq) sin(A), reads the same with the sides and the sign of 1 - r/L_eq
-    turned: a 0.69 s gap over the release of a 15 deg swing, r/L_eq 0.81, was fitted at 1.3
-    with every side turned, even with the radius given)."""
-    if release_t is None or len(t) < 2:
+    """A warning where the release may be hidden in a gap of the samples ``t``
+    (:func:`~pendulum_id.methods.eomfit.chain.hidden_release`: more than a quarter ``period``
+    lost just before the first sample after it, where the coarse pass saw the release,
+    ``release_t``): the swing's first half swings may be hidden there, and with them which
+    side of the bottom each amplitude is on (a_n is the same on either side, and a_t's swing,
+    g (1 - r/L_eq) sin(A), reads the same with the sides and the sign of 1 - r/L_eq turned:
+    the fit tells them from how well each count meets the samples,
+    :func:`~pendulum_id.methods.eomfit.chain.over_hidden_release`)."""
+    gap = hidden_release(t, release_t, period)
+    if gap is None:
         return []
-    i0, i1 = np.searchsorted(t, [release_t - period, release_t + period])
-    i0, i1 = max(int(i0), 1), min(int(i1) + 1, len(t))
-    if i1 <= i0:
-        return []
-    steps = t[i0:i1] - t[i0 - 1:i1 - 1]
-    k = int(np.argmax(steps))
-    if not steps[k] > 0.25 * period:
-        return []
-    a, b = float(t[i0 - 1 + k]), float(t[i0 + k])
+    a, b = gap
     return [f"the data have a gap of {b - a:.2f} s at the release ({a:.2f} to {b:.2f} s): "
             "its first half swings are not seen, and which side of the bottom each "
             "amplitude is on rests on the fit alone"]
