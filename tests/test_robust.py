@@ -203,6 +203,29 @@ def test_windows_the_vibration_blurs_are_a_swing_still():
     assert s["angle"]["rms_deg"] < 0.08
 
 
+def test_vibration_does_not_let_the_priors_hold_the_gains():
+    """bench_sweep --seed 2 #178, 60 s of it: a 47 deg swing under dry friction on a 57 Hz
+    logger, gains 4.1 and 3.2 % off, and a 0.15 m/s^2 vibration at 23 Hz that raises the
+    samples' noise five times (0.11 for 0.021 m/s^2) but averages out of the swing. Weighed
+    against that noise at full weight, the ideal sensor's prior held a_n's gain at 1.024
+    for 1.032, and the amplitudes took the rest: 0.16 deg RMS. With the priors weighed by
+    the share of the noise that reaches the swing (chain.prior_weight), the gains are the
+    data's and the amplitudes three times nearer (0.054 deg)."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=-47.0, length_eq=0.727, radius=0.409, viscous=0.002,
+                           dry=0.0057, hold=3.0, duration=60.0, rate=57.2, noise=0.021,
+                           bias_t=-0.08, bias_n=-0.096, bias_drift_t=-0.077,
+                           bias_drift_n=-0.052, scale_t=0.041, scale_n=0.032,
+                           misalignment_deg=1.66, vibration=0.153, vibration_hz=22.7, seed=3)
+    rec, truth = simulate(cfg)
+    res = analyze(rec)
+    s = score(res, truth)
+    gains = (res.details["sensor"]["gain_t"], res.details["sensor"]["gain_n"])
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert gains == pytest.approx((1.0 + cfg.scale_t, 1.0 + cfg.scale_n), abs=0.004)
+    assert s["amplitudes"]["rms_deg"] < 0.08, s
+
+
 def test_the_release_crossing_a_sample_does_not_block_the_fit():
     """bench_sweep seed 1's #11, 40 s of it: the sensor at the centre of oscillation (r =
     L_eq = 0.13 m), released at 29 deg, air drag and dry friction, a_n's gain 3 % low. At the

@@ -1157,6 +1157,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
             break                           # the chain got no further: it ends there
     state.sigma = residual_sigma(rep, samples, state)
     ratio = noise_ratio(state, samples)
+    state.prior_weight = prior_weight(ratio)
     slow = slow_noise(state, samples, ratio)
     inside = (t_first, t_last)
     damping = None
@@ -1613,6 +1614,24 @@ def _ranges_for(samples: Samples, win: Windows, omega0: float, release_t,
                 window: float | None = None) -> Windows:
     start, stop, hold = window_ranges(samples, win.t0, win.amp, omega0, release_t, window)
     return Windows(win.t0, win.amp, start, stop, hold)
+
+
+def prior_weight(ratio: float) -> float:
+    """The priors' weight against the samples (:attr:`fit.FitState.prior_weight`) where the
+    residual noise's share at the swing's frequencies is ``ratio``
+    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`): its square where it is less
+    than 1, else 1.
+
+    The samples are weighted by their own noise, and vibration well above the swing raises
+    it while it averages out of the fit: the samples tell the sensor model ``1 / ratio``
+    times better than that noise says. Weighed against it at full weight, the priors (the
+    ideal sensor's, a radius given) held the gains as if the data were that much weaker: a
+    0.15 m/s^2 vibration at 23 Hz on a 57 Hz logger (ratio 0.2) kept a_n's gain at 1.024 for
+    1.032, and the amplitudes took the rest (0.16 deg at 47 deg, where the standard errors
+    said 0.05; 0.009 deg at this weight). The standard errors, scaled by the same ratio
+    (:func:`~pendulum_id.methods.eomfit.uncertainty.joint_errors`), then weigh the priors at
+    their own widths."""
+    return min(float(ratio), 1.0) ** 2
 
 
 def slow_noise(state: FitState, samples: Samples, ratio: float | None = None) -> float:

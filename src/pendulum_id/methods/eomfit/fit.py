@@ -302,6 +302,10 @@ class FitState:
     #: Where the samples show the release (the step of a_t, :func:`chain.release_step`):
     #: (time, standard deviation) in s; None where they show none.
     release_seen: tuple[float, float] | None = None
+    #: The priors' weight against the samples (:func:`_prior`): 1, or less where the noise
+    #: the samples are weighted by (``sigma``) overstates what reaches the swing
+    #: (:func:`chain.prior_weight`).
+    prior_weight: float = 1.0
 
     def global_vector(self) -> np.ndarray:
         """omega0^2, the sensor model and the radius as one vector."""
@@ -839,6 +843,7 @@ def _prior(state: FitState, theta: np.ndarray):
     if state.radius_prior is not None:
         ideal[-1] = state.radius_prior[0]
         P[-1] = 1.0 / state.radius_prior[1] ** 2
+    P *= state.prior_weight
     return P, -P * (theta - ideal), float((P * (theta - ideal) ** 2).sum())
 
 

@@ -118,6 +118,9 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
     rhs = (gx - np.einsum("kia,kij,kj->a", Cx, Ui, gl)) / m
     held = replace(state, radius_prior=(state.radius, radius_sd)) \
         if state.radius_prior is None and radius_sd else state
+    # the priors at their own widths: the data's information is scaled instead (the fit
+    # weighs the priors down by the same ratio, fit.FitState.prior_weight)
+    held = replace(held, prior_weight=1.0)
     P, pull, _ = _prior(held, held.global_vector())
     S[:N_GLOBAL, :N_GLOBAL] += np.diag(P)
     rhs[:N_GLOBAL] += pull
