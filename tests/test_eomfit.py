@@ -1134,6 +1134,34 @@ def test_a_release_hidden_in_a_gap_is_counted_from_the_samples_after_it(gap, rad
         assert notes == []
 
 
+def test_a_hidden_count_the_samples_cannot_take_leaves_the_first_fit(monkeypatch):
+    """Where the fit with half swings hidden in the gap cannot be made (here every such fit
+    raises NoSwingError), the analysis goes on with the fit already made: a result, the
+    gap's warning, no note of a count taken."""
+    from pendulum_id import analyze
+    from pendulum_id.core.errors import NoSwingError
+    from pendulum_id.methods.eomfit import chain
+    cfg = SimulationConfig(phi0_deg=-15.0, length_eq=0.227, radius=0.183, viscous=0.077,
+                           quadratic=0.064, dry=0.037, hold=0.886, duration=40.0, rate=190.5,
+                           noise=0.04, bias_t=-0.05, bias_n=-0.08, scale_t=-0.043,
+                           scale_n=0.048, misalignment_deg=-4.8, seed=5)
+    rec, _ = simulate(cfg)
+    keep = (rec.t < 0.78) | (rec.t > 1.48)
+    rec = Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    tried = []
+
+    def cannot(start, progress=None):
+        tried.append(len(start.state.windows))
+        raise NoSwingError("no fit under this count")
+
+    monkeypatch.setattr(chain, "fit_from", cannot)
+    res = analyze(rec, radius=0.183)
+    assert len(tried) == 1          # one half swing hidden (two: the release before the gap)
+    assert any(w.startswith("the data have a gap of 0.70 s at the release") for w in res.warnings)
+    assert not any(w.startswith("the release fell in a gap") for w in res.warnings)
+    assert len(res.turning_points) > 10
+
+
 def test_a_mend_whose_restarts_the_fit_takes_back_is_one_round(clean_fit, monkeypatch):
     """Windows restarted a little off (as predictions under a law not yet identified put
     them) are taken back by the fit to the chain it had: the round gained nothing, and

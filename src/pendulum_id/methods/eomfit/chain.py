@@ -811,28 +811,37 @@ def over_hidden_release(first: "ImprovedFit", start: "FitStart") -> "ImprovedFit
     short, every turning point on the wrong side of the bottom, and the fit met a_t with a
     radius beyond the centre of oscillation (0.280 m for 0.183 m: a_t's swing
     g (1 - r/L_eq) sin(A) reads the same with the sign of 1 - r/L_eq and the sides turned),
-    the angle 6.7 deg RMS off; with one half swing hidden, 0.12 deg."""
+    the angle 6.7 deg RMS off; with one half swing hidden, 0.13 deg."""
     best = first
     period = 2.0 * math.pi / math.sqrt(start.state.w02)
     gap = hidden_release(start.samples.t, start.release_t, period)
     if gap is None:
         return best
-    others = [fit_from(s) for s in with_hidden_swings(start, gap)]
-    if not others:
+    fits = [(0, best)]                  # (half swings hidden, the fit)
+    for hidden, alt in enumerate(with_hidden_swings(start, gap), start=1):
+        try:
+            with np.errstate(invalid="ignore", over="ignore"):
+                fits.append((hidden, fit_from(alt)))
+        except (ValueError, ArithmeticError):
+            # a count the samples cannot take (no fit under it: NoSwingError, LinAlgError)
+            # is no candidate; the fit already made stands
+            continue
+    if len(fits) < 2:
         return best
-    fits = [best] + others
-    sigma = np.min([f.state.sigma for f in fits], axis=0)
-    t_to = min(float(f.state.windows.t0[-1]) for f in fits)
-    chi2 = [data_chi2(f, sigma, t_to) for f in fits]
-    k = 1 + int(np.argmin(chi2[1:]))
+    sigma = np.min([f.state.sigma for _, f in fits], axis=0)
+    t_to = min(float(f.state.windows.t0[-1]) for _, f in fits)
+    chi2 = np.array([data_chi2(f, sigma, t_to) for _, f in fits])
+    if not np.isfinite(chi2[0]):
+        return best
+    k = 1 + int(np.argmin(np.where(np.isfinite(chi2[1:]), chi2[1:], np.inf)))
     if chi2[k] < chi2[0] - max(HIDDEN_CHI2_MARGIN, HIDDEN_CHI2_SHARE * chi2[0]):
-        best = fits[k]
+        hidden, best = fits[k]
         t_rel, _ = release_of(best.state)
         at = f" at about {t_rel:.2f} s" if t_rel is not None else ""
         best.notes.append(f"the release fell in a gap of the data ({gap[0]:.2f} to "
-                          f"{gap[1]:.2f} s): the fit puts it{at}, {k} half swing"
-                          f"{'s' if k > 1 else ''} before the first turning point the coarse "
-                          "pass followed, as the samples after the gap tell (chi^2 "
+                          f"{gap[1]:.2f} s): the fit puts it{at}, {hidden} half swing"
+                          f"{'s' if hidden > 1 else ''} before the first turning point the "
+                          "coarse pass followed, as the samples after the gap tell (chi^2 "
                           f"{chi2[k]:.0f} against {chi2[0]:.0f} without)")
     return best
 
