@@ -203,6 +203,28 @@ def test_windows_the_vibration_blurs_are_a_swing_still():
     assert s["angle"]["rms_deg"] < 0.08
 
 
+def test_the_priors_weight_is_the_square_of_the_noise_share_below_one():
+    """chain.prior_weight: ratio^2 where the noise reaching the swing is a share below 1 of
+    the samples' own, 1 where it is as much or more; the fit's prior precision scales by it
+    (fit._prior) and the standard errors' does not (uncertainty.joint_system)."""
+    import numpy as np
+    from pendulum_id.methods.eomfit import chain, fit
+    from pendulum_id.methods.eomfit.motion import DampingLaw
+    assert chain.prior_weight(0.2) == pytest.approx(0.04, rel=1e-15)
+    assert chain.prior_weight(1.0) == 1.0 and chain.prior_weight(2.5) == 1.0
+    win = fit.Windows(np.zeros(1), np.ones(1), np.zeros(1, int), np.ones(1, int),
+                      np.zeros(1, bool))
+    state = fit.FitState(win, 4.0, fit.SensorModel(), DampingLaw(), 0.4,
+                         radius_prior=(0.42, 0.004))
+    P1, _, c1 = fit._prior(state, state.global_vector())
+    state.prior_weight = 0.04
+    P2, _, c2 = fit._prior(state, state.global_vector())
+    np.testing.assert_allclose(P2, 0.04 * P1, rtol=1e-15)
+    assert P1[1] == pytest.approx(1.0 / fit.PRIOR_SD["m_tt"] ** 2)
+    assert P1[-1] == pytest.approx(1.0 / 0.004 ** 2)
+    assert c2 == pytest.approx(0.04 * c1, rel=1e-12) and c1 == pytest.approx((0.02 / 0.004) ** 2)
+
+
 def test_vibration_does_not_let_the_priors_hold_the_gains():
     """bench_sweep --seed 2 #178, 60 s of it: a 47 deg swing under dry friction on a 57 Hz
     logger, gains 4.1 and 3.2 % off, and a 0.15 m/s^2 vibration at 23 Hz that raises the
