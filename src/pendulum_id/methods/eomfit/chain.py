@@ -709,16 +709,25 @@ def data_end(F: "ImprovedFit", after: float) -> float:
     return min(starts) if starts else F.t_last
 
 
+def half_swing_back(t: float, amp: float, omega0: float, delta: float
+                    ) -> tuple[float, float, float]:
+    """The half swing before a turning point (``t``, ``amp``): its duration (half the period
+    at ``amp``), and the turning point it starts from, on the other side, the amplitude
+    grown back by the exponential decay ``delta`` (1/s, negative for a decay)."""
+    half = 0.5 * float(period_at_amplitude(abs(amp), omega0))
+    return half, t - half, -amp * math.exp(-delta * half)
+
+
 def extend_back(t0: np.ndarray, amp: np.ndarray, omega0: float, delta: float,
                 t_start: float) -> tuple[np.ndarray, np.ndarray]:
     """Prepend the turning points the coarse pass missed between ``t_start`` and the first."""
     ts, amps = list(t0), list(amp)
     while True:
-        half = 0.5 * float(period_at_amplitude(abs(amps[0]), omega0))
-        if ts[0] - half < t_start + 0.5 * half:
+        half, t_back, a_back = half_swing_back(ts[0], amps[0], omega0, delta)
+        if t_back < t_start + 0.5 * half:
             break
-        ts.insert(0, ts[0] - half)
-        amps.insert(0, -amps[0] * math.exp(-delta * half))
+        ts.insert(0, t_back)
+        amps.insert(0, a_back)
     return np.array(ts), np.array(amps)
 
 
@@ -774,16 +783,13 @@ def with_hidden_swings(start: "FitStart", gap: tuple[float, float],
     t0, amp = list(win.t0), list(win.amp)
     out = []
     for _ in range(most):
-        half = 0.5 * float(period_at_amplitude(abs(amp[0]), omega0))
-        if t0[0] - 2.0 * half < gap[0] - 0.25 * half:
+        half, t_back, a_back = half_swing_back(t0[0], amp[0], omega0, -state.law.viscous)
+        if t_back - half < gap[0] - 0.25 * half:
             break
-        t0.insert(0, t0[0] - half)
-        amp.insert(0, -amp[0] * math.exp(state.law.viscous * half))
-        lo, hi, hold = window_ranges(start.samples, np.array(t0), np.array(amp), omega0,
-                                     start.release_t)
-        keep = (hi - lo) >= 8
-        wins = Windows(np.array(t0)[keep], np.array(amp)[keep], lo[keep], hi[keep],
-                       hold[keep])
+        t0.insert(0, t_back)
+        amp.insert(0, a_back)
+        wins = placed_windows(start.samples, np.array(t0), np.array(amp), omega0,
+                              start.release_t)
         out.append(replace(start, state=replace(state, windows=wins)))
     return out
 
@@ -863,6 +869,15 @@ def window_ranges(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: flo
     start = np.searchsorted(samples.t, lo)
     stop = np.searchsorted(samples.t, hi)
     return start, stop, hold
+
+
+def placed_windows(samples: Samples, t0: np.ndarray, amp: np.ndarray, omega0: float,
+                   release_t: float | None) -> Windows:
+    """The windows of a chain of turning points (``t0``, ``amp``) over ``samples``
+    (:func:`window_ranges`), those holding fewer than 8 samples left out."""
+    start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
+    keep = (stop - start) >= 8
+    return Windows(t0[keep], amp[keep], start[keep], stop[keep], hold[keep])
 
 
 @dataclass
@@ -1044,9 +1059,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
                           ratio=r_seed * omega0 ** 2 / g, g=g)
     t0, amp = extend_back(t0, amp, omega0, delta, release_t if release_t is not None
                           else float(t[0]))
-    start, stop, hold = window_ranges(samples, t0, amp, omega0, release_t)
-    keep = (stop - start) >= 8
-    wins = Windows(t0[keep], amp[keep], start[keep], stop[keep], hold[keep])
+    wins = placed_windows(samples, t0, amp, omega0, release_t)
     rests = []          # the rest before release is in the first window (held there)
     t_mid, t_half = 0.5 * (t[0] + t[-1]), max(0.5 * (t[-1] - t[0]), 1e-3)
     law_given = law
