@@ -1097,6 +1097,20 @@ def test_a_gap_over_the_release_is_told():
     assert release_gap_warnings(lost, 0.5, 0.956) == []
 
 
+def _released_in_a_gap(gap: tuple[float, float]):
+    """A 15 deg release of a 0.227 m pendulum at 0.886 s (r/L_eq 0.81, air drag, dry
+    friction and viscous damping, sensor errors of 5 %), 40 s at 190.5 Hz, the samples of
+    ``gap`` lost: the config, the recording and the truth."""
+    cfg = SimulationConfig(phi0_deg=-15.0, length_eq=0.227, radius=0.183, viscous=0.077,
+                           quadratic=0.064, dry=0.037, hold=0.886, duration=40.0, rate=190.5,
+                           noise=0.04, bias_t=-0.05, bias_n=-0.08, scale_t=-0.043,
+                           scale_n=0.048, misalignment_deg=-4.8, seed=5)
+    rec, truth = simulate(cfg)
+    keep = (rec.t < gap[0]) | (rec.t > gap[1])
+    return cfg, Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate,
+                          dict(rec.meta)), truth
+
+
 @pytest.mark.parametrize("gap, radius, hidden", [((0.78, 1.48), None, 1),
                                                  ((0.78, 1.48), 0.183, 1),
                                                  ((0.30, 1.70), 0.183, 2),
@@ -1112,13 +1126,7 @@ def test_a_release_hidden_in_a_gap_is_counted_from_the_samples_after_it(gap, rad
     puts the release); where the gap hides the release alone, the first count stands."""
     from pendulum_id import analyze
     from pendulum_id.sim.evaluate import score
-    cfg = SimulationConfig(phi0_deg=-15.0, length_eq=0.227, radius=0.183, viscous=0.077,
-                           quadratic=0.064, dry=0.037, hold=0.886, duration=40.0, rate=190.5,
-                           noise=0.04, bias_t=-0.05, bias_n=-0.08, scale_t=-0.043,
-                           scale_n=0.048, misalignment_deg=-4.8, seed=5)
-    rec, truth = simulate(cfg)
-    keep = (rec.t < gap[0]) | (rec.t > gap[1])
-    rec = Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    cfg, rec, truth = _released_in_a_gap(gap)
     res = analyze(rec, radius=radius)
     s = score(res, truth)
     assert s["amplitudes"]["found_fraction"] > 0.85
@@ -1141,13 +1149,7 @@ def test_a_hidden_count_the_samples_cannot_take_leaves_the_first_fit(monkeypatch
     from pendulum_id import analyze
     from pendulum_id.core.errors import NoSwingError
     from pendulum_id.methods.eomfit import chain
-    cfg = SimulationConfig(phi0_deg=-15.0, length_eq=0.227, radius=0.183, viscous=0.077,
-                           quadratic=0.064, dry=0.037, hold=0.886, duration=40.0, rate=190.5,
-                           noise=0.04, bias_t=-0.05, bias_n=-0.08, scale_t=-0.043,
-                           scale_n=0.048, misalignment_deg=-4.8, seed=5)
-    rec, _ = simulate(cfg)
-    keep = (rec.t < 0.78) | (rec.t > 1.48)
-    rec = Recording(rec.t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
+    _, rec, _ = _released_in_a_gap((0.78, 1.48))
     tried = []
 
     def cannot(start, progress=None):
