@@ -31,10 +31,12 @@ from pendulum_id.methods.eomfit.coarse import (
     coarse_config,
     gap_filled,
     line_contrast,
+    periods_agree,
     smoother_delay,
     smoother_gain,
     smoother_response,
     swing_tuning,
+    tangential_extremes,
 )
 from pendulum_id.methods.paper.events import ReleaseDetector
 from pendulum_id.methods.paper.kalman import scalar_kalman
@@ -409,3 +411,66 @@ def test_the_tuning_from_blocks_is_the_tuning_from_the_arrays():
                 yield t[i:i + size], a_t[i:i + size], a_n[i:i + size]
         assert liveliest_start((b[0], b[1]) for b in blocks()) == start
         assert swing_tuning_blocks(blocks, rate) == whole
+
+
+# -- turning points from a_t -------------------------------------------------------------------
+
+def test_the_extremes_of_a_t_are_its_turning_points():
+    """tangential_extremes on a_t = g u sin(phi) (eq. 3 at the turning points) of a slowly
+    decaying swing at 0.25 Hz, with a bias drifting, noise, a 0.3 m/s^2 vibration at 31 Hz and
+    2 % of the samples lost: every turning point of the swing (a period and more from the
+    record's ends, where the smoothing and the offset see one side only), at its time to 1 %
+    of a period and its value to 2 % and 0.01 m/s^2 (the noise left in it), none besides."""
+    rng = np.random.default_rng(7)
+    rate, f, lam, A, u = 100.0, 0.25, 0.01, math.radians(5.0), 0.45
+    t = np.arange(int(60 * rate)) / rate
+    t = t[rng.random(len(t)) > 0.02]
+    phi = A * np.exp(-lam * t) * np.cos(2 * np.pi * f * t)
+    a_t = (G * u * np.sin(phi) + 0.05 + 0.002 * t + rng.normal(0, 0.05, len(t))
+           + 0.3 * np.sin(2 * np.pi * 31.0 * t))
+    times, values = tangential_extremes(t, a_t, f)
+    k = np.arange(2, 29)                # the turns a period and more from the record's ends
+    true_t = k / (2 * f)
+    true_v = G * u * np.sin(A * np.exp(-lam * true_t)) * (-1.0) ** k
+    inside = (times > 3.0) & (times < 57.0)
+    assert inside.sum() == len(k)
+    assert_allclose(times[inside], true_t, atol=0.01 / f)
+    assert_allclose(values[inside], true_v, rtol=0.02, atol=0.01)
+
+
+def test_the_periods_agree_with_the_spectrum_within_the_factor():
+    """periods_agree: the coarse median period against 1/f within PERIOD_AGREE (1.5); a
+    coarse result without a period never agrees."""
+    from types import SimpleNamespace
+
+    from pendulum_id.core.records import Period
+    def coarse(*periods):
+        return SimpleNamespace(periods=[Period(0.0, "left", p, -0.01, 0.1, 0.1) for p in periods])
+    assert periods_agree(coarse(2.0, 2.1, 1.9), 0.5)
+    assert periods_agree(coarse(2.9), 0.5) and not periods_agree(coarse(3.1), 0.5)
+    assert periods_agree(coarse(1.4), 0.5) and not periods_agree(coarse(1.3), 0.5)
+    assert not periods_agree(coarse(), 0.5)
+
+
+def test_a_long_pendulums_small_swing_under_vibration_is_read_from_a_t():
+    """A 4 deg swing of a 6 m pendulum (a crane's load) under air drag and dry friction,
+    logged at 140 Hz with 0.078 m/s^2 of noise and a 0.3 m/s^2 vibration at 35 Hz: a_n
+    rises by 0.05 m/s^2 from a turning point to the bottom, a_t swings by 0.34. The coarse
+    pass, which reads a_n, sees three turning points and one period of 15.6 s (2.45 for
+    truth), and the analysis was refused ("only 1 turning point measured"). Its periods
+    disagree with the spectrum's frequency, so the turning points are read from a_t's
+    extremes: every one to the stop, its time within 0.05 s (0.2 s below 2 deg) and angle
+    within 0.3 deg."""
+    cfg = SimulationConfig(phi0_deg=4.0, length_eq=6.0, radius=3.0, quadratic=0.03,
+                           dry=0.004, hold=2.5, duration=60.0, rate=140.0, noise=0.078,
+                           vibration=0.3, vibration_hz=34.6, seed=6)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=cfg.radius)
+    true = truth.turning_points
+    got = np.array([(tp.t, tp.angle) for tp in res.turning_points])
+    assert len(got) == len(true) - 1              # the last true one is 0.02 deg: the stop
+    big = np.abs(true[:-1, 1]) > math.radians(2.0)
+    assert_allclose(got[big, 0], true[:-1][big, 0], atol=0.05)
+    assert_allclose(got[~big, 0], true[:-1][~big, 0], atol=0.2)
+    assert_allclose(np.degrees(got[:, 1]), np.degrees(true[:-1, 1]), atol=0.3)
+    assert res.stop is not None and res.stop.t == pytest.approx(truth.stop_t, abs=0.5)

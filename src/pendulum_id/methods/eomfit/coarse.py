@@ -20,7 +20,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
+from pendulum_id.core.records import Period, TurningPoint
+from pendulum_id.methods.paper.events import robust_noise
 from pendulum_id.methods.paper.kalman import steady_gain
 
 #: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
@@ -408,3 +411,142 @@ def coarse_config(config: AnalysisConfig, tuning: SwingTuning | None = None) -> 
                    hysteresis_min=_grid(max(HYSTERESIS_FLOOR, HYSTERESIS_SIGMAS * res)),
                    stop_noise_min=_grid(max(out.stop_noise_min, res)),
                    stop_window_min=max(out.stop_window_min, _grid(1.0 / tuning.frequency)))
+
+
+#: :func:`periods_agree`: the coarse pass's median period and the spectrum's agree within
+#: this factor (a swing of 85 deg is 1.16 times slower than a small one; a turning point
+#: missed every other half swing makes a period twice too long).
+PERIOD_AGREE = 1.5
+#: :func:`tangential_turns`: a_t is averaged over bins of a period / TURN_BINS, smoothed
+#: over half a period (a Hann window of TURN_BINS / 2 bins), its offset the mean over a
+#: period, and an extreme between two of its zero crossings is a turning point where it
+#: stands TURN_SIGMAS times the noise left out of it.
+TURN_BINS, TURN_SIGMAS = 40, 4.0
+#: ... and those turning points are taken where there are at least TURN_MIN of them, each
+#: 0.35-0.65 of a period after the one before.
+TURN_MIN = 4
+
+
+def periods_agree(coarse, frequency: float) -> bool:
+    """Whether the coarse result's periods (``coarse.periods``, the median) agree with the
+    swing's ``frequency`` (Hz) from the spectrum (:func:`swing_tuning`) to PERIOD_AGREE;
+    False without a period."""
+    if not coarse.periods:
+        return False
+    ratio = float(np.median([p.period for p in coarse.periods])) * frequency
+    return 1.0 / PERIOD_AGREE <= ratio <= PERIOD_AGREE
+
+
+def tangential_extremes(t: np.ndarray, a_t: np.ndarray, frequency: float,
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The extremes of a_t about its offset, one between each two of its zero crossings:
+    their times (s) and values (m/s^2, the offset taken out, the smoothing's loss at
+    ``frequency`` put back).
+
+    At a turning point a_t = g (1 - r/L_eq) sin(A) (eq. 3 with phi'' = -omega0^2 sin(phi)),
+    extreme there and zero at the bottom: a_t swings with A where a_n rises only with A^2
+    (g (1 - cos A)(1 + 2 r/L_eq)), and so still shows a small swing of a long pendulum
+    under vibration that a_n does not. The samples are averaged over bins of 1/(TURN_BINS
+    ``frequency``) (losses and jitter are no matter), smoothed over half a period (no
+    delay: the window is symmetric), the mean over a period taken out (the offset, a bias
+    drifting), and each extreme placed by a parabola through its bin and the two beside;
+    those within TURN_SIGMAS times the noise left in the smoothed values of zero, or at a bin
+    without samples, are left out."""
+    empty = np.empty(0)
+    if len(t) < 8 or not frequency > 0:
+        return empty, empty
+    w = 1.0 / (TURN_BINS * frequency)
+    k = np.floor((t - t[0]) / w).astype(np.int64)
+    n = int(k[-1]) + 1
+    if n < 2 * TURN_BINS:
+        return empty, empty
+    count = np.bincount(k, minlength=n)
+    have = count > 0
+    tb = t[0] + (np.arange(n) + 0.5) * w
+    x = np.interp(tb, tb[have], np.bincount(k, a_t, minlength=n)[have] / count[have])
+    win = np.hanning(TURN_BINS // 2 + 3)[1:-1]          # an odd count: centred on its bin
+    win /= win.sum()
+    smooth = np.convolve(x, win, mode="same") / np.convolve(np.ones(n), win, mode="same")
+    # the mean over a period about each bin: the means of the TURN_BINS bins from half of
+    # them before it and from one later, averaged (at the record's ends, what there is)
+    c = np.concatenate([[0.0], np.cumsum(smooth)])
+    i = np.arange(n)
+    offset = np.zeros(n)
+    for lo in (i - TURN_BINS // 2, i - TURN_BINS // 2 + 1):
+        lo = np.clip(lo, 0, n)
+        hi = np.clip(lo + TURN_BINS, 0, n)
+        offset += 0.5 * (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
+    z = smooth - offset
+    # the window's response at the swing (the bins' own, sinc(1/TURN_BINS), is 0.999)
+    gain = abs(complex(np.sum(win * np.exp(2j * np.pi * np.arange(len(win)) / TURN_BINS))))
+    floor = TURN_SIGMAS * robust_noise(x) * math.sqrt(float(win @ win))
+    edges = np.r_[0, np.flatnonzero(np.signbit(z[1:]) != np.signbit(z[:-1])) + 1, n]
+    times, values = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        j = a + int(np.argmax(np.abs(z[a:b])))
+        if j in (0, n - 1) or not have[j] or abs(z[j]) < floor:
+            continue
+        y0, y1, y2 = z[j - 1], z[j], z[j + 1]
+        curve = y0 - 2.0 * y1 + y2
+        shift = 0.5 * (y0 - y2) / curve if curve else 0.0
+        times.append(tb[j] + max(-1.0, min(1.0, shift)) * w)
+        values.append(y1 / gain)
+    return np.array(times), np.array(values)
+
+
+def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
+    """The coarse result ``coarse`` with its turning points and periods taken from a_t's
+    extremes (:func:`tangential_extremes`) instead of a_n's minima, or None where a_t does
+    not tell them.
+
+    For a coarse pass whose periods disagree with the spectrum's ``frequency``
+    (:func:`periods_agree`): a_n's swing lost in vibration (a long pendulum's small swing:
+    bench_sweep --seed 3 #172, 6 deg of 3.9 m under 0.28 m/s^2 at 35 Hz, a_n rising 0.11
+    m/s^2, read as one period of 15.9 s for 3.97). The side and the scale of the angle come
+    from the release where the coarse pass saw one, with an extreme half a period after it:
+    the arm let go at the static angle phi0 (eq. 1, gravity alone) turns on the other side,
+    by about as much, so sin(A) = |a_t| sin(|phi0|) / |a_t there|; else from the coarse
+    turning points within a tenth of a period of an extreme (the median of sin(A)/a_t
+    there, the larger angles deciding the side). Taken where there are TURN_MIN and more
+    after the release, each 0.35-0.65 of a period after the one before and on the other
+    side; the times are put as late as the coarse filter would give them
+    (:func:`smoother_delay`), which the fit's start takes out again."""
+    times, values = tangential_extremes(t, a_t, frequency)
+    period = 1.0 / frequency
+    if coarse.release is not None:
+        keep = times > coarse.release.t + 0.25 * period
+        times, values = times[keep], values[keep]
+    if len(times) < TURN_MIN:
+        return None
+    scale = None                                    # sin(angle) / a_t, signed
+    if coarse.release is not None and abs(coarse.release.static_angle) > math.radians(1.0):
+        dt = times[0] - coarse.release.t
+        if 0.25 * period < dt < 0.75 * period:
+            scale = -math.sin(coarse.release.static_angle) / values[0]
+    if scale is None:
+        ratios, weights = [], []
+        for tp in coarse.turning_points:
+            j = int(np.argmin(np.abs(times - tp.t)))
+            if abs(times[j] - tp.t) < 0.1 * period:
+                ratios.append(math.sin(abs(tp.angle)) / abs(values[j]))
+                weights.append(math.copysign(abs(tp.angle), tp.angle * values[j]))
+        if not ratios:
+            return None
+        scale = math.copysign(float(np.median(ratios)), sum(weights))
+    # the run of alternating extremes half a period apart from the first
+    step = np.diff(times) / period
+    ok = (step > 0.35) & (step < 0.65) & (values[1:] * values[:-1] < 0)
+    end = int(np.argmin(ok)) if not ok.all() else len(ok)
+    times, values = times[:end + 1], values[:end + 1]
+    if len(times) < TURN_MIN:
+        return None
+    lag = smoother_delay(coarse.config.kalman.q_n, coarse.config.kalman.r_n,
+                         coarse.config.sample_rate, 4.0 * math.pi * frequency)
+    angles = np.arcsin(np.clip(values * scale, -1.0, 1.0))
+    tps = [TurningPoint(float(ti + lag), float(ai)) for ti, ai in zip(times, angles)]
+    periods = []
+    for a, b in zip(tps[:-2], tps[2:]):
+        T = b.t - a.t
+        delta = float(physics.damping_paper(a.angle, b.angle, T))       # eq. 5
+        periods.append(Period(a.t, a.side, T, delta, a.angle, b.angle))
+    return replace(coarse, turning_points=tps, periods=periods)

@@ -55,9 +55,12 @@ from pendulum_id.methods.eomfit.chain import (
     within_data,
 )
 from pendulum_id.methods.eomfit.coarse import (
+    SwingTuning,
     coarse_config,
+    periods_agree,
     swing_tuning,
     swing_tuning_blocks,
+    tangential_turns,
 )
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
 from pendulum_id.methods.eomfit.estimate import angle_course_at, noise_ratio
@@ -436,6 +439,7 @@ class EomFitMethod(Method):
         self._angle_seen = (0, 0.0)     # coarse turning points looked at, the largest angle
         self._tp_count = (0, 0, -math.inf)  # turning points looked at, before the release, its t
         self._tuned_on_all = False      # the coarse pass tuned to every sample it is fed
+        self.tuning: SwingTuning | None = None      # the coarse pass's tuning, once made
         # the running rows not settled yet, in blocks: (rows, made on an identification: a
         # bool for the block, or one per row once given again)
         self._pending: list[tuple[np.ndarray, bool | np.ndarray]] = []
@@ -459,8 +463,8 @@ class EomFitMethod(Method):
         """Batch use over blocks (see :meth:`Method.run_blocks`): :meth:`run`'s result, the
         coarse pass tuned from two reads of the blocks (:func:`swing_tuning_blocks`)."""
         if self._t_first is None:
-            self._batch_coarse(coarse_config(self.config, swing_tuning_blocks(
-                blocks, self.config.sample_rate)), rows)
+            self.tuning = swing_tuning_blocks(blocks, self.config.sample_rate)
+            self._batch_coarse(coarse_config(self.config, self.tuning), rows)
         self.tracking = False
         return super().run_blocks(blocks, rows, progress=progress)
 
@@ -882,18 +886,28 @@ class EomFitMethod(Method):
             self._running(flushed)
             disk_error = self.coarse.samples.disk_error
             t, a_t, a_n = self.coarse.samples.take()        # held here alone
-            coarse, notes = self._tuned_coarse(coarse, t, a_t, a_n)
+            candidates, notes = self._tuned_coarse(coarse, t, a_t, a_n)
             if disk_error:
                 notes = [*notes, f"the samples could not be written to disk ({disk_error}): "
                          "they were kept in memory"]
             c = self.config
-            start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g,
-                              find_rest=True)
-            del a_t, a_n        # binned: a long recording's accelerations go before the fit
-            self._result = fit_result(t, start, coarse, self.coarse.cleaner.report,
-                                      self.config, self.source, self._t_first, self._t_last,
-                                      notes=notes, mean_a_n=self.coarse.mean_a_n,
-                                      progress=progress)
+            first_error = None
+            for k, coarse in enumerate(candidates):     # the next where one finds no swing
+                last = k == len(candidates) - 1
+                try:
+                    start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g,
+                                      find_rest=True)
+                    if last:        # binned: a long recording's accelerations go before
+                        del a_t, a_n            # the fit
+                    self._result = fit_result(
+                        t, start, coarse, self.coarse.cleaner.report, self.config,
+                        self.source, self._t_first, self._t_last, notes=notes,
+                        mean_a_n=self.coarse.mean_a_n, progress=progress)
+                    break
+                except NoSwingError as e:
+                    first_error = first_error or e
+                    if last:
+                        raise first_error from None
             if self.tracking:
                 self._settle_final(t)
         report(progress, 1.0)
@@ -901,12 +915,14 @@ class EomFitMethod(Method):
 
     def _tuned_config(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> AnalysisConfig:
         """The coarse pass's settings tuned to the samples ``t, a_t, a_n``
-        (:func:`coarse_config` of their :func:`swing_tuning`)."""
-        return coarse_config(self.config, swing_tuning(t, a_t, a_n, self.config.sample_rate))
+        (:func:`coarse_config` of their :func:`swing_tuning`, kept in ``tuning``)."""
+        self.tuning = swing_tuning(t, a_t, a_n, self.config.sample_rate)
+        return coarse_config(self.config, self.tuning)
 
     def _tuned_coarse(self, coarse: Result | NoSwingError, t: np.ndarray, a_t: np.ndarray,
-                      a_n: np.ndarray) -> tuple[Result, list[str]]:
-        """The coarse result for the fit and its notes: the coarse pass's own (``coarse``, or
+                      a_n: np.ndarray) -> tuple[list[Result], list[str]]:
+        """The coarse results for the fit to start from, in turn where one finds no swing
+        (:meth:`_turns_checked`), and their notes: the coarse pass's own (``coarse``, or
         why it found no swing) where it ran with the settings the cleaned samples ``t, a_t,
         a_n`` call for (:func:`swing_tuning`), else the coarse pass again over them with
         those settings (a live stream starts before the pendulum's frequency is known), or
@@ -919,15 +935,35 @@ class EomFitMethod(Method):
         else:
             tuned = self._tuned_config(t, a_t, a_n)
         if tuned == self.coarse.config and not self.coarse.identifier.dropped:
-            if isinstance(coarse, NoSwingError):
-                raise coarse
-            return coarse, self.coarse.warnings
+            return self._turns_checked(self.coarse, coarse, t, a_t), self.coarse.warnings
         again = PaperMethod(tuned, source=self.source, meta=self.meta)
         again.keep_course = False           # the fit makes the course
         block = again.run_block
         for i in range(0, len(t), block):
             again.feed_cleaned(t[i:i + block], a_t[i:i + block], a_n[i:i + block])
-        return again.finish(), again.warnings
+        try:
+            coarse = again.finish()
+        except NoSwingError as e:
+            coarse = e
+        return self._turns_checked(again, coarse, t, a_t), again.warnings
+
+    def _turns_checked(self, coarse_pass: PaperMethod, coarse: Result | NoSwingError,
+                       t: np.ndarray, a_t: np.ndarray) -> list[Result]:
+        """The coarse results for the fit to start from: the coarse pass's result ``coarse``,
+        and before it, where its periods disagree with the spectrum's frequency
+        (:func:`periods_agree`; where it found too few turning points for a period, with
+        what it saw, ``coarse_pass.result``), the same with its turning points from a_t's
+        extremes (:func:`tangential_turns`) where a_t tells them. The pass's NoSwingError
+        where it found too few and a_t tells none."""
+        seen = coarse_pass.result(min_turns=0) if isinstance(coarse, NoSwingError) else coarse
+        found = None
+        if self.tuning is not None and not periods_agree(seen, self.tuning.frequency):
+            found = tangential_turns(t, a_t, self.tuning.frequency, seen)
+        if isinstance(coarse, NoSwingError):
+            if found is None:
+                raise coarse
+            return [found]
+        return [coarse] if found is None else [found, coarse]
 
 
 

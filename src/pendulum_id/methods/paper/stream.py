@@ -471,10 +471,12 @@ class PaperMethod(Method):
             course_delta_per_s=pr.params.delta if turn else None)
 
     # -- result ------------------------------------------------------------------------------
-    def result(self) -> Result:
-        """The result so far (complete after :meth:`finish`)."""
+    def result(self, min_turns: int = 3) -> Result:
+        """The result so far (complete after :meth:`finish`); NoSwingError with fewer than
+        ``min_turns`` turning points (3 make a period; the improved method reads what the
+        pass saw of a swing with fewer)."""
         n = len(self.identifier.turning_points)
-        if n < 3:
+        if n < min_turns:
             raise NoSwingError(f"only {n} turning point{'s' if n != 1 else ''} found "
                                "(3 are needed for a period)")
         res = Result(
