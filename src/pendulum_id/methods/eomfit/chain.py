@@ -1259,7 +1259,18 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     state, rep = refresh_noise(state, rep, samples)
     # the radius as the data tell it (with the prior it had), before it may be held
     radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
+    told = data_radius(*radius_fit[:2], weighed_prior(state.radius_prior, state.prior_weight))
     if radius is not None and state.radius_prior is not None \
+            and state.radius_prior[0] == radius and told is not None \
+            and contradicts(radius, told):
+        # the data contradict the radius given, which the prior still pulls the fit
+        # towards (r halfway, every amplitude with it: a 6.8 deg swing with the radius given
+        # 23 % short came out 0.475 m for 0.530, the data's own 0.506 +- 0.012): the data
+        # decide, from their own estimate, as where the first one was that far off
+        state = replace(state, radius_prior=(told[0], RADIUS_PRIOR_FREE * told[0]))
+        state, rep = fit(state, samples, max_iter=RELEASE_ITER)
+        radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
+    elif radius is not None and state.radius_prior is not None \
             and state.radius_prior[0] == radius \
             and abs(state.radius - radius) <= max(4.0 * radius_fit[1], 0.02 * radius):
         # the data agree with the radius given: it is held there. Free, r moves along the
@@ -1270,6 +1281,50 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     report(progress, 1.0)
     return ImprovedFit(state, rep, samples, t_first, t_last, release_t, damping,
                        radius_fit, notes)
+
+
+#: The fit's iterations once a radius given the data contradict is let go (:func:`fit_from`).
+RELEASE_ITER = 20
+#: A given radius is contradicted by the data when it is this many standard errors from the
+#: estimate, and this far relatively (a tape measure's error, and the sensor model's).
+RADIUS_Z = 4.0
+RADIUS_REL = 0.02
+
+
+def weighed_prior(prior: tuple[float, float] | None, weight: float
+                  ) -> tuple[float, float] | None:
+    """The radius ``prior`` (centre, width; m) as the fit weighs it: the width over
+    sqrt(``weight``) (``FitState.prior_weight``, :func:`prior_weight`: vibration weighs the
+    priors down); None without one."""
+    if prior is None:
+        return None
+    return prior[0], prior[1] / math.sqrt(weight)
+
+
+def data_radius(fitted: float, se: float, prior: tuple[float, float] | None
+                ) -> tuple[float, float] | None:
+    """The data's own estimate of the radius and its standard error (m), the prior taken
+    out of the fit's ``fitted`` +- ``se`` (``prior``: centre, width as weighed,
+    :func:`weighed_prior`).
+
+    The fit's r is the precision-weighted mean of the data's estimate and the prior's centre
+    (to first order): 1/se^2 = 1/se_d^2 + 1/sd^2, r = (r_d/se_d^2 + c/sd^2) se^2, so
+    r_d = (r/se^2 - c/sd^2) se_d^2. None where the prior holds r (the data tell it worse
+    than the prior)."""
+    if prior is None or not se > 0:
+        return fitted, se
+    c, sd = prior
+    p_data = 1.0 / se ** 2 - 1.0 / sd ** 2
+    if not p_data > 1.0 / sd ** 2:
+        return None
+    return (fitted / se ** 2 - c / sd ** 2) / p_data, 1.0 / math.sqrt(p_data)
+
+
+def contradicts(given: float, told: tuple[float, float]) -> bool:
+    """Whether the data's estimate ``told`` (r, se; :func:`data_radius`) contradicts the
+    radius ``given``: RADIUS_Z standard errors and RADIUS_REL of it away."""
+    off = abs(told[0] - given)
+    return off > RADIUS_Z * told[1] and off > RADIUS_REL * given
 
 
 #: A repair of the chain after which its chi^2 is higher by more than this share is not

@@ -38,6 +38,9 @@ from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit import background
 from pendulum_id.methods.eomfit.chain import (
+    contradicts,
+    data_radius,
+    weighed_prior,
     FitStart,
     coarse_decay,
     coarse_omega0,
@@ -1139,7 +1142,8 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
                                     for a in amps_grid],
         },
         "damping": (F.damping.to_dict() if F.damping else None),
-        "radius": dict(radius_figures(config.radius, *F.radius_fit), used_m=float(state.radius))
+        "radius": dict(radius_figures(config.radius, *F.radius_fit[:2], weighed_prior(
+            F.radius_fit[2], state.prior_weight)), used_m=float(state.radius))
         if F.radius_fit else radius_figures(config.radius, float(state.radius),
                                             float(se_g["r"]), state.radius_prior),
         "delta_at_amplitude": [{"amplitude_deg": math.degrees(a), "delta_per_s": float(d)}
@@ -1288,34 +1292,20 @@ def unmeasured_warnings(t0: np.ndarray, amp: np.ndarray, t_last: float, stopped:
     return out
 
 
-#: A given radius is contradicted by the data when it is this many standard errors from the
-#: estimate, and this far relatively (a tape measure's error, and the sensor model's).
-RADIUS_Z = 4.0
-RADIUS_REL = 0.02
-
-
 def radius_figures(given: float | None, fitted: float, se: float,
                    prior: tuple[float, float] | None) -> dict:
     """What the result says of the radius: the one given, the fitted one and its standard
     error (m), the data's own estimate (the prior taken out) and whether it contradicts the
     given radius.
 
-    The fit's r is the precision-weighted mean of the data's estimate and the prior's centre
-    (to first order): 1/se^2 = 1/se_d^2 + 1/sd^2, r = (r_d/se_d^2 + c/sd^2) se^2, so
-    r_d = (r/se^2 - c/sd^2) se_d^2. Where the prior holds r (the data tell it worse than
-    the prior), there is no data estimate (None).
+    ``prior``: the prior's centre and width as the fit weighed it
+    (:func:`~pendulum_id.methods.eomfit.chain.weighed_prior`); the data's estimate is
+    :func:`~pendulum_id.methods.eomfit.chain.data_radius`, the contradiction
+    :func:`~pendulum_id.methods.eomfit.chain.contradicts`.
     """
-    data, se_data = fitted, se
-    if prior is not None and se > 0:
-        c, sd = prior
-        p_data = 1.0 / se ** 2 - 1.0 / sd ** 2
-        if p_data > 1.0 / sd ** 2:
-            data = (fitted / se ** 2 - c / sd ** 2) / p_data
-            se_data = 1.0 / math.sqrt(p_data)
-        else:
-            data, se_data = None, None
-    off = (given is not None and data is not None and abs(data - given) > RADIUS_Z * se_data
-           and abs(data - given) > RADIUS_REL * given)
+    told = data_radius(fitted, se, prior)
+    data, se_data = told if told is not None else (None, None)
+    off = given is not None and told is not None and contradicts(given, told)
     return {"given_m": given, "estimate_m": fitted, "se_m": se, "data_estimate_m": data,
             "data_se_m": se_data, "contradicted": bool(off)}
 
@@ -1332,4 +1322,4 @@ def radius_warnings(fig: dict) -> list[str]:
         return []
     return [f"the data put the sensor at r = {fig['data_estimate_m']:.4g} m from the pivot "
             f"(standard error {fig['data_se_m']:.2g} m), not the {fig['given_m']:g} m given: "
-            f"the results use {fig['estimate_m']:.4g} m"]
+            f"the results use {fig.get('used_m', fig['estimate_m']):.4g} m"]
