@@ -22,10 +22,14 @@ from pendulum_id.core.result import Course
 from pendulum_id.methods.eomfit.chain import (
     PhaseMeter,
     build_chain,
+    contradicts,
+    data_radius,
     extreme_values,
     fit_recording,
     propagate,
     radius_from_extremes,
+    sides_with,
+    weighed_prior,
 )
 from pendulum_id.methods.eomfit.damping import (
     delta_at,
@@ -1299,3 +1303,23 @@ def test_a_fit_whose_every_trial_is_refused_has_not_converged(clean_fit, monkeyp
     assert rep.refused and not rep.converged
     assert rep.iterations == 1 and len(calls) == 8          # the eight trials of one step
     assert stuck.w02 == moved.w02                             # nothing taken
+
+
+def test_the_datas_radius_is_the_fits_with_the_weighed_prior_taken_out():
+    """weighed_prior widens the prior by 1/sqrt(weight); data_radius inverts the
+    precision-weighted mean: the data's 0.5 +- 0.01 m with a prior 0.4 +- 0.02 fit as 0.48
+    +- sqrt(1/12500); a prior the data tell worse than gives None; contradicts needs
+    RADIUS_Z standard errors and RADIUS_REL of the radius given; a first estimate nearer
+    the radius given than the data's does not side with the data (bench_sweep --seed 3
+    #139: the shape 2.74 m, given 2.71, the fit's 3.14), none says nothing against them."""
+    assert weighed_prior((0.4, 0.004), 0.25) == pytest.approx((0.4, 0.008))
+    assert weighed_prior(None, 0.25) is None
+    r_d, se_d = data_radius(0.48, math.sqrt(1.0 / 12500.0), (0.4, 0.02))
+    assert r_d == pytest.approx(0.5, rel=1e-12) and se_d == pytest.approx(0.01, rel=1e-12)
+    assert data_radius(0.41, 0.0039, (0.4, 0.004)) is None
+    assert data_radius(0.41, 0.0039, None) == (0.41, 0.0039)
+    assert contradicts(0.409, (0.506, 0.012))
+    assert not contradicts(0.42, (0.425, 0.001))         # 5 se, but 1.2 % of it
+    assert not contradicts(0.42, (0.46, 0.011))          # 10 %, but 3.6 se
+    assert not sides_with(2.74, 3.14, 2.71) and sides_with(6.74, 7.15, 6.17)
+    assert sides_with(None, 0.506, 0.409)

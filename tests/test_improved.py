@@ -441,15 +441,13 @@ def test_the_samples_past_the_last_amplitude_tell_the_law_that_carries_the_cours
     assert s["angle"]["rms_deg"] <= 0.18, s["angle"]
 
 
-def test_a_radius_the_swing_cannot_check_is_said_so():
-    """A 6.8 deg release under heavy damping of every kind, vibration at 36 Hz, the radius
-    given 23 % short (bench_sweep --seed 3 #82, its first 40 s): the swing tells r worse
-    than the radius given is known, so nothing checks it, and every amplitude scales with it
-    (11 % small at 130 s). The result says so; where the swing tells r, it does not."""
-    cfg = SimulationConfig(
+def _sweep_3_82(duration: float) -> SimulationConfig:
+    """bench_sweep --seed 3 #82: a 6.8 deg release under heavy damping of every kind,
+    vibration at 36 Hz, gains 3-4 % off, the sensor 0.53 m from the pivot."""
+    return SimulationConfig(
         phi0_deg=-6.776085440724168, length_eq=0.9003843931921007, radius=0.529746500111444,
         viscous=0.09057221564337836, quadratic=0.12947808525083354, dry=0.004886209371822603,
-        hold=1.8359126474042393, duration=40.0, rate=109.17306488191899,
+        hold=1.8359126474042393, duration=duration, rate=109.17306488191899,
         noise=0.021974860348165776, bias_t=-0.07322647344222895, bias_n=0.06596239461402839,
         bias_drift_t=0.06070817198346762, bias_drift_n=0.03130052904051789,
         scale_t=0.03419217932165983, scale_n=0.037710836179622134,
@@ -458,6 +456,13 @@ def test_a_radius_the_swing_cannot_check_is_said_so():
         loss=0.009608929676383228, loss_burst=20.388942139320704,
         spikes=0.0005971194269294172, spike_size=13.207004922651779, saturate=True,
         seed=55545309)
+
+
+def test_a_radius_the_swing_cannot_check_is_said_so():
+    """bench_sweep --seed 3 #82's first 40 s, the radius given 23 % short: the swing tells r
+    worse than the radius given is known, so nothing checks it, and every amplitude scales
+    with it. The result says so; where the swing tells r, it does not."""
+    cfg = _sweep_3_82(40.0)
     res = analyze(simulate(cfg)[0], radius=0.409)
     assert res.details["radius"]["data_estimate_m"] is None
     assert any("too small for the data to check the radius given (0.409 m)" in w
@@ -466,3 +471,23 @@ def test_a_radius_the_swing_cannot_check_is_said_so():
     res = analyze(simulate(big)[0], radius=0.53)
     assert res.details["radius"]["data_estimate_m"] is not None
     assert not any("check the radius" in w for w in res.warnings), res.warnings
+
+
+def test_a_radius_given_the_data_contradict_under_vibration_is_let_go():
+    """The whole 130 s of bench_sweep --seed 3 #82, the radius given 23 % short: the data
+    tell r to 2 % (0.506 +- 0.012 m for 0.530). Under the vibration the fit weighs the priors
+    down (chain.prior_weight), and read with the prior at its nominal width the data's
+    estimate was lost ("too small to check"); the prior then held r at 0.475 and every
+    amplitude 10 % small (0.46 deg RMS). Read as weighed, the radius given is contradicted,
+    let go and warned of, and the amplitudes are within 0.25 deg (0.17 measured)."""
+    cfg = _sweep_3_82(130.0)
+    rec, truth = simulate(cfg)
+    res = analyze(rec, radius=0.409)
+    fig = res.details["radius"]
+    assert fig["contradicted"]
+    assert abs(fig["data_estimate_m"] - cfg.radius) < 4 * fig["data_se_m"]
+    assert fig["used_m"] == pytest.approx(cfg.radius, rel=0.03)
+    assert any("not the 0.409 m given" in w for w in res.warnings), res.warnings
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.25, s["amplitudes"]

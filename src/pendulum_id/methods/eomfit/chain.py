@@ -894,6 +894,9 @@ class FitStart:
     radius: float | None            # the one given (or None)
     law_given: DampingLaw | None
     ahead: DampingLaw               # the law the chain is checked against at first
+    #: The radius the extremes of a_n or the shape of the swings put the sensor at
+    #: (:func:`radius_seed`), None where they tell none.
+    seed_radius: float | None = None
 
 
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
@@ -1086,7 +1089,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     state = FitState(wins, omega0 ** 2, sensor, law, r_seed, g, rests, sigma,
                      radius_prior=prior, release_seen=seen)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
-                    ahead)
+                    ahead, r0)
 
 
 def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
@@ -1262,11 +1265,15 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     told = data_radius(*radius_fit[:2], weighed_prior(state.radius_prior, state.prior_weight))
     if radius is not None and state.radius_prior is not None \
             and state.radius_prior[0] == radius and told is not None \
-            and contradicts(radius, told):
+            and contradicts(radius, told) and sides_with(start.seed_radius, told[0], radius):
         # the data contradict the radius given, which the prior still pulls the fit
         # towards (r halfway, every amplitude with it: a 6.8 deg swing with the radius given
         # 23 % short came out 0.475 m for 0.530, the data's own 0.506 +- 0.012): the data
-        # decide, from their own estimate, as where the first one was that far off
+        # decide, from their own estimate, as where the first one was that far off. Not
+        # where the first estimate (a_n's extremes, the swings' shape) is nearer the radius
+        # given: the fit's own may slide with a gain it cannot tell from r (a 4.7 deg swing
+        # under 0.38 m/s^2 of vibration: the shape 2.74 m, the radius given 2.71 and right,
+        # the fit's data estimate 3.14 +- 0.05), and the warning says so
         state = replace(state, radius_prior=(told[0], RADIUS_PRIOR_FREE * told[0]))
         state, rep = fit(state, samples, max_iter=RELEASE_ITER)
         radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
@@ -1318,6 +1325,13 @@ def data_radius(fitted: float, se: float, prior: tuple[float, float] | None
     if not p_data > 1.0 / sd ** 2:
         return None
     return (fitted / se ** 2 - c / sd ** 2) / p_data, 1.0 / math.sqrt(p_data)
+
+
+def sides_with(seed: float | None, told: float, given: float) -> bool:
+    """Whether the first estimate of the radius (``seed``, :func:`radius_seed`; None where
+    there is none) sides with the data's estimate ``told`` against the radius ``given``:
+    nearer to it, or none to say otherwise."""
+    return seed is None or abs(seed - told) < abs(seed - given)
 
 
 def contradicts(given: float, told: tuple[float, float]) -> bool:
