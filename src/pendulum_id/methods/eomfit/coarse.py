@@ -9,7 +9,11 @@ or a small swing, outweighs the swing's own a_n (g (1 - cos A) (1 + 2 r/L_eq): 0
 6 deg). :func:`swing_tuning` reads the swing's frequency and what the filter would let
 through besides it from one spectrum of the samples, and :func:`coarse_config` sets the
 cutoff a few times above the swing's frequency, the hysteresis of the turning points above
-what is left of noise and vibration, and the stop's noise floor and window to match.
+what is left of noise and vibration, and the stop's noise floor and window to match. Where
+a_n's swing is lost even so (a long pendulum's small swing under vibration: a_n rises with
+A^2, a_t swings with A), the coarse pass's periods disagree with the spectrum's
+(:func:`periods_agree`), and :func:`tangential_turns` reads the turning points from a_t's
+extremes instead.
 """
 
 from __future__ import annotations
