@@ -452,25 +452,32 @@ def test_the_periods_agree_with_the_spectrum_within_the_factor():
     assert not periods_agree(coarse(), 0.5)
 
 
-def test_a_long_pendulums_small_swing_under_vibration_is_read_from_a_t():
-    """A 4 deg swing of a 6 m pendulum (a crane's load) under air drag and dry friction,
-    logged at 140 Hz with 0.078 m/s^2 of noise and a 0.3 m/s^2 vibration at 35 Hz: a_n
-    rises by 0.05 m/s^2 from a turning point to the bottom, a_t swings by 0.34. The coarse
-    pass, which reads a_n, sees three turning points and one period of 15.6 s (2.45 for
-    truth), and the analysis was refused ("only 1 turning point measured"). Its periods
-    disagree with the spectrum's frequency, so the turning points are read from a_t's
-    extremes: every one to the stop, its time within 0.05 s (0.2 s below 2 deg) and angle
-    within 0.3 deg."""
-    cfg = SimulationConfig(phi0_deg=4.0, length_eq=6.0, radius=3.0, quadratic=0.03,
-                           dry=0.004, hold=2.5, duration=60.0, rate=140.0, noise=0.078,
-                           vibration=0.3, vibration_hz=34.6, seed=6)
+@pytest.mark.parametrize("kw", [
+    # air drag and dry friction, stopped at 37 s: refused, "only 1 turning point measured"
+    dict(length_eq=6.0, radius=3.0, phi0_deg=4.0, viscous=0.0, quadratic=0.03, dry=0.004,
+         rate=140.0, noise=0.078, vibration=0.3, vibration_hz=34.6, seed=6, duration=130.0),
+    # the release seen a quarter of a period late, a_n's turning points none
+    dict(length_eq=4.0, radius=3.2, phi0_deg=2.5, viscous=0.005, rate=100.0, noise=0.03,
+         vibration=0.5, vibration_hz=27.0, seed=47),
+    # a_t's smoothing bumps at the release: the run of turns starts after it
+    dict(length_eq=3.0, radius=2.4, phi0_deg=4.0, viscous=0.005, rate=100.0, noise=0.03,
+         vibration=0.8, vibration_hz=27.0, seed=42),
+], ids=["6m-dry", "4m-late-release", "3m-0.8-vibration"])
+def test_a_long_pendulums_small_swing_under_vibration_is_read_from_a_t(kw):
+    """A small swing of a long pendulum (a crane's load) under vibration: a_n rises by
+    0.02-0.05 m/s^2 from a turning point to the bottom, a_t swings by 0.07-0.3. The coarse
+    pass, which reads a_n, saw three turning points and one period of 15.6 s (2.45 for
+    truth) or none, and the analysis was refused. Its periods disagree with the spectrum's
+    frequency, so the turning points are read from a_t's extremes: every one to the stop or
+    the end, its time within 0.05 s (0.2 s below 2 deg) and angle within 0.3 deg."""
+    cfg = SimulationConfig(**{"hold": 2.5, "duration": 60.0, **kw})
     rec, truth = simulate(cfg)
     res = analyze(rec, radius=cfg.radius)
-    true = truth.turning_points
     got = np.array([(tp.t, tp.angle) for tp in res.turning_points])
-    assert len(got) == len(true) - 1              # the last true one is 0.02 deg: the stop
-    big = np.abs(true[:-1, 1]) > math.radians(2.0)
-    assert_allclose(got[big, 0], true[:-1][big, 0], atol=0.05)
-    assert_allclose(got[~big, 0], true[:-1][~big, 0], atol=0.2)
-    assert_allclose(np.degrees(got[:, 1]), np.degrees(true[:-1, 1]), atol=0.3)
-    assert res.stop is not None and res.stop.t == pytest.approx(truth.stop_t, abs=0.5)
+    true = truth.turning_points[np.abs(truth.turning_points[:, 1]) > math.radians(0.1)]
+    true = true[true[:, 0] < rec.t[-1] - 0.25 / frequency(cfg)]   # not the end's last
+    assert len(got) == len(true)
+    big = np.abs(true[:, 1]) > math.radians(2.0)
+    assert_allclose(got[big, 0], true[big, 0], atol=0.05)
+    assert_allclose(got[~big, 0], true[~big, 0], atol=0.2)
+    assert_allclose(np.degrees(got[:, 1]), np.degrees(true[:, 1]), atol=0.3)

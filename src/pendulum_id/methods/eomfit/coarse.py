@@ -27,7 +27,6 @@ import numpy as np
 from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
 from pendulum_id.core.records import Period, TurningPoint
-from pendulum_id.methods.paper.events import robust_noise
 from pendulum_id.methods.paper.kalman import steady_gain
 
 #: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
@@ -80,12 +79,17 @@ class SwingTuning:
         The angle the sensor's axes are turned by in the swing plane (:func:`misalignment`),
         which the coarse pass turns back: a_t's line leaking into a_n would otherwise make
         every other minimum of a small swing's a_n too shallow to be seen.
+    clear : bool
+        Whether the swing's line stands LINE_CONTRAST times out of its neighbourhood
+        (:func:`_clear_line`); else ``frequency`` is only the best score's, which may be
+        noise's (a swing that fades within a minute).
     """
 
     frequency: float
     cutoff: float
     residual: float
     misalignment_deg: float = 0.0
+    clear: bool = True
 
 
 def _grid(x: float, steps: int = 4) -> float:
@@ -169,7 +173,7 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     share_t = d_t[band] / max(float(d_t[band].sum()), 1e-300)
     share_n = np.interp(2.0 * f, freq, d_n) / max(float(d_n[band2].sum()), 1e-300)
     score = share_t + share_n
-    k = _clear_line(score, f, freq, p_t, p_n)
+    k, clear = _clear_line(score, f, freq, p_t, p_n)
     if score[k] <= 0.0:
         return None
     f_swing = float(f[k])
@@ -191,7 +195,7 @@ def swing_tuning(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
             best = (snr, cutoff, residual)
             break
     return SwingTuning(f_swing, best[1], best[2],
-                       misalignment(freq, *spectra, f_swing, n / sample_rate, band))
+                       misalignment(freq, *spectra, f_swing, n / sample_rate, band), clear)
 
 
 #: :func:`gap_filled`: an interval between samples longer than GAP_STEPS times their median
@@ -245,10 +249,11 @@ def line_contrast(freq: np.ndarray, power: np.ndarray, at: float) -> float:
 
 
 def _clear_line(score: np.ndarray, f: np.ndarray, freq: np.ndarray, p_t: np.ndarray,
-                p_n: np.ndarray) -> int:
-    """The index in ``f`` of the swing's frequency: the best ``score`` among its local
-    maxima whose a_t line at f, or a_n line at 2 f, stands LINE_CONTRAST times out of its
-    neighbourhood (:func:`line_contrast`); the best score where none does.
+                p_n: np.ndarray) -> tuple[int, bool]:
+    """The index in ``f`` of the swing's frequency, and whether its line is clear: the best
+    ``score`` among its local maxima whose a_t line at f, or a_n line at 2 f, stands
+    LINE_CONTRAST times out of its neighbourhood (:func:`line_contrast`); the best score
+    (not clear) where none does.
 
     The shares are of the spectra's first differences, which lift the noise by f^2: a slow
     swing that fades within a minute, in noise, lost to the top of the band (bench_sweep
@@ -260,8 +265,8 @@ def _clear_line(score: np.ndarray, f: np.ndarray, freq: np.ndarray, p_t: np.ndar
         fk = float(f[k])
         if max(line_contrast(freq, p_t, fk), line_contrast(freq, p_n, 2.0 * fk)) \
                 >= LINE_CONTRAST:
-            return int(k)
-    return int(np.argmax(score))
+            return int(k), True
+    return int(np.argmax(score)), False
 
 
 def misalignment(freq: np.ndarray, x_t: np.ndarray, x_n: np.ndarray, f_swing: float,
@@ -481,9 +486,14 @@ def tangential_extremes(t: np.ndarray, a_t: np.ndarray, frequency: float,
         hi = np.clip(lo + TURN_BINS, 0, n)
         offset += 0.5 * (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
     z = smooth - offset
-    # the window's response at the swing (the bins' own, sinc(1/TURN_BINS), is 0.999)
+    # the window's response at the swing (the bins' own, sinc(1/TURN_BINS), is 0.999), and
+    # the noise it leaves: what it passes of the bins' spectrum above 2.5 times the swing's
+    # frequency (Parseval; a vibration the bins alias to a few Hz is cut far more than
+    # white noise would be)
     gain = abs(complex(np.sum(win * np.exp(2j * np.pi * np.arange(len(win)) / TURN_BINS))))
-    floor = TURN_SIGMAS * robust_noise(x) * math.sqrt(float(win @ win))
+    spectrum = np.abs(np.fft.rfft(x - x.mean()) * np.fft.rfft(win, n)) ** 2
+    above = np.fft.rfftfreq(n, w) > 2.5 * frequency
+    floor = TURN_SIGMAS * math.sqrt(2.0 * float(spectrum[above].sum())) / n
     edges = np.r_[0, np.flatnonzero(np.signbit(z[1:]) != np.signbit(z[:-1])) + 1, n]
     times, values = [], []
     for a, b in zip(edges[:-1], edges[1:]):
@@ -507,13 +517,18 @@ def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
     (:func:`periods_agree`): a_n's swing lost in vibration (a long pendulum's small swing:
     bench_sweep --seed 3 #172, 6 deg of 3.9 m under 0.28 m/s^2 at 35 Hz, a_n rising 0.11
     m/s^2, read as one period of 15.9 s for 3.97). The side and the scale of the angle come
-    from the release where the coarse pass saw one, with an extreme half a period after it:
-    the arm let go at the static angle phi0 (eq. 1, gravity alone) turns on the other side,
-    by about as much, so sin(A) = |a_t| sin(|phi0|) / |a_t there|; else from the coarse
+    from the release where the coarse pass saw one, with an extreme within a period and a
+    quarter after it: the arm let go at the static angle phi0 (eq. 1, gravity alone) turns
+    k half swings later on the side (-1)^k phi0, by about as much, so sin(A) = |a_t|
+    sin(|phi0|) / |a_t there| (the largest of those extremes: the first, unless a_t's step
+    at the release moved it, 0.2 period after the release; k counted for a release seen up
+    to 3/8 of a period late); else from the coarse
     turning points within a tenth of a period of an extreme (the median of sin(A)/a_t
-    there, the larger angles deciding the side). Taken where there are TURN_MIN and more
-    after the release, each 0.35-0.65 of a period after the one before and on the other
-    side; the times are put as late as the coarse filter would give them
+    there, the larger angles deciding the side); else from a radius given, a_t = g (1 -
+    r/L_eq) sin(A) (eq. 3, L_eq = g / (2 pi f)^2; not within 5 % of the centre of
+    oscillation, where a_t tells no side). Taken where the longest run of them after the
+    release, each 0.35-0.65 of a period after the one before and on the other side, has
+    TURN_MIN and more; the times are put as late as the coarse filter would give them
     (:func:`smoother_delay`), which the fit's start takes out again."""
     times, values = tangential_extremes(t, a_t, frequency)
     period = 1.0 / frequency
@@ -524,9 +539,16 @@ def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
         return None
     scale = None                                    # sin(angle) / a_t, signed
     if coarse.release is not None and abs(coarse.release.static_angle) > math.radians(1.0):
-        dt = times[0] - coarse.release.t
-        if 0.25 * period < dt < 0.75 * period:
-            scale = -math.sin(coarse.release.static_angle) / values[0]
+        # the largest of the extremes within a period and a quarter of the release (the
+        # first is the largest, but where a_t's step at the release falls within the
+        # smoothing, its extreme is moved and dropped), the k-th half swing after it; the
+        # coarse pass sees the release late (its filter's delay; a quarter of a period
+        # under 0.5 m/s^2 of vibration), by up to 3/8 of a period here
+        near = np.flatnonzero(times - coarse.release.t < 1.25 * period)
+        if len(near):
+            j = near[int(np.argmax(np.abs(values[near])))]
+            k = max(1, math.ceil(2.0 * (times[j] - coarse.release.t) / period - 0.25))
+            scale = (-1.0) ** k * math.sin(coarse.release.static_angle) / values[j]
     if scale is None:
         ratios, weights = [], []
         for tp in coarse.turning_points:
@@ -534,14 +556,26 @@ def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
             if abs(times[j] - tp.t) < 0.1 * period:
                 ratios.append(math.sin(abs(tp.angle)) / abs(values[j]))
                 weights.append(math.copysign(abs(tp.angle), tp.angle * values[j]))
-        if not ratios:
-            return None
-        scale = math.copysign(float(np.median(ratios)), sum(weights))
-    # the run of alternating extremes half a period apart from the first
+        if ratios:
+            scale = math.copysign(float(np.median(ratios)), sum(weights))
+    if scale is None and coarse.config.radius is not None:
+        # a_t = g (1 - r/L_eq) sin(A) at a turning point (eq. 3), L_eq from the frequency:
+        # the radius given sets the scale, and the side is the sign of (1 - r/L_eq) a_t
+        ratio = coarse.config.radius * (2.0 * math.pi * frequency) ** 2 / coarse.config.g
+        if abs(1.0 - ratio) > 0.05:
+            scale = 1.0 / (coarse.config.g * (1.0 - ratio))
+    if scale is None:
+        return None
+    # the longest run of alternating extremes half a period apart (the first of equal
+    # ones): a bump of the smoothing at the release, a misplaced turn, end the others
     step = np.diff(times) / period
-    ok = (step > 0.35) & (step < 0.65) & (values[1:] * values[:-1] < 0)
-    end = int(np.argmin(ok)) if not ok.all() else len(ok)
-    times, values = times[:end + 1], values[:end + 1]
+    ok = np.r_[False, (step > 0.35) & (step < 0.65) & (values[1:] * values[:-1] < 0), False]
+    edges = np.flatnonzero(np.diff(ok.astype(np.int8)))      # starts and ends of the runs
+    if not len(edges):
+        return None
+    starts, ends = edges[::2], edges[1::2]
+    r = int(np.argmax(ends - starts))
+    times, values = times[starts[r]:ends[r] + 1], values[starts[r]:ends[r] + 1]
     if len(times) < TURN_MIN:
         return None
     lag = smoother_delay(coarse.config.kalman.q_n, coarse.config.kalman.r_n,

@@ -953,14 +953,16 @@ class EomFitMethod(Method):
     def _turns_checked(self, coarse_pass: PaperMethod, coarse: Result | NoSwingError,
                        t: np.ndarray, a_t: np.ndarray) -> list[Result]:
         """The coarse results for the fit to start from: the coarse pass's result ``coarse``,
-        and before it, where its periods disagree with the spectrum's frequency
-        (:func:`periods_agree`; where it found too few turning points for a period, with
+        and before it, where its periods disagree with the spectrum's frequency (a clear
+        line's, :attr:`SwingTuning.clear`: a frequency from noise makes turning points of
+        noise; :func:`periods_agree`; where it found too few turning points for a period, with
         what it saw, ``coarse_pass.result``), the same with its turning points from a_t's
         extremes (:func:`tangential_turns`) where a_t tells them. The pass's NoSwingError
         where it found too few and a_t tells none."""
         seen = coarse_pass.result(min_turns=0) if isinstance(coarse, NoSwingError) else coarse
         found = None
-        if self.tuning is not None and not periods_agree(seen, self.tuning.frequency):
+        if self.tuning is not None and self.tuning.clear \
+                and not periods_agree(seen, self.tuning.frequency):
             found = tangential_turns(t, a_t, self.tuning.frequency, seen)
         if isinstance(coarse, NoSwingError):
             if found is None:
