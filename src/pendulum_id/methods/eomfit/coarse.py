@@ -522,11 +522,10 @@ def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
     k half swings later on the side (-1)^k phi0, by about as much, so sin(A) = |a_t|
     sin(|phi0|) / |a_t there| (the largest of those extremes: the first, unless a_t's step
     at the release moved it, 0.2 period after the release; k counted for a release seen up
-    to 3/8 of a period late); else from the coarse
-    turning points within a tenth of a period of an extreme (the median of sin(A)/a_t
-    there, the larger angles deciding the side); else from a radius given, a_t = g (1 -
-    r/L_eq) sin(A) (eq. 3, L_eq = g / (2 pi f)^2; not within 5 % of the centre of
-    oscillation, where a_t tells no side). Taken where the longest run of them after the
+    to 3/8 of a period late); else from the coarse turning points within a tenth of a
+    period of an extreme (the median of sin(A)/a_t there, the larger angles deciding the
+    side); else from a radius given, a_t = g (1 - r/L_eq) sin(A) (eq. 3, L_eq = g / (2 pi
+    f)^2; not within 5 % of the centre of oscillation, where a_t tells no side). Taken where the longest run of them after the
     release, each 0.35-0.65 of a period after the one before and on the other side, has
     TURN_MIN and more; the times are put as late as the coarse filter would give them
     (:func:`smoother_delay`), which the fit's start takes out again."""

@@ -38,13 +38,12 @@ from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit import background
 from pendulum_id.methods.eomfit.chain import (
-    contradicts,
-    data_radius,
-    weighed_prior,
     FitStart,
     coarse_decay,
     coarse_omega0,
+    contradicts,
     data_end,
+    data_radius,
     fit_from,
     fit_recording,
     hidden_release,
@@ -55,6 +54,7 @@ from pendulum_id.methods.eomfit.chain import (
     radius_from_extremes,
     significant,
     start_fit,
+    weighed_prior,
     within_data,
 )
 from pendulum_id.methods.eomfit.coarse import (
