@@ -14,6 +14,7 @@ from pendulum_id import AnalysisConfig, analyze
 from pendulum_id.methods import make_method
 from pendulum_id.sim.evaluate import score
 from pendulum_id.sim.scenarios import scenario
+from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.recording import Recording
 from pendulum_id.sim.simulate import SimulationConfig, simulate
 
@@ -491,3 +492,44 @@ def test_a_radius_given_the_data_contradict_under_vibration_is_let_go():
     s = score(res, truth)
     assert s["amplitudes"]["found_fraction"] == 1.0
     assert s["amplitudes"]["rms_deg"] < 0.25, s["amplitudes"]
+
+
+def _sweep_3_2(duration: float) -> SimulationConfig:
+    """bench_sweep --seed 3 #2: a 6.7 deg release of a 0.11 m pendulum, the sensor at
+    r/L_eq 0.87, logged at 50 Hz with biases, drifts, 3.6 deg of misalignment and vibration."""
+    return SimulationConfig(
+        phi0_deg=6.726867069396015, length_eq=0.11248129333817074, radius=0.09748372500698024,
+        viscous=0.04817817947687408, quadratic=0.03398487510403654, hold=1.2952584266501246,
+        duration=duration, rate=50.01695852320493, noise=0.005470854819409615,
+        bias_t=-0.06334885128277651, bias_n=-0.09783718924986376,
+        bias_drift_t=0.09409143167685483, bias_drift_n=-0.042142409270065545,
+        scale_t=0.007004242709902311, scale_n=0.02669531470342522,
+        misalignment_deg=-3.5533128849164433, vibration=0.07747370301547671,
+        vibration_hz=16.868508821064744, jitter=0.0016034637649106718,
+        loss=0.0002798518176997655, loss_burst=8.861285676845919, seed=2080169313)
+
+
+def test_a_small_swing_without_a_radius_is_fitted_from_the_releases_side(monkeypatch):
+    """bench_sweep --seed 3 #2's first 60 s, no radius given: neither a_n's extremes nor the
+    swings' shape tell r, and the analysis was refused ("give --radius M"). The release tells
+    the side of the centre of oscillation (a_t's polarity), the fit starts from 0.75 L_eq on
+    it and the data decide: r within 2 %, the amplitudes within 0.1 deg. Where the coarse
+    pass's polarity is no data's (the paper's rule), nothing tells the side: refused still."""
+    cfg = _sweep_3_2(60.0)
+    rec, truth = simulate(cfg)
+    res = analyze(rec)
+    fig = res.details["radius"]
+    assert fig["used_m"] == pytest.approx(cfg.radius, rel=0.02)
+    assert abs(fig["estimate_m"] - cfg.radius) < 4 * fig["se_m"] + 0.005 * cfg.radius
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.1, s["amplitudes"]
+    from pendulum_id.methods.eomfit import chain, method
+    start_fit = chain.start_fit
+
+    def no_side(t, a_t, a_n, rate, radius, coarse, *args, **kw):
+        coarse = dataclasses.replace(coarse, tangential_sign_source="paper rule")
+        return start_fit(t, a_t, a_n, rate, radius, coarse, *args, **kw)
+    monkeypatch.setattr(method, "start_fit", no_side)
+    with pytest.raises(NoSwingError, match="give --radius M"):
+        analyze(rec)

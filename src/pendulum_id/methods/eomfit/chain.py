@@ -1024,15 +1024,24 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     shifted = [TurningPoint(tp.t - lag, tp.angle) for tp in coarse.turning_points]
     # the seeds; on the arm's axes (the coarse pass's turn back) where the turn matters
     alpha = math.radians(coarse.config.misalignment_deg)
-    r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0)
+    # the side of the centre of oscillation where the data or the user tell it
+    # (:func:`_seeds`): without a radius, the coarse pass reads its a_t polarity from the
+    # release, where there is one
+    source = coarse.tangential_sign_source
+    side = coarse.tangential_sign if source == "user" or (
+        source in ("physics", "release") and coarse.release is not None
+        and coarse.config.radius is None) else None
+    r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0, side)
     if release_t is None and find_rest:
         release_t = rest_at_start(t, a_t, a_n, coarse.config.rest_tolerance,
                                   r_seed * omega0 ** 2 / g, g)
         if release_t is not None:   # the turning points after it
-            r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0)
+            r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0,
+                                     side)
     turned = bool(tps) and turn_matters(alpha, tps, r_seed * omega0 ** 2 / g)
     if turned:
-        r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, alpha)
+        r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, alpha,
+                                 side)
     if not tps:
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
@@ -1093,30 +1102,46 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
 
 
 def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
-           release_t: float | None, alpha: float):
+           release_t: float | None, alpha: float, side: int | None = None):
     """:func:`start_fit`'s seeds from the samples on axes turned back by ``alpha`` (rad):
     the radius from a_n's extremes at the coarse turning points ``shifted``
     (:func:`radius_seed`, or None), the radius to start from, and the coarse turning points
-    after the release with their amplitudes read again from the extremes."""
+    after the release with their amplitudes read again from the extremes.
+
+    Where neither those nor the radius given tell r, the fit starts from BLIND_RATIO L_eq,
+    or (2 - BLIND_RATIO) L_eq beyond the centre of oscillation, on the ``side`` of it the
+    release tells (the coarse pass's a_t polarity from the release: a_t keeps its sign
+    there inside the centre, g (1 - r/L_eq) sin(phi0), and turns it beyond), and the data
+    decide (its prior RADIUS_PRIOR_FREE wide); without a side, NoSwingError."""
     seen_t, seen_n = physics.turned_axes(a_t, a_n, -alpha) if alpha else (a_t, a_n)
     extremes = a_n_extremes(t, seen_n, shifted, omega0, g)
     r_shape = radius_from_shape(t, seen_t, shifted, omega0, extremes, g)
     del seen_t, seen_n
     r0, precise = radius_seed(extremes, r_shape, omega0, g, radius)
     if r0 is None and radius is None:
-        raise NoSwingError("the swing is too small to tell the sensor's distance from the "
-                           "pivot: give --radius M")
-    # the fit starts from the seed where it is a precise one (or no radius is given), else
-    # from the radius given where the seed agrees with it (RADIUS_SEED_OFF)
-    r_seed = r0 if r0 is not None and (precise or radius is None
-                                       or abs(r0 - radius) > RADIUS_SEED_OFF * radius) \
-        else radius
+        if side is None:
+            raise NoSwingError("the swing is too small to tell the sensor's distance from "
+                               "the pivot: give --radius M")
+        r_seed = (BLIND_RATIO if side > 0 else 2.0 - BLIND_RATIO) * g / omega0 ** 2
+    else:
+        # the fit starts from the seed where it is a precise one (or no radius is given),
+        # else from the radius given where the seed agrees with it (RADIUS_SEED_OFF)
+        r_seed = r0 if r0 is not None and (precise or radius is None
+                                           or abs(r0 - radius) > RADIUS_SEED_OFF * radius) \
+            else radius
     coarse_tps = reread_amplitudes(shifted, extremes, 2.0 * r_seed * omega0 ** 2 / g)
     # coarse turning points from the first one after the release (the first comes half a
     # period after it: anything much earlier is the release itself seen through the filter)
     quarter = 0.25 * 2.0 * math.pi / omega0
     tps = [tp for tp in coarse_tps if release_t is None or tp.t > release_t + quarter]
     return r0, r_seed, tps
+
+
+#: :func:`_seeds`: r/L_eq the fit starts from where nothing tells r and none is given (2 -
+#: it beyond the centre of oscillation). bench_sweep --seed 3 #2 and #198 (6.7 and 4.1 deg,
+#: r/L_eq 0.87 and 0.69): r found within 0.4 % from 0.5 and 0.8; from 1.2, the far side's
+#: mirror (r 0.131 m for 0.0975, the angle 2.2 deg off), which the release's side rules out.
+BLIND_RATIO = 0.75
 
 
 #: :func:`turn_matters`: a_t's leak into a_n at the turning points, as a share of a_n's
