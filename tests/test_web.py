@@ -629,6 +629,12 @@ def _blue_columns(page, canvas: str = "chart") -> int:
         return cols.size; }""", canvas)
 
 
+def _next_draw(page) -> None:
+    """Wait until the page has drawn once more (``pendulumView.draws`` counts its draws)."""
+    n = page.evaluate("pendulumView.draws")
+    _wait(page, f"pendulumView.draws > {n}", 5)
+
+
 def test_page_in_the_browser(browser, swing, analysed):
     """At speed 1, the default (improved) method: the page loads, the arm moves, the chart
     fills, >= 25 updates a second, the panel's period is within 1 % of the batch analysis's
@@ -652,9 +658,13 @@ def test_page_in_the_browser(browser, swing, analysed):
             region = (0, 40, int(box["width"]), int(box["height"]) - 40)
             # near the bottom, then well out to a side: never the same place (a fixed delay
             # could straddle a turning point and find the arm where it was)
+            # each shot after a draw of the angle waited for (a busy machine's browser can
+            # be a frame behind the data it has: 487 pixels changed, the same frame twice)
             _wait(page, "Math.abs(pendulumView.last.phi_deg) < 8", 5)
+            _next_draw(page)
             shot1 = canvas.screenshot()
             _wait(page, "Math.abs(pendulumView.last.phi_deg) > 16", 5)
+            _next_draw(page)
             shot2 = canvas.screenshot()
             a, b = _png_region(shot1, region), _png_region(shot2, region)
             changed = int((np.abs(a - b).max(axis=2) > 60).sum())
