@@ -1288,9 +1288,10 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     # the radius as the data tell it (with the prior it had), before it may be held
     radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
     told = data_radius(*radius_fit[:2], weighed_prior(state.radius_prior, state.prior_weight))
-    if radius is not None and state.radius_prior is not None \
-            and state.radius_prior[0] == radius and told is not None \
-            and contradicts(radius, told) and sides_with(start.seed_radius, told[0], radius):
+    at_given = radius is not None and state.radius_prior is not None \
+        and state.radius_prior[0] == radius         # the prior still the radius given's
+    if at_given and told is not None and contradicts(radius, told) \
+            and sides_with(start.seed_radius, told[0], radius):
         # the data contradict the radius given, which the prior still pulls the fit
         # towards (r halfway, every amplitude with it: a 6.8 deg swing with the radius given
         # 23 % short came out 0.475 m for 0.530, the data's own 0.506 +- 0.012): the data
@@ -1302,9 +1303,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
         state = replace(state, radius_prior=(told[0], RADIUS_PRIOR_FREE * told[0]))
         state, rep = fit(state, samples, max_iter=RELEASE_ITER)
         radius_fit = (state.radius, float(rep.se_global[-1]), state.radius_prior)
-    elif radius is not None and state.radius_prior is not None \
-            and state.radius_prior[0] == radius \
-            and abs(state.radius - radius) <= max(4.0 * radius_fit[1], 0.02 * radius):
+    elif at_given and abs(state.radius - radius) <= max(4.0 * radius_fit[1], 0.02 * radius):
         # the data agree with the radius given: it is held there. Free, r moves along the
         # weakest direction of the fit with the a_n gain and offset and the scale of the
         # amplitudes (a change of 0.04 % in r shifted a 40 deg release by 0.1 deg)

@@ -24,9 +24,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
-from pendulum_id.core.records import Period, TurningPoint
+from pendulum_id.core.records import TurningPoint
+from pendulum_id.methods.paper.identify import Identifier
 from pendulum_id.methods.paper.kalman import steady_gain
 
 #: The coarse pass's event detection runs at about this rate (Hz): the paper's 50 Hz.
@@ -581,9 +581,7 @@ def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
                          coarse.config.sample_rate, 4.0 * math.pi * frequency)
     angles = np.arcsin(np.clip(values * scale, -1.0, 1.0))
     tps = [TurningPoint(float(ti + lag), float(ai)) for ti, ai in zip(times, angles)]
-    periods = []
-    for a, b in zip(tps[:-2], tps[2:]):
-        T = b.t - a.t
-        delta = float(physics.damping_paper(a.angle, b.angle, T))       # eq. 5
-        periods.append(Period(a.t, a.side, T, delta, a.angle, b.angle))
-    return replace(coarse, turning_points=tps, periods=periods)
+    periods = Identifier(damping="paper")           # eq. 4 and 5, as the coarse pass's
+    for tp in tps:
+        periods.add(tp)
+    return replace(coarse, turning_points=tps, periods=periods.periods)
