@@ -331,6 +331,30 @@ def test_a_half_swing_from_the_table_does_not_depend_on_the_others():
     assert_allclose(few.acc, many.acc[123:125], rtol=0, atol=1e-12)
 
 
+def test_held_half_swings_integrated_with_the_nodes_are_those_integrated_alone():
+    """Half swings back to the held arm (the release's) integrated in the table's call are
+    those integrated on their own, to the bit; the nodes' half swings are unchanged by them;
+    a held half swing the table was not given is None (integrated by the caller)."""
+    law = DampingLaw(viscous=0.02)
+    A = np.radians(np.linspace(5.0, 40.0, 50))
+    h, n = grid_step(W0), 90
+    held_a = np.radians([38.0, 38.0 + 1e-4, 38.0])
+    held_w = np.array([W0 ** 2, W0 ** 2, W0 ** 2 * (1 + 1e-7)])
+    pairs = [(1.0, W0 ** 2), (-1.0, W0 ** 2)]
+    plain = HalfSwingTable.build(law, pairs, h, n, A)
+    table = HalfSwingTable.build(law, pairs, h, n, A, held=(held_a, held_w))
+    for f in ("phi", "omega", "acc", "tau_turn", "phi_turn"):
+        np.testing.assert_array_equal(getattr(table.swings, f), getattr(plain.swings, f))
+    order = [2, 0]
+    got = table.held_swings(held_a[order], held_w[order])
+    alone = integrate_half_swings(held_a[order], -1.0, held_w[order], law, h, n,
+                                  hold=np.ones(2, bool))
+    for f in ("phi", "omega", "acc", "s0", "tau_turn", "phi_turn", "held"):
+        np.testing.assert_array_equal(getattr(got, f), getattr(alone, f), err_msg=f)
+    assert got.held.all() and np.all(got.direction == -1.0)
+    assert table.held_swings(np.radians([20.0]), W0 ** 2) is None
+    assert plain.held_swings(held_a[:1], held_w[:1]) is None
+
 @pytest.mark.parametrize("law, amp_deg", [
     (DampingLaw(quadratic=0.15), 30.0), (DampingLaw(dry=0.05), 30.0),
     (DampingLaw(viscous=np.array([0.01, 0.02])), 30.0), (DampingLaw(viscous=0.01), 120.0)])

@@ -411,8 +411,11 @@ def integrate_variants(state: FitState, variants: list, hold_back: np.ndarray,
                                 "acc")), None)
     held = np.flatnonzero(hold)
     if len(held):
-        own = integrate_half_swings(amps[held], direction[held], w02s[held], state.law,
-                                    table.h, table.n, hold=hold[held])
+        # integrated with the table's nodes (swing_table), else on their own: the same numbers
+        own = table.held_swings(amps[held], w02s[held])
+        if own is None:
+            own = integrate_half_swings(amps[held], direction[held], w02s[held], state.law,
+                                        table.h, table.n, hold=hold[held])
         for f in ("phi", "omega", "acc", "s0", "tau_turn", "phi_turn", "held"):
             getattr(hs, f)[held] = getattr(own, f)
     return hs
@@ -434,8 +437,15 @@ def swing_table(state: FitState, eps_a: float, eps_w: float) -> HalfSwingTable |
     variants = _variants(win.amp, state.w02, True, eps_a, eps_w)
     h, n = variants_grid(state, variants)
     pairs = [(d, w) for d in (1.0, -1.0) for _, w in variants[::2]]
+    # the windows held before release (backward in time), of every variant, join the nodes'
+    # integration: on their own they cost the numpy integration's price a step for a few
+    back = win.hold_back
+    held = (np.concatenate([a[back] for a, _ in variants]),
+            np.concatenate([np.broadcast_to(np.asarray(w, float), back.shape)[back]
+                            for _, w in variants]))
     return HalfSwingTable.build(state.law, pairs, h, n, np.concatenate([win.amp,
-                                                                         win.amp + eps_a]))
+                                                                         win.amp + eps_a]),
+                                held)
 
 
 def window_course_variants(state: FitState, t: np.ndarray, rows: np.ndarray, t0: np.ndarray,

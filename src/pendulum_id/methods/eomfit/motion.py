@@ -159,6 +159,13 @@ class HalfSwings:
     #: :func:`evaluate`, whose samples take the sign of their own side of the turn
     acc_sign: tuple[np.ndarray, np.ndarray] | None = None
 
+    def rows(self, sel) -> "HalfSwings":
+        """The half swings ``sel`` (a slice or an index array) of these."""
+        signs = None if self.acc_sign is None else tuple(a[sel] for a in self.acc_sign)
+        return HalfSwings(self.phi[sel], self.omega[sel], self.h, self.direction[sel],
+                          self.w02[sel], self.s0[sel], self.tau_turn[sel], self.phi_turn[sel],
+                          self.held[sel], None if self.acc is None else self.acc[sel], signs)
+
 
 def _rk4_step(p, w, dt, w02, s, law: DampingLaw):
     """One classical Runge-Kutta step of (phi, phi') over ``dt`` with the sign ``s`` of phi'."""
@@ -480,10 +487,16 @@ class HalfSwingTable:
         The integration grid, as :func:`integrate_half_swings`.
     lo, hi : float
         The range of |A| (rad), 0 <= lo <= hi.
+    held : (ndarray, ndarray), optional
+        Amplitudes and omega0^2 of half swings backward in time that are held at their next
+        turning point (the arm held before release): no table serves them, so they are
+        integrated in the nodes' call (the same numbers as on their own: each half swing is
+        integrated on its own), for :meth:`held_swings`, which costs no call a step.
     """
 
     def __init__(self, law: DampingLaw, pairs: list[tuple[float, float]], h: float, n: int,
-                 lo: float, hi: float, nodes: int):
+                 lo: float, hi: float, nodes: int,
+                 held: tuple[np.ndarray, np.ndarray] | None = None):
         self.h, self.n = h, n
         self.lo, self.hi = lo, hi
         self.size = nodes
@@ -492,7 +505,17 @@ class HalfSwingTable:
         amps = np.tile(self.nodes, len(pairs))
         dirs = np.repeat([d for d, _ in self.pairs], nodes)
         w02s = np.repeat([w for _, w in self.pairs], nodes)
-        self.swings = integrate_half_swings(amps, dirs, w02s, law, h, n)
+        m = len(amps)
+        held_a, held_w = (np.zeros(0), np.zeros(0)) if held is None else \
+            (np.asarray(held[0], float), np.broadcast_to(np.asarray(held[1], float),
+                                                         np.shape(held[0])))
+        hold = np.r_[np.zeros(m, bool), np.ones(len(held_a), bool)]
+        every = integrate_half_swings(np.r_[amps, held_a], np.r_[dirs, -np.ones(len(held_a))],
+                                      np.r_[w02s, held_w], law, h, n, hold=hold)
+        self.swings = every.rows(slice(0, m))
+        self._held = every.rows(slice(m, None))
+        self._held_index = {(float(a), float(w)): k
+                            for k, (a, w) in enumerate(zip(held_a, held_w))}
 
     @staticmethod
     def applies(law: DampingLaw) -> bool:
@@ -505,9 +528,11 @@ class HalfSwingTable:
 
     @classmethod
     def build(cls, law: DampingLaw, pairs: list[tuple[float, float]], h: float, n: int,
-              amplitudes: np.ndarray) -> "HalfSwingTable | None":
+              amplitudes: np.ndarray, held: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> "HalfSwingTable | None":
         """The table for |``amplitudes``|, or None where none serves (:meth:`applies`, a range
-        reaching near the top, a node whose half swing does not turn within the grid)."""
+        reaching near the top, a node whose half swing does not turn within the grid);
+        ``held``: half swings it integrates with its nodes (see the class)."""
         if not cls.applies(law):
             return None
         a = np.abs(np.asarray(amplitudes, float))
@@ -526,10 +551,20 @@ class HalfSwingTable:
             nodes = int(math.ceil(-math.log(TABLE_TOL) / math.log(rho))) + 3
         if nodes > TABLE_MAX_NODES:
             return None
-        table = cls(law, pairs, h, n, max(lo, 0.0), hi, max(nodes, 2))
+        table = cls(law, pairs, h, n, max(lo, 0.0), hi, max(nodes, 2), held)
         if not np.all(np.isfinite(table.swings.tau_turn)):
             return None
         return table
+
+    def held_swings(self, amplitude: np.ndarray, w02: np.ndarray) -> HalfSwings | None:
+        """The half swings backward in time held at their next turning point, of
+        (``amplitude``, ``w02``) (one entry per half swing), as integrated with the nodes
+        (``held``); None where one of them was not."""
+        w02 = np.broadcast_to(np.asarray(w02, float), np.shape(amplitude))
+        rows = [self._held_index.get((float(a), float(w))) for a, w in zip(amplitude, w02)]
+        if any(r is None for r in rows):
+            return None
+        return self._held.rows(np.array(rows, dtype=np.intp))
 
     def half_swings(self, amplitude: np.ndarray, direction: np.ndarray,
                     w02: np.ndarray) -> HalfSwings:
