@@ -6,7 +6,13 @@ from numpy.testing import assert_array_equal
 
 from pendulum_id.core.errors import ParameterError, PendulumIdError
 from pendulum_id.core.physics import STANDARD_GRAVITY as G
-from pendulum_id.methods.paper.clean import CleanConfig, Cleaner, isolated_spikes
+from pendulum_id.methods.paper.clean import (
+    CleanConfig,
+    Cleaner,
+    clipped_levels,
+    clipped_readings,
+    isolated_spikes,
+)
 
 
 def _signal(n=2000, rate=500.0, seed=0):
@@ -109,3 +115,35 @@ def test_a_spike_on_a_fast_signal_is_still_a_spike():
     small = x.copy()
     small[5] += 3.0                            # within threshold + the neighbours' spread
     assert not isolated_spikes(small, 2.0).any()
+
+
+def test_a_channel_clipped_at_its_range_is_told_from_a_quantised_swing():
+    """A swing read through a sensor clipped at 2 g: exactly the readings at the clip are
+    marked (both sides), with their level and count; a quantised decaying swing that reaches
+    its top quantum in several swings, a rest, and a smooth signal are not clipped."""
+    t = np.arange(0.0, 60.0, 0.005)
+    swing = 12.0 * np.exp(-0.01 * t) * np.sin(2 * np.pi * 0.8 * t) + 9.0
+    clip = 2.0 * G
+    x = np.clip(swing, -1.0, clip)
+    mask, levels = clipped_levels(x)
+    assert_array_equal(mask, (swing >= clip) | (swing <= -1.0))
+    assert levels == [(clip, int((swing >= clip).sum())), (-1.0, int((swing <= -1.0).sum()))]
+    assert levels[1][1] > 100
+    # quantised to 0.02 m/s^2, decaying slowly: the top quantum in many swings, no clip
+    q = 0.02
+    quantised = np.round((0.3 * np.exp(-0.002 * t) * np.sin(2 * np.pi * 0.8 * t)) / q) * q
+    assert not clipped_levels(quantised)[0].any() and clipped_levels(quantised)[1] == []
+    rng = np.random.default_rng(3)
+    rest = np.round((G + 0.01 * rng.standard_normal(len(t))) / q) * q
+    assert clipped_levels(rest)[1] == []
+    assert clipped_levels(swing)[1] == [] and clipped_levels(swing[:5])[1] == []
+
+
+def test_clipped_readings_name_the_channel_the_level_and_the_first_time():
+    t = np.arange(0.0, 10.0, 0.01)
+    a_n = np.minimum(G + 15.0 * np.sin(np.pi * t) ** 2, 2.0 * G)
+    mask, notes = clipped_readings(t, np.zeros_like(t) + 0.1 * np.sin(t), a_n)
+    assert_array_equal(mask, a_n == 2.0 * G)
+    assert len(notes) == 1
+    assert notes[0].startswith(f"a_n is clipped at 19.6133 m/s^2 (2 g, the sensor's range?) in "
+                               f"{int(mask.sum())} samples from t = {t[mask][0]:.3f} s")

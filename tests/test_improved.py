@@ -533,3 +533,26 @@ def test_a_small_swing_without_a_radius_is_fitted_from_the_releases_side(monkeyp
     monkeypatch.setattr(method, "start_fit", no_side)
     with pytest.raises(NoSwingError, match="give --radius M"):
         analyze(rec)
+
+
+def test_a_sensor_clipped_at_its_range_is_fitted_without_the_clipped_samples():
+    """An 80 deg release read through a +-2 g sensor: a_n is clipped at every bottom passage
+    of the first swings (162 samples). The fit leaves those samples out and says so; with
+    them in, the flat tops read as a smaller swing (amplitudes 1.7 deg RMS off, and the radius
+    "contradicted"). The angle course is still given at every sample."""
+    cfg = SimulationConfig(phi0_deg=80.0, length_eq=0.5, radius=0.6, viscous=0.01,
+                           quadratic=0.05, duration=60.0, rate=200.0, noise=0.02,
+                           saturate=False, seed=3)
+    rec, truth = simulate(cfg)
+    clip = 2.0 * 9.80665
+    clipped = Recording(rec.t, np.clip(rec.a_t, -clip, clip), np.clip(rec.a_n, -clip, clip),
+                        rec.sample_rate, dict(rec.meta))
+    assert int((np.abs(rec.a_n) > clip).sum()) == 162
+    res = analyze(clipped, radius=0.6)
+    s = score(res, truth)
+    assert s["amplitudes"]["rms_deg"] < 0.03 and s["angle"]["rms_deg"] < 0.03
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert any(w.startswith("a_n is clipped at 19.6133 m/s^2 (2 g, the sensor's range?) in 162 "
+                            "samples") for w in res.warnings)
+    assert not any("contradict" in w or "not the 0.6 m given" in w for w in res.warnings)
+    assert len(res.course) == len(rec.t)

@@ -85,6 +85,7 @@ from pendulum_id.methods.eomfit.stop import (
 )
 from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
 from pendulum_id.methods.eomfit.uncertainty import refine_law, set_joint_errors
+from pendulum_id.methods.paper.clean import clipped_readings
 from pendulum_id.methods.paper.stream import PaperMethod
 
 __all__ = ["EomFitMethod", "Provisional", "coarse_config", "fit_result",
@@ -894,14 +895,20 @@ class EomFitMethod(Method):
                 notes = [*notes, f"the samples could not be written to disk ({disk_error}): "
                          "they were kept in memory"]
             c = self.config
+            # a sensor at the end of its range reads one value over the swing beyond it: the
+            # fit leaves those samples out (the course is still made at every sample)
+            clip, clip_notes = clipped_readings(t, a_t, a_n)
+            notes = [*notes, *clip_notes]
+            fit_t, fit_a_t, fit_a_n = (t, a_t, a_n) if not clip.any() else \
+                (t[~clip], a_t[~clip], a_n[~clip])
             first_error = None
             for k, coarse in enumerate(candidates):     # the next where one finds no swing
                 last = k == len(candidates) - 1
                 try:
-                    start = start_fit(t, a_t, a_n, c.sample_rate, c.radius, coarse, c.g,
-                                      find_rest=True)
+                    start = start_fit(fit_t, fit_a_t, fit_a_n, c.sample_rate, c.radius,
+                                      coarse, c.g, find_rest=True)
                     if last:        # binned: a long recording's accelerations go before
-                        del a_t, a_n            # the fit
+                        del a_t, a_n, fit_a_t, fit_a_n      # the fit
                     self._result = fit_result(
                         t, start, coarse, self.coarse.cleaner.report, self.config,
                         self.source, self._t_first, self._t_last, notes=notes,

@@ -76,6 +76,56 @@ def isolated_spikes(x: np.ndarray, threshold: float) -> np.ndarray:
     return mask
 
 
+#: A channel is clipped at its largest (or smallest) reading where at least
+#: CLIP_MIN_SAMPLES readings equal it exactly and CLIP_RATIO times as many as equal the next
+#: value in. A smooth signal reaches its extreme in one reading (unquantised) or a few, and
+#: spends at most 2.4 times as long in a quantised sine's top quantum as in the next one (the
+#: arcsine density); a sensor at the end of its range reads that one value over every part of
+#: the swing beyond it.
+CLIP_MIN_SAMPLES = 4
+CLIP_RATIO = 5.0
+
+
+def clipped_levels(x: np.ndarray) -> tuple[np.ndarray, list[tuple[float, int]]]:
+    """The readings of one channel ``x`` at a level it is clipped at (the sensor's range,
+    above or below; see :data:`CLIP_RATIO`): a mask, and (level, readings) of each level."""
+    x = np.asarray(x, dtype=float)
+    mask = np.zeros(x.shape, dtype=bool)
+    levels: list[tuple[float, int]] = []
+    finite = x[np.isfinite(x)]
+    if len(finite) < 2 * CLIP_MIN_SAMPLES:
+        return mask, levels
+    for sign in (1.0, -1.0):
+        y = sign * finite
+        top = float(y.max())
+        n_top = int(np.count_nonzero(y == top))
+        if n_top < CLIP_MIN_SAMPLES or n_top == len(y):
+            continue
+        below = y[y < top]
+        n_next = int(np.count_nonzero(below == below.max()))
+        if n_top >= CLIP_RATIO * n_next:
+            mask |= sign * x == top
+            levels.append((sign * top, n_top))
+    return mask, levels
+
+
+def clipped_readings(t: np.ndarray, a_t: np.ndarray,
+                     a_n: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """The samples where a channel reads a level it is clipped at (:func:`clipped_levels`),
+    and a note for each such level: what the swing did beyond it is not in the data."""
+    mask = np.zeros(len(t), dtype=bool)
+    notes = []
+    for name, x in (("a_t", a_t), ("a_n", a_n)):
+        m, levels = clipped_levels(x)
+        mask |= m
+        for level, count in levels:
+            first = float(np.asarray(t)[m & (np.asarray(x) == level)][0])
+            notes.append(f"{name} is clipped at {level:.6g} m/s^2 ({level / STANDARD_GRAVITY:.3g} "
+                         f"g, the sensor's range?) in {count} samples from t = {first:.3f} s: "
+                         "the fit leaves them out")
+    return mask, notes
+
+
 class Cleaner:
     """Stage: cleans blocks of (t, a_t, a_n); see the module docstring."""
 
