@@ -58,6 +58,24 @@ class Course:
         c._source = (int(n), rows_of)
         return c
 
+    @classmethod
+    def joined(cls, courses: list["Course"]) -> "Course":
+        """The rows of ``courses`` one after the other, computed block by block as read
+        (each course's own rows; a course of runs analysed apart)."""
+        edges = np.concatenate(([0], np.cumsum([len(c) for c in courses]))).astype(int)
+
+        def rows_of(i: int, j: int) -> np.ndarray:
+            parts = [c._range(max(i, lo) - lo, min(j, hi) - lo)
+                     for c, lo, hi in zip(courses, edges[:-1], edges[1:]) if max(i, lo) < min(j, hi)]
+            return np.vstack(parts) if parts else np.empty((0, 5))
+        return cls.computed(int(edges[-1]), rows_of)
+
+    def _range(self, i: int, j: int) -> np.ndarray:
+        """Rows ``i:j`` (a computed course computes those only)."""
+        if self._source is not None:
+            return self._source[1](i, j)
+        return self.rows[i:j]
+
     def extend(self, other: "Course") -> None:
         """Append the rows of ``other``."""
         if self._source is not None:

@@ -299,6 +299,20 @@ def format_tables(result: Result, d: dict | None = None) -> str:
                      f" (t), {sm['bias_n_m_s2']:+.4f} (n) m/s^2; drift {sm['bias_drift_t_m_s2']:+.4f}, "
                      f"{sm['bias_drift_n_m_s2']:+.4f} m/s^2; noise {sm['noise_t_m_s2']:.4f}, "
                      f"{sm['noise_n_m_s2']:.4f} m/s^2")
+    runs = d.get("segments") if d.get("method") != "freeswing" else None
+    if runs:
+        lines += ["", f"runs: {len(runs)} (the tables above are the first's; each in the "
+                  "JSON's segments)",
+                  f"  {'#':>3} {'release [s]':>12} {'held [deg]':>11} {'stop [s]':>9} "
+                  f"{'amplitudes':>10} {'first..last [deg]':>18} {'T [s]':>9} {'delta [1/s]':>12}"]
+        for k, r in enumerate(runs, start=1):
+            amps = [a["angle_deg"] for a in r["amplitudes"]]
+            lines.append(
+                f"  {k:>3} {_f(r['release_t'], '.3f'):>12} {_f(r['static_angle_deg'], '.2f'):>11} "
+                f"{_f(r['stop_t'], '.2f'):>9} {len(amps):>10} "
+                + (f"{amps[0]:8.2f}..{amps[-1]:<8.2f}" if amps else f"{'-':>18}")
+                + f" {_f(r['period_s']['average'], '.5f'):>9} "
+                f"{_f(r['delta_per_s']['average'], '.6f'):>12}")
     lines += ["", "cleaning: " + result.cleaning.summary()]
     lines += [f"warning: {w}" for w in d["warnings"]]
     return "\n".join(lines)

@@ -76,6 +76,7 @@ from pendulum_id.methods.eomfit.fit import (
     release_of,
 )
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
+from pendulum_id.methods.eomfit.runs import later_runs
 from pendulum_id.methods.eomfit.smooth import smooth_turns
 from pendulum_id.methods.eomfit.stop import (
     REST_AFTER_STOP,
@@ -895,6 +896,15 @@ class EomFitMethod(Method):
                 notes = [*notes, f"the samples could not be written to disk ({disk_error}): "
                          "they were kept in memory"]
             c = self.config
+            # the arm held at an angle again after the first run, and let go: each later run
+            # is analysed on its own (runs.py), the first one on the samples before them
+            later = [] if self.tracking else later_runs(t, a_t, a_n, candidates[-1], c.g)
+            rest = []
+            if later:
+                rest = [(t[m], a_t[m], a_n[m])
+                        for m in ((t >= lo) & (t < hi) for lo, hi in later)]
+                first = t < later[0][0]
+                t, a_t, a_n = t[first], a_t[first], a_n[first]
             # a sensor at the end of its range reads one value over the swing beyond it: the
             # fit leaves those samples out (the course is still made at every sample)
             clip, clip_notes = clipped_readings(t, a_t, a_n)
@@ -918,10 +928,46 @@ class EomFitMethod(Method):
                     first_error = first_error or e
                     if last:
                         raise first_error from None
+            if rest:
+                self._result = self._with_later_runs(self._result, rest)
             if self.tracking:
                 self._settle_final(t)
         report(progress, 1.0)
         return self._result
+
+    def _with_later_runs(self, first: Result, runs: list) -> Result:
+        """The ``first`` run's result with the later ``runs`` (their cleaned samples t, a_t,
+        a_n each) analysed as recordings of their own: JSON ``segments`` (the first run's
+        and each later one's result, ``settings``, ``source`` and ``cleaning`` left out), the
+        course through all of them, a note of the runs (one that holds no swing is noted)."""
+        results, notes = [first], []
+        for t, a_t, a_n in runs:
+            try:
+                results.append(EomFitMethod(self.config, source=self.source,
+                                            meta=self.meta).run(t, a_t, a_n))
+            except NoSwingError as e:
+                notes.append(f"the hold at {t[0]:.2f} s is followed by no swing to analyse "
+                             f"({e})")
+                results.append(None)
+        found = [r for r in results if r is not None]
+        courses = [r.course if r is not None else
+                   Course.from_rows(np.column_stack([t, np.full((len(t), 3), np.nan),
+                                                     np.full(len(t), float(STOPPED))]))
+                   for r, (t, _, _) in zip(results, [(None,) * 3] + runs)]
+        seg = []
+        for r in found:
+            d = r.to_dict()
+            for key in ("settings", "source", "cleaning"):
+                d.pop(key, None)
+            seg.append(d)
+        first.course = Course.joined(courses)
+        first.details = {**first.details, "segments": seg}
+        starts = ", ".join(f"{r.release.t:.2f}" if r.release else f"{r.t_start:.2f}"
+                           for r in found)
+        first.warnings = [*first.warnings,
+                          f"the recording holds {len(found)} runs, released at {starts} s: "
+                          "the top level is the first, each is in segments", *notes]
+        return first
 
     def _tuned_config(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> AnalysisConfig:
         """The coarse pass's settings tuned to the samples ``t, a_t, a_n``
