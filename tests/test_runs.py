@@ -11,7 +11,7 @@ import pytest
 from conftest import run_main, strict_json
 
 from pendulum_id import analyze
-from pendulum_id.core.records import TurningPoint
+from pendulum_id.core.records import REST, TurningPoint
 from pendulum_id.core.recording import Recording
 from pendulum_id.methods.eomfit.runs import HOLD_ANGLE, hold_spans, later_runs
 from pendulum_id.sim.simulate import SimulationConfig, simulate
@@ -140,3 +140,28 @@ def test_a_batch_writes_a_row_per_run(tmp_path):
         assert row["n_amplitudes"] == len(seg["amplitudes"])
         assert row["period_s"] == pytest.approx(seg["headline"]["period_s"], rel=1e-12)
     assert rows[0]["release_t"] == rows[1]["release_t"]
+
+
+def test_an_arm_held_at_the_end_and_not_let_go_is_no_run():
+    """The first run, then the arm caught and held at 20 deg to the end of the recording: no
+    segments and no runs counted; a warning says it is held and nothing follows; the course
+    there is the static angle (eq. 1), in the mode of the rest."""
+    rec, truth = simulate(SimulationConfig(phi0_deg=-30.0, length_eq=0.5, radius=0.55,
+                                           viscous=0.05, hold=2.0, duration=40.0, rate=200.0,
+                                           noise=0.02, seed=1))
+    t_hold = np.arange(1, 1001) / 200.0 + rec.t[-1]
+    rng = np.random.default_rng(5)
+    held = np.radians(20.0)
+    a_t = np.r_[rec.a_t, G * math.sin(held) + 0.02 * rng.standard_normal(len(t_hold))]
+    a_n = np.r_[rec.a_n, G * math.cos(held) + 0.02 * rng.standard_normal(len(t_hold))]
+    both = Recording(np.r_[rec.t, t_hold], a_t, a_n, 200.0, {})
+    res = analyze(both, radius=0.55)
+    assert "segments" not in res.to_dict()
+    assert not any("runs, released" in w for w in res.warnings)
+    assert any(w.startswith("the arm is held at 40.0") and "no swing follows" in w
+               for w in res.warnings)
+    rows = res.course.rows
+    assert len(rows) == len(both.t)
+    tail = rows[both.t > t_hold[0] + 0.5]
+    np.testing.assert_allclose(np.degrees(tail[:, 1]), 20.0, atol=0.5)
+    assert set(tail[:, 4]) == {float(REST)}

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from pendulum_id.core import physics
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import NoSwingError
 from pendulum_id.core.progress import Progress, report, span
@@ -940,33 +941,33 @@ class EomFitMethod(Method):
         a_n each) analysed as recordings of their own: JSON ``segments`` (the first run's
         and each later one's result, ``settings``, ``source`` and ``cleaning`` left out), the
         course through all of them, a note of the runs (one that holds no swing is noted)."""
-        results, notes = [first], []
+        found, courses, notes = [first], [first.course], []
         for t, a_t, a_n in runs:
             try:
-                results.append(EomFitMethod(self.config, source=self.source,
-                                            meta=self.meta).run(t, a_t, a_n))
+                found.append(EomFitMethod(self.config, source=self.source,
+                                          meta=self.meta).run(t, a_t, a_n))
+                courses.append(found[-1].course)
             except NoSwingError as e:
-                notes.append(f"the hold at {t[0]:.2f} s is followed by no swing to analyse "
-                             f"({e})")
-                results.append(None)
-        found = [r for r in results if r is not None]
-        courses = [r.course if r is not None else
-                   Course.from_rows(np.column_stack([t, np.full((len(t), 3), np.nan),
-                                                     np.full(len(t), float(STOPPED))]))
-                   for r, (t, _, _) in zip(results, [(None,) * 3] + runs)]
-        seg = []
-        for r in found:
-            d = r.to_dict()
-            for key in ("settings", "source", "cleaning"):
-                d.pop(key, None)
-            seg.append(d)
+                # held and not let go (or no swing to measure): the static angle (eq. 1)
+                notes.append(f"the arm is held at {t[0]:.2f} s and no swing follows to "
+                             f"analyse ({e})")
+                courses.append(Course.from_rows(np.column_stack([
+                    t, physics.static_angle(a_t, a_n), np.zeros((len(t), 2)),
+                    np.full(len(t), float(REST))])))
         first.course = Course.joined(courses)
-        first.details = {**first.details, "segments": seg}
-        starts = ", ".join(f"{r.release.t:.2f}" if r.release else f"{r.t_start:.2f}"
-                           for r in found)
-        first.warnings = [*first.warnings,
-                          f"the recording holds {len(found)} runs, released at {starts} s: "
-                          "the top level is the first, each is in segments", *notes]
+        if len(found) > 1:
+            seg = []
+            for r in found:
+                d = r.to_dict()
+                for key in ("settings", "source", "cleaning"):
+                    d.pop(key, None)
+                seg.append(d)
+            first.details = {**first.details, "segments": seg}
+            starts = ", ".join(f"{r.release.t:.2f}" if r.release else f"{r.t_start:.2f}"
+                               for r in found)
+            notes.insert(0, f"the recording holds {len(found)} runs, released at {starts} s: "
+                            "the top level is the first, each is in segments")
+        first.warnings = [*first.warnings, *notes]
         return first
 
     def _tuned_config(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> AnalysisConfig:
