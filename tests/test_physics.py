@@ -109,6 +109,42 @@ def test_period_amplitude_factor():
     assert ph.period_amplitude_factor(math.radians(40)) == pytest.approx(1.0313, abs=5e-4)
 
 
+def test_exact_period_factor_is_the_elliptic_integral():
+    """2 K(sin^2(A/2))/pi from scipy's K at 0-179 deg; the series' value at small angles;
+    large near the top."""
+    from scipy.special import ellipk
+    a = np.radians([0.0, 5.0, 40.0, 90.0, 150.0, 179.0])
+    np.testing.assert_allclose(ph.exact_period_factor(a),
+                               2 * ellipk(np.sin(a / 2) ** 2) / np.pi, rtol=1e-13)
+    assert ph.exact_period_factor(0.1) == pytest.approx(ph.period_amplitude_factor(0.1),
+                                                        rel=1e-8)
+    assert ph.exact_period_factor(-math.radians(150.0)) == ph.exact_period_factor(
+        math.radians(150.0))
+    assert ph.exact_period_factor(math.radians(179.9)) > 5.0
+
+
+def test_periods_of_a_release_near_the_top_are_no_scatter_to_warn_of():
+    """A 150 deg release: its periods run from 1.76 T0 down to T0 (the amplitude decays), no
+    scatter for implausible() to warn of once each is taken over T/T0 at its amplitude; the
+    same periods with amplitudes of 10 deg would be."""
+    from pendulum_id.core.records import Period
+    from pendulum_id.core.result import Result
+    from pendulum_id.methods.base import implausible
+    amps = np.radians(np.linspace(150.0, 60.0, 12))
+    T0 = 1.5
+    def periods(a):
+        return [Period(t=float(k), side="left" if k % 2 else "right",
+                       period=float(T0 * ph.exact_period_factor(amps[k + 1])), delta=-0.01,
+                       amplitude1=float(a[k]), amplitude2=float(a[k + 2]))
+                for k in range(len(amps) - 2)]
+    res = Result.__new__(Result)
+    res.periods = periods(amps)
+    res.table2 = {"period_s": {"average": T0}, "delta_per_s": {"average": -0.01}}
+    assert implausible(res) == []
+    res.periods = periods(np.full(len(amps), math.radians(10.0)))
+    assert any(w.startswith("the periods found scatter") for w in implausible(res))
+
+
 def test_counts_conversion():
     assert_allclose(ph.counts_to_acceleration([2048, 2304, 1792]), [0.0, G, -G], rtol=1e-15)
     assert_allclose(ph.acceleration_to_counts([0.0, G, -G, 100 * G]), [2048, 2304, 1792, 4095])

@@ -135,6 +135,19 @@ def prediction_error(predicted: ArrayLike, measured: ArrayLike) -> np.ndarray:
     return np.asarray(predicted, dtype=float) - np.asarray(measured, dtype=float)
 
 
+def exact_period_factor(amplitude: ArrayLike) -> np.ndarray:
+    """T/T0 of the undamped pendulum at amplitude ``amplitude`` (rad), to any amplitude
+    below the top: 2 K(sin^2(A/2)) / pi = 1 / AGM(1, cos(A/2)) (the arithmetic-geometric
+    mean, which K is; NaN past the top)."""
+    a = np.asarray(amplitude, dtype=float)
+    x, y = np.ones_like(a), np.cos(np.abs(a) / 2.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y = np.where(y >= 0.0, y, np.nan)
+        for _ in range(12):                 # quadratic convergence: 6 steps at 179 deg
+            x, y = 0.5 * (x + y), np.sqrt(x * y)
+        return 1.0 / x
+
+
 def period_amplitude_factor(amplitude: ArrayLike) -> np.ndarray:
     """T/T0 of the undamped pendulum at amplitude ``amplitude`` (rad).
 

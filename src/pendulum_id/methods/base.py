@@ -23,7 +23,7 @@ import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig
 from pendulum_id.core.errors import ParameterError
-from pendulum_id.core.physics import STANDARD_GRAVITY
+from pendulum_id.core.physics import STANDARD_GRAVITY, exact_period_factor
 from pendulum_id.core.progress import Progress, report, span
 from pendulum_id.core.result import Course, Result
 
@@ -199,8 +199,10 @@ def implausible(result: Result, mean_a_n: float | None = None,
 
     - delta > 0 over the periods: the swing would grow, which no free pendulum does;
     - periods that scatter by more than :data:`PERIOD_SCATTER` (10th to 90th percentile over
-      the median): a pendulum's period moves with its amplitude by a few per cent, so such
-      turning points are not those of one swing;
+      the median), each over the undamped pendulum's T/T0 at its amplitudes (the mean of its
+      two, :func:`~pendulum_id.core.physics.exact_period_factor`: 1.76 at 150 deg): so much the
+      period of one pendulum does not move, so such turning points are not those of one
+      swing;
     - for specific force, a mean a_n (``mean_a_n``) below g/2: a swing keeps a_n between
       g cos(phi_m) and g + r phi'^2, above g/2 on average up to 90 deg, so the data most
       likely hold no gravity (a gravity-free export read as specific force).
@@ -211,13 +213,18 @@ def implausible(result: Result, mean_a_n: float | None = None,
     if delta is not None and np.isfinite(delta) and T and delta * T > 0.01:
         out.append(f"delta = {delta:+.4g} 1/s > 0: the amplitudes grow, which no free swing does "
                    "(a driven pendulum, or data of another kind: --kind, --gravity)")
-    periods = np.array([p.period for p in result.periods if np.isfinite(p.period)])
+    kept = [p for p in result.periods if np.isfinite(p.period)]
+    periods = np.array([p.period for p in kept])
+    # over T/T0 at the period's amplitude (the mean of its two; 1 where that is no number)
+    amp = np.array([0.5 * (abs(p.amplitude1) + abs(p.amplitude2)) for p in kept])
+    factor = exact_period_factor(np.minimum(amp, np.radians(179.0)))
+    periods = periods / np.where(np.isfinite(factor), factor, 1.0)
     if len(periods) >= 4:
         p10, p50, p90 = np.percentile(periods, [10, 50, 90])
         if p50 > 0 and (p90 - p10) / p50 > PERIOD_SCATTER:
             out.append(f"the periods found scatter from {p10:.4g} to {p90:.4g} s (10th to 90th "
-                       "percentile): the turning points are not those of one swing (check "
-                       "--kind, --gravity, --axes)")
+                       "percentile, each over T/T0 at its amplitude): the turning points are "
+                       "not those of one swing (check --kind, --gravity, --axes)")
     if mean_a_n is not None and np.isfinite(mean_a_n) and mean_a_n < 0.5 * g:
         out.append(f"a_n averages {mean_a_n:.3g} m/s^2, far below g: the data hold no gravity "
                    "(give --gravity removed, or --kind)")
