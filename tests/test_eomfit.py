@@ -1347,3 +1347,26 @@ def test_the_datas_radius_is_the_fits_with_the_weighed_prior_taken_out():
     assert not contradicts(0.42, (0.46, 0.011))          # 10 %, but 3.6 se
     assert not sides_with(2.74, 3.14, 2.71) and sides_with(6.74, 7.15, 6.17)
     assert sides_with(None, 0.506, 0.409)
+
+
+def test_the_sensor_models_offsets_bend_over_the_recording():
+    """y = M f + b + d s + c (s^2 - 1/3): the readings and back, exactly; the bend is zero on
+    average over the recording (s uniform on -1 .. 1) and leaves b and d their meaning."""
+    from pendulum_id.methods.eomfit.fit import SensorModel
+    sm = SensorModel(np.array([[1.02, 0.01], [-0.01, 0.98]]), np.array([0.05, -0.03]),
+                     np.array([0.01, 0.02]), t_mid=60.0, t_half=60.0, c=np.array([0.004, -0.02]))
+    t = np.array([0.0, 30.0, 60.0, 120.0])
+    s = (t - 60.0) / 60.0
+    u = s * s - 1.0 / 3.0
+    y_t, y_n = sm.apply(1.0, 9.0, t)
+    np.testing.assert_allclose(y_t, 1.02 + 0.09 + 0.05 + 0.01 * s + 0.004 * u, rtol=1e-15)
+    np.testing.assert_allclose(y_n, -0.01 + 8.82 - 0.03 + 0.02 * s - 0.02 * u, rtol=1e-15)
+    f_t, f_n = sm.invert(y_t, y_n, t)
+    np.testing.assert_allclose(f_t, 1.0, rtol=1e-13)
+    np.testing.assert_allclose(f_n, 9.0, rtol=1e-13)
+    v = sm.vector()
+    assert len(v) == 10
+    back = SensorModel.from_vector(v, 60.0, 60.0)
+    np.testing.assert_array_equal(back.c, sm.c)
+    tt = np.linspace(0.0, 120.0, 100001)
+    assert abs(np.mean(sm.u(tt))) < 1e-4

@@ -556,3 +556,26 @@ def test_a_sensor_clipped_at_its_range_is_fitted_without_the_clipped_samples():
                             "samples") for w in res.warnings)
     assert not any("contradict" in w or "not the 0.6 m given" in w for w in res.warnings)
     assert len(res.course) == len(rec.t)
+
+
+def test_a_warm_up_drift_of_the_offsets_is_followed_by_the_drifts_bend():
+    """A sensor warming up: its offsets move by 0.1 m/s^2 (a_n) and 0.07 (a_t) with a time
+    constant of 60 s over a 130 s recording, which no straight drift follows. The data call
+    for the bend of the sensor model's drift, which takes it (amplitudes 0.63 deg RMS off
+    with the line alone); without the warm-up no bend is fitted."""
+    cfg = SimulationConfig(phi0_deg=25.0, length_eq=0.6, radius=0.65, viscous=0.01,
+                           duration=130.0, rate=200.0, noise=0.02, seed=2)
+    rec, truth = simulate(cfg)
+    warm = 0.1 * (1.0 - np.exp(-rec.t / 60.0))
+    res = analyze(Recording(rec.t, rec.a_t + 0.7 * warm, rec.a_n - warm, rec.sample_rate,
+                            dict(rec.meta)), radius=0.65)
+    s = score(res, truth)
+    assert s["amplitudes"]["rms_deg"] < 0.03 and s["angle"]["rms_deg"] < 0.03
+    sm = res.to_dict()["sensor"]
+    # the warm-up's bend over s = -1 .. 1: c of its best quadratic
+    u = ((rec.t - rec.t.mean()) / (0.5 * np.ptp(rec.t))) ** 2 - 1 / 3
+    c_true = float(np.polyfit(u, -warm, 1)[0])
+    assert sm["bias_bend_n_m_s2"] == pytest.approx(c_true, abs=4 * sm["se"]["bias_bend_n_m_s2"]
+                                                   + 0.003)
+    plain = analyze(rec, radius=0.65).to_dict()["sensor"]
+    assert "bias_bend_n_m_s2" not in plain and "bias_bend_n_m_s2" not in plain["se"]

@@ -214,6 +214,8 @@ def model_accelerations(d: dict, course, g: float):
         b = np.array([sensor["bias_t_m_s2"], sensor["bias_n_m_s2"]], dtype=float)
         drift = np.array([sensor.get("bias_drift_t_m_s2") or 0.0,
                           sensor.get("bias_drift_n_m_s2") or 0.0], dtype=float)
+        bend = np.array([sensor.get("bias_bend_t_m_s2") or 0.0,
+                         sensor.get("bias_bend_n_m_s2") or 0.0], dtype=float)
     except (KeyError, TypeError, ValueError):
         return None
     t = np.asarray(course.t, dtype=float)
@@ -230,8 +232,10 @@ def model_accelerations(d: dict, course, g: float):
     else:
         s = np.zeros(len(t))
     drift = np.where(np.isfinite(drift), drift, 0.0)
-    y_t = m[0, 0] * f_t + m[0, 1] * f_n + b[0] + 0.5 * drift[0] * s
-    y_n = m[1, 0] * f_t + m[1, 1] * f_n + b[1] + 0.5 * drift[1] * s
+    bend = np.where(np.isfinite(bend), bend, 0.0)
+    u = s * s - 1.0 / 3.0
+    y_t = m[0, 0] * f_t + m[0, 1] * f_n + b[0] + 0.5 * drift[0] * s + bend[0] * u
+    y_n = m[1, 0] * f_t + m[1, 1] * f_n + b[1] + 0.5 * drift[1] * s + bend[1] * u
     return t, y_t, y_n
 
 

@@ -469,6 +469,9 @@ SENSOR_ROWS = (("gain_t", "gain, tangential", "", ".5f"),
                ("bias_n_m_s2", "bias, normal", "m/s²", ".5f"),
                ("bias_drift_t_m_s2", "bias drift over the recording, tangential", "m/s²", ".5f"),
                ("bias_drift_n_m_s2", "bias drift over the recording, normal", "m/s²", ".5f"),
+               ("bias_bend_t_m_s2", "bias drift's bend c (b + d s + c (s² - 1/3)), tangential",
+                "m/s²", ".5f"),
+               ("bias_bend_n_m_s2", "bias drift's bend c, normal", "m/s²", ".5f"),
                ("noise_t_m_s2", "noise per sample, tangential", "m/s²", ".4f"),
                ("noise_n_m_s2", "noise per sample, normal", "m/s²", ".4f"))
 

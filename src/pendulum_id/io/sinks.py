@@ -297,8 +297,10 @@ def format_tables(result: Result, d: dict | None = None) -> str:
         lines.append(f"sensor: gains {sm['gain_t']:.4f} (t), {sm['gain_n']:.4f} (n); "
                      f"misalignment {sm['misalignment_deg']:+.2f} deg; bias {sm['bias_t_m_s2']:+.4f}"
                      f" (t), {sm['bias_n_m_s2']:+.4f} (n) m/s^2; drift {sm['bias_drift_t_m_s2']:+.4f}, "
-                     f"{sm['bias_drift_n_m_s2']:+.4f} m/s^2; noise {sm['noise_t_m_s2']:.4f}, "
-                     f"{sm['noise_n_m_s2']:.4f} m/s^2")
+                     f"{sm['bias_drift_n_m_s2']:+.4f} m/s^2"
+                     + (f", bend {sm['bias_bend_t_m_s2']:+.4f}, {sm['bias_bend_n_m_s2']:+.4f} m/s^2"
+                        if "bias_bend_t_m_s2" in sm else "")
+                     + f"; noise {sm['noise_t_m_s2']:.4f}, {sm['noise_n_m_s2']:.4f} m/s^2")
     runs = d.get("segments") if d.get("method") != "freeswing" else None
     if runs:
         lines += ["", f"runs: {len(runs)} (the tables above are the first's; each in the "

@@ -1094,7 +1094,8 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
         sensor = SensorModel(t_mid=t_mid, t_half=t_half)
     else:
         sensor = SensorModel(np.array(sensor.m, dtype=float), np.array(sensor.b, dtype=float),
-                             np.array(sensor.d, dtype=float), t_mid, t_half)
+                             np.array(sensor.d, dtype=float), t_mid, t_half,
+                             np.array(sensor.c, dtype=float))
     state = FitState(wins, omega0 ** 2, sensor, law, r_seed, g, rests, sigma,
                      radius_prior=prior, release_seen=seen)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,

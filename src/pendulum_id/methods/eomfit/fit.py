@@ -55,15 +55,18 @@ from pendulum_id.methods.eomfit.motion import (
 )
 
 #: Global parameters, in this order.
-GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n", "r")
+GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n", "c_t", "c_n",
+           "r")
 N_GLOBAL = len(GLOBALS)
+#: The globals of the offsets' bend (c_t, c_n).
+BEND = slice(GLOBALS.index("c_t"), GLOBALS.index("c_n") + 1)
 #: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
 #: wide enough for any real mount, but they keep degenerate directions finite. The gains'
 #: 0.05 is an uncalibrated MEMS sensor's (+-5 %): at 0.02, where vibration made the data
 #: weak, a gain 4 % off was held near 1 and the amplitudes' scale took the rest (0.34 deg at
 #: 43 deg, bench_sweep #37; 0.28 at 0.05).
 PRIOR_SD = {"m_tt": 0.05, "m_tn": 0.05, "m_nt": 0.05, "m_nn": 0.05,
-            "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1}
+            "b_t": 0.1, "b_n": 0.1, "d_t": 0.1, "d_n": 0.1, "c_t": 0.1, "c_n": 0.1}
 #: Trials of a step refused before one is tried with the release window's time held
 #: (:func:`fit`): rescued at once, large steps the damping would have refused were taken
 #: and two chains in 200 ended in another basin (1 deg off, half the amplitudes lost).
@@ -218,40 +221,56 @@ def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width
 
 @dataclass
 class SensorModel:
-    """y = M f + b + d s(t), s(t) = (t - t_mid)/t_half."""
+    """y = M f + b + d s(t) + c u(t), s(t) = (t - t_mid)/t_half, u = s^2 - 1/3: offsets, a
+    drift and its bend (a warm-up's, which no line follows; u is orthogonal to 1 and s over
+    the recording, so b and d keep their meaning)."""
 
     m: np.ndarray = field(default_factory=lambda: np.eye(2))
     b: np.ndarray = field(default_factory=lambda: np.zeros(2))
     d: np.ndarray = field(default_factory=lambda: np.zeros(2))
     t_mid: float = 0.0
     t_half: float = 1.0
+    c: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def vector(self) -> np.ndarray:
         """The model's parameters as one vector (the fit's global unknowns)."""
-        return np.concatenate([self.m.ravel(), self.b, self.d])
+        return np.concatenate([self.m.ravel(), self.b, self.d, self.c])
 
     @classmethod
     def from_vector(cls, v: np.ndarray, t_mid: float, t_half: float) -> "SensorModel":
         """The model from :meth:`vector`'s layout."""
-        return cls(v[:4].reshape(2, 2).copy(), v[4:6].copy(), v[6:8].copy(), t_mid, t_half)
+        return cls(v[:4].reshape(2, 2).copy(), v[4:6].copy(), v[6:8].copy(), t_mid, t_half,
+                   v[8:10].copy())
 
     def s(self, t):
         """Normalised time of the bias drift, -1 .. 1 over the recording."""
         return (np.asarray(t) - self.t_mid) / self.t_half
 
+    def u(self, t):
+        """The drift's bend: s^2 - 1/3."""
+        s = self.s(t)
+        return s * s - 1.0 / 3.0
+
+    def offset(self, t):
+        """b + d s(t) + c u(t) on each channel."""
+        s = self.s(t)
+        u = s * s - 1.0 / 3.0
+        b, d, c = self.b, self.d, self.c
+        return b[0] + d[0] * s + c[0] * u, b[1] + d[1] * s + c[1] * u
+
     def apply(self, f_t, f_n, t):
         """The readings the sensor gives for the specific force (f_t, f_n)."""
-        s = self.s(t)
-        m, b, d = self.m, self.b, self.d
-        return (m[0, 0] * f_t + m[0, 1] * f_n + b[0] + d[0] * s,
-                m[1, 0] * f_t + m[1, 1] * f_n + b[1] + d[1] * s)
+        o_t, o_n = self.offset(t)
+        m = self.m
+        return (m[0, 0] * f_t + m[0, 1] * f_n + o_t,
+                m[1, 0] * f_t + m[1, 1] * f_n + o_n)
 
     def invert(self, y_t, y_n, t):
-        """Specific force from readings: M^-1 (y - b - d s)."""
-        s = self.s(t)
+        """Specific force from readings: M^-1 (y - b - d s - c u)."""
+        o_t, o_n = self.offset(t)
         inv = np.linalg.inv(self.m)
-        zt = np.asarray(y_t) - self.b[0] - self.d[0] * s
-        zn = np.asarray(y_n) - self.b[1] - self.d[1] * s
+        zt = np.asarray(y_t) - o_t
+        zn = np.asarray(y_n) - o_n
         return inv[0, 0] * zt + inv[0, 1] * zn, inv[1, 0] * zt + inv[1, 1] * zn
 
 
@@ -306,6 +325,9 @@ class FitState:
     #: the samples are weighted by (``sigma``) overstates what reaches the swing
     #: (:func:`chain.prior_weight`).
     prior_weight: float = 1.0
+    #: Whether the bend of the offsets' drift (``SensorModel.c``) is fitted: only where the
+    #: data call for it (:func:`chain.with_bend`); held at its value (0) otherwise.
+    bend: bool = False
 
     def global_vector(self) -> np.ndarray:
         """omega0^2, the sensor model and the radius as one vector."""
@@ -696,8 +718,11 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
     Jg[..., 1, 6] = 1.0
     Jg[..., 0, 7] = s
     Jg[..., 1, 8] = s
-    Jg[..., 0, 9] = m[0, 0] * dr_t + m[0, 1] * dr_n
-    Jg[..., 1, 9] = m[1, 0] * dr_t + m[1, 1] * dr_n
+    u = s * s - 1.0 / 3.0
+    Jg[..., 0, 9] = u
+    Jg[..., 1, 10] = u
+    Jg[..., 0, 11] = m[0, 0] * dr_t + m[0, 1] * dr_n
+    Jg[..., 1, 11] = m[1, 0] * dr_t + m[1, 1] * dr_n
     return Jl, Jg
 
 
@@ -838,6 +863,7 @@ def _rest_terms(state: FitState):
         jg[0, 1], jg[0, 2], jg[1, 3], jg[1, 4] = f_t, f_n, f_t, f_n
         jg[0, 5] = jg[1, 6] = 1.0
         jg[0, 7] = jg[1, 8] = s
+        jg[0, 9] = jg[1, 10] = s * s - 1.0 / 3.0
         out.append((float((w * jl * jl).sum()), (w * jl) @ jg, float((w * jl * r).sum()),
                     (jg.T * w) @ jg, (jg.T * w) @ r))
     return cost, out
@@ -846,7 +872,7 @@ def _rest_terms(state: FitState):
 def _prior(state: FitState, theta: np.ndarray):
     """Diagonal prior precision and the prior's pull on the globals."""
     P = np.zeros(N_GLOBAL)
-    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, state.radius])
+    ideal = np.array([0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, state.radius])
     for i, name in enumerate(GLOBALS):
         if name in PRIOR_SD:
             P[i] = 1.0 / PRIOR_SD[name] ** 2
@@ -1075,6 +1101,7 @@ def fit(state: FitState, samples: Samples, max_iter: int = 30, fit_sensor: bool 
     free = np.ones(N_GLOBAL, bool)
     free[0] = fit_w02
     free[1:] = fit_sensor
+    free[BEND] = fit_sensor and state.bend
     free[-1] = fit_sensor and state.radius_prior is not None
     # every accumulation brings its normal equations: an accepted trial's serve the next step
     acc = _accumulate(state, samples)

@@ -86,7 +86,7 @@ from pendulum_id.methods.eomfit.stop import (
     refit_after_stop,
 )
 from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
-from pendulum_id.methods.eomfit.uncertainty import refine_law, set_joint_errors
+from pendulum_id.methods.eomfit.uncertainty import refine_law, set_joint_errors, with_bend
 from pendulum_id.methods.paper.clean import clipped_readings
 from pendulum_id.methods.paper.stream import PaperMethod
 
@@ -308,8 +308,8 @@ def sensor_seed_from(prov: Provisional, t_lo: float, t_hi: float) -> SensorModel
     s = prov.state.sensor
     t_mid = 0.5 * (t_lo + t_hi)
     x = min(max((t_mid - s.t_mid) / s.t_half, -1.0), 1.0)
-    return SensorModel(s.m.copy(), s.b + s.d * x, np.zeros(2), t_mid,
-                       max(0.5 * (t_hi - t_lo), 1e-3))
+    return SensorModel(s.m.copy(), s.b + s.d * x + s.c * (x * x - 1.0 / 3.0), np.zeros(2),
+                       t_mid, max(0.5 * (t_hi - t_lo), 1e-3))
 
 
 def coarse_since(coarse: Result, t_lo: float) -> Result:
@@ -1040,6 +1040,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     """
     F = fit_from(start, progress=span(progress, 0.0, REFINE_FROM * FIT_SHARE))
     F = over_hidden_release(F, start)           # a release in a gap: how many turns it hid
+    F = with_bend(F)                            # the offsets' drift bent, where the data say
     fit_notes = list(F.notes)
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = noise_ratio(F.state, F.samples)
@@ -1213,6 +1214,9 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
             "bias_t_m_s2": float(state.sensor.b[0]), "bias_n_m_s2": float(state.sensor.b[1]),
             "bias_drift_t_m_s2": float(2 * state.sensor.d[0]),
             "bias_drift_n_m_s2": float(2 * state.sensor.d[1]),
+            # the bend, where fitted: b + d s + c (s^2 - 1/3), s = -1 .. 1 (a warm-up's drift)
+            **({"bias_bend_t_m_s2": float(state.sensor.c[0]),
+                "bias_bend_n_m_s2": float(state.sensor.c[1])} if state.bend else {}),
             "noise_t_m_s2": float(state.sigma[0]), "noise_n_m_s2": float(state.sigma[1]),
             # standard errors under the names of the values they belong to
             "se": {"gain_t": float(se_g["m_tt"]), "gain_n": float(se_g["m_nn"]),
@@ -1220,7 +1224,9 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
                    "cross_n_from_t": float(se_g["m_nt"]),
                    "bias_t_m_s2": float(se_g["b_t"]), "bias_n_m_s2": float(se_g["b_n"]),
                    "bias_drift_t_m_s2": float(2 * se_g["d_t"]),
-                   "bias_drift_n_m_s2": float(2 * se_g["d_n"])},
+                   "bias_drift_n_m_s2": float(2 * se_g["d_n"]),
+                   **({"bias_bend_t_m_s2": float(se_g["c_t"]),
+                       "bias_bend_n_m_s2": float(se_g["c_n"])} if state.bend else {})},
         },
         "uncertainties": {
             "amplitudes_se_deg": [math.degrees(x) for x in se_a],

@@ -55,9 +55,10 @@ TURNS_KEPT = 1000
 class TrackerParameters:
     """What the filter needs of an identification, as plain floats.
 
-    ``m``: the sensor's gains and cross-talk (row major m_tt, m_tn, m_nt, m_nn), ``b`` and
-    ``d`` its offsets and their drift over s(t) = (t - t_mid)/t_half, ``sigma`` the noise
-    of each channel (m/s^2); ``viscous``, ``quadratic``, ``dry`` the damping law.
+    ``m``: the sensor's gains and cross-talk (row major m_tt, m_tn, m_nt, m_nn), ``b``,
+    ``d`` and ``c`` its offsets, their drift and its bend over s(t) = (t - t_mid)/t_half
+    (b + d s + c (s^2 - 1/3)), ``sigma`` the noise of each channel (m/s^2); ``viscous``,
+    ``quadratic``, ``dry`` the damping law.
     """
 
     w02: float
@@ -72,6 +73,7 @@ class TrackerParameters:
     t_mid: float
     t_half: float
     sigma: tuple[float, float]
+    c: tuple[float, float] = (0.0, 0.0)
 
     @classmethod
     def from_fit(cls, state: FitState) -> "TrackerParameters":
@@ -81,7 +83,8 @@ class TrackerParameters:
                    float(state.radius), float(state.g),
                    tuple(float(x) for x in s.m.ravel()), (float(s.b[0]), float(s.b[1])),
                    (float(s.d[0]), float(s.d[1])), float(s.t_mid), float(s.t_half),
-                   (float(state.sigma[0]), float(state.sigma[1])))
+                   (float(state.sigma[0]), float(state.sigma[1])),
+                   (float(s.c[0]), float(s.c[1])))
 
     @classmethod
     def ideal_sensor(cls, w02: float, viscous: float, radius: float, g: float,
@@ -179,6 +182,7 @@ class AngleTracker:
         m00, m01, m10, m11 = pr.m
         b0, b1 = pr.b
         d0, d1 = pr.d
+        c0, c1 = pr.c
         t_mid, inv_half = pr.t_mid, 1.0 / pr.t_half
         r_t, r_n = pr.sigma[0] ** 2, pr.sigma[1] ** 2
         q, h_max = self.q, self._h_max
@@ -239,8 +243,9 @@ class AngleTracker:
             # carried minutes on is its error times as many minutes
             sd = (ti - t_mid) * inv_half
             sd = 1.0 if sd > 1.0 else (-1.0 if sd < -1.0 else sd)
-            v_t = yt - (m00 * f_t + m01 * f_n + b0 + d0 * sd)
-            v_n = yn - (m10 * f_t + m11 * f_n + b1 + d1 * sd)
+            ud = sd * sd - 1.0 / 3.0
+            v_t = yt - (m00 * f_t + m01 * f_n + b0 + d0 * sd + c0 * ud)
+            v_n = yn - (m10 * f_t + m11 * f_n + b1 + d1 * sd + c1 * ud)
             dtp = (g - r * w02) * cp            # d f_t / d phi
             dtw = -r * (bv + 2.0 * cq * abs(w))  # d f_t / d phi'
             dnp = -g * sp                       # d f_n / d phi

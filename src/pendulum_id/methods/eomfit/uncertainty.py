@@ -33,6 +33,7 @@ import numpy as np
 from pendulum_id.core.progress import Progress, span
 from pendulum_id.methods.eomfit.chain import ImprovedFit
 from pendulum_id.methods.eomfit.fit import (
+    BEND,
     N_GLOBAL,
     FitState,
     Samples,
@@ -128,6 +129,7 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
         S[:N_GLOBAL, :N_GLOBAL] += info * (v - np.outer(c, c) / (u + 1e-12))
         rhs[:N_GLOBAL] += info * (g2 - c * gr / (u + 1e-12))
     free = np.ones(G, bool)
+    free[BEND] = state.bend
     free[N_GLOBAL - 1] = held.radius_prior is not None
     return S, rhs, free, Ui, Cx
 
@@ -219,6 +221,41 @@ def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
     if state is F.state:
         return F
     return replace(F, state=state, report=rep, damping=replace(F.damping, law=state.law))
+
+
+#: The bend of the offsets' drift is fitted where freeing it lowers the fit's cost (a chi^2)
+#: by more than this, predicted by the joint system's step and then by the fit
+#: (:func:`with_bend`). A straight drift's recordings, whose bend would only follow the
+#: model's misfit, gained up to about 16 (bench_sweep --seed 1 #64: c_t 0.077 +- 0.018 for
+#: none, its angle 0.29 -> 0.47 deg); a warm-up of 0.05 m/s^2 over a minute in 130 s of
+#: 200 Hz gains hundreds.
+BEND_CHI2 = 100.0
+#: The fit's iterations with the bend free.
+BEND_ITER = 10
+
+
+def with_bend(F: ImprovedFit) -> ImprovedFit:
+    """``F`` with the bend of the sensor's offset drift fitted (``FitState.bend``), where
+    that lowers the cost by more than :data:`BEND_CHI2`: a sensor warming up moves its
+    offsets along a curve no straight drift follows (0.1 m/s^2 over a minute put a 25 deg
+    swing's amplitudes 0.6 deg off), and held straight the fit bends the amplitudes
+    instead. Elsewhere the bend stays 0 and out of the fit. The joint system's
+    Gauss-Newton step predicts the fall first (one pass over the windows); the fit is made
+    only where that clears the bar."""
+    bent = replace(F.state, bend=True)
+    S, rhs, free, _, _ = joint_system(bent, F.samples, (), once=False)
+    Sf = S[np.ix_(free, free)]
+    step = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free], rcond=None)[0]
+    if not float(rhs[free] @ step) > BEND_CHI2:
+        return F
+    with np.errstate(invalid="ignore", over="ignore"):
+        try:
+            trial, rep = fit(bent, F.samples, max_iter=BEND_ITER)
+        except np.linalg.LinAlgError:
+            return F
+    if not F.report.cost - rep.cost > BEND_CHI2:
+        return F
+    return replace(F, state=trial, report=rep)
 
 
 def set_joint_errors(F: ImprovedFit, noise_scale: float = 1.0) -> None:
