@@ -60,6 +60,16 @@ GLOBALS = ("w02", "m_tt", "m_tn", "m_nt", "m_nn", "b_t", "b_n", "d_t", "d_n", "c
 N_GLOBAL = len(GLOBALS)
 #: The globals of the offsets' bend (c_t, c_n).
 BEND = slice(GLOBALS.index("c_t"), GLOBALS.index("c_n") + 1)
+_ALL = np.arange(N_GLOBAL)
+_STRAIGHT = np.delete(_ALL, _ALL[BEND])
+
+
+def active_globals(state: "FitState") -> np.ndarray:
+    """The globals the model's readings depend on at ``state``, as indices into
+    :data:`GLOBALS`: all, or all but the bend where it is held (``FitState.bend``): the
+    accumulations form their Jacobians and products over these alone (the same numbers as
+    before the bend existed, at its cost), the rest of the normal equations are 0."""
+    return _ALL if state.bend else _STRAIGHT
 #: Prior standard deviations of the sensor model around the ideal sensor (M = I, b = d = 0):
 #: wide enough for any real mount, but they keep degenerate directions finite. The gains'
 #: 0.05 is an uncalibrated MEMS sensor's (+-5 %): at 0.02, where vibration made the data
@@ -709,7 +719,8 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
     Jl[..., 1, 0] = np.clip((ya_n - y_n) / eps_a, -bound, bound)
     Jl[..., 0, 1] = -(m[0, 0] * df_t + m[0, 1] * df_n)
     Jl[..., 1, 1] = -(m[1, 0] * df_t + m[1, 1] * df_n)
-    Jg = np.zeros(t.shape + (2, N_GLOBAL))
+    # the columns of active_globals(state): the bend's (9, 10) only where it is fitted
+    Jg = np.zeros(t.shape + (2, len(active_globals(state))))
     Jg[..., 0, 0] = (yw_t - y_t) / eps_w
     Jg[..., 1, 0] = (yw_n - y_n) / eps_w
     Jg[..., 0, 1], Jg[..., 0, 2] = f_t, f_n
@@ -718,11 +729,12 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
     Jg[..., 1, 6] = 1.0
     Jg[..., 0, 7] = s
     Jg[..., 1, 8] = s
-    u = s * s - 1.0 / 3.0
-    Jg[..., 0, 9] = u
-    Jg[..., 1, 10] = u
-    Jg[..., 0, 11] = m[0, 0] * dr_t + m[0, 1] * dr_n
-    Jg[..., 1, 11] = m[1, 0] * dr_t + m[1, 1] * dr_n
+    if state.bend:
+        u = s * s - 1.0 / 3.0
+        Jg[..., 0, 9] = u
+        Jg[..., 1, 10] = u
+    Jg[..., 0, -1] = m[0, 0] * dr_t + m[0, 1] * dr_n
+    Jg[..., 1, -1] = m[1, 0] * dr_t + m[1, 1] * dr_n
     return Jl, Jg
 
 
@@ -745,10 +757,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     w02 = state.w02
     wt_c = 1.0 / state.sigma ** 2
     U = np.zeros((K, 2, 2))
-    C = np.zeros((K, 2, N_GLOBAL))
+    act = active_globals(state)         # the Jacobians' columns (the bend's where fitted)
+    Ga = len(act)
+    C = np.zeros((K, 2, Ga))
     gl = np.zeros((K, 2))
-    V = np.zeros((N_GLOBAL, N_GLOBAL))
-    gg = np.zeros(N_GLOBAL)
+    V = np.zeros((Ga, Ga))
+    gg = np.zeros(Ga)
     cost = 0.0
     rms = np.zeros((K, 2))
     wcost = np.zeros(K)
@@ -793,12 +807,12 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
         # the sums over samples and channels as matrix products: (k, m*2, .) per window
         k_ = len(sel)
         wJl = (Jl * w[..., None]).reshape(k_, -1, 2).transpose(0, 2, 1)        # (k, 2, m*2)
-        Jl2, Jg2 = Jl.reshape(k_, -1, 2), Jg.reshape(k_, -1, N_GLOBAL)
+        Jl2, Jg2 = Jl.reshape(k_, -1, 2), Jg.reshape(k_, -1, Ga)
         r2 = r.reshape(k_, -1, 1)
         # the globals' sums window by window, then over the windows: one product over all
         # k*m*2 rows is large enough for OpenBLAS to spread over threads, whose spinning
         # after it slowed everything else on a busy 2-core machine by as much again
-        wJg = (Jg * w[..., None]).reshape(k_, -1, N_GLOBAL).transpose(0, 2, 1)  # (k, G, m*2)
+        wJg = (Jg * w[..., None]).reshape(k_, -1, Ga).transpose(0, 2, 1)  # (k, G, m*2)
         return out + [wJl @ Jl2, wJl @ Jg2, (wJl @ r2)[..., 0], (wJg @ Jg2).sum(axis=0),
                       (wJg @ r2)[..., 0].sum(axis=0)]
 
@@ -829,7 +843,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     if threads == 1:
         for g, (lo, hi, blocks) in enumerate(groups):
             add(blocks, group(g, lo, hi, blocks))
-        return cost, U, C, gl, V, gg, rms, wcost
+        return (cost, U, *_full_globals(act, C, gl, V, gg), rms, wcost)
     with ThreadPoolExecutor(threads) as pool:
         for g, (lo, hi, blocks) in enumerate(groups):
             pending.append((blocks, pool.submit(group, g, lo, hi, blocks)))
@@ -839,7 +853,21 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
         while pending:
             blocks_done, job = pending.popleft()
             add(blocks_done, job.result())
-    return cost, U, C, gl, V, gg, rms, wcost
+    return (cost, U, *_full_globals(act, C, gl, V, gg), rms, wcost)
+
+
+def _full_globals(act: np.ndarray, C: np.ndarray, gl: np.ndarray, V: np.ndarray,
+                  gg: np.ndarray):
+    """(C, gl, V, gg) of the globals ``act`` as those of all of them (0 elsewhere)."""
+    if len(act) == N_GLOBAL:
+        return C, gl, V, gg
+    Cf = np.zeros(C.shape[:-1] + (N_GLOBAL,))
+    Cf[..., act] = C
+    Vf = np.zeros((N_GLOBAL, N_GLOBAL))
+    Vf[np.ix_(act, act)] = V
+    gf = np.zeros(N_GLOBAL)
+    gf[act] = gg
+    return Cf, gl, Vf, gf
 
 
 def _rest_terms(state: FitState):

@@ -35,6 +35,7 @@ from pendulum_id.methods.eomfit.chain import ImprovedFit
 from pendulum_id.methods.eomfit.fit import (
     BEND,
     N_GLOBAL,
+    active_globals,
     FitState,
     Samples,
     _inv,
@@ -92,23 +93,32 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
     """
     K, n = len(state.windows), len(terms)
     G = N_GLOBAL + n
+    # the Jacobians' columns: the globals the readings depend on (fit.active_globals), then
+    # the law's; the normal equations of all globals from them (0 for the bend where held)
+    cols = np.r_[active_globals(state), N_GLOBAL + np.arange(n)]
+    Gc = len(cols)
     steps = np.array([LAW_STEP * getattr(state.law, t) for t in terms])
     laws = [replace(state.law, **{t: getattr(state.law, t) + h}) for t, h in zip(terms, steps)]
-    U, Cx, gl = np.zeros((K, 2, 2)), np.zeros((K, 2, G)), np.zeros((K, 2))
-    Vx, gx = np.zeros((G, G)), np.zeros(G)
+    U, Cc, gl = np.zeros((K, 2, 2)), np.zeros((K, 2, Gc)), np.zeros((K, 2))
+    Vc, gc = np.zeros((Gc, Gc)), np.zeros(Gc)
     for sel, w, r, Jl, Jg, JL in jacobian_blocks(state, samples, laws, steps):
-        Jx = np.concatenate([Jg, JL], axis=-1)                          # (k, m, 2, G)
+        Jx = np.concatenate([Jg, JL], axis=-1)                          # (k, m, 2, Gc)
         # the sums over samples and channels as matrix products per window, as
         # fit._accumulate forms them (the three-operand einsums took 9 times as long)
         k = len(sel)
-        Jl2, Jx2, r2 = Jl.reshape(k, -1, 2), Jx.reshape(k, -1, G), r.reshape(k, -1, 1)
+        Jl2, Jx2, r2 = Jl.reshape(k, -1, 2), Jx.reshape(k, -1, Gc), r.reshape(k, -1, 1)
         wJl = (Jl * w[..., None]).reshape(k, -1, 2).transpose(0, 2, 1)   # (k, 2, m*2)
-        wJx = (Jx * w[..., None]).reshape(k, -1, G).transpose(0, 2, 1)   # (k, G, m*2)
+        wJx = (Jx * w[..., None]).reshape(k, -1, Gc).transpose(0, 2, 1)  # (k, Gc, m*2)
         U[sel] = wJl @ Jl2
-        Cx[sel] = wJl @ Jx2
+        Cc[sel] = wJl @ Jx2
         gl[sel] = (wJl @ r2)[..., 0]
-        Vx += (wJx @ Jx2).sum(axis=0)
-        gx += (wJx @ r2)[..., 0].sum(axis=0)
+        Vc += (wJx @ Jx2).sum(axis=0)
+        gc += (wJx @ r2)[..., 0].sum(axis=0)
+    if Gc == G:
+        Cx, Vx, gx = Cc, Vc, gc
+    else:
+        Cx, Vx, gx = np.zeros((K, 2, G)), np.zeros((G, G)), np.zeros(G)
+        Cx[..., cols], Vx[np.ix_(cols, cols)], gx[cols] = Cc, Vc, gc
     # the release's time (fit._release_term): the first window's and omega0^2's
     U, Cx, gl, Vx, gx = _with_release(state, U, Cx, gl, Vx, gx)
     info = 1.0 / noise_scale ** 2
