@@ -45,8 +45,14 @@ def hold_spans(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, after: float, le
     m = int(math.ceil(least / HOLD_BIN - 1e-9))
     if len(tt) < 2 or tt[-1] - tt[0] < least:
         return []
-    # the bins that hold samples only (a clock jump is a gap, not a span of empty bins)
-    bins, inv = np.unique(np.floor((tt - tt[0]) / HOLD_BIN), return_inverse=True)
+    # the bins that hold samples only (a clock jump is a gap, not a span of empty bins); the
+    # cleaned samples are in time order, so their bins are runs (no sort)
+    k = np.floor((tt - tt[0]) / HOLD_BIN)
+    if np.all(k[1:] >= k[:-1]):
+        first = np.r_[True, k[1:] != k[:-1]]
+        bins, inv = k[first], np.cumsum(first) - 1
+    else:
+        bins, inv = np.unique(k, return_inverse=True)
     if len(bins) < m:
         return []
     count = np.bincount(inv).astype(float)
