@@ -660,10 +660,12 @@ def test_page_in_the_browser(browser, swing, analysed):
             # could straddle a turning point and find the arm where it was)
             # each shot after a draw of the angle waited for (a busy machine's browser can
             # be a frame behind the data it has: 487 pixels changed, the same frame twice)
-            _wait(page, "Math.abs(pendulumView.last.phi_deg) < 8", 5)
+            # (8 and 16 deg left 1497 pixels changed once on a busy CI machine, the threshold
+            # 1500: the arm's sweep grows with the angle between the shots)
+            _wait(page, "Math.abs(pendulumView.last.phi_deg) < 5", 5)
             _next_draw(page)
             shot1 = canvas.screenshot()
-            _wait(page, "Math.abs(pendulumView.last.phi_deg) > 16", 5)
+            _wait(page, "Math.abs(pendulumView.last.phi_deg) > 18", 5)
             _next_draw(page)
             shot2 = canvas.screenshot()
             a, b = _png_region(shot1, region), _png_region(shot2, region)
