@@ -374,6 +374,14 @@ class Result:
                 "omega1_rad_s": p.omega1, "delta_per_s": p.delta,
                 "reached_mode2": self.table1 is not None}
 
+    def segment_dict(self) -> dict:
+        """:meth:`to_dict` as one of a recording's segments or runs holds it (JSON
+        ``segments``): without ``settings``, ``source`` and ``cleaning``, the recording's."""
+        d = self.to_dict()
+        for key in ("settings", "source", "cleaning"):
+            d.pop(key, None)
+        return d
+
     def to_dict(self) -> dict:
         """JSON-friendly summary (docs/design.md, interfaces)."""
         rel, stop = self.release, self.stop

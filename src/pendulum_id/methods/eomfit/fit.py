@@ -229,6 +229,12 @@ def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width
     return mean[0], mean[1], mean[2], cnt, span, np.bincount(idx, weights=u * u) / cnt
 
 
+def bend_basis(s):
+    """The offsets' bend over the recording's normalised time s (-1 .. 1): s^2 - 1/3, whose
+    mean over it is 0 and which is orthogonal to s."""
+    return s * s - 1.0 / 3.0
+
+
 @dataclass
 class SensorModel:
     """y = M f + b + d s(t) + c u(t), s(t) = (t - t_mid)/t_half, u = s^2 - 1/3: offsets, a
@@ -257,14 +263,13 @@ class SensorModel:
         return (np.asarray(t) - self.t_mid) / self.t_half
 
     def u(self, t):
-        """The drift's bend: s^2 - 1/3."""
-        s = self.s(t)
-        return s * s - 1.0 / 3.0
+        """The drift's bend at ``t``: :func:`bend_basis` of s(t)."""
+        return bend_basis(self.s(t))
 
     def offset(self, t):
         """b + d s(t) + c u(t) on each channel."""
         s = self.s(t)
-        u = s * s - 1.0 / 3.0
+        u = bend_basis(s)
         b, d, c = self.b, self.d, self.c
         return b[0] + d[0] * s + c[0] * u, b[1] + d[1] * s + c[1] * u
 
@@ -730,7 +735,7 @@ def _jacobians(state: FitState, t: np.ndarray, preds: list, eps_a: float, eps_w:
     Jg[..., 0, 7] = s
     Jg[..., 1, 8] = s
     if state.bend:
-        u = s * s - 1.0 / 3.0
+        u = bend_basis(s)
         Jg[..., 0, 9] = u
         Jg[..., 1, 10] = u
     Jg[..., 0, -1] = m[0, 0] * dr_t + m[0, 1] * dr_n
@@ -843,7 +848,7 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
     if threads == 1:
         for g, (lo, hi, blocks) in enumerate(groups):
             add(blocks, group(g, lo, hi, blocks))
-        return (cost, U, *_full_globals(act, C, gl, V, gg), rms, wcost)
+        return (cost, U, *full_globals(act, N_GLOBAL, C, V, gg, gl), rms, wcost)
     with ThreadPoolExecutor(threads) as pool:
         for g, (lo, hi, blocks) in enumerate(groups):
             pending.append((blocks, pool.submit(group, g, lo, hi, blocks)))
@@ -853,21 +858,23 @@ def _accumulate(state: FitState, samples: Samples, want_jac: bool = True,
         while pending:
             blocks_done, job = pending.popleft()
             add(blocks_done, job.result())
-    return (cost, U, *_full_globals(act, C, gl, V, gg), rms, wcost)
+    return (cost, U, *full_globals(act, N_GLOBAL, C, V, gg, gl), rms, wcost)
 
 
-def _full_globals(act: np.ndarray, C: np.ndarray, gl: np.ndarray, V: np.ndarray,
-                  gg: np.ndarray):
-    """(C, gl, V, gg) of the globals ``act`` as those of all of them (0 elsewhere)."""
-    if len(act) == N_GLOBAL:
-        return C, gl, V, gg
-    Cf = np.zeros(C.shape[:-1] + (N_GLOBAL,))
-    Cf[..., act] = C
-    Vf = np.zeros((N_GLOBAL, N_GLOBAL))
-    Vf[np.ix_(act, act)] = V
-    gf = np.zeros(N_GLOBAL)
-    gf[act] = gg
-    return Cf, gl, Vf, gf
+def full_globals(cols: np.ndarray, size: int, C: np.ndarray, V: np.ndarray, g: np.ndarray,
+                 *rest):
+    """The cross terms C (..., len(cols)), normal matrix V and right-hand side g formed over
+    the unknowns ``cols`` (:func:`active_globals`, and the law's after them) as those of all
+    ``size`` of them (0 elsewhere), in the order (C, *rest, V, g): ``rest`` passes through."""
+    if len(cols) == size:
+        return (C, *rest, V, g)
+    Cf = np.zeros(C.shape[:-1] + (size,))
+    Cf[..., cols] = C
+    Vf = np.zeros((size, size))
+    Vf[np.ix_(cols, cols)] = V
+    gf = np.zeros(size)
+    gf[cols] = g
+    return (Cf, *rest, Vf, gf)
 
 
 def _rest_terms(state: FitState):
@@ -891,7 +898,7 @@ def _rest_terms(state: FitState):
         jg[0, 1], jg[0, 2], jg[1, 3], jg[1, 4] = f_t, f_n, f_t, f_n
         jg[0, 5] = jg[1, 6] = 1.0
         jg[0, 7] = jg[1, 8] = s
-        jg[0, 9] = jg[1, 10] = s * s - 1.0 / 3.0
+        jg[0, 9] = jg[1, 10] = bend_basis(s)
         out.append((float((w * jl * jl).sum()), (w * jl) @ jg, float((w * jl * r).sum()),
                     (jg.T * w) @ jg, (jg.T * w) @ r))
     return cost, out

@@ -73,6 +73,7 @@ from pendulum_id.methods.eomfit.fit import (
     FitState,
     SensorModel,
     Windows,
+    bend_basis,
     one_blas_thread,
     release_of,
 )
@@ -308,7 +309,7 @@ def sensor_seed_from(prov: Provisional, t_lo: float, t_hi: float) -> SensorModel
     s = prov.state.sensor
     t_mid = 0.5 * (t_lo + t_hi)
     x = min(max((t_mid - s.t_mid) / s.t_half, -1.0), 1.0)
-    return SensorModel(s.m.copy(), s.b + s.d * x + s.c * (x * x - 1.0 / 3.0), np.zeros(2),
+    return SensorModel(s.m.copy(), s.b + s.d * x + s.c * bend_basis(x), np.zeros(2),
                        t_mid, max(0.5 * (t_hi - t_lo), 1e-3))
 
 
@@ -956,13 +957,7 @@ class EomFitMethod(Method):
                     np.full(len(t), float(REST))])))
         first.course = Course.joined(courses)
         if len(found) > 1:
-            seg = []
-            for r in found:
-                d = r.to_dict()
-                for key in ("settings", "source", "cleaning"):
-                    d.pop(key, None)
-                seg.append(d)
-            first.details = {**first.details, "segments": seg}
+            first.details = {**first.details, "segments": [r.segment_dict() for r in found]}
             starts = ", ".join(f"{r.release.t:.2f}" if r.release else f"{r.t_start:.2f}"
                                for r in found)
             notes.insert(0, f"the recording holds {len(found)} runs, released at {starts} s: "

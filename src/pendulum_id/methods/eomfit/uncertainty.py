@@ -36,6 +36,7 @@ from pendulum_id.methods.eomfit.fit import (
     BEND,
     N_GLOBAL,
     active_globals,
+    full_globals,
     FitState,
     Samples,
     _inv,
@@ -114,11 +115,7 @@ def joint_system(state: FitState, samples: Samples, terms: tuple[str, ...],
         gl[sel] = (wJl @ r2)[..., 0]
         Vc += (wJx @ Jx2).sum(axis=0)
         gc += (wJx @ r2)[..., 0].sum(axis=0)
-    if Gc == G:
-        Cx, Vx, gx = Cc, Vc, gc
-    else:
-        Cx, Vx, gx = np.zeros((K, 2, G)), np.zeros((G, G)), np.zeros(G)
-        Cx[..., cols], Vx[np.ix_(cols, cols)], gx[cols] = Cc, Vc, gc
+    Cx, Vx, gx = full_globals(cols, G, Cc, Vc, gc)
     # the release's time (fit._release_term): the first window's and omega0^2's
     U, Cx, gl, Vx, gx = _with_release(state, U, Cx, gl, Vx, gx)
     info = 1.0 / noise_scale ** 2
@@ -183,14 +180,21 @@ def law_step(state: FitState, samples: Samples,
     if not terms:
         return state.law, 0.0
     S, rhs, free, _, _ = joint_system(state, samples, terms, once=False)
-    step = np.zeros(len(rhs))
-    Sf = S[np.ix_(free, free)]
-    step[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free], rcond=None)[0]
+    step, fall = _gauss_newton(S, rhs, free)
     new = {}
     for term, d in zip(terms, step[N_GLOBAL:]):
         v = getattr(state.law, term)
         new[term] = float(np.clip(v + d, v / LAW_STEP_LIMIT, v * LAW_STEP_LIMIT))
-    return replace(state.law, **new), float(rhs[free] @ step[free])
+    return replace(state.law, **new), fall
+
+
+def _gauss_newton(S: np.ndarray, rhs: np.ndarray, free: np.ndarray) -> tuple[np.ndarray, float]:
+    """The step solving S step = rhs over the ``free`` unknowns (0 elsewhere), and the fall of
+    the cost (a chi^2) its linear model predicts: rhs . step."""
+    step = np.zeros(len(rhs))
+    Sf = S[np.ix_(free, free)]
+    step[free] = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free], rcond=None)[0]
+    return step, float(rhs[free] @ step[free])
 
 
 def refine_law(F: ImprovedFit, rounds: int = LAW_REFINE_ROUNDS,
@@ -253,10 +257,7 @@ def with_bend(F: ImprovedFit) -> ImprovedFit:
     Gauss-Newton step predicts the fall first (one pass over the windows); the fit is made
     only where that clears the bar."""
     bent = replace(F.state, bend=True)
-    S, rhs, free, _, _ = joint_system(bent, F.samples, (), once=False)
-    Sf = S[np.ix_(free, free)]
-    step = np.linalg.lstsq(Sf + 1e-12 * np.diag(np.diag(Sf)), rhs[free], rcond=None)[0]
-    if not float(rhs[free] @ step) > BEND_CHI2:
+    if not _gauss_newton(*joint_system(bent, F.samples, (), once=False)[:3])[1] > BEND_CHI2:
         return F
     with np.errstate(invalid="ignore", over="ignore"):
         try:

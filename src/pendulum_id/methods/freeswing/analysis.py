@@ -312,10 +312,7 @@ def analyze_freeswing(rec: Recording, radius: float | None = None, config=None) 
                for sg in segs]
     longest = max(range(len(segs)), key=lambda i: segs[i].duration)
     top = results[longest]
-    seg_dicts = [r.to_dict() for r in results]
-    for d in seg_dicts:
-        for key in ("settings", "source", "cleaning"):
-            d.pop(key, None)
+    seg_dicts = [r.segment_dict() for r in results]
     top.details = {**top.details, "kind": kind, "axes": axes,
                    "kind_source": rec.meta.get("kind_source"),
                    "format": rec.meta.get("format"), "segments": seg_dicts,
