@@ -147,3 +147,28 @@ def test_clipped_readings_name_the_channel_the_level_and_the_first_time():
     assert len(notes) == 1
     assert notes[0].startswith(f"a_n is clipped at 19.6133 m/s^2 (2 g, the sensor's range?) in "
                                f"{int(mask.sum())} samples from t = {t[mask][0]:.3f} s")
+
+
+def test_isolated_spikes_is_its_rule_sample_by_sample():
+    """The mask (candidates first, the rule on them) against the docstring's rule written
+    out sample by sample, on noisy rows with spikes, NaN and steps, in 1-D and 2-D."""
+    rng = np.random.default_rng(7)
+    x = rng.normal(0.0, 1.5, (2, 400))
+    x[:, rng.integers(1, 399, 30)] += rng.choice([-8.0, 8.0], 30)
+    x[0, rng.integers(0, 400, 5)] = np.nan
+    x[1, 200:] += 6.0                       # a step
+
+    def rule(row, thr):
+        out = np.zeros(len(row), dtype=bool)
+        for i in range(1, len(row) - 1):
+            dl, dr = row[i] - row[i - 1], row[i] - row[i + 1]
+            out[i] = (abs(dl) > thr and abs(dr) > thr and np.sign(dl) == np.sign(dr)
+                      and abs(0.5 * (dl + dr)) > thr + abs(row[i + 1] - row[i - 1]))
+        return out
+
+    for thr in (0.5, 2.0, 5.0):
+        mask = isolated_spikes(x, thr)
+        assert mask.any()
+        for r in range(2):
+            assert_array_equal(mask[r], rule(x[r], thr))
+            assert_array_equal(isolated_spikes(x[r], thr), rule(x[r], thr))

@@ -79,3 +79,29 @@ def test_predictor_modes_and_eq6():
     pred.turning_point(tps[4], Parameters(2.0, math.pi, -1.0))     # ignored in mode 2
     assert pred.params == params
     assert abs(pred.predictions[-1].error) < 1e-12
+
+
+def test_a_block_of_pieces_is_the_course_piece_by_piece():
+    """piecewise_course (the stream's course, a block at once) gives each piece the damped
+    course from its own turning point, to the bit, NaN in mode 0, and leaves the rows
+    outside the pieces as they were."""
+    import numpy as np
+    from numpy.testing import assert_array_equal
+
+    from pendulum_id.core.physics import damped_course
+    from pendulum_id.methods.paper.predict import piecewise_course
+
+    t = np.arange(40) * 0.02 + 5.0
+    models = [(4.9, 0.5, 5.0, -0.01), None, (5.3, -0.4, 5.1, -0.02)]
+    pieces = [(2, 12, models[0]), (12, 15, models[1]), (15, 30, models[2])]
+    out = np.full((3, len(t)), 7.0)
+    piecewise_course(t, pieces, out=out)
+    for i, j, m in pieces:
+        if m is None:
+            assert np.isnan(out[:, i:j]).all()
+            continue
+        want = damped_course(t[i:j] - m[0], m[1], m[2], m[3])
+        assert_array_equal(out[:, i:j], np.array(want))
+    assert (out[:, :2] == 7.0).all() and (out[:, 30:] == 7.0).all()
+    phi, _, _ = piecewise_course(t, pieces)                 # a new array: NaN outside
+    assert np.isnan(phi[:2]).all() and phi[5] == out[0, 5]

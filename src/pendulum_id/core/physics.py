@@ -105,12 +105,13 @@ def damping_exact(phi1: ArrayLike, phi2: ArrayLike, period: ArrayLike) -> np.nda
         return np.log(phi2 / phi1) / np.asarray(period, dtype=float)
 
 
-def damped_course(tau: ArrayLike, amplitude: float, omega1: float,
-                  delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def damped_course(tau: ArrayLike, amplitude: ArrayLike, omega1: ArrayLike,
+                  delta: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted course after a turning point: phi, phi', phi'' at times ``tau`` after it.
 
     phi(tau) = phi_m * exp(delta*tau) * cos(omega1*tau)  (the paper's mode 1 model);
-    the derivatives are analytic.
+    the derivatives are analytic. The parameters may be arrays like ``tau`` (a course of
+    several turning points at once).
     """
     tau = np.asarray(tau, dtype=float)
     e = amplitude * np.exp(delta * tau)
@@ -118,7 +119,7 @@ def damped_course(tau: ArrayLike, amplitude: float, omega1: float,
     s = np.sin(omega1 * tau)
     phi = e * c
     omega = e * (delta * c - omega1 * s)
-    epsilon = e * ((delta**2 - omega1**2) * c - 2.0 * delta * omega1 * s)
+    epsilon = e * ((delta * delta - omega1 * omega1) * c - 2.0 * delta * omega1 * s)
     return phi, omega, epsilon
 
 

@@ -66,13 +66,22 @@ def isolated_spikes(x: np.ndarray, threshold: float) -> np.ndarray:
     mask = np.zeros(x.shape, dtype=bool)
     if x.shape[-1] < 3:
         return mask
-    d_left = x[..., 1:-1] - x[..., :-2]
-    d_right = x[..., 1:-1] - x[..., 2:]
-    spread = np.abs(x[..., 2:] - x[..., :-2])
+    # a spike differs from both neighbours by more than threshold: the few samples that do
+    # are the candidates, and the whole test runs on them only (a pass less over a long block)
+    big = np.abs(np.diff(x, axis=-1)) > threshold
+    cand = np.nonzero(big[..., :-1] & big[..., 1:])
+    if not len(cand[-1]):
+        return mask
+    at = cand[:-1] + (cand[-1] + 1,)                # the candidates' indices into x
+    left = cand[:-1] + (cand[-1],)
+    right = cand[:-1] + (cand[-1] + 2,)
+    d_left = x[at] - x[left]
+    d_right = x[at] - x[right]
+    spread = np.abs(x[right] - x[left])
     off_line = np.abs(0.5 * (d_left + d_right))     # from the line between the neighbours
-    mask[..., 1:-1] = ((np.abs(d_left) > threshold) & (np.abs(d_right) > threshold)
-                       & (np.sign(d_left) == np.sign(d_right))
-                       & (off_line > threshold + spread))
+    mask[at] = ((np.abs(d_left) > threshold) & (np.abs(d_right) > threshold)
+                & (np.sign(d_left) == np.sign(d_right))
+                & (off_line > threshold + spread))
     return mask
 
 
@@ -139,14 +148,18 @@ class Cleaner:
     def process(self, t: np.ndarray, a_t: np.ndarray,
                 a_n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Clean one block; returns the accepted samples decided so far."""
-        block = np.vstack([np.asarray(t, float), np.asarray(a_t, float),
-                           np.asarray(a_n, float)])
-        if block.shape[1] == 0:
-            return block[0], block[1], block[2]
-        self._check_time(block[0])
-        self.report.samples_in += block.shape[1]
-        full = np.hstack([self._tail, block])
-        first = self._tail.shape[1] - self._undecided
+        n = len(t)
+        if n == 0:
+            empty = np.empty(0)
+            return empty, empty.copy(), empty.copy()
+        t = np.asarray(t, float)
+        self._check_time(t)
+        self.report.samples_in += n
+        held = self._tail.shape[1]
+        full = np.empty((3, held + n))          # the held-back samples, then the block
+        full[:, :held] = self._tail
+        full[0, held:], full[1, held:], full[2, held:] = t, a_t, a_n
+        first = held - self._undecided
         decided = self._decide(full, first, full.shape[1] - 1)
         self._tail = full[:, -2:]
         self._undecided = 1
@@ -181,16 +194,17 @@ class Cleaner:
                 stop: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Accept or reject samples ``start:stop`` of ``full`` (neighbours from ``full``)."""
         sel = slice(start, stop)
-        acc = full[1:, sel]
-        finite = np.isfinite(acc).all(axis=0)
-        size = np.abs(acc)                  # NaN compares False: counted as not finite only
-        in_range = ~(size > self._limit * 1.001).any(axis=0)
+        # the larger reading of the two (NaN where either is: it compares False, and is
+        # counted as not finite only)
+        size = np.maximum(np.abs(full[1, sel]), np.abs(full[2, sel]))
+        finite = np.isfinite(size)
+        in_range = ~(size > self._limit * 1.001)
         ok_values = finite & in_range
         lo, hi = max(start - 1, 0), min(stop + 1, full.shape[1])
         spike = isolated_spikes(full[1:, lo:hi], self.config.spike_threshold).any(axis=0)
         spike = spike[start - lo:start - lo + (stop - start)] & ok_values
         keep = ok_values & ~spike
-        sat = keep & (size >= self._limit * 0.999).any(axis=0)
+        sat = keep & (size >= self._limit * 0.999)
         rep = self.report
         n_keep = int(np.count_nonzero(keep))
         rep.samples_out += n_keep

@@ -70,7 +70,7 @@ def steady_gain(q: float, r: float) -> float:
 #: the two runs meet bit for bit (64 met for the paper's gains; the coarse pass's k = 0.096
 #: needs 430, and its blocks all ran sample by sample); a gain so small that this takes more
 #: than WARM_MAX samples runs sample by sample.
-BLOCK, WARM, WARM_BITS, WARM_MAX = 1024, 64, 60, 8192
+BLOCK, WARM, WARM_BITS, WARM_MAX = 256, 64, 60, 8192
 
 
 def _warm(k: float) -> int:

@@ -78,11 +78,41 @@ class Predictor:
         return TurningPoint(self.anchor.t + k * half,
                             self.anchor.angle * (-1) ** k * math.exp(self.params.delta * k * half))
 
+    def model(self) -> tuple[float, float, float, float] | None:
+        """The course's model now: (t and angle of its turning point, omega1, delta), or
+        None in mode 0."""
+        if self.anchor is None or self.mode == MODE0:
+            return None
+        return self.anchor.t, self.anchor.angle, self.params.omega1, self.params.delta
+
     def course(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted phi, phi', phi'' at times ``t`` (NaN in mode 0)."""
         t = np.asarray(t, dtype=float)
-        if self.anchor is None or self.mode == MODE0:
-            nan = np.full(t.shape, math.nan)
-            return nan, nan.copy(), nan.copy()
-        p = self.params
-        return physics.damped_course(t - self.anchor.t, self.anchor.angle, p.omega1, p.delta)
+        return piecewise_course(t, [(0, len(t), self.model())])
+
+
+def piecewise_course(t: np.ndarray, pieces: list[tuple[int, int, tuple | None]],
+                     out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """phi, phi', phi'' at the times ``t``: samples ``i:j`` of each piece (i, j, model)
+    follow its model (:meth:`Predictor.model`; None: NaN). One evaluation of the damped
+    course for every piece at once (a block of an hour holds hundreds).
+
+    ``out``: a (3, len(t)) array to fill at the pieces' samples, the others left as they are;
+    by default a new one, NaN outside the pieces.
+    """
+    if out is None:
+        out = np.full((3, len(t)), math.nan)
+    for i, j, model in pieces:
+        if model is None:
+            out[:, i:j] = math.nan
+    known = [p for p in pieces if p[2] is not None and p[1] > p[0]]
+    if not known:
+        return out[0], out[1], out[2]
+    start = np.array([p[0] for p in known])
+    size = np.array([p[1] - p[0] for p in known])
+    model = np.array([p[2] for p in known])
+    first = np.cumsum(size) - size
+    idx = np.arange(int(size.sum())) + np.repeat(start - first, size)   # the pieces' samples
+    t0, amplitude, omega1, delta = (np.repeat(model[:, c], size) for c in range(4))
+    out[:, idx] = physics.damped_course(t[idx] - t0, amplitude, omega1, delta)
+    return out[0], out[1], out[2]

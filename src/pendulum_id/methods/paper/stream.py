@@ -36,7 +36,7 @@ from pendulum_id.methods.paper.events import (
 )
 from pendulum_id.methods.paper.identify import Identifier, TurningPoint
 from pendulum_id.methods.paper.kalman import KalmanFilter
-from pendulum_id.methods.paper.predict import REST, STOPPED, Predictor
+from pendulum_id.methods.paper.predict import REST, STOPPED, Predictor, piecewise_course
 
 #: Minima of a_n (two periods) over which the period is measured to derive the a_t polarity.
 SIGN_MINIMA = 5
@@ -121,6 +121,7 @@ class PaperMethod(Method):
         self._row_t: float | None = None    # the time of the last course row
         self._finished = False
         self._stops: StopBlock | None = None     # the stop detector over the block in _process
+        self._pieces: list = []             # the course's pieces of the block (_course_rows)
 
     # -- feeding --------------------------------------------------------------------------
     def feed(self, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray) -> Course:
@@ -215,6 +216,9 @@ class PaperMethod(Method):
                 rows[i:, 1:] = (self.stop.angle, 0.0, 0.0, STOPPED)
                 i = len(dt)
         self._stops = None
+        if self._pieces:
+            piecewise_course(dt, self._pieces, out=rows[:, 1:4].T)
+            self._pieces = []
         if len(dt):
             self._row_t = float(dt[-1])
         out = Course.from_rows(rows)
@@ -271,8 +275,10 @@ class PaperMethod(Method):
         return True
 
     def _course_rows(self, t, i: int, j: int, rows: np.ndarray) -> None:
+        """Rows i:j follow the predictor's model now: noted, and computed for the whole
+        block at its end (:func:`piecewise_course`)."""
         if j > i:
-            rows[i:j, 1], rows[i:j, 2], rows[i:j, 3] = self.predictor.course(t[i:j])
+            self._pieces.append((i, j, self.predictor.model()))
             rows[i:j, 4] = self.predictor.mode
 
     def _minimum(self, ext) -> None:
