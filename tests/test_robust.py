@@ -497,3 +497,22 @@ def test_a_repair_that_makes_the_chain_fit_worse_is_not_taken():
     assert s["amplitudes"]["rms_deg"] < 0.15
     assert res.details["period_model"]["L_eq_m"] == pytest.approx(cfg.length_eq, rel=0.005)
     assert any("not the 0.323052 m given" in w for w in res.warnings)
+
+
+def test_a_swing_damped_out_in_three_periods_is_measured():
+    """viscous 1 1/s on the paper's pendulum (damping ratio 0.2: 40 deg held, 20.7, 10.9,
+    5.7, 3.0, 1.6 deg): the spectrum over the recording has no clear line (the release's
+    step outweighs a swing that lasts 4 s of 20), the pass tuned to it found no turning
+    point, and the recording was refused. The untuned pass finds the swing."""
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=-40.0, length_eq=0.388, radius=0.42, viscous=1.0,
+                           hold=1.5, duration=20.0, rate=200.0, noise=0.03, seed=5)
+    rec, truth = simulate(cfg)
+    res = analyze(rec)                      # the radius from the data
+    s = score(res, truth, min_amplitude_deg=1.0)["amplitudes"]
+    assert s["found"] == s["true"] == 5
+    assert s["rms_deg"] == pytest.approx(0.0, abs=0.15)
+    assert res.details["damping"]["viscous_per_s"] == pytest.approx(1.0, rel=0.1)
+    # with the radius given the fit finds the swing too, its sensor model further off
+    s = score(analyze(rec, radius=0.42), truth, min_amplitude_deg=1.0)["amplitudes"]
+    assert s["found"] == 5 and s["rms_deg"] < 0.4

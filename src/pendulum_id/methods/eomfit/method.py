@@ -987,17 +987,36 @@ class EomFitMethod(Method):
         else:
             tuned = self._tuned_config(t, a_t, a_n)
         if tuned == self.coarse.config and not self.coarse.identifier.dropped:
-            return self._turns_checked(self.coarse, coarse, t, a_t), self.coarse.warnings
-        again = PaperMethod(tuned, source=self.source, meta=self.meta)
+            used = self.coarse
+        else:
+            used, coarse = self._coarse_over(tuned, t, a_t, a_n)
+        try:
+            return self._turns_checked(used, coarse, t, a_t), used.warnings
+        except NoSwingError:
+            # a spectrum without a clear line can mislead the tuning (a swing damped out in
+            # a few periods, under the step of its release): the untuned pass, as a live
+            # stream starts with, before giving up
+            untuned = coarse_config(self.config)
+            if self.tuning is None or self.tuning.clear or untuned == used.config:
+                raise
+            used, coarse = self._coarse_over(untuned, t, a_t, a_n)
+            if isinstance(coarse, NoSwingError):
+                raise coarse from None
+            return [coarse], used.warnings
+
+    def _coarse_over(self, config: AnalysisConfig, t: np.ndarray, a_t: np.ndarray,
+                     a_n: np.ndarray) -> tuple[PaperMethod, Result | NoSwingError]:
+        """A coarse pass with ``config`` over the cleaned samples ``t, a_t, a_n``, and its
+        result (or why it found no swing)."""
+        again = PaperMethod(config, source=self.source, meta=self.meta)
         again.keep_course = False           # the fit makes the course
         block = again.run_block
         for i in range(0, len(t), block):
             again.feed_cleaned(t[i:i + block], a_t[i:i + block], a_n[i:i + block])
         try:
-            coarse = again.finish()
+            return again, again.finish()
         except NoSwingError as e:
-            coarse = e
-        return self._turns_checked(again, coarse, t, a_t), again.warnings
+            return again, e
 
     def _turns_checked(self, coarse_pass: PaperMethod, coarse: Result | NoSwingError,
                        t: np.ndarray, a_t: np.ndarray) -> list[Result]:
