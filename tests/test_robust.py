@@ -516,3 +516,30 @@ def test_a_swing_damped_out_in_three_periods_is_measured():
     # with the radius given the fit finds the swing too, its sensor model further off
     s = score(analyze(rec, radius=0.42), truth, min_amplitude_deg=1.0)["amplitudes"]
     assert s["found"] == 5 and s["rms_deg"] < 0.4
+
+
+def test_a_small_swing_the_recording_starts_in_is_not_taken_for_a_rest():
+    """A crane's log: 3 deg on 5 m (r/L_eq 0.95) from the first sample, no hold. a_t and a_n
+    move by 0.03-0.04 m/s^2, inside the rest's tolerance (0.3 m/s^2): the coarse pass took
+    the whole recording for a rest never left, and it was refused. The pass without a rest
+    looked for finds the swing."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=3.0, length_eq=5.0, radius=4.75, viscous=0.003,
+                           quadratic=0.05, hold=3.0, duration=120.0, rate=100.0, noise=0.02,
+                           seed=13, bias_t=0.03, bias_n=-0.04, scale_t=0.01, scale_n=-0.01,
+                           misalignment_deg=1.0)
+    rec, truth = simulate(cfg)
+    k = int(7.1 * cfg.rate)                 # 4.1 s into the swing, 1.9 s from a turning point
+    cut = Recording(rec.t[k:] - rec.t[k], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {})
+    res = analyze(cut)
+    assert res.release is None
+    t_true = truth.turning_points[:, 0] - rec.t[k]
+    a_true = np.degrees(truth.turning_points[:, 1])
+    errs = []
+    for tp in res.turning_points:
+        j = int(np.argmin(np.abs(t_true - tp.t)))
+        assert abs(t_true[j] - tp.t) < 0.1
+        errs.append(math.degrees(tp.angle) - a_true[j])
+    assert len(errs) >= 45                   # of 52 in the data
+    assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.08)

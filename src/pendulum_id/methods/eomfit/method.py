@@ -447,6 +447,7 @@ class EomFitMethod(Method):
         self._tp_count = (0, 0, -math.inf)  # turning points looked at, before the release, its t
         self._tuned_on_all = False      # the coarse pass tuned to every sample it is fed
         self.tuning: SwingTuning | None = None      # the coarse pass's tuning, once made
+        self._no_swing: NoSwingError | None = None  # the tuned pass's, where another was tried
         # the running rows not settled yet, in blocks: (rows, made on an identification: a
         # bool for the block, or one per row once given again)
         self._pending: list[tuple[np.ndarray, bool | np.ndarray]] = []
@@ -929,7 +930,7 @@ class EomFitMethod(Method):
                 except NoSwingError as e:
                     first_error = first_error or e
                     if last:
-                        raise first_error from None
+                        raise (self._no_swing or first_error) from None
             if rest:
                 self._result = self._with_later_runs(self._result, rest)
             if self.tracking:
@@ -992,17 +993,30 @@ class EomFitMethod(Method):
             used, coarse = self._coarse_over(tuned, t, a_t, a_n)
         try:
             return self._turns_checked(used, coarse, t, a_t), used.warnings
-        except NoSwingError:
-            # a spectrum without a clear line can mislead the tuning (a swing damped out in
-            # a few periods, under the step of its release): the untuned pass, as a live
-            # stream starts with, before giving up
-            untuned = coarse_config(self.config)
-            if self.tuning is None or self.tuning.clear or untuned == used.config:
-                raise
-            used, coarse = self._coarse_over(untuned, t, a_t, a_n)
-            if isinstance(coarse, NoSwingError):
-                raise coarse from None
-            return [coarse], used.warnings
+        except NoSwingError as e:
+            error = e
+        # before giving up: a spectrum without a clear line can mislead the tuning (a swing
+        # damped out in a few periods, under the step of its release): the untuned pass, as
+        # a live stream starts with; and a swing too small for the rest's tolerance, that
+        # the data start in (a crane's log: 3 deg on 5 m moves a_t and a_n by 0.03 m/s^2),
+        # reads as a rest that is never left: the pass without a rest looked for
+        if self.tuning is None:
+            raise error
+        base = used.config if self.tuning.clear else coarse_config(self.config)
+        # (a pass over noise finds turning points too: where the spectrum has a clear line,
+        # their periods must agree with it; where the fit then finds no swing either, the
+        # error is the tuned pass's, ``_no_swing``)
+        tried = [used.config]
+        for config in (base, replace(base, rest_tolerance=0.0)):
+            if config in tried:
+                continue
+            tried.append(config)
+            used, coarse = self._coarse_over(config, t, a_t, a_n)
+            if not isinstance(coarse, NoSwingError) and (
+                    not self.tuning.clear or periods_agree(coarse, self.tuning.frequency)):
+                self._no_swing = error
+                return [coarse], used.warnings
+        raise error
 
     def _coarse_over(self, config: AnalysisConfig, t: np.ndarray, a_t: np.ndarray,
                      a_n: np.ndarray) -> tuple[PaperMethod, Result | NoSwingError]:
