@@ -32,6 +32,7 @@ from pendulum_id.methods.eomfit.coarse import (
     gap_filled,
     line_contrast,
     periods_agree,
+    release_is_a_turn,
     smoother_delay,
     smoother_gain,
     smoother_response,
@@ -481,3 +482,60 @@ def test_a_long_pendulums_small_swing_under_vibration_is_read_from_a_t(kw):
     assert_allclose(got[big, 0], true[big, 0], atol=0.05)
     assert_allclose(got[~big, 0], true[~big, 0], atol=0.2)
     assert_allclose(np.degrees(got[:, 1]), np.degrees(true[:, 1]), atol=0.3)
+
+
+# -- a swing the data start in ------------------------------------------------------------------
+
+def _started_in_swing(cfg: SimulationConfig, periods: float):
+    """``cfg`` simulated and cut ``periods`` periods after its release: (t, a_t, a_n) from 0
+    and the true turning points (t, rad) in that time."""
+    rec, truth = simulate(cfg)
+    t_cut = cfg.hold + periods * 2.0 * math.pi / math.sqrt(G / cfg.length_eq)
+    k = int(np.searchsorted(rec.t, t_cut))
+    tps = truth.turning_points.copy()
+    tps[:, 0] -= rec.t[k]
+    return (rec.t[k:] - rec.t[k], rec.a_t[k:], rec.a_n[k:]), tps[tps[:, 0] > 0]
+
+
+def _coarse(t, a_t, a_n, rate, radius=None, **settings):
+    tuning = swing_tuning(t, a_t, a_n, rate)
+    config = coarse_config(AnalysisConfig(sample_rate=rate, radius=radius), tuning)
+    m = PaperMethod(dataclasses.replace(config, **settings))
+    m.feed(t, a_t, a_n)
+    return m.finish(), tuning
+
+
+LONG = dict(length_eq=5.0, radius=4.75, viscous=0.003, quadratic=0.05, hold=3.0,
+            duration=60.0, rate=100.0, noise=0.02, seed=21, bias_t=0.03, bias_n=-0.04,
+            misalignment_deg=1.0)
+
+
+def test_a_turning_point_of_a_long_pendulum_is_no_release():
+    """14 deg on 5 m from 2.1 periods on: the turning point the data start near holds a_t and
+    a_n within the rest's tolerance for 0.4 s and more; the coarse pass takes it for a rest
+    left. a_t does not step there, and it moves beyond its noise: a turn. The release of the
+    same pendulum held at 14 deg steps (by (r/L_eq) g sin(14 deg) = 2.2 m/s^2): a release."""
+    cfg = SimulationConfig(phi0_deg=14.0, **LONG)
+    (t, a_t, a_n), _ = _started_in_swing(cfg, 2.1)
+    res, tuning = _coarse(t, a_t, a_n, cfg.rate)
+    assert res.release is not None                      # what the pass saw
+    assert release_is_a_turn(res, t, a_t, a_n, 1.0 / tuning.frequency)
+    rec, _ = simulate(cfg)
+    res, tuning = _coarse(rec.t, rec.a_t, rec.a_n, cfg.rate)
+    assert res.release.t == pytest.approx(cfg.hold, abs=0.3)
+    assert not release_is_a_turn(res, rec.t, rec.a_t, rec.a_n, 1.0 / tuning.frequency)
+
+
+def test_without_a_release_the_first_side_is_told_from_two_turning_points():
+    """No release: a_t at the first turning point holds a_n's leak through a mount turned 1
+    deg (0.17 m/s^2) besides the swing's g sin(12 deg) (1 - r/L_eq) = 0.10 m/s^2, and the
+    side read from it alone was wrong, and with it every side after (by the period). The
+    mean of the first two turning points' a_t is the offset. (The pass looks for no rest, as
+    the improved method runs it where a rest it saw is none.)"""
+    cfg = SimulationConfig(phi0_deg=14.0, **LONG)
+    (t, a_t, a_n), tps = _started_in_swing(cfg, 2.1)
+    res, _ = _coarse(t, a_t, a_n, cfg.rate, radius=cfg.radius, rest_tolerance=0.0)
+    assert res.release is None and len(res.turning_points) == 21      # of 21 in the data
+    for tp in res.turning_points:
+        j = int(np.argmin(np.abs(tps[:, 0] - tp.t)))
+        assert abs(tps[j, 0] - tp.t) < 0.3 and np.sign(tp.angle) == np.sign(tps[j, 1])

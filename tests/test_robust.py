@@ -543,3 +543,35 @@ def test_a_small_swing_the_recording_starts_in_is_not_taken_for_a_rest():
         errs.append(math.degrees(tp.angle) - a_true[j])
     assert len(errs) >= 45                   # of 52 in the data
     assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.08)
+
+
+@pytest.mark.parametrize("length,ratio,amp,periods", [(5.0, 0.95, 14.0, 2.1),
+                                                      (2.0, 0.8, 8.0, 2.45)])
+def test_a_recording_that_starts_in_the_swing(length, ratio, amp, periods):
+    """No hold: the data start ``periods`` periods after the release, a mount turned 1 deg.
+    A long pendulum's turning point (5 m), or a small swing's half swing (8 deg on 2 m),
+    stays within the rest's tolerance for 0.4 s and more: the coarse pass took it for a
+    hold and its end for a release, and every side came out wrong (14.4 and 7.2 deg RMS).
+    a_t does not step there: analysed from the first sample, each side from a_t less the
+    offset of the first two turning points."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    period = 2.0 * math.pi * math.sqrt(length / 9.80665)
+    cfg = SimulationConfig(phi0_deg=amp, length_eq=length, radius=ratio * length,
+                           viscous=0.003, quadratic=0.05, hold=3.0, duration=3.0 + 30 * period,
+                           rate=100.0, noise=0.02, seed=21, bias_t=0.03, bias_n=-0.04,
+                           scale_t=0.01, scale_n=-0.01, misalignment_deg=1.0)
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + periods * period))
+    cut = Recording(rec.t[k:] - rec.t[k], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {})
+    res = analyze(cut)
+    assert res.release is None
+    assert any("a swing the data start in" in w for w in res.warnings)
+    t_true = truth.turning_points[:, 0] - rec.t[k]
+    errs = []
+    for tp in res.turning_points:
+        j = int(np.argmin(np.abs(t_true - tp.t)))
+        assert abs(t_true[j] - tp.t) < 0.05 * period
+        errs.append(math.degrees(tp.angle - truth.turning_points[j, 1]))
+    assert len(errs) >= 50
+    assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.05)

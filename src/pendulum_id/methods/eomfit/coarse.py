@@ -26,6 +26,7 @@ import numpy as np
 
 from pendulum_id.core.config import AnalysisConfig, KalmanConfig
 from pendulum_id.core.records import TurningPoint
+from pendulum_id.methods.paper.events import robust_noise
 from pendulum_id.methods.paper.identify import Identifier
 from pendulum_id.methods.paper.kalman import steady_gain
 
@@ -444,6 +445,78 @@ def periods_agree(coarse, frequency: float) -> bool:
         return False
     ratio = float(np.median([p.period for p in coarse.periods])) * frequency
     return 1.0 / PERIOD_AGREE <= ratio <= PERIOD_AGREE
+
+
+#: :func:`release_is_a_turn`: a_t either side of the release over STEP_SPAN of a period,
+#: a quadratic each, steps by STEP_SIGMAS standard errors at least at a release; a rest has
+#: no trend (a quadratic through it) of more than REST_SIGMAS standard errors or half its
+#: noise (at least REST_NOISE_MIN m/s^2); a "rest" of TURN_REST of a period or more is one.
+STEP_SPAN, STEP_SIGMAS, REST_SIGMAS, REST_NOISE_MIN, TURN_REST = 0.1, 4.0, 6.0, 0.01, 0.6
+
+
+def release_step(t: np.ndarray, a_t: np.ndarray, t_release: float,
+                 span: float) -> tuple[float, float] | None:
+    """The step of a_t at ``t_release`` and its standard error (m/s^2): a quadratic in time
+    through the samples within ``span`` s before it, another through those after, each at
+    ``t_release``. None with fewer than 5 samples on a side."""
+    before = (t >= t_release - span) & (t < t_release)
+    after = (t >= t_release) & (t <= t_release + span)
+    ends, variances = [], []
+    for sel in (before, after):
+        n = int(np.count_nonzero(sel))
+        if n < 5:
+            return None
+        x = (t[sel] - t_release) / span
+        basis = np.stack([np.ones(n), x, x * x], axis=1)
+        coef, res, rank, _ = np.linalg.lstsq(basis, a_t[sel], rcond=None)
+        if rank < 3:
+            return None
+        s2 = float(res[0]) / (n - 3) if len(res) else 0.0
+        ends.append(float(coef[0]))
+        variances.append(s2 * float(np.linalg.inv(basis.T @ basis)[0, 0]))   # of coef[0]
+    return ends[1] - ends[0], math.sqrt(variances[0] + variances[1])
+
+
+def release_is_a_turn(coarse, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
+                      period: float) -> bool:
+    """Whether the coarse pass's release is a turning point of a swing the data start in.
+
+    Held at phi0, a_t = g sin(phi0) (eq. 1); let go, the arm is still at phi0 but a_t is
+    (1 - r/L_eq) g sin(phi0) (eq. 3): a_t steps at a release, and the arm held before it
+    is still. A long pendulum's turning point, or a small swing's half swing, keeps a_t and
+    a_n within the rest's tolerance for 0.4 s and more, and reads as a rest left: a_t does
+    not step where it ends, and it is no rest (its samples move beyond their noise). A
+    "rest" that short (TURN_REST) with both is taken for a turn."""
+    rel = coarse.release
+    if rel is None or not period > 0.0 or rel.t - rel.rest_start >= TURN_REST * period:
+        return False
+    # the pass sees the release late (its filter, and a_t leaving the rest's tolerance): the
+    # step is looked for between the rest's start and it, where a_t's means over span / 4
+    # either side of a sample differ most
+    span = STEP_SPAN * period
+    lo, hi = np.searchsorted(t, [rel.rest_start, rel.t + 0.25 * span])
+    m = max(3, int(np.searchsorted(t, t[0] + 0.25 * span)))
+    if hi - lo < 2 * m + 1:
+        return False
+    c = np.concatenate([[0.0], np.cumsum(a_t[lo:hi])])
+    k = np.arange(m, hi - lo - m)
+    diff = (c[k + m] - c[k]) - (c[k] - c[k - m])
+    at = lo + int(k[np.argmax(np.abs(diff))])
+    step = release_step(t, a_t, float(t[at]), span)
+    if step is None or abs(step[0]) > STEP_SIGMAS * step[1]:
+        return False                    # a step: a release
+    n = at - lo
+    if n < 10:
+        return False
+    # the rest's trend: a quadratic through its samples, beyond what noise puts in one
+    x = (t[lo:at] - t[lo]) / max(float(t[at - 1] - t[lo]), 1e-12)
+    basis = np.stack([np.ones(n), x, x * x], axis=1)
+    for y in (a_t[lo:at], a_n[lo:at]):
+        noise = max(robust_noise(y), REST_NOISE_MIN)
+        trend = basis @ np.linalg.lstsq(basis, y, rcond=None)[0]
+        if float(np.std(trend)) > max(REST_SIGMAS * noise * math.sqrt(2.0 / n), 0.5 * noise):
+            return True
+    return False
 
 
 def tangential_extremes(t: np.ndarray, a_t: np.ndarray, frequency: float,

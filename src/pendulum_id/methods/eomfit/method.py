@@ -62,6 +62,7 @@ from pendulum_id.methods.eomfit.coarse import (
     SwingTuning,
     coarse_config,
     periods_agree,
+    release_is_a_turn,
     swing_tuning,
     swing_tuning_blocks,
     tangential_turns,
@@ -991,6 +992,8 @@ class EomFitMethod(Method):
             used = self.coarse
         else:
             used, coarse = self._coarse_over(tuned, t, a_t, a_n)
+        if not isinstance(coarse, NoSwingError):
+            used, coarse = self._without_false_release(used, coarse, t, a_t, a_n)
         try:
             return self._turns_checked(used, coarse, t, a_t), used.warnings
         except NoSwingError as e:
@@ -1017,6 +1020,27 @@ class EomFitMethod(Method):
                 self._no_swing = error
                 return [coarse], used.warnings
         raise error
+
+    def _without_false_release(self, used: PaperMethod, coarse: Result, t: np.ndarray,
+                               a_t: np.ndarray, a_n: np.ndarray) -> tuple[PaperMethod, Result]:
+        """The coarse pass ``used`` and its result ``coarse``, or where its release is a
+        turning point of a swing the data start in (:func:`release_is_a_turn`), the pass
+        again without a rest looked for (its periods agreeing with the spectrum's clear
+        line, where there is one), with a note."""
+        clear = self.tuning is not None and self.tuning.clear
+        period = (1.0 / self.tuning.frequency if clear else
+                  coarse.final_params.period if coarse.final_params is not None else 0.0)
+        if not release_is_a_turn(coarse, t, a_t, a_n, period):
+            return used, coarse
+        again, found = self._coarse_over(replace(used.config, rest_tolerance=0.0), t, a_t, a_n)
+        if isinstance(found, NoSwingError) or (clear and not periods_agree(
+                found, self.tuning.frequency)):
+            return used, coarse
+        again.warnings.append(
+            f"what looked like a rest before {coarse.release.t:.2f} s is a swing the data "
+            "start in (a_t does not step there, as it does where an arm is let go, and it "
+            "moves beyond its noise): analysed from the first sample")
+        return again, found
 
     def _coarse_over(self, config: AnalysisConfig, t: np.ndarray, a_t: np.ndarray,
                      a_n: np.ndarray) -> tuple[PaperMethod, Result | NoSwingError]:

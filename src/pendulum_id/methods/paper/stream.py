@@ -111,6 +111,7 @@ class PaperMethod(Method):
         # a_t offsets at the last turning points (side_rule "offset"; a drifting bias too)
         self._offsets: deque[float] = deque(maxlen=OFFSET_TURNS)
         self._last_turn_a_t: float | None = None     # a_t at the last turning point (offset)
+        self._first_turn = None             # the first minimum without a release, held back
         self.warnings: list[str] = list(self.meta.get("notes", []))
         self._a_n_sum, self._a_n_count = 0.0, 0          # the mean a_n (plausibility)
         self._state = "waiting"             # waiting (for release) | swinging | stopped
@@ -388,6 +389,19 @@ class PaperMethod(Method):
             offset = False          # a_t of the held arm is g sin(phi0): no offset there
         elif offset and not tps and self.release is not None:
             side = -1.0 if self.release.static_angle > 0 else 1.0   # away from the held arm
+        elif offset and not tps:
+            # no release (the data start in the swing): a_t at one turning point holds the
+            # offset (a bias, a_n leaking in through a turned mount) besides g sin(A) (1 -
+            # r/L_eq), which can be the smaller; the next turning point's a_t tells it (the
+            # swing cancels in their mean, eq. 3 with A and -A)
+            if self._first_turn is None:
+                self._first_turn = ext
+                return
+            first, self._first_turn = self._first_turn, None
+            mean = 0.5 * (float(first.a_t) + float(ext.a_t))
+            side = 1.0 if self.sign * (first.a_t - mean) >= 0 else -1.0
+            self._add_turn(first, side, offset=False)
+            side = -side
         elif offset and self._offsets and tps and self._side_weak(ext):
             side = self._side_by_time(ext, tps[-1])     # a_t tells nothing: by the period
         elif offset and self._offsets:
@@ -398,6 +412,12 @@ class PaperMethod(Method):
             side = -1.0 if tps[-1].angle > 0 else 1.0
         else:
             side = 1.0 if self.sign * ext.a_t >= 0 else -1.0
+        self._add_turn(ext, side, offset, held)
+
+    def _add_turn(self, ext, side: float, offset: bool, held: bool = False) -> None:
+        """The turning point at the minimum ``ext`` on ``side`` (+1 or -1), unless on the
+        side of the last one (the paper's rule); its a_t for the offsets."""
+        tps = self.identifier.turning_points
         if tps and (tps[-1].angle > 0) == (side > 0):
             self.skipped_same_side += 1     # the paper's rule: opposite side after an extreme
             return
@@ -407,7 +427,8 @@ class PaperMethod(Method):
             # two turning points on either side: g sin(A) (1 - r/L_eq) cancels in the mean
             # of their a_t (eq. 3 with A and -A), the offset stays; no radius needed
             self._offsets.append(0.5 * (float(ext.a_t) + self._last_turn_a_t))
-        self._last_turn_a_t = float(ext.a_t) if c.side_rule == "offset" and not held else None
+        self._last_turn_a_t = (float(ext.a_t) if self.config.side_rule == "offset" and not held
+                               else None)
         self.identifier.add(tp)
         self.predictor.turning_point(tp, self.identifier.moving_average())
 
