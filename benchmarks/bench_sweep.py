@@ -3,7 +3,7 @@
 Run by hand (it is no test: it takes minutes, and its figures are the method's, not a gate)::
 
     .venv/bin/python benchmarks/bench_sweep.py [--n 200] [--seed 0] [--quick] [--out FILE.md]
-                                               [--workers N] [--only 3,17,110]
+                                               [--workers N] [--only 3,17,110] [--mid-swing]
 
 Each scenario is drawn at random from wide ranges: release 3-85 deg either side, L_eq 0.1-10 m
 (log-uniform), r/L_eq 0.5-1.3, damping viscous / air drag / dry friction or a mix of them,
@@ -17,7 +17,9 @@ the crashes and refusals (with their messages), the results whose last fit did n
 converge (it stopped on refused steps); and the RMS of the z-scores (error divided
 by the reported standard error) of the amplitudes, periods and delta, pooled over every
 scenario and, per scenario, its median, 95th percentile and worst (each scenario's line on
-stderr ends with its own three). ``--only`` runs the scenarios named (of those ``--n``
+stderr ends with its own three). ``--mid-swing`` starts each recording 1-3 periods after
+its release (a crane's log, a run recorded late: no hold in the data). ``--only`` runs the
+scenarios named (of those ``--n``
 draws), e.g. the worst of an earlier sweep. Times are scaled to
 130 s of recording (the fit works on 10 ms bins, so above 100 Hz the rate matters little) and
 are wall times on whatever the machine is doing besides.
@@ -29,6 +31,7 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -112,13 +115,23 @@ def z_scores(res, truth) -> dict[str, list[float]]:
     return out
 
 
-def run_one(i: int, seed: int, duration: float) -> dict:
-    """Scenario ``i`` of the sweep seeded ``seed``: its figures, or the error it raised."""
+def run_one(i: int, seed: int, duration: float, mid_swing: bool = False) -> dict:
+    """Scenario ``i`` of the sweep seeded ``seed``: its figures, or the error it raised.
+    ``mid_swing``: the recording starts 1-3 periods after the release (drawn), no hold in it,
+    and the truth's turning points are those after its start."""
     rng = np.random.default_rng([seed, i])
     cfg, told = draw(rng, duration)
+    if mid_swing:
+        period = 2.0 * math.pi / cfg.omega0
+        start = cfg.hold + float(np.random.default_rng([seed, i, 1]).uniform(1.0, 3.0)) * period
+        cfg = replace(cfg, duration=duration + start)
     rec, truth = simulate(cfg)
     t = np.round(rec.t / told["resolution"]) * told["resolution"]
     keep = np.concatenate([[True], np.diff(t) > 0])     # a logger drops a repeated stamp
+    if mid_swing:
+        keep &= rec.t >= start
+        tps = truth.turning_points
+        truth = replace(truth, turning_points=tps[tps[:, 0] > start + 0.05 * period])
     rec = Recording(t[keep], rec.a_t[keep], rec.a_n[keep], rec.sample_rate, dict(rec.meta))
     row = {"i": i, "cfg": cfg, "told": told}
     w = time.perf_counter()
@@ -133,7 +146,7 @@ def run_one(i: int, seed: int, duration: float) -> dict:
     except Exception as e:                  # noqa: BLE001 - a crash is a figure here
         row["crash"] = f"{type(e).__name__}: {e}"
         return row
-    row["time"] = (time.perf_counter() - w) * 130.0 / cfg.duration
+    row["time"] = (time.perf_counter() - w) * 130.0 / duration
     s = score(res, truth)
     row["amp_rms"] = s["amplitudes"]["rms_deg"]
     row["found"] = s["amplitudes"]["found_fraction"]
@@ -231,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
                         "then those of one core; more share the machine's cores)")
     p.add_argument("--only", help="comma-separated scenario numbers to run (of the --n drawn), "
                    "e.g. the worst ones of an earlier sweep")
+    p.add_argument("--mid-swing", action="store_true",
+                   help="each recording starts 1-3 periods after the release (a crane's log, "
+                        "a run recorded late): no hold in the data")
     args = p.parse_args(argv)
     duration = 30.0 if args.quick else 130.0
     ids = list(range(args.n)) if not args.only else [int(x) for x in args.only.split(",")]
@@ -238,10 +254,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.workers > 1:
         from concurrent.futures import ProcessPoolExecutor
         pool = ProcessPoolExecutor(args.workers)
-        results = pool.map(run_one, ids, [args.seed] * len(ids), [duration] * len(ids))
+        results = pool.map(run_one, ids, [args.seed] * len(ids), [duration] * len(ids),
+                           [args.mid_swing] * len(ids))
     else:
         pool = None
-        results = (run_one(i, args.seed, duration) for i in ids)
+        results = (run_one(i, args.seed, duration, args.mid_swing) for i in ids)
     for row in results:
         rows.append(row)
         done = ("crash: " + row["crash"]) if "crash" in row else (

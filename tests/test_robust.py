@@ -575,3 +575,31 @@ def test_a_recording_that_starts_in_the_swing(length, ratio, amp, periods):
         errs.append(math.degrees(tp.angle - truth.turning_points[j, 1]))
     assert len(errs) >= 50
     assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.05)
+
+
+def test_without_a_release_or_a_radius_a_ns_extremes_tell_the_mirror():
+    """No hold, no radius: a_t = g (1 - r/L_eq) sin(phi) is the same for every side flipped
+    and r/L_eq on the other side of 1. The coarse pass read r/L_eq 1.38 for 0.70 from its
+    filtered extremes of a_n (the filter lifts the minima), and every side came out flipped
+    (49.5 deg RMS; a_t's gain 0.65, the radius 0.95 m for 0.52). The line through the raw
+    extremes of a_n, which holds no side, tells the mirror (0.064 deg)."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=35.0, length_eq=0.742, radius=0.522, viscous=0.0076,
+                           dry=0.0042, hold=2.8, duration=50.0, rate=193.0, noise=0.0126,
+                           bias_t=-0.074, bias_n=0.090, bias_drift_t=-0.086,
+                           bias_drift_n=-0.033, scale_t=0.004, scale_n=0.047,
+                           misalignment_deg=0.76, vibration=0.126, vibration_hz=19.2,
+                           seed=97)           # bench_sweep.py --seed 1 --mid-swing #97
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + 2.25 * 2.0 * math.pi / cfg.omega0))
+    cut = Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {})
+    res = analyze(cut)
+    tps = truth.turning_points
+    errs = []
+    for tp in res.turning_points:
+        j = int(np.argmin(np.abs(tps[:, 0] - tp.t)))
+        errs.append(math.degrees(tp.angle - tps[j, 1]))
+    assert len(errs) >= 35
+    assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.1)
+    assert res.details["radius"]["estimate_m"] == pytest.approx(0.522, rel=0.01)

@@ -1117,6 +1117,12 @@ def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
     seen_t, seen_n = physics.turned_axes(a_t, a_n, -alpha) if alpha else (a_t, a_n)
     extremes = a_n_extremes(t, seen_n, shifted, omega0, g)
     r_shape = radius_from_shape(t, seen_t, shifted, omega0, extremes, g)
+    if release_t is None and side is None:
+        # no release to tell the sides: a_n's extremes tell which of the two mirrors
+        flipped = [TurningPoint(tp.t, -tp.angle) for tp in shifted]
+        r_flipped = radius_from_shape(t, seen_t, flipped, omega0, extremes, g)
+        if sides_mirrored(extremes, r_shape, r_flipped, omega0, g):
+            shifted, r_shape = flipped, r_flipped
     del seen_t, seen_n
     r0, precise = radius_seed(extremes, r_shape, omega0, g, radius)
     if r0 is None and radius is None:
@@ -1136,6 +1142,26 @@ def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
     quarter = 0.25 * 2.0 * math.pi / omega0
     tps = [tp for tp in coarse_tps if release_t is None or tp.t > release_t + quarter]
     return r0, r_seed, tps
+
+
+def sides_mirrored(ext: Extremes, r_shape: float | None, r_flipped: float | None,
+                   omega0: float, g: float = physics.STANDARD_GRAVITY) -> bool:
+    """Whether the coarse pass's sides are the mirror of the swing's, where no release told
+    them: a_t = g (1 - r/L_eq) sin(phi) (eq. 3) is the same with every side flipped and
+    r/L_eq on the other side of the centre of oscillation, so the shape of the swings gives a
+    radius for either (:func:`radius_from_shape`: ``r_shape`` against the coarse sides,
+    ``r_flipped`` against the flipped ones). The line through a_n's extremes (``ext``, no
+    side in it) tells which: the sides are mirrored where it agrees (SEED_AGREE) with the
+    flipped sides' radius and not with the coarse ones'. A swing from a hold never comes
+    here: the held arm's a_t (eq. 1) tells its side."""
+    if ext.slope is None or r_flipped is None or not (
+            ext.slope > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
+        return False
+    r_line = 0.5 * ext.slope * g / omega0 ** 2
+
+    def agrees(r):
+        return r is not None and abs(r_line / r - 1.0) <= SEED_AGREE
+    return agrees(r_flipped) and not agrees(r_shape)
 
 
 #: :func:`_seeds`: r/L_eq the fit starts from where nothing tells r and none is given (2 -
