@@ -603,3 +603,30 @@ def test_without_a_release_or_a_radius_a_ns_extremes_tell_the_mirror():
     assert len(errs) >= 35
     assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.1)
     assert res.details["radius"]["estimate_m"] == pytest.approx(0.522, rel=0.01)
+
+
+def test_without_a_release_a_radius_given_across_the_centre_does_not_flip_the_sides():
+    """No hold, the radius given 30 % short (r/L_eq 0.76 for 1.08): the coarse pass's sides
+    follow the radius given, the mirror of the swing's; a_n's extremes put r beyond L_eq and
+    the sides are flipped back (bench_sweep.py --seed 1 --mid-swing #137: every side wrong,
+    7.2 deg angle RMS, before)."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    cfg = SimulationConfig(phi0_deg=-35.2, length_eq=0.460, radius=0.498, viscous=0.0021,
+                           quadratic=0.166, hold=1.3, duration=90.0, rate=683.0, noise=0.0061,
+                           bias_t=0.018, bias_n=-0.041, bias_drift_t=0.040, bias_drift_n=0.089,
+                           scale_t=0.044, scale_n=0.012, misalignment_deg=2.57,
+                           vibration=0.23, vibration_hz=202.0, seed=137)
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + 1.46 * 2.0 * math.pi / cfg.omega0))
+    cut = Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {})
+    res = analyze(cut, radius=0.348)
+    tps = truth.turning_points
+    errs = []
+    for tp in res.turning_points:
+        j = int(np.argmin(np.abs(tps[:, 0] - tp.t)))
+        if abs(tps[j, 1]) >= math.radians(5.0):
+            errs.append(math.degrees(tp.angle - tps[j, 1]))
+    assert len(errs) >= 30
+    assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.15)
+    assert res.details["radius"]["contradicted"]

@@ -1152,16 +1152,31 @@ def sides_mirrored(ext: Extremes, r_shape: float | None, r_flipped: float | None
     radius for either (:func:`radius_from_shape`: ``r_shape`` against the coarse sides,
     ``r_flipped`` against the flipped ones). The line through a_n's extremes (``ext``, no
     side in it) tells which: the sides are mirrored where it agrees (SEED_AGREE) with the
-    flipped sides' radius and not with the coarse ones'. A swing from a hold never comes
-    here: the held arm's a_t (eq. 1) tells its side."""
+    flipped sides' radius, and is nearer it than the coarse sides' by MIRROR_SHARE of the two
+    radii's distance (in log; the line slides by several percent under a drift of a_n's
+    bias, which its standard error misses) and by three of its standard errors. Near the
+    centre of oscillation, where the two radii lie a few percent apart, the coarse sides
+    stand more often. A swing from a hold never comes here: the held arm's a_t (eq. 1) tells
+    its side."""
     if ext.slope is None or r_flipped is None or not (
             ext.slope > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
         return False
     r_line = 0.5 * ext.slope * g / omega0 ** 2
+    off_flipped = abs(math.log(r_line / r_flipped))
+    if off_flipped > SEED_AGREE:
+        return False
+    if r_shape is None or not r_shape > 0:
+        return True
+    apart = abs(math.log(r_shape / r_flipped))
+    margin = max(MIRROR_SHARE * apart, 3.0 * ext.slope_se / ext.slope)
+    return abs(math.log(r_line / r_shape)) > off_flipped + margin
 
-    def agrees(r):
-        return r is not None and abs(r_line / r - 1.0) <= SEED_AGREE
-    return agrees(r_flipped) and not agrees(r_shape)
+
+#: :func:`sides_mirrored`: the line through a_n's extremes is nearer (in log) the radius of
+#: the flipped sides than that of the coarse ones by this share of their distance, to flip
+#: them (bench_sweep --seed 1 --mid-swing: the six it flips right are nearer by 0.59-0.96 of
+#: it; one it would flip wrong, whose line a drift of a_n's bias slid by 9 %, by 0.34).
+MIRROR_SHARE = 0.5
 
 
 #: :func:`_seeds`: r/L_eq the fit starts from where nothing tells r and none is given (2 -
