@@ -1,5 +1,5 @@
 """The improved method's coarse pass tuned to the pendulum (methods/eomfit/coarse.py) and the
-seeds it gives the fit (chain.a_n_extremes, reread_amplitudes, radius_from_shape): the swing's
+seeds it gives the fit (chain.a_n_extremes, reread_amplitudes, shape_radii): the swing's
 frequency from one spectrum, the filter's response and delay against their closed forms, and
 recordings the untuned coarse pass refused (vibration beside a slow swing at a low rate, a
 sensor at the centre of oscillation, samples lost before the release, a swing that hardly
@@ -21,7 +21,7 @@ from pendulum_id.core.records import TurningPoint
 from pendulum_id.methods.eomfit.chain import (
     Extremes,
     a_n_extremes,
-    radius_from_shape,
+    shape_radii,
     radius_seed,
     reread_amplitudes,
     turn_matters,
@@ -292,7 +292,7 @@ def test_the_radius_from_the_shape_of_the_swings():
     w0 = math.sqrt(cfg.g / cfg.length_eq)
     tps = [TurningPoint(float(t), float(a)) for t, a in truth.turning_points]
     ext = a_n_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
-    assert radius_from_shape(rec.t, rec.a_t, tps, w0, ext, cfg.g) == pytest.approx(
+    assert shape_radii(rec.t, rec.a_t, tps, w0, ext, cfg.g)[0] == pytest.approx(
         cfg.radius, rel=0.02)
 
 
@@ -312,7 +312,7 @@ def test_the_radius_seed_from_the_shape_where_the_line_slides():
     ext = a_n_extremes(rec.t, rec.a_n, tps, w0, cfg.g)
     r_line = 0.5 * ext.slope * cfg.g / w0 ** 2
     assert abs(r_line / cfg.radius - 1) > 0.3 and ext.slope_se < 0.05 * ext.slope
-    r_shape = radius_from_shape(rec.t, rec.a_t, tps, w0, ext, cfg.g)
+    r_shape = shape_radii(rec.t, rec.a_t, tps, w0, ext, cfg.g)[0]
     r0, precise = radius_seed(ext, r_shape, w0, cfg.g)
     assert r0 == pytest.approx(cfg.radius, rel=0.02) and not precise
     res = analyze(rec)

@@ -1369,4 +1369,5 @@ def test_the_sensor_models_offsets_bend_over_the_recording():
     back = SensorModel.from_vector(v, 60.0, 60.0)
     np.testing.assert_array_equal(back.c, sm.c)
     tt = np.linspace(0.0, 120.0, 100001)
-    assert abs(np.mean(sm.u(tt))) < 1e-4
+    from pendulum_id.core.physics import bend_basis
+    assert abs(np.mean(bend_basis(sm.s(tt)))) < 1e-4

@@ -105,6 +105,13 @@ def damping_exact(phi1: ArrayLike, phi2: ArrayLike, period: ArrayLike) -> np.nda
         return np.log(phi2 / phi1) / np.asarray(period, dtype=float)
 
 
+def bend_basis(s: ArrayLike) -> np.ndarray:
+    """The bend of a sensor's offset drift over the recording's normalised time s (-1 .. 1):
+    s^2 - 1/3, whose mean over it is 0 and which is orthogonal to s (the sensor model's
+    offsets b + d s + c (s^2 - 1/3))."""
+    return s * s - 1.0 / 3.0
+
+
 def damped_course(tau: ArrayLike, amplitude: ArrayLike, omega1: ArrayLike,
                   delta: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted course after a turning point: phi, phi', phi'' at times ``tau`` after it.

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from pendulum_id.core.errors import InputError, PendulumIdError
+from pendulum_id.core.physics import bend_basis
 from pendulum_id.io.sinks import StagedOutputs
 from pendulum_id.methods.eomfit.damping import delta_at
 from pendulum_id.methods.eomfit.motion import DampingLaw, period_at_amplitude
@@ -233,7 +234,7 @@ def model_accelerations(d: dict, course, g: float):
         s = np.zeros(len(t))
     drift = np.where(np.isfinite(drift), drift, 0.0)
     bend = np.where(np.isfinite(bend), bend, 0.0)
-    u = s * s - 1.0 / 3.0
+    u = bend_basis(s)
     y_t = m[0, 0] * f_t + m[0, 1] * f_n + b[0] + 0.5 * drift[0] * s + bend[0] * u
     y_n = m[1, 0] * f_t + m[1, 1] * f_n + b[1] + 0.5 * drift[1] * s + bend[1] * u
     return t, y_t, y_n

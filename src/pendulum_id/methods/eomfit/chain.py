@@ -405,8 +405,8 @@ def reread_amplitudes(tps, ext: Extremes, slope: float) -> list:
     return out
 
 
-def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: Extremes,
-                      g: float = physics.STANDARD_GRAVITY) -> float | None:
+def shape_radii(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: Extremes,
+                g: float = physics.STANDARD_GRAVITY) -> tuple[float | None, float | None]:
     """The sensor's radius r (m) from the shape of each swing, where the extremes of a_n
     alone do not tell it (:func:`a_n_extremes`: a swing that hardly decays, a bias that
     drifts): a_t swings by R = g u sin A either side of its offset (eq. 3 at the turning
@@ -416,7 +416,10 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
     coarse sides) gives r = L_eq (1 - u); the median over the swings. The channels' gains
     (a few percent) enter kappa, and u by half as much: a seed for the fit, not an estimate.
     a_n's extremes are those of ``ext`` (:func:`a_n_extremes` over the same ``tps``). None
-    with fewer than four swings that tell it."""
+    with fewer than four swings that tell it.
+
+    Returns that radius, and the one against every side flipped (the other root: the
+    mirror, :func:`sides_mirrored`), from the same pass over the turning points."""
     period = 2.0 * math.pi / omega0
     half = 0.1 * period
     ct = np.array([tp.t for tp in tps])
@@ -424,7 +427,7 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
     turn_n = ext.turn
     turn_t = [None if not math.isfinite(v) else float(v)
               for v in extreme_values(t, a_t, ct, half)]
-    us = []
+    us, mirror = [], []
     for j in range(len(ct) - 1):
         bottom = ext.bottom[j]      # None where a_n's turns were not read or half a period apart
         if bottom is None or turn_t[j] is None or turn_t[j + 1] is None \
@@ -439,11 +442,16 @@ def radius_from_shape(t: np.ndarray, a_t: np.ndarray, tps, omega0: float, ext: E
         if not (c > 0.0 and math.isfinite(kappa)):
             continue                # no swing's turning points (a_n below -g): misread
         root = math.sqrt(kappa * kappa + 3.0 * kappa * c)
-        us.append((-kappa + root) / c if swing > 0 else (-kappa - root) / c)
+        inside, beyond = (-kappa + root) / c, (-kappa - root) / c
+        us.append(inside if swing > 0 else beyond)
+        mirror.append(beyond if swing > 0 else inside)
     if len(us) < 4:
-        return None
-    r = (1.0 - float(np.median(us))) * g / omega0 ** 2
-    return r if r > 0 else None
+        return None, None
+
+    def radius(u):
+        r = (1.0 - float(np.median(u))) * g / omega0 ** 2
+        return r if r > 0 else None
+    return radius(us), radius(mirror)
 
 
 #: :func:`radius_seed`: a seed further than this factor from a radius given is no radius the
@@ -456,7 +464,7 @@ def radius_seed(ext: Extremes, r_shape: float | None, omega0: float,
                 given: float | None = None) -> tuple[float | None, bool]:
     """The radius the fit starts from, and whether it is a precise one: the line through
     a_n's extremes (:func:`a_n_extremes`, within 1 % where it holds: precise) where the shape
-    of the swings (:func:`radius_from_shape`, within several percent, but no bias or drift
+    of the swings (:func:`shape_radii`, within several percent, but no bias or drift
     of a_n enters it) agrees with it to SEED_AGREE, or it alone tells r; else the shape's,
     unless a radius was ``given`` that the shape is more than GIVEN_FACTOR from and the line
     within it. The line's own standard error misses a drift of a_n's bias that the decay of
@@ -1116,13 +1124,12 @@ def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
     decide (its prior RADIUS_PRIOR_FREE wide); without a side, NoSwingError."""
     seen_t, seen_n = physics.turned_axes(a_t, a_n, -alpha) if alpha else (a_t, a_n)
     extremes = a_n_extremes(t, seen_n, shifted, omega0, g)
-    r_shape = radius_from_shape(t, seen_t, shifted, omega0, extremes, g)
-    if release_t is None and side is None:
+    r_shape, r_flipped = shape_radii(t, seen_t, shifted, omega0, extremes, g)
+    if release_t is None and side is None \
+            and sides_mirrored(extremes, r_shape, r_flipped, omega0, g):
         # no release to tell the sides: a_n's extremes tell which of the two mirrors
-        flipped = [TurningPoint(tp.t, -tp.angle) for tp in shifted]
-        r_flipped = radius_from_shape(t, seen_t, flipped, omega0, extremes, g)
-        if sides_mirrored(extremes, r_shape, r_flipped, omega0, g):
-            shifted, r_shape = flipped, r_flipped
+        shifted = [TurningPoint(tp.t, -tp.angle) for tp in shifted]
+        r_shape = r_flipped
     del seen_t, seen_n
     r0, precise = radius_seed(extremes, r_shape, omega0, g, radius)
     if r0 is None and radius is None:
@@ -1149,7 +1156,7 @@ def sides_mirrored(ext: Extremes, r_shape: float | None, r_flipped: float | None
     """Whether the coarse pass's sides are the mirror of the swing's, where no release told
     them: a_t = g (1 - r/L_eq) sin(phi) (eq. 3) is the same with every side flipped and
     r/L_eq on the other side of the centre of oscillation, so the shape of the swings gives a
-    radius for either (:func:`radius_from_shape`: ``r_shape`` against the coarse sides,
+    radius for either (:func:`shape_radii`: ``r_shape`` against the coarse sides,
     ``r_flipped`` against the flipped ones). The line through a_n's extremes (``ext``, no
     side in it) tells which: the sides are mirrored where it agrees (SEED_AGREE) with the
     flipped sides' radius, and is nearer it than the coarse sides' by MIRROR_SHARE of the two

@@ -447,6 +447,12 @@ def periods_agree(coarse, frequency: float) -> bool:
     return 1.0 / PERIOD_AGREE <= ratio <= PERIOD_AGREE
 
 
+def without_rest(config: AnalysisConfig) -> AnalysisConfig:
+    """``config`` with no rest looked for (a rest tolerance of 0: no samples are that
+    still), so the pass follows a swing from the first sample: for data that start in it."""
+    return replace(config, rest_tolerance=0.0)
+
+
 #: :func:`release_is_a_turn`: a_t either side of the release over STEP_SPAN of a period,
 #: a quadratic each, steps by STEP_SIGMAS standard errors at least at a release; a rest has
 #: no trend (a quadratic through it) of more than REST_SIGMAS standard errors or half its

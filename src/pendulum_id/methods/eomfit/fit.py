@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pendulum_id.core.physics import STANDARD_GRAVITY
+from pendulum_id.core.physics import STANDARD_GRAVITY, bend_basis
 from pendulum_id.core.progress import Progress, report
 from pendulum_id.core.recording import median_step
 from pendulum_id.methods.eomfit.motion import (
@@ -229,12 +229,6 @@ def _bins(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, t_first: float, width
     return mean[0], mean[1], mean[2], cnt, span, np.bincount(idx, weights=u * u) / cnt
 
 
-def bend_basis(s):
-    """The offsets' bend over the recording's normalised time s (-1 .. 1): s^2 - 1/3, whose
-    mean over it is 0 and which is orthogonal to s."""
-    return s * s - 1.0 / 3.0
-
-
 @dataclass
 class SensorModel:
     """y = M f + b + d s(t) + c u(t), s(t) = (t - t_mid)/t_half, u = s^2 - 1/3: offsets, a
@@ -261,10 +255,6 @@ class SensorModel:
     def s(self, t):
         """Normalised time of the bias drift, -1 .. 1 over the recording."""
         return (np.asarray(t) - self.t_mid) / self.t_half
-
-    def u(self, t):
-        """The drift's bend at ``t``: :func:`bend_basis` of s(t)."""
-        return bend_basis(self.s(t))
 
     def offset(self, t):
         """b + d s(t) + c u(t) on each channel."""

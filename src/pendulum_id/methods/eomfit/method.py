@@ -66,6 +66,7 @@ from pendulum_id.methods.eomfit.coarse import (
     swing_tuning,
     swing_tuning_blocks,
     tangential_turns,
+    without_rest,
 )
 from pendulum_id.methods.eomfit.damping import delta_at, fit_damping
 from pendulum_id.methods.eomfit.estimate import angle_course_at, noise_ratio
@@ -74,7 +75,6 @@ from pendulum_id.methods.eomfit.fit import (
     FitState,
     SensorModel,
     Windows,
-    bend_basis,
     one_blas_thread,
     release_of,
 )
@@ -310,7 +310,7 @@ def sensor_seed_from(prov: Provisional, t_lo: float, t_hi: float) -> SensorModel
     s = prov.state.sensor
     t_mid = 0.5 * (t_lo + t_hi)
     x = min(max((t_mid - s.t_mid) / s.t_half, -1.0), 1.0)
-    return SensorModel(s.m.copy(), s.b + s.d * x + s.c * bend_basis(x), np.zeros(2),
+    return SensorModel(s.m.copy(), s.b + s.d * x + s.c * physics.bend_basis(x), np.zeros(2),
                        t_mid, max(0.5 * (t_hi - t_lo), 1e-3))
 
 
@@ -1010,16 +1010,24 @@ class EomFitMethod(Method):
         # their periods must agree with it; where the fit then finds no swing either, the
         # error is the tuned pass's, ``_no_swing``)
         tried = [used.config]
-        for config in (base, replace(base, rest_tolerance=0.0)):
+        for config in (base, without_rest(base)):
             if config in tried:
                 continue
             tried.append(config)
             used, coarse = self._coarse_over(config, t, a_t, a_n)
-            if not isinstance(coarse, NoSwingError) and (
-                    not self.tuning.clear or periods_agree(coarse, self.tuning.frequency)):
+            if self._a_swing_of_the_line(coarse):
                 self._no_swing = error
                 return [coarse], used.warnings
         raise error
+
+    def _a_swing_of_the_line(self, coarse: Result | NoSwingError) -> bool:
+        """Whether a coarse pass tried again found a swing, and one whose periods agree with
+        the spectrum's clear line where there is one (a pass over noise finds turning points
+        too)."""
+        if isinstance(coarse, NoSwingError):
+            return False
+        clear = self.tuning is not None and self.tuning.clear
+        return not clear or periods_agree(coarse, self.tuning.frequency)
 
     def _without_false_release(self, used: PaperMethod, coarse: Result, t: np.ndarray,
                                a_t: np.ndarray, a_n: np.ndarray) -> tuple[PaperMethod, Result]:
@@ -1032,9 +1040,8 @@ class EomFitMethod(Method):
                   coarse.final_params.period if coarse.final_params is not None else 0.0)
         if not release_is_a_turn(coarse, t, a_t, a_n, period):
             return used, coarse
-        again, found = self._coarse_over(replace(used.config, rest_tolerance=0.0), t, a_t, a_n)
-        if isinstance(found, NoSwingError) or (clear and not periods_agree(
-                found, self.tuning.frequency)):
+        again, found = self._coarse_over(without_rest(used.config), t, a_t, a_n)
+        if not self._a_swing_of_the_line(found):
             return used, coarse
         again.warnings.append(
             f"what looked like a rest before {coarse.release.t:.2f} s is a swing the data "

@@ -243,7 +243,7 @@ class AngleTracker:
             # carried minutes on is its error times as many minutes
             sd = (ti - t_mid) * inv_half
             sd = 1.0 if sd > 1.0 else (-1.0 if sd < -1.0 else sd)
-            ud = sd * sd - 1.0 / 3.0
+            ud = sd * sd - 1.0 / 3.0         # physics.bend_basis, inline in this loop
             v_t = yt - (m00 * f_t + m01 * f_n + b0 + d0 * sd + c0 * ud)
             v_n = yn - (m10 * f_t + m11 * f_n + b1 + d1 * sd + c1 * ud)
             dtp = (g - r * w02) * cp            # d f_t / d phi
