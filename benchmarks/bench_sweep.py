@@ -115,6 +115,22 @@ def z_scores(res, truth) -> dict[str, list[float]]:
     return out
 
 
+def right_sides(res, truth) -> float:
+    """The share of the result's turning points (those within a quarter period of a true one
+    of 1 deg and more) on the true one's side: 0 where every side is the mirror's; NaN
+    without any."""
+    tt, ta = truth.turning_points[:, 0], truth.turning_points[:, 1]
+    if len(tt) < 2:
+        return math.nan
+    tol = float(np.median(np.diff(tt))) / 2
+    same = []
+    for tp in res.turning_points:
+        k = int(np.argmin(np.abs(tt - tp.t)))
+        if abs(tt[k] - tp.t) < tol and abs(ta[k]) >= math.radians(1.0):
+            same.append(ta[k] * tp.angle > 0)
+    return float(np.mean(same)) if same else math.nan
+
+
 def run_one(i: int, seed: int, duration: float, mid_swing: bool = False) -> dict:
     """Scenario ``i`` of the sweep seeded ``seed``: its figures, or the error it raised.
     ``mid_swing``: the recording starts 1-3 periods after the release (drawn), no hold in it,
@@ -157,6 +173,7 @@ def run_one(i: int, seed: int, duration: float, mid_swing: bool = False) -> dict
     if told["radius"] is None and fig.get("estimate_m"):
         row["radius"] = abs(fig["estimate_m"] - cfg.radius) / cfg.radius
     row["z"] = z_scores(res, truth)
+    row["sides"] = right_sides(res, truth)
     row["warnings"] = len(res.warnings)
     row["unconverged"] = not ((res.details or {}).get("fit") or {}).get("converged", True)
     return row
@@ -222,7 +239,11 @@ def summary(rows: list[dict]) -> str:
         else:
             lines.append(f"| z-score RMS, {name} (target 0.7-1.5) | {len(z)} | {rms:.2f} | | | |")
     bad = [r for r in rows if "crash" in r or "refused" in r]
+    sides = [r["sides"] for r in rows if math.isfinite(r.get("sides", math.nan))]
     lines.append("")
+    lines.append(f"sides: {sum(x >= 0.9 for x in sides)} of {len(sides)} results with 90 % "
+                 f"and more of their turning points on the true side, "
+                 f"{sum(x <= 0.1 for x in sides)} with 10 % and less (the mirror)")
     lines.append(f"{len(rows)} scenarios, {sum('crash' in r for r in rows)} crashes, "
                  f"{sum('refused' in r for r in rows)} refusals, "
                  f"{sum(r.get('warnings', 0) > 0 for r in rows)} results with warnings, "
@@ -264,7 +285,8 @@ def main(argv: list[str] | None = None) -> int:
         done = ("crash: " + row["crash"]) if "crash" in row else (
             ("refused: " + row["refused"]) if "refused" in row else
             f"amp {row['amp_rms']:.3f} deg, angle {row['angle_rms']:.3f} deg, "
-            f"{row['time']:.1f} s, z {scenario_z(row, 'amplitudes'):.2f} / "
+            f"{row['time']:.1f} s, sides {row['sides']:.2f}, "
+            f"z {scenario_z(row, 'amplitudes'):.2f} / "
             f"{scenario_z(row, 'periods'):.2f} / {scenario_z(row, 'delta'):.2f}"
             + (", not converged" if row.get("unconverged") else ""))
         print(f"{describe(row)} -> {done}", file=sys.stderr, flush=True)
