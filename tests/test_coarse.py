@@ -28,6 +28,7 @@ from pendulum_id.methods.eomfit.chain import (
 )
 from pendulum_id.methods.eomfit.coarse import (
     COARSE_R,
+    TURN_REST,
     coarse_config,
     gap_filled,
     line_contrast,
@@ -36,6 +37,7 @@ from pendulum_id.methods.eomfit.coarse import (
     smoother_delay,
     smoother_gain,
     smoother_response,
+    swing_beyond_release,
     swing_tuning,
     tangential_extremes,
 )
@@ -523,6 +525,32 @@ def test_a_turning_point_of_a_long_pendulum_is_no_release():
     rec, _ = simulate(cfg)
     res, tuning = _coarse(rec.t, rec.a_t, rec.a_n, cfg.rate)
     assert res.release.t == pytest.approx(cfg.hold, abs=0.3)
+    assert not release_is_a_turn(res, rec.t, rec.a_t, rec.a_n, 1.0 / tuning.frequency)
+
+
+@pytest.mark.parametrize("periods", [1.3, 1.8])
+def test_a_long_rest_before_a_larger_swing_is_no_release(periods):
+    """8 deg on 8 m (a_t moves by 0.5 m/s^2, a_n by 0.1) from ``periods`` periods on: the
+    swing stays within the rest's tolerance for 0.63 of a period, longer than a turning
+    point's "rest" (TURN_REST), and the pass sees an arm let go at 0.7 deg that then swings
+    to 9 deg. An arm let go turns at most where it was held: a swing that large after it
+    makes that "rest" a turn (a_t does not step, and it moves beyond its noise). The same
+    pendulum's real release, at 8 deg, stays one."""
+    period = 2.0 * math.pi * math.sqrt(8.0 / G)
+    cfg = SimulationConfig(phi0_deg=8.0, length_eq=8.0, radius=6.4, viscous=0.002,
+                           quadratic=0.03, hold=2.0, duration=2.0 + 15 * period, rate=140.0,
+                           noise=0.05, seed=25)
+    (t, a_t, a_n), _ = _started_in_swing(cfg, periods)
+    res, tuning = _coarse(t, a_t, a_n, cfg.rate)
+    period_seen = 1.0 / tuning.frequency
+    assert res.release.t - res.release.rest_start > TURN_REST * period_seen   # what it saw
+    assert abs(res.release.static_angle) < math.radians(1.0)
+    assert swing_beyond_release(res, period_seen)
+    assert release_is_a_turn(res, t, a_t, a_n, period_seen)
+    rec, _ = simulate(cfg)
+    res, tuning = _coarse(rec.t, rec.a_t, rec.a_n, cfg.rate)
+    assert res.release.t == pytest.approx(cfg.hold, abs=0.3)
+    assert not swing_beyond_release(res, 1.0 / tuning.frequency)
     assert not release_is_a_turn(res, rec.t, rec.a_t, rec.a_n, 1.0 / tuning.frequency)
 
 

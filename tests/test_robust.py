@@ -456,15 +456,29 @@ def test_spikes_on_a_fast_swing_at_a_low_rate():
     assert amp["found_fraction"] == 1.0 and amp["rms_deg"] < 0.1
 
 
-def test_a_law_round_that_throws_the_amplitudes_over_the_top_is_not_taken():
+def test_a_law_round_that_throws_the_turning_points_off_a_swing_is_not_taken():
     """The guard's rule on its own: amplitudes of a swing hold (a round may move them by
     tens of percent: the right law after the coarse exponential decay at 85 deg); one over
-    180 deg, or not finite, does not."""
+    180 deg, or not finite, does not; nor a swing's windows fitted onto one another (the arm
+    stuck at its first turning point, every later window on it), where faded ones may be
+    (noise, or stuck at the stop)."""
     from pendulum_id.methods.eomfit.chain import law_round_holds
+    from pendulum_id.methods.eomfit.fit import Windows
+
+    def windows(amp, t0=None):
+        n = len(amp)
+        t0 = 0.5 * np.arange(n) if t0 is None else np.asarray(t0, float)
+        start = 100 * np.arange(n)
+        return Windows(t0, np.asarray(amp, float), start, start + 100, np.zeros(n, bool))
+
     amp = np.radians([40.0, -39.0, 38.0, -37.0, 0.01])
-    assert law_round_holds(amp) and law_round_holds(amp * 1.3)
-    assert not law_round_holds(np.r_[amp[:4], math.radians(621.0)])
-    assert not law_round_holds(np.r_[amp[:4], np.nan])
+    assert law_round_holds(windows(amp)) and law_round_holds(windows(amp * 1.3))
+    assert not law_round_holds(windows(np.r_[amp[:4], math.radians(621.0)]))
+    assert not law_round_holds(windows(np.r_[amp[:4], np.nan]))
+    assert law_round_holds(windows(amp, [0.0, 0.5, 1.0, 1.5, 1.5]))     # stuck at the stop
+    assert law_round_holds(windows(amp, [0.0, 0.5, 1.0, 1.5, 1.4]))     # faded: noise
+    assert not law_round_holds(windows(amp, [0.0, 0.5, 0.5, 0.5, 0.5]))
+    assert not law_round_holds(windows(amp, [0.0, 0.5, 0.4, 1.0, 1.5]))
 
 
 def test_a_repair_that_makes_the_chain_fit_worse_is_not_taken():
@@ -575,6 +589,74 @@ def test_a_recording_that_starts_in_the_swing(length, ratio, amp, periods):
         errs.append(math.degrees(tp.angle - truth.turning_points[j, 1]))
     assert len(errs) >= 50
     assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.05)
+
+
+@pytest.mark.parametrize("radius", [6.4, None])
+def test_a_long_pendulums_small_swing_the_recording_starts_in(radius):
+    """8 deg on 8 m from 1.3 periods on: the swing stays within the rest's tolerance for
+    0.63 of a period, the coarse pass saw an arm let go at 0.7 deg, and the fit put every
+    later turning point from it (7.3 deg RMS). The swing after it is larger than an arm let
+    go there can swing: analysed from the first sample."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    period = 2.0 * math.pi * math.sqrt(8.0 / 9.80665)
+    cfg = SimulationConfig(phi0_deg=8.0, length_eq=8.0, radius=6.4, viscous=0.002,
+                           quadratic=0.03, hold=2.0, duration=2.0 + 15 * period, rate=140.0,
+                           noise=0.05, seed=25)
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
+    res = analyze(Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}),
+                  radius=radius)
+    assert res.release is None
+    assert any("a swing the data start in" in w for w in res.warnings)
+    errs = []
+    for tp in res.turning_points:
+        j = int(np.argmin(np.abs(truth.turning_points[:, 0] - tp.t)))
+        assert abs(truth.turning_points[j, 0] - tp.t) < 0.05 * period
+        errs.append(math.degrees(tp.angle - truth.turning_points[j, 1]))
+    assert len(errs) >= 25
+    assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.08)
+
+
+def test_a_small_swing_under_a_drifting_normal_bias_is_measured():
+    """5 deg on 6 m, no hold, no radius, a_n's bias drifting by 0.1 m/s^2 over the recording:
+    a_n dips by 0.02 m/s^2 at a turning point, the drift lifts every other one out of the
+    coarse pass's sight, and its periods came out twice the spectrum's line: refused ("only
+    0 turning points found"). The turning points from a_t's extremes."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    period = 2.0 * math.pi * math.sqrt(6.0 / 9.80665)
+    cfg = SimulationConfig(phi0_deg=5.0, length_eq=6.0, radius=7.2, viscous=0.002,
+                           quadratic=0.03, hold=2.0, duration=2.0 + 20 * period, rate=140.0,
+                           noise=0.03, seed=23, bias_drift_n=0.1)
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
+    res = analyze(Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}))
+    tps = truth.turning_points
+    s = score(res, dataclasses.replace(truth, turning_points=tps[tps[:, 0] > rec.t[k] + 0.05 * period]))
+    assert len(res.turning_points) >= 34
+    assert s["angle"]["rms_deg"] == pytest.approx(0.0, abs=0.06)
+
+
+def test_without_a_release_or_a_radius_an_undecided_mirror_is_said():
+    """5 deg on 6 m, no hold, no radius: a_n rises by 0.1 m/s^2 from a turning point to the
+    bottom, under 0.03 m/s^2 of noise, and the line through its extremes tells neither the
+    sides nor their mirror (every side the other, the sensor at 5.0 m for 7.2). The coarse
+    sides stand, and the result says that the data do not tell them."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    period = 2.0 * math.pi * math.sqrt(6.0 / 9.80665)
+    cfg = SimulationConfig(phi0_deg=5.0, length_eq=6.0, radius=7.2, viscous=0.002,
+                           quadratic=0.03, hold=2.0, duration=2.0 + 30 * period, rate=140.0,
+                           noise=0.03, seed=23)
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
+    res = analyze(Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}))
+    said = [w for w in res.warnings if "do not tell them from their mirror" in w]
+    assert len(said) == 1 and "give --radius M" in said[0]
+    mirror = float(said[0].split("at about ")[1].split(" m")[0])
+    assert mirror == pytest.approx(5.0, rel=0.05)
+    assert res.details["radius"]["estimate_m"] == pytest.approx(7.2, rel=0.02)
 
 
 def test_without_a_release_or_a_radius_a_ns_extremes_tell_the_mirror():

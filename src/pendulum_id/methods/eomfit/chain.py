@@ -501,13 +501,29 @@ def reliable_turns(tps, hysteresis: float, ratio: float,
     return out
 
 
-def law_round_holds(after: np.ndarray) -> bool:
-    """Whether a law round's fit kept amplitudes a swing can have: finite, and none over the
-    top (180 deg). A law from windows gone astray throws them there (621 deg in bench_sweep
-    #75). A bound on how far a round may move them would refuse the right law too: under air
-    drag at 85 deg the first law round moves the amplitudes fitted under the coarse
+#: :func:`law_round_holds`: a window of this share of the largest amplitude and more is to
+#: turn after the one before.
+ORDER_SHARE = 0.25
+
+
+def law_round_holds(windows: Windows) -> bool:
+    """Whether a law round's fit kept turning points a swing can have: amplitudes finite and
+    none over the top (180 deg), and each window of ORDER_SHARE of the largest amplitude and
+    more turning after the one before (faded windows past the swing's end follow the noise,
+    and an arm stuck by dry friction at its stop has its last windows at the stop). A law
+    from windows gone astray throws the amplitudes over the top (621 deg in bench_sweep #75),
+    or sticks the arm at its first turning point, every later window fitted onto that one at
+    the amplitude it had (bench_sweep --mid-swing --seed 3 #172: 29 of 30 windows at 12.4 s,
+    4.4 deg). A bound on how far a round may move them would refuse the right law too: under
+    air drag at 85 deg the first law round moves the amplitudes fitted under the coarse
     exponential decay by more than 5 %."""
-    return bool(np.all(np.isfinite(after)) and not np.any(np.abs(after) > math.pi))
+    amp = windows.amp
+    if not np.all(np.isfinite(amp)) or np.any(np.abs(amp) > math.pi):
+        return False
+    if len(amp) < 2:
+        return True
+    large = np.abs(amp[1:]) >= ORDER_SHARE * float(np.max(np.abs(amp)))
+    return not bool(np.any(large & ~(np.diff(windows.t0) > 0.0)))
 
 
 class PhaseMeter:
@@ -905,6 +921,9 @@ class FitStart:
     #: The radius the extremes of a_n or the shape of the swings put the sensor at
     #: (:func:`radius_seed`), None where they tell none.
     seed_radius: float | None = None
+    #: Without a release, where a_n's extremes do not tell the sides from their mirror
+    #: (:func:`sides_mirrored`): the mirror's radius (the coarse sides stand), else None.
+    mirror_radius: float | None = None
 
 
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
@@ -1039,17 +1058,18 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     side = coarse.tangential_sign if source == "user" or (
         source in ("physics", "release") and coarse.release is not None
         and coarse.config.radius is None) else None
-    r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0, side)
+    r0, r_seed, tps, mirror = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0,
+                                     side)
     if release_t is None and find_rest:
         release_t = rest_at_start(t, a_t, a_n, coarse.config.rest_tolerance,
                                   r_seed * omega0 ** 2 / g, g)
         if release_t is not None:   # the turning points after it
-            r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, 0.0,
-                                     side)
+            r0, r_seed, tps, mirror = _seeds(t, a_t, a_n, shifted, omega0, g, radius,
+                                             release_t, 0.0, side)
     turned = bool(tps) and turn_matters(alpha, tps, r_seed * omega0 ** 2 / g)
     if turned:
-        r0, r_seed, tps = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t, alpha,
-                                 side)
+        r0, r_seed, tps, mirror = _seeds(t, a_t, a_n, shifted, omega0, g, radius, release_t,
+                                         alpha, side)
     if not tps:
         raise NoSwingError("no turning point after the release")
     delta = coarse_decay(tps)
@@ -1107,7 +1127,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     state = FitState(wins, omega0 ** 2, sensor, law, r_seed, g, rests, sigma,
                      radius_prior=prior, release_seen=seen)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
-                    ahead, r0)
+                    ahead, r0, mirror_radius=mirror)
 
 
 def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
@@ -1121,15 +1141,24 @@ def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
     or (2 - BLIND_RATIO) L_eq beyond the centre of oscillation, on the ``side`` of it the
     release tells (the coarse pass's a_t polarity from the release: a_t keeps its sign
     there inside the centre, g (1 - r/L_eq) sin(phi0), and turns it beyond), and the data
-    decide (its prior RADIUS_PRIOR_FREE wide); without a side, NoSwingError."""
+    decide (its prior RADIUS_PRIOR_FREE wide); without a side, NoSwingError.
+
+    Without a release or a ``side``, the sides are the coarse pass's or their mirror
+    (:func:`sides_mirrored`); the fourth value returned is the mirror's radius where a_n's
+    extremes leave that undecided (the coarse sides then stand), else None."""
     seen_t, seen_n = physics.turned_axes(a_t, a_n, -alpha) if alpha else (a_t, a_n)
     extremes = a_n_extremes(t, seen_n, shifted, omega0, g)
     r_shape, r_flipped = shape_radii(t, seen_t, shifted, omega0, extremes, g)
-    if release_t is None and side is None \
-            and sides_mirrored(extremes, r_shape, r_flipped, omega0, g):
-        # no release to tell the sides: a_n's extremes tell which of the two mirrors
-        shifted = [TurningPoint(tp.t, -tp.angle) for tp in shifted]
-        r_shape = r_flipped
+    mirror = None
+    if release_t is None and side is None:
+        # no release to tell the sides: a_n's extremes tell which of the two mirrors, where
+        # they do; where not, the coarse sides stand and the result says so
+        flip = sides_mirrored(extremes, r_shape, r_flipped, omega0, g)
+        if flip is None:
+            mirror = r_flipped
+        elif flip:
+            shifted = [TurningPoint(tp.t, -tp.angle) for tp in shifted]
+            r_shape = r_flipped
     del seen_t, seen_n
     r0, precise = radius_seed(extremes, r_shape, omega0, g, radius)
     if r0 is None and radius is None:
@@ -1148,11 +1177,11 @@ def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
     # period after it: anything much earlier is the release itself seen through the filter)
     quarter = 0.25 * 2.0 * math.pi / omega0
     tps = [tp for tp in coarse_tps if release_t is None or tp.t > release_t + quarter]
-    return r0, r_seed, tps
+    return r0, r_seed, tps, mirror
 
 
 def sides_mirrored(ext: Extremes, r_shape: float | None, r_flipped: float | None,
-                   omega0: float, g: float = physics.STANDARD_GRAVITY) -> bool:
+                   omega0: float, g: float = physics.STANDARD_GRAVITY) -> bool | None:
     """Whether the coarse pass's sides are the mirror of the swing's, where no release told
     them: a_t = g (1 - r/L_eq) sin(phi) (eq. 3) is the same with every side flipped and
     r/L_eq on the other side of the centre of oscillation, so the shape of the swings gives a
@@ -1161,22 +1190,26 @@ def sides_mirrored(ext: Extremes, r_shape: float | None, r_flipped: float | None
     side in it) tells which: the sides are mirrored where it agrees (SEED_AGREE) with the
     flipped sides' radius, and is nearer it than the coarse sides' by MIRROR_SHARE of the two
     radii's distance (in log; the line slides by several percent under a drift of a_n's
-    bias, which its standard error misses) and by three of its standard errors. Near the
-    centre of oscillation, where the two radii lie a few percent apart, the coarse sides
-    stand more often. A swing from a hold never comes here: the held arm's a_t (eq. 1) tells
-    its side."""
-    if ext.slope is None or r_flipped is None or not (
-            ext.slope > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
+    bias, which its standard error misses) and by three of its standard errors; they stand
+    where the same holds with the two radii the other way round, or where the coarse sides
+    give no radius and the line disagrees with the flipped sides'. None where the line tells neither (a small swing's a_n rises by g (1 - cos A)
+    (1 + 2 r/L_eq), 0.11 m/s^2 at 6 deg on 4 m: the line is known to 10-20 % under 0.03
+    m/s^2 of noise, and noise in its x flattens it by as much; nor does the fit's cost, the
+    mirror's taking the samples as well through another gain and law). A swing from a hold never comes here: the held
+    arm's a_t (eq. 1) tells its side."""
+    if r_flipped is None or not r_flipped > 0:
         return False
+    if ext.slope is None or not (ext.slope > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
+        return None
     r_line = 0.5 * ext.slope * g / omega0 ** 2
-    off_flipped = abs(math.log(r_line / r_flipped))
-    if off_flipped > SEED_AGREE:
-        return False
     if r_shape is None or not r_shape > 0:
-        return True
-    apart = abs(math.log(r_shape / r_flipped))
-    margin = max(MIRROR_SHARE * apart, 3.0 * ext.slope_se / ext.slope)
-    return abs(math.log(r_line / r_shape)) > off_flipped + margin
+        return abs(math.log(r_line / r_flipped)) <= SEED_AGREE
+    for near, far, flip in ((r_flipped, r_shape, True), (r_shape, r_flipped, False)):
+        off = abs(math.log(r_line / near))
+        margin = max(MIRROR_SHARE * abs(math.log(far / near)), 3.0 * ext.slope_se / ext.slope)
+        if off <= SEED_AGREE and abs(math.log(r_line / far)) > off + margin:
+            return flip
+    return None
 
 
 #: :func:`sides_mirrored`: the line through a_n's extremes is nearer (in log) the radius of
@@ -1311,7 +1344,7 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
             except np.linalg.LinAlgError:
                 thrown = True
             else:
-                thrown = not law_round_holds(state.windows.amp)
+                thrown = not law_round_holds(state.windows)
             if thrown:
                 # a law from windows gone astray (air drag of 2/rad) throws the swings over
                 # the top: no fit under it (a LinAlgError), or amplitudes no swing has; the

@@ -456,8 +456,30 @@ def without_rest(config: AnalysisConfig) -> AnalysisConfig:
 #: :func:`release_is_a_turn`: a_t either side of the release over STEP_SPAN of a period,
 #: a quadratic each, steps by STEP_SIGMAS standard errors at least at a release; a rest has
 #: no trend (a quadratic through it) of more than REST_SIGMAS standard errors or half its
-#: noise (at least REST_NOISE_MIN m/s^2); a "rest" of TURN_REST of a period or more is one.
+#: noise (at least REST_NOISE_MIN m/s^2); a "rest" of TURN_REST of a period or more is one,
+#: unless the swing after it is larger than its angle allows (:func:`swing_beyond_release`).
 STEP_SPAN, STEP_SIGMAS, REST_SIGMAS, REST_NOISE_MIN, TURN_REST = 0.1, 4.0, 6.0, 0.01, 0.6
+#: :func:`swing_beyond_release`: the median of the first SWING_TURNS coarse amplitudes
+#: after the release is more than SWING_FACTOR times the angle held and SWING_MARGIN (rad)
+#: besides (a coarse amplitude from a_n's minimum reads a swing of a few degrees several
+#: degrees too large under noise).
+SWING_TURNS, SWING_FACTOR, SWING_MARGIN = 3, 2.0, math.radians(2.0)
+
+
+def swing_beyond_release(coarse, period: float) -> bool:
+    """Whether the swing after the coarse pass's release is larger than an arm let go at its
+    angle can swing: an arm let go at phi0 turns at most at |phi0| (the damping only takes
+    energy), so where the first turning points after it are well beyond |phi0| the "rest"
+    before was none (a small swing of a long pendulum that stays within the rest's
+    tolerance for most of a period: 5 deg on 4 m moves a_t by 0.4 m/s^2 and a_n by 0.09)."""
+    rel = coarse.release
+    if rel is None:
+        return False
+    amps = [abs(tp.angle) for tp in coarse.turning_points if tp.t > rel.t + 0.25 * period]
+    if not amps:
+        return False
+    swing = float(np.median(amps[:SWING_TURNS]))
+    return swing > SWING_FACTOR * abs(rel.static_angle) + SWING_MARGIN
 
 
 def release_step(t: np.ndarray, a_t: np.ndarray, t_release: float,
@@ -492,9 +514,13 @@ def release_is_a_turn(coarse, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     is still. A long pendulum's turning point, or a small swing's half swing, keeps a_t and
     a_n within the rest's tolerance for 0.4 s and more, and reads as a rest left: a_t does
     not step where it ends, and it is no rest (its samples move beyond their noise). A
-    "rest" that short (TURN_REST) with both is taken for a turn."""
+    "rest" that short (TURN_REST) with both is taken for a turn, and a longer one with both
+    where the swing after it is larger than its angle allows (:func:`swing_beyond_release`)."""
     rel = coarse.release
-    if rel is None or not period > 0.0 or rel.t - rel.rest_start >= TURN_REST * period:
+    if rel is None or not period > 0.0:
+        return False
+    short = rel.t - rel.rest_start < TURN_REST * period
+    if not short and not swing_beyond_release(coarse, period):
         return False
     # the pass sees the release late (its filter, and a_t leaving the rest's tolerance): the
     # step is looked for between the rest's start and it, where a_t's means over span / 4
@@ -511,13 +537,15 @@ def release_is_a_turn(coarse, t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray,
     step = release_step(t, a_t, float(t[at]), span)
     if step is None or abs(step[0]) > STEP_SIGMAS * step[1]:
         return False                    # a step: a release
-    n = at - lo
+    # the rest's trend: a quadratic through its samples (up to the step looked for; a long
+    # one's, all of them), beyond what noise puts in one
+    end = at if short else int(np.searchsorted(t, rel.t))
+    n = end - lo
     if n < 10:
         return False
-    # the rest's trend: a quadratic through its samples, beyond what noise puts in one
-    x = (t[lo:at] - t[lo]) / max(float(t[at - 1] - t[lo]), 1e-12)
+    x = (t[lo:end] - t[lo]) / max(float(t[end - 1] - t[lo]), 1e-12)
     basis = np.stack([np.ones(n), x, x * x], axis=1)
-    for y in (a_t[lo:at], a_n[lo:at]):
+    for y in (a_t[lo:end], a_n[lo:end]):
         noise = max(robust_noise(y), REST_NOISE_MIN)
         trend = basis @ np.linalg.lstsq(basis, y, rcond=None)[0]
         if float(np.std(trend)) > max(REST_SIGMAS * noise * math.sqrt(2.0 / n), 0.5 * noise):

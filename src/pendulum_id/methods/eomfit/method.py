@@ -1018,6 +1018,14 @@ class EomFitMethod(Method):
             if self._a_swing_of_the_line(coarse):
                 self._no_swing = error
                 return [coarse], used.warnings
+            if self.tuning.clear and not isinstance(coarse, NoSwingError):
+                # its periods disagree with the clear line (a drift of a_n's bias lifts the
+                # turning points of a small swing out of sight, every other one missed): the
+                # turning points from a_t's extremes, where it tells them
+                found = tangential_turns(t, a_t, self.tuning.frequency, coarse)
+                if found is not None:
+                    self._no_swing = error
+                    return [found], used.warnings
         raise error
 
     def _a_swing_of_the_line(self, coarse: Result | NoSwingError) -> bool:
@@ -1101,6 +1109,12 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     F = over_hidden_release(F, start)           # a release in a gap: how many turns it hid
     F = with_bend(F)                            # the offsets' drift bent, where the data say
     fit_notes = list(F.notes)
+    if start.mirror_radius is not None and config.radius is None:
+        fit_notes.append(
+            "no release tells the swing's sides, and a_n's extremes do not tell them from "
+            "their mirror: every side the other, with the sensor at about "
+            f"{start.mirror_radius:.3g} m from the pivot (not {F.state.radius:.3g} m), fits "
+            "the samples as well; give --radius M to tell them")
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = noise_ratio(F.state, F.samples)
     set_joint_errors(F, noise_scale)
@@ -1176,9 +1190,9 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     # periods: every same-side pair of consecutive turning points (both measured)
     periods, grads_T, grads_d = [], [], []
     for j in range(len(k_idx) - 2):
-        if k_idx[j + 2] - k_idx[j] != 2:
-            continue                        # a window between them was not measured
         T = float(t0[j + 2] - t0[j])
+        if k_idx[j + 2] - k_idx[j] != 2 or not T > 0.0 or not amp[j] or not amp[j + 2]:
+            continue                        # a window between them was not measured
         d = float(math.log(abs(amp[j + 2]) / abs(amp[j])) / T)
         periods.append(Period(float(t0[j]), "left" if amp[j] > 0 else "right", T, d,
                               float(amp[j]), float(amp[j + 2])))
