@@ -591,22 +591,34 @@ def test_a_recording_that_starts_in_the_swing(length, ratio, amp, periods):
     assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.05)
 
 
+def _long_swing_started_in(length: float, radius: float, amp: float, periods: int,
+                           noise: float, seed: int, **sensor):
+    """A small swing of a long pendulum (light viscous damping and air drag, 140 Hz, held
+    2 s), recorded from 1.3 periods after its release for ``periods`` periods: the recording
+    (its own times) and the truth with the turning points after its start."""
+    from pendulum_id.core.recording import Recording
+    from pendulum_id.sim.simulate import SimulationConfig
+    period = 2.0 * math.pi * math.sqrt(length / 9.80665)
+    cfg = SimulationConfig(phi0_deg=amp, length_eq=length, radius=radius, viscous=0.002,
+                           quadratic=0.03, hold=2.0, duration=2.0 + periods * period,
+                           rate=140.0, noise=noise, seed=seed, **sensor)
+    rec, truth = simulate(cfg)
+    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
+    tps = truth.turning_points
+    return (Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}),
+            dataclasses.replace(truth,
+                                turning_points=tps[tps[:, 0] > rec.t[k] + 0.05 * period]))
+
+
 @pytest.mark.parametrize("radius", [6.4, None])
 def test_a_long_pendulums_small_swing_the_recording_starts_in(radius):
     """8 deg on 8 m from 1.3 periods on: the swing stays within the rest's tolerance for
     0.63 of a period, the coarse pass saw an arm let go at 0.7 deg, and the fit put every
     later turning point from it (7.3 deg RMS). The swing after it is larger than an arm let
     go there can swing: analysed from the first sample."""
-    from pendulum_id.core.recording import Recording
-    from pendulum_id.sim.simulate import SimulationConfig
+    rec, truth = _long_swing_started_in(8.0, 6.4, 8.0, 15, noise=0.05, seed=25)
     period = 2.0 * math.pi * math.sqrt(8.0 / 9.80665)
-    cfg = SimulationConfig(phi0_deg=8.0, length_eq=8.0, radius=6.4, viscous=0.002,
-                           quadratic=0.03, hold=2.0, duration=2.0 + 15 * period, rate=140.0,
-                           noise=0.05, seed=25)
-    rec, truth = simulate(cfg)
-    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
-    res = analyze(Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}),
-                  radius=radius)
+    res = analyze(rec, radius=radius)
     assert res.release is None
     assert any("a swing the data start in" in w for w in res.warnings)
     errs = []
@@ -623,17 +635,10 @@ def test_a_small_swing_under_a_drifting_normal_bias_is_measured():
     a_n dips by 0.02 m/s^2 at a turning point, the drift lifts every other one out of the
     coarse pass's sight, and its periods came out twice the spectrum's line: refused ("only
     0 turning points found"). The turning points from a_t's extremes."""
-    from pendulum_id.core.recording import Recording
-    from pendulum_id.sim.simulate import SimulationConfig
-    period = 2.0 * math.pi * math.sqrt(6.0 / 9.80665)
-    cfg = SimulationConfig(phi0_deg=5.0, length_eq=6.0, radius=7.2, viscous=0.002,
-                           quadratic=0.03, hold=2.0, duration=2.0 + 20 * period, rate=140.0,
-                           noise=0.03, seed=23, bias_drift_n=0.1)
-    rec, truth = simulate(cfg)
-    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
-    res = analyze(Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}))
-    tps = truth.turning_points
-    s = score(res, dataclasses.replace(truth, turning_points=tps[tps[:, 0] > rec.t[k] + 0.05 * period]))
+    rec, truth = _long_swing_started_in(6.0, 7.2, 5.0, 20, noise=0.03, seed=23,
+                                        bias_drift_n=0.1)
+    res = analyze(rec)
+    s = score(res, truth)
     assert len(res.turning_points) >= 34
     assert s["angle"]["rms_deg"] == pytest.approx(0.0, abs=0.06)
 
@@ -643,15 +648,8 @@ def test_without_a_release_or_a_radius_an_undecided_mirror_is_said():
     bottom, under 0.03 m/s^2 of noise, and the line through its extremes tells neither the
     sides nor their mirror (every side the other, the sensor at 5.0 m for 7.2). The coarse
     sides stand, and the result says that the data do not tell them."""
-    from pendulum_id.core.recording import Recording
-    from pendulum_id.sim.simulate import SimulationConfig
-    period = 2.0 * math.pi * math.sqrt(6.0 / 9.80665)
-    cfg = SimulationConfig(phi0_deg=5.0, length_eq=6.0, radius=7.2, viscous=0.002,
-                           quadratic=0.03, hold=2.0, duration=2.0 + 30 * period, rate=140.0,
-                           noise=0.03, seed=23)
-    rec, truth = simulate(cfg)
-    k = int(np.searchsorted(rec.t, cfg.hold + 1.3 * period))
-    res = analyze(Recording(rec.t[k:], rec.a_t[k:], rec.a_n[k:], rec.sample_rate, {}))
+    rec, _ = _long_swing_started_in(6.0, 7.2, 5.0, 30, noise=0.03, seed=23)
+    res = analyze(rec)
     said = [w for w in res.warnings if "do not tell them from their mirror" in w]
     assert len(said) == 1 and "give --radius M" in said[0]
     mirror = float(said[0].split("at about ")[1].split(" m")[0])
