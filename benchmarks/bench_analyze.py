@@ -117,9 +117,13 @@ def run_child(cmd: list[str], log: Path) -> Run:
     ``os.wait4`` returns the child's own rusage (unlike RUSAGE_CHILDREN, which is the maximum
     over every child ever waited for, so a big earlier run would mask later ones).
     """
+    # the child writes its bytecode as an installed command does after its first run (a
+    # shell with PYTHONDONTWRITEBYTECODE set made every run compile again each module
+    # changed since its .pyc: 0.07 s of the 130 s command)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with open(log, "wb") as fh:
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
         _, status, ru = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)   # keep Popen from waiting again
