@@ -1192,11 +1192,12 @@ def sides_mirrored(ext: Extremes, r_shape: float | None, r_flipped: float | None
     radii's distance (in log; the line slides by several percent under a drift of a_n's
     bias, which its standard error misses) and by three of its standard errors; they stand
     where the same holds with the two radii the other way round, or where the coarse sides
-    give no radius and the line disagrees with the flipped sides'. None where the line tells neither (a small swing's a_n rises by g (1 - cos A)
-    (1 + 2 r/L_eq), 0.11 m/s^2 at 6 deg on 4 m: the line is known to 10-20 % under 0.03
-    m/s^2 of noise, and noise in its x flattens it by as much; nor does the fit's cost, the
-    mirror's taking the samples as well through another gain and law). A swing from a hold never comes here: the held
-    arm's a_t (eq. 1) tells its side."""
+    give no radius and the line disagrees with the flipped sides'. None where the line tells
+    neither: a small swing's a_n rises by g (1 - cos A) (1 + 2 r/L_eq), 0.11 m/s^2 at 6 deg
+    on 4 m, and under 0.03 m/s^2 of noise the line is known to 10-20 %, noise in its x
+    flattening it by as much; nor does the fit's cost tell them (fitted from either, the
+    mirror takes the samples as well through another gain and law). A swing from a hold
+    never comes here: the held arm's a_t (eq. 1) tells its side."""
     if r_flipped is None or not r_flipped > 0:
         return False
     if ext.slope is None or not (ext.slope > 0 and ext.slope_se < SLOPE_SE_SEED * ext.slope):
@@ -1760,9 +1761,9 @@ def tail_test(state: FitState, samples: Samples, sig: np.ndarray, t_last: float,
     the last measured window (``sig``, from half a period after its turning point to
     ``t_last`` or the first long gap) under each law, the motion carried on from that window
     by the law (:func:`propagate`; without dry friction it never sticks); None where those
-    samples span less than TAIL_PERIODS periods. ``ratio``: the residual noise's share at the swing's frequencies
-    (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`), where the laws' courses
-    differ: the chi^2 is in units of that noise.
+    samples span less than TAIL_PERIODS periods. ``ratio``: the residual noise's share at
+    the swing's frequencies (:func:`~pendulum_id.methods.eomfit.estimate.noise_ratio`),
+    where the laws' courses differ: the chi^2 is in units of that noise.
 
     Near the centre of oscillation a_t barely moves and a_n swings by A^2: a swing of 2 deg
     sinks into the noise of its window, and the law identified from the amplitudes above

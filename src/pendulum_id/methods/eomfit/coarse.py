@@ -632,10 +632,11 @@ def tangential_turns(t: np.ndarray, a_t: np.ndarray, frequency: float, coarse):
     to 3/8 of a period late); else from the coarse turning points within a tenth of a
     period of an extreme (the median of sin(A)/a_t there, the larger angles deciding the
     side); else from a radius given, a_t = g (1 - r/L_eq) sin(A) (eq. 3, L_eq = g / (2 pi
-    f)^2; not within 5 % of the centre of oscillation, where a_t tells no side). Taken where the longest run of them after the
-    release, each 0.35-0.65 of a period after the one before and on the other side, has
-    TURN_MIN and more; the times are put as late as the coarse filter would give them
-    (:func:`smoother_delay`), which the fit's start takes out again."""
+    f)^2; not within 5 % of the centre of oscillation, where a_t tells no side). Taken
+    where the longest run of them after the release, each 0.35-0.65 of a period after the
+    one before and on the other side, has TURN_MIN and more; the times are put as late as
+    the coarse filter would give them (:func:`smoother_delay`), which the fit's start takes
+    out again."""
     times, values = tangential_extremes(t, a_t, frequency)
     period = 1.0 / frequency
     if coarse.release is not None:

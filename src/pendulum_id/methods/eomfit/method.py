@@ -1109,12 +1109,6 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     F = over_hidden_release(F, start)           # a release in a gap: how many turns it hid
     F = with_bend(F)                            # the offsets' drift bent, where the data say
     fit_notes = list(F.notes)
-    if start.mirror_radius is not None and config.radius is None:
-        fit_notes.append(
-            "no release tells the swing's sides, and a_n's extremes do not tell them from "
-            "their mirror: every side the other, with the sensor at about "
-            f"{start.mirror_radius:.3g} m from the pivot (not {F.state.radius:.3g} m), fits "
-            "the samples as well; give --radius M to tell them")
     F = refine_law(F, progress=span(progress, REFINE_FROM * FIT_SHARE, FIT_SHARE))
     noise_scale = noise_ratio(F.state, F.samples)
     set_joint_errors(F, noise_scale)
@@ -1192,7 +1186,7 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     for j in range(len(k_idx) - 2):
         T = float(t0[j + 2] - t0[j])
         if k_idx[j + 2] - k_idx[j] != 2 or not T > 0.0 or not amp[j] or not amp[j + 2]:
-            continue                        # a window between them was not measured
+            continue        # a window between them not measured, or no swing to measure
         d = float(math.log(abs(amp[j + 2]) / abs(amp[j])) / T)
         periods.append(Period(float(t0[j]), "left" if amp[j] > 0 else "right", T, d,
                               float(amp[j]), float(amp[j + 2])))
@@ -1339,7 +1333,20 @@ def fit_result(t: np.ndarray, start: FitStart, coarse: Result,
     res.warnings += release_gap_warnings(F.samples.t, F.release_t, period0)
     res.warnings += sensor_warnings(F.state.sensor.m)
     res.warnings += fit_notes
+    if start.mirror_radius is not None and config.radius is None:
+        res.warnings.append(mirror_warning(start.mirror_radius, F.state.radius))
     return res
+
+
+def mirror_warning(mirror_radius: float, radius: float) -> str:
+    """What a result without a release or a radius given says where a_n's extremes do not
+    tell its sides from their mirror (``chain.sides_mirrored``): a_t = g (1 - r/L_eq)
+    sin(phi) (eq. 3) is the same with every side the other and the sensor at
+    ``mirror_radius`` (m) for ``radius``."""
+    return ("no release tells the swing's sides, and a_n's extremes do not tell them from "
+            "their mirror: every side the other, with the sensor at about "
+            f"{mirror_radius:.3g} m from the pivot (not {radius:.3g} m), fits the samples as "
+            "well; give --radius M to tell them")
 
 
 def sensor_warnings(m: np.ndarray) -> list[str]:
