@@ -459,9 +459,9 @@ def test_spikes_on_a_fast_swing_at_a_low_rate():
 def test_a_law_round_that_throws_the_turning_points_off_a_swing_is_not_taken():
     """The guard's rule on its own: amplitudes of a swing hold (a round may move them by
     tens of percent: the right law after the coarse exponential decay at 85 deg); one over
-    180 deg, or not finite, does not; nor a swing's windows fitted onto one another (the arm
-    stuck at its first turning point, every later window on it), where faded ones may be
-    (noise, or stuck at the stop)."""
+    180 deg, or not finite, does not; nor a swing's windows held at one time (the arm stuck
+    at its first turning point, every later window there), where faded ones may be (stuck at
+    the stop), and noisy ones may cross a little."""
     from pendulum_id.methods.eomfit.chain import law_round_holds
     from pendulum_id.methods.eomfit.fit import Windows
 
@@ -476,9 +476,8 @@ def test_a_law_round_that_throws_the_turning_points_off_a_swing_is_not_taken():
     assert not law_round_holds(windows(np.r_[amp[:4], math.radians(621.0)]))
     assert not law_round_holds(windows(np.r_[amp[:4], np.nan]))
     assert law_round_holds(windows(amp, [0.0, 0.5, 1.0, 1.5, 1.5]))     # stuck at the stop
-    assert law_round_holds(windows(amp, [0.0, 0.5, 1.0, 1.5, 1.4]))     # faded: noise
+    assert law_round_holds(windows(amp, [0.0, 0.5, 0.45, 1.0, 1.5]))    # crossed by noise
     assert not law_round_holds(windows(amp, [0.0, 0.5, 0.5, 0.5, 0.5]))
-    assert not law_round_holds(windows(amp, [0.0, 0.5, 0.4, 1.0, 1.5]))
 
 
 def test_a_repair_that_makes_the_chain_fit_worse_is_not_taken():

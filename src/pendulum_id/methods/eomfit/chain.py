@@ -501,29 +501,32 @@ def reliable_turns(tps, hysteresis: float, ratio: float,
     return out
 
 
-#: :func:`law_round_holds`: a window of this share of the largest amplitude and more is to
-#: turn after the one before.
+#: :func:`law_round_holds`: a window of this share of the largest amplitude and more is not
+#: to sit at the very time of the one before.
 ORDER_SHARE = 0.25
+
+#: :func:`law_round_holds`: two windows this close in time (s) sit at the very same time.
+SAME_TIME = 1e-9
 
 
 def law_round_holds(windows: Windows) -> bool:
     """Whether a law round's fit kept turning points a swing can have: amplitudes finite and
-    none over the top (180 deg), and each window of ORDER_SHARE of the largest amplitude and
-    more turning after the one before (faded windows past the swing's end follow the noise,
-    and an arm stuck by dry friction at its stop has its last windows at the stop). A law
-    from windows gone astray throws the amplitudes over the top (621 deg in bench_sweep #75),
-    or sticks the arm at its first turning point, every later window fitted onto that one at
-    the amplitude it had (bench_sweep --mid-swing --seed 3 #172: 29 of 30 windows at 12.4 s,
-    4.4 deg). A bound on how far a round may move them would refuse the right law too: under
-    air drag at 85 deg the first law round moves the amplitudes fitted under the coarse
-    exponential decay by more than 5 %."""
+    none over the top (180 deg), and no window of ORDER_SHARE of the largest amplitude and
+    more at the very time of the one before (the faded windows of an arm stuck by dry
+    friction at its stop are there; a swing's windows two noisy half swings swap may cross
+    a little). A law from windows gone astray throws the amplitudes over the top (621 deg in
+    bench_sweep #75), or sticks the arm at its first turning point, every later window held
+    there at the amplitude it had (bench_sweep --mid-swing --seed 3 #172: 28 of 30 windows at
+    12.4 s, 4.4 deg). A bound on how far a round may move them would refuse the right law
+    too: under air drag at 85 deg the first law round moves the amplitudes fitted under the
+    coarse exponential decay by more than 5 %."""
     amp = windows.amp
     if not np.all(np.isfinite(amp)) or np.any(np.abs(amp) > math.pi):
         return False
     if len(amp) < 2:
         return True
     large = np.abs(amp[1:]) >= ORDER_SHARE * float(np.max(np.abs(amp)))
-    return not bool(np.any(large & ~(np.diff(windows.t0) > 0.0)))
+    return not bool(np.any(large & (np.abs(np.diff(windows.t0)) <= SAME_TIME)))
 
 
 class PhaseMeter:
