@@ -54,6 +54,11 @@ CASES = {
                   GIVEN),
     "air-60deg": (_paper(phi0_deg=-60.0, viscous=0.005, quadratic=0.08, noise=0.03, seed=4),
                   GIVEN),
+    # air drag that takes a third to a half of the release in the first half swing
+    "air-85deg-c0.3": (_paper(phi0_deg=-85.0, viscous=0.0, quadratic=0.3, noise=0.03, seed=6),
+                       GIVEN),
+    "air-70deg-c0.5": (_paper(phi0_deg=70.0, viscous=0.0, quadratic=0.5, noise=0.03, seed=6),
+                       GIVEN),
     "heavy-viscous-dry": (_paper(viscous=0.1, dry=0.05, noise=0.03, seed=5), GIVEN),
     **{f"{n}-{int(r)}Hz": (_family(n, r), GIVEN) for n in ("paper", "crane", "imperfect", "dry",
                                                           "hard") for r in (500.0, 200.0)},

@@ -134,15 +134,15 @@ def test_a_law_that_throws_the_fit_off_is_not_used_and_said(monkeypatch):
     real, calls = chain.fit_damping, []
 
     def astray(*a, **k):
-        calls.append(1)
-        if len(calls) == 3:             # the second law round (the first call: the coarse
-            # law of the chain's checks): the absurd law
-            return DampingFit(DampingLaw(quadratic=2.0), ("quadratic",), {}, {}, 0.0)
+        if "tail" in k:                 # a law round's (the coarse laws pass no tail)
+            calls.append(1)
+            if len(calls) == 2:         # the second law round: the absurd law
+                return DampingFit(DampingLaw(quadratic=2.0), ("quadratic",), {}, {}, 0.0)
         return real(*a, **k)
     monkeypatch.setattr(chain, "fit_damping", astray)
     rec, truth = sim(duration=30.0, noise=0.03, seed=5)
     res = analyze(rec, radius=0.42)
-    assert len(calls) >= 3
+    assert len(calls) >= 2
     assert any("(quadratic) threw the fit off the data and was not used" in w
                for w in res.warnings)
     assert res.details["damping"]["quadratic_per_rad"] < 0.1
@@ -709,3 +709,54 @@ def test_without_a_release_a_radius_given_across_the_centre_does_not_flip_the_si
     assert len(errs) >= 30
     assert np.sqrt(np.mean(np.square(errs))) == pytest.approx(0.0, abs=0.15)
     assert res.details["radius"]["contradicted"]
+
+
+@pytest.mark.parametrize("phi0,c", [(85.0, 0.3), (70.0, 0.5)])
+def test_air_drag_that_takes_half_the_swing_in_a_half_swing(phi0, c):
+    """Air drag alone, strong enough that the first half swing loses a third to a half of the
+    release (85 deg -> 51 deg at c = 0.3 /rad, 70 -> 37 at 0.5) and the tenth a degree: no
+    exponential decay follows that, and the windows first fitted under the coarse one left
+    the sensor model to take up the rest (a_n's gain 0.59, biases of 4 m/s^2 on an ideal
+    sensor; amplitudes 4.3 and 15.7 deg RMS off). Such a fit starts once more under the law
+    of the coarse amplitudes, air drag alone where they tell it (chain.fit_from)."""
+    rec, truth = sim(130.0, phi0_deg=phi0, viscous=0.0, quadratic=c, seed=6)
+    res = analyze(rec, radius=0.42)
+    s = score(res, truth)
+    assert s["amplitudes"]["found_fraction"] == 1.0
+    assert s["amplitudes"]["rms_deg"] < 0.1, s["amplitudes"]
+    assert s["angle"]["rms_deg"] < 0.05, s["angle"]
+    sensor = res.details["sensor"]
+    assert sensor["gain_n"] == pytest.approx(1.0, abs=0.02)
+    assert abs(sensor["bias_n_m_s2"]) < 0.1
+    assert res.details["damping"]["law"] == "quadratic" or \
+        res.details["damping"]["quadratic_per_rad"] == pytest.approx(c, rel=0.1)
+
+
+def test_the_coarse_law_may_be_air_drag_alone():
+    """chain.coarse_law on coarse amplitudes: a viscous decay gives a viscous law; losses
+    that fall as A^2 from 85 deg give air drag alone where it is allowed (a viscous term at
+    its bound 0 is no law with one: required, the law was viscous 0.31 1/s, 20 deg off at
+    the first turning point)."""
+    from pendulum_id.core.records import TurningPoint
+    from pendulum_id.methods.eomfit.chain import coarse_decay, coarse_law
+    from pendulum_id.methods.eomfit.damping import DampingLaw, half_swing_loss
+
+    w0 = 5.0
+
+    def turning_points(law, a0):
+        amps = [a0]
+        for _ in range(40):
+            amps.append(amps[-1] - float(half_swing_loss(np.array([amps[-1]]), w0 ** 2,
+                                                          law)[0]))
+        half = math.pi / w0
+        return [TurningPoint(k * half, a * (-1) ** k) for k, a in enumerate(amps)]
+
+    viscous = turning_points(DampingLaw(viscous=0.02), math.radians(40.0))
+    law = coarse_law(viscous, w0, coarse_decay(viscous))
+    assert law.viscous == pytest.approx(0.02, rel=0.05) and law.quadratic == 0.0
+
+    air = turning_points(DampingLaw(quadratic=0.3), math.radians(85.0))
+    law = coarse_law(air, w0, coarse_decay(air), air_alone=True)
+    assert law.viscous == 0.0 and law.quadratic == pytest.approx(0.3, rel=0.02)
+    law = coarse_law(air, w0, coarse_decay(air))         # the chain's first check: viscous
+    assert law.viscous > 0.0

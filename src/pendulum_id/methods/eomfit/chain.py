@@ -139,8 +139,20 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
     return min(float(np.polyfit(t, la, 1)[0]), 0.0)
 
 
-def coarse_law(tps, omega0: float, delta: float,
-               min_amplitude: float = math.radians(5.0)) -> DampingLaw:
+def _coarse_pairs(tps, omega0: float, min_amplitude: float):
+    """The coarse amplitudes (signed, rad) and which of them end or start a half swing
+    between two of at least ``min_amplitude`` (the next on the other side, half a period on)."""
+    ct = np.array([tp.t for tp in tps])
+    ca = np.array([tp.angle for tp in tps])
+    period = 2.0 * math.pi / omega0
+    big = np.abs(ca) >= min_amplitude
+    pair = (big[:-1] & big[1:] & (ca[:-1] * ca[1:] < 0)
+            & (np.diff(ct) > 0.3 * period) & (np.diff(ct) < 0.7 * period))
+    return ca, pair
+
+
+def coarse_law(tps, omega0: float, delta: float, min_amplitude: float = math.radians(5.0),
+               air_alone: bool = False) -> DampingLaw:
     """A first damping law from the coarse amplitudes of at least ``min_amplitude``: the law
     of :func:`~pendulum_id.methods.eomfit.damping.fit_damping` over their half swings, or
     the exponential decay ``delta`` (1/s, <= 0) where they are too few.
@@ -150,21 +162,31 @@ def coarse_law(tps, omega0: float, delta: float,
     swing at 60 deg and tenths at 20, which no exponential follows, and the chain's windows
     are predicted one from the other by this law until the fitted amplitudes tell it better.
     Every law here has a viscous term (some is in every pivot), as the exponential decay
-    has, where the coarse amplitudes are too few.
+    has, where the coarse amplitudes are too few. ``air_alone``: or air drag alone where the
+    data take it by COARSE_BIC over every law with a viscous term (a viscous term at its
+    bound 0 is no law with one: c = 0.3 /rad from 85 deg, the losses all air drag's, read as
+    viscous 0.31 1/s, 20 deg off at the first turning point). That is the law of a fit
+    started again (:func:`fit_from`), not the chain's first check: there it moved the
+    scale of 7 % of the sweep's scenarios, half of them the worse (bench_sweep --seed 2
+    #74: 0.041 -> 0.136 deg).
     """
-    ct = np.array([tp.t for tp in tps])
-    ca = np.array([tp.angle for tp in tps])
-    period = 2.0 * math.pi / omega0
-    big = np.abs(ca) >= min_amplitude
-    # a half swing: the next turning point, on the other side, half a period later
-    pair = (big[:-1] & big[1:] & (ca[:-1] * ca[1:] < 0)
-            & (np.diff(ct) > 0.3 * period) & (np.diff(ct) < 0.7 * period))
+    ca, pair = _coarse_pairs(tps, omega0, min_amplitude)
     if pair.sum() >= 6:
         use = np.r_[pair, False] | np.r_[False, pair]
-        law = fit_damping(ca, omega0 ** 2, None, use, require=("viscous",)).law
-        if law.viscous > 0:
-            return law
+        found = fit_damping(ca, omega0 ** 2, None, use, require=("viscous",))
+        air = fit_damping(ca, omega0 ** 2, None, use, require=("quadratic",)) \
+            if air_alone else None
+        if air is not None and air.terms == ("quadratic",) and air.bic["quadratic"] < min(
+                found.bic.values(), default=math.inf) - COARSE_BIC:
+            return air.law
+        if found.law.viscous > 0:
+            return found.law
     return DampingLaw(viscous=-delta)
+
+
+#: :func:`coarse_law`: air drag alone is taken where its BIC is this much below the best law
+#: with a viscous term.
+COARSE_BIC = 10.0
 
 
 #: Prior width of a radius the user gave, relative (a tape measure's 4 mm on 0.42 m): where the
@@ -527,6 +549,18 @@ def law_round_holds(windows: Windows) -> bool:
         return True
     large = np.abs(amp[1:]) >= ORDER_SHARE * float(np.max(np.abs(amp)))
     return not bool(np.any(large & (np.abs(np.diff(windows.t0)) <= SAME_TIME)))
+
+
+#: A fitted sensor model whose gains or cross-talk are this far from the ideal sensor's (1
+#: and 0; four times the fit's prior width) is implausible: no mount is that far off, the fit
+#: slid along a trade of the gains with the law and the amplitudes.
+SENSOR_IMPLAUSIBLE = 0.2
+
+
+def sensor_off(state: FitState) -> float:
+    """How far the sensor model's gains and cross-talk are from the ideal sensor's (1 and 0):
+    the largest of |M - I|."""
+    return float(np.abs(state.sensor.m - np.eye(2)).max())
 
 
 class PhaseMeter:
@@ -927,6 +961,9 @@ class FitStart:
     #: Without a release, where a_n's extremes do not tell the sides from their mirror
     #: (:func:`sides_mirrored`): the mirror's radius (the coarse sides stand), else None.
     mirror_radius: float | None = None
+    #: The law a fit whose first sensor model is implausible starts again under (its chain
+    #: checked against it too; :func:`fit_from`): the coarse law, air drag alone allowed.
+    again: DampingLaw | None = None
 
 
 def fit_recording(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: float,
@@ -1108,9 +1145,11 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     law_given = law
     # the windows are fitted under the coarse exponential decay until the law is identified
     # from them (a first law from the coarse amplitudes would bend them to itself, see
-    # :func:`coarse_law`), but the chain is checked against that first law: its turning
-    # points follow one another by it where no exponential would (air drag at large angles)
+    # :func:`coarse_law`; unless that decay leaves them no motion to fit, :func:`fit_from`),
+    # but the chain is checked against that first law: its turning points follow one another
+    # by it where no exponential would (air drag at large angles)
     ahead = law or coarse_law(tps, omega0, delta)
+    again = None if law else coarse_law(tps, omega0, delta, air_alone=True)
     law = law or DampingLaw(viscous=-delta)
     # a radius given is the prior's centre, unless the extremes of a_n already put the sensor
     # far from it (more than RADIUS_SEED_OFF): then the data alone decide (a prior 1 % wide
@@ -1130,7 +1169,7 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     state = FitState(wins, omega0 ** 2, sensor, law, r_seed, g, rests, sigma,
                      radius_prior=prior, release_seen=seen)
     return FitStart(state, samples, float(t[0]), float(t[-1]), release_t, radius, law_given,
-                    ahead, r0, mirror_radius=mirror)
+                    ahead, r0, mirror_radius=mirror, again=again)
 
 
 def _seeds(t, a_t, a_n, shifted, omega0: float, g: float, radius: float | None,
@@ -1251,10 +1290,13 @@ def turn_matters(alpha: float, tps, ratio: float) -> bool:
     return leak > TURN_LEAK_SHARE * physics.normal_rise(amp, ratio, 1.0)
 
 
-def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
+def fit_from(start: FitStart, progress: Progress | None = None,
+             retry: bool = True) -> ImprovedFit:
     """The fit from its start (:func:`start_fit`) over the bins: the windows placed, the
     chain mended and trimmed, the sensor model, the damping law in rounds, the radius
-    (``progress``: see :func:`fit_recording`)."""
+    (``progress``: see :func:`fit_recording`). ``retry``: where the first fit of the sensor
+    model is implausible (:func:`sensor_off`), fit once more from the start under the coarse
+    damping law (:attr:`FitStart.again`)."""
     state, samples, release_t = start.state, start.samples, start.release_t
     radius, law_given, ahead = start.radius, start.law_given, start.ahead
     t_first, t_last = start.t_first, start.t_last
@@ -1270,6 +1312,19 @@ def fit_from(start: FitStart, progress: Progress | None = None) -> ImprovedFit:
     n_chain = len(state.windows)
     state = trim_tail(state, rep)           # windows past the end of the visible swing
     state, rep = fit(state, samples, max_iter=30, progress=span(progress, *STAGES["full"]))
+    if retry and start.again is not None and start.state.law != start.again \
+            and sensor_off(state) > SENSOR_IMPLAUSIBLE:
+        # the coarse exponential decay left the windows no motion to fit, and the sensor
+        # model took up the rest: air drag of 0.3 /rad from 85 deg takes 34 deg in the first
+        # half swing and 3 in the tenth, and under the exponential a_n's gain came out 0.76
+        # and its bias 2.3 m/s^2 on an ideal sensor (the law rounds, each started from that
+        # sensor model, ended 4.3 deg off). Once more under the coarse law (0.003 deg off),
+        # taken where its sensor model is one a mount can have
+        again = fit_from(replace(start, state=replace(start.state, law=start.again),
+                                 ahead=start.again),
+                         span(progress, STAGES["full"][1], 1.0), retry=False)
+        if sensor_off(again.state) <= SENSOR_IMPLAUSIBLE:
+            return again
     for _ in range(EXTEND_ROUNDS):
         if not (len(state.windows) < n_chain and abs(state.windows.amp[-1]) > EXTEND_ABOVE):
             break

@@ -39,6 +39,7 @@ from pendulum_id.core.result import Course, Result
 from pendulum_id.methods.base import Method, Status, implausible
 from pendulum_id.methods.eomfit import background
 from pendulum_id.methods.eomfit.chain import (
+    SENSOR_IMPLAUSIBLE,
     FitStart,
     coarse_decay,
     coarse_omega0,
@@ -53,6 +54,7 @@ from pendulum_id.methods.eomfit.chain import (
     predict_next,
     propagate,
     radius_from_extremes,
+    sensor_off,
     significant,
     start_fit,
     weighed_prior,
@@ -160,10 +162,6 @@ HISTORY_PERIODS = 10.0
 #: history of a decay too slight tells a law that, held, bends the sensor's gains by tens of
 #: percent (a crane's first 40 s at 12 deg, bench_live-like 30-minute run).
 HISTORY_LAW_SIGNIFICANCE = 5.0
-#: A provisional fit whose sensor gains or cross-talk are this far from the ideal sensor's
-#: (1 and 0; four times the fit's prior width) is not taken: no mount is that far off, a
-#: fit of a weak span slid along a trade of the gains with the law.
-SENSOR_IMPLAUSIBLE = 0.2
 #: Amplitudes (rad) at which status() takes the law's delta, interpolated between them.
 DELTA_GRID = np.radians([0.2, 0.5, 1.0, 2.0, 3.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0,
                          60.0, 75.0, 90.0])
@@ -793,7 +791,7 @@ class EomFitMethod(Method):
                                  f"landed {lag:.1f} s later: not taken, fitted again")
             self._next_at = self._turning_points()
             return
-        off = np.abs(prov.state.sensor.m - np.eye(2)).max()
+        off = sensor_off(prov.state)
         if off > SENSOR_IMPLAUSIBLE:
             self.failures.append(f"provisional fit at {prov.span[1]:.1f} s put the sensor's "
                                  f"gains {off:.2f} from the ideal sensor's: not taken")
