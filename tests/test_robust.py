@@ -531,6 +531,20 @@ def test_a_swing_damped_out_in_three_periods_is_measured():
     assert s["found"] == 5 and s["rms_deg"] < 0.4
 
 
+def test_a_swing_damped_out_at_the_start_of_a_long_rest_is_measured():
+    """The same swing (damping ratio 0.2) at the start of 130 s, most of them at rest, at
+    501 Hz: the spectrum's strongest line was the rest's noise, the pass tuned to it found
+    three turning points of noise 26 s apart, the fit from them none, and the recording was
+    refused ("only 1 turning point measured"). Where the tuning had no clear line, the
+    untuned pass is the one after (EomFitMethod._untuned_config)."""
+    rec, truth = sim(130.0, viscous=1.0, seed=1)
+    res = analyze(rec)                      # the radius from the data
+    s = score(res, truth, min_amplitude_deg=1.0)["amplitudes"]
+    assert s["found"] == s["true"] == 5
+    assert s["rms_deg"] == pytest.approx(0.0, abs=0.1)
+    assert res.details["radius"]["estimate_m"] == pytest.approx(0.42, rel=0.01)
+
+
 def test_a_small_swing_the_recording_starts_in_is_not_taken_for_a_rest():
     """A crane's log: 3 deg on 5 m (r/L_eq 0.95) from the first sample, no hold. a_t and a_n
     move by 0.03-0.04 m/s^2, inside the rest's tolerance (0.3 m/s^2): the coarse pass took

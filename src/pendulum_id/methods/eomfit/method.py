@@ -914,8 +914,12 @@ class EomFitMethod(Method):
             fit_t, fit_a_t, fit_a_n = (t, a_t, a_n) if not clip.any() else \
                 (t[~clip], a_t[~clip], a_n[~clip])
             first_error = None
-            for k, coarse in enumerate(candidates):     # the next where one finds no swing
-                last = k == len(candidates) - 1
+            # the untuned pass is the one after them all, where the tuning may follow noise
+            fallback = self._untuned_config(candidates)
+            k = 0
+            while True:                 # the next where one finds no swing
+                coarse = candidates[k]
+                last = k == len(candidates) - 1 and fallback is None
                 try:
                     start = start_fit(fit_t, fit_a_t, fit_a_n, c.sample_rate, c.radius,
                                       coarse, c.g, find_rest=True)
@@ -928,8 +932,14 @@ class EomFitMethod(Method):
                     break
                 except NoSwingError as e:
                     first_error = first_error or e
-                    if last:
+                    if k == len(candidates) - 1 and fallback is not None:
+                        _, found = self._coarse_over(fallback, t, a_t, a_n)
+                        fallback = None
+                        if not isinstance(found, NoSwingError):
+                            candidates = [*candidates, found]
+                    if k == len(candidates) - 1:
                         raise (self._no_swing or first_error) from None
+                    k += 1
             if rest:
                 self._result = self._with_later_runs(self._result, rest)
             if self.tracking:
@@ -1025,6 +1035,19 @@ class EomFitMethod(Method):
                     self._no_swing = error
                     return [found], used.warnings
         raise error
+
+    def _untuned_config(self, candidates: list[Result]) -> AnalysisConfig | None:
+        """The untuned coarse pass's settings, for the fit to start from where it finds no
+        swing from the ``candidates``: where the spectrum has no clear line (the tuning may
+        follow noise) and none of them is that pass's; else None. A swing damped out in
+        three periods (damping ratio 0.2: 20.7, 10.9, 5.7, 3.0 deg) at the start of 130 s at
+        rest: the spectrum's strongest line was the rest's noise, the pass tuned to it found
+        three turning points of noise 26 s apart, and the fit from them none ("only 1
+        turning point measured")."""
+        if self.tuning is None or self.tuning.clear:
+            return None
+        config = coarse_config(self.config)
+        return None if any(r.config == config for r in candidates) else config
 
     def _a_swing_of_the_line(self, coarse: Result | NoSwingError) -> bool:
         """Whether a coarse pass tried again found a swing, and one whose periods agree with
