@@ -1097,15 +1097,27 @@ def test_the_release_term_holds_the_scale_of_a_large_release_under_air_drag():
 
 
 def test_an_implausible_sensor_model_is_told():
-    """Gains or cross-talk more than 0.2 from the ideal sensor's: a warning naming the worst
-    one and its value; none for a mount 5 % off and turned by 3 deg."""
+    """Gains or cross-talk more than 0.2 from the ideal sensor's beyond the turn of the mount
+    (chain.mount_turn): a warning naming the worst one and its value; none for a mount 5 %
+    off and turned by 3 deg, nor for one turned by 15 deg (its axes read 0.26 of each
+    other, as a mount turned so does: it was told implausible, and the fit started again)."""
+    from pendulum_id.methods.eomfit.chain import mount_turn
     from pendulum_id.methods.eomfit.method import sensor_warnings
     (w,) = sensor_warnings(np.array([[0.503, 0.017], [0.071, 0.229]]))
-    assert "a_n's gain 0.229, 0.77 from the ideal" in w and "not to be trusted" in w
-    (w,) = sensor_warnings(np.array([[1.0, -0.31], [0.0, 1.0]]))
-    assert "a_t's cross-talk from a_n -0.310" in w
-    c, s = math.cos(math.radians(3.0)), math.sin(math.radians(3.0))
-    assert sensor_warnings(np.array([[1.05 * c, 1.05 * s], [-0.95 * s, 0.95 * c]])) == []
+    assert "a_n's gain 0.227 beyond the mount's turn of 4.2 deg, 0.77 from the ideal" in w
+    assert "not to be trusted" in w
+    (w,) = sensor_warnings(np.array([[1.0, -0.5], [0.0, 1.0]]))     # a shear, no turn
+    assert "the axes' cross-talk -0.243 beyond the mount's turn of 14.0 deg" in w
+    for deg in (3.0, 15.0, -15.0):
+        c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+        m = np.array([[1.05 * c, -1.05 * s], [0.95 * s, 0.95 * c]])
+        assert sensor_warnings(m) == []
+        alpha, rest = mount_turn(m)
+        assert math.degrees(alpha) == pytest.approx(deg, abs=0.1)
+        # the gains on the diagonal; off it, what gains on a turned mount leave: (1.05 -
+        # 0.95) sin(2 alpha) / 4 at most
+        np.testing.assert_allclose(np.diag(rest), [1.05, 0.95], atol=0.01)
+        assert abs(rest[0, 1]) < 0.03 and rest[0, 1] == pytest.approx(rest[1, 0], abs=1e-12)
 
 
 def test_a_gap_over_the_release_is_told():

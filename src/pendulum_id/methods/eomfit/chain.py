@@ -551,16 +551,28 @@ def law_round_holds(windows: Windows) -> bool:
     return not bool(np.any(large & (np.abs(np.diff(windows.t0)) <= SAME_TIME)))
 
 
-#: A fitted sensor model whose gains or cross-talk are this far from the ideal sensor's (1
-#: and 0; four times the fit's prior width) is implausible: no mount is that far off, the fit
-#: slid along a trade of the gains with the law and the amplitudes.
+#: A fitted sensor model whose gains or cross-talk, beyond the turn of its mount, are this
+#: far from the ideal sensor's (1 and 0; four times the fit's prior width) is implausible:
+#: no mount is that far off, the fit slid along a trade of the gains with the law and the
+#: amplitudes.
 SENSOR_IMPLAUSIBLE = 0.2
 
 
+def mount_turn(m: np.ndarray) -> tuple[float, np.ndarray]:
+    """The sensor model's matrix ``m`` (2 x 2) as the turn of its mount in the swing plane
+    and what is left: the angle alpha (rad) of the rotation nearest ``m`` and R(-alpha) m,
+    symmetric (its gains on the diagonal, the axes' cross-talk beyond the turn off it)."""
+    m = np.asarray(m, dtype=float)
+    alpha = math.atan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1])
+    c, s = math.cos(alpha), math.sin(alpha)
+    return alpha, np.array([[c, s], [-s, c]]) @ m
+
+
 def sensor_off(state: FitState) -> float:
-    """How far the sensor model's gains and cross-talk are from the ideal sensor's (1 and 0):
-    the largest of |M - I|."""
-    return float(np.abs(state.sensor.m - np.eye(2)).max())
+    """How far the sensor model's gains and cross-talk are from the ideal sensor's (1 and 0)
+    beyond the turn of its mount (:func:`mount_turn`: a mount turned by 15 deg reads 0.26 of
+    the other axis, and is a mount all the same): the largest of |R(-alpha) M - I|."""
+    return float(np.abs(mount_turn(state.sensor.m)[1] - np.eye(2)).max())
 
 
 class PhaseMeter:

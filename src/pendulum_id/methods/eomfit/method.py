@@ -50,6 +50,7 @@ from pendulum_id.methods.eomfit.chain import (
     fit_recording,
     hidden_release,
     long_gaps,
+    mount_turn,
     over_hidden_release,
     predict_next,
     propagate,
@@ -1371,18 +1372,22 @@ def mirror_warning(mirror_radius: float, radius: float) -> str:
 
 
 def sensor_warnings(m: np.ndarray) -> list[str]:
-    """A warning where the fitted sensor model's gains or cross-talk (``m``, 2 x 2) are more
+    """A warning where the fitted sensor model's gains or cross-talk (``m``, 2 x 2), beyond
+    the turn of the mount (:func:`~pendulum_id.methods.eomfit.chain.mount_turn`), are more
     than SENSOR_IMPLAUSIBLE from the ideal sensor's (1 and 0): no mount is that far off, so
     the fit slid along a trade of the gains with the amplitudes and the law, and so did the
     amplitudes (a 56 deg release under air drag at 70 Hz: a_n's gain 0.23, the first
-    amplitude 107 deg for 45)."""
-    off = np.abs(np.asarray(m, float) - np.eye(2))
+    amplitude 107 deg for 45). A mount turned by 15 deg, whose axes read 0.26 of each other,
+    is none of these."""
+    alpha, p = mount_turn(m)
+    off = np.abs(p - np.eye(2))
     if not off.max() > SENSOR_IMPLAUSIBLE:
         return []
-    names = (("a_t's gain", "a_t's cross-talk from a_n"), ("a_n's cross-talk from a_t",
-                                                           "a_n's gain"))
+    names = (("a_t's gain", "the axes' cross-talk"), ("the axes' cross-talk", "a_n's gain"))
     i, j = np.unravel_index(int(np.argmax(off)), off.shape)
-    return [f"the fitted sensor model is implausible ({names[i][j]} {m[i, j]:.3f}, "
+    turn = f" beyond the mount's turn of {math.degrees(alpha):.1f} deg" \
+        if abs(math.degrees(alpha)) >= 0.05 else ""
+    return [f"the fitted sensor model is implausible ({names[i][j]} {p[i, j]:.3f}{turn}, "
             f"{off[i, j]:.2f} from the ideal sensor's; no mount is that far off): the fit "
             "slid along a trade of the gains with the amplitudes, which are not to be "
             "trusted; give --radius M if it is known, or check the axes"]
