@@ -1100,7 +1100,7 @@ def test_an_implausible_sensor_model_is_told():
     """Gains or cross-talk more than 0.2 from the ideal sensor's beyond the turn of the mount
     (chain.mount_turn): a warning naming the worst one and its value; none for a mount 5 %
     off and turned by 3 deg, nor for one turned by 15 deg (its axes read 0.26 of each
-    other, as a mount turned so does: it was told implausible, and the fit started again)."""
+    other, as a mount turned so does: it was told implausible)."""
     from pendulum_id.methods.eomfit.chain import mount_turn
     from pendulum_id.methods.eomfit.method import sensor_warnings
     (w,) = sensor_warnings(np.array([[0.503, 0.017], [0.071, 0.229]]))

@@ -551,10 +551,10 @@ def law_round_holds(windows: Windows) -> bool:
     return not bool(np.any(large & (np.abs(np.diff(windows.t0)) <= SAME_TIME)))
 
 
-#: A fitted sensor model whose gains or cross-talk, beyond the turn of its mount, are this
-#: far from the ideal sensor's (1 and 0; four times the fit's prior width) is implausible:
-#: no mount is that far off, the fit slid along a trade of the gains with the law and the
-#: amplitudes.
+#: A fitted sensor model whose gains or cross-talk are this far from the ideal sensor's (1
+#: and 0; four times the fit's prior width) may have slid along a trade of the gains with
+#: the law and the amplitudes (:func:`sensor_off`); beyond the turn of its mount, it is one
+#: no mount has (:func:`mount_turn`, the result's warning).
 SENSOR_IMPLAUSIBLE = 0.2
 
 
@@ -569,10 +569,12 @@ def mount_turn(m: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 def sensor_off(state: FitState) -> float:
-    """How far the sensor model's gains and cross-talk are from the ideal sensor's (1 and 0)
-    beyond the turn of its mount (:func:`mount_turn`: a mount turned by 15 deg reads 0.26 of
-    the other axis, and is a mount all the same): the largest of |R(-alpha) M - I|."""
-    return float(np.abs(mount_turn(state.sensor.m)[1] - np.eye(2)).max())
+    """How far the sensor model's gains and cross-talk are from the ideal sensor's (1 and 0):
+    the largest of |M - I|, its turn included. A fit that slid turns the mount too: over the
+    sweep's mounts of +-5 deg, five of seed 3's fits started again where their turn alone
+    put them 0.2 off, and came out better (#25: 0.094 -> 0.048 deg); a mount turned by 15
+    deg is started again for nothing (the fit again turns it too, and is not taken)."""
+    return float(np.abs(state.sensor.m - np.eye(2)).max())
 
 
 class PhaseMeter:
