@@ -92,6 +92,7 @@ from pendulum_id.methods.eomfit.stop import (
 )
 from pendulum_id.methods.eomfit.track import AngleTracker, TrackerParameters
 from pendulum_id.methods.eomfit.uncertainty import refine_law, set_joint_errors, with_bend
+from pendulum_id.methods.eomfit.vibration import without_vibration
 from pendulum_id.methods.paper.clean import clipped_readings
 from pendulum_id.methods.paper.stream import PaperMethod
 
@@ -894,7 +895,10 @@ class EomFitMethod(Method):
             self._running(flushed)
             disk_error = self.coarse.samples.disk_error
             t, a_t, a_n = self.coarse.samples.take()        # held here alone
-            candidates, notes = self._tuned_coarse(coarse, t, a_t, a_n)
+            vibration = steady_vibration(coarse, t, a_t, a_n)   # out of a_t, a_n in place
+            candidates, notes = self._tuned_coarse(coarse, t, a_t, a_n,
+                                                   again=bool(vibration))
+            notes = [*vibration, *notes]
             if disk_error:
                 notes = [*notes, f"the samples could not be written to disk ({disk_error}): "
                          "they were kept in memory"]
@@ -983,7 +987,7 @@ class EomFitMethod(Method):
         return coarse_config(self.config, self.tuning)
 
     def _tuned_coarse(self, coarse: Result | NoSwingError, t: np.ndarray, a_t: np.ndarray,
-                      a_n: np.ndarray) -> tuple[list[Result], list[str]]:
+                      a_n: np.ndarray, again: bool = False) -> tuple[list[Result], list[str]]:
         """The coarse results for the fit to start from, in turn where one finds no swing
         (:meth:`_turns_checked`), and their notes: the coarse pass's own (``coarse``, or
         why it found no swing) where it ran with the settings the cleaned samples ``t, a_t,
@@ -991,13 +995,15 @@ class EomFitMethod(Method):
         those settings (a live stream starts before the pendulum's frequency is known), or
         where the pass let go of its oldest turning points (a stream of hours). A batch
         run's pass was tuned to the samples fed; cleaning only drops samples, so where it
-        dropped none those are the cleaned ones and the tuning is not made again."""
+        dropped none those are the cleaned ones and the tuning is not made again. ``again``:
+        the samples changed since the pass (a vibration taken out): tuned and run again."""
         report = self.coarse.cleaner.report
-        if self._tuned_on_all and report.samples_out == report.samples_in == len(t):
+        if self._tuned_on_all and report.samples_out == report.samples_in == len(t) \
+                and not again:
             tuned = self.coarse.config
         else:
             tuned = self._tuned_config(t, a_t, a_n)
-        if tuned == self.coarse.config and not self.coarse.identifier.dropped:
+        if tuned == self.coarse.config and not self.coarse.identifier.dropped and not again:
             used = self.coarse
         else:
             used, coarse = self._coarse_over(tuned, t, a_t, a_n)
@@ -1369,6 +1375,28 @@ def mirror_warning(mirror_radius: float, radius: float) -> str:
             "their mirror: every side the other, with the sensor at about "
             f"{mirror_radius:.3g} m from the pivot (not {radius:.3g} m), fits the samples as "
             "well; give --radius M to tell them")
+
+
+def steady_vibration(coarse: Result | NoSwingError, t: np.ndarray, a_t: np.ndarray,
+                     a_n: np.ndarray) -> list[str]:
+    """Take a steady vibration out of the cleaned samples ``a_t``, ``a_n`` (in place) away
+    from the harmonics of the swing the ``coarse`` pass saw (:mod:`vibration`); the note of
+    what was taken out. The swing's frequencies run from omega0's (:func:`coarse_omega0`,
+    the median over the periods) down to that of its largest amplitude: the periods
+    themselves scatter where the vibration confuses the coarse pass (0.75-1.01 Hz for 0.80
+    under 0.3 m/s^2 at 3 Hz, a band over the vibration's own line). Nothing where the
+    coarse pass found fewer than three periods."""
+    if isinstance(coarse, NoSwingError) or len(coarse.periods) < 3:
+        return []
+    w0 = coarse_omega0(coarse)
+    amps = [abs(tp.angle) for tp in coarse.turning_points]
+    if coarse.release is not None:
+        amps.append(abs(coarse.release.static_angle))
+    top = min(max(amps, default=0.0), 0.95 * math.pi)
+    if not (math.isfinite(w0) and w0 > 0):
+        return []
+    swing = (1.0 / float(period_at_amplitude(top, w0)), w0 / (2.0 * math.pi))
+    return without_vibration(t, a_t, a_n, swing)[1]
 
 
 def sensor_warnings(m: np.ndarray) -> list[str]:
