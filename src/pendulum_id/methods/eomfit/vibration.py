@@ -49,7 +49,7 @@ LOWEST = 1.5
 HIGHEST = 20.0
 #: The spectrum and the refinement look at the first this many samples (the subtraction
 #: covers them all).
-MAX_SAMPLES = 2 ** 20
+MAX_SAMPLES = 2 ** 19
 #: A line is steady (:func:`_steady`) where in each of this many parts of the samples ...
 STEADY_PARTS = 4
 #: ... its phasor is within this share of its amplitude of the whole's.
@@ -59,6 +59,9 @@ STEADY_TOLERANCE = 0.25
 #: grid would span the jump).
 GAP_STEPS = 50
 GAP_S = 0.5
+#: The golden section looks at every k-th sample, about this many (the frequency is told by
+#: the span, not the count: an hour's search took 1.4 s on 2^19 samples).
+REFINE_SAMPLES = 2 ** 16
 #: Steps of the golden-section search of a line's frequency over one bin.
 REFINE_STEPS = 14
 
@@ -81,11 +84,23 @@ class Line:
 def _sinusoid(t: np.ndarray, y: np.ndarray, hz: float) -> tuple[float, float, float]:
     """The least-squares a cos + b sin at ``hz`` through ``y`` (its mean out), and the share of
     the energy it explains (what the frequency search maximises)."""
+    a, b = _phasor(t, y, hz, t[0])
     w = 2.0 * math.pi * hz * (t - t[0])
-    X = np.column_stack([np.cos(w), np.sin(w), np.ones_like(w)])
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    a, b = float(coef[0]), float(coef[1])
-    return a, b, float(np.dot(X[:, :2] @ coef[:2], y))
+    return a, b, float(np.dot(a * np.cos(w) + b * np.sin(w), y))
+
+
+def _phasor(t: np.ndarray, y: np.ndarray, hz: float, t0: float) -> tuple[float, float]:
+    """a, b of the least-squares a cos + b sin (+ a constant) at ``hz`` through ``y``, the
+    phase counted from ``t0``: the normal equations of the three columns (3 x 3)."""
+    w = 2.0 * math.pi * hz * (t - t0)
+    c, s = np.cos(w), np.sin(w)
+    n = float(len(t))
+    cs, cc, ss = float(c.sum()), float(c @ c), float(s @ s)
+    sc, sn = float(c @ s), float(s.sum())
+    A = np.array([[cc, sc, cs], [sc, ss, sn], [cs, sn, n]])
+    r = np.array([float(c @ y), float(s @ y), float(y.sum())])
+    coef = np.linalg.solve(A, r)
+    return float(coef[0]), float(coef[1])
 
 
 def _refined(t: np.ndarray, y: np.ndarray, hz: float, width: float) -> float:
@@ -163,7 +178,8 @@ def vibration_lines(t: np.ndarray, y: np.ndarray, swing_hz: tuple[float, float],
         lp = np.log(power[k - 1:k + 2])
         den = lp[0] - 2.0 * lp[1] + lp[2]
         hz = f[k] + (0.5 * (lp[0] - lp[2]) / den * bin_hz if den < 0 else 0.0)
-        hz = _refined(t, rest, hz, 2.0 * bin_hz)
+        every = slice(None, None, max(1, len(t) // REFINE_SAMPLES))
+        hz = _refined(t[every], rest[every], hz, 2.0 * bin_hz)
         a, b, _ = _sinusoid(t, rest, hz)
         if math.hypot(a, b) < MIN_AMPLITUDE * float(robust_noise(rest)) \
                 or not _steady(t, rest, hz, a, b):
@@ -186,10 +202,8 @@ def _steady(t: np.ndarray, y: np.ndarray, hz: float, a: float, b: float) -> bool
         m = (t >= lo) & (t <= hi)
         if m.sum() < 16:
             return False
-        w = 2.0 * math.pi * hz * (t[m] - t[0])
-        X = np.column_stack([np.cos(w), np.sin(w), np.ones_like(w)])
-        coef, *_ = np.linalg.lstsq(X, y[m], rcond=None)
-        if abs(complex(coef[0], coef[1]) - whole) > STEADY_TOLERANCE * abs(whole):
+        if abs(complex(*_phasor(t[m], y[m], hz, t[0])) - whole) > \
+                STEADY_TOLERANCE * abs(whole):
             return False
     return True
 
