@@ -81,17 +81,12 @@ class Line:
         return math.hypot(self.a, self.b)
 
 
-def _sinusoid(t: np.ndarray, y: np.ndarray, hz: float) -> tuple[float, float, float]:
-    """The least-squares a cos + b sin at ``hz`` through ``y`` (its mean out), and the share of
-    the energy it explains (what the frequency search maximises)."""
-    a, b = _phasor(t, y, hz, t[0])
-    w = 2.0 * math.pi * hz * (t - t[0])
-    return a, b, float(np.dot(a * np.cos(w) + b * np.sin(w), y))
-
-
-def _phasor(t: np.ndarray, y: np.ndarray, hz: float, t0: float) -> tuple[float, float]:
+def _phasor(t: np.ndarray, y: np.ndarray, hz: float,
+            t0: float) -> tuple[float, float, float]:
     """a, b of the least-squares a cos + b sin (+ a constant) at ``hz`` through ``y``, the
-    phase counted from ``t0``: the normal equations of the three columns (3 x 3)."""
+    phase counted from ``t0`` (the normal equations of the three columns, 3 x 3), and the
+    energy of ``y`` the sinusoid takes up, a (cos . y) + b (sin . y) (what the frequency
+    search maximises)."""
     w = 2.0 * math.pi * hz * (t - t0)
     c, s = np.cos(w), np.sin(w)
     n = float(len(t))
@@ -100,7 +95,8 @@ def _phasor(t: np.ndarray, y: np.ndarray, hz: float, t0: float) -> tuple[float, 
     A = np.array([[cc, sc, cs], [sc, ss, sn], [cs, sn, n]])
     r = np.array([float(c @ y), float(s @ y), float(y.sum())])
     coef = np.linalg.solve(A, r)
-    return float(coef[0]), float(coef[1])
+    a, b = float(coef[0]), float(coef[1])
+    return a, b, a * float(r[0]) + b * float(r[1])
 
 
 def _refined(t: np.ndarray, y: np.ndarray, hz: float, width: float) -> float:
@@ -108,16 +104,16 @@ def _refined(t: np.ndarray, y: np.ndarray, hz: float, width: float) -> float:
     lo, hi = hz - 0.5 * width, hz + 0.5 * width
     g = 0.5 * (math.sqrt(5.0) - 1.0)
     x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
-    e1, e2 = _sinusoid(t, y, x1)[2], _sinusoid(t, y, x2)[2]
+    e1, e2 = _phasor(t, y, x1, t[0])[2], _phasor(t, y, x2, t[0])[2]
     for _ in range(REFINE_STEPS):
         if e1 > e2:
             hi, x2, e2 = x2, x1, e1
             x1 = hi - g * (hi - lo)
-            e1 = _sinusoid(t, y, x1)[2]
+            e1 = _phasor(t, y, x1, t[0])[2]
         else:
             lo, x1, e1 = x1, x2, e2
             x2 = lo + g * (hi - lo)
-            e2 = _sinusoid(t, y, x2)[2]
+            e2 = _phasor(t, y, x2, t[0])[2]
     return 0.5 * (lo + hi)
 
 
@@ -180,7 +176,7 @@ def vibration_lines(t: np.ndarray, y: np.ndarray, swing_hz: tuple[float, float],
         hz = f[k] + (0.5 * (lp[0] - lp[2]) / den * bin_hz if den < 0 else 0.0)
         every = slice(None, None, max(1, len(t) // REFINE_SAMPLES))
         hz = _refined(t[every], rest[every], hz, 2.0 * bin_hz)
-        a, b, _ = _sinusoid(t, rest, hz)
+        a, b, _ = _phasor(t, rest, hz, t[0])
         if math.hypot(a, b) < MIN_AMPLITUDE * float(robust_noise(rest)) \
                 or not _steady(t, rest, hz, a, b):
             break
@@ -202,7 +198,7 @@ def _steady(t: np.ndarray, y: np.ndarray, hz: float, a: float, b: float) -> bool
         m = (t >= lo) & (t <= hi)
         if m.sum() < 16:
             return False
-        if abs(complex(*_phasor(t[m], y[m], hz, t[0])) - whole) > \
+        if abs(complex(*_phasor(t[m], y[m], hz, t[0])[:2]) - whole) > \
                 STEADY_TOLERANCE * abs(whole):
             return False
     return True
