@@ -747,12 +747,12 @@ def test_air_drag_that_takes_half_the_swing_in_a_half_swing(phi0, c):
 
 
 def test_the_coarse_law_may_be_air_drag_alone():
-    """chain.coarse_law on coarse amplitudes: a viscous decay gives a viscous law; losses
-    that fall as A^2 from 85 deg give air drag alone where it is allowed (a viscous term at
-    its bound 0 is no law with one: required, the law was viscous 0.31 1/s, 20 deg off at
-    the first turning point)."""
+    """chain.coarse_laws on coarse amplitudes: a viscous decay gives a viscous law (both);
+    losses that fall as A^2 from 85 deg give air drag alone for a fit started again (a
+    viscous term at its bound 0 is no law with one: required, the law was viscous 0.31 1/s,
+    20 deg off at the first turning point), a viscous one for the chain's first check."""
     from pendulum_id.core.records import TurningPoint
-    from pendulum_id.methods.eomfit.chain import coarse_decay, coarse_law
+    from pendulum_id.methods.eomfit.chain import coarse_decay, coarse_laws
     from pendulum_id.methods.eomfit.damping import DampingLaw, half_swing_loss
 
     w0 = 5.0
@@ -766,11 +766,11 @@ def test_the_coarse_law_may_be_air_drag_alone():
         return [TurningPoint(k * half, a * (-1) ** k) for k, a in enumerate(amps)]
 
     viscous = turning_points(DampingLaw(viscous=0.02), math.radians(40.0))
-    law = coarse_law(viscous, w0, coarse_decay(viscous))
-    assert law.viscous == pytest.approx(0.02, rel=0.05) and law.quadratic == 0.0
+    first, again = coarse_laws(viscous, w0, coarse_decay(viscous))
+    for law in (first, again):
+        assert law.viscous == pytest.approx(0.02, rel=0.05) and law.quadratic == 0.0
 
     air = turning_points(DampingLaw(quadratic=0.3), math.radians(85.0))
-    law = coarse_law(air, w0, coarse_decay(air), air_alone=True)
-    assert law.viscous == 0.0 and law.quadratic == pytest.approx(0.3, rel=0.02)
-    law = coarse_law(air, w0, coarse_decay(air))         # the chain's first check: viscous
-    assert law.viscous > 0.0
+    first, again = coarse_laws(air, w0, coarse_decay(air))
+    assert again.viscous == 0.0 and again.quadratic == pytest.approx(0.3, rel=0.02)
+    assert first.viscous > 0.0                          # the chain's first check: viscous

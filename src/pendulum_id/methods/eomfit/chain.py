@@ -139,21 +139,9 @@ def coarse_decay(tps, min_amplitude: float = math.radians(5.0)) -> float:
     return min(float(np.polyfit(t, la, 1)[0]), 0.0)
 
 
-def _coarse_pairs(tps, omega0: float, min_amplitude: float):
-    """The coarse amplitudes (signed, rad) and which of them end or start a half swing
-    between two of at least ``min_amplitude`` (the next on the other side, half a period on)."""
-    ct = np.array([tp.t for tp in tps])
-    ca = np.array([tp.angle for tp in tps])
-    period = 2.0 * math.pi / omega0
-    big = np.abs(ca) >= min_amplitude
-    pair = (big[:-1] & big[1:] & (ca[:-1] * ca[1:] < 0)
-            & (np.diff(ct) > 0.3 * period) & (np.diff(ct) < 0.7 * period))
-    return ca, pair
-
-
-def coarse_law(tps, omega0: float, delta: float, min_amplitude: float = math.radians(5.0),
-               air_alone: bool = False) -> DampingLaw:
-    """A first damping law from the coarse amplitudes of at least ``min_amplitude``: the law
+def coarse_laws(tps, omega0: float, delta: float,
+                min_amplitude: float = math.radians(5.0)) -> tuple[DampingLaw, DampingLaw]:
+    """First damping laws from the coarse amplitudes of at least ``min_amplitude``: the law
     of :func:`~pendulum_id.methods.eomfit.damping.fit_damping` over their half swings, or
     the exponential decay ``delta`` (1/s, <= 0) where they are too few.
 
@@ -161,30 +149,37 @@ def coarse_law(tps, omega0: float, delta: float, min_amplitude: float = math.rad
     but the shape of their decay is the law's: air drag at large angles takes degrees a half
     swing at 60 deg and tenths at 20, which no exponential follows, and the chain's windows
     are predicted one from the other by this law until the fitted amplitudes tell it better.
-    Every law here has a viscous term (some is in every pivot), as the exponential decay
-    has, where the coarse amplitudes are too few. ``air_alone``: or air drag alone where the
-    data take it by COARSE_BIC over every law with a viscous term (a viscous term at its
-    bound 0 is no law with one: c = 0.3 /rad from 85 deg, the losses all air drag's, read as
-    viscous 0.31 1/s, 20 deg off at the first turning point). That is the law of a fit
-    started again (:func:`fit_from`), not the chain's first check: there it moved the
-    scale of 7 % of the sweep's scenarios, half of them the worse (bench_sweep --seed 2
-    #74: 0.041 -> 0.136 deg).
+
+    Returns the law with a viscous term (some is in every pivot), as the exponential decay
+    has, where the coarse amplitudes are too few: the chain's first check; and that law or
+    air drag alone, where the data take it by COARSE_BIC over every law with a viscous term
+    (a viscous term at its bound 0 is no law with one: c = 0.3 /rad from 85 deg, the losses
+    all air drag's, read as viscous 0.31 1/s, 20 deg off at the first turning point): the
+    law of a fit started again (:func:`fit_from`). As the chain's first check, air drag
+    alone moved the scale of 7 % of the sweep's scenarios, half of them the worse
+    (bench_sweep --seed 2 #74: 0.041 -> 0.136 deg).
     """
-    ca, pair = _coarse_pairs(tps, omega0, min_amplitude)
-    if pair.sum() >= 6:
-        use = np.r_[pair, False] | np.r_[False, pair]
-        found = fit_damping(ca, omega0 ** 2, None, use, require=("viscous",))
-        air = fit_damping(ca, omega0 ** 2, None, use, require=("quadratic",)) \
-            if air_alone else None
-        if air is not None and air.terms == ("quadratic",) and air.bic["quadratic"] < min(
-                found.bic.values(), default=math.inf) - COARSE_BIC:
-            return air.law
-        if found.law.viscous > 0:
-            return found.law
-    return DampingLaw(viscous=-delta)
+    ct = np.array([tp.t for tp in tps])
+    ca = np.array([tp.angle for tp in tps])
+    period = 2.0 * math.pi / omega0
+    big = np.abs(ca) >= min_amplitude
+    # a half swing: the next turning point, on the other side, half a period later
+    pair = (big[:-1] & big[1:] & (ca[:-1] * ca[1:] < 0)
+            & (np.diff(ct) > 0.3 * period) & (np.diff(ct) < 0.7 * period))
+    exp = DampingLaw(viscous=-delta)
+    if pair.sum() < 6:
+        return exp, exp
+    use = np.r_[pair, False] | np.r_[False, pair]
+    found = fit_damping(ca, omega0 ** 2, None, use, require=("viscous",))
+    air = fit_damping(ca, omega0 ** 2, None, use, require=("quadratic",))
+    law = found.law if found.law.viscous > 0 else exp
+    if air.terms == ("quadratic",) and air.bic["quadratic"] < min(
+            found.bic.values(), default=math.inf) - COARSE_BIC:
+        return law, air.law
+    return law, law
 
 
-#: :func:`coarse_law`: air drag alone is taken where its BIC is this much below the best law
+#: :func:`coarse_laws`: air drag alone is taken where its BIC is this much below the best law
 #: with a viscous term.
 COARSE_BIC = 10.0
 
@@ -1159,11 +1154,10 @@ def start_fit(t: np.ndarray, a_t: np.ndarray, a_n: np.ndarray, sample_rate: floa
     law_given = law
     # the windows are fitted under the coarse exponential decay until the law is identified
     # from them (a first law from the coarse amplitudes would bend them to itself, see
-    # :func:`coarse_law`; unless that decay leaves them no motion to fit, :func:`fit_from`),
+    # :func:`coarse_laws`; unless that decay leaves them no motion to fit, :func:`fit_from`),
     # but the chain is checked against that first law: its turning points follow one another
     # by it where no exponential would (air drag at large angles)
-    ahead = law or coarse_law(tps, omega0, delta)
-    again = None if law else coarse_law(tps, omega0, delta, air_alone=True)
+    ahead, again = (law, None) if law else coarse_laws(tps, omega0, delta)
     law = law or DampingLaw(viscous=-delta)
     # a radius given is the prior's centre, unless the extremes of a_n already put the sensor
     # far from it (more than RADIUS_SEED_OFF): then the data alone decide (a prior 1 % wide
